@@ -1,0 +1,135 @@
+"""The one plant interface implemented by the MuJoCo twin and by the serial rig.
+
+In the spirit of ros2_control's hardware interface: ``write()`` a command, ``advance()`` one
+control period (the twin steps physics, the rig waits for the next absolute deadline), ``read()``
+the measurement. SI units throughout: seconds, radians, pascals (gauge).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+N_CHAMBERS = 6
+CHAMBER_SPACING_RAD = 2.0 * math.pi / N_CHAMBERS
+
+
+class ValveState(enum.IntEnum):
+    """3/3 valve positions, numbered as in the paper (section 4.1.2)."""
+
+    INFLATE = 1  # chamber connected to the pump supply
+    HOLD = 2  # chamber sealed
+    EXHAUST = 3  # chamber vented to atmosphere
+
+
+class CommandMode(enum.Enum):
+    VALVES = "valves"  # a ValveState per chamber
+    PRESSURE = "pressure"  # a gauge pressure setpoint per chamber [Pa], inner valve regulator
+
+
+class PlantError(RuntimeError):
+    """A plant that cannot carry out what was asked (fault, lost link, ...)."""
+
+
+@dataclass(frozen=True)
+class Command:
+    """What the plant is asked to do for the next control period."""
+
+    mode: CommandMode
+    values: np.ndarray  # (n_chambers,) ValveState ints or pressure setpoints [Pa gauge]
+
+    @classmethod
+    def valves(cls, states: "list[int] | np.ndarray") -> "Command":
+        v = np.asarray(states, dtype=np.int8)
+        bad = ~np.isin(v, [s.value for s in ValveState])
+        if v.shape != (N_CHAMBERS,) or bad.any():
+            raise ValueError(
+                f"valve states = {np.asarray(states).tolist()}; allowed: {N_CHAMBERS} values in"
+                " {1 inflate, 2 hold, 3 exhaust}"
+            )
+        return cls(CommandMode.VALVES, v)
+
+    @classmethod
+    def pressures(cls, setpoints_pa: "list[float] | np.ndarray") -> "Command":
+        p = np.asarray(setpoints_pa, dtype=float)
+        if p.shape != (N_CHAMBERS,) or not np.all(np.isfinite(p)):
+            raise ValueError(
+                f"pressure setpoints = {np.asarray(setpoints_pa).tolist()} Pa; allowed:"
+                f" {N_CHAMBERS} finite values"
+            )
+        return cls(CommandMode.PRESSURE, p)
+
+    @classmethod
+    def exhaust_all(cls) -> "Command":
+        return cls.valves([ValveState.EXHAUST] * N_CHAMBERS)
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One sample from the plant, stamped on the plant's clock [s since reset]."""
+
+    t_s: float  # time of the sample [s]
+    angle_rad: float  # bending angle of the top surface relative to horizontal, >= 0 [rad]
+    direction_rad: float  # azimuth the top tilts toward, in [-pi, pi) [rad]
+    pressure_pa: np.ndarray  # (6,) chamber gauge pressures [Pa]; NaN where not measured
+    valve_state: np.ndarray  # (6,) ValveState actually applied
+    fresh: bool = True  # False: the sensor sample was missing and the last one is held
+    sample_age_s: float = 0.0  # age of the orientation sample when it was read [s]
+    faults: int = 0  # plant-specific fault bit flags (0 = none)
+    extras: dict = field(default_factory=dict)  # e.g. gyro, accelerometer, quaternion
+
+    def signed_angle_rad(self, chamber: int) -> float:
+        """Angle projected on the bending plane of ``chamber``: positive when bent away from it.
+
+        Inflating chamber i (at azimuth 60 deg * i) bends the top toward azimuth 60 deg * i + 180.
+        """
+        away = chamber * CHAMBER_SPACING_RAD + math.pi
+        return self.angle_rad * math.cos(self.direction_rad - away)
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """State to reset to: chambers held at gauge pressures [Pa], settled for ``settle_s`` [s]."""
+
+    held_pressure_pa: tuple[float, ...] = (0.0,) * N_CHAMBERS
+    settle_s: float = 1.5
+
+    @classmethod
+    def chamber_held(cls, chamber: int, pressure_pa: float, settle_s: float = 1.5) -> "InitialState":
+        if not 0 <= chamber < N_CHAMBERS:
+            raise ValueError(f"chamber = {chamber}; allowed: 0..{N_CHAMBERS - 1}")
+        p = [0.0] * N_CHAMBERS
+        p[chamber] = float(pressure_pa)
+        return cls(tuple(p), settle_s)
+
+
+@runtime_checkable
+class Plant(Protocol):
+    """What every plant (twin, rig) offers."""
+
+    control_period_s: float  # Ts [s]
+    n_chambers: int
+
+    def reset(self, initial: InitialState) -> Measurement:
+        """Bring the plant to ``initial`` and return the first measurement (t = 0)."""
+        ...
+
+    def write(self, command: Command) -> None:
+        """Apply ``command`` from now on."""
+        ...
+
+    def advance(self) -> None:
+        """Let one control period pass."""
+        ...
+
+    def read(self) -> Measurement:
+        """The newest measurement."""
+        ...
+
+    def close(self) -> None:
+        """Leave the plant safe (all valves exhausted) and release resources."""
+        ...
