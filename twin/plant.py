@@ -26,6 +26,9 @@ class ValveState(enum.IntEnum):
     EXHAUST = 3  # chamber vented to atmosphere
 
 
+_VALID_STATES = frozenset(int(s) for s in ValveState)
+
+
 class CommandMode(enum.Enum):
     VALVES = "valves"  # a ValveState per chamber
     PRESSURE = "pressure"  # a gauge pressure setpoint per chamber [Pa], inner valve regulator
@@ -43,10 +46,9 @@ class Command:
     values: np.ndarray  # (n_chambers,) ValveState ints or pressure setpoints [Pa gauge]
 
     @classmethod
-    def valves(cls, states: "list[int] | np.ndarray") -> "Command":
+    def valves(cls, states: list[int] | np.ndarray) -> Command:
         v = np.asarray(states, dtype=np.int8)
-        bad = ~np.isin(v, [s.value for s in ValveState])
-        if v.shape != (N_CHAMBERS,) or bad.any():
+        if v.shape != (N_CHAMBERS,) or not _VALID_STATES.issuperset(v.tolist()):
             raise ValueError(
                 f"valve states = {np.asarray(states).tolist()}; allowed: {N_CHAMBERS} values in"
                 " {1 inflate, 2 hold, 3 exhaust}"
@@ -56,7 +58,7 @@ class Command:
     @classmethod
     def pressures(cls, setpoints_pa: "list[float] | np.ndarray") -> "Command":
         p = np.asarray(setpoints_pa, dtype=float)
-        if p.shape != (N_CHAMBERS,) or not np.all(np.isfinite(p)):
+        if p.shape != (N_CHAMBERS,) or not math.isfinite(float(p.sum())):
             raise ValueError(
                 f"pressure setpoints = {np.asarray(setpoints_pa).tolist()} Pa; allowed:"
                 f" {N_CHAMBERS} finite values"
@@ -99,7 +101,9 @@ class InitialState:
     settle_s: float = 1.5
 
     @classmethod
-    def chamber_held(cls, chamber: int, pressure_pa: float, settle_s: float = 1.5) -> "InitialState":
+    def chamber_held(
+        cls, chamber: int, pressure_pa: float, settle_s: float = 1.5
+    ) -> "InitialState":
         if not 0 <= chamber < N_CHAMBERS:
             raise ValueError(f"chamber = {chamber}; allowed: 0..{N_CHAMBERS - 1}")
         p = [0.0] * N_CHAMBERS

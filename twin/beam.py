@@ -1,0 +1,129 @@
+"""Continuum beam references for the twin: cantilever natural frequencies with a tip body.
+
+Independent of MuJoCo: the beam ODE is integrated along the span (shooting method) and the
+frequency is the root of the tip boundary-condition determinant. One formulation covers
+Euler-Bernoulli (``rotary=False, shear=False``), Rayleigh (rotary inertia of the section) and
+Timoshenko (plus shear flexibility), a rigid tip body (mass m_t, rotary inertia J_t about its
+centre, centre e above the beam end), and gravity along the axis (the upright column is
+compressed by the weight above each section, N(x) < 0).
+
+State along x (harmonic amplitudes at frequency w): [w, psi, M, R], with psi the section rotation,
+M = EI psi' the bending moment, R = S + N w' the transverse force in the fixed frame
+(S = kGA (w' - psi) the shear force):
+
+    psi' = M / EI
+    w'   = (psi + R / kGA) / (1 + N / kGA)      (w' = psi when shear is off)
+    M'   = -S - rhoI w^2 psi                   (rotary inertia)
+    R'   = -rhoA w^2 w
+
+Clamped base: w = psi = 0. Tip: R(L) = w^2 m_t (w + e psi), and
+M(L) = w^2 (m_t e (w + e psi) + J_t psi) + g m_t e psi (the weight of an offset tip body),
+both from integrating the field equations across the lumped tip body.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+
+@dataclass(frozen=True)
+class BeamSpec:
+    """A uniform cantilever with a rigid tip body (SI units)."""
+
+    length_m: float
+    ei_nm2: float  # bending stiffness E I
+    rho_a_kg_m: float  # mass per length
+    rho_i_kg_m: float = 0.0  # rotary inertia per length (density * I); 0 = Euler-Bernoulli
+    kga_n: float = math.inf  # shear stiffness kappa G A; inf = no shear flexibility
+    tip_mass_kg: float = 0.0
+    tip_inertia_kg_m2: float = 0.0  # about the tip body's centre, about a diameter
+    tip_offset_m: float = 0.0  # tip body's centre above the beam end
+    gravity_m_s2: float = 0.0  # 9.81 for an upright column
+
+    def axial_force(self, x: float) -> float:
+        """Axial tension [N] at x (negative: compression by the weight above)."""
+        return -self.gravity_m_s2 * (self.tip_mass_kg + self.rho_a_kg_m * (self.length_m - x))
+
+
+def _rhs(spec: BeamSpec, w2: float):
+    ei, kga, ra, ri = spec.ei_nm2, spec.kga_n, spec.rho_a_kg_m, spec.rho_i_kg_m
+    shear = math.isfinite(kga)
+
+    def f(x: float, y: np.ndarray) -> np.ndarray:
+        w, psi, m, r = y
+        n = spec.axial_force(x)
+        if shear:
+            dw = (psi + r / kga) / (1.0 + n / kga)
+            s = kga * (dw - psi)
+        else:
+            dw = psi
+            # without shear flexibility S follows from R: S = R - N w'
+            s = r - n * dw
+        return np.array([dw, m / ei, -s - ri * w2 * psi, -ra * w2 * w])
+
+    return f
+
+
+def _tip_residual(spec: BeamSpec, omega: float) -> float:
+    w2 = omega * omega
+    f = _rhs(spec, w2)
+    cols = []
+    for y0 in ((0.0, 0.0, 1.0, 0.0), (0.0, 0.0, 0.0, 1.0)):
+        sol = solve_ivp(f, (0.0, spec.length_m), y0, rtol=1e-10, atol=1e-14, method="DOP853")
+        w, psi, m, r = sol.y[:, -1]
+        mt, e, jt = spec.tip_mass_kg, spec.tip_offset_m, spec.tip_inertia_kg_m2
+        bc1 = r - w2 * mt * (w + e * psi)
+        bc2 = m - w2 * (mt * e * (w + e * psi) + jt * psi) - spec.gravity_m_s2 * mt * e * psi
+        cols.append((bc1, bc2))
+    return cols[0][0] * cols[1][1] - cols[0][1] * cols[1][0]
+
+
+def natural_frequencies_hz(
+    spec: BeamSpec, count: int = 2, f_max_hz: float | None = None
+) -> list[float]:
+    """The first ``count`` bending natural frequencies [Hz] (roots of the tip determinant)."""
+    # scan upward from well below the static-stiffness estimate
+    k_tip = 3.0 * spec.ei_nm2 / spec.length_m**3
+    m_eff = spec.tip_mass_kg + 0.236 * spec.rho_a_kg_m * spec.length_m
+    f_est = math.sqrt(k_tip / m_eff) / (2 * math.pi)
+    f_max = f_max_hz or f_est * 60.0
+    grid = np.geomspace(f_est * 0.05, f_max, 400)
+    vals = [_tip_residual(spec, 2 * math.pi * f) for f in grid]
+    roots: list[float] = []
+    for (fa, va), (fb, vb) in zip(
+        zip(grid, vals, strict=True), zip(grid[1:], vals[1:], strict=True), strict=False
+    ):
+        if va == 0.0 or va * vb < 0:
+            root = brentq(
+                lambda f: _tip_residual(spec, 2 * math.pi * f), fa, fb, xtol=1e-10, rtol=1e-12
+            )
+            roots.append(float(root))
+            if len(roots) == count:
+                break
+    return roots
+
+
+def euler_bernoulli_tip_mass_f1_hz(
+    length_m: float, ei: float, rho_a: float, tip_mass: float
+) -> float:
+    """Closed-form characteristic equation of a cantilever with a point tip mass (no gravity).
+
+    1 + cos(bL) cosh(bL) + mu bL (cos(bL) sinh(bL) - sin(bL) cosh(bL)) = 0, mu = m_t / (rho A L).
+    """
+    mu = tip_mass / (rho_a * length_m)
+
+    def g(bl: float) -> float:
+        return (
+            1
+            + math.cos(bl) * math.cosh(bl)
+            + mu * bl * (math.cos(bl) * math.sinh(bl) - math.sin(bl) * math.cosh(bl))
+        )
+
+    bl = brentq(g, 0.3, 1.8751041 + 1e-9, xtol=1e-14)
+    beta = bl / length_m
+    return beta**2 * math.sqrt(ei / rho_a) / (2 * math.pi)

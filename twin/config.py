@@ -1,0 +1,493 @@
+"""The one typed configuration of the twin: every number a user may change, with its unit.
+
+Field names end in their SI unit (``_m``, ``_pa``, ``_s``, ...); values inside are SI. Each field's
+``metadata`` holds its unit, a help text, the allowed range and the source of its default, which the
+CLI turns into ``--flag`` options and the asset README into its parameter table.
+
+Presets are named (``PRESETS``); a TOML file (``--config robot.toml``) has one table per section::
+
+    [body]
+    length_m = 0.12
+    [pneumatics]
+    supply_pressure_pa = 60e3
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """A configuration value outside its allowed range, or an unknown key (one-line message)."""
+
+
+def _f(
+    default: float | int | bool | str,
+    unit: str,
+    help: str,
+    *,
+    gt: float | None = None,
+    ge: float | None = None,
+    lt: float | None = None,
+    le: float | None = None,
+    choices: tuple[Any, ...] | None = None,
+    source: str = "",
+) -> Any:
+    return field(
+        default=default,
+        metadata={
+            "unit": unit,
+            "help": help,
+            "gt": gt,
+            "ge": ge,
+            "lt": lt,
+            "le": le,
+            "choices": choices,
+            "source": source,
+        },
+    )
+
+
+def _range_text(md: dict[str, Any]) -> str:
+    if md.get("choices"):
+        return "one of " + ", ".join(repr(c) for c in md["choices"])
+    lo = f"> {md['gt']:g}" if md.get("gt") is not None else ""
+    lo = lo or (f">= {md['ge']:g}" if md.get("ge") is not None else "")
+    hi = f"< {md['lt']:g}" if md.get("lt") is not None else ""
+    hi = hi or (f"<= {md['le']:g}" if md.get("le") is not None else "")
+    return " and ".join(x for x in (lo, hi) if x) or "any finite value"
+
+
+def _validate_fields(section: str, obj: Any) -> None:
+    for f in fields(obj):
+        md = f.metadata
+        v = getattr(obj, f.name)
+        name = f"{section}.{f.name}"
+        unit = f" {md['unit']}" if md.get("unit") and md["unit"] != "-" else ""
+        if md.get("choices"):
+            if v not in md["choices"]:
+                raise ConfigError(f"{name} = {v!r}; allowed: {_range_text(md)}")
+            continue
+        if isinstance(f.default, bool):
+            if not isinstance(v, bool):
+                raise ConfigError(f"{name} = {v!r}; allowed: true or false")
+            continue
+        if isinstance(f.default, int) and not isinstance(f.default, bool):
+            if isinstance(v, bool) or not isinstance(v, int):
+                if isinstance(v, float) and v.is_integer():
+                    v = int(v)
+                    object.__setattr__(obj, f.name, v)
+                else:
+                    raise ConfigError(f"{name} = {v!r}; allowed: an integer {_range_text(md)}")
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise ConfigError(f"{name} = {v!r}; allowed: a number {_range_text(md)}{unit}")
+        if not math.isfinite(v):
+            raise ConfigError(f"{name} = {v!r}{unit}; allowed: finite, {_range_text(md)}")
+        ok = (
+            (md.get("gt") is None or v > md["gt"])
+            and (md.get("ge") is None or v >= md["ge"])
+            and (md.get("lt") is None or v < md["lt"])
+            and (md.get("le") is None or v <= md["le"])
+        )
+        if not ok:
+            raise ConfigError(f"{name} = {v:g}{unit}; allowed: {_range_text(md)}{unit}")
+
+
+ECOFLEX = "Smooth-On Ecoflex 00-30 technical bulletin"
+ASSUMED = "assumption: the paper gives no dimensions"
+
+
+@dataclass(frozen=True)
+class BodyConfig:
+    """Geometry, material and damping of the silicone body and its top plate."""
+
+    length_m: float = _f(
+        0.100, "m", "free length of the body above the clamp", gt=0, source=ASSUMED
+    )
+    outer_diameter_m: float = _f(0.035, "m", "outer diameter of the cylinder", gt=0, source=ASSUMED)
+    chamber_diameter_m: float = _f(0.008, "m", "diameter of each chamber", gt=0, source=ASSUMED)
+    chamber_radius_m: float = _f(
+        0.011, "m", "radial position of the chamber centres", gt=0, source=ASSUMED
+    )
+    youngs_modulus_pa: float = _f(
+        69e3,
+        "Pa",
+        "Young's modulus of the silicone",
+        gt=0,
+        source=ECOFLEX + ": 100% modulus 10 psi",
+    )
+    poisson_ratio: float = _f(
+        0.49,
+        "-",
+        "Poisson's ratio (shear modulus G = E / (2 (1 + nu)))",
+        ge=0,
+        lt=0.5,
+        source="nearly incompressible elastomer",
+    )
+    density_kg_m3: float = _f(
+        1070.0,
+        "kg/m^3",
+        "density of the silicone",
+        gt=0,
+        source=ECOFLEX + ": specific gravity 1.07",
+    )
+    plate_mass_kg: float = _f(
+        0.010,
+        "kg",
+        "mass of the top plate with the orientation sensor",
+        ge=0,
+        source="assumption: 3D-printed plate + IMU board",
+    )
+    plate_thickness_m: float = _f(0.004, "m", "thickness of the top plate", gt=0, source=ASSUMED)
+    n_segments: int = _f(
+        10,
+        "-",
+        "number of rigid segments (= bending joints)",
+        ge=2,
+        le=200,
+        source="convergence study: f1 within 0.5% of the beam at 10",
+    )
+    damping_beta_s: float = _f(
+        0.030,
+        "s",
+        "stiffness-proportional (material) damping: joint damping = beta * EI / l",
+        ge=0,
+        source="calibrated to the paper's figure 1 (settling time)",
+    )
+    damping_quadratic: float = _f(
+        0.0,
+        "-",
+        "quadratic damping per joint as a fraction of beta*k*|omega| (1/(rad/s))",
+        ge=0,
+        source="calibrated (second damping term; 0 = not needed)",
+    )
+    shear: bool = _f(
+        False,
+        "-",
+        "add shear flexibility (Timoshenko) as slide joints per segment",
+        source="option",
+    )
+    shear_coefficient: float = _f(
+        0.89,
+        "-",
+        "Timoshenko shear coefficient kappa of the section",
+        gt=0,
+        le=1,
+        source="solid circle 6(1+nu)/(7+6nu)",
+    )
+
+    def __post_init__(self) -> None:
+        _validate_fields("body", self)
+        r_out = self.outer_diameter_m / 2
+        wall = r_out - (self.chamber_radius_m + self.chamber_diameter_m / 2)
+        if wall <= 0:
+            raise ConfigError(
+                f"body.chamber_radius_m = {self.chamber_radius_m:g} m leaves no outer wall with"
+                f" chamber_diameter_m = {self.chamber_diameter_m:g} m; allowed: chamber_radius_m <"
+                f" {r_out - self.chamber_diameter_m / 2:g} m"
+            )
+        # adjacent chambers sit 60 deg apart: their centre distance equals the chamber radius
+        if self.chamber_radius_m <= self.chamber_diameter_m:
+            raise ConfigError(
+                f"body.chamber_radius_m = {self.chamber_radius_m:g} m leaves no wall between"
+                f" adjacent chambers of diameter {self.chamber_diameter_m:g} m; allowed:"
+                f" chamber_radius_m > {self.chamber_diameter_m:g} m"
+            )
+
+    @property
+    def shear_modulus_pa(self) -> float:
+        return self.youngs_modulus_pa / (2.0 * (1.0 + self.poisson_ratio))
+
+
+@dataclass(frozen=True)
+class PneumaticsConfig:
+    """Pump, 3/3 valves and chamber gas (ISO 6358 orifice flow)."""
+
+    supply_pressure_pa: float = _f(
+        60e3,
+        "Pa",
+        "pump supply gauge pressure",
+        gt=0,
+        source="assumption: 12 V mini diaphragm pump",
+    )
+    atmosphere_pa: float = _f(
+        101325.0, "Pa", "absolute atmospheric pressure", gt=0, source="standard atmosphere"
+    )
+    sonic_conductance_m3_s_pa: float = _f(
+        3e-9,
+        "m^3/(s Pa)",
+        "ISO 6358 sonic conductance C of each valve path",
+        gt=0,
+        source="assumption: miniature solenoid valve, C = 0.3 dm^3/(s bar)",
+    )
+    critical_pressure_ratio: float = _f(
+        0.3, "-", "ISO 6358 critical pressure ratio b", gt=0, lt=1, source="typical small valve"
+    )
+    dead_volume_m3: float = _f(
+        5e-6,
+        "m^3",
+        "tubing and fitting volume per chamber",
+        ge=0,
+        source="assumption: 0.4 m of 4 mm tube",
+    )
+    polytropic_index: float = _f(
+        1.2,
+        "-",
+        "polytropic index n of the chamber gas",
+        ge=1,
+        le=1.4,
+        source="between isothermal (1) and adiabatic (1.4)",
+    )
+    gas_temperature_k: float = _f(
+        293.15, "K", "supply gas temperature", gt=0, source="ISO 6358 reference 20 degC"
+    )
+    valve_delay_s: float = _f(
+        0.010, "s", "valve switching delay", ge=0, source="assumption: small solenoid valve"
+    )
+    regulator_band_pa: float = _f(
+        500.0, "Pa", "half-width of the pressure regulator's hold band", ge=0, source="assumption"
+    )
+    pneumatic_step_s: float = _f(
+        0.001, "s", "integration step of the gas model", gt=0, source="multiple of the physics step"
+    )
+
+    def __post_init__(self) -> None:
+        _validate_fields("pneumatics", self)
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Orientation sensor on the top plate and its Bluetooth link (all off by default)."""
+
+    noise_std_rad: float = _f(0.0, "rad", "white noise on the bending angle", ge=0, source="off")
+    bias_rad: float = _f(0.0, "rad", "constant bias on the bending angle", source="off")
+    latency_s: float = _f(
+        0.0,
+        "s",
+        "age of a sample when it is read (multiple of the physics step)",
+        ge=0,
+        le=1.0,
+        source="off; HC-05 links add a few to 100+ ms",
+    )
+    drop_probability: float = _f(
+        0.0, "-", "probability that a sample is missing (held)", ge=0, lt=1, source="off"
+    )
+    seed: int = _f(0, "-", "seed of the sensor noise and drop generator", ge=0, source="-")
+
+    def __post_init__(self) -> None:
+        _validate_fields("sensor", self)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Time steps and the world."""
+
+    physics_dt_s: float = _f(
+        0.001,
+        "s",
+        "MuJoCo time step",
+        gt=0,
+        le=0.01,
+        source="notes: stable and energy-consistent at 1 ms",
+    )
+    control_period_s: float = _f(
+        0.02,
+        "s",
+        "control period Ts (integer multiple of the physics step)",
+        gt=0,
+        source="paper: Ts = 0.02 s",
+    )
+    gravity: bool = _f(True, "-", "gravity on (the body stands upright)", source="the rig")
+    integrator: str = _f(
+        "implicitfast",
+        "-",
+        "MuJoCo integrator",
+        choices=("implicitfast", "implicit", "RK4", "Euler"),
+        source="-",
+    )
+
+    def __post_init__(self) -> None:
+        _validate_fields("sim", self)
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """The default deactuation experiment."""
+
+    chamber: int = _f(0, "-", "chamber held and then released", ge=0, le=5, source="-")
+    actuation_pressure_pa: float = _f(
+        30e3,
+        "Pa",
+        "gauge pressure the chamber is held at before release",
+        gt=0,
+        source="calibrated to the paper's figure 1 (swing)",
+    )
+    settle_s: float = _f(
+        1.0, "s", "settling time before release (heavily damped)", gt=0, source="-"
+    )
+    pre_release_s: float = _f(0.1, "s", "samples logged before the release", ge=0, source="-")
+    duration_s: float = _f(2.0, "s", "samples logged after the release", gt=0, source="-")
+
+    def __post_init__(self) -> None:
+        _validate_fields("experiment", self)
+
+
+SECTIONS: dict[str, type] = {
+    "body": BodyConfig,
+    "pneumatics": PneumaticsConfig,
+    "sensor": SensorConfig,
+    "sim": SimConfig,
+    "experiment": ExperimentConfig,
+}
+
+
+@dataclass(frozen=True)
+class TwinConfig:
+    """Everything the twin needs, by section."""
+
+    name: str = "paper"
+    body: BodyConfig = field(default_factory=BodyConfig)
+    pneumatics: PneumaticsConfig = field(default_factory=PneumaticsConfig)
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
+
+    def __post_init__(self) -> None:
+        sim, pn = self.sim, self.pneumatics
+        ratio = sim.control_period_s / sim.physics_dt_s
+        if abs(ratio - round(ratio)) > 1e-9 * ratio:
+            raise ConfigError(
+                f"sim.control_period_s = {sim.control_period_s:g} s is not an integer multiple of"
+                f" sim.physics_dt_s = {sim.physics_dt_s:g} s (ratio {ratio:.6g}); allowed: an"
+                " integer multiple (refused rather than rounded)"
+            )
+        for name, value, of in (
+            ("pneumatics.pneumatic_step_s", pn.pneumatic_step_s, sim.physics_dt_s),
+            ("sensor.latency_s", self.sensor.latency_s, sim.physics_dt_s),
+        ):
+            r = value / of
+            if abs(r - round(r)) > 1e-9 * max(r, 1.0):
+                raise ConfigError(
+                    f"{name} = {value:g} s is not an integer multiple of sim.physics_dt_s ="
+                    f" {of:g} s; allowed: an integer multiple"
+                )
+        r = sim.control_period_s / pn.pneumatic_step_s
+        if abs(r - round(r)) > 1e-9 * r:
+            raise ConfigError(
+                f"pneumatics.pneumatic_step_s = {pn.pneumatic_step_s:g} s does not divide"
+                f" sim.control_period_s = {sim.control_period_s:g} s; allowed: a divisor"
+            )
+
+    @property
+    def steps_per_control(self) -> int:
+        return round(self.sim.control_period_s / self.sim.physics_dt_s)
+
+    def with_overrides(self, overrides: dict[str, Any]) -> TwinConfig:
+        """A copy with ``{"section.key": value}`` or ``{"key": value}`` (unique key) replaced."""
+        changes: dict[str, dict[str, Any]] = {}
+        for key, value in overrides.items():
+            section, name = resolve_key(key)
+            changes.setdefault(section, {})[name] = value
+        kwargs: dict[str, Any] = {}
+        for section, ch in changes.items():
+            try:
+                kwargs[section] = replace(getattr(self, section), **ch)
+            except TypeError as exc:  # pragma: no cover - resolve_key guards names
+                raise ConfigError(str(exc)) from None
+        return replace(self, **kwargs)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name} | {s: dataclasses.asdict(getattr(self, s)) for s in SECTIONS}
+
+    def to_toml(self) -> str:
+        """TOML text that ``load_config`` reads back to an equal config."""
+        lines = [f'name = "{self.name}"', ""]
+        for s in SECTIONS:
+            lines.append(f"[{s}]")
+            sec = getattr(self, s)
+            for f in fields(sec):
+                v = getattr(sec, f.name)
+                unit = f.metadata.get("unit", "")
+                if isinstance(v, bool):
+                    text = "true" if v else "false"
+                elif isinstance(v, str):
+                    text = f'"{v}"'
+                else:
+                    text = repr(v)
+                lines.append(f"{f.name} = {text}  # [{unit}] {f.metadata.get('help', '')}")
+            lines.append("")
+        return "\n".join(lines)
+
+
+def all_keys() -> dict[str, tuple[str, dataclasses.Field]]:
+    """Field name -> (section, field) for every config field."""
+    out: dict[str, tuple[str, dataclasses.Field]] = {}
+    for s, cls in SECTIONS.items():
+        for f in fields(cls):
+            out[f.name] = (s, f)
+    return out
+
+
+def resolve_key(key: str) -> tuple[str, str]:
+    """``"body.length_m"`` or ``"length_m"`` -> ``("body", "length_m")``."""
+    if "." in key:
+        section, name = key.split(".", 1)
+        if section not in SECTIONS:
+            raise ConfigError(f"unknown config section {section!r}; allowed: {', '.join(SECTIONS)}")
+        if name not in {f.name for f in fields(SECTIONS[section])}:
+            allowed = ", ".join(f.name for f in fields(SECTIONS[section]))
+            raise ConfigError(f"unknown config key {key!r}; allowed in [{section}]: {allowed}")
+        return section, name
+    keys = all_keys()
+    if key not in keys:
+        raise ConfigError(f"unknown config key {key!r}; see `twin model --help` for the keys")
+    return keys[key][0], key
+
+
+def load_config(path: str | Path, base: TwinConfig | None = None) -> TwinConfig:
+    """Read a TOML file of ``[section]`` tables over ``base`` (default: the paper preset)."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"config file {str(path)!r} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {str(path)!r} is not valid TOML: {exc}") from None
+    cfg = base or preset("paper")
+    name = data.pop("name", cfg.name)
+    if not isinstance(name, str):
+        raise ConfigError(f"name = {name!r}; allowed: a string")
+    overrides: dict[str, Any] = {}
+    for section, table in data.items():
+        if section not in SECTIONS or not isinstance(table, dict):
+            raise ConfigError(
+                f"unknown config section {section!r} in {str(path)!r}; allowed: {', '.join(SECTIONS)}"
+            )
+        for k, v in table.items():
+            overrides[f"{section}.{k}"] = v
+    return replace(cfg.with_overrides(overrides), name=name)
+
+
+PRESETS: dict[str, TwinConfig] = {
+    "paper": TwinConfig(),
+    "paper-shear": TwinConfig(name="paper-shear", body=BodyConfig(shear=True)),
+    "bluetooth": TwinConfig(
+        name="bluetooth",
+        sensor=SensorConfig(
+            noise_std_rad=math.radians(0.2), latency_s=0.015, drop_probability=0.02
+        ),
+    ),
+}
+
+
+def preset(name: str) -> TwinConfig:
+    """A named preset (``paper``, ``paper-shear``, ``bluetooth``)."""
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise ConfigError(f"preset = {name!r}; allowed: {', '.join(PRESETS)}") from None

@@ -1,0 +1,184 @@
+"""``twin model``: the model's derived properties beside the beam-theory references."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from twin.beam import BeamSpec, euler_bernoulli_tip_mass_f1_hz, natural_frequencies_hz
+from twin.config import TwinConfig
+from twin.model import BodyProperties, build_mjcf
+
+
+def beam_spec(
+    cfg: TwinConfig, *, rotary: bool = True, shear: bool | None = None, gravity: bool = False
+) -> BeamSpec:
+    """The continuum reference for ``cfg``: plate as a rigid tip body."""
+    b = cfg.body
+    p = BodyProperties.of(b)
+    r = b.outer_diameter_m / 2
+    mp, tp = b.plate_mass_kg, b.plate_thickness_m
+    use_shear = b.shear if shear is None else shear
+    return BeamSpec(
+        length_m=b.length_m,
+        ei_nm2=p.bending_stiffness_nm2,
+        rho_a_kg_m=b.density_kg_m3 * p.section.area_m2,
+        rho_i_kg_m=b.density_kg_m3 * p.section.second_moment_m4 if rotary else 0.0,
+        kga_n=p.shear_stiffness_n if use_shear else math.inf,
+        tip_mass_kg=mp,
+        tip_inertia_kg_m2=mp * (3 * r**2 + tp**2) / 12 if rotary else 0.0,
+        tip_offset_m=tp / 2 if rotary else 0.0,
+        gravity_m_s2=9.81 if gravity else 0.0,
+    )
+
+
+def mujoco_frequencies_hz(cfg: TwinConfig, *, gravity: bool, count: int = 2) -> list[float]:
+    """Bending natural frequencies [Hz] of the MuJoCo model linearised about the straight pose.
+
+    Damping is removed for the linearisation; ``mjd_transitionFD`` gives the discrete transition
+    matrix over one physics step, whose eigenvalues z give s = log(z) / dt. Bending modes come in
+    degenerate pairs (two bending planes); one of each pair is reported.
+    """
+    c = replace(cfg, sim=replace(cfg.sim, gravity=gravity))
+    m = mujoco.MjModel.from_xml_string(build_mjcf(c))
+    m.dof_damping[:] = 0.0
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    nv = m.nv
+    a = np.zeros((2 * nv, 2 * nv))
+    mujoco.mjd_transitionFD(m, d, 1e-6, True, a, None, None, None)
+    z = np.linalg.eigvals(a)
+    s = np.log(z.astype(complex)) / m.opt.timestep
+    freqs = np.sort(np.abs(s.imag[s.imag > 1e-6])) / (2 * math.pi)
+    # drop the torsion mode: its frequency equals sqrt(k / polar inertia) families; bending pairs
+    # are degenerate, so keep values that appear twice
+    out: list[float] = []
+    i = 0
+    while i < freqs.size - 1 and len(out) < count:
+        if abs(freqs[i + 1] - freqs[i]) <= 1e-6 * freqs[i]:
+            out.append(float(freqs[i]))
+            i += 2
+        else:
+            i += 1
+    return out
+
+
+def static_bend_per_kpa_deg(cfg: TwinConfig, pressure_pa: float = 1e3) -> float:
+    """Tip rotation [deg] per kPa in one chamber at small pressure, gravity off."""
+    c = replace(cfg, sim=replace(cfg.sim, gravity=False))
+    m = mujoco.MjModel.from_xml_string(build_mjcf(c))
+    d = mujoco.MjData(m)
+    m.dof_damping[:] *= 0.0
+    # a static solve: relax with strong damping until at rest
+    k = m.jnt_stiffness[m.dof_jntid]
+    m.dof_damping[:] = k * 0.2
+    d.ctrl[0] = pressure_pa
+    mujoco.mj_step(m, d, nstep=int(3.0 / m.opt.timestep))
+    q = d.sensordata[m.sensor("imu_quat").adr[0] : m.sensor("imu_quat").adr[0] + 4]
+    from twin.sensor import tilt_from_quat
+
+    angle, _ = tilt_from_quat(q)
+    return math.degrees(angle) / (pressure_pa / 1e3)
+
+
+def model_report(cfg: TwinConfig) -> dict[str, Any]:
+    """Derived properties, frequencies and static bend, with their references (JSON-able)."""
+    b = cfg.body
+    p = BodyProperties.of(b)
+    ref_eb = euler_bernoulli_tip_mass_f1_hz(
+        b.length_m, p.bending_stiffness_nm2, b.density_kg_m3 * p.section.area_m2, b.plate_mass_kg
+    )
+    rayleigh = natural_frequencies_hz(beam_spec(cfg, rotary=True, shear=False), count=2)
+    timo = natural_frequencies_hz(beam_spec(cfg, rotary=True, shear=True), count=2)
+    ref_same = timo if b.shear else rayleigh
+    ref_grav = natural_frequencies_hz(beam_spec(cfg, gravity=True), count=1)
+    mj = mujoco_frequencies_hz(cfg, gravity=False)
+    mj_g = mujoco_frequencies_hz(cfg, gravity=True, count=1)
+    bend = static_bend_per_kpa_deg(cfg)
+    bend_ref = math.degrees(p.bend_per_pa_rad) * 1e3
+    return {
+        "preset": cfg.name,
+        "n_segments": b.n_segments,
+        "shear_flexibility": b.shear,
+        "mass_body_kg": p.body_mass_kg,
+        "mass_plate_kg": b.plate_mass_kg,
+        "mass_total_kg": p.total_mass_kg,
+        "section_area_m2": p.section.area_m2,
+        "second_moment_m4": p.section.second_moment_m4,
+        "ei_nm2": p.bending_stiffness_nm2,
+        "kga_n": p.shear_stiffness_n,
+        "joint_stiffness_nm_rad": p.joint_stiffness_nm_rad,
+        "joint_damping_nms_rad": p.joint_damping_nms_rad,
+        "f1_mujoco_hz": mj[0],
+        "f2_mujoco_hz": mj[1] if len(mj) > 1 else None,
+        "f1_reference_hz": ref_same[0],
+        "f2_reference_hz": ref_same[1] if len(ref_same) > 1 else None,
+        "f1_reference_kind": "Timoshenko" if b.shear else "Rayleigh",
+        "f1_error_pct": 100.0 * (mj[0] / ref_same[0] - 1.0),
+        "f1_euler_bernoulli_hz": ref_eb,
+        "f1_rayleigh_hz": rayleigh[0],
+        "f1_timoshenko_hz": timo[0],
+        "f1_gravity_mujoco_hz": mj_g[0] if mj_g else None,
+        "f1_gravity_reference_hz": ref_grav[0] if ref_grav else None,
+        "static_bend_deg_per_kpa": bend,
+        "static_bend_reference_deg_per_kpa": bend_ref,
+        "static_bend_error_pct": 100.0 * (bend / bend_ref - 1.0),
+    }
+
+
+def format_model_report(r: dict[str, Any]) -> str:
+    def row(
+        label: str, value: float | None, unit: str, ref: float | None = None, refname: str = ""
+    ) -> str:
+        if value is None:
+            return f"  {label:<34} n/a"
+        s = f"  {label:<34} {value:>12.5g} {unit:<8}"
+        if ref is not None:
+            s += f" reference {ref:.5g} {unit} ({refname}), error {100 * (value / ref - 1):+.2f}%"
+        return s
+
+    lines = [
+        f"softtwin model: preset {r['preset']!r}, {r['n_segments']} segments,"
+        f" shear flexibility {'on' if r['shear_flexibility'] else 'off'}",
+        row("mass, body above clamp", r["mass_body_kg"], "kg"),
+        row("mass, top plate", r["mass_plate_kg"], "kg"),
+        row("mass, total", r["mass_total_kg"], "kg"),
+        row("second moment of area I", r["second_moment_m4"], "m^4"),
+        row("bending stiffness EI", r["ei_nm2"], "N m^2"),
+        row("joint stiffness EI/l", r["joint_stiffness_nm_rad"], "N m/rad"),
+        row(
+            "f1, no gravity (MuJoCo)",
+            r["f1_mujoco_hz"],
+            "Hz",
+            r["f1_reference_hz"],
+            r["f1_reference_kind"],
+        ),
+        row(
+            "f2, no gravity (MuJoCo)",
+            r["f2_mujoco_hz"],
+            "Hz",
+            r["f2_reference_hz"],
+            r["f1_reference_kind"],
+        ),
+        row("f1, Euler-Bernoulli + tip mass", r["f1_euler_bernoulli_hz"], "Hz"),
+        row("f1, Timoshenko (shear)", r["f1_timoshenko_hz"], "Hz"),
+        row(
+            "f1, upright with gravity (MuJoCo)",
+            r["f1_gravity_mujoco_hz"],
+            "Hz",
+            r["f1_gravity_reference_hz"],
+            "Rayleigh column",
+        ),
+        row(
+            "static bend per kPa, one chamber",
+            r["static_bend_deg_per_kpa"],
+            "deg/kPa",
+            r["static_bend_reference_deg_per_kpa"],
+            "M L / EI",
+        ),
+    ]
+    return "\n".join(lines)
