@@ -1,7 +1,7 @@
 """Continuum beam references for the twin: cantilever natural frequencies with a tip body.
 
-Independent of MuJoCo: the beam ODE is integrated along the span (shooting method) and the
-frequency is the root of the tip boundary-condition determinant. One formulation covers
+Independent of MuJoCo: the beam ODE is propagated along the span by its transfer matrix (exact
+for constant coefficients; 60 piecewise-constant pieces with gravity) and the frequency is the root of the tip boundary-condition determinant. One formulation covers
 Euler-Bernoulli (``rotary=False, shear=False``), Rayleigh (rotary inertia of the section) and
 Timoshenko (plus shear flexibility), a rigid tip body (mass m_t, rotary inertia J_t about its
 centre, centre e above the beam end), and gravity along the axis (the upright column is
@@ -27,7 +27,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import solve_ivp
+from scipy.linalg import expm
 from scipy.optimize import brentq
 
 
@@ -50,33 +50,46 @@ class BeamSpec:
         return -self.gravity_m_s2 * (self.tip_mass_kg + self.rho_a_kg_m * (self.length_m - x))
 
 
-def _rhs(spec: BeamSpec, w2: float):
+def _field_matrix(spec: BeamSpec, w2: float, n_axial: float) -> np.ndarray:
+    """d/dx [w, psi, M, R] = A [w, psi, M, R] at axial tension ``n_axial`` [N]."""
     ei, kga, ra, ri = spec.ei_nm2, spec.kga_n, spec.rho_a_kg_m, spec.rho_i_kg_m
-    shear = math.isfinite(kga)
+    a = np.zeros((4, 4))
+    if math.isfinite(kga):
+        c = 1.0 / (1.0 + n_axial / kga)
+        a[0, 1], a[0, 3] = c, c / kga  # w' = (psi + R / kGA) / (1 + N / kGA)
+        s_psi, s_r = kga * (c - 1.0), c  # S = kGA (w' - psi)
+    else:
+        a[0, 1] = 1.0  # w' = psi
+        s_psi, s_r = -n_axial, 1.0  # S = R - N w'
+    a[1, 2] = 1.0 / ei
+    a[2, 1] = -s_psi - ri * w2
+    a[2, 3] = -s_r
+    a[3, 0] = -ra * w2
+    return a
 
-    def f(x: float, y: np.ndarray) -> np.ndarray:
-        w, psi, m, r = y
-        n = spec.axial_force(x)
-        if shear:
-            dw = (psi + r / kga) / (1.0 + n / kga)
-            s = kga * (dw - psi)
-        else:
-            dw = psi
-            # without shear flexibility S follows from R: S = R - N w'
-            s = r - n * dw
-        return np.array([dw, m / ei, -s - ri * w2 * psi, -ra * w2 * w])
 
-    return f
+# the axial force varies along the span only with gravity: piecewise-constant pieces then
+_GRAVITY_PIECES = 60
+
+
+def _transfer(spec: BeamSpec, w2: float) -> np.ndarray:
+    """Field transfer matrix from the base to the tip (exact without gravity)."""
+    if spec.gravity_m_s2 == 0.0:
+        return expm(_field_matrix(spec, w2, 0.0) * spec.length_m)
+    h = spec.length_m / _GRAVITY_PIECES
+    t = np.eye(4)
+    for i in range(_GRAVITY_PIECES):
+        t = expm(_field_matrix(spec, w2, spec.axial_force((i + 0.5) * h)) * h) @ t
+    return t
 
 
 def _tip_residual(spec: BeamSpec, omega: float) -> float:
     w2 = omega * omega
-    f = _rhs(spec, w2)
+    t = _transfer(spec, w2)
+    mt, e, jt = spec.tip_mass_kg, spec.tip_offset_m, spec.tip_inertia_kg_m2
     cols = []
-    for y0 in ((0.0, 0.0, 1.0, 0.0), (0.0, 0.0, 0.0, 1.0)):
-        sol = solve_ivp(f, (0.0, spec.length_m), y0, rtol=1e-10, atol=1e-14, method="DOP853")
-        w, psi, m, r = sol.y[:, -1]
-        mt, e, jt = spec.tip_mass_kg, spec.tip_offset_m, spec.tip_inertia_kg_m2
+    for j in (2, 3):  # clamped base: w = psi = 0; unit M or unit R
+        w, psi, m, r = t[:, j]
         bc1 = r - w2 * mt * (w + e * psi)
         bc2 = m - w2 * (mt * e * (w + e * psi) + jt * psi) - spec.gravity_m_s2 * mt * e * psi
         cols.append((bc1, bc2))
@@ -92,19 +105,17 @@ def natural_frequencies_hz(
     m_eff = spec.tip_mass_kg + 0.236 * spec.rho_a_kg_m * spec.length_m
     f_est = math.sqrt(k_tip / m_eff) / (2 * math.pi)
     f_max = f_max_hz or f_est * 60.0
-    grid = np.geomspace(f_est * 0.05, f_max, 400)
-    vals = [_tip_residual(spec, 2 * math.pi * f) for f in grid]
     roots: list[float] = []
-    for (fa, va), (fb, vb) in zip(
-        zip(grid, vals, strict=True), zip(grid[1:], vals[1:], strict=True), strict=False
-    ):
+    fa = f_est * 0.2
+    va = _tip_residual(spec, 2 * math.pi * fa)
+    while fa < f_max and len(roots) < count:
+        fb = fa * 1.08  # bending modes are spread far wider than 8%
+        vb = _tip_residual(spec, 2 * math.pi * fb)
         if va == 0.0 or va * vb < 0:
-            root = brentq(
-                lambda f: _tip_residual(spec, 2 * math.pi * f), fa, fb, xtol=1e-10, rtol=1e-12
-            )
+            root = brentq(lambda f: _tip_residual(spec, 2 * math.pi * f), fa, fb, xtol=1e-12,
+                          rtol=1e-12)
             roots.append(float(root))
-            if len(roots) == count:
-                break
+        fa, va = fb, vb
     return roots
 
 

@@ -145,15 +145,15 @@ class BodyConfig:
     )
     plate_thickness_m: float = _f(0.004, "m", "thickness of the top plate", gt=0, source=ASSUMED)
     n_segments: int = _f(
-        10,
+        5,
         "-",
         "number of rigid segments (= bending joints)",
         ge=2,
         le=200,
-        source="convergence study: f1 within 0.5% of the beam at 10",
+        source="convergence study: f1 +0.7% of the Rayleigh beam at 5 segments, +0.2% at 10",
     )
     damping_beta_s: float = _f(
-        0.030,
+        0.022,
         "s",
         "stiffness-proportional (material) damping: joint damping = beta * EI / l",
         ge=0,
@@ -218,10 +218,17 @@ class PneumaticsConfig:
     atmosphere_pa: float = _f(
         101325.0, "Pa", "absolute atmospheric pressure", gt=0, source="standard atmosphere"
     )
-    sonic_conductance_m3_s_pa: float = _f(
+    inflate_conductance_m3_s_pa: float = _f(
+        0.8e-9,
+        "m^3/(s Pa)",
+        "ISO 6358 sonic conductance C of the inflate path (pump, tube and valve in series)",
+        gt=0,
+        source="assumption: a 12 V mini pump of about 3 L/min limits the inflow",
+    )
+    exhaust_conductance_m3_s_pa: float = _f(
         3e-9,
         "m^3/(s Pa)",
-        "ISO 6358 sonic conductance C of each valve path",
+        "ISO 6358 sonic conductance C of the exhaust path",
         gt=0,
         source="assumption: miniature solenoid valve, C = 0.3 dm^3/(s bar)",
     )
@@ -247,7 +254,7 @@ class PneumaticsConfig:
         293.15, "K", "supply gas temperature", gt=0, source="ISO 6358 reference 20 degC"
     )
     valve_delay_s: float = _f(
-        0.010, "s", "valve switching delay", ge=0, source="assumption: small solenoid valve"
+        0.005, "s", "valve switching delay", ge=0, source="assumption: small solenoid valve"
     )
     regulator_band_pa: float = _f(
         500.0, "Pa", "half-width of the pressure regulator's hold band", ge=0, source="assumption"
@@ -321,7 +328,7 @@ class ExperimentConfig:
 
     chamber: int = _f(0, "-", "chamber held and then released", ge=0, le=5, source="-")
     actuation_pressure_pa: float = _f(
-        30e3,
+        35e3,
         "Pa",
         "gauge pressure the chamber is held at before release",
         gt=0,

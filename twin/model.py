@@ -90,7 +90,8 @@ def _v(*xs: float) -> str:
 
 def chamber_xy(body: BodyConfig, i: int) -> tuple[float, float]:
     a = i * CHAMBER_SPACING_RAD
-    return body.chamber_radius_m * math.cos(a), body.chamber_radius_m * math.sin(a)
+    # rounded so that the generated MJCF shows 0 rather than 1e-18
+    return round(body.chamber_radius_m * math.cos(a), 12), round(body.chamber_radius_m * math.sin(a), 12)
 
 
 def build_mjcf(cfg: TwinConfig) -> str:

@@ -16,7 +16,9 @@ the explicit update stable when the laminar time constant is shorter than the st
 Pressures stay within [atmosphere, atmosphere + supply].
 
 Valves switch ``valve_delay_s`` after they are commanded. In pressure mode an inner regulator picks
-the valve state from the setpoint with a hold band of +- ``regulator_band_pa``.
+the valve state from the setpoint with a hold band of +- ``regulator_band_pa``, deciding on the
+pressure predicted one valve delay ahead (p + dp/dt * delay) so that the delay does not make it
+overshoot by a whole delay's worth of flow.
 
 Plain Python floats on purpose: six scalars per step are cheaper than numpy's per-call overhead.
 """
@@ -64,7 +66,9 @@ class Pneumatics:
         self.p_abs = [self.p_atm] * N_CHAMBERS
         self.volume = [0.0] * N_CHAMBERS
         self.valve = [_EXHAUST] * N_CHAMBERS  # applied
-        self._pending: list[tuple[float, int] | None] = [None] * N_CHAMBERS
+        # switch commands still travelling through the valve delay, oldest first
+        self._pending: list[list[tuple[float, int]]] = [[] for _ in range(N_CHAMBERS)]
+        self._rate = [0.0] * N_CHAMBERS  # dp/dt over the last step [Pa/s], for the regulator
         self.setpoint_abs: list[float | None] = [None] * N_CHAMBERS  # pressure mode when set
         self._requested = [_EXHAUST] * N_CHAMBERS  # what the regulator or the user last asked
         self.t = 0.0
@@ -76,7 +80,8 @@ class Pneumatics:
             self.volume[i] = volumes_m3[i]
             self.valve[i] = int(valves[i])
             self._requested[i] = int(valves[i])
-            self._pending[i] = None
+            self._pending[i] = []
+            self._rate[i] = 0.0
             self.setpoint_abs[i] = None
         self.t = 0.0
 
@@ -102,16 +107,25 @@ class Pneumatics:
         if state == self._requested[i]:
             return
         self._requested[i] = state
-        self._pending[i] = (self.t + self.cfg.valve_delay_s, state)
+        self._pending[i].append((self.t + self.cfg.valve_delay_s, state))
 
     def _regulate(self, i: int) -> None:
         sp = self.setpoint_abs[i]
         if sp is None:
             return
+        if self._pending[i] and sp > self.p_atm + self.cfg.regulator_band_pa:
+            return  # a switch is in flight: its effect was already predicted when it was sent
         band = self.cfg.regulator_band_pa
         p = self.p_abs[i]
+        # stop on the pressure expected when a switch commanded now takes effect
+        p_pred = p + self._rate[i] * self.cfg.valve_delay_s
+        cur = self._requested[i]
         if sp <= self.p_atm + band:
             want = _EXHAUST
+        elif cur == _INFLATE:
+            want = _HOLD if p_pred >= sp - band else _INFLATE
+        elif cur == _EXHAUST and p > sp - band:
+            want = _HOLD if p_pred <= sp + band else _EXHAUST
         elif p < sp - band:
             want = _INFLATE
         elif p > sp + band:
@@ -132,7 +146,7 @@ class Pneumatics:
             sp = self.setpoint_abs[i]
             if (
                 self.valve[i] != _EXHAUST
-                or self._pending[i] is not None
+                or self._pending[i]
                 or self.p_abs[i] != p_atm
                 or (sp is not None and sp > lim)
             ):
@@ -153,16 +167,17 @@ class Pneumatics:
             vented = self.valve[i] == _EXHAUST and self.p_abs[i] == p_atm
             self._regulate(i)
             pend = self._pending[i]
-            if pend is not None and self.t >= pend[0] - 1e-12:
-                self.valve[i] = pend[1]
-                self._pending[i] = None
+            while pend and self.t >= pend[0][0] - 1e-12:
+                self.valve[i] = pend.pop(0)[1]
             v_new = area * float(lengths_m[i]) + dead
             state = self.valve[i]
+            p_old = self.p_abs[i]
             if vented:
                 # at atmosphere through an open vent: the volume may be stale, the pressure is not
                 p = p_atm
                 if state == _EXHAUST:
                     self.volume[i] = v_new
+                    self._rate[i] = 0.0
                     continue
             else:
                 p = self.p_abs[i] * (self.volume[i] / v_new) ** n  # exact at fixed mass
@@ -170,7 +185,7 @@ class Pneumatics:
                 q = iso6358_mass_flow(
                     p_sup,
                     p,
-                    cfg.sonic_conductance_m3_s_pa,
+                    cfg.inflate_conductance_m3_s_pa,
                     cfg.critical_pressure_ratio,
                     cfg.gas_temperature_k,
                 )
@@ -179,10 +194,12 @@ class Pneumatics:
                 q = iso6358_mass_flow(
                     p,
                     p_atm,
-                    cfg.sonic_conductance_m3_s_pa,
+                    cfg.exhaust_conductance_m3_s_pa,
                     cfg.critical_pressure_ratio,
                     cfg.gas_temperature_k,
                 )
                 p = max(p - h * self._k_flow * q / v_new, p_atm)
-            self.p_abs[i] = min(max(p, p_atm), p_sup)
+            p = min(max(p, p_atm), p_sup)
+            self._rate[i] = (p - p_old) / h
+            self.p_abs[i] = p
             self.volume[i] = v_new

@@ -1,0 +1,153 @@
+"""What each ``twin`` subcommand does (the parser lives in ``twin.cli``)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from twin.cli_config import config_from_args
+from twin.config import TwinConfig
+
+DEG = math.pi / 180.0
+
+
+def _print_json(obj: object) -> None:
+    from twin.cli import print_json
+
+    print_json(obj)
+
+
+def _say(args: argparse.Namespace, text: str) -> None:
+    """Human-readable progress: stdout normally, stderr when stdout carries JSON."""
+    print(text, file=sys.stderr if getattr(args, "json", False) else sys.stdout, flush=True)
+
+
+# ---- controllers from the command line -------------------------------------------------------
+def controller_params(args: argparse.Namespace) -> dict[str, Any]:
+    """Flat controller parameters (SI) from the CLI flags of ``--controller``."""
+    if args.controller == "smc":
+        return {"m": args.m, "b": args.b, "k_bar": args.k}
+    if args.controller == "pid":
+        p: dict[str, Any] = {"epsilon_rad_s": args.deadband * DEG}
+        if args.k1 is not None:
+            p["k1"] = args.k1
+        if args.k2 is not None:
+            p["k2"] = args.k2
+        if args.pid_gain is not None:
+            p["gain_pa_per_rad_s"] = args.pid_gain * 1e3 / DEG
+        return p
+    return {}
+
+
+def build_controller(name: str, params: dict[str, Any], cfg: TwinConfig, model=None,
+                     *, allow_negative: bool = True, progress=None):
+    """A controller by name; fills what the user left out (SMC model, PID gains) from the twin."""
+    from controllers.registry import build_controller as build
+
+    p = dict(params)
+    p_max = cfg.pneumatics.supply_pressure_pa
+    if name in ("smc", "pid"):
+        p.setdefault("p_max_pa", p_max)
+        p.setdefault("allow_negative", allow_negative)
+    if name == "smc" and model is None:
+        from twin.identify_twin import identify_default_model
+
+        if progress:
+            progress("no --model given: identifying an ARX model on the twin first")
+        model = identify_default_model(cfg)
+    if name == "pid" and not {"k1", "k2", "gain_pa_per_rad_s"} <= set(p):
+        from twin.tuning import ziegler_nichols_on_twin
+
+        if progress:
+            progress("PID gains not all given: Ziegler-Nichols tuning on the twin")
+        zn = ziegler_nichols_on_twin(cfg)
+        for key, value in zn.pid_params(cfg.sim.control_period_s).__dict__.items():
+            if key in ("k1", "k2", "gain_pa_per_rad_s"):
+                p.setdefault(key, value)
+    return build(name, dt=cfg.sim.control_period_s, model=model, **p)
+
+
+# ---- simulate ------------------------------------------------------------------------------
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from controllers.arx_model import ArxModel
+    from twin.experiment import DeactuationSpec, run_deactuation
+    from twin.metrics import deactuation_metrics, format_metrics_table
+    from twin.model import body_names, geometry_meta
+    from twin.runfolder import new_run_dir, write_run
+
+    cfg = config_from_args(args)
+    model = ArxModel.load(args.model) if args.model else None
+    ctrl = build_controller(args.controller, controller_params(args), cfg, model,
+                            allow_negative=not args.no_opposite, progress=lambda s: _say(args, s))
+    spec = DeactuationSpec.from_config(cfg.experiment, opposite_chamber=not args.no_opposite)
+    if args.rig:
+        from twin.rig.cli import open_rig_plant
+
+        plant = open_rig_plant(args.rig)
+        plant_name = f"rig {args.rig}"
+    else:
+        from twin.sim import TwinPlant
+
+        plant = TwinPlant(cfg)
+        plant_name = "twin"
+    try:
+        run = run_deactuation(plant, ctrl, spec, record_bodies=not args.rig,
+                              meta={"plant": plant_name, "controller": args.controller,
+                                    "controller_params": controller_params(args)})
+    finally:
+        plant.close()
+    if not args.rig:
+        run.body_names = body_names(cfg)
+        run.meta["geometry"] = geometry_meta(cfg)
+    _attach_impedance_reference(run, args)
+    metrics = deactuation_metrics(run.t_s, run.signed_angle_rad, run.release_index)
+    folder = new_run_dir("simulate", args.out)
+    info = {"plant": plant_name, "controller": args.controller, "metrics": metrics,
+            "run_folder": str(folder), "wall_time_s": run.meta["wall_time_s"],
+            "simulated_time_s": float(run.t_s[-1] - run.t_s[0])}
+    write_run(folder, run, info, cfg, rrd=not args.no_rrd, name=args.controller)
+    if args.json:
+        _print_json(info)
+    else:
+        print(format_metrics_table({args.controller: metrics}))
+        print(f"run folder: {folder}  (timeseries.csv, metrics.json, config.toml"
+              f"{'' if args.no_rrd else ', run.rrd'})")
+    return 0
+
+
+def _attach_impedance_reference(run, args: argparse.Namespace) -> None:
+    if args.controller != "smc":
+        return
+    from controllers.impedance import ImpedanceSpec
+
+    imp = ImpedanceSpec(m=args.m, b=args.b, k_bar=args.k).discretize(run.dt)
+    k0 = run.release_index
+    e0 = float(run.signed_angle_rad[k0])
+    free = imp.free_response(e0, len(run) - k0 - 1)
+    ref = run.signed_angle_rad.copy()
+    ref[k0:] = free[: len(run) - k0]
+    run.impedance_reference_rad = ref
+
+
+# ---- model ---------------------------------------------------------------------------------
+def cmd_model(args: argparse.Namespace) -> int:
+    from twin.model import build_mjcf
+    from twin.modelinfo import format_model_report, model_report
+
+    cfg = config_from_args(args)
+    report = model_report(cfg)
+    if args.write_asset:
+        out = Path(args.write_asset)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "robot.xml").write_text(build_mjcf(cfg))
+    if args.json:
+        _print_json(report)
+    else:
+        print(format_model_report(report))
+    return 0
+
+
+EXTRA_COMMANDS: list = []

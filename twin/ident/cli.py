@@ -1,0 +1,222 @@
+"""Command-line building blocks of ``identify``: the options and the run.
+
+The caller owns the plant: without ``--data``, :func:`run_identify` builds the excitation schedule
+and hands it to ``collect``, which plays it (twin or rig) and returns the samples.
+Standalone, ``python -m twin.ident.cli --data run.csv`` fits a recorded log.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controllers.arx_model import ArxModelError
+from twin.ident.data import IdentData, IdentificationError, from_arrays, split
+from twin.ident.excitation import KINDS, Schedule, make_schedule
+from twin.ident.fit import METHODS
+from twin.ident.logs import DEFAULT_OUTPUT_COLUMN, from_record, load_log
+from twin.ident.report import format_table, identification_dict, jsonable, selected_model
+from twin.ident.select import grid_search, parse_range
+from twin.runlog import write_json
+
+MODEL_FILE = "arx_model.json"
+REPORT_FILE = "identification.json"
+DEFAULT_OUT = "runs/identify"
+
+Collected = Any  # a RunRecord-like object, or a (t [s], u [Pa], y [rad]) triple of arrays
+DEFAULTS: dict[str, Any] = {
+    "order": None,
+    "orders": "1-6",
+    "nb": None,
+    "delay": 0,
+    "method": "ls",
+    "offset": "initial",
+    "excitation": "cycle",
+    "cycles": 10,
+    "chamber": None,
+    "dt": 0.02,
+    "p_max_kpa": 40.0,
+    "duration": None,
+    "seed": 0,
+    "data": None,
+    "input_column": None,
+    "output_column": DEFAULT_OUTPUT_COLUMN,
+    "resample": False,
+    "validation_fraction": 0.3,
+    "json": False,
+    "out": DEFAULT_OUT,
+}
+
+
+def add_identify_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Add the identification options to ``parser`` (and return it).
+
+    Options the parser already has (e.g. ``--chamber``, ``--seed``, ``--json``, ``--out`` from the
+    caller's own groups) are left alone; :func:`run_identify` then reads whatever the caller stored
+    under the same attribute name, or the defaults here.
+    """
+    taken = parser._option_string_actions  # argparse keeps no public registry of option strings
+
+    def add(group: Any, *flags: str, **kw: Any) -> None:
+        if not any(f in taken for f in flags):
+            group.add_argument(*flags, **kw)
+
+    g = parser.add_argument_group("model structure")
+    orders = g.add_mutually_exclusive_group()
+    add(orders, "--order", type=int, help="fit this n only (m from --nb, default n)")
+    add(orders, "--orders", default="1-6", help="grid of n, e.g. 1-6 or 2,3 (default %(default)s)")
+    add(g, "--nb", help="m (input order): N, LO-HI or list (default: same as n)")
+    add(g, "--delay", type=int, default=0, help="extra input delay [samples]; nk = delay + 1")
+    add(g, "--method", choices=METHODS, default="ls", help="ls or iv (default ls)")
+    add(
+        g,
+        "--offset",
+        choices=("initial", "mean", "none"),
+        default="initial",
+        help="operating point subtracted before fitting (default: rest before the input moves)",
+    )
+    e = parser.add_argument_group("excitation (when no --data)")
+    add(e, "--excitation", choices=KINDS, default="cycle")
+    add(e, "--cycles", type=int, default=10, help="inflate-hold-deflate cycles (2 s each)")
+    add(e, "--chamber", type=int, default=None, help="chamber 0..5 (default 0 / the log's)")
+    add(e, "--dt", type=float, default=DEFAULTS["dt"], help="control period [s]")
+    add(e, "--p-max-kpa", type=float, default=DEFAULTS["p_max_kpa"], help="PRBS/steps max [kPa]")
+    add(e, "--duration", type=float, default=None, help="PRBS/steps length [s] (cycles x 2 s)")
+    add(e, "--seed", type=int, default=0, help="seed of the random steps")
+    d = parser.add_argument_group("data")
+    add(d, "--data", metavar="FILE.csv", help="fit this run CSV instead of running")
+    add(d, "--input-column", default=None, help="default p{chamber}_kpa")
+    add(d, "--output-column", default=DEFAULT_OUTPUT_COLUMN)
+    add(d, "--resample", action="store_true", help="interpolate jittered logs to Ts")
+    add(d, "--validation-fraction", type=float, default=0.3, help="held-out share (cycles)")
+    o = parser.add_argument_group("output")
+    add(o, "--json", action="store_true", help="print the report as JSON")
+    add(o, "--out", default=DEFAULT_OUT, metavar="DIR", help="where the files go")
+    return parser
+
+
+def _opts(args: argparse.Namespace) -> argparse.Namespace:
+    """``args`` completed with the defaults of options the caller's parser did not take from us."""
+    full = {k: getattr(args, k, v) for k, v in DEFAULTS.items()}
+    full["out"] = full["out"] or DEFAULT_OUT
+    return argparse.Namespace(**full)
+
+
+def build_schedule(args: argparse.Namespace) -> Schedule:
+    """The excitation schedule the options describe."""
+    chamber = 0 if args.chamber is None else int(args.chamber)
+    if args.excitation == "cycle":
+        return make_schedule("cycle", cycles=args.cycles, dt=args.dt, chamber=chamber)
+    duration = args.duration if args.duration is not None else 2.0 * args.cycles
+    kw: dict[str, Any] = {
+        "duration_s": duration,
+        "dt": args.dt,
+        "chamber": chamber,
+        "p_max_pa": args.p_max_kpa * 1e3,
+    }
+    if args.excitation == "steps":
+        kw["seed"] = args.seed
+    return make_schedule(args.excitation, **kw)
+
+
+def _grid(args: argparse.Namespace) -> tuple[list[int], list[int]]:
+    n_values = [int(args.order)] if args.order is not None else parse_range(args.orders)
+    m_values = parse_range(args.nb) if args.nb is not None else n_values
+    return n_values, m_values
+
+
+def collected_data(result: Collected, schedule: Schedule, args: argparse.Namespace) -> IdentData:
+    """What ``collect`` returned, as identification data (cycles from the schedule if needed)."""
+    if isinstance(result, tuple | list) and len(result) == 3:
+        t, u, y = (np.asarray(x, dtype=float) for x in result)
+        # Sample k is measured at the start of control period k; one extra final sample is fine.
+        starts = schedule.cycle_starts if 0 <= t.size - len(schedule) <= 1 else None
+        src = {"collected": "arrays", "schedule": schedule.to_dict()}
+        return from_arrays(t, u, y, dt=schedule.dt, cycle_starts=starts, source=src)
+    data = from_record(result, args.output_column, args.input_column, args.resample)
+    if schedule.kind != "cycle":
+        # Inflate onsets of an inner pressure regulator are not excitation cycles.
+        data.cycle_starts = np.zeros(0, dtype=int)
+    elif data.cycle_starts.size == 0 and 0 <= len(data) - len(schedule) <= 1:
+        data.cycle_starts = schedule.cycle_starts.copy()
+    data.source["schedule"] = schedule.to_dict()
+    return data
+
+
+def run_identify(
+    args: argparse.Namespace, collect: Callable[[Schedule], Collected] | None = None
+) -> int:
+    """Fit the order grid, select on held-out data, report, write ``arx_model.json`` and
+    ``identification.json`` into ``args.out``.
+
+    Returns 0 on success, 1 if the selected model is unstable (files still written), 2 for bad
+    input (one line on stderr).
+    """
+    args = _opts(args)
+    try:
+        n_values, m_values = _grid(args)
+        if args.data:
+            data = load_log(
+                args.data,
+                args.output_column,
+                args.input_column,
+                args.chamber,
+                args.resample,
+                (max(n_values), max(m_values), args.delay),
+            )
+            schedule_info = None
+        else:
+            if collect is None:
+                raise IdentificationError("no --data given and no plant to collect data from")
+            schedule = build_schedule(args)
+            data = collected_data(collect(schedule), schedule, args)
+            schedule_info = schedule.to_dict()
+        est, val = split(data, args.validation_fraction)
+        sel = grid_search(est, val, n_values, m_values, args.delay, args.method, args.offset)
+        provenance = {
+            "data_file": args.data,
+            "schedule": schedule_info,
+            "method": args.method,
+            "grid": {"n": n_values, "m": m_values, "delay": args.delay},
+            "validation_fraction": args.validation_fraction,
+            "offset": args.offset,
+        }
+        model = selected_model(sel, est, val, provenance)
+        report = identification_dict(sel, est, val, provenance, model)
+    except (IdentificationError, ArxModelError) as exc:
+        print(f"identify: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        model_path = model.save(out / MODEL_FILE)
+        report_path = write_json(out / REPORT_FILE, report)
+    except OSError as exc:
+        print(f"identify: error: cannot write to {args.out!r}: {exc.strerror}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(jsonable(report), indent=2))
+    else:
+        print(format_table(sel, model.y_unit, model.u_unit))
+        print(f"wrote {model_path} and {report_path}")
+    if not model.is_stable():
+        print("identify: warning: the selected model is unstable", file=sys.stderr)
+        return 1
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = add_identify_arguments(
+        argparse.ArgumentParser(prog="identify", description="ARX identification (paper eq. 2)")
+    )
+    return run_identify(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

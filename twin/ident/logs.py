@@ -1,0 +1,238 @@
+"""Identification data from a run CSV (format of ``twin.runlog.RunRecord.write_csv``) or a record.
+
+The CSV names its units in the column names (``_deg``, ``_kpa``, ``_s``); everything returned is
+SI (s, rad, Pa). Problems raise :class:`IdentificationError` with a one-line message.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from twin.ident.data import IdentData, IdentificationError
+from twin.ident.regressors import required_samples
+from twin.runlog import PRESSURE_COLUMNS, SCALAR_COLUMNS, VALVE_COLUMNS
+
+DEFAULT_OUTPUT_COLUMN = "signed_angle_deg"
+TIME_COLUMN = "time_s"
+# Timing error tolerated as uniform sampling, as a fraction of the sample time.
+DEFAULT_JITTER_TOL = 0.01
+_HEADER = re.compile(
+    r"control period\s+(?P<dt>[-+0-9.eE]+)\s*s;\s*chamber\s+(?P<ch>\d+);"
+    r"\s*release sample\s+(?P<rel>\d+)"
+)
+_TO_SI = {"_deg": math.pi / 180.0, "_kpa": 1e3, "_rad": 1.0, "_pa": 1.0, "_s": 1.0}
+
+
+def default_input_column(chamber: int) -> str:
+    return f"p{int(chamber)}_kpa"
+
+
+def si_scale(column: str) -> float:
+    """Factor from the column's file unit (by name suffix) to SI; 1 for unitless columns."""
+    for suffix, f in _TO_SI.items():
+        if column.endswith(suffix):
+            return f
+    return 1.0
+
+
+def read_csv_columns(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """All columns of a run CSV in the file's units, and the header comment's fields."""
+    path = Path(path)
+    if not path.is_file():
+        raise IdentificationError(f"log file {str(path)!r} does not exist")
+    header: dict[str, Any] = {}
+    with path.open(newline="") as fh:
+        lines = fh.read().splitlines()
+    body_start = 0
+    while body_start < len(lines) and lines[body_start].startswith("#"):
+        m = _HEADER.search(lines[body_start])
+        if m:
+            header = {"dt": float(m["dt"]), "chamber": int(m["ch"]), "release": int(m["rel"])}
+        body_start += 1
+    rows = list(csv.reader(lines[body_start:]))
+    if not rows:
+        raise IdentificationError(f"log file {str(path)!r} has no header row")
+    names = [c.strip() for c in rows[0]]
+    data = [r for r in rows[1:] if r]
+    values = np.full((len(data), len(names)), np.nan)
+    for i, r in enumerate(data):
+        if len(r) != len(names):
+            raise IdentificationError(
+                f"{path.name} line {body_start + 2 + i}: {len(r)} fields, header has {len(names)}"
+            )
+        try:
+            values[i] = [float(x) for x in r]
+        except ValueError:
+            raise IdentificationError(
+                f"{path.name} line {body_start + 2 + i}: a field is not a number"
+            ) from None
+    header["first_data_line"] = body_start + 2
+    return {n: values[:, j] for j, n in enumerate(names)}, header
+
+
+def record_columns(record: Any) -> dict[str, np.ndarray]:
+    """The columns of a ``RunRecord`` (or anything with the same attributes), already in SI,
+    under the CSV column names."""
+    cols: dict[str, np.ndarray] = {}
+    for name, attr, _ in SCALAR_COLUMNS:
+        if hasattr(record, attr):
+            cols[name] = np.asarray(getattr(record, attr), dtype=float)
+    p = getattr(record, "pressure_pa", None)
+    if p is not None:
+        p = np.asarray(p, dtype=float)
+        for i, name in enumerate(PRESSURE_COLUMNS[: p.shape[1]]):
+            cols[name] = p[:, i]
+    v = getattr(record, "valve_state", None)
+    if v is not None:
+        v = np.asarray(v)
+        for i, name in enumerate(VALVE_COLUMNS[: v.shape[1]]):
+            cols[name] = v[:, i].astype(float)
+    for name, sig in (getattr(record, "controller_signals", None) or {}).items():
+        cols[name] = np.asarray(sig, dtype=float)
+    return cols
+
+
+def load_log(
+    path: str | Path,
+    output_column: str = DEFAULT_OUTPUT_COLUMN,
+    input_column: str | None = None,
+    chamber: int | None = None,
+    resample: bool = False,
+    orders: tuple[int, int, int] | None = None,
+    jitter_tol: float = DEFAULT_JITTER_TOL,
+) -> IdentData:
+    """Load a run CSV for identification; returns SI data (t [s], u [Pa], y [rad]).
+
+    ``input_column`` defaults to ``p{chamber}_kpa`` with ``chamber`` from the file's header comment
+    (0 without one). ``orders`` (n, m, delay), if given, checks that there are enough samples.
+    Sampling must be uniform within ``jitter_tol`` * Ts unless ``resample`` interpolates it to Ts.
+    """
+    cols, header = read_csv_columns(path)
+    scale = {c: si_scale(c) for c in cols}
+    cols = {c: v * scale[c] for c, v in cols.items()}
+    line0 = int(header.get("first_data_line", 2))
+    ch = header.get("chamber", 0) if chamber is None else chamber
+    return _build(
+        cols,
+        str(Path(path).name),
+        header.get("dt"),
+        int(ch),
+        output_column,
+        input_column,
+        resample,
+        orders,
+        jitter_tol,
+        line0,
+        {"file": str(path), "header": header},
+    )
+
+
+def from_record(
+    record: Any,
+    output_column: str = DEFAULT_OUTPUT_COLUMN,
+    input_column: str | None = None,
+    resample: bool = False,
+    orders: tuple[int, int, int] | None = None,
+    jitter_tol: float = DEFAULT_JITTER_TOL,
+) -> IdentData:
+    """Identification data from a ``RunRecord``-like object (SI attributes), checked as a CSV is."""
+    ch = int(getattr(record, "chamber", 0))
+    dt = getattr(record, "dt", None)
+    return _build(
+        record_columns(record),
+        "run record",
+        None if dt is None else float(dt),
+        ch,
+        output_column,
+        input_column,
+        resample,
+        orders,
+        jitter_tol,
+        None,
+        {"record": True},
+    )
+
+
+def _build(
+    cols: dict[str, np.ndarray],
+    where: str,
+    dt_hint: float | None,
+    chamber: int,
+    output_column: str,
+    input_column: str | None,
+    resample: bool,
+    orders: tuple[int, int, int] | None,
+    jitter_tol: float,
+    line0: int | None,
+    source: dict[str, Any],
+) -> IdentData:
+    in_col = default_input_column(chamber) if input_column is None else input_column
+    wanted = [TIME_COLUMN, in_col, output_column]
+    missing = [c for c in wanted if c not in cols]
+    if missing:
+        raise IdentificationError(
+            f"column(s) {', '.join(missing)} not in {where}; columns there: {', '.join(cols)}"
+        )
+    for c in wanted:
+        bad = np.isnan(cols[c])
+        if bad.any():
+            k = int(np.argmax(bad))
+            at = f"sample {k}" + ("" if line0 is None else f", file line {line0 + k}")
+            hint = "; choose another input column" if c == in_col else ""
+            raise IdentificationError(
+                f"column {c} in {where} has {int(bad.sum())} NaN values (first at {at}){hint}"
+            )
+    t, u, y = cols[TIME_COLUMN], cols[in_col], cols[output_column]
+    if t.size < 2:
+        raise IdentificationError(f"{where} has {t.size} samples; need at least 2")
+    dts = np.diff(t)
+    if np.any(dts <= 0):
+        k = int(np.argmax(dts <= 0))
+        raise IdentificationError(f"time in {where} does not increase at sample {k + 1}")
+    ts = float(dt_hint) if dt_hint else float(np.median(dts))
+    jitter = dts - ts
+    max_jit = float(np.max(np.abs(jitter)))
+    valve_col = f"valve{chamber}"
+    valve = cols.get(valve_col)
+    if max_jit > jitter_tol * ts:
+        if not resample:
+            raise IdentificationError(
+                f"non-uniform sampling in {where}: Ts = {ts:.6g} s, max |diff(t) - Ts| ="
+                f" {max_jit:.3g} s, std {float(np.std(jitter)):.3g} s; pass resample=True"
+                " (--resample) to interpolate to Ts"
+            )
+        t_new = t[0] + ts * np.arange(math.floor((t[-1] - t[0]) / ts + 1e-9) + 1)
+        u = np.interp(t_new, t, u)
+        y = np.interp(t_new, t, y)
+        if valve is not None:
+            # Valve states are discrete: take the state last commanded at or before each time.
+            valve = valve[np.clip(np.searchsorted(t, t_new, side="right") - 1, 0, t.size - 1)]
+        source = dict(source, resampled={"from_samples": int(t.size), "max_jitter_s": max_jit})
+        t = t_new
+    if orders is not None:
+        need = required_samples(*orders)
+        if t.size < need:
+            n, m, d = orders
+            raise IdentificationError(
+                f"{where} has {t.size} samples, too few for orders (n={n}, m={m}, delay={d});"
+                f" need at least {need}"
+            )
+    starts = np.zeros(0, dtype=int)
+    if valve is not None and in_col == default_input_column(chamber):
+        inflating = valve == 1
+        starts = np.flatnonzero(inflating & ~np.concatenate(([False], inflating[:-1])))
+    source = dict(
+        source,
+        input_column=in_col,
+        output_column=output_column,
+        chamber=chamber,
+        samples=int(t.size),
+        max_jitter_s=max_jit,
+    )
+    return IdentData(t, u, y, ts, starts, source)

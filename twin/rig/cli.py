@@ -1,0 +1,147 @@
+"""Command-line glue: ``twin emulate`` and ``twin simulate --rig PORT``.
+
+The lead's ``twin.cli`` calls :func:`add_emulate_arguments` / :func:`run_emulate` for the
+``emulate`` subcommand and :func:`open_rig_plant` for ``simulate --rig PORT``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+from typing import Any
+
+from twin.plant import Plant
+from twin.rig import RigError, codec
+from twin.rig.emulator import EmulatorConfig, emulate, resolve_plant_factory
+
+
+def _mask(text: str) -> int:
+    t = text.strip().lower()
+    if t in ("none", "no", "0"):
+        return 0
+    if t in ("all", "yes"):
+        return 0x3F
+    try:
+        v = int(t, 0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"chamber mask = {text!r}; allowed: none, all or an integer 0..0x3f"
+        ) from None
+    if not 0 <= v <= 0x3F:
+        raise argparse.ArgumentTypeError(f"chamber mask = {text!r}; allowed: 0..0x3f")
+    return v
+
+
+def _prob(text: str) -> float:
+    v = float(text)
+    if not 0.0 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"probability = {text}; allowed: 0..1")
+    return v
+
+
+def add_emulate_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``twin emulate`` (the virtual rig)."""
+    d = codec.Caps()
+    g = parser.add_argument_group("virtual rig")
+    g.add_argument("--plant", default="twin", help="twin (MuJoCo twin) or MODULE:CALLABLE")
+    g.add_argument("--plant-config", default=None, help="config passed to the plant factory")
+    g.add_argument("--chambers-fitted", type=_mask, default=d.chambers_fitted, metavar="MASK")
+    g.add_argument(
+        "--pressure-sensors",
+        type=_mask,
+        default=d.pressure_fitted,
+        metavar="MASK",
+        help="chambers with a pressure sensor: none, all or a bit mask (default none)",
+    )
+    g.add_argument("--angle-limit-deg", type=float, default=d.angle_limit_cdeg / 100)
+    g.add_argument("--max-pressure-kpa", type=float, default=d.max_pressure_dapa / 100)
+    g.add_argument("--pressure-band-kpa", type=float, default=d.pressure_band_dapa / 100)
+    g.add_argument("--watchdog-ms", type=int, default=d.watchdog_ms)
+    g.add_argument("--link-timeout-ms", type=int, default=d.link_timeout_ms)
+    g.add_argument(
+        "--protocol-version",
+        type=int,
+        default=codec.PROTOCOL_VERSION,
+        help="version to announce (to test a host against an old/new firmware)",
+    )
+    f = parser.add_argument_group("sensor link and fault injection")
+    f.add_argument("--sensor-latency-ms", type=float, default=0.0)
+    f.add_argument("--sensor-jitter-ms", type=float, default=0.0)
+    f.add_argument("--sensor-drop", type=_prob, default=0.0, metavar="P")
+    f.add_argument("--sensor-stop-after-s", type=float, default=None)
+    f.add_argument("--garbage", type=_prob, default=0.0, metavar="P")
+    f.add_argument("--drop-frames", type=_prob, default=0.0, metavar="P")
+    f.add_argument("--split-frames", type=_prob, default=0.0, metavar="P")
+    f.add_argument("--disconnect-after-s", type=float, default=None)
+    f.add_argument(
+        "--boot-delay-s",
+        type=float,
+        default=0.0,
+        help="act like a Mega's bootloader for this long after start",
+    )
+    f.add_argument("--duration-s", type=float, default=None)
+    f.add_argument("--seed", type=int, default=0)
+    f.add_argument("--event-log", default=None, help="append JSON lines of commands and trips")
+
+
+def _int16(name: str, value: float, scale: float) -> int:
+    v = round(value * scale)
+    if not 0 <= v <= 32767:
+        raise RigError(f"{name} = {value}; allowed: 0..{32767 / scale:g}")
+    return v
+
+
+def emulator_config(args: argparse.Namespace) -> EmulatorConfig:
+    caps = codec.Caps(
+        protocol_version=args.protocol_version,
+        chambers_fitted=args.chambers_fitted,
+        pressure_fitted=args.pressure_sensors,
+        watchdog_ms=args.watchdog_ms,
+        link_timeout_ms=args.link_timeout_ms,
+        angle_limit_cdeg=_int16("--angle-limit-deg", args.angle_limit_deg, 100),
+        max_pressure_dapa=_int16("--max-pressure-kpa", args.max_pressure_kpa, 100),
+        pressure_band_dapa=_int16("--pressure-band-kpa", args.pressure_band_kpa, 100),
+    )
+    return EmulatorConfig(
+        caps=caps,
+        sensor_latency_s=args.sensor_latency_ms * 1e-3,
+        sensor_jitter_s=args.sensor_jitter_ms * 1e-3,
+        sensor_drop=args.sensor_drop,
+        sensor_stop_after_s=args.sensor_stop_after_s,
+        garbage=args.garbage,
+        drop_frames=args.drop_frames,
+        split_frames=args.split_frames,
+        disconnect_after_s=args.disconnect_after_s,
+        boot_delay_s=args.boot_delay_s,
+        duration_s=args.duration_s,
+        seed=args.seed,
+        event_log=args.event_log,
+    )
+
+
+def run_emulate(args: argparse.Namespace, plant_factory: Callable[[], Plant] | None = None) -> int:
+    """``twin emulate``: print the pty path on stdout, serve until Ctrl-C; returns exit code."""
+    try:
+        cfg = emulator_config(args)
+        factory = plant_factory or resolve_plant_factory(args.plant, args.plant_config)
+        return emulate(factory, cfg)
+    except RigError as exc:
+        print(f"twin emulate: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 0
+
+
+def open_rig_plant(port: str, **options: Any) -> Any:
+    """``twin simulate --rig PORT``: a connected, handshaken :class:`RigPlant`.
+
+    ``options`` go to :class:`twin.rig.plant.RigPlant` (e.g. ``max_missing=5``,
+    ``inflate_time_s=0.5``, ``handshake_timeout_s=4``). Raises :class:`RigError` (one line).
+    """
+    from twin.rig.plant import RigPlant
+
+    return RigPlant(port, **options)
+
+
+__all__ = ["add_emulate_arguments", "open_rig_plant", "run_emulate"]

@@ -1,0 +1,307 @@
+"""Protocol v1 messages <-> payload bytes: type (u8), sequence number (u16), body, CRC-16.
+
+All integers little-endian. CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF) over type+seq+body,
+appended little-endian. Units on the wire are integers (docs/rig-protocol.md); these dataclasses
+carry the wire integers unchanged, ``driver`` converts them to SI.
+"""
+
+from __future__ import annotations
+
+import binascii
+import enum
+import struct
+from dataclasses import dataclass, fields
+from typing import ClassVar
+
+from twin.rig.framing import frame
+
+PROTOCOL_VERSION = 1
+N_CHAMBERS = 6
+PRESSURE_ABSENT = -32768  # int16 marker: chamber has no pressure sensor
+AGE_NONE = 0xFFFF  # sample_age_ms when no sensor sample was ever received
+
+
+def crc16(data: bytes) -> int:
+    """CRC-16/CCITT-FALSE; crc16(b"123456789") == 0x29B1."""
+    return binascii.crc_hqx(data, 0xFFFF)
+
+
+class MsgType(enum.IntEnum):
+    HELLO = 0x01
+    PING = 0x02
+    ARM = 0x03
+    DISARM = 0x04
+    SET_VALVES = 0x05
+    SET_PRESSURES = 0x06
+    EXHAUST_ALL = 0x07
+    CAPS = 0x81
+    PONG = 0x82
+    ACK = 0x83
+    TELEMETRY = 0x84
+    ERROR = 0x8F
+
+
+class ErrorCode(enum.IntEnum):
+    UNKNOWN_TYPE = 1
+    BAD_LENGTH = 2
+    BAD_VALUE = 3
+    NOT_ARMED = 4
+    FAULT_LATCHED = 5
+    NO_PRESSURE_SENSOR = 6
+    SETPOINT_OUT_OF_RANGE = 7
+    SENSOR_LINK_DOWN = 8
+    LIMIT_ACTIVE = 9
+
+
+ERROR_TEXT = {
+    ErrorCode.UNKNOWN_TYPE: "unknown message type",
+    ErrorCode.BAD_LENGTH: "wrong body length",
+    ErrorCode.BAD_VALUE: "valve state outside 1..3",
+    ErrorCode.NOT_ARMED: "not armed",
+    ErrorCode.FAULT_LATCHED: "fault latched; re-arm first",
+    ErrorCode.NO_PRESSURE_SENSOR: "pressure setpoint for a chamber without a pressure sensor",
+    ErrorCode.SETPOINT_OUT_OF_RANGE: "pressure setpoint outside 0..max_pressure",
+    ErrorCode.SENSOR_LINK_DOWN: "orientation sensor link down; arming refused",
+    ErrorCode.LIMIT_ACTIVE: "angle or pressure above its limit; arming refused",
+}
+
+
+class Fault(enum.IntFlag):
+    WATCHDOG = 0x01
+    PRESSURE_LIMIT = 0x02
+    ANGLE_LIMIT = 0x04
+    SENSOR_LINK = 0x08
+
+
+FAULT_TEXT = {
+    Fault.WATCHDOG: "watchdog (no valid host command in time)",
+    Fault.PRESSURE_LIMIT: "pressure limit exceeded",
+    Fault.ANGLE_LIMIT: "angle limit exceeded",
+    Fault.SENSOR_LINK: "orientation sensor link lost",
+}
+
+
+def describe_faults(bits: int) -> str:
+    names = [txt for f, txt in FAULT_TEXT.items() if bits & f]
+    return ", ".join(names) if names else "none"
+
+
+class RigState(enum.IntEnum):
+    DISARMED = 0
+    ARMED = 1
+    FAULT = 2
+
+
+class CodecError(ValueError):
+    """A payload that is not a valid v1 message (CRC, length, type)."""
+
+
+@dataclass(frozen=True)
+class Message:
+    TYPE: ClassVar[MsgType]
+    FMT: ClassVar[str] = "<"
+
+    def body(self) -> bytes:
+        return struct.pack(self.FMT, *self._fields())
+
+    def _fields(self) -> tuple:
+        return tuple(getattr(self, f.name) for f in fields(self))
+
+    @classmethod
+    def from_body(cls, body: bytes) -> Message:
+        if len(body) != struct.calcsize(cls.FMT):
+            raise CodecError(
+                f"{cls.TYPE.name} body length = {len(body)}; allowed: {struct.calcsize(cls.FMT)}"
+            )
+        return cls(*struct.unpack(cls.FMT, body))
+
+
+@dataclass(frozen=True)
+class Hello(Message):
+    TYPE = MsgType.HELLO
+    FMT = "<B"
+    protocol_version: int = PROTOCOL_VERSION
+
+
+@dataclass(frozen=True)
+class Ping(Message):
+    TYPE = MsgType.PING
+    FMT = "<I"
+    token: int = 0
+
+
+@dataclass(frozen=True)
+class Arm(Message):
+    TYPE = MsgType.ARM
+
+
+@dataclass(frozen=True)
+class Disarm(Message):
+    TYPE = MsgType.DISARM
+
+
+@dataclass(frozen=True)
+class ExhaustAll(Message):
+    TYPE = MsgType.EXHAUST_ALL
+
+
+@dataclass(frozen=True)
+class SetValves(Message):
+    TYPE = MsgType.SET_VALVES
+    FMT = "<6B"
+    states: tuple[int, ...] = (3,) * N_CHAMBERS
+
+    def _fields(self) -> tuple:
+        return tuple(self.states)
+
+    @classmethod
+    def from_body(cls, body: bytes) -> Message:
+        if len(body) != N_CHAMBERS:
+            raise CodecError(f"SET_VALVES body length = {len(body)}; allowed: {N_CHAMBERS}")
+        return cls(tuple(body))
+
+
+@dataclass(frozen=True)
+class SetPressures(Message):
+    """Setpoints in daPa (10 Pa units), int16."""
+
+    TYPE = MsgType.SET_PRESSURES
+    FMT = "<6h"
+    setpoints_dapa: tuple[int, ...] = (0,) * N_CHAMBERS
+
+    def _fields(self) -> tuple:
+        return tuple(self.setpoints_dapa)
+
+    @classmethod
+    def from_body(cls, body: bytes) -> Message:
+        if len(body) != 2 * N_CHAMBERS:
+            raise CodecError(f"SET_PRESSURES body length = {len(body)}; allowed: {2 * N_CHAMBERS}")
+        return cls(struct.unpack(cls.FMT, body))
+
+
+@dataclass(frozen=True)
+class Caps(Message):
+    TYPE = MsgType.CAPS
+    FMT = "<BBBBBBBHHHhhh"
+    protocol_version: int = PROTOCOL_VERSION
+    fw_major: int = 0
+    fw_minor: int = 1
+    fw_patch: int = 0
+    n_chambers: int = N_CHAMBERS
+    chambers_fitted: int = 0x3F  # bit i: chamber i has a valve
+    pressure_fitted: int = 0x00  # bit i: chamber i has a pressure sensor
+    telemetry_period_us: int = 20000
+    watchdog_ms: int = 100
+    link_timeout_ms: int = 200
+    angle_limit_cdeg: int = 4500
+    max_pressure_dapa: int = 6000
+    pressure_band_dapa: int = 50
+
+
+@dataclass(frozen=True)
+class Pong(Message):
+    TYPE = MsgType.PONG
+    FMT = "<I"
+    token: int = 0
+
+
+@dataclass(frozen=True)
+class Ack(Message):
+    TYPE = MsgType.ACK
+    FMT = "<BH"
+    acked_type: int = 0
+    acked_seq: int = 0
+
+
+@dataclass(frozen=True)
+class Error(Message):
+    TYPE = MsgType.ERROR
+    FMT = "<BBH"
+    code: int = 0
+    offending_type: int = 0
+    offending_seq: int = 0
+
+
+TELEMETRY_FMT = "<IBHhhHH6B6hHHH"
+
+
+@dataclass(frozen=True)
+class Telemetry(Message):
+    TYPE = MsgType.TELEMETRY
+    FMT = TELEMETRY_FMT
+    board_time_us: int = 0  # u32, wraps after 71.6 min
+    state: int = 0  # RigState
+    faults: int = 0  # Fault bits
+    angle_cdeg: int = 0  # bending angle, 0.01 deg
+    direction_cdeg: int = 0  # azimuth, 0.01 deg, -18000..17999
+    sample_age_ms: int = AGE_NONE  # since the last orientation sample arrived
+    sample_count: int = 0  # orientation samples received (wraps)
+    valves: tuple[int, ...] = (3,) * N_CHAMBERS  # applied ValveState per chamber
+    pressures_dapa: tuple[int, ...] = (PRESSURE_ABSENT,) * N_CHAMBERS  # 10 Pa units
+    last_host_seq: int = 0  # seq of the last valid host frame
+    rx_bad_frames: int = 0  # host frames dropped by the board (COBS/CRC/length)
+    sensor_bad_lines: int = 0  # sensor lines dropped by the board
+
+    def _fields(self) -> tuple:
+        return (
+            self.board_time_us,
+            self.state,
+            self.faults,
+            self.angle_cdeg,
+            self.direction_cdeg,
+            self.sample_age_ms,
+            self.sample_count,
+            *self.valves,
+            *self.pressures_dapa,
+            self.last_host_seq,
+            self.rx_bad_frames,
+            self.sensor_bad_lines,
+        )
+
+    @classmethod
+    def from_body(cls, body: bytes) -> Message:
+        if len(body) != struct.calcsize(TELEMETRY_FMT):
+            raise CodecError(
+                f"TELEMETRY body length = {len(body)}; allowed: {struct.calcsize(TELEMETRY_FMT)}"
+            )
+        v = struct.unpack(TELEMETRY_FMT, body)
+        return cls(*v[:7], tuple(v[7:13]), tuple(v[13:19]), *v[19:])
+
+
+MESSAGES: dict[int, type[Message]] = {
+    m.TYPE: m
+    for m in (
+        Hello, Ping, Arm, Disarm, SetValves, SetPressures, ExhaustAll,
+        Caps, Pong, Ack, Telemetry, Error,
+    )
+}  # fmt: skip
+
+
+def encode(msg: Message, seq: int) -> bytes:
+    """Payload (type, seq, body, CRC) of ``msg``; not yet COBS-encoded."""
+    head = struct.pack("<BH", msg.TYPE, seq & 0xFFFF) + msg.body()
+    return head + struct.pack("<H", crc16(head))
+
+
+def encode_frame(msg: Message, seq: int) -> bytes:
+    """The bytes to write: ``00 COBS(payload) 00``."""
+    return frame(encode(msg, seq))
+
+
+def check(payload: bytes) -> tuple[int, int, bytes]:
+    """(type, seq, body) of a payload whose CRC is right; raises :class:`CodecError`."""
+    if len(payload) < 5:
+        raise CodecError(f"payload length = {len(payload)}; allowed: >= 5")
+    head, crc = payload[:-2], struct.unpack("<H", payload[-2:])[0]
+    if crc16(head) != crc:
+        raise CodecError(f"CRC = 0x{crc:04X}; computed 0x{crc16(head):04X}")
+    return head[0], head[1] | head[2] << 8, head[3:]
+
+
+def decode(payload: bytes) -> tuple[int, Message]:
+    """(seq, message) of a payload; raises :class:`CodecError` (CRC, type, length)."""
+    mtype, seq, body = check(payload)
+    cls = MESSAGES.get(mtype)
+    if cls is None:
+        raise CodecError(f"message type = 0x{mtype:02X}; unknown")
+    return seq, cls.from_body(body)

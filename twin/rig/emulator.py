@@ -1,0 +1,281 @@
+"""The virtual rig: a pseudo-terminal that answers protocol v1 as the firmware does.
+
+Behind the port: ``twin.rig.safety.RigCore`` (the firmware's state machine, mirrored) and any
+``twin.plant.Plant`` as the robot, stepped one control period per 20 ms of wall time. The
+orientation sensor's samples reach the core as the Bluetooth sensor lines the board parses, with
+optional latency, jitter and drops. Fault injection on the host link: garbage, dropped and split
+frames, disconnect after N seconds.
+
+    python -m twin.rig.emulator --plant twin            # prints the device path, then serves
+"""
+
+from __future__ import annotations
+
+import argparse
+import heapq
+import importlib
+import json
+import math
+import os
+import random
+import select
+import sys
+import time
+import tty
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import IO
+
+from twin.plant import Command, InitialState, Plant
+from twin.rig import RigError, codec
+from twin.rig.framing import Deframer
+from twin.rig.safety import U32, RigCore, format_sensor_line
+
+POLL_S = 0.002  # the core's poll granularity (the Mega's loop() runs far faster)
+
+
+@dataclass
+class EmulatorConfig:
+    """Board configuration and fault injection; probabilities per sample or frame."""
+
+    caps: codec.Caps = field(default_factory=codec.Caps)
+    sensor_latency_s: float = 0.0  # Bluetooth transit [s]
+    sensor_jitter_s: float = 0.0  # extra uniform 0..jitter [s]
+    sensor_drop: float = 0.0  # probability a sample never arrives
+    sensor_stop_after_s: float | None = None  # sensor goes silent (link loss) [s]
+    garbage: float = 0.0  # probability of 1..8 garbage bytes before an outgoing frame
+    drop_frames: float = 0.0  # probability an outgoing frame is not sent
+    split_frames: float = 0.0  # probability an outgoing frame is written in two parts
+    disconnect_after_s: float | None = None  # close the port and exit [s]
+    boot_delay_s: float = 0.0  # bootloader time after reset: host bytes ignored, junk sent [s]
+    duration_s: float | None = None  # exit after this long [s]
+    seed: int = 0
+    event_log: str | None = None  # JSON lines: host commands received, trips
+
+
+def open_pty() -> tuple[int, int, str]:
+    """(master fd, slave fd, slave path); raw mode is set before anything is written."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    os.set_blocking(master, False)
+    return master, slave, os.ttyname(slave)
+
+
+class VirtualRig:
+    """Runs the board loop on ``master`` until disconnect/duration; returns an exit code."""
+
+    def __init__(self, plant: Plant, cfg: EmulatorConfig, master: int) -> None:
+        self.plant = plant
+        self.cfg = cfg
+        self.master = master
+        self.rng = random.Random(cfg.seed)
+        self.boot = time.perf_counter()
+        self.core = RigCore(cfg.caps, self._now_us(), self._emit)
+        self._out: deque[tuple[float, bytes]] = deque()  # (not before [perf s], bytes)
+        self._sensor: list[tuple[float, int, bytes]] = []  # heap (arrival, n, line)
+        self._n_sensor = 0
+        self._last_arrival = 0.0
+        self._watch = Deframer()
+        self._events: IO[str] | None = open(cfg.event_log, "a") if cfg.event_log else None
+        self._last_state = (self.core.state, self.core.faults)
+        self.stats = {"steps": 0, "overruns": 0, "tx_dropped": 0, "tx_blocked": 0}
+
+    def _now_us(self) -> int:
+        return int((time.perf_counter() - self.boot) * 1e6) & U32
+
+    def _event(self, **kv: object) -> None:
+        if self._events:
+            kv["t"] = round(time.perf_counter() - self.boot, 6)
+            self._events.write(json.dumps(kv) + "\n")
+            self._events.flush()
+
+    def _emit(self, data: bytes) -> None:
+        c = self.cfg
+        if c.drop_frames and self.rng.random() < c.drop_frames:
+            self.stats["tx_dropped"] += 1
+            return
+        now = time.perf_counter()
+        if c.garbage and self.rng.random() < c.garbage:
+            junk = bytes(self.rng.getrandbits(8) for _ in range(self.rng.randint(1, 8)))
+            self._out.append((now, junk))
+        if c.split_frames and self.rng.random() < c.split_frames and len(data) > 2:
+            cut = self.rng.randrange(1, len(data))
+            self._out.append((now, data[:cut]))
+            self._out.append((now + 0.001, data[cut:]))
+        else:
+            self._out.append((now, data))
+
+    def _flush_out(self, now: float) -> None:
+        while self._out and self._out[0][0] <= now:
+            _, data = self._out.popleft()
+            try:
+                os.write(self.master, data)
+            except BlockingIOError:
+                self.stats["tx_blocked"] += 1  # nobody reading: a USB CDC port drops too
+            except OSError:
+                self.stats["tx_blocked"] += 1
+
+    def _on_host(self, data: bytes) -> None:
+        self.core.on_host_bytes(data, self._now_us())
+        if self._events:
+            for p in self._watch.feed(data):
+                try:
+                    mtype, seq, _ = codec.check(p)
+                    name = codec.MsgType(mtype).name
+                except (codec.CodecError, ValueError):
+                    continue
+                self._event(rx=name, seq=seq)
+
+    def _step_physics(self, now: float) -> None:
+        self.plant.write(Command.valves(list(self.core.valves)))
+        self.plant.advance()
+        m = self.plant.read()
+        fitted = self.cfg.caps.pressure_fitted
+        for i, p in enumerate(m.pressure_pa):
+            if fitted >> i & 1:
+                self.core.set_pressure_dapa(i, 0 if math.isnan(p) else round(p / 10.0))
+        c = self.cfg
+        elapsed = now - self.boot
+        if c.sensor_stop_after_s is not None and elapsed >= c.sensor_stop_after_s:
+            return
+        if c.sensor_drop and self.rng.random() < c.sensor_drop:
+            return
+        arrival = now + c.sensor_latency_s + self.rng.uniform(0.0, c.sensor_jitter_s)
+        arrival = max(arrival, self._last_arrival)  # SPP is a stream: order is kept
+        self._last_arrival = arrival
+        line = format_sensor_line(math.degrees(m.angle_rad), math.degrees(m.direction_rad))
+        self._n_sensor += 1
+        heapq.heappush(self._sensor, (arrival, self._n_sensor, line))
+
+    def _boot(self) -> None:
+        """Bootloader: discards what the host sends, prints a little junk, then the sketch runs."""
+        end = time.perf_counter() + self.cfg.boot_delay_s
+        try:
+            os.write(self.master, b"\x1b\x14\x10junk")
+        except OSError:
+            pass
+        while (left := end - time.perf_counter()) > 0:
+            r, _, _ = select.select([self.master], [], [], min(left, 0.05))
+            if r:
+                try:
+                    os.read(self.master, 4096)
+                except OSError:
+                    time.sleep(0.01)
+        self.boot = time.perf_counter()
+        self.core = RigCore(self.cfg.caps, self._now_us(), self._emit)
+        self._last_state = (self.core.state, self.core.faults)
+
+    def run(self) -> int:
+        ts = self.cfg.caps.telemetry_period_us * 1e-6
+        if self.cfg.boot_delay_s > 0:
+            self._boot()
+        self.plant.reset(InitialState(settle_s=0.0))
+        next_step = self.boot
+        end = None if self.cfg.duration_s is None else self.boot + self.cfg.duration_s
+        cut = self.cfg.disconnect_after_s
+        cut_at = None if cut is None else self.boot + cut
+        while True:
+            now = time.perf_counter()
+            if cut_at is not None and now >= cut_at:
+                self._event(disconnect=True)
+                return 0
+            if end is not None and now >= end:
+                return 0
+            wake = min(next_step, now + POLL_S)
+            if self._sensor:
+                wake = min(wake, self._sensor[0][0])
+            if self._out:
+                wake = min(wake, self._out[0][0])
+            r, _, _ = select.select([self.master], [], [], max(0.0, wake - now))
+            if r:
+                try:
+                    data = os.read(self.master, 4096)
+                except BlockingIOError:
+                    data = b""
+                except OSError:  # EIO: no host has the port open
+                    data = b""
+                    time.sleep(POLL_S)
+                if data:
+                    self._on_host(data)
+            now = time.perf_counter()
+            if now >= next_step:
+                self._step_physics(now)
+                self.stats["steps"] += 1
+                next_step += ts
+                if now - next_step > ts:  # fell behind: skip slots, never burst
+                    missed = int((now - next_step) / ts)
+                    self.stats["overruns"] += missed
+                    next_step += missed * ts
+            while self._sensor and self._sensor[0][0] <= now:
+                self.core.on_sensor_bytes(heapq.heappop(self._sensor)[2], self._now_us())
+            self.core.poll(self._now_us())
+            state = (self.core.state, self.core.faults)
+            if state != self._last_state:
+                self._last_state = state
+                self._event(state=int(state[0]), faults=int(state[1]), valves=self.core.valves)
+            self._flush_out(time.perf_counter())
+
+
+def resolve_plant_factory(spec: str, config: str | None = None) -> Callable[[], Plant]:
+    """``twin`` (the MuJoCo twin, ``twin.sim.TwinPlant``) or ``module:callable``."""
+    if spec == "twin":
+        try:
+            sim = importlib.import_module("twin.sim")
+            cls = sim.TwinPlant
+        except (ImportError, AttributeError) as exc:
+            raise RigError(
+                f"--plant twin: twin.sim.TwinPlant is not available ({exc}); allowed: twin or"
+                " MODULE:CALLABLE"
+            ) from exc
+        if config is None:
+            return cls
+        from twin.config import load_config
+
+        return lambda: cls(load_config(config))
+    mod, sep, attr = spec.partition(":")
+    if not sep:
+        raise RigError(f"--plant = {spec!r}; allowed: twin or MODULE:CALLABLE")
+    try:
+        obj = getattr(importlib.import_module(mod), attr)
+    except (ImportError, AttributeError) as exc:
+        raise RigError(f"--plant = {spec!r}: cannot import ({exc})") from exc
+    return (lambda: obj(config)) if config is not None else obj
+
+
+def emulate(
+    plant_factory: Callable[[], Plant],
+    cfg: EmulatorConfig,
+    announce: Callable[[str], None] | None = None,
+) -> int:
+    """Open a pty, announce its path (default: one line on stdout), serve until done."""
+    master, slave, path = open_pty()
+    try:
+        plant = plant_factory()
+        if announce is None:
+            print(path, flush=True)
+        else:
+            announce(path)
+        rig = VirtualRig(plant, cfg, master)
+        try:
+            return rig.run()
+        finally:
+            try:
+                plant.close()
+            except Exception:  # the port is going away anyway
+                pass
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from twin.rig.cli import add_emulate_arguments, run_emulate
+
+    parser = argparse.ArgumentParser(prog="python -m twin.rig.emulator", description=__doc__)
+    add_emulate_arguments(parser)
+    return run_emulate(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

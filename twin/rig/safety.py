@@ -1,0 +1,315 @@
+"""The firmware's protocol and safety state machine, mirrored in Python for the virtual rig.
+
+Line for line the logic of ``firmware/softtwin_rig/rig_core.cpp``; integer arithmetic only, so the
+emulator and the board emit the same bytes for the same inputs (checked by the scenario vectors in
+``tests/vectors/scenario.txt``). Times are board microseconds as unsigned 32-bit (wrapping).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from twin.rig import codec
+from twin.rig.codec import Caps, ErrorCode, Fault, MsgType, RigState
+from twin.rig.framing import Deframer
+
+U32 = 0xFFFFFFFF
+INFLATE, HOLD, EXHAUST = 1, 2, 3
+MODE_VALVES, MODE_PRESSURE = 0, 1
+SENSOR_LINE_MAX = 40
+HOST_BODY_LEN = {
+    MsgType.HELLO: 1,
+    MsgType.PING: 4,
+    MsgType.ARM: 0,
+    MsgType.DISARM: 0,
+    MsgType.SET_VALVES: codec.N_CHAMBERS,
+    MsgType.SET_PRESSURES: 2 * codec.N_CHAMBERS,
+    MsgType.EXHAUST_ALL: 0,
+}
+
+
+def _elapsed(now: int, then: int) -> int:
+    return (now - then) & U32
+
+
+def _due(now: int, at: int) -> bool:
+    return ((now - at) & U32) < 0x80000000
+
+
+def parse_fixed2(text: str) -> int | None:
+    """'-12.3' -> -1230 (hundredths); at most 3 integer and 2 fraction digits, else None."""
+    neg = text.startswith("-")
+    if neg:
+        text = text[1:]
+    whole, dot, frac = text.partition(".")
+    if not (1 <= len(whole) <= 3) or not whole.isdigit() or not whole.isascii():
+        return None
+    if dot and (not (1 <= len(frac) <= 2) or not frac.isdigit() or not frac.isascii()):
+        return None
+    v = int(whole) * 100 + (int(frac.ljust(2, "0")) if frac else 0)
+    return -v if neg else v
+
+
+def parse_sensor_line(line: str) -> tuple[int, int] | None:
+    """``ORI,<angle_deg>,<direction_deg>*HH`` (without '$' and newline) -> (angle, dir) [cdeg]."""
+    if len(line) < 4 or line[-3] != "*":
+        return None
+    body, cs_text = line[:-3], line[-2:]
+    if any(c not in "0123456789ABCDEFabcdef" for c in cs_text):
+        return None
+    cs = int(cs_text, 16)
+    x = 0
+    for ch in body:
+        x ^= ord(ch)
+    if x != cs or not body.startswith("ORI,"):
+        return None
+    parts = body[4:].split(",")
+    if len(parts) != 2:
+        return None
+    angle, direction = parse_fixed2(parts[0]), parse_fixed2(parts[1])
+    if angle is None or direction is None or not 0 <= angle <= 18000:
+        return None
+    if not -18000 <= direction <= 18000:
+        return None
+    if direction == 18000:
+        direction = -18000
+    return angle, direction
+
+
+def format_sensor_line(angle_deg: float, direction_deg: float) -> bytes:
+    """The orientation sensor's line for one sample, as the board receives it on Serial1."""
+    body = f"ORI,{min(max(angle_deg, 0.0), 180.0):.2f},{direction_deg:.2f}"
+    x = 0
+    for ch in body:
+        x ^= ord(ch)
+    return f"${body}*{x:02X}\r\n".encode()
+
+
+class RigCore:
+    """Board state: valves, arming, latched faults, watchdog, limits, sensor link, telemetry."""
+
+    def __init__(self, cfg: Caps, now_us: int, write: Callable[[bytes], None]) -> None:
+        self.cfg = cfg
+        self._write = write
+        self._deframer = Deframer()
+        self.state = RigState.DISARMED
+        self.faults = 0
+        self.mode = MODE_VALVES
+        self.valves = [EXHAUST] * codec.N_CHAMBERS
+        self.setpoints = [0] * codec.N_CHAMBERS
+        self.pressures = [0] * codec.N_CHAMBERS
+        self.angle_cdeg = 0
+        self.direction_cdeg = 0
+        self.have_sample = False
+        self.last_sample_us = now_us & U32
+        self.sample_count = 0
+        self.last_cmd_us = now_us & U32
+        self.last_host_seq = 0
+        self.rx_bad_frames = 0
+        self.sensor_bad_lines = 0
+        self.tx_seq = 0
+        self.next_tx_us = (now_us + cfg.telemetry_period_us) & U32
+        self._line: list[str] | None = None
+
+    # ---- inputs -------------------------------------------------------------------------------
+    def on_host_bytes(self, data: bytes, now_us: int) -> None:
+        before = self._deframer.stats.bad_frames
+        payloads = self._deframer.feed(data)
+        self._bump_bad(self._deframer.stats.bad_frames - before)
+        for p in payloads:
+            if len(p) < 5:
+                self._bump_bad(1)
+                continue
+            try:
+                mtype, seq, body = codec.check(p)
+            except codec.CodecError:
+                self._bump_bad(1)
+                continue
+            self._handle(mtype, seq, body, now_us & U32)
+
+    def on_sensor_bytes(self, data: bytes, now_us: int) -> None:
+        for b in data:
+            ch = chr(b)
+            if ch == "$":
+                if self._line is not None:
+                    self._bad_line()
+                self._line = []
+            elif ch == "\n":
+                if self._line is not None:
+                    sample = parse_sensor_line("".join(self._line))
+                    self._line = None
+                    if sample is None:
+                        self._bad_line()
+                    else:
+                        self.angle_cdeg, self.direction_cdeg = sample
+                        self.have_sample = True
+                        self.last_sample_us = now_us & U32
+                        self.sample_count = (self.sample_count + 1) & 0xFFFF
+            elif ch == "\r":
+                pass
+            elif self._line is not None:
+                self._line.append(ch)
+                if len(self._line) > SENSOR_LINE_MAX:
+                    self._line = None
+                    self._bad_line()
+
+    def set_pressure_dapa(self, chamber: int, value: int) -> None:
+        """Latest reading of chamber's pressure sensor [10 Pa], clamped to int16."""
+        self.pressures[chamber] = max(-32767, min(32767, int(value)))
+
+    def poll(self, now_us: int) -> None:
+        """Run the safety checks and the regulator; send telemetry when due. Call often."""
+        now = now_us & U32
+        if self.state == RigState.ARMED:
+            if not self._link_ok(now):
+                self._trip(Fault.SENSOR_LINK, now)
+            elif _elapsed(now, self.last_cmd_us) > self.cfg.watchdog_ms * 1000:
+                self._trip(Fault.WATCHDOG, now)
+            elif self.angle_cdeg > self.cfg.angle_limit_cdeg:
+                self._trip(Fault.ANGLE_LIMIT, now)
+            elif self._pressure_over():
+                self._trip(Fault.PRESSURE_LIMIT, now)
+            elif self.mode == MODE_PRESSURE:
+                self._regulate()
+        if _due(now, self.next_tx_us):
+            self._send_telemetry(now)
+            self.next_tx_us = (self.next_tx_us + self.cfg.telemetry_period_us) & U32
+            if _due(now, self.next_tx_us):
+                self.next_tx_us = (now + self.cfg.telemetry_period_us) & U32
+
+    # ---- internals ----------------------------------------------------------------------------
+    def _bump_bad(self, n: int) -> None:
+        self.rx_bad_frames = (self.rx_bad_frames + n) & 0xFFFF
+
+    def _bad_line(self) -> None:
+        self.sensor_bad_lines = (self.sensor_bad_lines + 1) & 0xFFFF
+
+    def _fitted(self, i: int) -> bool:
+        return bool(self.cfg.chambers_fitted >> i & 1)
+
+    def _has_sensor(self, i: int) -> bool:
+        return bool(self.cfg.pressure_fitted >> i & 1)
+
+    def _link_ok(self, now: int) -> bool:
+        return self.have_sample and (
+            _elapsed(now, self.last_sample_us) <= self.cfg.link_timeout_ms * 1000
+        )
+
+    def _pressure_over(self) -> bool:
+        return any(
+            self._has_sensor(i) and self.pressures[i] > self.cfg.max_pressure_dapa
+            for i in range(codec.N_CHAMBERS)
+        )
+
+    def _exhaust_all(self) -> None:
+        self.valves = [EXHAUST] * codec.N_CHAMBERS
+        self.mode = MODE_VALVES
+
+    def _trip(self, fault: int, now: int) -> None:
+        self._exhaust_all()
+        self.state = RigState.FAULT
+        self.faults |= int(fault)
+        self._send_telemetry(now)
+
+    def _regulate(self) -> None:
+        band = self.cfg.pressure_band_dapa
+        for i in range(codec.N_CHAMBERS):
+            sp, p = self.setpoints[i], self.pressures[i]
+            if not (self._fitted(i) and self._has_sensor(i)) or sp <= 0:
+                self.valves[i] = EXHAUST
+            elif p < sp - band:
+                self.valves[i] = INFLATE
+            elif p > sp + band:
+                self.valves[i] = EXHAUST
+            else:
+                self.valves[i] = HOLD
+
+    def _send(self, msg: codec.Message) -> None:
+        self._write(codec.encode_frame(msg, self.tx_seq))
+        self.tx_seq = (self.tx_seq + 1) & 0xFFFF
+
+    def _error(self, code: ErrorCode, mtype: int, seq: int) -> None:
+        self._send(codec.Error(int(code), mtype, seq))
+
+    def _ack(self, mtype: int, seq: int) -> None:
+        self._send(codec.Ack(mtype, seq))
+
+    def _send_telemetry(self, now: int) -> None:
+        link_ok = self._link_ok(now)
+        if self.have_sample:
+            age = min(_elapsed(now, self.last_sample_us) // 1000, 0xFFFE)
+        else:
+            age = codec.AGE_NONE
+        pressures = tuple(
+            self.pressures[i] if self._has_sensor(i) else codec.PRESSURE_ABSENT
+            for i in range(codec.N_CHAMBERS)
+        )
+        self._send(
+            codec.Telemetry(
+                board_time_us=now,
+                state=int(self.state),
+                faults=self.faults | (0 if link_ok else int(Fault.SENSOR_LINK)),
+                angle_cdeg=self.angle_cdeg,
+                direction_cdeg=self.direction_cdeg,
+                sample_age_ms=age,
+                sample_count=self.sample_count,
+                valves=tuple(self.valves),
+                pressures_dapa=pressures,
+                last_host_seq=self.last_host_seq,
+                rx_bad_frames=self.rx_bad_frames,
+                sensor_bad_lines=self.sensor_bad_lines,
+            )
+        )
+
+    def _handle(self, mtype: int, seq: int, body: bytes, now: int) -> None:
+        self.last_host_seq = seq
+        if mtype not in HOST_BODY_LEN:
+            return self._error(ErrorCode.UNKNOWN_TYPE, mtype, seq)
+        if len(body) != HOST_BODY_LEN[MsgType(mtype)]:
+            return self._error(ErrorCode.BAD_LENGTH, mtype, seq)
+        if mtype == MsgType.HELLO:
+            self._send(self.cfg)
+        elif mtype == MsgType.PING:
+            self._send(codec.Pong(int.from_bytes(body, "little")))
+        elif mtype == MsgType.ARM:
+            if not self._link_ok(now):
+                return self._error(ErrorCode.SENSOR_LINK_DOWN, mtype, seq)
+            if self.angle_cdeg > self.cfg.angle_limit_cdeg or self._pressure_over():
+                return self._error(ErrorCode.LIMIT_ACTIVE, mtype, seq)
+            self._exhaust_all()
+            self.state = RigState.ARMED
+            self.faults = 0
+            self._ack(mtype, seq)
+        elif mtype == MsgType.DISARM:
+            self._exhaust_all()
+            self.state = RigState.DISARMED
+            self._ack(mtype, seq)
+        elif mtype == MsgType.EXHAUST_ALL:
+            self._exhaust_all()
+            self._ack(mtype, seq)
+        elif mtype == MsgType.SET_VALVES:
+            if any(not INFLATE <= b <= EXHAUST for b in body):
+                return self._error(ErrorCode.BAD_VALUE, mtype, seq)
+            if self.state != RigState.ARMED:
+                return self._error(self._not_armed_code(), mtype, seq)
+            self.mode = MODE_VALVES
+            for i in range(codec.N_CHAMBERS):
+                self.valves[i] = body[i] if self._fitted(i) else EXHAUST
+        elif mtype == MsgType.SET_PRESSURES:
+            sp = [int.from_bytes(body[2 * i : 2 * i + 2], "little", signed=True) for i in range(6)]
+            if any(not 0 <= v <= self.cfg.max_pressure_dapa for v in sp):
+                return self._error(ErrorCode.SETPOINT_OUT_OF_RANGE, mtype, seq)
+            if self.cfg.pressure_fitted == 0 or any(
+                v != 0 and not self._has_sensor(i) for i, v in enumerate(sp)
+            ):
+                return self._error(ErrorCode.NO_PRESSURE_SENSOR, mtype, seq)
+            if self.state != RigState.ARMED:
+                return self._error(self._not_armed_code(), mtype, seq)
+            self.mode = MODE_PRESSURE
+            self.setpoints = sp
+            self._regulate()
+        self.last_cmd_us = now
+        return None
+
+    def _not_armed_code(self) -> ErrorCode:
+        return ErrorCode.FAULT_LATCHED if self.state == RigState.FAULT else ErrorCode.NOT_ARMED

@@ -1,0 +1,716 @@
+"""Rerun recordings of runs: the only module (with ``twin/viz_blueprint.py``) that imports Rerun.
+
+rerun-sdk is pinned to 0.41.0 and its API changes every release, so every call lives here.
+Everything is logged in bulk with ``send_columns`` on the timeline ``time`` (a duration in s),
+into a dedicated ``RecordingStream`` per recording (never the global one). Units are in the
+entity names: ``plots/angle_deg/<run>``, ``plots/pressure_kpa/<run>``, ...
+Servers and viewers bind 127.0.0.1 only.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.parse
+import uuid
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+
+from twin import viz_blueprint as bp
+from twin.runlog import PA2KPA, RAD2DEG, RunRecord
+
+APP_ID = "softtwin"
+TIME = "time"
+HIST_EDGES_DEG = np.arange(-10.0, 10.5, 1.0)  # 20 bins of 1 deg, as in the paper's figure 8
+HIST_CENTRES_DEG = 0.5 * (HIST_EDGES_DEG[:-1] + HIST_EDGES_DEG[1:])
+RUN_COLORS = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (255, 127, 14), (148, 103, 189),
+              (140, 86, 75), (227, 119, 194), (23, 190, 207)]  # fmt: skip
+CHAMBER_COLORS = [(230, 25, 75), (245, 130, 48), (210, 190, 40), (60, 180, 75), (0, 130, 200),
+                  (145, 30, 180)]  # fmt: skip
+GREY, AMBER = (128, 128, 128), (250, 200, 60)
+# viridis at 0, 1/4, 1/2, 3/4, 1: chamber colour from 0 (dark purple) to p_max (yellow)
+_CMAP = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], float)
+
+
+def set_strict(strict: bool) -> None:
+    """Raise on Rerun API misuse instead of warning and dropping data (tests turn this on)."""
+    rr.set_strict_mode(strict)
+
+
+# --- small helpers -------------------------------------------------------------------------------
+def _stream(name: str) -> rr.RecordingStream:
+    return rr.RecordingStream(APP_ID, recording_id=f"{name}-{uuid.uuid4().hex[:12]}")
+
+
+def _tcol(t_s: Any) -> list[Any]:
+    return [rr.TimeColumn(TIME, duration=np.asarray(t_s, dtype=float))]
+
+
+def _pack(rgba: Any) -> np.ndarray:
+    """RGB(A) 0..255 colours (..., 3|4) as packed uint32 0xRRGGBBAA (Rerun's fast path)."""
+    c = np.asarray(rgba, dtype=np.uint32).reshape(-1, np.shape(rgba)[-1])
+    a = c[:, 3] if c.shape[1] == 4 else np.full(len(c), 255, np.uint32)
+    return (c[:, 0] << 24) | (c[:, 1] << 16) | (c[:, 2] << 8) | a
+
+
+def _strips_array(strips: np.ndarray) -> pa.Array:
+    """(n, points, 3) equal-length strips as Rerun's LineStrip3D arrow array (no per-strip loop)."""
+    n, k = strips.shape[:2]
+    dtype = rr.components.LineStrip3DBatch._ARROW_DATATYPE
+    flat = pa.array(np.ascontiguousarray(strips, dtype=np.float32).reshape(-1))
+    points = pa.FixedSizeListArray.from_arrays(flat, type=dtype.value_type)
+    offsets = pa.array(np.arange(0, n * k + 1, k, dtype=np.int32))
+    return pa.ListArray.from_arrays(offsets, points, type=dtype)
+
+
+def _send_scalars(rec: rr.RecordingStream, path: str, t_s: Any, v: Any) -> None:
+    v = np.asarray(v, dtype=float)
+    cols = rr.Scalars.columns(scalars=v)
+    if v.ndim == 2:  # several series per entity (e.g. one per chamber)
+        cols = cols.partition([v.shape[1]] * v.shape[0])
+    rec.send_columns(path, indexes=_tcol(t_s), columns=cols)
+
+
+def _signal_plot_name(key: str) -> tuple[str, float]:
+    """Plot name and scale of a controller signal in SI: ``*_rad`` shown in deg, ``*_pa`` in kPa."""
+    for si, unit, scale in (("_rad", "_deg", RAD2DEG), ("_pa", "_kpa", PA2KPA)):
+        if key.endswith(si):
+            return key[: -len(si)] + unit, scale
+    return key, 1.0
+
+
+def entity_name(name: str) -> str:
+    """A run name as one entity-path part: letters, digits, ``_-.`` kept, the rest ``_``."""
+    return "".join(c if c.isalnum() or c in "_-." else "_" for c in name) or "_"
+
+
+def _event_level(text: str) -> str:
+    s = text.lower()
+    if "fault" in s or "error" in s:
+        return "ERROR"
+    return "WARN" if ("overrun" in s or "warn" in s or "stale" in s) else "INFO"
+
+
+# --- geometry (no Rerun) -------------------------------------------------------------------------
+def pressure_colors(p_pa: Any, p_max_pa: float) -> np.ndarray:
+    """RGBA uint8 colours (viridis) of pressures from 0 to ``p_max_pa``; shape (..., 4)."""
+    x = np.clip(np.nan_to_num(np.asarray(p_pa, float)) / max(p_max_pa, 1e-9), 0.0, 1.0) * 4.0
+    i = np.minimum(x.astype(int), 3)
+    f = (x - i)[..., None]
+    rgb = _CMAP[i] * (1.0 - f) + _CMAP[i + 1] * f
+    return np.concatenate([rgb, np.full((*rgb.shape[:-1], 1), 255.0)], axis=-1).astype(np.uint8)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    a0, a1, a2, b0, b1, b2 = a[..., 0], a[..., 1], a[..., 2], b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def _rotate(q_wxyz: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate vectors ``v`` (..., 3) by unit quaternions (..., 4) wxyz (broadcasting)."""
+    w, u = q_wxyz[..., :1], q_wxyz[..., 1:]
+    c = _cross(u, v)
+    return v + 2.0 * w * c + 2.0 * _cross(u, c)
+
+
+def chamber_points(run: RunRecord) -> np.ndarray:
+    """(T, 6, n_disks + 2, 3) points of each chamber: on the base (z = 0), at each disk's frame
+    and at the plate's frame (its lower face), at the chamber radius and azimuth.
+
+    Body frames follow ``twin/model.py``: each body's frame is its lower face, the body extends
+    along its local +z.
+    """
+    g, names = run.meta["geometry"], list(run.body_names)
+    idx = [i for i, n in enumerate(names) if n.startswith("disk")] + [names.index("plate")]
+    az, rc = np.asarray(g["chamber_azimuth_rad"], float), float(g["chamber_radius_m"])
+    off = np.stack([rc * np.cos(az), rc * np.sin(az), np.zeros_like(az)], axis=-1)  # (6, 3)
+    on_bodies = run.body_pos[:, idx][:, None] + _rotate(
+        run.body_quat[:, idx][:, None], off[:, None]
+    )
+    base = np.broadcast_to(off[None, :, None, :], (len(run.t_s), az.size, 1, 3))
+    return np.concatenate([base, on_bodies], axis=2)
+
+
+def segment_lengths(run: RunRecord) -> np.ndarray:
+    """Length [m] of each disk's segment: from its frame to the next body's, at t = 0."""
+    names = list(run.body_names)
+    idx = [i for i, n in enumerate(names) if n.startswith("disk")] + [names.index("plate")]
+    return np.linalg.norm(np.diff(run.body_pos[0, idx], axis=0), axis=-1)
+
+
+def plate_normals(angle_rad: Any, direction_rad: Any) -> np.ndarray:
+    """(T, 3) unit normals of the top plate tilted by ``angle`` toward azimuth ``direction``."""
+    a, d = np.asarray(angle_rad, float), np.asarray(direction_rad, float)
+    return np.stack([np.sin(a) * np.cos(d), np.sin(a) * np.sin(d), np.cos(a)], axis=-1)
+
+
+def _height(geometry: dict | None) -> float:
+    """The robot's height [m] from its geometry (length of the top-plate normal arrow)."""
+    g = geometry or {}
+    if "segment_length_m" in g and "n_disks" in g:
+        return float(g["segment_length_m"]) * float(g["n_disks"])
+    return 0.1
+
+
+def angle_histogram(signed_angle_rad: Any) -> np.ndarray:
+    """Counts of the signed angle in 1 deg bins over [-10, 10] deg."""
+    a = np.asarray(signed_angle_rad, float) * RAD2DEG
+    return np.histogram(a[np.isfinite(a)], bins=HIST_EDGES_DEG)[0]
+
+
+# --- plots ---------------------------------------------------------------------------------------
+def _plot_styles(name: str, color: tuple, nc: int, signals: list[str]) -> dict[str, dict]:
+    """Series style (legend names, colours) per plot of one run."""
+    light = tuple(int(c + (255 - c) * 0.5) for c in color)
+    chambers = _pack(CHAMBER_COLORS[:nc])
+    styles = {
+        "angle_deg": {"names": f"{name} angle", "colors": _pack(color), "widths": 2.0},
+        "signed_angle_deg": {"names": f"{name} signed angle", "colors": _pack(light)},
+        "reference_deg": {"names": f"{name} reference", "colors": _pack(GREY)},
+        "impedance_reference_deg": {"names": f"{name} impedance ref.", "colors": _pack(AMBER)},
+        bp.COMMAND_PLOT: {"names": f"{name} command", "colors": _pack(color)},
+        bp.PRESSURE_PLOT: {"names": [f"{name} p{i}" for i in range(nc)], "colors": chambers},
+        bp.VALVE_PLOT: {"names": [f"{name} valve{i}" for i in range(nc)], "colors": chambers,
+                        "interpolation_mode": "StepAfter"},
+    }  # fmt: skip
+    for key in signals:
+        plot = _signal_plot_name(key)[0]
+        styles[plot] = {"names": f"{name} {plot}", "colors": _pack(color)}
+    return styles
+
+
+def _plot_values(angle, signed, ref, imp, cmd, p, valves, signals: dict) -> dict[str, Any]:
+    """Plot values in display units from SI arrays (``imp`` may be None)."""
+    deg = lambda x: np.asarray(x, float) * RAD2DEG  # noqa: E731
+    out = {"angle_deg": deg(angle), "signed_angle_deg": deg(signed), "reference_deg": deg(ref),
+           bp.COMMAND_PLOT: np.asarray(cmd, float) * PA2KPA,
+           bp.PRESSURE_PLOT: np.asarray(p, float) * PA2KPA, bp.VALVE_PLOT: valves}  # fmt: skip
+    if imp is not None:
+        out["impedance_reference_deg"] = deg(imp)
+    for key, v in signals.items():
+        plot, scale = _signal_plot_name(key)
+        out[plot] = np.asarray(v, float) * scale
+    return out
+
+
+def _log_styles(rec: rr.RecordingStream, name: str, styles: dict[str, dict]) -> None:
+    for plot, style in styles.items():
+        rec.log(f"{bp.PLOTS}/{plot}/{name}", rr.SeriesLines(**style), static=True)
+
+
+def _log_histogram(rec: rr.RecordingStream, name: str, counts: np.ndarray, color: tuple) -> None:
+    chart = rr.BarChart(counts, abscissa=HIST_CENTRES_DEG, color=_pack(color))
+    rec.log(f"{bp.PLOTS}/{bp.HISTOGRAM}/{name}", chart, static=True)
+
+
+def _log_events(rec: rr.RecordingStream, name: str, events: list[tuple[float, str]]) -> None:
+    if events:
+        texts = [str(e[1]) for e in events]
+        cols = rr.TextLog.columns(text=texts, level=[_event_level(s) for s in texts])
+        rec.send_columns(f"{bp.EVENTS}/{name}", indexes=_tcol([e[0] for e in events]), columns=cols)
+
+
+def _log_plots(rec, run: RunRecord, name: str, label: str, color: tuple, tag: bool) -> None:
+    """All plots of one run under ``plots/<plot>/<name>``, legend entries ``<label> ...``."""
+    values = _plot_values(run.angle_rad, run.signed_angle_rad, run.reference_rad,
+                          run.impedance_reference_rad, run.command_pa, run.pressure_pa,
+                          run.valve_state, run.controller_signals)  # fmt: skip
+    styles = _plot_styles(label, color, run.pressure_pa.shape[1], sorted(run.controller_signals))
+    _log_styles(rec, name, {k: s for k, s in styles.items() if k in values})
+    for plot, v in values.items():
+        _send_scalars(rec, f"{bp.PLOTS}/{plot}/{name}", run.t_s, v)
+    _log_histogram(rec, name, angle_histogram(run.signed_angle_rad[run.release_index :]), color)
+    _log_events(rec, name, [(t, f"{label}: {e}" if tag else e) for t, e in run.events])
+
+
+# --- 3D ------------------------------------------------------------------------------------------
+def _log_body(rec: rr.RecordingStream, run: RunRecord, root: str, name: str, p_max_pa: float):
+    """Disks (one cylinder each, one entity), plate with IMU axes, chambers, tip trace."""
+    g, t = run.meta["geometry"], run.t_s
+    rd = float(g["disk_radius_m"])
+    rp, tp = float(g["plate_radius_m"]), float(g["plate_thickness_m"])
+    xyzw = run.body_quat[..., [1, 2, 3, 0]]  # MuJoCo wxyz -> Rerun xyzw
+    disks = [j for j, b in enumerate(run.body_names) if b.startswith("disk")]
+    T, nd, j = t.size, len(disks), run.body_names.index("plate")
+    # one entity, one cylinder per segment from the disk's frame along its +z, at its pose
+    seg_len = segment_lengths(run)
+    centres = run.body_pos[:, disks] + _rotate(
+        run.body_quat[:, disks], np.stack([0 * seg_len, 0 * seg_len, 0.5 * seg_len], axis=-1)
+    )
+    disk_style = rr.Cylinders3D.from_fields(
+        lengths=seg_len, radii=[rd], colors=_pack([200, 180, 150, 90])
+    )
+    rec.log(f"{root}/disks", disk_style, static=True)
+    cyl = rr.Cylinders3D.columns(centers=centres.reshape(T * nd, 3),
+                                 quaternions=xyzw[:, disks].reshape(T * nd, 4))  # fmt: skip
+    rec.send_columns(f"{root}/disks", indexes=_tcol(t), columns=cyl.partition([nd] * T))
+    z0 = float(run.body_pos[0, disks[0], 2])  # clamped base below the first joint
+    base = rr.Cylinders3D(lengths=[z0 + 0.005], centers=[[0, 0, 0.5 * z0 - 0.0025]],
+                          radii=[1.4 * rd], colors=_pack([80, 80, 80, 255]))  # fmt: skip
+    rec.log(f"{root}/base", base, static=True)
+    pose = rr.Transform3D.columns(translation=run.body_pos[:, j], quaternion=xyzw[:, j])
+    rec.send_columns(f"{root}/plate", indexes=_tcol(t), columns=pose)
+    plate = rr.Cylinders3D(lengths=[tp], radii=[rp], centers=[[0, 0, 0.5 * tp]],
+                           colors=_pack([60, 110, 200, 230]))  # fmt: skip
+    rec.log(f"{root}/plate", plate, static=True)
+    imu = [
+        rr.Transform3D(translation=[0.0, 0.0, tp]),  # the IMU sits on the plate's top face
+        rr.TransformAxes3D(axis_length=0.8 * rp),
+    ]
+    rec.log(f"{root}/plate/imu", *imu, static=True)
+    pts = chamber_points(run)  # (T, 6, nb, 3)
+    nc = pts.shape[1]
+    rec.log(f"{root}/chambers", rr.LineStrips3D.from_fields(radii=[0.05 * rd]), static=True)
+    colors = _pack(pressure_colors(run.pressure_pa, p_max_pa).reshape(T * nc, 4))
+    strips = rr.LineStrips3D.columns(
+        strips=_strips_array(pts.reshape(T * nc, -1, 3)), colors=colors
+    )
+    rec.send_columns(f"{root}/chambers", indexes=_tcol(t), columns=strips.partition([nc] * T))
+    top = run.body_pos[:, j] + _rotate(run.body_quat[:, j], np.array([0.0, 0.0, tp]))
+    _log_tip(rec, root, t, top, name, 0.06 * rp)
+
+
+def _log_tip(rec, root: str, t: np.ndarray, tip: np.ndarray, name: str, r: float) -> None:
+    """The whole path of the plate centre (static, labelled) and the current tip point."""
+    trace = rr.LineStrips3D([tip], radii=[0.25 * r], colors=_pack((255, 170, 0)), labels=[name],
+                            show_labels=True)  # fmt: skip
+    rec.log(f"{root}/tip_trace", trace, static=True)
+    rec.log(
+        f"{root}/tip", rr.Points3D.from_fields(radii=[r], colors=_pack((255, 80, 0))), static=True
+    )
+    rec.send_columns(f"{root}/tip", indexes=_tcol(t), columns=rr.Points3D.columns(positions=tip))
+
+
+def _log_arrow(rec, root: str, t: Any, normals: np.ndarray, length: float, style: bool = True):
+    """The top-plate normal as an arrow from the base, when there are no body poses."""
+    v = normals * length
+    if style:
+        arrow = rr.Arrows3D.from_fields(radii=[0.02 * length], colors=_pack((120, 160, 210)))
+        rec.log(f"{root}/plate_normal", arrow, static=True)
+    cols = rr.Arrows3D.columns(vectors=v, origins=np.zeros_like(v))
+    rec.send_columns(f"{root}/plate_normal", indexes=_tcol(t), columns=cols)
+
+
+def _eye(runs: dict[str, RunRecord], dx: float) -> tuple[tuple, tuple]:
+    """Camera (position, target) [m] that frames all robots side by side."""
+    h = max(
+        float(np.nanmax(r.body_pos[..., 2]))
+        if r.body_pos is not None
+        else _height(r.meta.get("geometry"))
+        for r in runs.values()
+    )
+    h, width = max(h, 1e-3), (len(runs) - 1) * dx
+    d = max(1.6 * h, 1.0 * width + 1.2 * h)
+    return (0.5 * width + 0.4 * d, -0.9 * d, 0.5 * h + 0.3 * d), (0.5 * width, 0.0, 0.5 * h)
+
+
+# --- recordings ----------------------------------------------------------------------------------
+def record_runs(path: Path, runs: dict[str, RunRecord], *, p_max_pa: float | None = None) -> Path:
+    """One recording of several runs: overlaid plots, robots side by side along x in 3D.
+
+    ``p_max_pa``: pressure of the top chamber colour (default: ``meta["p_max_pa"]``, else the
+    geometry's ``supply_pressure_pa``, else the highest pressure in the runs).
+    """
+    if not runs:
+        raise ValueError("runs = {}; allowed: at least one run")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if p_max_pa is None:
+        p_max_pa = max(
+            float(r.meta.get("p_max_pa", 0.0))
+            or float(r.meta.get("geometry", {}).get("supply_pressure_pa", 0.0))
+            or float(np.nanmax(np.r_[r.pressure_pa.ravel(), 1.0]))
+            for r in runs.values()
+        )
+    signals = sorted({_signal_plot_name(k)[0] for r in runs.values() for k in r.controller_signals})
+    dx = 4.0 * max(
+        float(r.meta.get("geometry", {}).get("plate_radius_m", 0.05)) for r in runs.values()
+    )
+    names = [entity_name(r) for r in runs]
+    if len(set(names)) < len(names):
+        raise ValueError(f"run names {list(runs)} collide as entity paths {names}")
+    layout = bp.run_blueprint(names, signals, has_3d=True, eye=_eye(runs, dx),
+                              p_max_kpa=p_max_pa * PA2KPA)  # fmt: skip
+    rec = _stream(entity_name(next(iter(runs))) if len(runs) == 1 else "compare")
+    try:
+        rec.save(path, default_blueprint=layout)
+        rec.log(bp.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        for k, (label, run) in enumerate(runs.items()):
+            name, color = entity_name(label), RUN_COLORS[k % len(RUN_COLORS)]
+            root = f"{bp.WORLD}/{name}"
+            rec.log(root, rr.Transform3D(translation=[k * dx, 0.0, 0.0]), static=True)
+            if run.body_pos is not None and run.body_quat is not None and "geometry" in run.meta:
+                _log_body(rec, run, root, label, p_max_pa)
+            else:
+                n = plate_normals(run.angle_rad, run.direction_rad)
+                h = _height(run.meta.get("geometry"))
+                _log_arrow(rec, root, run.t_s, n, h)
+                _log_tip(rec, root, run.t_s, n * h, label, 0.02 * h)
+            _log_plots(rec, run, name, label, color, tag=len(runs) > 1)
+        rec.flush()
+    finally:
+        rec.disconnect()
+    return path
+
+
+def record_run(path: Path, run: RunRecord, *, name: str) -> Path:
+    """Write one run's recording (3D body, chambers, plots, histogram, events) to ``path``."""
+    return record_runs(path, {name: run})
+
+
+def record_series(path: Path, series: dict[str, tuple[np.ndarray, np.ndarray]],
+                  units: dict[str, str], title: str) -> Path:  # fmt: skip
+    """Plain time series (e.g. identification input, output, model free-run prediction), one
+    plot per unit: ``series[name] = (t [s], values)``, ``units[name]`` e.g. "kPa" or "deg"."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    slug = lambda s, keep: "".join(c if c.isalnum() or c in keep else "_" for c in s)  # noqa: E731
+    entity = {
+        n: f"{bp.PLOTS}/{slug(units.get(n, ''), '_-') or 'value'}/{slug(n, '_-/')}" for n in series
+    }
+    groups: dict[str, list[str]] = {}
+    for n in series:
+        groups.setdefault(units.get(n, ""), []).append(entity[n])
+    rec = _stream("series")
+    try:
+        rec.save(path, default_blueprint=bp.series_blueprint(groups, title))
+        for k, (n, (t, v)) in enumerate(series.items()):
+            _send_scalars(rec, entity[n], t, v)
+            style = rr.SeriesLines(names=n, colors=_pack(RUN_COLORS[k % len(RUN_COLORS)]))
+            rec.log(entity[n], style, static=True)
+        rec.flush()
+    finally:
+        rec.disconnect()
+    return path
+
+
+record_identification = record_series
+
+
+class LiveRecorder:
+    """Records a rig run while it happens: buffers samples, sends them every ``chunk`` samples.
+
+    ``open(path)`` writes an .rrd; ``open(path_or_None, serve=True)`` also hosts the data on a
+    gRPC server bound to 127.0.0.1 (``web=True``: plus a loopback web viewer); returns its URL.
+    """
+
+    def __init__(self, name: str = "rig", *, chunk: int = 25, geometry: dict | None = None):
+        self.label, self.name = name, entity_name(name)
+        self.chunk, self.height_m = int(chunk), _height(geometry)
+        self.rec: rr.RecordingStream | None = None
+        self.url: str | None = None  # the web viewer's (web=True) or else the gRPC server's
+        self.grpc_url: str | None = None
+        self.chunks_sent: list[int] = []  # samples per chunk sent
+        self._web: subprocess.Popen | None = None
+        self._buf: list[tuple] = []
+        self._signals: list[str] = []
+        self._release_t: float | None = None
+        self._after_release: list[float] = []
+
+    def open(self, path: Path | None = None, *, serve: bool = False, web: bool = False,
+             signals: list[str] | tuple[str, ...] = ()) -> str | None:  # fmt: skip
+        """Start recording to ``path`` and/or (``serve``) a loopback gRPC server.
+
+        ``signals``: the controller signal keys (SI, e.g. ``smc_s``) ``log_sample`` will get.
+        """
+        if path is None and not serve:
+            raise ValueError("LiveRecorder.open: give a path, serve=True, or both")
+        self._signals = list(signals)
+        sinks: list[Any] = []
+        if path is not None:
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+            sinks.append(rr.FileSink(str(path)))
+        if serve:
+            port = free_loopback_port()
+            sinks.append(rr.GrpcServerSink(bind_ip="127.0.0.1", port=port))
+            self.url = self.grpc_url = f"rerun+http://127.0.0.1:{port}/proxy"
+        plots = [_signal_plot_name(s)[0] for s in self._signals]
+        self.rec = _stream(self.name)
+        self.rec.set_sinks(
+            *sinks, default_blueprint=bp.live_blueprint(self.name, plots, self.height_m)
+        )
+        self.rec.log(bp.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        _log_styles(self.rec, self.name, _plot_styles(self.label, RUN_COLORS[0], 6, self._signals))
+        arrow = rr.Arrows3D.from_fields(radii=[0.02 * self.height_m], colors=_pack((120, 160, 210)))
+        self.rec.log(f"{bp.WORLD}/{self.name}/plate_normal", arrow, static=True)
+        if serve and web:
+            self._web, self.url = _start_web_viewer(self.url)
+        return self.url
+
+    def log_sample(self, t_s: float, *, angle_rad: float, direction_rad: float = 0.0,
+                   signed_angle_rad: float = math.nan, reference_rad: float = math.nan,
+                   command_pa: float = math.nan, pressure_pa: Any = None, valve_state: Any = None,
+                   signals: dict[str, float] | None = None) -> None:  # fmt: skip
+        """Buffer one sample (SI units, NaN where unknown); sends a chunk every ``chunk``."""
+        if self.rec is None:
+            raise RuntimeError("LiveRecorder.log_sample before open()")
+        nan6 = np.full(6, math.nan)
+        p = nan6 if pressure_pa is None else np.asarray(pressure_pa, float)
+        v = nan6 if valve_state is None else np.asarray(valve_state, float)
+        s = [float((signals or {}).get(k, math.nan)) for k in self._signals]
+        self._buf.append((float(t_s), angle_rad, direction_rad, signed_angle_rad, reference_rad,
+                          command_pa, p, v, s))  # fmt: skip
+        if self._release_t is not None and t_s >= self._release_t:
+            self._after_release.append(signed_angle_rad)
+        if len(self._buf) >= self.chunk:
+            self.flush()
+
+    def log_measurement(
+        self, m: Any, *, chamber: int, reference_rad: float = math.nan,
+        command_pa: float = math.nan, signals: dict | None = None,
+    ) -> None:  # fmt: skip
+        """``log_sample`` from a ``twin.plant.Measurement`` (signed angle for ``chamber``)."""
+        self.log_sample(m.t_s, angle_rad=m.angle_rad, direction_rad=m.direction_rad,
+                        signed_angle_rad=m.signed_angle_rad(chamber), reference_rad=reference_rad,
+                        command_pa=command_pa, pressure_pa=m.pressure_pa,
+                        valve_state=m.valve_state, signals=signals)  # fmt: skip
+
+    def event(self, t_s: float, text: str) -> None:
+        """Log an event (release, fault, overrun); "release..." starts the angle histogram."""
+        if self.rec is None:
+            raise RuntimeError("LiveRecorder.event before open()")
+        if text.lower().startswith("release") and self._release_t is None:
+            self._release_t = float(t_s)
+        _log_events(self.rec, self.name, [(t_s, text)])
+
+    def flush(self) -> int:
+        """Send the buffered samples, one chunk per entity; returns how many were sent."""
+        if not self._buf or self.rec is None:
+            return 0
+        t, a, d, sa, ref, cmd, p, v, s = zip(*self._buf, strict=True)
+        sig = np.array(s, float).reshape(len(t), len(self._signals))
+        signals = {k: sig[:, i] for i, k in enumerate(self._signals)}
+        values = _plot_values(a, sa, ref, None, cmd, np.stack(p), np.stack(v), signals)
+        for plot, x in values.items():
+            _send_scalars(self.rec, f"{bp.PLOTS}/{plot}/{self.name}", t, x)
+        normals = plate_normals(a, d)
+        _log_arrow(self.rec, f"{bp.WORLD}/{self.name}", t, normals, self.height_m, style=False)
+        self.chunks_sent.append(len(t))
+        self._buf.clear()
+        return len(t)
+
+    def close(self) -> None:
+        """Send what is buffered and the histogram of the signed angle after release; stop."""
+        if self.rec is not None:
+            self.flush()
+            _log_histogram(self.rec, self.name, angle_histogram(self._after_release), RUN_COLORS[0])
+            self.rec.flush()
+            self.rec.disconnect()
+            self.rec = None
+        if self._web is not None:
+            self._web.terminate()
+            self._web.wait(timeout=10)
+            self._web = None
+
+    def __enter__(self) -> LiveRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# --- viewer --------------------------------------------------------------------------------------
+def free_loopback_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def viewer_binary() -> Path:
+    """The viewer executable bundled in the rerun-sdk wheel (package ``rerun_cli``)."""
+    import rerun_cli
+
+    exe = Path(rerun_cli.__file__).parent / ("rerun.exe" if sys.platform == "win32" else "rerun")
+    if not exe.exists():
+        found = shutil.which("rerun")
+        if found is None:
+            raise FileNotFoundError(f"no Rerun viewer at {exe} nor on PATH")
+        exe = Path(found)
+    return exe
+
+
+def web_viewer_url(web_port: int, grpc_url: str) -> str:
+    return f"http://127.0.0.1:{web_port}/?url={urllib.parse.quote(grpc_url, safe='')}"
+
+
+def _start_web_viewer(source: str) -> tuple[subprocess.Popen, str]:
+    """Serve the web viewer for ``source`` (a gRPC URL, or a file it then also serves over gRPC)
+    on 127.0.0.1 only, with the bundled binary (``rr.serve_web_viewer`` binds 0.0.0.0)."""
+    web_port = free_loopback_port()
+    args = [str(viewer_binary()), source, "--serve-web", "--bind", "127.0.0.1",
+            "--web-viewer-port", str(web_port)]  # fmt: skip
+    grpc_url = source
+    if not source.startswith("rerun"):
+        grpc_port = free_loopback_port()
+        args += ["--port", str(grpc_port)]
+        grpc_url = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+    proc = subprocess.Popen(args, env={**os.environ, "RUST_LOG": "warn"})
+    return proc, web_viewer_url(web_port, grpc_url)
+
+
+def resolve_recording(target: Path) -> Path:
+    """A run folder's ``run.rrd``, or the .rrd file itself; FileNotFoundError (one line) if not."""
+    target = Path(target)
+    if target.is_dir():
+        if not (target / "run.rrd").is_file():
+            raise FileNotFoundError(f"{target} has no run.rrd (was it recorded with --rrd?)")
+        return target / "run.rrd"
+    if not target.is_file():
+        raise FileNotFoundError(f"{target}: no such run folder or .rrd file")
+    if target.suffix != ".rrd":
+        raise FileNotFoundError(f"{target} is not a .rrd recording")
+    return target
+
+
+def view(target: Path, serve: bool = False) -> int:
+    """``twin view``: open a run folder or .rrd in the bundled viewer, or (``serve``) host a
+    web viewer on 127.0.0.1 and print its URL. Returns an exit code."""
+    try:
+        rrd, exe = resolve_recording(target), viewer_binary()
+    except FileNotFoundError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if not serve:
+        return subprocess.call([str(exe), str(rrd), "--bind", "127.0.0.1"])
+    proc, url = _start_web_viewer(str(rrd))
+    print(f"web viewer: {url}  (Ctrl-C to stop)", flush=True)
+    try:
+        return proc.wait()
+    except KeyboardInterrupt:
+        proc.terminate()
+        proc.wait(timeout=10)
+        return 0
+
+
+VULKAN_ICD_DIRS = ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d", "/usr/local/share/vulkan/icd.d")
+
+
+def vulkan_available() -> bool:
+    """The headless viewer renders with Vulkan: is any Vulkan driver (ICD) installed?"""
+    dirs = [*VULKAN_ICD_DIRS, *os.environ.get("VK_ICD_FILENAMES", "").split(os.pathsep)]
+    return any(Path(d).is_dir() and any(Path(d).glob("*.json")) for d in dirs if d)
+
+
+def save_screenshot(rrd: Path, png: Path, *, size: str = "1600x1000", time_s: float | None = None,
+                    timeout_s: float = 60.0) -> Path:  # fmt: skip
+    """Open ``rrd`` in the bundled viewer headless on 127.0.0.1 and save the window as ``png``.
+
+    Waits until everything is loaded; ``time_s`` moves the time cursor there first. Needs a
+    Vulkan driver (Debian: ``mesa-vulkan-drivers``).
+    """
+    from rerun.experimental import ViewerClient
+
+    rrd, png = Path(rrd).resolve(), Path(png).resolve()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    port = free_loopback_port()
+    args = [str(viewer_binary()), "--headless", "--bind", "127.0.0.1", "--port", str(port),
+            "--hide-welcome-screen", "--window-size", size, str(rrd)]  # fmt: skip
+    env = {**os.environ, "RUST_LOG": "error", "CI": os.environ.get("CI", "1")}  # CI: no analytics
+    proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        client, deadline = None, time.monotonic() + timeout_s
+        while True:
+            if proc.poll() is not None:
+                err = proc.stderr.read().decode(errors="replace").strip().splitlines()
+                raise RuntimeError(f"viewer exited with {proc.returncode}: {err[-1:]}")
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"viewer did not load {rrd} within {timeout_s} s")
+            try:
+                client = client or ViewerClient(f"rerun+http://127.0.0.1:{port}/proxy")
+                state = client.get_state()
+                if not state.loading and any(r.timelines for r in state.recordings):
+                    break
+            except Exception:  # not listening yet
+                pass
+            time.sleep(0.2)
+        if time_s is not None:
+            client.set_time(TIME, duration=float(time_s), play_state="paused")
+        time.sleep(0.5)  # a few frames for the plots to fit their axes
+        client.save_screenshot(str(png))
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return png
+
+
+# --- benchmark -----------------------------------------------------------------------------------
+def _synthetic_run(T: int = 250, n_disks: int = 11, dt: float = 0.02) -> RunRecord:
+    """A plausible run (damped bending oscillation after release) with body poses."""
+    t = np.arange(T) * dt
+    signed = np.deg2rad(8.0) * np.exp(-t / 1.5) * np.cos(2 * np.pi * 1.2 * t)
+    ang, dirn = np.abs(signed), np.where(signed >= 0, np.pi, 0.0)
+    seg, nb = 0.01, n_disks + 1
+    tilt = signed[:, None] * (np.arange(nb) / (nb - 1))[None, :]  # bends in the x-z plane
+    pos = np.zeros((T, nb, 3))
+    pos[..., 0] = -np.sin(tilt) * seg * np.arange(nb)
+    pos[..., 2] = np.cos(tilt) * seg * np.arange(nb)
+    quat = np.zeros((T, nb, 4))
+    quat[..., 0], quat[..., 2] = np.cos(tilt / 2), -np.sin(tilt / 2)
+    p = np.zeros((T, 6))
+    p[:, 0] = 60e3 * np.exp(-t / 0.5)
+    geom = {"disk_radius_m": 0.03, "segment_length_m": seg, "chamber_radius_m": 0.02,
+            "chamber_azimuth_rad": list(np.arange(6) * np.pi / 3), "plate_radius_m": 0.04,
+            "plate_thickness_m": 0.005, "n_disks": n_disks}  # fmt: skip
+    return RunRecord(
+        dt=dt, chamber=0, t_s=t, angle_rad=ang, direction_rad=dirn, signed_angle_rad=signed,
+        reference_rad=np.zeros(T), command_pa=-p[:, 0], pressure_pa=p,
+        valve_state=np.full((T, 6), 2, np.int8), fresh=np.ones(T, bool), sample_age_s=np.zeros(T),
+        release_index=T // 10, impedance_reference_rad=0.9 * signed,
+        controller_signals={"smc_s": np.sin(t), "smc_dhat_rad": 0.01 * np.cos(t)},
+        body_pos=pos, body_quat=quat, body_names=[f"disk{i}" for i in range(n_disks)] + ["plate"],
+        events=[(t[T // 10], "release chamber 0")], meta={"geometry": geom, "p_max_pa": 100e3},
+    )  # fmt: skip
+
+
+def _import_time_s(module: str, repeats: int) -> float:
+    """Median wall time [s] of ``python -c "import numpy, <module>"`` minus ``import numpy``."""
+
+    def once(code: str) -> float:
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", code], check=True, env={**os.environ, "CI": "1"})
+        return time.perf_counter() - t0
+
+    base = statistics.median(once("import numpy") for _ in range(repeats))
+    return statistics.median(once(f"import numpy, {module}") for _ in range(repeats)) - base
+
+
+def run_benchmarks(repeats: int = 7, *, import_time: bool = True) -> list[dict]:
+    """Time ``record_run`` on a synthetic 5 s run at 50 Hz with 12 bodies (median of repeats),
+    and (``import_time``) the one-off cost of importing Rerun in a fresh process."""
+    run = _synthetic_run(T=250, n_disks=11)
+    times, size = [], 0
+    with tempfile.TemporaryDirectory() as d:
+        record_run(Path(d) / "warmup.rrd", run, name="bench")
+        for k in range(repeats):
+            t0 = time.perf_counter()
+            size = record_run(Path(d) / f"run{k}.rrd", run, name="bench").stat().st_size
+            times.append(time.perf_counter() - t0)
+    med = statistics.median(times)
+    note = f"synthetic 5 s run, 250 samples at 50 Hz, 12 bodies, median of {repeats}"
+    share = "record_run time / 0.3 s, a typical simulation time of such a run"
+    row = lambda name, value, unit, note: {"name": name, "value": value, "unit": unit, "note": note}  # noqa: E731
+    rows = [
+        row("viz.record_run_5s_12bodies", round(med * 1e3, 2), "ms", note),
+        row("viz.record_run_share_of_0.3s_sim", round(100 * med / 0.3, 1), "%", share),
+        row("viz.record_run_rrd_size", round(size / 1024, 1), "KiB", note),
+    ]
+    if import_time:
+        dt = _import_time_s("twin.viz", max(3, repeats // 2))
+        what = "one-off per process: import twin.viz (rerun, pyarrow) beyond numpy"
+        rows.append(row("viz.import_time", round(dt * 1e3, 1), "ms", what))
+    return rows
