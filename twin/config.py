@@ -260,7 +260,12 @@ class PneumaticsConfig:
         500.0, "Pa", "half-width of the pressure regulator's hold band", ge=0, source="assumption"
     )
     pneumatic_step_s: float = _f(
-        0.001, "s", "integration step of the gas model", gt=0, source="multiple of the physics step"
+        0.001, "s", "integration step of the gas model (divides the coupling step)", gt=0,
+        source="well below the 5-10 ms fill and vent times",
+    )
+    coupling_step_s: float = _f(
+        0.005, "s", "chamber forces on the body are updated this often (held in between)", gt=0,
+        source="5 ms lag is 1/75 of the body's swing period; multiple of the physics step",
     )
 
     def __post_init__(self) -> None:
@@ -373,22 +378,22 @@ class TwinConfig:
                 f" sim.physics_dt_s = {sim.physics_dt_s:g} s (ratio {ratio:.6g}); allowed: an"
                 " integer multiple (refused rather than rounded)"
             )
-        for name, value, of in (
-            ("pneumatics.pneumatic_step_s", pn.pneumatic_step_s, sim.physics_dt_s),
-            ("sensor.latency_s", self.sensor.latency_s, sim.physics_dt_s),
-        ):
+        checks = (
+            ("pneumatics.coupling_step_s", pn.coupling_step_s, "sim.physics_dt_s", sim.physics_dt_s),
+            ("pneumatics.coupling_step_s", pn.coupling_step_s, "pneumatics.pneumatic_step_s",
+             pn.pneumatic_step_s),
+            ("sim.control_period_s", sim.control_period_s, "pneumatics.coupling_step_s",
+             pn.coupling_step_s),
+            ("sensor.latency_s", self.sensor.latency_s, "pneumatics.coupling_step_s",
+             pn.coupling_step_s),
+        )
+        for name, value, of_name, of in checks:
             r = value / of
             if abs(r - round(r)) > 1e-9 * max(r, 1.0):
                 raise ConfigError(
-                    f"{name} = {value:g} s is not an integer multiple of sim.physics_dt_s ="
-                    f" {of:g} s; allowed: an integer multiple"
+                    f"{name} = {value:g} s is not an integer multiple of {of_name} = {of:g} s;"
+                    " allowed: an integer multiple"
                 )
-        r = sim.control_period_s / pn.pneumatic_step_s
-        if abs(r - round(r)) > 1e-9 * r:
-            raise ConfigError(
-                f"pneumatics.pneumatic_step_s = {pn.pneumatic_step_s:g} s does not divide"
-                f" sim.control_period_s = {sim.control_period_s:g} s; allowed: a divisor"
-            )
 
     @property
     def steps_per_control(self) -> int:

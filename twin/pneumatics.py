@@ -54,6 +54,29 @@ def iso6358_mass_flow(
     return q_choked * math.sqrt(1.0 - x * x) * (1.0 - r) / (1.0 - LAMINAR_RATIO)
 
 
+def regulator_decision(sp: float, p: float, rate: float, requested: int, in_flight: bool,
+                       p_atm: float, band: float, delay: float) -> int:
+    """Valve state the pressure regulator asks for (0: no new request); pressures absolute [Pa].
+
+    It stops on the pressure expected when a switch commanded now takes effect, p + dp/dt * delay,
+    and sends nothing while a switch is in flight (its effect was predicted when it was sent).
+    """
+    if sp <= p_atm + band:
+        return _EXHAUST
+    if in_flight:
+        return 0
+    p_pred = p + rate * delay
+    if requested == _INFLATE:
+        return _HOLD if p_pred >= sp - band else _INFLATE
+    if requested == _EXHAUST and p > sp - band:
+        return _HOLD if p_pred <= sp + band else _EXHAUST
+    if p < sp - band:
+        return _INFLATE
+    if p > sp + band:
+        return _EXHAUST
+    return _HOLD
+
+
 class Pneumatics:
     """Six chambers with their valves; call ``step`` once per pneumatic step."""
 
@@ -113,26 +136,11 @@ class Pneumatics:
         sp = self.setpoint_abs[i]
         if sp is None:
             return
-        if self._pending[i] and sp > self.p_atm + self.cfg.regulator_band_pa:
-            return  # a switch is in flight: its effect was already predicted when it was sent
-        band = self.cfg.regulator_band_pa
-        p = self.p_abs[i]
-        # stop on the pressure expected when a switch commanded now takes effect
-        p_pred = p + self._rate[i] * self.cfg.valve_delay_s
-        cur = self._requested[i]
-        if sp <= self.p_atm + band:
-            want = _EXHAUST
-        elif cur == _INFLATE:
-            want = _HOLD if p_pred >= sp - band else _INFLATE
-        elif cur == _EXHAUST and p > sp - band:
-            want = _HOLD if p_pred <= sp + band else _EXHAUST
-        elif p < sp - band:
-            want = _INFLATE
-        elif p > sp + band:
-            want = _EXHAUST
-        else:
-            want = _HOLD
-        self._request(i, want)
+        want = regulator_decision(sp, self.p_abs[i], self._rate[i], self._requested[i],
+                                  bool(self._pending[i]), self.p_atm, self.cfg.regulator_band_pa,
+                                  self.cfg.valve_delay_s)
+        if want:
+            self._request(i, want)
 
     # ---- integration --------------------------------------------------------------------
     def quiescent(self) -> bool:
@@ -159,47 +167,67 @@ class Pneumatics:
 
     def step(self, h: float, lengths_m) -> None:
         """Advance ``h`` [s] with the chamber tendon lengths [m] at the end of the step."""
+        self.advance(h, 1, lengths_m, lengths_m)
+
+    def advance(self, h: float, substeps: int, lengths_start, lengths_end) -> None:
+        """Advance ``substeps`` steps of ``h`` [s] while the chamber tendon lengths [m] move
+        linearly from ``lengths_start`` to ``lengths_end``.
+
+        Chamber by chamber with local variables: this inner loop is the twin's hot path.
+        """
         cfg = self.cfg
-        self.t += h
+        t0 = self.t
+        self.t = t0 + h * substeps
         area, dead, n = self.area, cfg.dead_volume_m3, cfg.polytropic_index
-        p_atm, p_sup = self.p_atm, self.p_sup
+        p_atm, p_sup, k_flow = self.p_atm, self.p_sup, self._k_flow
+        c_in, c_out = cfg.inflate_conductance_m3_s_pa, cfg.exhaust_conductance_m3_s_pa
+        b, temp = cfg.critical_pressure_ratio, cfg.gas_temperature_k
+        band, delay = cfg.regulator_band_pa, cfg.valve_delay_s
+        vent_limit = p_atm + band
+        valve, p_abs, pending, setpoint = self.valve, self.p_abs, self._pending, self.setpoint_abs
         for i in range(N_CHAMBERS):
-            vented = self.valve[i] == _EXHAUST and self.p_abs[i] == p_atm
-            self._regulate(i)
-            pend = self._pending[i]
-            while pend and self.t >= pend[0][0] - 1e-12:
-                self.valve[i] = pend.pop(0)[1]
-            v_new = area * float(lengths_m[i]) + dead
-            state = self.valve[i]
-            p_old = self.p_abs[i]
-            if vented:
-                # at atmosphere through an open vent: the volume may be stale, the pressure is not
-                p = p_atm
-                if state == _EXHAUST:
-                    self.volume[i] = v_new
-                    self._rate[i] = 0.0
-                    continue
-            else:
-                p = self.p_abs[i] * (self.volume[i] / v_new) ** n  # exact at fixed mass
-            if state == _INFLATE and p < p_sup:
-                q = iso6358_mass_flow(
-                    p_sup,
-                    p,
-                    cfg.inflate_conductance_m3_s_pa,
-                    cfg.critical_pressure_ratio,
-                    cfg.gas_temperature_k,
-                )
-                p = min(p + h * self._k_flow * q / v_new, p_sup)
-            elif state == _EXHAUST and p > p_atm:
-                q = iso6358_mass_flow(
-                    p,
-                    p_atm,
-                    cfg.exhaust_conductance_m3_s_pa,
-                    cfg.critical_pressure_ratio,
-                    cfg.gas_temperature_k,
-                )
-                p = max(p - h * self._k_flow * q / v_new, p_atm)
-            p = min(max(p, p_atm), p_sup)
-            self._rate[i] = (p - p_old) / h
-            self.p_abs[i] = p
-            self.volume[i] = v_new
+            sp = setpoint[i]
+            pend = pending[i]
+            if (valve[i] == _EXHAUST and p_abs[i] == p_atm and not pend
+                    and (sp is None or sp <= vent_limit)):
+                continue  # vented and staying so; the volume is refreshed when it wakes up
+            l0 = float(lengths_start[i])
+            dl = float(lengths_end[i]) - l0
+            p = p_abs[i]
+            vol = self.volume[i]
+            rate = self._rate[i]
+            requested = self._requested[i]
+            state = valve[i]
+            for j in range(1, substeps + 1):
+                t = t0 + j * h
+                vented = state == _EXHAUST and p == p_atm
+                if sp is not None:
+                    want = regulator_decision(sp, p, rate, requested, bool(pend), p_atm, band,
+                                              delay)
+                    if want and want != requested:
+                        requested = want
+                        pend.append((t + delay, want))
+                while pend and t >= pend[0][0] - 1e-12:
+                    state = pend.pop(0)[1]
+                v_new = area * (l0 + dl * j / substeps) + dead
+                p_old = p
+                if vented:
+                    p = p_atm
+                    if state == _EXHAUST:
+                        vol, rate = v_new, 0.0
+                        continue
+                else:
+                    p = p * (vol / v_new) ** n  # exact at fixed mass
+                if state == _INFLATE and p < p_sup:
+                    p = min(p + h * k_flow * iso6358_mass_flow(p_sup, p, c_in, b, temp) / v_new, p_sup)
+                elif state == _EXHAUST and p > p_atm:
+                    p = max(p - h * k_flow * iso6358_mass_flow(p, p_atm, c_out, b, temp) / v_new, p_atm)
+                p = min(max(p, p_atm), p_sup)
+                rate = (p - p_old) / h
+                vol = v_new
+            p_abs[i] = p
+            self.volume[i] = vol
+            self._rate[i] = rate
+            self._requested[i] = requested
+            valve[i] = state
+        self.t = t0 + h * substeps

@@ -27,9 +27,12 @@ class TwinPlant:
         self.data = mujoco.MjData(self.model)
         self.control_period_s = self.cfg.sim.control_period_s
         self._dt = self.cfg.sim.physics_dt_s
-        self._pn_step = self.cfg.pneumatics.pneumatic_step_s
-        self._phys_per_pn = round(self._pn_step / self._dt)
-        self._pn_per_ctrl = round(self.control_period_s / self._pn_step)
+        pc = self.cfg.pneumatics
+        self._pn_step = pc.pneumatic_step_s
+        self._chunk = pc.coupling_step_s
+        self._phys_per_chunk = round(self._chunk / self._dt)
+        self._sub_per_chunk = round(self._chunk / self._pn_step)
+        self._chunks_per_ctrl = round(self.control_period_s / self._chunk)
         self.pneumatics = Pneumatics(self.cfg.pneumatics, self.props.section.chamber_area_m2)
         self.sensor = SensorLink(self.cfg.sensor)
         self._nominal_damping = self.model.dof_damping.copy()
@@ -39,7 +42,7 @@ class TwinPlant:
         self._quat_adr = self.model.sensor("imu_quat").adr[0]
         self._gyro_adr = self.model.sensor("imu_gyro").adr[0]
         self._accel_adr = self.model.sensor("imu_accel").adr[0]
-        self._latency_steps = round(self.cfg.sensor.latency_s / self._pn_step)
+        self._latency_steps = round(self.cfg.sensor.latency_s / self._chunk)
         self._history: deque[tuple[float, np.ndarray]] = deque(maxlen=self._latency_steps + 1)
         self._k = 0  # control periods since reset
         self._last: Measurement | None = None
@@ -87,21 +90,24 @@ class TwinPlant:
 
     def advance(self) -> None:
         m, d, pn = self.model, self.data, self.pneumatics
-        h, nphys = self._pn_step, self._phys_per_pn
+        nphys, nsub, h = self._phys_per_chunk, self._sub_per_chunk, self._pn_step
         track = self._latency_steps > 0
         ctrl = d.ctrl
         atm = pn.p_atm
-        n_pn = self._pn_per_ctrl
-        for s in range(n_pn):
+        n_chunks = self._chunks_per_ctrl
+        for c in range(n_chunks):
             if not track and pn.quiescent():
                 # vented chambers stay at atmosphere: step the rest of the period in one call
                 ctrl[:] = 0.0
-                mujoco.mj_step(m, d, nstep=nphys * (n_pn - s))
-                pn.idle(h * (n_pn - s))
+                mujoco.mj_step(m, d, nstep=nphys * (n_chunks - c))
+                pn.idle(self._chunk * (n_chunks - c))
                 break
+            # chamber forces held over the chunk; the gas follows the chamber lengths within it
             ctrl[:] = [p - atm for p in pn.p_abs]
+            start = d.ten_length.tolist()
             mujoco.mj_step(m, d, nstep=nphys)
-            pn.step(h, d.ten_length)
+            end = d.ten_length.tolist()
+            pn.advance(h, nsub, start, end)
             if track:
                 self._snapshot()
         ctrl[:] = [p - atm for p in pn.p_abs]

@@ -1,0 +1,132 @@
+"""softtwin benchmarks: prints a table and writes docs/benchmarks.md.
+
+    python scripts/bench.py            # everything
+    python scripts/bench.py twin ident # some sections
+
+Sections: twin (real-time factor beside bare mj_step), ident, controllers, rig, viz.
+Timings are medians over repeats on this machine, measured in one run; ratios compare numbers
+from the same run. Nothing here is asserted in tests.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import platform
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import mujoco
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class _DampingBrake:
+    """A trivial controller: brake the return with pressure proportional to the angular rate."""
+
+    dt = 0.02
+
+    def reset(self, theta0_rad: float, u0_pa: float = 0.0) -> None:
+        self.prev = theta0_rad
+
+    def step(self, theta_rad: float, theta_ref_next_rad: float) -> float:
+        rate = (theta_rad - self.prev) / self.dt
+        self.prev = theta_rad
+        return max(-40e3, min(40e3, -20e3 * rate))
+
+    def signals(self) -> dict[str, float]:
+        return {}
+
+
+def bench_twin(repeats: int = 5) -> list[dict]:
+    from twin.config import TwinConfig
+    from twin.experiment import DeactuationSpec, run_deactuation
+    from twin.plant import InitialState
+    from twin.sim import TwinPlant
+
+    cfg = TwinConfig()
+    spec = DeactuationSpec(duration_s=5.0, pre_release_s=0.0, settle_s=0.0)
+    plant = TwinPlant(cfg)
+    loop, bare = [], []
+    n_steps = round(spec.duration_s / cfg.sim.physics_dt_s)
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        run_deactuation(plant, _DampingBrake(), spec)
+        loop.append(time.perf_counter() - t0)
+        plant.reset(InitialState.chamber_held(0, spec.actuation_pressure_pa, settle_s=0.0))
+        t0 = time.perf_counter()
+        mujoco.mj_step(plant.model, plant.data, nstep=n_steps)
+        bare.append(time.perf_counter() - t0)
+    med_loop, med_bare = statistics.median(loop), statistics.median(bare)
+    ratios = [a / b for a, b in zip(loop, bare, strict=True)]
+    return [
+        {"name": "twin closed loop (pneumatics, sensor, trivial controller, logging)",
+         "value": spec.duration_s / med_loop, "unit": "x real time",
+         "note": f"median of {repeats} runs of {spec.duration_s:g} s, {cfg.body.n_segments} segments"},
+        {"name": "bare mj_step, same model", "value": spec.duration_s / med_bare,
+         "unit": "x real time", "note": f"{n_steps / med_bare:,.0f} steps/s"},
+        {"name": "twin overhead over bare stepping", "value": 100 * (statistics.median(ratios) - 1),
+         "unit": "%", "note": "median of per-run ratios (target <= 30%)"},
+    ]
+
+
+SECTIONS: dict[str, Callable[[], list[dict]] | str] = {
+    "twin": bench_twin,
+    "ident": "twin.ident.bench",
+    "controllers": "controllers.bench",
+    "rig": "twin.rig.bench",
+    "viz": "twin.viz",
+}
+
+
+def _run_section(name: str) -> list[dict]:
+    target = SECTIONS[name]
+    if callable(target):
+        return target()
+    module = importlib.import_module(target)
+    return module.run_benchmarks()
+
+
+def _fmt(v: float) -> str:
+    if isinstance(v, int) or (isinstance(v, float) and v.is_integer() and abs(v) < 1e9):
+        return f"{int(v)}"
+    return f"{v:.4g}" if math.isfinite(v) else str(v)
+
+
+def main(argv: list[str]) -> int:
+    chosen = argv or list(SECTIONS)
+    unknown = [s for s in chosen if s not in SECTIONS]
+    if unknown:
+        print(f"unknown section(s) {unknown}; allowed: {', '.join(SECTIONS)}", file=sys.stderr)
+        return 2
+    rows: list[tuple[str, dict]] = []
+    for s in chosen:
+        print(f"[bench] {s} ...", file=sys.stderr, flush=True)
+        for r in _run_section(s):
+            rows.append((s, r))
+    lines = [
+        "# softtwin benchmarks",
+        "",
+        f"Written by `python scripts/bench.py` on {time.strftime('%Y-%m-%d')}: {platform.machine()},"
+        f" {platform.python_implementation()} {platform.python_version()}, mujoco {mujoco.__version__}.",
+        "Medians over repeats, measured in one run; ratios compare numbers from that run.",
+        "",
+        "| section | what | value | unit | note |",
+        "|---|---|---|---|---|",
+    ]
+    for s, r in rows:
+        lines.append(f"| {s} | {r['name']} | {_fmt(r['value'])} | {r['unit']} | {r.get('note', '')} |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if not argv:
+        (ROOT / "docs").mkdir(exist_ok=True)
+        (ROOT / "docs" / "benchmarks.md").write_text(text)
+        print(f"wrote {ROOT / 'docs' / 'benchmarks.md'}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
