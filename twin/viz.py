@@ -74,6 +74,27 @@ def _strips_array(strips: np.ndarray) -> pa.Array:
     return pa.ListArray.from_arrays(offsets, points, type=dtype)
 
 
+def _tensor_1d(x: Any) -> pa.Array:
+    """A 1-D int64/float64 array as Rerun's TensorData arrow array, built directly: Rerun's own
+    converter casts, which imports pyarrow.compute (~0.1 s on a process's first bar chart)."""
+    dtype = rr.components.TensorDataBatch._ARROW_DATATYPE
+    shape_t, names_t, buf_t = (dtype.field(i).type for i in range(3))
+    x = np.asarray(x)
+    kind = "I64" if np.issubdtype(x.dtype, np.integer) else "F64"
+    x = np.ascontiguousarray(x.ravel(), dtype=np.int64 if kind == "I64" else np.float64)
+    idx = [buf_t.field(i).name for i in range(buf_t.num_fields)].index(kind)
+    children = [pa.nulls(0, type=buf_t.field(i).type) for i in range(buf_t.num_fields)]
+    offsets = pa.array([0, x.size], pa.int32())
+    children[idx] = pa.ListArray.from_arrays(offsets, pa.array(x), type=buf_t.field(idx).type)
+    ids, at = pa.array([buf_t.type_codes[idx]], pa.int8()), pa.array([0], pa.int32())
+    buf = pa.Array.from_buffers(
+        buf_t, 1, [None, ids.buffers()[1], at.buffers()[1]], children=children
+    )
+    shape = pa.ListArray.from_arrays(pa.array([0, 1], pa.int32()), pa.array([x.size], pa.uint64()),
+                                     type=shape_t)  # fmt: skip
+    return pa.StructArray.from_arrays([shape, pa.nulls(1, names_t), buf], fields=list(dtype))
+
+
 def _send_scalars(rec: rr.RecordingStream, path: str, t_s: Any, v: Any) -> None:
     v = np.asarray(v, dtype=float)
     cols = rr.Scalars.columns(scalars=v)
@@ -210,7 +231,9 @@ def _log_styles(rec: rr.RecordingStream, name: str, styles: dict[str, dict]) -> 
 
 
 def _log_histogram(rec: rr.RecordingStream, name: str, counts: np.ndarray, color: tuple) -> None:
-    chart = rr.BarChart(counts, abscissa=HIST_CENTRES_DEG, color=_pack(color))
+    chart = rr.BarChart(
+        _tensor_1d(counts), abscissa=_tensor_1d(HIST_CENTRES_DEG), color=_pack(color)
+    )
     rec.log(f"{bp.PLOTS}/{bp.HISTOGRAM}/{name}", chart, static=True)
 
 
@@ -401,6 +424,9 @@ record_identification = record_series
 class LiveRecorder:
     """Records a rig run while it happens: buffers samples, sends them every ``chunk`` samples.
 
+    A send (``flush``) costs ~3 ms (up to ~7 ms) for 25 samples: a control loop can pass
+    ``chunk=0`` and call ``flush()`` itself where it has slack before the next deadline.
+
     ``open(path)`` writes an .rrd; ``open(path_or_None, serve=True)`` also hosts the data on a
     gRPC server bound to 127.0.0.1 (``web=True``: plus a loopback web viewer); returns its URL.
     """
@@ -463,7 +489,7 @@ class LiveRecorder:
                           command_pa, p, v, s))  # fmt: skip
         if self._release_t is not None and t_s >= self._release_t:
             self._after_release.append(signed_angle_rad)
-        if len(self._buf) >= self.chunk:
+        if 0 < self.chunk <= len(self._buf):
             self.flush()
 
     def log_measurement(

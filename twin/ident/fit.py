@@ -16,6 +16,7 @@ import numpy as np
 from scipy.linalg import lapack, solve_triangular
 
 from controllers.arx_model import ArxModel
+from twin.ident._threads import single_blas_thread
 from twin.ident.data import IdentData, IdentificationError, Offset, operating_point
 from twin.ident.regressors import build_regressors, check_orders, first_target
 from twin.ident.simulate import simulate
@@ -139,6 +140,7 @@ def _instruments(
     return z, kind
 
 
+@single_blas_thread()
 def fit_arx(
     data: IdentData,
     n: int,
@@ -176,10 +178,7 @@ def fit_arx(
             theta_s, cov_s, sigma2 = _iv_step(phi_s, target, z)
             kinds.append(kind)
         info["instruments"] = kinds
-    residuals = target.copy()
-    # Column by column rather than one BLAS gemv: the threaded gemv stalls on a busy 2-core box.
-    for j in range(p):
-        residuals -= theta_s[j] * phi_s[:, j]
+    residuals = target - phi_s @ theta_s
     theta = theta_s / scale
     cov = cov_s / np.outer(scale, scale)
     std = np.sqrt(np.clip(np.diag(cov), 0.0, None))

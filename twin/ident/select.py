@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from twin.ident._threads import single_blas_thread
 from twin.ident.data import IdentData, IdentificationError, Offset, operating_point
 from twin.ident.fit import FitResult, fit_arx
 from twin.ident.regressors import check_orders, first_target
@@ -63,6 +64,7 @@ def parse_range(text: str) -> list[int]:
     return sorted(set(out))
 
 
+@single_blas_thread()
 def grid_search(
     est: IdentData,
     val: IdentData | None,

@@ -7,6 +7,8 @@ initial conditions: predictions there equal the measurement and no fit is scored
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.signal import lfilter, lfiltic
 
@@ -86,13 +88,18 @@ def predict(model: ArxModel, u: np.ndarray, y: np.ndarray, k: int = 1) -> np.nda
     return recent[-1] + model.y_offset
 
 
+def _norm(x: np.ndarray) -> float:
+    # Not np.linalg.norm: its threaded BLAS call stalls for milliseconds on a busy 2-core machine.
+    return math.sqrt(float(np.einsum("i,i->", x, x)))
+
+
 def fit_percent(y: np.ndarray, yhat: np.ndarray) -> float:
     """100 (1 - ||y - yhat|| / ||y - mean y||) [%]; -inf for a constant y that is missed."""
     y = np.asarray(y, dtype=float)
     yhat = np.asarray(yhat, dtype=float)
     with np.errstate(over="ignore", invalid="ignore"):
-        den = float(np.linalg.norm(y - y.mean()))
-        num = float(np.linalg.norm(y - yhat))
+        den = _norm(y - y.mean())
+        num = _norm(y - yhat)
     if not np.isfinite(num):
         return float("-inf")
     if den == 0.0:

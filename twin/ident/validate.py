@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 from scipy.special import chdtrc
 
+from twin.ident._threads import single_blas_thread
 from twin.ident.data import IdentData
 from twin.ident.fit import FitResult
 from twin.ident.simulate import fit_percent, model_start, predict, simulate
@@ -72,6 +73,7 @@ def _scored(data: IdentData | None, start: int) -> bool:
     return data is not None and len(data) > start + 1
 
 
+@single_blas_thread()
 def evaluate(fit: FitResult, est: IdentData, val: IdentData | None = None) -> dict[str, Any]:
     """All figures of one candidate as a JSON-able dict (fit in %, losses in y_unit^2)."""
     model = fit.model
