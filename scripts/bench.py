@@ -63,13 +63,25 @@ def bench_twin(repeats: int = 5) -> list[dict]:
     med_loop, med_bare = statistics.median(loop), statistics.median(bare)
     ratios = [a / b for a, b in zip(loop, bare, strict=True)]
     return [
-        {"name": "twin closed loop (pneumatics, sensor, trivial controller, logging)",
-         "value": spec.duration_s / med_loop, "unit": "x real time",
-         "note": f"median of {repeats} runs of {spec.duration_s:g} s, {cfg.body.n_segments} segments"},
-        {"name": "bare mj_step, same model", "value": spec.duration_s / med_bare,
-         "unit": "x real time", "note": f"{n_steps / med_bare:,.0f} steps/s"},
-        {"name": "twin overhead over bare stepping", "value": 100 * (statistics.median(ratios) - 1),
-         "unit": "%", "note": "median of per-run ratios (target <= 30%)"},
+        {
+            "name": "twin closed loop (pneumatics, sensor, trivial controller, logging)",
+            "value": spec.duration_s / med_loop,
+            "unit": "x real time",
+            "note": f"median of {repeats} runs of {spec.duration_s:g} s,"
+            f" {cfg.body.n_segments} segments",
+        },
+        {
+            "name": "bare mj_step, same model",
+            "value": spec.duration_s / med_bare,
+            "unit": "x real time",
+            "note": f"{n_steps / med_bare:,.0f} steps/s",
+        },
+        {
+            "name": "twin overhead over bare stepping",
+            "value": 100 * (statistics.median(ratios) - 1),
+            "unit": "%",
+            "note": "median of per-run ratios (target <= 30%)",
+        },
     ]
 
 
@@ -110,15 +122,18 @@ def main(argv: list[str]) -> int:
     lines = [
         "# softtwin benchmarks",
         "",
-        f"Written by `python scripts/bench.py` on {time.strftime('%Y-%m-%d')}: {platform.machine()},"
-        f" {platform.python_implementation()} {platform.python_version()}, mujoco {mujoco.__version__}.",
+        f"Written by `python scripts/bench.py` on {time.strftime('%Y-%m-%d')}:"
+        f" {platform.machine()}, {platform.python_implementation()} {platform.python_version()},"
+        f" mujoco {mujoco.__version__}.",
         "Medians over repeats, measured in one run; ratios compare numbers from that run.",
         "",
         "| section | what | value | unit | note |",
         "|---|---|---|---|---|",
     ]
     for s, r in rows:
-        lines.append(f"| {s} | {r['name']} | {_fmt(r['value'])} | {r['unit']} | {r.get('note', '')} |")
+        lines.append(
+            f"| {s} | {r['name']} | {_fmt(r['value'])} | {r['unit']} | {r.get('note', '')} |"
+        )
     text = "\n".join(lines) + "\n"
     print(text)
     if not argv:

@@ -28,18 +28,22 @@ def parameter_table() -> str:
         sec = getattr(cfg, section)
         for f in fields(sec):
             md = f.metadata
-            rows.append(f"| `{section}.{f.name}` | {getattr(sec, f.name)} | {md.get('unit', '')} |"
-                        f" {md.get('source', '')}: {md.get('help', '')} |")
+            rows.append(
+                f"| `{section}.{f.name}` | {getattr(sec, f.name)} | {md.get('unit', '')} |"
+                f" {md.get('source', '')}: {md.get('help', '')} |"
+            )
     p = BodyProperties.of(cfg.body)
     rows += [
         "",
         "Derived (``twin model`` prints these with their beam-theory references):",
         "",
-        f"- section area {p.section.area_m2:.4g} m^2, second moment I {p.section.second_moment_m4:.4g} m^4,"
+        f"- section area {p.section.area_m2:.4g} m^2,"
+        f" second moment I {p.section.second_moment_m4:.4g} m^4,"
         f" EI {p.bending_stiffness_nm2:.4g} N m^2",
         f"- body mass {p.body_mass_kg * 1e3:.2f} g, total with plate {p.total_mass_kg * 1e3:.2f} g",
         f"- joint stiffness EI/l {p.joint_stiffness_nm_rad:.4g} N m/rad, damping beta*EI/l"
-        f" {p.joint_damping_nms_rad:.4g} N m s/rad, chamber area {p.section.chamber_area_m2:.4g} m^2",
+        f" {p.joint_damping_nms_rad:.4g} N m s/rad,"
+        f" chamber area {p.section.chamber_area_m2:.4g} m^2",
     ]
     return "\n".join(rows)
 
@@ -50,13 +54,19 @@ def main() -> int:
     args = ap.parse_args()
     xml = build_mjcf(preset("paper"))
     readme_path = ASSET / "README.md"
-    readme = readme_path.read_text() if readme_path.exists() else f"# {ROBOT_NAME}\n\n{BEGIN}\n{END}\n"
+    readme = (
+        readme_path.read_text() if readme_path.exists() else f"# {ROBOT_NAME}\n\n{BEGIN}\n{END}\n"
+    )
     head, rest = readme.split(BEGIN, 1)
     _, tail = rest.split(END, 1)
     new_readme = f"{head}{BEGIN}\n{parameter_table()}\n{END}{tail}"
     if args.check:
         ok = (ASSET / "robot.xml").read_text() == xml and readme == new_readme
-        print("asset up to date" if ok else "asset differs from the builder: run scripts/write_asset.py")
+        print(
+            "asset up to date"
+            if ok
+            else "asset differs from the builder: run scripts/write_asset.py"
+        )
         return 0 if ok else 1
     ASSET.mkdir(parents=True, exist_ok=True)
     (ASSET / "robot.xml").write_text(xml)

@@ -18,8 +18,10 @@ def test_section_second_moment_against_hand_computation():
     s = Section.of(b)
     a_hole = math.pi * 0.01**2 / 4
     # each hole about a diameter through the body axis: own I plus A y^2 at y = r sin(60 i)
-    i_holes = sum(math.pi * 0.01**4 / 64 + a_hole * (0.012 * math.sin(math.radians(60 * i))) ** 2
-                  for i in range(6))
+    i_holes = sum(
+        math.pi * 0.01**4 / 64 + a_hole * (0.012 * math.sin(math.radians(60 * i))) ** 2
+        for i in range(6)
+    )
     assert s.second_moment_m4 == pytest.approx(math.pi * 0.04**4 / 64 - i_holes, rel=1e-12)
     assert s.area_m2 == pytest.approx(math.pi * 0.04**2 / 4 - 6 * a_hole, rel=1e-12)
 
@@ -51,10 +53,16 @@ def test_rotary_inertia_shear_and_gravity_each_lower_f1():
 
 GEOMETRIES = {
     "paper": BodyConfig(),
-    "slender": BodyConfig(length_m=0.2, outer_diameter_m=0.02, chamber_diameter_m=0.004,
-                          chamber_radius_m=0.006),
-    "stubby-heavy-plate": BodyConfig(length_m=0.06, outer_diameter_m=0.04, chamber_diameter_m=0.01,
-                                     chamber_radius_m=0.013, plate_mass_kg=0.03),
+    "slender": BodyConfig(
+        length_m=0.2, outer_diameter_m=0.02, chamber_diameter_m=0.004, chamber_radius_m=0.006
+    ),
+    "stubby-heavy-plate": BodyConfig(
+        length_m=0.06,
+        outer_diameter_m=0.04,
+        chamber_diameter_m=0.01,
+        chamber_radius_m=0.013,
+        plate_mass_kg=0.03,
+    ),
     "stiff-no-plate": BodyConfig(youngs_modulus_pa=300e3, plate_mass_kg=0.0, density_kg_m3=1200),
 }
 

@@ -33,7 +33,9 @@ def test_bad_body_values_name_parameter_value_and_range(kwargs, match):
 
 
 def test_control_period_not_a_multiple_of_the_physics_step_is_refused():
-    with pytest.raises(ConfigError, match=r"not an integer multiple .* \(refused rather than rounded\)"):
+    with pytest.raises(
+        ConfigError, match=r"not an integer multiple .* \(refused rather than rounded\)"
+    ):
         TwinConfig(sim=SimConfig(physics_dt_s=0.0015, control_period_s=0.02))
     # an exact multiple is accepted
     assert TwinConfig(sim=SimConfig(physics_dt_s=0.0005)).steps_per_control == 40
@@ -42,14 +44,18 @@ def test_control_period_not_a_multiple_of_the_physics_step_is_refused():
 def test_unknown_keys_are_refused():
     with pytest.raises(ConfigError, match=r"unknown config key 'lenght_m'"):
         preset("paper").with_overrides({"lenght_m": 0.1})
-    with pytest.raises(ConfigError, match=r"unknown config key 'body\.lenght_m'; allowed in \[body\]"):
+    with pytest.raises(
+        ConfigError, match=r"unknown config key 'body\.lenght_m'; allowed in \[body\]"
+    ):
         preset("paper").with_overrides({"body.lenght_m": 0.1})
     with pytest.raises(ConfigError, match=r"preset = 'nope'; allowed: paper"):
         preset("nope")
 
 
 def test_toml_round_trip(tmp_path):
-    cfg = preset("paper").with_overrides({"length_m": 0.12, "shear": True, "supply_pressure_pa": 7e4})
+    cfg = preset("paper").with_overrides(
+        {"length_m": 0.12, "shear": True, "supply_pressure_pa": 7e4}
+    )
     path = tmp_path / "robot.toml"
     path.write_text(cfg.to_toml())
     assert load_config(path) == cfg
@@ -79,8 +85,13 @@ def test_toml_errors_are_one_line(tmp_path):
     ],
 )
 def test_cli_bad_input_exits_2_with_one_line(argv, fragment, tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "twin.cli", *argv], capture_output=True, text=True,
-                          cwd=tmp_path, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "twin.cli", *argv],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=120,
+    )
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1, proc.stderr
@@ -92,7 +103,9 @@ def test_kpa_flags_reach_the_si_field():
     from twin.cli import build_parser
     from twin.cli_config import config_from_args
 
-    args = build_parser().parse_args(["simulate", "--actuation-pressure-kpa", "20", "--length-m", "0.12"])
+    args = build_parser().parse_args(
+        ["simulate", "--actuation-pressure-kpa", "20", "--length-m", "0.12"]
+    )
     cfg = config_from_args(args)
     assert cfg.experiment.actuation_pressure_pa == pytest.approx(20e3, rel=1e-12)
     assert cfg.body.length_m == 0.12

@@ -49,7 +49,12 @@ def test_damped_cosine_against_analytic_envelope():
     dt, zeta, wn = 1e-4, 0.2, 2 * math.pi * 3
     t = np.arange(0, 3, dt)
     wd = wn * math.sqrt(1 - zeta**2)
-    y = 30 * D * np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / math.sqrt(1 - zeta**2) * np.sin(wd * t))
+    y = (
+        30
+        * D
+        * np.exp(-zeta * wn * t)
+        * (np.cos(wd * t) + zeta / math.sqrt(1 - zeta**2) * np.sin(wd * t))
+    )
     m = deactuation_metrics(t, y)
     expected_overshoot = 30 * math.exp(-math.pi * zeta / math.sqrt(1 - zeta**2))
     assert m["overshoot_deg"] == pytest.approx(expected_overshoot, rel=1e-4)

@@ -1,4 +1,4 @@
-"""The MuJoCo twin through the plant interface: directions, sensor, time steps, energy, calibration."""
+"""The MuJoCo twin through the plant interface: directions, sensor, steps, energy, calibration."""
 
 from __future__ import annotations
 
@@ -79,7 +79,9 @@ def test_sensor_latency_noise_and_drops():
     assert 0.15 < 1 - fresh.mean() < 0.45  # about 30% dropped
     k = np.flatnonzero(fresh[1:]) + 1
     np.testing.assert_allclose(run.sample_age_s[k], 0.01, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(run.signed_angle_rad[k], exact.signed_angle_rad[2 * k - 1], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(
+        run.signed_angle_rad[k], exact.signed_angle_rad[2 * k - 1], rtol=0, atol=1e-9
+    )
     # held samples repeat the previous value, and their age grows
     held = np.flatnonzero(~fresh)
     held = held[held > 0]
@@ -124,4 +126,6 @@ def test_run_ends_with_pressures_in_limits_and_no_nan():
     cfg = replace(TwinConfig(), sensor=SensorConfig(noise_std_rad=0.003, seed=1))
     run = run_deactuation(TwinPlant(cfg), OpenLoop(OpenLoopParams(dt=0.02)), DeactuationSpec())
     assert np.all(np.isfinite(run.signed_angle_rad))
-    assert np.all(run.pressure_pa >= 0) and np.all(run.pressure_pa <= cfg.pneumatics.supply_pressure_pa)
+    assert np.all(run.pressure_pa >= 0) and np.all(
+        run.pressure_pa <= cfg.pneumatics.supply_pressure_pa
+    )

@@ -1,7 +1,8 @@
 """Continuum beam references for the twin: cantilever natural frequencies with a tip body.
 
 Independent of MuJoCo: the beam ODE is propagated along the span by its transfer matrix (exact
-for constant coefficients; 60 piecewise-constant pieces with gravity) and the frequency is the root of the tip boundary-condition determinant. One formulation covers
+for constant coefficients; 60 piecewise-constant pieces with gravity) and the frequency is
+the root of the tip boundary-condition determinant. One formulation covers
 Euler-Bernoulli (``rotary=False, shear=False``), Rayleigh (rotary inertia of the section) and
 Timoshenko (plus shear flexibility), a rigid tip body (mass m_t, rotary inertia J_t about its
 centre, centre e above the beam end), and gravity along the axis (the upright column is
@@ -112,8 +113,9 @@ def natural_frequencies_hz(
         fb = fa * 1.08  # bending modes are spread far wider than 8%
         vb = _tip_residual(spec, 2 * math.pi * fb)
         if va == 0.0 or va * vb < 0:
-            root = brentq(lambda f: _tip_residual(spec, 2 * math.pi * f), fa, fb, xtol=1e-12,
-                          rtol=1e-12)
+            root = brentq(
+                lambda f: _tip_residual(spec, 2 * math.pi * f), fa, fb, xtol=1e-12, rtol=1e-12
+            )
             roots.append(float(root))
         fa, va = fb, vb
     return roots

@@ -27,8 +27,15 @@ def _user_error_types() -> tuple[type[BaseException], ...]:
     from twin.config import ConfigError
     from twin.plant import PlantError
 
-    types: list[type[BaseException]] = [UserError, ConfigError, ControllerError, ArxModelError,
-                                        PlantError, FileNotFoundError, PermissionError]
+    types: list[type[BaseException]] = [
+        UserError,
+        ConfigError,
+        ControllerError,
+        ArxModelError,
+        PlantError,
+        FileNotFoundError,
+        PermissionError,
+    ]
     try:
         from twin.ident import IdentificationError
 
@@ -52,21 +59,41 @@ def _add_output_arguments(p: argparse.ArgumentParser) -> None:
 
 def _add_controller_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("controller")
-    g.add_argument("--controller", default="open", choices=("open", "smc", "pid"),
-                   help="open: plain exhaust; smc: discrete sliding-mode impedance; pid: eq. 17")
-    g.add_argument("--model", metavar="ARX.json",
-                   help="ARX model file for the SMC (default: identify one on the twin first)")
+    g.add_argument(
+        "--controller",
+        default="open",
+        choices=("open", "smc", "pid"),
+        help="open: plain exhaust; smc: discrete sliding-mode impedance; pid: eq. 17",
+    )
+    g.add_argument(
+        "--model",
+        metavar="ARX.json",
+        help="ARX model file for the SMC (default: identify one on the twin first)",
+    )
     g.add_argument("--m", type=float, default=1.0, help="impedance mass m [-] (default 1)")
     g.add_argument("--b", type=float, default=20.0, help="impedance damping b [1/s] (default 20)")
     g.add_argument("--k", type=float, default=500.0, help="impedance stiffness k_bar [1/s^2] (500)")
     g.add_argument("--k1", type=float, default=None, help="PID k1 [1/s] (default: Ziegler-Nichols)")
-    g.add_argument("--k2", type=float, default=None, help="PID k2 [1/s^2] (default: Ziegler-Nichols)")
-    g.add_argument("--deadband", type=float, default=0.0,
-                   help="PID deadband epsilon on |sigma| [deg/s] (default 0)")
-    g.add_argument("--pid-gain", type=float, default=None,
-                   help="PID output gain [kPa per deg/s] (default: Ziegler-Nichols)")
-    g.add_argument("--no-opposite", action="store_true",
-                   help="never inflate the opposite chamber for negative commands")
+    g.add_argument(
+        "--k2", type=float, default=None, help="PID k2 [1/s^2] (default: Ziegler-Nichols)"
+    )
+    g.add_argument(
+        "--deadband",
+        type=float,
+        default=0.0,
+        help="PID deadband epsilon on |sigma| [deg/s] (default 0)",
+    )
+    g.add_argument(
+        "--pid-gain",
+        type=float,
+        default=None,
+        help="PID output gain [kPa per deg/s] (default: Ziegler-Nichols)",
+    )
+    g.add_argument(
+        "--no-opposite",
+        action="store_true",
+        help="never inflate the opposite chamber for negative commands",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -82,7 +109,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_config_arguments(p)
     _add_controller_arguments(p)
     _add_output_arguments(p)
-    p.add_argument("--rig", metavar="PORT", help="run on the serial rig at PORT instead of the twin")
+    p.add_argument(
+        "--rig", metavar="PORT", help="run on the serial rig at PORT instead of the twin"
+    )
     p.set_defaults(handler=commands.cmd_simulate)
 
     p = sub.add_parser("model", help="derived properties of the model beside beam theory")

@@ -30,7 +30,9 @@ def _number(kind: type):
         try:
             return kind(text) if kind is int else float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not {'an integer' if kind is int else 'a number'}") from None
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is not {'an integer' if kind is int else 'a number'}"
+            ) from None
 
     return parse
 
@@ -42,11 +44,20 @@ _EDGE_UNITS = {"_pa": ("_kpa", 1e3, "kPa"), "_rad": ("_deg", math.pi / 180.0, "d
 def add_config_arguments(parser: argparse.ArgumentParser) -> None:
     """Add ``--preset``, ``--config``, ``--set`` and one flag per config field."""
     g = parser.add_argument_group("robot and simulation config (SI unless the flag says kPa/deg)")
-    g.add_argument("--preset", default="paper", choices=sorted(PRESETS),
-                   help="named base config (default: paper)")
+    g.add_argument(
+        "--preset",
+        default="paper",
+        choices=sorted(PRESETS),
+        help="named base config (default: paper)",
+    )
     g.add_argument("--config", metavar="FILE.toml", help="TOML config file over the preset")
-    g.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
-                   help="override any config key, e.g. --set body.length_m=0.12")
+    g.add_argument(
+        "--set",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        help="override any config key, e.g. --set body.length_m=0.12",
+    )
     for section, cls in SECTIONS.items():
         for f in fields(cls):
             md = f.metadata
@@ -56,14 +67,25 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
             dest = f"cfg__{section}__{f.name}"
             flag = "--" + f.name.replace("_", "-")
             help_text = f"{md.get('help', '')} [{md.get('unit', '')}] (default {default})"
-            g.add_argument(flag, dest=dest, type=parse, default=None, help=help_text,
-                           metavar=md.get("unit", "X").upper() if kind is not bool else "BOOL")
+            g.add_argument(
+                flag,
+                dest=dest,
+                type=parse,
+                default=None,
+                help=help_text,
+                metavar=md.get("unit", "X").upper() if kind is not bool else "BOOL",
+            )
             for si, (edge, factor, unit) in _EDGE_UNITS.items():
                 if f.name.endswith(si):
                     edge_name = f.name[: -len(si)] + edge
-                    g.add_argument("--" + edge_name.replace("_", "-"), dest=f"cfgx__{section}__{f.name}__{factor!r}",
-                                   type=_number(float), default=None, metavar=unit,
-                                   help=f"{md.get('help', '')} [{unit}]")
+                    g.add_argument(
+                        "--" + edge_name.replace("_", "-"),
+                        dest=f"cfgx__{section}__{f.name}__{factor!r}",
+                        type=_number(float),
+                        default=None,
+                        metavar=unit,
+                        help=f"{md.get('help', '')} [{unit}]",
+                    )
 
 
 def config_from_args(args: argparse.Namespace) -> TwinConfig:

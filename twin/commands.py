@@ -42,8 +42,15 @@ def controller_params(args: argparse.Namespace) -> dict[str, Any]:
     return {}
 
 
-def build_controller(name: str, params: dict[str, Any], cfg: TwinConfig, model=None,
-                     *, allow_negative: bool = True, progress=None):
+def build_controller(
+    name: str,
+    params: dict[str, Any],
+    cfg: TwinConfig,
+    model=None,
+    *,
+    allow_negative: bool = True,
+    progress=None,
+):
     """A controller by name; fills what the user left out (SMC model, PID gains) from the twin."""
     from controllers.registry import build_controller as build
 
@@ -80,8 +87,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     cfg = config_from_args(args)
     model = ArxModel.load(args.model) if args.model else None
-    ctrl = build_controller(args.controller, controller_params(args), cfg, model,
-                            allow_negative=not args.no_opposite, progress=lambda s: _say(args, s))
+    ctrl = build_controller(
+        args.controller,
+        controller_params(args),
+        cfg,
+        model,
+        allow_negative=not args.no_opposite,
+        progress=lambda s: _say(args, s),
+    )
     spec = DeactuationSpec.from_config(cfg.experiment, opposite_chamber=not args.no_opposite)
     if args.rig:
         from twin.rig.cli import open_rig_plant
@@ -94,9 +107,17 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         plant = TwinPlant(cfg)
         plant_name = "twin"
     try:
-        run = run_deactuation(plant, ctrl, spec, record_bodies=not args.rig,
-                              meta={"plant": plant_name, "controller": args.controller,
-                                    "controller_params": controller_params(args)})
+        run = run_deactuation(
+            plant,
+            ctrl,
+            spec,
+            record_bodies=not args.rig,
+            meta={
+                "plant": plant_name,
+                "controller": args.controller,
+                "controller_params": controller_params(args),
+            },
+        )
     finally:
         plant.close()
     if not args.rig:
@@ -105,16 +126,23 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     _attach_impedance_reference(run, args)
     metrics = deactuation_metrics(run.t_s, run.signed_angle_rad, run.release_index)
     folder = new_run_dir("simulate", args.out)
-    info = {"plant": plant_name, "controller": args.controller, "metrics": metrics,
-            "run_folder": str(folder), "wall_time_s": run.meta["wall_time_s"],
-            "simulated_time_s": float(run.t_s[-1] - run.t_s[0])}
+    info = {
+        "plant": plant_name,
+        "controller": args.controller,
+        "metrics": metrics,
+        "run_folder": str(folder),
+        "wall_time_s": run.meta["wall_time_s"],
+        "simulated_time_s": float(run.t_s[-1] - run.t_s[0]),
+    }
     write_run(folder, run, info, cfg, rrd=not args.no_rrd, name=args.controller)
     if args.json:
         _print_json(info)
     else:
         print(format_metrics_table({args.controller: metrics}))
-        print(f"run folder: {folder}  (timeseries.csv, metrics.json, config.toml"
-              f"{'' if args.no_rrd else ', run.rrd'})")
+        print(
+            f"run folder: {folder}  (timeseries.csv, metrics.json, config.toml"
+            f"{'' if args.no_rrd else ', run.rrd'})"
+        )
     return 0
 
 
@@ -150,4 +178,27 @@ def cmd_model(args: argparse.Namespace) -> int:
     return 0
 
 
-EXTRA_COMMANDS: list = []
+def cmd_view(args: argparse.Namespace) -> int:
+    from twin import viz
+
+    return viz.view(Path(args.target), serve=args.serve)
+
+
+def register_view(sub, *_: object) -> None:
+    p = sub.add_parser("view", help="open a run folder or .rrd in the bundled Rerun viewer")
+    p.add_argument("target", metavar="RUN_FOLDER_OR_RRD")
+    p.add_argument(
+        "--serve",
+        action="store_true",
+        help="serve a web viewer on 127.0.0.1 instead of opening a window",
+    )
+    p.set_defaults(handler=cmd_view)
+
+
+def _extra_commands() -> list:
+    from twin import identify_twin
+
+    return [identify_twin.register, register_view]
+
+
+EXTRA_COMMANDS = _extra_commands()

@@ -91,7 +91,9 @@ def _v(*xs: float) -> str:
 def chamber_xy(body: BodyConfig, i: int) -> tuple[float, float]:
     a = i * CHAMBER_SPACING_RAD
     # rounded so that the generated MJCF shows 0 rather than 1e-18
-    return round(body.chamber_radius_m * math.cos(a), 12), round(body.chamber_radius_m * math.sin(a), 12)
+    return round(body.chamber_radius_m * math.cos(a), 12), round(
+        body.chamber_radius_m * math.sin(a), 12
+    )
 
 
 def build_mjcf(cfg: TwinConfig) -> str:
@@ -171,7 +173,8 @@ def build_mjcf(cfg: TwinConfig) -> str:
             f' diaginertia="{_v(i_pd, i_pd, mp * r_out**2 / 2)}"/>'
         )
     w(
-        f'{ind}<geom name="plate" type="cylinder" size="{_v(r_out, tp / 2)}" pos="{_v(0, 0, tp / 2)}"'
+        f'{ind}<geom name="plate" type="cylinder" size="{_v(r_out, tp / 2)}"'
+        f' pos="{_v(0, 0, tp / 2)}"'
         ' mass="0" rgba="0.2 0.4 0.8 1" contype="0" conaffinity="0"/>'
     )
     w(f'{ind}<site name="imu" pos="{_v(0, 0, tp)}" size="0.004"/>')

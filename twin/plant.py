@@ -56,7 +56,7 @@ class Command:
         return cls(CommandMode.VALVES, v)
 
     @classmethod
-    def pressures(cls, setpoints_pa: "list[float] | np.ndarray") -> "Command":
+    def pressures(cls, setpoints_pa: list[float] | np.ndarray) -> Command:
         p = np.asarray(setpoints_pa, dtype=float)
         if p.shape != (N_CHAMBERS,) or not math.isfinite(float(p.sum())):
             raise ValueError(
@@ -66,7 +66,7 @@ class Command:
         return cls(CommandMode.PRESSURE, p)
 
     @classmethod
-    def exhaust_all(cls) -> "Command":
+    def exhaust_all(cls) -> Command:
         return cls.valves([ValveState.EXHAUST] * N_CHAMBERS)
 
 
@@ -101,9 +101,7 @@ class InitialState:
     settle_s: float = 1.5
 
     @classmethod
-    def chamber_held(
-        cls, chamber: int, pressure_pa: float, settle_s: float = 1.5
-    ) -> "InitialState":
+    def chamber_held(cls, chamber: int, pressure_pa: float, settle_s: float = 1.5) -> InitialState:
         if not 0 <= chamber < N_CHAMBERS:
             raise ValueError(f"chamber = {chamber}; allowed: 0..{N_CHAMBERS - 1}")
         p = [0.0] * N_CHAMBERS

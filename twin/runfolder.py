@@ -29,8 +29,15 @@ def new_run_dir(command: str, out: str | Path | None = None, base: str | Path = 
     return path
 
 
-def write_run(folder: Path, run: RunRecord, metrics: dict[str, Any], cfg: TwinConfig | None,
-              *, rrd: bool = True, name: str = "run") -> dict[str, Path]:
+def write_run(
+    folder: Path,
+    run: RunRecord,
+    metrics: dict[str, Any],
+    cfg: TwinConfig | None,
+    *,
+    rrd: bool = True,
+    name: str = "run",
+) -> dict[str, Path]:
     """Write one run's files into ``folder``; returns what was written."""
     out: dict[str, Path] = {}
     out["timeseries"] = run.write_csv(folder / "timeseries.csv")

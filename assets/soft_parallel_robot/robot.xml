@@ -127,12 +127,12 @@
     </spatial>
   </tendon>
   <actuator>
-    <motor name="pressure0" tendon="chamber0" gear="5.026548246e-05" ctrlrange="0 60000"/>
-    <motor name="pressure1" tendon="chamber1" gear="5.026548246e-05" ctrlrange="0 60000"/>
-    <motor name="pressure2" tendon="chamber2" gear="5.026548246e-05" ctrlrange="0 60000"/>
-    <motor name="pressure3" tendon="chamber3" gear="5.026548246e-05" ctrlrange="0 60000"/>
-    <motor name="pressure4" tendon="chamber4" gear="5.026548246e-05" ctrlrange="0 60000"/>
-    <motor name="pressure5" tendon="chamber5" gear="5.026548246e-05" ctrlrange="0 60000"/>
+    <motor name="pressure0" tendon="chamber0" gear="5.026548246e-05" ctrlrange="0 40000"/>
+    <motor name="pressure1" tendon="chamber1" gear="5.026548246e-05" ctrlrange="0 40000"/>
+    <motor name="pressure2" tendon="chamber2" gear="5.026548246e-05" ctrlrange="0 40000"/>
+    <motor name="pressure3" tendon="chamber3" gear="5.026548246e-05" ctrlrange="0 40000"/>
+    <motor name="pressure4" tendon="chamber4" gear="5.026548246e-05" ctrlrange="0 40000"/>
+    <motor name="pressure5" tendon="chamber5" gear="5.026548246e-05" ctrlrange="0 40000"/>
   </actuator>
   <sensor>
     <framequat name="imu_quat" objtype="site" objname="imu"/>
