@@ -209,11 +209,11 @@ class PneumaticsConfig:
     """Pump, 3/3 valves and chamber gas (ISO 6358 orifice flow)."""
 
     supply_pressure_pa: float = _f(
-        60e3,
+        40e3,
         "Pa",
         "pump supply gauge pressure",
         gt=0,
-        source="assumption: 12 V mini diaphragm pump",
+        source="assumption: 12 V mini diaphragm pump near its stall pressure",
     )
     atmosphere_pa: float = _f(
         101325.0, "Pa", "absolute atmospheric pressure", gt=0, source="standard atmosphere"

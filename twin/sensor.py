@@ -46,7 +46,7 @@ class SensorLink:
     def sample(
         self, t_taken: float, t_read: float, q_wxyz: np.ndarray
     ) -> tuple[float, float, bool, float]:
-        """(angle, direction, fresh, age [s]) of a sample taken at ``t_taken``, read at ``t_read``."""
+        """(angle, direction, fresh, age [s]) of a sample taken at t_taken, read at t_read."""
         cfg = self.cfg
         angle, direction = tilt_from_quat(q_wxyz)
         if cfg.noise_std_rad > 0 or cfg.bias_rad != 0:

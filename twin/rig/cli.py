@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from twin.plant import Plant
@@ -133,15 +134,33 @@ def run_emulate(args: argparse.Namespace, plant_factory: Callable[[], Plant] | N
         return 0
 
 
-def open_rig_plant(port: str, **options: Any) -> Any:
+def open_rig_plant(
+    port: str, log_dir: str | Path | None = None, chamber: int = 0, **options: Any
+) -> Any:
     """``twin simulate --rig PORT``: a connected, handshaken :class:`RigPlant`.
 
-    ``options`` go to :class:`twin.rig.plant.RigPlant` (e.g. ``max_missing=5``,
-    ``inflate_time_s=0.5``, ``handshake_timeout_s=4``). Raises :class:`RigError` (one line).
+    With ``log_dir``, every sample is appended to ``log_dir/rig_stream.csv`` (``timeseries.csv``
+    columns) as it is taken and ``log_dir/rig_status.json`` ends as completed, or aborted with the
+    reason if ``plant.close()`` runs while an exception propagates (Ctrl-C, lost cable, fault).
+    ``options`` go to :class:`twin.rig.plant.RigPlant` (``max_missing``, ``inflate_time_s``,
+    ``handshake_timeout_s``, ...). Raises :class:`RigError` (one line naming the port).
     """
     from twin.rig.plant import RigPlant
+    from twin.rig.session import StreamingCsvLog
 
-    return RigPlant(port, **options)
+    plant = RigPlant(port, **options)
+    if log_dir is not None:
+        plant.log = StreamingCsvLog(
+            log_dir, dt_s=plant.control_period_s, chamber=chamber, csv_name="rig_stream.csv",
+            status_name="rig_status.json", meta={"plant": f"rig {port}", **_info(plant)},
+        )  # fmt: skip
+    return plant
+
+
+def _info(plant: Any) -> dict[str, Any]:
+    i = plant.info
+    return {"firmware": i.firmware_version, "protocol": i.protocol_version,
+            "pressure_fitted": i.pressure_fitted, "chambers_fitted": i.chambers_fitted}  # fmt: skip
 
 
 __all__ = ["add_emulate_arguments", "open_rig_plant", "run_emulate"]

@@ -102,6 +102,8 @@ class RigDriver:
         self._async_errors: list[codec.Error] = []
         self._pongs: dict[int, float] = {}
         self._caps: codec.Caps | None = None
+        self._caps_seq = 0
+        self._bad_baseline = 0
         self._lost: str | None = None
         self._board_last_us: int | None = None
         self._board_us = 0
@@ -129,6 +131,7 @@ class RigDriver:
                 self.telemetry_count += 1
             elif isinstance(msg, codec.Caps):
                 self._caps = msg
+                self._caps_seq = seq
             elif isinstance(msg, codec.Pong):
                 self._pongs[msg.token] = now
             elif isinstance(msg, codec.Ack):
@@ -152,7 +155,7 @@ class RigDriver:
     @property
     def bad_frames(self) -> int:
         """Frames from the board dropped on this host (COBS + CRC/type/length)."""
-        return self._link.deframer.stats.bad_frames + self.codec_bad
+        return self._link.deframer.stats.bad_frames + self.codec_bad - self._bad_baseline
 
     def check_link(self) -> None:
         """Raise :class:`RigError` if the connection was lost or the board refused a command."""
@@ -204,9 +207,15 @@ class RigDriver:
 
     # ---- public API ----------------------------------------------------------------------------
     def handshake(self, timeout_s: float = 4.0, retry_s: float = 0.1) -> RigInfo:
-        """HELLO until CAPS arrives (opening the port resets a Mega: ~1-2 s of bootloader)."""
+        """HELLO until CAPS arrives (opening the port resets a Mega: ~1-2 s of bootloader).
+
+        Boot chatter and stale bytes need no flush: the 0x00 delimiters resynchronise, and the
+        counters start from the CAPS frame. (tcflush would race the reader thread: pyserial then
+        reads zero bytes and reports a disconnect.)
+        """
         deadline = time.perf_counter() + timeout_s
-        self._link.flush_input()
+        with self._cond:
+            self._caps = None
         while True:
             self.send(codec.Hello(codec.PROTOCOL_VERSION))
             until = min(deadline, time.perf_counter() + retry_s)
@@ -225,7 +234,10 @@ class RigDriver:
                     f"rig at {self.port}: no answer to HELLO within {timeout_s:.1f} s"
                     " (wrong port, wrong baud rate or firmware not flashed?)"
                 )
-            self._link.flush_input()
+        with self._cond:
+            self._rx_seq = self._caps_seq
+            self.lost_frames = 0
+            self._bad_baseline = self._link.deframer.stats.bad_frames + self.codec_bad
         if caps.protocol_version != codec.PROTOCOL_VERSION:
             raise RigError(
                 f"rig at {self.port} speaks protocol version {caps.protocol_version}; this host"

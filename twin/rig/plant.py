@@ -10,6 +10,7 @@ which feeds the board's watchdog.
 from __future__ import annotations
 
 import math
+import sys
 import time
 from typing import Any
 
@@ -19,6 +20,7 @@ from twin.plant import Command, CommandMode, InitialState, Measurement, PlantErr
 from twin.rig import RigError
 from twin.rig.codec import Fault, RigState, describe_faults
 from twin.rig.driver import RigDriver, RigInfo, RigSample, connect
+from twin.rig.session import StreamingCsvLog, abort_reason
 
 SPIN_S = 0.0008  # final stretch before a deadline is busy-waited: sleep() wakes up late
 PLL_GAIN = 0.02
@@ -31,6 +33,9 @@ class RigPlant:
     max_missing: consecutive periods without a fresh sensor sample before ``PlantError``.
     max_lost_frames / max_bad_frames: limits on telemetry lost (sequence gaps) or corrupt.
     inflate_time_s: in ``reset`` without pressure sensors, inflation time before holding [s].
+    log: if given, every measurement returned by ``reset``/``read`` is appended as it is taken,
+    and ``close()`` marks the run completed, or aborted with the reason when it is called while
+    an exception propagates (e.g. from a ``finally``).
     """
 
     n_chambers = 6
@@ -47,6 +52,7 @@ class RigPlant:
         max_bad_frames: int = 50,
         inflate_time_s: float = 0.5,
         driver: RigDriver | None = None,
+        log: StreamingCsvLog | None = None,
     ) -> None:
         if not 0.005 <= control_period_s <= 1.0:
             raise ValueError(f"control_period_s = {control_period_s}; allowed: 0.005..1.0 s")
@@ -58,6 +64,7 @@ class RigPlant:
         self.max_lost_frames = max_lost_frames
         self.max_bad_frames = max_bad_frames
         self.inflate_time_s = inflate_time_s
+        self.log = log
         self.driver = driver or connect(port, baudrate, handshake_timeout_s)
         self.info: RigInfo = self.driver.info  # type: ignore[assignment]
         self._command = Command.exhaust_all()
@@ -102,6 +109,8 @@ class RigPlant:
         s = self.driver.latest()
         self._board_t0 = s.board_time_s if s else 0.0
         self._meas = self._measure(s, fresh=True)
+        if self.log is not None:
+            self.log.append(self._meas)
         return self._meas
 
     def write(self, command: Command) -> None:
@@ -117,6 +126,8 @@ class RigPlant:
         self._wrote = False
         self._tick()
         self._take_sample()
+        if self.log is not None:
+            self.log.append(self._meas)  # type: ignore[arg-type]
 
     def read(self) -> Measurement:
         if self._meas is None:
@@ -137,6 +148,13 @@ class RigPlant:
         except Exception:
             pass
         self.driver.close()
+        if self.log is not None:
+            exc = sys.exc_info()[1]  # set when close() runs in a finally during an exception
+            summary = self.summary()
+            if exc is not None:
+                self.log.abort(abort_reason(exc), summary=summary)
+            else:
+                self.log.complete(summary=summary)
 
     # ---- extras -------------------------------------------------------------------------------
     def summary(self) -> dict[str, Any]:

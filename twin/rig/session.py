@@ -45,13 +45,14 @@ class StreamingCsvLog:
         release_index: int = 0,
         extra_columns: Sequence[str] = (),
         csv_name: str = "timeseries.csv",
+        status_name: str = "status.json",
         fsync_every: int = 5,
         meta: dict[str, Any] | None = None,
     ) -> None:
         self.dir = Path(run_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.path = self.dir / csv_name
-        self.status_path = self.dir / "status.json"
+        self.status_path = self.dir / status_name
         self.chamber = chamber
         self.extra = sorted(extra_columns)
         self.fsync_every = max(1, fsync_every)
@@ -144,12 +145,21 @@ def _reason(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
-@contextmanager
-def rig_session(plant: Plant, log: StreamingCsvLog) -> Iterator[StreamingCsvLog]:
-    """Run a host loop inside; whatever happens the plant is closed and the log finished.
+def abort_reason(exc: BaseException) -> str:
+    """One line for ``status.json`` saying why a run stopped."""
+    return _reason(exc)
 
-    SIGTERM is turned into :class:`SessionAborted` while inside (main thread only).
+
+@contextmanager
+def rig_session(plant: Plant, log: StreamingCsvLog | None = None) -> Iterator[StreamingCsvLog]:
+    """Run a host loop inside; whatever happens the log is finished and the plant closed.
+
+    ``log`` defaults to ``plant.log`` (a ``RigPlant`` opened with a log). SIGTERM is turned into
+    :class:`SessionAborted` while inside (main thread only).
     """
+    log = log if log is not None else getattr(plant, "log", None)
+    if log is None:
+        raise ValueError("rig_session: log = None and the plant has no log; allowed: a log")
     old = None
     if threading.current_thread() is threading.main_thread():
 
@@ -160,17 +170,24 @@ def rig_session(plant: Plant, log: StreamingCsvLog) -> Iterator[StreamingCsvLog]
     try:
         yield log
     except BaseException as exc:
-        _safe_close(plant)
         summary = getattr(plant, "summary", None)
-        log.abort(_reason(exc), summary=summary() if summary else None)
+        log.abort(_reason(exc), summary=_try(summary))
+        _safe_close(plant)
         raise
     else:
-        _safe_close(plant)
         summary = getattr(plant, "summary", None)
-        log.complete(summary=summary() if summary else None)
+        log.complete(summary=_try(summary))
+        _safe_close(plant)
     finally:
         if old is not None:
             signal.signal(signal.SIGTERM, old)
+
+
+def _try(fn: Callable[[], Any] | None) -> Any:
+    try:
+        return fn() if fn else None
+    except Exception:
+        return None
 
 
 def _safe_close(plant: Plant) -> None:
@@ -210,6 +227,8 @@ def run_rig_session(
         run_dir, dt_s=plant.control_period_s, chamber=chamber, extra_columns=extra_columns,
         meta=meta,
     )  # fmt: skip
+    if getattr(plant, "log", None) is not None:
+        raise ValueError("run_rig_session: the plant already streams its own log; allowed: one")
     with rig_session(plant, log):
         m = plant.reset(initial or InitialState())
         for k in range(n_steps):

@@ -80,14 +80,6 @@ class SerialLink:
         self._thread.start()
         self._thread._connection_made.wait(2.0)
 
-    def flush_input(self) -> None:
-        """Drop bytes already received (a board's boot chatter, stale telemetry)."""
-        try:
-            self.serial.reset_input_buffer()
-        except (serial.SerialException, OSError, ValueError):
-            pass
-        self.deframer = Deframer()
-
     def write(self, data: bytes) -> None:
         try:
             with self._lock:
