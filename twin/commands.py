@@ -196,9 +196,9 @@ def register_view(sub, *_: object) -> None:
 
 
 def _extra_commands() -> list:
-    from twin import identify_twin
+    from twin import identify_twin, trajectory
 
-    return [identify_twin.register, register_view]
+    return [identify_twin.register, trajectory.register, register_view]
 
 
 EXTRA_COMMANDS = _extra_commands()

@@ -1,0 +1,247 @@
+"""``twin trajectory``: the paper's figure 9, three chambers actuated and deactuated in turn.
+
+Each phase inflates one chamber to the actuation pressure (pressure mode), holds it, then releases
+it under a controller acting in that chamber's bending plane: the signed angle is the tilt
+projected on the plane of the chamber being released, positive commands re-inflate it and
+negative ones inflate the opposite chamber. The whole sequence runs once with plain exhaust and
+once with impedance control, on the twin or the rig; the 3D tip path and per-deactuation metrics
+go to the recording and a PNG.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controllers.chamber_map import ChamberMap
+from twin.config import TwinConfig
+from twin.metrics import METRIC_NAMES, deactuation_metrics
+from twin.plant import N_CHAMBERS, Command, InitialState, Plant
+from twin.runlog import RunRecord
+
+
+@dataclass(frozen=True)
+class TrajectorySpec:
+    """The sequence (SI units)."""
+
+    chambers: tuple[int, ...] = (0, 2, 4)
+    actuation_pressure_pa: float = 35e3
+    inflate_s: float = 1.2  # pressure mode toward the actuation pressure, then held
+    release_s: float = 1.4  # under the controller
+
+    def __post_init__(self) -> None:
+        for c in self.chambers:
+            if not 0 <= c < N_CHAMBERS:
+                raise ValueError(f"chambers = {list(self.chambers)}; allowed: values 0..5")
+        if not self.chambers:
+            raise ValueError("chambers = []; allowed: at least one chamber")
+
+
+def run_trajectory(plant: Plant, make_controller, spec: TrajectorySpec, *, name: str) -> RunRecord:
+    """Run the sequence; ``make_controller()`` gives a fresh controller for each release."""
+    ts = plant.control_period_s
+    n_inf, n_rel = round(spec.inflate_s / ts), round(spec.release_s / ts)
+    total = len(spec.chambers) * (n_inf + n_rel) + 1
+    poses = getattr(plant, "body_poses", None)
+    nb = poses()[0].shape[0] if poses else 0
+    t = np.zeros(total)
+    angle, direction, signed, cmd = (np.zeros(total) for _ in range(4))
+    p = np.zeros((total, N_CHAMBERS))
+    v = np.zeros((total, N_CHAMBERS), dtype=np.int8)
+    fresh, age = np.ones(total, dtype=bool), np.zeros(total)
+    pos = np.zeros((total, nb, 3)) if nb else None
+    quat = np.zeros((total, nb, 4)) if nb else None
+    phases: list[dict[str, Any]] = []
+    events: list[tuple[float, str]] = []
+    m = plant.reset(InitialState(settle_s=0.5))
+    k = 0
+
+    def record(m, chamber: int, u: float) -> None:
+        nonlocal k
+        t[k], angle[k], direction[k] = m.t_s, m.angle_rad, m.direction_rad
+        signed[k], cmd[k] = m.signed_angle_rad(chamber), u
+        p[k], v[k], fresh[k], age[k] = m.pressure_pa, m.valve_state, m.fresh, m.sample_age_s
+        if pos is not None and quat is not None:
+            pos[k], quat[k] = poses()
+        k += 1
+
+    try:
+        for c in spec.chambers:
+            target = np.zeros(N_CHAMBERS)
+            target[c] = spec.actuation_pressure_pa
+            inflate = Command.pressures(target)
+            for _ in range(n_inf):
+                record(m, c, spec.actuation_pressure_pa)
+                plant.write(inflate)
+                plant.advance()
+                m = plant.read()
+            ctrl, cmap = make_controller(), ChamberMap(c)
+            theta0 = m.signed_angle_rad(c)
+            ctrl.reset(theta0, float(m.pressure_pa[c]))
+            phases.append({"chamber": c, "release_index": k})
+            events.append((m.t_s, f"release chamber {c} at {math.degrees(theta0):.2f} deg"))
+            for _ in range(n_rel):
+                u = ctrl.step(m.signed_angle_rad(c), 0.0)
+                record(m, c, u)
+                plant.write(Command.pressures(cmap.pressures(u)))
+                plant.advance()
+                m = plant.read()
+        record(m, spec.chambers[-1], 0.0)
+    except BaseException:
+        plant.write(Command.exhaust_all())
+        raise
+    for ph in phases:
+        i0 = ph["release_index"]
+        i1 = min(i0 + n_rel, k - 1)
+        ph["metrics"] = deactuation_metrics(t[i0 : i1 + 1], signed[i0 : i1 + 1])
+    return RunRecord(
+        dt=ts, chamber=spec.chambers[0], t_s=t[:k], angle_rad=angle[:k],
+        direction_rad=direction[:k], signed_angle_rad=signed[:k], reference_rad=np.zeros(k),
+        command_pa=cmd[:k], pressure_pa=p[:k], valve_state=v[:k], fresh=fresh[:k],
+        sample_age_s=age[:k], release_index=phases[0]["release_index"],
+        body_pos=None if pos is None else pos[:k], body_quat=None if quat is None else quat[:k],
+        events=events, meta={"name": name, "phases": phases},
+    )  # fmt: skip
+
+
+def tip_path_png(path: Path, runs: dict[str, RunRecord]) -> Path:
+    """A 3D plot of the plate centre's path for each run (the paper's figure 9)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(5.5 * len(runs), 5))
+    for i, (name, run) in enumerate(runs.items()):
+        ax = fig.add_subplot(1, len(runs), i + 1, projection="3d")
+        if run.body_pos is not None:
+            tip = run.body_pos[:, -1, :] * 1e3
+        else:  # rig: a unit-length pointer along the plate normal
+            a, d = run.angle_rad, run.direction_rad
+            tip = np.stack([np.sin(a) * np.cos(d), np.sin(a) * np.sin(d), np.cos(a)], 1) * 100
+        ax.plot(tip[:, 0], tip[:, 1], tip[:, 2], lw=0.8)
+        for ph in run.meta["phases"]:
+            i0 = ph["release_index"]
+            ax.scatter(*tip[i0], s=12, color="C3")
+        ax.set_xlabel("x [mm]")
+        ax.set_ylabel("y [mm]")
+        ax.set_zlabel("z [mm]")
+        swings = ", ".join(f"{ph['metrics']['swing_deg']:.1f}" for ph in run.meta["phases"])
+        ax.set_title(f"{name}\nswing per release [deg]: {swings}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def cmd_trajectory(args: argparse.Namespace) -> int:
+    from twin.cli_config import config_from_args
+    from twin.commands import _print_json, _say, build_controller
+    from twin.model import body_names, geometry_meta
+    from twin.runfolder import new_run_dir
+
+    cfg: TwinConfig = config_from_args(args)
+    spec = TrajectorySpec(
+        chambers=tuple(args.chambers), actuation_pressure_pa=cfg.experiment.actuation_pressure_pa
+    )
+    controllers: dict[str, Any] = {"open loop": ("open", {})}
+    controllers[f"SMC m={args.m:g} b={args.b:g} k={args.k:g}"] = (
+        "smc",
+        {"m": args.m, "b": args.b, "k_bar": args.k},
+    )
+    model = None
+    if args.model:
+        from controllers.arx_model import ArxModel
+
+        model = ArxModel.load(args.model)
+    if model is None:
+        from twin.identify_twin import identify_default_model
+
+        _say(args, "no --model given: identifying an ARX model on the twin first")
+        model = identify_default_model(cfg)
+    runs: dict[str, RunRecord] = {}
+    for label, (kind, params) in controllers.items():
+        _say(args, f"trajectory: {label} ...")
+
+        def make(kind=kind, params=params):
+            return build_controller(kind, params, cfg, model)
+
+        plant = _open_plant(args, cfg)
+        try:
+            runs[label] = run_trajectory(plant, make, spec, name=label)
+        finally:
+            plant.close()
+        if not args.rig:
+            runs[label].body_names = body_names(cfg)
+            runs[label].meta["geometry"] = geometry_meta(cfg)
+    folder = new_run_dir("trajectory", args.out)
+    summary: dict[str, Any] = {
+        "run_folder": str(folder),
+        "chambers": list(spec.chambers),
+        "runs": {},
+    }
+    for i, (label, run) in enumerate(runs.items()):
+        run.write_csv(folder / f"timeseries_{i}.csv")
+        summary["runs"][label] = [
+            {"chamber": ph["chamber"], **{n: ph["metrics"][n] for n in METRIC_NAMES}}
+            for ph in run.meta["phases"]
+        ]
+    (folder / "config.toml").write_text(cfg.to_toml())
+    tip_path_png(folder / "trajectory.png", runs)
+    if not args.no_rrd:
+        from twin import viz
+
+        viz.record_runs(folder / "run.rrd", runs)
+    from twin.runlog import write_json
+
+    write_json(folder / "metrics.json", summary)
+    if args.json:
+        _print_json(summary)
+    else:
+        for label, rows in summary["runs"].items():
+            print(f"{label}:")
+            for r in rows:
+                print(
+                    f"  chamber {r['chamber']}: swing {r['swing_deg']:6.2f} deg, overshoot"
+                    f" {r['overshoot_deg']:6.2f} deg, settling {r['settling_time_s']:.2f} s,"
+                    f" IAE {r['iae_deg_s']:.3f} deg s"
+                )
+        print(
+            f"run folder: {folder}  (trajectory.png, metrics.json, timeseries_*.csv"
+            f"{'' if args.no_rrd else ', run.rrd'})"
+        )
+    return 0
+
+
+def _open_plant(args: argparse.Namespace, cfg: TwinConfig) -> Plant:
+    if args.rig:
+        from twin.rig.cli import open_rig_plant
+
+        return open_rig_plant(args.rig)
+    from twin.sim import TwinPlant
+
+    return TwinPlant(cfg)
+
+
+def register(sub, add_config_arguments, add_controller_arguments, add_output_arguments) -> None:
+    p = sub.add_parser("trajectory", help="figure 9: three chambers actuated and released in turn")
+    add_config_arguments(p)
+    add_output_arguments(p)
+    p.add_argument(
+        "--chambers",
+        type=int,
+        nargs="+",
+        default=[0, 2, 4],
+        help="chambers actuated in turn (default 0 2 4)",
+    )
+    p.add_argument("--m", type=float, default=1.0, help="impedance m (default 1)")
+    p.add_argument("--b", type=float, default=25.0, help="impedance b [1/s] (default 25)")
+    p.add_argument("--k", type=float, default=500.0, help="impedance k_bar [1/s^2] (default 500)")
+    p.add_argument("--model", metavar="ARX.json", help="ARX model (default: identify on the twin)")
+    p.add_argument("--rig", metavar="PORT", help="run on the serial rig at PORT")
+    p.set_defaults(handler=cmd_trajectory)
