@@ -1,0 +1,113 @@
+// softtwin rig firmware core: protocol v1 and safety state machine (docs/rig-protocol.md).
+// Plain C++ (no Arduino headers, no heap, no STL) so that it builds for the Mega and on the host.
+// Mirrored line for line by twin/rig/safety.py; integer arithmetic only.
+#pragma once
+#include <stddef.h>
+#include <stdint.h>
+
+namespace rig {
+
+constexpr uint8_t kProtocolVersion = 1;
+constexpr uint8_t kChambers = 6;
+constexpr size_t kMaxPayload = 64;
+constexpr size_t kMaxEncoded = kMaxPayload + kMaxPayload / 254 + 1;
+constexpr size_t kSensorLineMax = 40;
+constexpr int16_t kPressureAbsent = -32768;
+constexpr uint16_t kAgeNone = 0xFFFF;
+
+enum Valve : uint8_t { kInflate = 1, kHold = 2, kExhaust = 3 };
+enum MsgType : uint8_t {
+  kHello = 0x01, kPing = 0x02, kArm = 0x03, kDisarm = 0x04, kSetValves = 0x05,
+  kSetPressures = 0x06, kExhaustAll = 0x07,
+  kCaps = 0x81, kPong = 0x82, kAck = 0x83, kTelemetry = 0x84, kError = 0x8F,
+};
+enum ErrorCode : uint8_t {
+  kErrUnknownType = 1, kErrBadLength = 2, kErrBadValue = 3, kErrNotArmed = 4,
+  kErrFaultLatched = 5, kErrNoPressureSensor = 6, kErrSetpointRange = 7,
+  kErrSensorLinkDown = 8, kErrLimitActive = 9,
+};
+enum Fault : uint16_t {
+  kFaultWatchdog = 0x01, kFaultPressureLimit = 0x02, kFaultAngleLimit = 0x04,
+  kFaultSensorLink = 0x08,
+};
+enum State : uint8_t { kDisarmed = 0, kArmed = 1, kFaulted = 2 };
+
+// Board configuration; sent verbatim in CAPS.
+struct Config {
+  uint8_t fw_major = 0, fw_minor = 1, fw_patch = 0;
+  uint8_t chambers_fitted = 0x3F;   // bit i: chamber i has a valve
+  uint8_t pressure_fitted = 0x00;   // bit i: chamber i has a pressure sensor
+  uint16_t telemetry_period_us = 20000;
+  uint16_t watchdog_ms = 100;
+  uint16_t link_timeout_ms = 200;
+  int16_t angle_limit_cdeg = 4500;  // 0.01 deg
+  int16_t max_pressure_dapa = 6000; // 10 Pa
+  int16_t pressure_band_dapa = 50;  // regulator hysteresis, 10 Pa
+};
+
+typedef void (*WriteFn)(const uint8_t* data, size_t len, void* ctx);
+
+// Parses "ORI,<angle>,<direction>*HH" (no '$', no newline); returns false if malformed.
+bool parse_sensor_line(const char* line, size_t len, int16_t* angle_cdeg, int16_t* dir_cdeg);
+
+class Core {
+ public:
+  Core(const Config& cfg, uint32_t now_us, WriteFn write, void* ctx);
+
+  void on_host_byte(uint8_t b, uint32_t now_us);
+  void on_sensor_byte(uint8_t b, uint32_t now_us);
+  void set_pressure_dapa(uint8_t chamber, int32_t value);
+  void poll(uint32_t now_us);  // safety checks, regulator, telemetry when due; call often
+
+  uint8_t valve(uint8_t chamber) const { return valves_[chamber]; }
+  State state() const { return state_; }
+  uint16_t faults() const { return faults_; }
+
+ private:
+  void handle(uint8_t type, uint16_t seq, const uint8_t* body, size_t len, uint32_t now);
+  void end_frame(uint32_t now);
+  void bump_bad() { ++rx_bad_frames_; }
+  void bad_line() { ++sensor_bad_lines_; }
+  bool fitted(uint8_t i) const { return (cfg_.chambers_fitted >> i) & 1; }
+  bool has_sensor(uint8_t i) const { return (cfg_.pressure_fitted >> i) & 1; }
+  bool link_ok(uint32_t now) const;
+  bool pressure_over() const;
+  void exhaust_all();
+  void trip(uint16_t fault, uint32_t now);
+  void regulate();
+  void send(uint8_t type, const uint8_t* body, size_t len);
+  void error(uint8_t code, uint8_t type, uint16_t seq);
+  void ack(uint8_t type, uint16_t seq);
+  void send_caps();
+  void send_telemetry(uint32_t now);
+  uint8_t not_armed_code() const { return state_ == kFaulted ? kErrFaultLatched : kErrNotArmed; }
+
+  Config cfg_;
+  WriteFn write_;
+  void* ctx_;
+  State state_ = kDisarmed;
+  uint16_t faults_ = 0;
+  uint8_t mode_ = 0;  // 0 valves, 1 pressure
+  uint8_t valves_[kChambers];
+  int16_t setpoints_[kChambers];
+  int16_t pressures_[kChambers];
+  int16_t angle_cdeg_ = 0;
+  int16_t direction_cdeg_ = 0;
+  bool have_sample_ = false;
+  uint32_t last_sample_us_;
+  uint16_t sample_count_ = 0;
+  uint32_t last_cmd_us_;
+  uint16_t last_host_seq_ = 0;
+  uint16_t rx_bad_frames_ = 0;
+  uint16_t sensor_bad_lines_ = 0;
+  uint16_t tx_seq_ = 0;
+  uint32_t next_tx_us_;
+  uint8_t rx_buf_[kMaxEncoded];
+  size_t rx_len_ = 0;
+  bool rx_overflow_ = false;
+  char line_[kSensorLineMax + 1];
+  size_t line_len_ = 0;
+  bool in_line_ = false;
+};
+
+}  // namespace rig

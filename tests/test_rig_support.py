@@ -1,0 +1,133 @@
+"""Helpers for the rig tests: a first-order fake plant and an emulator in a separate process.
+
+No tests here. The fake plant stands in for the MuJoCo twin where physics is irrelevant.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from twin.plant import CHAMBER_SPACING_RAD, Command, InitialState, Measurement
+
+ROOT = Path(__file__).resolve().parents[1]
+TESTS = Path(__file__).resolve().parent
+FAKE = "test_rig_support:FirstOrderPlant"
+
+
+class FirstOrderPlant:
+    """Chamber pressures fill/vent exponentially; the tilt vector follows them (first order)."""
+
+    control_period_s = 0.02
+    n_chambers = 6
+    supply_pa = 60e3
+    tau_fill_s = 0.3
+    tau_vent_s = 0.1
+    tau_tilt_s = 0.15
+    gain_rad_per_pa = math.radians(0.5) / 1e3  # 0.5 deg per kPa
+
+    def __init__(self, config: str | None = None) -> None:
+        self.p = np.zeros(6)
+        self.tilt = np.zeros(2)
+        self.valves = np.full(6, 3, dtype=np.int8)
+        self.t = 0.0
+
+    def reset(self, initial: InitialState) -> Measurement:
+        self.p = np.asarray(initial.held_pressure_pa, dtype=float).copy()
+        self.tilt = self._target()
+        self.t = 0.0
+        return self.read()
+
+    def write(self, command: Command) -> None:
+        self.valves = np.asarray(command.values, dtype=np.int8)
+
+    def _target(self) -> np.ndarray:
+        az = np.arange(6) * CHAMBER_SPACING_RAD + math.pi
+        return self.gain_rad_per_pa * np.array([self.p @ np.cos(az), self.p @ np.sin(az)])
+
+    def advance(self) -> None:
+        dt = self.control_period_s
+        fill = self.valves == 1
+        vent = self.valves == 3
+        self.p[fill] += (self.supply_pa - self.p[fill]) * (1 - math.exp(-dt / self.tau_fill_s))
+        self.p[vent] *= math.exp(-dt / self.tau_vent_s)
+        self.tilt += (self._target() - self.tilt) * (1 - math.exp(-dt / self.tau_tilt_s))
+        self.t += dt
+
+    def read(self) -> Measurement:
+        angle = float(np.hypot(*self.tilt))
+        direction = float(math.atan2(self.tilt[1], self.tilt[0]))
+        return Measurement(self.t, angle, direction, self.p.copy(), self.valves.copy())
+
+    def close(self) -> None:
+        pass
+
+
+def env() -> dict[str, str]:
+    e = dict(os.environ)
+    e["PYTHONPATH"] = os.pathsep.join([str(ROOT), str(TESTS), e.get("PYTHONPATH", "")])
+    return e
+
+
+class Emulator:
+    """``python -m twin.rig.emulator --plant FAKE ...`` in a child process; ``.path`` is the pty."""
+
+    def __init__(self, *args: str, plant: str = FAKE, event_log: Path | None = None) -> None:
+        cmd = [sys.executable, "-m", "twin.rig.emulator", "--plant", plant, *args]
+        if event_log is not None:
+            cmd += ["--event-log", str(event_log)]
+        self.event_log = event_log
+        self.proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env(), text=True
+        )
+        line = self.proc.stdout.readline().strip()
+        if not line.startswith("/dev/"):
+            err = self.proc.stderr.read() if self.proc.poll() is not None else ""
+            raise RuntimeError(f"emulator did not print a device path: {line!r} {err}")
+        self.path = line
+
+    def events(self) -> list[dict]:
+        import json
+
+        if self.event_log is None or not self.event_log.exists():
+            return []
+        return [json.loads(x) for x in self.event_log.read_text().splitlines() if x.strip()]
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait(5)
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(3)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(3)
+        for s in (self.proc.stdout, self.proc.stderr):
+            if s:
+                s.close()
+
+    def __enter__(self) -> Emulator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def wait_for(pred, timeout_s: float, step_s: float = 0.005):
+    end = time.perf_counter() + timeout_s
+    while time.perf_counter() < end:
+        v = pred()
+        if v:
+            return v
+        time.sleep(step_s)
+    return pred()
