@@ -124,7 +124,7 @@ def test_watchdog_exhausts_and_latches(tmp_path: Path) -> None:
 
 
 def test_pressure_setpoint_without_sensor_is_refused() -> None:
-    with Emulator() as emu:
+    with Emulator("--pressure-sensors", "none") as emu:
         drv = connect(emu.path)
         try:
             wait_for(lambda: (s := drv.latest()) and s.sample_count > 0, 1.0)

@@ -44,8 +44,9 @@ def _user_error_types() -> tuple[type[BaseException], ...]:
         pass
     try:
         from twin.rig import RigError
+        from twin.rig.session import SessionAborted
 
-        types.append(RigError)
+        types += [RigError, SessionAborted]
     except ImportError:  # pragma: no cover
         pass
     return tuple(types)

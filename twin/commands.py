@@ -77,6 +77,41 @@ def build_controller(
     return build(name, dt=cfg.sim.control_period_s, model=model, **p)
 
 
+# ---- plants ---------------------------------------------------------------------------------
+def open_plant(args: argparse.Namespace, cfg: TwinConfig, folder: Path, chamber: int = 0):
+    """(plant, session context, name): the twin, or the rig at ``args.rig``.
+
+    On the rig every sample is appended to ``folder/rig_stream.csv`` as it arrives and the
+    session guarantees exhaust-all, a closed port and a finished log (completed, or aborted with
+    the reason) whatever happens, SIGTERM included.
+    """
+    import contextlib
+
+    if getattr(args, "rig", None):
+        from twin.rig.cli import open_rig_plant
+        from twin.rig.session import rig_session
+
+        plant = open_rig_plant(args.rig, log_dir=folder, chamber=chamber)
+        return plant, rig_session(plant), f"rig {args.rig}"
+    from twin.sim import TwinPlant
+
+    return TwinPlant(cfg), contextlib.nullcontext(), "twin"
+
+
+def cmd_emulate(args: argparse.Namespace) -> int:
+    from twin.rig.cli import run_emulate
+
+    return run_emulate(args)
+
+
+def register_emulate(sub, *_: object) -> None:
+    from twin.rig.cli import add_emulate_arguments
+
+    p = sub.add_parser("emulate", help="virtual rig on a pseudo-terminal, the twin behind it")
+    add_emulate_arguments(p)
+    p.set_defaults(handler=cmd_emulate)
+
+
 # ---- simulate ------------------------------------------------------------------------------
 def cmd_simulate(args: argparse.Namespace) -> int:
     from controllers.arx_model import ArxModel
@@ -96,36 +131,20 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         progress=lambda s: _say(args, s),
     )
     spec = DeactuationSpec.from_config(cfg.experiment, opposite_chamber=not args.no_opposite)
-    if args.rig:
-        from twin.rig.cli import open_rig_plant
-
-        plant = open_rig_plant(args.rig)
-        plant_name = f"rig {args.rig}"
-    else:
-        from twin.sim import TwinPlant
-
-        plant = TwinPlant(cfg)
-        plant_name = "twin"
-    try:
+    folder = new_run_dir("simulate", args.out)
+    plant, session, plant_name = open_plant(args, cfg, folder, spec.chamber)
+    with session:
         run = run_deactuation(
-            plant,
-            ctrl,
-            spec,
-            record_bodies=not args.rig,
-            meta={
-                "plant": plant_name,
-                "controller": args.controller,
-                "controller_params": controller_params(args),
-            },
-        )
-    finally:
-        plant.close()
+            plant, ctrl, spec, record_bodies=not args.rig,
+            meta={"plant": plant_name, "controller": args.controller,
+                  "controller_params": controller_params(args)},
+        )  # fmt: skip
     if not args.rig:
+        plant.close()
         run.body_names = body_names(cfg)
         run.meta["geometry"] = geometry_meta(cfg)
     _attach_impedance_reference(run, args)
     metrics = deactuation_metrics(run.t_s, run.signed_angle_rad, run.release_index)
-    folder = new_run_dir("simulate", args.out)
     info = {
         "plant": plant_name,
         "controller": args.controller,
@@ -198,7 +217,7 @@ def register_view(sub, *_: object) -> None:
 def _extra_commands() -> list:
     from twin import identify_twin, trajectory
 
-    return [identify_twin.register, trajectory.register, register_view]
+    return [identify_twin.register, trajectory.register, register_emulate, register_view]
 
 
 EXTRA_COMMANDS = _extra_commands()

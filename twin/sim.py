@@ -19,6 +19,7 @@ class TwinPlant:
     """The built-in twin. ``control_period_s`` is an integer number of physics steps."""
 
     n_chambers = N_CHAMBERS
+    regulates_pressure = True  # pressure setpoints are realised by its own valve regulator
 
     def __init__(self, cfg: TwinConfig | None = None) -> None:
         self.cfg = cfg or TwinConfig()

@@ -51,9 +51,10 @@ def add_emulate_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--pressure-sensors",
         type=_mask,
-        default=d.pressure_fitted,
+        default=0x3F,
         metavar="MASK",
-        help="chambers with a pressure sensor: none, all or a bit mask (default none)",
+        help="chambers with a pressure sensor: none, all or a bit mask (default all: the"
+        " controllers command pressures)",
     )
     g.add_argument("--angle-limit-deg", type=float, default=d.angle_limit_cdeg / 100)
     g.add_argument("--max-pressure-kpa", type=float, default=d.max_pressure_dapa / 100)

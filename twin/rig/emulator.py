@@ -30,7 +30,7 @@ from typing import IO
 from twin.plant import Command, InitialState, Plant
 from twin.rig import RigError, codec
 from twin.rig.framing import Deframer
-from twin.rig.safety import U32, RigCore, format_sensor_line
+from twin.rig.safety import MODE_PRESSURE, U32, RigCore, RigState, format_sensor_line
 
 POLL_S = 0.002  # the core's poll granularity (the Mega's loop() runs far faster)
 
@@ -128,9 +128,24 @@ class VirtualRig:
                 self._event(rx=name, seq=seq)
 
     def _step_physics(self, now: float) -> None:
-        self.plant.write(Command.valves(list(self.core.valves)))
+        core = self.core
+        delegate = getattr(self.plant, "regulates_pressure", False)
+        if delegate and core.state == RigState.ARMED and core.mode == MODE_PRESSURE:
+            # The board regulates on every loop pass (kHz) from fresh pressure readings; stepping
+            # the physics every 20 ms cannot show that, so the twin's own valve-level regulator
+            # (1 ms, same hold-band logic) stands in for it and reports the valve states.
+            fitted = self.cfg.caps.pressure_fitted
+            sp = [
+                core.setpoints[i] * 10.0 if fitted >> i & 1 else 0.0
+                for i in range(len(core.valves))
+            ]
+            self.plant.write(Command.pressures(sp))
+        else:
+            self.plant.write(Command.valves(list(core.valves)))
         self.plant.advance()
         m = self.plant.read()
+        if delegate and core.state == RigState.ARMED and core.mode == MODE_PRESSURE:
+            core.valves = [int(v) for v in m.valve_state]
         fitted = self.cfg.caps.pressure_fitted
         for i, p in enumerate(m.pressure_pa):
             if fitted >> i & 1:

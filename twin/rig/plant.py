@@ -96,8 +96,13 @@ class RigPlant:
         targets = held > 0
         sensors = np.array([bool(self.info.pressure_fitted >> i & 1) for i in range(6)])
         if targets.any() and sensors[targets].all():
-            self._command = Command.pressures(np.where(targets, held, 0.0))
-            self._run_for(self.inflate_time_s + initial.settle_s)
+            # ramp the setpoints over inflate_time_s: a pressure step would make the body
+            # overshoot its held bend on the way up (and may trip the board's angle limit)
+            n_ramp = max(1, round(self.inflate_time_s / self.control_period_s))
+            for k in range(1, n_ramp + 1):
+                self._command = Command.pressures(np.where(targets, held * k / n_ramp, 0.0))
+                self._run_for(self.control_period_s)
+            self._run_for(initial.settle_s)
         else:
             if targets.any():
                 self._command = Command.valves(np.where(targets, 1, 3))

@@ -1,0 +1,55 @@
+"""Without hardware: `twin emulate` in one process, `twin simulate --rig` in another."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+@pytest.fixture
+def emulator():
+    proc = subprocess.Popen([sys.executable, "-m", "twin.cli", "emulate"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        line = proc.stdout.readline().strip()
+        assert line.startswith("/dev/"), proc.stderr.read() if proc.poll() is not None else line
+        yield line.split()[-1]
+    finally:
+        proc.terminate()
+        proc.wait(10)
+
+
+def _twin(*argv, cwd):
+    proc = subprocess.run([sys.executable, "-m", "twin.cli", *argv], capture_output=True,
+                          text=True, cwd=cwd, timeout=120)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout)
+
+
+def test_simulate_on_the_virtual_rig_matches_the_twin(emulator, tmp_path):
+    rig = _twin("simulate", "--rig", emulator, "--json", "--no-rrd", "--out", "rig", cwd=tmp_path)
+    twin = _twin("simulate", "--json", "--no-rrd", "--out", "twin", cwd=tmp_path)
+    assert rig["plant"] == f"rig {emulator}"
+    for key in ("release_angle_deg", "swing_deg", "overshoot_deg"):
+        assert rig["metrics"][key] == pytest.approx(twin["metrics"][key], abs=1.0), key
+    status = json.loads((tmp_path / "rig" / "rig_status.json").read_text())
+    assert status["status"] == "completed"
+    assert status["summary"]["lost_frames"] == 0
+    streamed = (tmp_path / "rig" / "rig_stream.csv").read_text().splitlines()
+    written = (tmp_path / "rig" / "timeseries.csv").read_text().splitlines()
+    # the stream holds every sample as it was taken (reset included), the run file the run
+    assert len(streamed) >= len(written)
+    # same columns; the run file adds the controller's internals
+    assert written[1].startswith(streamed[1])
+
+
+def test_missing_port_is_one_line(tmp_path):
+    argv = ["simulate", "--rig", "/dev/nonexistent0", "--no-rrd", "--out", "x"]
+    proc = subprocess.run([sys.executable, "-m", "twin.cli", *argv], capture_output=True,
+                          text=True, cwd=tmp_path, timeout=60)  # fmt: skip
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "/dev/nonexistent0" in lines[0], proc.stderr
