@@ -141,7 +141,7 @@ def tip_path_png(path: Path, runs: dict[str, RunRecord]) -> Path:
 
 def cmd_trajectory(args: argparse.Namespace) -> int:
     from twin.cli_config import config_from_args
-    from twin.commands import _print_json, _say, build_controller
+    from twin.commands import _print_json, _say, build_controller, open_plant
     from twin.model import body_names, geometry_meta
     from twin.runfolder import new_run_dir
 
@@ -164,6 +164,7 @@ def cmd_trajectory(args: argparse.Namespace) -> int:
 
         _say(args, "no --model given: identifying an ARX model on the twin first")
         model = identify_default_model(cfg)
+    folder = new_run_dir("trajectory", args.out)
     runs: dict[str, RunRecord] = {}
     for label, (kind, params) in controllers.items():
         _say(args, f"trajectory: {label} ...")
@@ -171,15 +172,15 @@ def cmd_trajectory(args: argparse.Namespace) -> int:
         def make(kind=kind, params=params):
             return build_controller(kind, params, cfg, model)
 
-        plant = _open_plant(args, cfg)
-        try:
+        sub = folder / f"run_{len(runs)}"
+        sub.mkdir(exist_ok=True)
+        plant, session, _ = open_plant(args, cfg, sub, spec.chambers[0])
+        with session:
             runs[label] = run_trajectory(plant, make, spec, name=label)
-        finally:
-            plant.close()
         if not args.rig:
+            plant.close()
             runs[label].body_names = body_names(cfg)
             runs[label].meta["geometry"] = geometry_meta(cfg)
-    folder = new_run_dir("trajectory", args.out)
     summary: dict[str, Any] = {
         "run_folder": str(folder),
         "chambers": list(spec.chambers),
@@ -216,16 +217,6 @@ def cmd_trajectory(args: argparse.Namespace) -> int:
             f"{'' if args.no_rrd else ', run.rrd'})"
         )
     return 0
-
-
-def _open_plant(args: argparse.Namespace, cfg: TwinConfig) -> Plant:
-    if args.rig:
-        from twin.rig.cli import open_rig_plant
-
-        return open_rig_plant(args.rig)
-    from twin.sim import TwinPlant
-
-    return TwinPlant(cfg)
 
 
 def register(sub, add_config_arguments, add_controller_arguments, add_output_arguments) -> None:
