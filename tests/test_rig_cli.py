@@ -30,7 +30,7 @@ def _twin(*argv, cwd):
 
 
 def test_simulate_on_the_virtual_rig_matches_the_twin(emulator, tmp_path):
-    rig = _twin("simulate", "--rig", emulator, "--json", "--no-rrd", "--out", "rig", cwd=tmp_path)
+    rig = _twin("simulate", "--rig", emulator, "--live", "--json", "--out", "rig", cwd=tmp_path)
     twin = _twin("simulate", "--json", "--no-rrd", "--out", "twin", cwd=tmp_path)
     assert rig["plant"] == f"rig {emulator}"
     for key in ("release_angle_deg", "swing_deg", "overshoot_deg"):
@@ -44,6 +44,14 @@ def test_simulate_on_the_virtual_rig_matches_the_twin(emulator, tmp_path):
     assert len(streamed) >= len(written)
     # same columns; the run file adds the controller's internals
     assert written[1].startswith(streamed[1])
+    # the live recording received every streamed sample while the run went on
+    from tests.test_viz import read, series
+
+    t, angle = series(
+        read(tmp_path / "rig" / "live.rrd")["/plots/angle_deg/rig"], "Scalars:scalars"
+    )
+    assert len(t) == len(streamed) - 2
+    assert (tmp_path / "rig" / "run.rrd").stat().st_size > 0
 
 
 def test_missing_port_is_one_line(tmp_path):

@@ -113,6 +113,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--rig", metavar="PORT", help="run on the serial rig at PORT instead of the twin"
     )
+    p.add_argument(
+        "--live",
+        action="store_true",
+        help="rig runs: also stream every sample to live.rrd as it arrives",
+    )
+    p.add_argument(
+        "--serve",
+        action="store_true",
+        help="rig runs: serve a live web viewer on 127.0.0.1 (prints its URL)",
+    )
     p.set_defaults(handler=commands.cmd_simulate)
 
     p = sub.add_parser("model", help="derived properties of the model beside beam theory")

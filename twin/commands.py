@@ -92,10 +92,83 @@ def open_plant(args: argparse.Namespace, cfg: TwinConfig, folder: Path, chamber:
         from twin.rig.session import rig_session
 
         plant = open_rig_plant(args.rig, log_dir=folder, chamber=chamber)
-        return plant, rig_session(plant), f"rig {args.rig}"
+        session = rig_session(plant)
+        if getattr(args, "serve", False) or getattr(args, "live", False):
+            view = LiveView(plant, folder, chamber, serve=getattr(args, "serve", False))
+            if view.url:
+                print(f"live view: {view.url}", file=sys.stderr, flush=True)
+            return view, _closing_view(session, view), f"rig {args.rig}"
+        return plant, session, f"rig {args.rig}"
     from twin.sim import TwinPlant
 
     return TwinPlant(cfg), contextlib.nullcontext(), "twin"
+
+
+class LiveView:
+    """A plant wrapper that streams every measurement to a live Rerun recording as it arrives.
+
+    For rig runs watched as they happen: ``twin simulate --rig PORT --serve`` serves a web viewer
+    on 127.0.0.1 and prints its URL; the samples also go to ``live.rrd`` in the run folder.
+    """
+
+    def __init__(self, plant, folder: Path, chamber: int, serve: bool) -> None:
+        from twin import viz
+
+        self.plant = plant
+        self.control_period_s = plant.control_period_s
+        self.n_chambers = plant.n_chambers
+        self._chamber = chamber
+        self._command = 0.0
+        self.recorder = viz.LiveRecorder(name="rig", chunk=5)
+        self.url = self.recorder.open(folder / "live.rrd", serve=serve, web=serve)
+
+    def reset(self, initial):
+        m = self.plant.reset(initial)
+        self.recorder.event(m.t_s, "reset done")
+        return self._log(m)
+
+    def write(self, command) -> None:
+        from controllers.chamber_map import ChamberMap
+
+        if command.mode.value == "pressure":
+            self._command = ChamberMap(self._chamber).signed_input(command.values)
+        self.plant.write(command)
+
+    def advance(self) -> None:
+        self.plant.advance()
+
+    def read(self):
+        return self._log(self.plant.read())
+
+    def close(self) -> None:
+        try:
+            self.plant.close()
+        finally:
+            self.recorder.close()
+
+    def __getattr__(self, name: str):
+        return getattr(self.plant, name)
+
+    def _log(self, m):
+        self.recorder.log_measurement(m, chamber=self._chamber, reference_rad=0.0,
+                                      command_pa=self._command, signals={})  # fmt: skip
+        if not m.fresh:
+            self.recorder.event(m.t_s, "stale sensor sample (held)")
+        return m
+
+
+def _closing_view(session, view):
+    import contextlib
+
+    @contextlib.contextmanager
+    def both():
+        try:
+            with session:
+                yield
+        finally:
+            view.recorder.close()
+
+    return both()
 
 
 def cmd_emulate(args: argparse.Namespace) -> int:
@@ -215,9 +288,9 @@ def register_view(sub, *_: object) -> None:
 
 
 def _extra_commands() -> list:
-    from twin import identify_twin, trajectory
+    from twin import compare, identify_twin, trajectory
 
-    return [identify_twin.register, trajectory.register, register_emulate, register_view]
+    return [identify_twin.register, trajectory.register, register_emulate, register_view, compare.register]
 
 
 EXTRA_COMMANDS = _extra_commands()
