@@ -47,7 +47,7 @@ def test_simulate_on_the_virtual_rig_matches_the_twin(emulator, tmp_path):
     # the live recording received every streamed sample while the run went on
     from tests.test_viz import read, series
 
-    t, angle = series(
+    t, _angle = series(
         read(tmp_path / "rig" / "live.rrd")["/plots/angle_deg/rig"], "Scalars:scalars"
     )
     assert len(t) == len(streamed) - 2

@@ -219,11 +219,12 @@ class PneumaticsConfig:
         101325.0, "Pa", "absolute atmospheric pressure", gt=0, source="standard atmosphere"
     )
     inflate_conductance_m3_s_pa: float = _f(
-        0.8e-9,
+        4e-9,
         "m^3/(s Pa)",
-        "ISO 6358 sonic conductance C of the inflate path (pump, tube and valve in series)",
+        "ISO 6358 sonic conductance C of the inflate path (buffer tank, tube and valve)",
         gt=0,
-        source="assumption: a 12 V mini pump of about 3 L/min limits the inflow",
+        source="assumption: valve-limited path fed from a buffer tank the pump keeps charged,"
+        " C = 0.4 dm^3/(s bar); a 0.5 L tank sags < 1 kPa per 35 kPa fill of a 10 mL chamber",
     )
     exhaust_conductance_m3_s_pa: float = _f(
         3e-9,
@@ -254,10 +255,20 @@ class PneumaticsConfig:
         293.15, "K", "supply gas temperature", gt=0, source="ISO 6358 reference 20 degC"
     )
     valve_delay_s: float = _f(
-        0.005, "s", "valve switching delay", ge=0, source="assumption: small solenoid valve"
+        0.002,
+        "s",
+        "valve switching delay (dead time from command to flow)",
+        ge=0,
+        source="assumption: fast-switching miniature solenoid valve, catalogue switching"
+        " times 1-3 ms",
     )
     regulator_band_pa: float = _f(
-        500.0, "Pa", "half-width of the pressure regulator's hold band", ge=0, source="assumption"
+        500.0,
+        "Pa",
+        "half-width of the pressure regulator's hold band (a sealed valve reopens outside it)",
+        ge=0,
+        source="assumption: about 1 % of the supply, above the body's volume-change drift"
+        " per control period",
     )
     pneumatic_step_s: float = _f(
         0.001, "s", "integration step of the gas model (divides the coupling step)", gt=0,

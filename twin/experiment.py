@@ -4,10 +4,17 @@ A run holds one chamber at the actuation pressure, settles, logs ``pre_release_s
 state, then releases: from then on the controller's signed command u(k) [Pa] is mapped onto the
 released chamber (u >= 0) or the opposite one (u < 0) as pressure setpoints. Open loop is the
 controller that always commands 0, i.e. both chambers vent (plain exhaust).
+
+Controllers whose ``step`` takes ``u_applied_prev`` (the SMC) are told what the plant really
+applied: the signed measured pressure (released minus opposite chamber) of the previous sample,
+the input column the default ARX model is fitted on (``twin.identify_twin``). The command is a
+setpoint the inner regulator realises during the next period; the measured pressure also carries
+clipping at the supply, regulator error and a chamber that cannot vent faster.
 """
 
 from __future__ import annotations
 
+import inspect
 import math
 import time
 from dataclasses import dataclass
@@ -32,11 +39,28 @@ class DeactuationSpec:
     pre_release_s: float = 0.1
     duration_s: float = 2.0
     opposite_chamber: bool = True  # negative commands inflate the opposite chamber
+    feed_applied_pressure: bool = True  # pass the measured pressure as u_applied_prev [-]
 
     @classmethod
     def from_config(cls, e: ExperimentConfig, opposite_chamber: bool = True) -> DeactuationSpec:
         return cls(e.chamber, e.actuation_pressure_pa, e.settle_s, e.pre_release_s, e.duration_s,
                    opposite_chamber)
+
+
+def accepts_applied_input(controller: Controller) -> bool:
+    """True when ``controller.step`` takes ``u_applied_prev`` [Pa]."""
+    try:
+        return "u_applied_prev" in inspect.signature(controller.step).parameters
+    except (TypeError, ValueError):
+        return False
+
+
+def _signed_pressure(m: Measurement, chamber: int, opposite: bool) -> float:
+    p = m.pressure_pa
+    value = float(p[chamber])
+    if opposite:
+        value -= float(p[(chamber + N_CHAMBERS // 2) % N_CHAMBERS])
+    return value
 
 
 class _Recorder:
@@ -115,10 +139,16 @@ def run_deactuation(
         theta0 = m.signed_angle_rad(spec.chamber)
         controller.reset(theta0, spec.actuation_pressure_pa)
         events.append((m.t_s, f"release chamber {spec.chamber} at {math.degrees(theta0):.2f} deg"))
+        feed = spec.feed_applied_pressure and accepts_applied_input(controller)
+        p_prev = _signed_pressure(m, spec.chamber, spec.opposite_chamber)
         for k in range(n_post + 1):
             theta = m.signed_angle_rad(spec.chamber)
+            p_now = _signed_pressure(m, spec.chamber, spec.opposite_chamber)
             if k < n_post:
-                u = controller.step(theta, 0.0)
+                if feed and k > 0 and math.isfinite(p_prev):
+                    u = controller.step(theta, 0.0, u_applied_prev=p_prev)
+                else:
+                    u = controller.step(theta, 0.0)
                 sig = controller.signals()
             else:
                 u, sig = 0.0, {}
@@ -128,6 +158,7 @@ def run_deactuation(
             plant.write(Command.pressures(cmap.pressures(u)))
             plant.advance()
             m = plant.read()
+            p_prev = p_now
     except BaseException:
         plant.write(Command.exhaust_all())  # leave the chambers vented whatever went wrong
         raise

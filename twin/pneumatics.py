@@ -54,27 +54,29 @@ def iso6358_mass_flow(
     return q_choked * math.sqrt(1.0 - x * x) * (1.0 - r) / (1.0 - LAMINAR_RATIO)
 
 
-def regulator_decision(sp: float, p: float, rate: float, requested: int, in_flight: bool,
-                       p_atm: float, band: float, delay: float) -> int:
-    """Valve state the pressure regulator asks for (0: no new request); pressures absolute [Pa].
+def regulator_decision(sp: float, p_pred: float, requested: int, rate: float, h: float,
+                       band: float) -> tuple[int, float]:
+    """The regulator's request for the state that follows the last one already requested.
 
-    It stops on the pressure expected when a switch commanded now takes effect, p + dp/dt * delay,
-    and sends nothing while a switch is in flight (its effect was predicted when it was sent).
+    ``p_pred``: the pressure [Pa abs] predicted for the moment a switch requested now takes
+    effect (one valve delay ahead, through the switches still in flight); ``rate``: dp/dt [Pa/s]
+    of the ``requested`` state there. Returns (state, tau): switch to ``state`` tau [s] after that
+    moment (0 <= tau < h), or (0, 0) for no new request. A flowing valve is closed on the setpoint
+    itself, interpolated within the step ``h``; a closed one reopens outside +- ``band``.
     """
-    if sp <= p_atm + band:
-        return _EXHAUST
-    if in_flight:
-        return 0
-    p_pred = p + rate * delay
     if requested == _INFLATE:
-        return _HOLD if p_pred >= sp - band else _INFLATE
-    if requested == _EXHAUST and p > sp - band:
-        return _HOLD if p_pred <= sp + band else _EXHAUST
-    if p < sp - band:
-        return _INFLATE
-    if p > sp + band:
-        return _EXHAUST
-    return _HOLD
+        if p_pred + rate * h < sp:
+            return 0, 0.0
+        return _HOLD, (sp - p_pred) / rate if p_pred < sp else 0.0
+    if requested == _EXHAUST:
+        if p_pred + rate * h > sp:
+            return 0, 0.0
+        return _HOLD, (sp - p_pred) / rate if p_pred > sp else 0.0
+    if p_pred < sp - band:
+        return _INFLATE, 0.0
+    if p_pred > sp + band:
+        return _EXHAUST, 0.0
+    return 0, 0.0
 
 
 class Pneumatics:
@@ -91,7 +93,6 @@ class Pneumatics:
         self.valve = [_EXHAUST] * N_CHAMBERS  # applied
         # switch commands still travelling through the valve delay, oldest first
         self._pending: list[list[tuple[float, int]]] = [[] for _ in range(N_CHAMBERS)]
-        self._rate = [0.0] * N_CHAMBERS  # dp/dt over the last step [Pa/s], for the regulator
         self.setpoint_abs: list[float | None] = [None] * N_CHAMBERS  # pressure mode when set
         self._requested = [_EXHAUST] * N_CHAMBERS  # what the regulator or the user last asked
         self.t = 0.0
@@ -104,7 +105,6 @@ class Pneumatics:
             self.valve[i] = int(valves[i])
             self._requested[i] = int(valves[i])
             self._pending[i] = []
-            self._rate[i] = 0.0
             self.setpoint_abs[i] = None
         self.t = 0.0
 
@@ -131,16 +131,6 @@ class Pneumatics:
             return
         self._requested[i] = state
         self._pending[i].append((self.t + self.cfg.valve_delay_s, state))
-
-    def _regulate(self, i: int) -> None:
-        sp = self.setpoint_abs[i]
-        if sp is None:
-            return
-        want = regulator_decision(sp, self.p_abs[i], self._rate[i], self._requested[i],
-                                  bool(self._pending[i]), self.p_atm, self.cfg.regulator_band_pa,
-                                  self.cfg.valve_delay_s)
-        if want:
-            self._request(i, want)
 
     # ---- integration --------------------------------------------------------------------
     def quiescent(self) -> bool:
@@ -177,13 +167,13 @@ class Pneumatics:
         """
         cfg = self.cfg
         t0 = self.t
-        self.t = t0 + h * substeps
         area, dead, n = self.area, cfg.dead_volume_m3, cfg.polytropic_index
         p_atm, p_sup, k_flow = self.p_atm, self.p_sup, self._k_flow
         c_in, c_out = cfg.inflate_conductance_m3_s_pa, cfg.exhaust_conductance_m3_s_pa
         b, temp = cfg.critical_pressure_ratio, cfg.gas_temperature_k
         band, delay = cfg.regulator_band_pa, cfg.valve_delay_s
         vent_limit = p_atm + band
+        flow = iso6358_mass_flow
         valve, p_abs, pending, setpoint = self.valve, self.p_abs, self._pending, self.setpoint_abs
         for i in range(N_CHAMBERS):
             sp = setpoint[i]
@@ -195,39 +185,67 @@ class Pneumatics:
             dl = float(lengths_end[i]) - l0
             p = p_abs[i]
             vol = self.volume[i]
-            rate = self._rate[i]
             requested = self._requested[i]
             state = valve[i]
-            for j in range(1, substeps + 1):
-                t = t0 + j * h
-                vented = state == _EXHAUST and p == p_atm
+            for j in range(substeps):
+                ts = t0 + j * h
+                te = ts + h
                 if sp is not None:
-                    want = regulator_decision(sp, p, rate, requested, bool(pend), p_atm, band,
-                                              delay)
-                    if want and want != requested:
+                    if sp <= vent_limit:
+                        want, tau = (_EXHAUST if requested != _EXHAUST else 0), 0.0
+                    elif requested == _HOLD and state == _HOLD and not pend:
+                        # sealed and staying so: reopen only outside the band
+                        want = (_INFLATE if p < sp - band else _EXHAUST if p > sp + band
+                                else 0)
+                        tau = 0.0
+                    else:
+                        # the pressure when a switch sent now lands, through the switches in
+                        # flight, at the flow rates of the present pressure
+                        r_in = k_flow * flow(p_sup, p, c_in, b, temp) / vol
+                        r_ex = -k_flow * flow(p, p_atm, c_out, b, temp) / vol
+                        p_pred, t_seg, s_seg = p, ts, state
+                        for t_sw, s_next in pend:
+                            dur = t_sw - t_seg
+                            if s_seg == _INFLATE:
+                                p_pred += r_in * dur
+                            elif s_seg == _EXHAUST:
+                                p_pred += r_ex * dur
+                            t_seg, s_seg = t_sw, s_next
+                        dur = ts + delay - t_seg
+                        if dur > 0.0:
+                            if s_seg == _INFLATE:
+                                p_pred += r_in * dur
+                            elif s_seg == _EXHAUST:
+                                p_pred += r_ex * dur
+                        p_pred = min(max(p_pred, p_atm), p_sup)
+                        rate = r_in if requested == _INFLATE else r_ex
+                        want, tau = regulator_decision(sp, p_pred, requested, rate, h, band)
+                    if want:
                         requested = want
-                        pend.append((t + delay, want))
-                while pend and t >= pend[0][0] - 1e-12:
-                    state = pend.pop(0)[1]
-                v_new = area * (l0 + dl * j / substeps) + dead
-                p_old = p
-                if vented:
-                    p = p_atm
-                    if state == _EXHAUST:
-                        vol, rate = v_new, 0.0
-                        continue
-                else:
-                    p = p * (vol / v_new) ** n  # exact at fixed mass
-                if state == _INFLATE and p < p_sup:
-                    p = min(p + h * k_flow * iso6358_mass_flow(p_sup, p, c_in, b, temp) / v_new, p_sup)
-                elif state == _EXHAUST and p > p_atm:
-                    p = max(p - h * k_flow * iso6358_mass_flow(p, p_atm, c_out, b, temp) / v_new, p_atm)
-                p = min(max(p, p_atm), p_sup)
-                rate = (p - p_old) / h
+                        pend.append((ts + delay + tau, want))
+                old = state
+                f_new = 1.0
+                while pend and te >= pend[0][0] - 1e-12:
+                    t_sw, state = pend.pop(0)
+                    f_new = min(max((te - t_sw) / h, 0.0), 1.0)
+                v_new = area * (l0 + dl * (j + 1) / substeps) + dead
+                if p == p_atm and old == _EXHAUST and state == _EXHAUST:
+                    vol = v_new
+                    continue  # vented: stays at atmosphere
+                p = p * (vol / v_new) ** n  # exact at fixed mass
                 vol = v_new
+                dp = 0.0
+                for s_flow, share in ((old, 1.0 - f_new), (state, f_new)) if old != state else (
+                        (state, 1.0),):
+                    if share <= 0.0:
+                        continue
+                    if s_flow == _INFLATE and p < p_sup:
+                        dp += share * h * k_flow * flow(p_sup, p, c_in, b, temp) / v_new
+                    elif s_flow == _EXHAUST and p > p_atm:
+                        dp -= share * h * k_flow * flow(p, p_atm, c_out, b, temp) / v_new
+                p = min(max(p + dp, p_atm), p_sup)
             p_abs[i] = p
             self.volume[i] = vol
-            self._rate[i] = rate
             self._requested[i] = requested
             valve[i] = state
         self.t = t0 + h * substeps
