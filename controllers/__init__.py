@@ -1,4 +1,4 @@
-"""softtwin controllers: numpy-only, so the same code runs on the twin, the rig and a microcontroller port.
+"""softtwin controllers, numpy only: the same code runs on the twin, the rig and a microcontroller.
 
 Nothing in this package may import mujoco, serial or rerun (a test guards this).
 """

@@ -85,8 +85,58 @@ def bench_twin(repeats: int = 5) -> list[dict]:
     ]
 
 
+def bench_recording(repeats: int = 5) -> list[dict]:
+    """What writing run.rrd adds to a simulated run (the recording is written after the run)."""
+    from twin import viz
+    from twin.config import TwinConfig
+    from twin.experiment import DeactuationSpec, run_deactuation
+    from twin.model import body_names, geometry_meta
+    from twin.sim import TwinPlant
+
+    cfg = TwinConfig()
+    spec = DeactuationSpec(duration_s=5.0)
+    plant = TwinPlant(cfg)
+    sims, recs = [], []
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(repeats + 1):
+            t0 = time.perf_counter()
+            run = run_deactuation(plant, _DampingBrake(), spec, record_bodies=True)
+            sim = time.perf_counter() - t0
+            run.body_names, run.meta["geometry"] = body_names(cfg), geometry_meta(cfg)
+            t0 = time.perf_counter()
+            viz.record_run(Path(tmp) / f"run{i}.rrd", run, name="bench")
+            rec = time.perf_counter() - t0
+            if i:  # the first recording pays one-off imports and caches
+                sims.append(sim)
+                recs.append(rec)
+    ratios = [r / s for r, s in zip(recs, sims, strict=True)]
+    return [
+        {
+            "name": "simulated run, 5 s + reset, bodies recorded",
+            "value": statistics.median(sims),
+            "unit": "s",
+            "note": f"median of {repeats}",
+        },
+        {
+            "name": "writing its run.rrd (send_columns)",
+            "value": statistics.median(recs),
+            "unit": "s",
+            "note": "warm process; `import rerun` costs ~0.6 s once per process",
+        },
+        {
+            "name": "recording overhead on the run",
+            "value": 100 * statistics.median(ratios),
+            "unit": "%",
+            "note": "median of per-run ratios (target <= 10%)",
+        },
+    ]
+
+
 SECTIONS: dict[str, Callable[[], list[dict]] | str] = {
     "twin": bench_twin,
+    "recording": bench_recording,
     "ident": "twin.ident.bench",
     "controllers": "controllers.bench",
     "rig": "twin.rig.bench",

@@ -290,7 +290,13 @@ def register_view(sub, *_: object) -> None:
 def _extra_commands() -> list:
     from twin import compare, identify_twin, trajectory
 
-    return [identify_twin.register, trajectory.register, register_emulate, register_view, compare.register]
+    return [
+        identify_twin.register,
+        compare.register,
+        trajectory.register,
+        register_emulate,
+        register_view,
+    ]
 
 
 EXTRA_COMMANDS = _extra_commands()
