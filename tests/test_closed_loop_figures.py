@@ -1,0 +1,111 @@
+"""Closed-loop checks on the default twin (figures 7 and 8 of Khan and Li 2024).
+
+One module-scoped set of runs (designed and run as ``twin compare`` does) feeds every check.
+Checks the twin does not meet yet are marked xfail with the measured numbers in the reason; the
+thresholds are the lead's, unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controllers.impedance import ImpedanceSpec
+from twin import compare
+from twin.config import TwinConfig
+
+DEG = math.pi / 180.0
+
+
+@pytest.fixture(scope="module")
+def cfg() -> TwinConfig:
+    return TwinConfig()
+
+
+@pytest.fixture(scope="module")
+def fig8(cfg):
+    model, zn = compare.design(cfg, True, True)
+    runs = compare.run_all(compare.compare_jobs(cfg, cfg, model, zn))
+    return runs, compare.metrics_of(runs)
+
+
+@pytest.fixture(scope="module")
+def sweeps(cfg, fig8):
+    model, _ = compare.design(cfg, True, False)  # cached in this process
+    base = {"m": 1.0, "b": 20.0, "k_bar": 500.0}
+    jobs = compare.sweep_jobs(cfg, cfg, "b", [15.0, 20.0, 25.0, 30.0], model, base)
+    jobs += compare.sweep_jobs(cfg, cfg, "m", [1.0, 2.0, 4.0], model, base)
+    runs = compare.run_all(jobs)
+    return compare.metrics_of(runs)
+
+
+def _impedance_rms_deg(run, b: float) -> float:
+    k0 = run.release_index
+    n = round(1.0 / run.dt)
+    free = ImpedanceSpec(m=1.0, b=b, k_bar=500.0).discretize(run.dt).free_response(
+        float(run.signed_angle_rad[k0]), n
+    )
+    return float(np.sqrt(np.mean((run.signed_angle_rad[k0 : k0 + n + 1] - free) ** 2)) / DEG)
+
+
+def test_open_loop_keeps_the_paper_swing_and_settling(fig8):
+    mt = fig8[1]["open"]
+    assert 45.0 <= mt["swing_deg"] <= 55.0
+    assert 0.68 <= mt["settling_time_s"] <= 0.92
+
+
+def test_every_run_stays_within_supply_and_finite(fig8, cfg):
+    runs, _ = fig8
+    sup = cfg.pneumatics.supply_pressure_pa
+    for name, r in runs.items():
+        assert np.all(np.isfinite(r.signed_angle_rad)) and np.all(np.isfinite(r.pressure_pa)), name
+        assert r.pressure_pa.min() >= 0.0 and r.pressure_pa.max() <= sup, name
+
+
+def test_smc_b20_follows_the_impedance_model(fig8):
+    # measured 1.46 deg (b = 25: 1.497 deg): little margin, see the report
+    assert _impedance_rms_deg(fig8[0]["smc_b20"], 20.0) <= 1.5
+
+
+def test_smc_b25_follows_the_impedance_model(fig8):
+    assert _impedance_rms_deg(fig8[0]["smc_b25"], 25.0) <= 1.5
+
+
+def test_overshoot_is_ordered_b25_below_b20_below_open_loop(fig8):
+    mt = fig8[1]
+    assert mt["smc_b25"]["overshoot_deg"] < mt["smc_b20"]["overshoot_deg"]
+    assert mt["smc_b20"]["overshoot_deg"] < mt["open"]["overshoot_deg"]
+
+
+@pytest.mark.xfail(strict=True, reason="measured 5.5 deg vs 16.6 deg open loop (67 % below): the"
+                   " SMC chatters +-1 to 2 deg at +-40 kPa after the first swing")
+def test_smc_b25_removes_most_of_the_residual_vibration(fig8):
+    mt = fig8[1]
+    assert mt["smc_b25"]["residual_vibration_deg"] <= 0.2 * mt["open"]["residual_vibration_deg"]
+
+
+@pytest.mark.parametrize("name", ["pid_k1_1_k2_1.5", "pid_k1_1.5_k2_0.5"])
+def test_paper_pid_overshoot_is_comparable_to_smc_b20(fig8, name):
+    mt = fig8[1]
+    assert 2.0 <= mt[name]["overshoot_deg"] <= 6.0  # paper: about 4 deg
+    assert abs(mt[name]["overshoot_deg"] - mt["smc_b20"]["overshoot_deg"]) <= 2.0
+
+
+def test_increasing_b_lowers_the_overshoot(sweeps):
+    os_ = [sweeps[f"smc_b{b:g}"]["overshoot_deg"] for b in (15, 20, 25, 30)]
+    assert all(a > b for a, b in zip(os_, os_[1:], strict=False))
+
+
+@pytest.mark.xfail(strict=True, reason="settling is 1.9-2.0 s (the record length) for every m:"
+                   " the chatter never enters the 2 % band; overshoot and IAE do grow with m")
+def test_increasing_m_lengthens_settling(sweeps):
+    ts = [sweeps[f"smc_m{m:g}"]["settling_time_s"] for m in (1, 2, 4)]
+    assert ts[0] < ts[1] < ts[2]
+
+
+def test_increasing_m_raises_overshoot_and_iae(sweeps):
+    mts = [sweeps[f"smc_m{m:g}"] for m in (1, 2, 4)]
+    assert mts[0]["overshoot_deg"] < mts[1]["overshoot_deg"] < mts[2]["overshoot_deg"]
+    assert mts[0]["iae_deg_s"] < mts[1]["iae_deg_s"] < mts[2]["iae_deg_s"]
