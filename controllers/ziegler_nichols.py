@@ -1,0 +1,233 @@
+"""Ziegler-Nichols tuning of the sigma-form PID (eq. 17) and an ultimate-gain experiment driver.
+
+Classic closed-loop ZN rule from the ultimate gain Ku [Pa/rad] and period Tu [s]::
+
+    Kp = 0.6 Ku,   Ti = Tu / 2,   Td = Tu / 8
+    u = Kp (e + Td de/dt + (1/Ti) int e) = Kp Td (de/dt + e / Td + int e / (Ti Td))
+
+so in the sigma form of ``controllers.pid``: gain = Kp Td [Pa/(rad/s)], k1 = 1/Td [1/s],
+k2 = 1/(Ti Td) [1/s^2].
+
+``find_ultimate_gain(run_p_loop, dt, ...)`` finds Ku and Tu experimentally: ``run_p_loop(K)``
+runs the closed loop with the proportional gain K and returns the output time series sampled
+every ``dt`` [s]. For each run the extrema after a transient (``discard_fraction``) give the
+peak-to-peak amplitudes; a least-squares line through their logarithms gives the amplitude
+ratio per period (< 1 decaying, > 1 growing). A scan of ``gains_to_try`` (or a doubling search
+from ``k_start``) brackets the change from decaying to growing; bisection then narrows the
+bracket on the first ratio > 1 - ``ratio_tol`` to the relative width ``gain_rtol`` (with a
+saturating actuator every gain above Ku gives a sustained limit cycle, so "does not decay" is the
+criterion, not "grows"). Tu is the mean spacing
+of the upward mean crossings (linearly interpolated) at Ku.
+Imports numpy and the standard library only.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from controllers.base import ControllerError, ParameterError, check_dt, check_range
+from controllers.pid import PidParams
+
+
+class UltimateGainError(ControllerError):
+    """The experiment could not bracket or identify a sustained oscillation."""
+
+
+@dataclass(frozen=True)
+class ZnGains:
+    """Classic ZN PID gains (parallel form)."""
+
+    kp: float  # proportional gain [Pa/rad]
+    ti_s: float  # integral time [s]
+    td_s: float  # derivative time [s]
+
+    def __post_init__(self) -> None:
+        check_range("kp", self.kp, 0.0, math.inf, "Pa/rad", lo_open=True)
+        check_range("ti_s", self.ti_s, 0.0, math.inf, "s", lo_open=True)
+        check_range("td_s", self.td_s, 0.0, math.inf, "s", lo_open=True)
+
+    def sigma_form(self) -> tuple[float, float, float]:
+        """(gain [Pa/(rad/s)], k1 [1/s], k2 [1/s^2]) = (Kp Td, 1/Td, 1/(Ti Td))."""
+        return self.kp * self.td_s, 1.0 / self.td_s, 1.0 / (self.ti_s * self.td_s)
+
+    def pid_params(self, dt: float, **overrides: object) -> PidParams:
+        """``PidParams`` with these gains; other fields (deadband, limits, ...) from overrides."""
+        gain, k1, k2 = self.sigma_form()
+        return PidParams(dt=dt, k1=k1, k2=k2, gain_pa_per_rad_s=gain, **overrides)  # type: ignore[arg-type]
+
+
+def zn_gains(ku: float, tu_s: float) -> ZnGains:
+    """Classic ZN PID: Kp = 0.6 Ku, Ti = Tu/2, Td = Tu/8 (Ku [Pa/rad], Tu [s])."""
+    ku = check_range("ku", ku, 0.0, math.inf, "Pa/rad", lo_open=True)
+    tu = check_range("tu_s", tu_s, 0.0, math.inf, "s", lo_open=True)
+    return ZnGains(kp=0.6 * ku, ti_s=tu / 2.0, td_s=tu / 8.0)
+
+
+class Oscillation(NamedTuple):
+    ratio_per_period: float  # amplitude ratio over one period: < 1 decaying, > 1 growing [-]
+    period_s: float  # NaN when fewer than two upward crossings [s]
+
+
+class UltimateGain(NamedTuple):
+    ku: float  # ultimate gain [input unit / output unit]
+    tu_s: float  # ultimate period [s]
+
+
+def analyse_oscillation(
+    y: np.ndarray, dt: float, discard_fraction: float = 0.25, noise_floor: float = 1e-9
+) -> Oscillation:
+    """Amplitude ratio per period and period [s] of the oscillation in ``y`` (after the transient).
+
+    Non-finite samples count as growing (ratio inf). Swings (peak to peak) from the first one
+    below ``noise_floor`` times the range of the discarded transient on are ignored (round-off
+    wiggles of a settled loop); fewer than three remaining swings count as decaying (ratio 0).
+    """
+    dt = check_dt(dt)
+    y_all = np.asarray(y, dtype=float).ravel()
+    if not np.all(np.isfinite(y_all)):
+        return Oscillation(math.inf, math.nan)
+    start = int(len(y_all) * discard_fraction)
+    y = y_all[start:]
+    head = y_all[:start] if start >= 2 else y_all
+    scale = float(np.ptp(head)) or float(np.ptp(y_all))  # size of the excitation
+    dy = np.diff(y)
+    # extrema: sign changes of the increment (plateaus ignored)
+    sgn = np.sign(dy)
+    nz = np.nonzero(sgn)[0]
+    if nz.size < 2:
+        return Oscillation(0.0, math.nan)
+    s = sgn[nz]
+    turns = nz[1:][s[1:] != s[:-1]]  # index into dy where the slope sign flips -> extremum y[idx]
+    if turns.size < 4:
+        return Oscillation(0.0, math.nan)
+    ext = y[turns]
+    p2p = np.abs(np.diff(ext))
+    t_mid = 0.5 * (turns[1:] + turns[:-1]) * dt
+    # round-off wiggles of a settled loop are no oscillation: stop at the first swing below
+    # a floor relative to the range of the transient
+    small = np.nonzero(p2p <= noise_floor * max(scale, np.finfo(float).tiny))[0]
+    if small.size:
+        p2p, t_mid = p2p[: small[0]], t_mid[: small[0]]
+    if p2p.size < 3:
+        return Oscillation(0.0, math.nan)
+    slope = np.polyfit(t_mid, np.log(p2p), 1)[0]  # d ln(amplitude) / dt [1/s]
+    # period from upward crossings of the mean, linearly interpolated
+    yc = y - float(np.mean(y))
+    up = np.nonzero((yc[:-1] < 0.0) & (yc[1:] >= 0.0))[0]
+    if up.size >= 2:
+        t_up = (up + (-yc[up]) / (yc[up + 1] - yc[up])) * dt
+        period = float((t_up[-1] - t_up[0]) / (up.size - 1))
+    else:
+        period = math.nan
+    per = period if math.isfinite(period) else 2.0 * float(np.mean(np.diff(turns))) * dt
+    return Oscillation(float(math.exp(slope * per)), period)
+
+
+def find_ultimate_gain(
+    run_p_loop: Callable[[float], np.ndarray],
+    dt: float,
+    gains_to_try: Sequence[float] | None = None,
+    k_start: float = 1.0,
+    ratio_tol: float = 0.002,
+    gain_rtol: float = 1e-3,
+    max_runs: int = 80,
+    discard_fraction: float = 0.25,
+    refine: bool = True,
+) -> UltimateGain:
+    """Smallest proportional gain giving a sustained oscillation, and its period [s].
+
+    ``run_p_loop(K)`` returns the closed-loop output series (sampled every ``dt`` [s]) for the
+    gain K. ``gains_to_try``: ascending gains to scan for the bracket (default: doubling or
+    halving from ``k_start``). A run does not decay when its amplitude ratio per period exceeds
+    1 - ``ratio_tol``; it is sustained when the ratio is within ``ratio_tol`` of 1.
+    ``refine``: bisect the bracket to ``gain_rtol`` (else return the first scanned gain that does
+    not decay, which must then be sustained). Raises ``UltimateGainError`` if no bracket is found
+    in ``max_runs`` runs.
+    """
+    dt = check_dt(dt)
+    check_range("ratio_tol", ratio_tol, 0.0, 1.0, lo_open=True, hi_open=True)
+    check_range("gain_rtol", gain_rtol, 0.0, 1.0, lo_open=True, hi_open=True)
+    runs = 0
+    cache: dict[float, Oscillation] = {}
+
+    def probe(k: float) -> Oscillation:
+        nonlocal runs
+        if k not in cache:
+            runs += 1
+            if runs > max_runs:
+                raise UltimateGainError(f"runs = {runs}; allowed: <= max_runs = {max_runs}")
+            cache[k] = analyse_oscillation(run_p_loop(k), dt, discard_fraction)
+        return cache[k]
+
+    def sustained(o: Oscillation) -> bool:
+        return abs(o.ratio_per_period - 1.0) <= ratio_tol
+
+    thr = 1.0 - ratio_tol  # a gain with a larger ratio per period does not decay
+    lo = hi = None  # lo: decaying, hi: not decaying
+    if gains_to_try is not None:
+        gains = [
+            check_range("gains_to_try[i]", g, 0.0, math.inf, lo_open=True) for g in gains_to_try
+        ]
+        if any(b <= a for a, b in itertools.pairwise(gains)) or not gains:
+            raise ParameterError(
+                f"gains_to_try = {list(gains_to_try)}; allowed: non-empty ascending"
+            )
+        for k in gains:
+            o = probe(k)
+            if o.ratio_per_period > thr:
+                hi = k
+                break
+            lo = k
+        if hi is None:
+            raise UltimateGainError(
+                f"gains_to_try up to {gains[-1]!r} all decay; allowed: a list reaching instability"
+            )
+        if lo is None:
+            if sustained(probe(hi)):
+                return UltimateGain(hi, probe(hi).period_s)
+            raise UltimateGainError(
+                f"gains_to_try[0] = {gains[0]!r} already grows; allowed: start below Ku"
+            )
+    else:
+        k = check_range("k_start", k_start, 0.0, math.inf, lo_open=True)
+        if probe(k).ratio_per_period > thr:
+            hi = k
+            while lo is None:
+                k *= 0.5
+                if probe(k).ratio_per_period > thr:
+                    hi = k
+                else:
+                    lo = k
+        else:
+            lo = k
+            while hi is None:
+                k *= 2.0
+                if probe(k).ratio_per_period > thr:
+                    hi = k
+                else:
+                    lo = k
+    if not refine:
+        if not sustained(probe(hi)):
+            raise UltimateGainError(
+                f"ratio per period at {hi!r} = {probe(hi).ratio_per_period:.4g}; allowed: within"
+                f" ratio_tol = {ratio_tol} of 1 (refine the grid or set refine=True)"
+            )
+        return UltimateGain(hi, probe(hi).period_s)
+    # bisection for the smallest gain that does not decay: lo decays, hi does not
+    while (hi - lo) > gain_rtol * hi:
+        mid = 0.5 * (lo + hi)
+        if probe(mid).ratio_per_period > thr:
+            hi = mid
+        else:
+            lo = mid
+    ku = 0.5 * (lo + hi)
+    o = probe(ku)
+    if not math.isfinite(o.period_s):
+        raise UltimateGainError(f"period at ku = {ku!r} not measurable; allowed: an oscillation")
+    return UltimateGain(ku, o.period_s)
