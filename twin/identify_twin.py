@@ -117,25 +117,53 @@ def cmd_identify(args: argparse.Namespace) -> int:
         args.chamber = cfg.experiment.chamber
     folder = new_run_dir("identify", args.out)
     args.out = str(folder)
+    if getattr(args, "rig", None) and not args.data:
+        # board timestamps jitter by a fraction of a millisecond; refit on the Ts grid rather
+        # than refuse data that took the whole experiment to collect
+        args.resample = True
 
     def collect(schedule):
-        if getattr(args, "rig", None):
-            from twin.rig.cli import open_rig_plant
+        from twin.commands import open_plant
 
-            plant = open_rig_plant(args.rig)
-        else:
-            from twin.sim import TwinPlant
-
-            plant = TwinPlant(cfg)
-        try:
+        plant, session, _ = open_plant(args, cfg, folder, schedule.chamber)
+        with session:  # on the rig: samples streamed to rig_stream.csv, exhaust-all at the end
             record = play_schedule(plant, schedule)
-        finally:
+        if not getattr(args, "rig", None):
             plant.close()
         record.write_csv(folder / "timeseries.csv")
         (folder / "config.toml").write_text(cfg.to_toml())
         return record
 
-    return run_identify(args, None if args.data else collect)
+    rc = run_identify(args, None if args.data else collect)
+    if rc in (0, 1) and not getattr(args, "no_rrd", False):
+        record_identification(folder, args)
+    return rc
+
+
+def record_identification(folder, args: argparse.Namespace) -> None:
+    """``run.rrd`` of an identification: input, output and the selected model's free-run output."""
+    from pathlib import Path
+
+    from twin import viz
+    from twin.ident import load_log, simulate
+
+    folder = Path(folder)
+    log = Path(args.data) if args.data else folder / "timeseries.csv"
+    data = load_log(log, args.output_column, args.input_column, args.chamber, args.resample)
+    model = ArxModel.load(folder / "arx_model.json")
+    y_sim = simulate(model, data.u, data.y)
+    deg = 180.0 / math.pi
+    viz.record_series(
+        folder / "run.rrd",
+        {
+            "input pressure": (data.t, data.u * 1e-3),
+            "measured angle": (data.t, data.y * deg),
+            f"model free run (n={model.n}, m={model.m})": (data.t, y_sim * deg),
+        },
+        {"input pressure": "kPa", "measured angle": "deg",
+         f"model free run (n={model.n}, m={model.m})": "deg"},
+        "identification",
+    )  # fmt: skip
 
 
 def register(sub, add_config_arguments, _add_controller_arguments, _add_output_arguments) -> None:
@@ -145,6 +173,7 @@ def register(sub, add_config_arguments, _add_controller_arguments, _add_output_a
                        conflict_handler="resolve")
     add_config_arguments(p)
     p.add_argument("--rig", metavar="PORT", help="play the experiment on the serial rig at PORT")
+    p.add_argument("--no-rrd", action="store_true", help="do not write the Rerun recording")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="run folder (default: runs/identify-<UTC time>)")
     p.add_argument("--chamber", type=int, default=None, help="chamber 0..5 (default: the config's)")

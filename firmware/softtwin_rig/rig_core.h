@@ -40,7 +40,7 @@ struct Config {
   uint16_t telemetry_period_us = 20000;
   uint16_t watchdog_ms = 100;
   uint16_t link_timeout_ms = 200;
-  int16_t angle_limit_cdeg = 4500;  // 0.01 deg
+  int16_t angle_limit_cdeg = 7000;  // 0.01 deg
   int16_t max_pressure_dapa = 6000; // 10 Pa
   int16_t pressure_band_dapa = 50;  // regulator hysteresis, 10 Pa
 };

@@ -21,7 +21,7 @@ rig::Config make_config() {
   rig::Config c;
   c.chambers_fitted = 0x3F;
   c.pressure_fitted = 0x00;  // set the bits of chambers with a sensor on A0..A5
-  c.angle_limit_cdeg = 4500;
+  c.angle_limit_cdeg = 7000;
   c.max_pressure_dapa = 6000;
   return c;
 }

@@ -193,7 +193,7 @@ class Caps(Message):
     telemetry_period_us: int = 20000
     watchdog_ms: int = 100
     link_timeout_ms: int = 200
-    angle_limit_cdeg: int = 4500
+    angle_limit_cdeg: int = 7000  # the paper's bends reach ~40 deg, inflation overshoots to ~55
     max_pressure_dapa: int = 6000
     pressure_band_dapa: int = 50
 
