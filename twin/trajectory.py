@@ -32,6 +32,7 @@ class TrajectorySpec:
     chambers: tuple[int, ...] = (0, 2, 4)
     actuation_pressure_pa: float = 35e3
     inflate_s: float = 1.2  # pressure mode toward the actuation pressure, then held
+    ramp_s: float = 0.5  # the setpoint rises linearly over this time
     release_s: float = 1.4  # under the controller
 
     def __post_init__(self) -> None:
@@ -74,10 +75,12 @@ def run_trajectory(plant: Plant, make_controller, spec: TrajectorySpec, *, name:
         for c in spec.chambers:
             target = np.zeros(N_CHAMBERS)
             target[c] = spec.actuation_pressure_pa
-            inflate = Command.pressures(target)
-            for _ in range(n_inf):
-                record(m, c, spec.actuation_pressure_pa)
-                plant.write(inflate)
+            n_ramp = max(1, round(spec.ramp_s / ts))
+            for j in range(n_inf):
+                # ramp the setpoint: a step would ring the body before it is released
+                setpoint = target * min(1.0, (j + 1) / n_ramp)
+                record(m, c, float(setpoint[c]))
+                plant.write(Command.pressures(setpoint))
                 plant.advance()
                 m = plant.read()
             ctrl, cmap = make_controller(), ChamberMap(c)
