@@ -22,12 +22,21 @@ def test_compare_cli_writes_the_table_folder_and_figure(tmp_path):
     out = tmp_path / "cmp"
     proc = subprocess.run(
         [sys.executable, "-m", "twin.cli", "compare", "--no-rrd", "--json", "--out", str(out)],
-        capture_output=True, text=True, timeout=120, check=False,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
     )
     assert proc.returncode == 0, proc.stderr
     info = json.loads(proc.stdout)
-    assert set(info["metrics"]) == {"open", "smc_b20", "smc_b25", "pid_k1_1_k2_1.5",
-                                    "pid_k1_1.5_k2_0.5", "pid_zn"}
+    assert set(info["metrics"]) == {
+        "open",
+        "smc_b20",
+        "smc_b25",
+        "pid_k1_1_k2_1.5",
+        "pid_k1_1.5_k2_0.5",
+        "pid_zn",
+    }
     assert (out / "compare.png").stat().st_size > 10_000
     assert (out / "metrics.json").exists() and (out / "config.toml").exists()
     assert (out / "smc_b20.csv").exists() and not (out / "run.rrd").exists()

@@ -88,13 +88,18 @@ def _identify(cfg: TwinConfig):
 
 
 def _zn(cfg: TwinConfig) -> dict[str, float]:
-    from twin.tuning import ziegler_nichols_on_twin, ultimate_gain_on_twin
+    from twin.tuning import ultimate_gain_on_twin, ziegler_nichols_on_twin
 
     zn = ziegler_nichols_on_twin(cfg)
     ult = ultimate_gain_on_twin(cfg)
     gain, k1, k2 = zn.sigma_form()
-    return {"k1": k1, "k2": k2, "gain_pa_per_rad_s": gain, "ku_pa_per_rad": ult.ku,
-            "tu_s": ult.tu_s}
+    return {
+        "k1": k1,
+        "k2": k2,
+        "gain_pa_per_rad_s": gain,
+        "ku_pa_per_rad": ult.ku,
+        "tu_s": ult.tu_s,
+    }
 
 
 def run_job(job: RunJob) -> RunRecord:
@@ -108,9 +113,17 @@ def run_job(job: RunJob) -> RunRecord:
     ctrl = build_controller(job.kind, job.params, cfg, job.model)
     plant = TwinPlant(cfg)
     try:
-        run = run_deactuation(plant, ctrl, DeactuationSpec.from_config(cfg.experiment),
-                              meta={"plant": "twin", "controller": job.kind,
-                                    "controller_params": job.params, "label": job.label})
+        run = run_deactuation(
+            plant,
+            ctrl,
+            DeactuationSpec.from_config(cfg.experiment),
+            meta={
+                "plant": "twin",
+                "controller": job.kind,
+                "controller_params": job.params,
+                "label": job.label,
+            },
+        )
     finally:
         plant.close()
     run.meta["geometry"] = geometry_meta(cfg)
@@ -151,59 +164,94 @@ def run_all(jobs: list[RunJob], progress=None, workers: int = MAX_WORKERS) -> di
     return out
 
 
-def design(cfg_nominal: TwinConfig, need_model: bool, need_zn: bool, progress=None,
-           workers: int = MAX_WORKERS) -> tuple[Any, dict[str, float] | None]:
+def design(
+    cfg_nominal: TwinConfig,
+    need_model: bool,
+    need_zn: bool,
+    progress=None,
+    workers: int = MAX_WORKERS,
+) -> tuple[Any, dict[str, float] | None]:
     """SMC model and ZN gains on the nominal twin (both at once on two processes)."""
     if progress and (need_model or need_zn):
-        progress("designing on the nominal twin: " + " and ".join(
-            x for x, n in (("ARX identification", need_model), ("Ziegler-Nichols", need_zn)) if n))
+        progress(
+            "designing on the nominal twin: "
+            + " and ".join(
+                x
+                for x, n in (("ARX identification", need_model), ("Ziegler-Nichols", need_zn))
+                if n
+            )
+        )
     if need_model and need_zn and workers > 1:
         with ProcessPoolExecutor(max_workers=2) as pool:
             fm, fz = pool.submit(_identify, cfg_nominal), pool.submit(_zn, cfg_nominal)
             return fm.result(), fz.result()
-    return (_identify(cfg_nominal) if need_model else None,
-            _zn(cfg_nominal) if need_zn else None)
+    return (_identify(cfg_nominal) if need_model else None, _zn(cfg_nominal) if need_zn else None)
 
 
 # ---- the two experiments ------------------------------------------------------------------
-def compare_jobs(cfg_nominal: TwinConfig, cfg_plant: TwinConfig, model, zn: dict[str, float],
-                 pid_gain: float = PID_GAIN_PA_PER_RAD_S) -> list[RunJob]:
+def compare_jobs(
+    cfg_nominal: TwinConfig,
+    cfg_plant: TwinConfig,
+    model,
+    zn: dict[str, float],
+    pid_gain: float = PID_GAIN_PA_PER_RAD_S,
+) -> list[RunJob]:
     """Figure 8: open loop, SMC b = 20 and 25, PID (1, 1.5), (1.5, 0.5) and ZN, one plant."""
     zn_pid = {k: zn[k] for k in ("k1", "k2", "gain_pa_per_rad_s")}
     return [
         RunJob("open", "open", {}, cfg_plant),
         RunJob("smc_b20", "smc", {**PAPER_SMC, "b": 20.0}, cfg_plant, model),
         RunJob("smc_b25", "smc", {**PAPER_SMC, "b": 25.0}, cfg_plant, model),
-        RunJob("pid_k1_1_k2_1.5", "pid", {"k1": 1.0, "k2": 1.5, "gain_pa_per_rad_s": pid_gain},
-               cfg_plant),
-        RunJob("pid_k1_1.5_k2_0.5", "pid", {"k1": 1.5, "k2": 0.5, "gain_pa_per_rad_s": pid_gain},
-               cfg_plant),
+        RunJob(
+            "pid_k1_1_k2_1.5",
+            "pid",
+            {"k1": 1.0, "k2": 1.5, "gain_pa_per_rad_s": pid_gain},
+            cfg_plant,
+        ),
+        RunJob(
+            "pid_k1_1.5_k2_0.5",
+            "pid",
+            {"k1": 1.5, "k2": 0.5, "gain_pa_per_rad_s": pid_gain},
+            cfg_plant,
+        ),
         RunJob("pid_zn", "pid", zn_pid, cfg_plant),
     ]
 
 
-def sweep_jobs(cfg_nominal: TwinConfig, cfg_plant: TwinConfig, param: str, values: list[float],
-               model, base: dict[str, float]) -> list[RunJob]:
+def sweep_jobs(
+    cfg_nominal: TwinConfig,
+    cfg_plant: TwinConfig,
+    param: str,
+    values: list[float],
+    model,
+    base: dict[str, float],
+) -> list[RunJob]:
     """Figure 7: the SMC with one impedance parameter varied, or open loop from several
     actuation pressures [Pa] (``param == "initial"``)."""
     if param == "initial":
-        return [RunJob(f"open_p{v / 1e3:g}kPa", "open", {}, with_actuation(cfg_plant, v))
-                for v in values]
+        return [
+            RunJob(f"open_p{v / 1e3:g}kPa", "open", {}, with_actuation(cfg_plant, v))
+            for v in values
+        ]
     key = {"m": "m", "b": "b", "k": "k_bar"}[param]
-    return [RunJob(f"smc_{param}{v:g}", "smc", {**base, key: float(v)}, cfg_plant, model)
-            for v in values]
+    return [
+        RunJob(f"smc_{param}{v:g}", "smc", {**base, key: float(v)}, cfg_plant, model)
+        for v in values
+    ]
 
 
 def metrics_of(runs: dict[str, RunRecord]) -> dict[str, dict[str, Any]]:
     from twin.metrics import deactuation_metrics
 
-    return {k: deactuation_metrics(r.t_s, r.signed_angle_rad, r.release_index)
-            for k, r in runs.items()}
+    return {
+        k: deactuation_metrics(r.t_s, r.signed_angle_rad, r.release_index) for k, r in runs.items()
+    }
 
 
 # ---- outputs ------------------------------------------------------------------------------
-def write_figure(path: Path, runs: dict[str, RunRecord], metrics: dict[str, dict[str, Any]],
-                 title: str) -> Path:
+def write_figure(
+    path: Path, runs: dict[str, RunRecord], metrics: dict[str, dict[str, Any]], title: str
+) -> Path:
     """Responses [deg] over time after release and their angle histograms (figure 8 style)."""
     import matplotlib
 
@@ -222,15 +270,20 @@ def write_figure(path: Path, runs: dict[str, RunRecord], metrics: dict[str, dict
         ref = getattr(r, "impedance_reference_rad", None)
         if ref is not None:
             ax.plot(t, ref[k0:] / DEG, ls=":", color=line.get_color(), lw=1)
-        axh.bar(centers - 0.5 + (i + 0.5) * width, metrics[name]["histogram_counts"], width,
-                color=line.get_color(), label=name)
+        axh.bar(
+            centers - 0.5 + (i + 0.5) * width,
+            metrics[name]["histogram_counts"],
+            width,
+            color=line.get_color(),
+            label=name,
+        )
     ax.axhline(0.0, color="k", lw=0.5)
-    ax.set_xlabel("time after release [s]")
+    ax.set_xlabel("time after release [s] (dotted: impedance target of the SMC runs)")
     ax.set_ylabel("bending angle [deg]")
     ax.set_title(title)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    axh.set_xlabel("angle [deg] (1 deg bins, dotted: impedance target)")
+    axh.set_xlabel("angle [deg] (1 deg bins)")
     axh.set_ylabel("samples")
     axh.set_xlim(-10, 10)
     fig.tight_layout()
@@ -240,8 +293,14 @@ def write_figure(path: Path, runs: dict[str, RunRecord], metrics: dict[str, dict
     return path
 
 
-def write_folder(folder: Path, runs: dict[str, RunRecord], metrics: dict[str, dict[str, Any]],
-                 info: dict[str, Any], cfg: TwinConfig, rrd: bool) -> None:
+def write_folder(
+    folder: Path,
+    runs: dict[str, RunRecord],
+    metrics: dict[str, dict[str, Any]],
+    info: dict[str, Any],
+    cfg: TwinConfig,
+    rrd: bool,
+) -> None:
     from twin.runlog import write_json
 
     folder.mkdir(parents=True, exist_ok=True)
@@ -258,8 +317,11 @@ def write_folder(folder: Path, runs: dict[str, RunRecord], metrics: dict[str, di
 def format_table(metrics: dict[str, dict[str, Any]]) -> str:
     from twin.metrics import HISTOGRAM_EDGES_DEG, format_metrics_table
 
-    lines = [format_metrics_table(metrics), "",
-             f"histogram_counts (deg bins {HISTOGRAM_EDGES_DEG[0]:g}..{HISTOGRAM_EDGES_DEG[-1]:g}):"]
+    lines = [
+        format_metrics_table(metrics),
+        "",
+        f"histogram_counts (deg bins {HISTOGRAM_EDGES_DEG[0]:g}..{HISTOGRAM_EDGES_DEG[-1]:g}):",
+    ]
     width = max(len(k) for k in metrics)
     for name, mt in metrics.items():
         lines.append(f"{name.ljust(width)}  " + " ".join(f"{c:3d}" for c in mt["histogram_counts"]))
@@ -300,17 +362,25 @@ def cmd_compare(args: argparse.Namespace) -> int:
     plant_cfg = perturbed(nominal, perturbs)
     model, zn = design(nominal, True, True, _progress)
     assert zn is not None
-    _progress(f"ZN on the nominal twin: Ku = {zn['ku_pa_per_rad'] * DEG / 1e3:.3g} kPa/deg,"
-              f" Tu = {zn['tu_s']:.3g} s")
-    _progress("running 6 deactuations" + (f" on the perturbed twin {args.perturb}"
-                                         if perturbs else ""))
+    _progress(
+        f"ZN on the nominal twin: Ku = {zn['ku_pa_per_rad'] * DEG / 1e3:.3g} kPa/deg,"
+        f" Tu = {zn['tu_s']:.3g} s"
+    )
+    _progress(
+        "running 6 deactuations" + (f" on the perturbed twin {args.perturb}" if perturbs else "")
+    )
     runs = run_all(compare_jobs(nominal, plant_cfg, model, zn), _progress)
-    info = {"command": "compare", "perturb": {n: r for n, r in perturbs}, "zn": zn,
-            "pid_gain_pa_per_rad_s": PID_GAIN_PA_PER_RAD_S,
-            "smc_model": {"A": model.A.tolist(), "B": model.B.tolist()},
-            "wall_time_s": time.perf_counter() - t0}
-    title = "deactuation: figure 8" + (f" (perturbed: {', '.join(args.perturb)})"
-                                       if perturbs else "")
+    info = {
+        "command": "compare",
+        "perturb": {n: r for n, r in perturbs},
+        "zn": zn,
+        "pid_gain_pa_per_rad_s": PID_GAIN_PA_PER_RAD_S,
+        "smc_model": {"A": model.A.tolist(), "B": model.B.tolist()},
+        "wall_time_s": time.perf_counter() - t0,
+    }
+    title = "deactuation: figure 8" + (
+        f" (perturbed: {', '.join(args.perturb)})" if perturbs else ""
+    )
     return _finish(args, "compare", runs, plant_cfg, info, title)
 
 
@@ -327,43 +397,70 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         sup = plant_cfg.pneumatics.supply_pressure_pa
         values = [v * 1e3 for v in values]  # kPa on the command line
         if not all(0 < v <= sup for v in values):
-            raise ConfigError(f"--values {args.values} kPa; allowed: > 0 and <= the supply"
-                              f" {sup / 1e3:g} kPa")
+            raise ConfigError(
+                f"--values {args.values} kPa; allowed: > 0 and <= the supply {sup / 1e3:g} kPa"
+            )
         model = None
     else:
         model, _ = design(nominal, True, False, _progress)
     base = {"m": args.m, "b": args.b, "k_bar": args.k}
     _progress(f"running {len(values)} deactuations, {args.param} = {args.values}")
     runs = run_all(sweep_jobs(nominal, plant_cfg, args.param, values, model, base), _progress)
-    info = {"command": "sweep", "param": args.param, "values": values, "base": base,
-            "wall_time_s": time.perf_counter() - t0}
+    info = {
+        "command": "sweep",
+        "param": args.param,
+        "values": values,
+        "base": base,
+        "wall_time_s": time.perf_counter() - t0,
+    }
     title = f"deactuation: figure 7, {args.param} varied"
     return _finish(args, "sweep", runs, plant_cfg, info, title)
 
 
 def register(sub, add_config_arguments, _add_controller_arguments, add_output_arguments) -> None:
-    p = sub.add_parser("compare", help="figure 8: open loop, SMC and PID on one twin",
-                       conflict_handler="resolve")
+    p = sub.add_parser(
+        "compare", help="figure 8: open loop, SMC and PID on one twin", conflict_handler="resolve"
+    )
     add_config_arguments(p)
     add_output_arguments(p)
-    p.add_argument("--perturb", action="append", metavar="NAME=+-X%",
-                   help="run on a perturbed twin (controllers designed on the nominal one):"
-                        f" {', '.join(PERTURBABLE)}; repeatable")
+    p.add_argument(
+        "--perturb",
+        action="append",
+        metavar="NAME=+-X%",
+        help="run on a perturbed twin (controllers designed on the nominal one):"
+        f" {', '.join(PERTURBABLE)}; repeatable",
+    )
     p.set_defaults(handler=cmd_compare)
 
-    s = sub.add_parser("sweep", help="figure 7: one impedance parameter (or the initial"
-                                     " actuation) varied", conflict_handler="resolve")
+    s = sub.add_parser(
+        "sweep",
+        help="figure 7: one impedance parameter (or the initial actuation) varied",
+        conflict_handler="resolve",
+    )
     add_config_arguments(s)
     add_output_arguments(s)
-    s.add_argument("--param", required=True, choices=("m", "b", "k", "initial"),
-                   help="m, b, k (impedance, SMC) or initial (open loop, actuation pressure)")
-    s.add_argument("--values", required=True, nargs="+", metavar="V",
-                   help="values of the parameter (initial: actuation pressures in kPa)")
+    s.add_argument(
+        "--param",
+        required=True,
+        choices=("m", "b", "k", "initial"),
+        help="m, b, k (impedance, SMC) or initial (open loop, actuation pressure)",
+    )
+    s.add_argument(
+        "--values",
+        required=True,
+        nargs="+",
+        metavar="V",
+        help="values of the parameter (initial: actuation pressures in kPa)",
+    )
     s.add_argument("--m", type=float, default=1.0, help="impedance m of the other runs (1)")
     s.add_argument("--b", type=float, default=20.0, help="impedance b [1/s] (20)")
     s.add_argument("--k", type=float, default=500.0, help="impedance k_bar [1/s^2] (500)")
-    s.add_argument("--perturb", action="append", metavar="NAME=+-X%",
-                   help="run on a perturbed twin (SMC model from the nominal one)")
+    s.add_argument(
+        "--perturb",
+        action="append",
+        metavar="NAME=+-X%",
+        help="run on a perturbed twin (SMC model from the nominal one)",
+    )
     s.set_defaults(handler=cmd_sweep)
 
 
@@ -374,8 +471,17 @@ def run_benchmarks() -> list[dict]:
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "twin.cli", "compare", "--no-rrd", "--json",
-                        "--out", tmp], check=True, capture_output=True)
+        subprocess.run(
+            [sys.executable, "-m", "twin.cli", "compare", "--no-rrd", "--json", "--out", tmp],
+            check=True,
+            capture_output=True,
+        )
         wall = time.perf_counter() - t0
-    return [{"name": "twin compare (6 runs, ARX + ZN design, 2 workers)", "value": wall,
-             "unit": "s", "note": "cold process, --no-rrd; target < 10 s"}]
+    return [
+        {
+            "name": "twin compare (6 runs, ARX + ZN design, 2 workers)",
+            "value": wall,
+            "unit": "s",
+            "note": "cold process, --no-rrd; target < 10 s",
+        }
+    ]

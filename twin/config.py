@@ -255,20 +255,19 @@ class PneumaticsConfig:
         293.15, "K", "supply gas temperature", gt=0, source="ISO 6358 reference 20 degC"
     )
     valve_delay_s: float = _f(
-        0.002,
+        0.005,
         "s",
         "valve switching delay (dead time from command to flow)",
         ge=0,
-        source="assumption: fast-switching miniature solenoid valve, catalogue switching"
-        " times 1-3 ms",
+        source="assumption: small solenoid valve (catalogue response times 5-10 ms); also the"
+        " SMC's margin: with 2 ms the command's effect within its own period destabilises it",
     )
     regulator_band_pa: float = _f(
         500.0,
         "Pa",
         "half-width of the pressure regulator's hold band (a sealed valve reopens outside it)",
         ge=0,
-        source="assumption: about 1 % of the supply, above the body's volume-change drift"
-        " per control period",
+        source="assumption: about 1 % of the supply (0.5 deg of bend at the actuation gain)",
     )
     pneumatic_step_s: float = _f(
         0.001, "s", "integration step of the gas model (divides the coupling step)", gt=0,

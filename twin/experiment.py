@@ -43,8 +43,14 @@ class DeactuationSpec:
 
     @classmethod
     def from_config(cls, e: ExperimentConfig, opposite_chamber: bool = True) -> DeactuationSpec:
-        return cls(e.chamber, e.actuation_pressure_pa, e.settle_s, e.pre_release_s, e.duration_s,
-                   opposite_chamber)
+        return cls(
+            e.chamber,
+            e.actuation_pressure_pa,
+            e.settle_s,
+            e.pre_release_s,
+            e.duration_s,
+            opposite_chamber,
+        )
 
 
 def accepts_applied_input(controller: Controller) -> bool:
@@ -80,8 +86,15 @@ class _Recorder:
         self.quat = np.zeros((n, with_bodies, 4)) if with_bodies else None
         self.k = 0
 
-    def add(self, m: Measurement, chamber: int, ref: float, cmd: float, sig: dict[str, float],
-            poses: tuple[np.ndarray, np.ndarray] | None) -> None:
+    def add(
+        self,
+        m: Measurement,
+        chamber: int,
+        ref: float,
+        cmd: float,
+        sig: dict[str, float],
+        poses: tuple[np.ndarray, np.ndarray] | None,
+    ) -> None:
         k = self.k
         self.t[k] = m.t_s
         self.angle[k] = m.angle_rad
@@ -125,14 +138,18 @@ def run_deactuation(
     nb = poses()[0].shape[0] if poses else 0
     rec = _Recorder(n_pre + n_post + 1, nb)
     wall0 = time.perf_counter()
-    m = plant.reset(InitialState.chamber_held(spec.chamber, spec.actuation_pressure_pa, spec.settle_s))
+    m = plant.reset(
+        InitialState.chamber_held(spec.chamber, spec.actuation_pressure_pa, spec.settle_s)
+    )
     hold = [int(ValveState.EXHAUST)] * N_CHAMBERS
     hold[spec.chamber] = int(ValveState.HOLD)
     hold_cmd = Command.valves(hold)
     events: list[tuple[float, str]] = []
     try:
         for _ in range(n_pre):
-            rec.add(m, spec.chamber, 0.0, spec.actuation_pressure_pa, {}, poses() if poses else None)
+            rec.add(
+                m, spec.chamber, 0.0, spec.actuation_pressure_pa, {}, poses() if poses else None
+            )
             plant.write(hold_cmd)
             plant.advance()
             m = plant.read()

@@ -44,9 +44,18 @@ def play_schedule(plant: Plant, schedule, *, settle_s: float = 0.5) -> RunRecord
         plant.advance()
         m = plant.read()
     return RunRecord(
-        dt=schedule.dt, chamber=c, t_s=t, angle_rad=angle, direction_rad=direction,
-        signed_angle_rad=signed, reference_rad=np.zeros(n + 1), command_pa=np.nan_to_num(cmd),
-        pressure_pa=p, valve_state=v, fresh=fresh, sample_age_s=age,
+        dt=schedule.dt,
+        chamber=c,
+        t_s=t,
+        angle_rad=angle,
+        direction_rad=direction,
+        signed_angle_rad=signed,
+        reference_rad=np.zeros(n + 1),
+        command_pa=np.nan_to_num(cmd),
+        pressure_pa=p,
+        valve_state=v,
+        fresh=fresh,
+        sample_age_s=age,
         meta={"schedule": schedule.to_dict()},
     )
 
@@ -86,16 +95,28 @@ def identify_default_model(
     if key in _MODEL_CACHE:
         return _MODEL_CACHE[key]
     dt, ch = cfg.sim.control_period_s, cfg.experiment.chamber
-    schedule = steps_schedule(duration_s, dt, ch, cfg.pneumatics.supply_pressure_pa, levels=8,
-                              hold_min_s=2 * dt, hold_max_s=20 * dt, seed=seed)
+    schedule = steps_schedule(
+        duration_s,
+        dt,
+        ch,
+        cfg.pneumatics.supply_pressure_pa,
+        levels=8,
+        hold_min_s=2 * dt,
+        hold_max_s=20 * dt,
+        seed=seed,
+    )
     plant = TwinPlant(cfg)
     try:
         record = play_schedule(plant, schedule)
     finally:
         plant.close()
     u = signed_pressure(record.pressure_pa, ch)
-    source = {"plant": "twin", "input": "measured signed chamber pressure p(t_k)",
-              "chamber": ch, "schedule": schedule.to_dict()}
+    source = {
+        "plant": "twin",
+        "input": "measured signed chamber pressure p(t_k)",
+        "chamber": ch,
+        "schedule": schedule.to_dict(),
+    }
     data = from_arrays(record.t_s, u, record.signed_angle_rad, dt, source=source)
     est, val = split(data, 0.3)
     sel = grid_search(est, val, [n], [m], 0, "ls", "initial")
@@ -169,13 +190,17 @@ def record_identification(folder, args: argparse.Namespace) -> None:
 def register(sub, add_config_arguments, _add_controller_arguments, _add_output_arguments) -> None:
     from twin.ident.cli import add_identify_arguments
 
-    p = sub.add_parser("identify", help="ARX identification: the paper's experiment or a log",
-                       conflict_handler="resolve")
+    p = sub.add_parser(
+        "identify",
+        help="ARX identification: the paper's experiment or a log",
+        conflict_handler="resolve",
+    )
     add_config_arguments(p)
     p.add_argument("--rig", metavar="PORT", help="play the experiment on the serial rig at PORT")
     p.add_argument("--no-rrd", action="store_true", help="do not write the Rerun recording")
-    p.add_argument("--out", metavar="DIR", default=None,
-                   help="run folder (default: runs/identify-<UTC time>)")
+    p.add_argument(
+        "--out", metavar="DIR", default=None, help="run folder (default: runs/identify-<UTC time>)"
+    )
     p.add_argument("--chamber", type=int, default=None, help="chamber 0..5 (default: the config's)")
     add_identify_arguments(p)
     p.set_defaults(handler=cmd_identify)

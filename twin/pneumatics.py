@@ -15,10 +15,13 @@ with a step limiter: a step never carries p past the upstream pressure it flows 
 the explicit update stable when the laminar time constant is shorter than the step.
 Pressures stay within [atmosphere, atmosphere + supply].
 
-Valves switch ``valve_delay_s`` after they are commanded. In pressure mode an inner regulator picks
-the valve state from the setpoint with a hold band of +- ``regulator_band_pa``, deciding on the
-pressure predicted one valve delay ahead (p + dp/dt * delay) so that the delay does not make it
-overshoot by a whole delay's worth of flow.
+Valves switch ``valve_delay_s`` after they are commanded, at any instant (a switch that lands
+within a step splits that step's flow). In pressure mode an inner regulator picks the valve
+state from the setpoint: it predicts the pressure at the moment a switch sent now would land
+(integrating the flow through the switches still in flight, as the chamber itself is integrated)
+and closes a flowing valve exactly when that prediction crosses the setpoint, so neither the
+delay nor a pulse shorter than it makes it overshoot; a closed valve reopens when the pressure
+leaves +- ``regulator_band_pa``. A setpoint within the band of atmosphere vents the chamber.
 
 Plain Python floats on purpose: six scalars per step are cheaper than numpy's per-call overhead.
 """
@@ -54,29 +57,94 @@ def iso6358_mass_flow(
     return q_choked * math.sqrt(1.0 - x * x) * (1.0 - r) / (1.0 - LAMINAR_RATIO)
 
 
-def regulator_decision(sp: float, p_pred: float, requested: int, rate: float, h: float,
-                       band: float) -> tuple[int, float]:
-    """The regulator's request for the state that follows the last one already requested.
+def regulator_decision(
+    sp: float, p_pred: float, requested: int, rate: float, h: float, band: float
+) -> tuple[int, float]:
+    """The regulator's next request; pressures absolute [Pa].
 
-    ``p_pred``: the pressure [Pa abs] predicted for the moment a switch requested now takes
-    effect (one valve delay ahead, through the switches still in flight); ``rate``: dp/dt [Pa/s]
-    of the ``requested`` state there. Returns (state, tau): switch to ``state`` tau [s] after that
-    moment (0 <= tau < h), or (0, 0) for no new request. A flowing valve is closed on the setpoint
-    itself, interpolated within the step ``h``; a closed one reopens outside +- ``band``.
+    ``p_pred``: the pressure predicted for the moment a switch requested now takes effect (one
+    valve delay ahead, through the switches still in flight); ``requested``: the last state asked
+    for; ``rate``: dp/dt [Pa/s] of that state at ``p_pred``. Returns (state, tau): switch to
+    ``state`` tau [s] after that moment (0 <= tau < h), or (0, 0.0) for no new request. A flowing
+    valve closes on the setpoint itself, interpolated within the step ``h``; a closed one reopens
+    when the pressure leaves +- ``band``.
     """
     if requested == _INFLATE:
         if p_pred + rate * h < sp:
             return 0, 0.0
+        if p_pred > sp + band:
+            return _EXHAUST, 0.0
         return _HOLD, (sp - p_pred) / rate if p_pred < sp else 0.0
     if requested == _EXHAUST:
         if p_pred + rate * h > sp:
             return 0, 0.0
+        if p_pred < sp - band:
+            return _INFLATE, 0.0
         return _HOLD, (sp - p_pred) / rate if p_pred > sp else 0.0
     if p_pred < sp - band:
         return _INFLATE, 0.0
     if p_pred > sp + band:
         return _EXHAUST, 0.0
     return 0, 0.0
+
+
+def _flow_rate(state: int, p: float, vol: float, gas: tuple) -> float:
+    """dp/dt [Pa/s] from the flow alone with the valve in ``state`` at p [Pa abs], vol [m^3]."""
+    p_atm, p_sup, k_flow, c_in, c_out, b, temp = gas
+    if state == _INFLATE:
+        return k_flow * iso6358_mass_flow(p_sup, p, c_in, b, temp) / vol
+    if state == _EXHAUST:
+        return -k_flow * iso6358_mass_flow(p, p_atm, c_out, b, temp) / vol
+    return 0.0
+
+
+def _predict(
+    p: float, vol: float, state: int, pend: list, ts: float, t_end: float, h: float, gas: tuple
+) -> float:
+    """Pressure [Pa abs] at ``t_end`` from ``p`` at ``ts`` through the switches in ``pend``,
+    in explicit steps of at most ``h`` as the chamber is integrated (volume held)."""
+    p_atm, p_sup = gas[0], gas[1]
+    t_seg, s_seg = ts, state
+    for t_next, s_next in (*pend, (t_end, 0)):
+        t_flow = t_next - t_seg
+        if t_flow > 1e-12 and s_seg != _HOLD:
+            pieces = max(1, math.ceil(t_flow / h - 1e-9))
+            dtp = t_flow / pieces
+            for _ in range(pieces):
+                p = min(max(p + dtp * _flow_rate(s_seg, p, vol, gas), p_atm), p_sup)
+        t_seg, s_seg = t_next, s_next
+    return p
+
+
+def _regulate(
+    sp: float,
+    p: float,
+    vol: float,
+    state: int,
+    requested: int,
+    pend: list,
+    ts: float,
+    h: float,
+    delay: float,
+    band: float,
+    gas: tuple,
+) -> tuple[int, float]:
+    """The regulator's request at ``ts`` [s] for setpoint ``sp`` [Pa abs] (see the module doc);
+    may queue an extra switch in ``pend`` for a pulse shorter than a step."""
+    if requested == _HOLD and (state == _HOLD or pend):
+        # sealed, or closing: reopen only once closed and outside the band, so that a
+        # prediction error cannot chain pulses while it closes
+        if pend or sp - band <= p <= sp + band:
+            return 0, 0.0
+        want = _INFLATE if p < sp else _EXHAUST
+        rate = _flow_rate(want, p, vol, gas)
+        if rate != 0.0 and (sp - p) / rate < h:
+            pend.append((ts + delay, want))
+            return _HOLD, (sp - p) / rate
+        return want, 0.0
+    p_pred = _predict(p, vol, state, pend, ts, ts + delay, h, gas)
+    rate = _flow_rate(requested, p_pred, vol, gas)
+    return regulator_decision(sp, p_pred, requested, rate, h, band)
 
 
 class Pneumatics:
@@ -174,12 +242,17 @@ class Pneumatics:
         band, delay = cfg.regulator_band_pa, cfg.valve_delay_s
         vent_limit = p_atm + band
         flow = iso6358_mass_flow
+        gas = (p_atm, p_sup, k_flow, c_in, c_out, b, temp)
         valve, p_abs, pending, setpoint = self.valve, self.p_abs, self._pending, self.setpoint_abs
         for i in range(N_CHAMBERS):
             sp = setpoint[i]
             pend = pending[i]
-            if (valve[i] == _EXHAUST and p_abs[i] == p_atm and not pend
-                    and (sp is None or sp <= vent_limit)):
+            if (
+                valve[i] == _EXHAUST
+                and p_abs[i] == p_atm
+                and not pend
+                and (sp is None or sp <= vent_limit)
+            ):
                 continue  # vented and staying so; the volume is refreshed when it wakes up
             l0 = float(lengths_start[i])
             dl = float(lengths_end[i]) - l0
@@ -193,33 +266,17 @@ class Pneumatics:
                 if sp is not None:
                     if sp <= vent_limit:
                         want, tau = (_EXHAUST if requested != _EXHAUST else 0), 0.0
-                    elif requested == _HOLD and state == _HOLD and not pend:
-                        # sealed and staying so: reopen only outside the band
-                        want = (_INFLATE if p < sp - band else _EXHAUST if p > sp + band
-                                else 0)
-                        tau = 0.0
+                    elif (
+                        requested == _HOLD
+                        and state == _HOLD
+                        and not pend
+                        and (sp - band <= p <= sp + band)
+                    ):
+                        want = 0  # sealed within the band: the common case, kept inline
                     else:
-                        # the pressure when a switch sent now lands, through the switches in
-                        # flight, at the flow rates of the present pressure
-                        r_in = k_flow * flow(p_sup, p, c_in, b, temp) / vol
-                        r_ex = -k_flow * flow(p, p_atm, c_out, b, temp) / vol
-                        p_pred, t_seg, s_seg = p, ts, state
-                        for t_sw, s_next in pend:
-                            dur = t_sw - t_seg
-                            if s_seg == _INFLATE:
-                                p_pred += r_in * dur
-                            elif s_seg == _EXHAUST:
-                                p_pred += r_ex * dur
-                            t_seg, s_seg = t_sw, s_next
-                        dur = ts + delay - t_seg
-                        if dur > 0.0:
-                            if s_seg == _INFLATE:
-                                p_pred += r_in * dur
-                            elif s_seg == _EXHAUST:
-                                p_pred += r_ex * dur
-                        p_pred = min(max(p_pred, p_atm), p_sup)
-                        rate = r_in if requested == _INFLATE else r_ex
-                        want, tau = regulator_decision(sp, p_pred, requested, rate, h, band)
+                        want, tau = _regulate(
+                            sp, p, vol, state, requested, pend, ts, h, delay, band, gas
+                        )
                     if want:
                         requested = want
                         pend.append((ts + delay + tau, want))
@@ -235,8 +292,8 @@ class Pneumatics:
                 p = p * (vol / v_new) ** n  # exact at fixed mass
                 vol = v_new
                 dp = 0.0
-                for s_flow, share in ((old, 1.0 - f_new), (state, f_new)) if old != state else (
-                        (state, 1.0),):
+                shares = ((old, 1.0 - f_new), (state, f_new)) if old != state else ((state, 1.0),)
+                for s_flow, share in shares:
                     if share <= 0.0:
                         continue
                     if s_flow == _INFLATE and p < p_sup:

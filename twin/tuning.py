@@ -30,8 +30,9 @@ class _PLoop:
     def __init__(self, gain_pa_per_rad: float, dt: float, p_max_pa: float) -> None:
         self.gain, self.dt, self.p_max = float(gain_pa_per_rad), float(dt), float(p_max_pa)
 
-    def reset(self, theta0_rad: float, u0_pa: float = 0.0, theta_ref_rad: float | None = None
-              ) -> None:
+    def reset(
+        self, theta0_rad: float, u0_pa: float = 0.0, theta_ref_rad: float | None = None
+    ) -> None:
         pass
 
     def step(self, theta_rad: float, theta_ref_next_rad: float) -> float:
@@ -43,8 +44,9 @@ class _PLoop:
         return {}
 
 
-def p_loop_response(cfg: TwinConfig, gain_pa_per_rad: float,
-                    duration_s: float = P_LOOP_DURATION_S) -> np.ndarray:
+def p_loop_response(
+    cfg: TwinConfig, gain_pa_per_rad: float, duration_s: float = P_LOOP_DURATION_S
+) -> np.ndarray:
     """Signed angle [rad] after release under u = -K theta on a fresh twin of ``cfg``."""
     from twin.sim import TwinPlant
 
@@ -52,15 +54,17 @@ def p_loop_response(cfg: TwinConfig, gain_pa_per_rad: float,
     spec = DeactuationSpec(e.chamber, e.actuation_pressure_pa, e.settle_s, 0.0, duration_s)
     plant = TwinPlant(cfg)
     try:
-        run = run_deactuation(plant, _PLoop(gain_pa_per_rad, cfg.sim.control_period_s,
-                                            cfg.pneumatics.supply_pressure_pa), spec)
+        run = run_deactuation(
+            plant,
+            _PLoop(gain_pa_per_rad, cfg.sim.control_period_s, cfg.pneumatics.supply_pressure_pa),
+            spec,
+        )
     finally:
         plant.close()
-    return run.signed_angle_rad[run.release_index:]
+    return run.signed_angle_rad[run.release_index :]
 
 
-def ultimate_gain_on_twin(cfg: TwinConfig, duration_s: float = P_LOOP_DURATION_S
-                          ) -> UltimateGain:
+def ultimate_gain_on_twin(cfg: TwinConfig, duration_s: float = P_LOOP_DURATION_S) -> UltimateGain:
     """Ku [Pa/rad] and Tu [s] of the P-loop on the twin (cached with the ZN gains)."""
     return _tune(cfg, duration_s)[0]
 
