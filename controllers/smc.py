@@ -34,7 +34,7 @@ the command is not clipped, the closed loop (14) with (15)::
 d_tilde is the difference of two one-step residuals, each bounded by r = model.residual_bound
 (else 3 model.noise_std), so |d_tilde| <= D = 2 r; D can also be given directly
 (``disturbance_step_bound_rad``, e.g. rho Ts of the paper's eq. 5). With the band W = c3 D and a
-gain ratio a = G / delta in [0, 1) (``gain_ratio``, default 0.5) we take::
+gain ratio a = G / delta in [0, 1) (``gain_ratio``, default 0.8, see below) we take::
 
     delta = W / (1 - a),   G = a delta = a W / (1 - a)         (a = 0.5: delta = 2 W, G = W)
 
@@ -51,6 +51,20 @@ the error: e(k+1) = -(c1 e(k-1) + c2 e(k)) / c3 + s(k) / c3, the target impedanc
 an input of at most delta / c3 = D / (1 - a) [rad]. The switching input is at most
 G / (c3 |B_0|) = a D / ((1 - a) |B_0|). Clipping adds c3 B_0 (v_applied - v_computed) to s(k),
 so the bound holds only while the command is inside [-p_max, p_max].
+
+Input delay (``SmcParams.input_delay`` = D, default from ``model.meta["command_to_input_delay"]``,
+else 0 as in the paper). When the model's input is a quantity the command only sets D periods
+later (a chamber pressure measured at each sample, which the setpoint sent now reaches by the
+next sample: D = 1), the law above would invert a pressure that is already fixed. The controller
+then predicts y(k+1), ..., y(k+D) with the model (d_hat held; the inputs up to v(k+D-1) are known:
+commanded earlier, or reported through ``u_applied_prev``, which then means the newest realised
+input v(k-1+D)) and places y(k+D+1) on the surface s(k+D) = 0: eq. (11) shifted by D steps, with
+the reference held at theta_ref(k+1). Inside the layer s(k+D) = -a s(k-1) + (prediction errors),
+poles of modulus a^(1/(D+1)): stable for a < 1, but closer to the unit circle as D grows.
+
+Gain ratio: a = 0.8 by default. On the twin (D = 1, r = 2.6 deg max one-step residual) the RMS
+distance to the eq. (7) free response falls from 2.3 deg (a = 0) through 1.64 (a = 0.5) to
+1.45 deg (a = 0.8) and the layer is lost at a = 0.9 (chatter); 0.8 keeps a margin below that.
 
 Refused models (``ModelError``): delay > 0; B_0 = 0 or |B_0| <= 3 B_std[0] when B_std is known;
 zeros of B(z) on or outside the unit circle (u_eq inverts B, so the input would diverge) unless
@@ -99,12 +113,14 @@ class SmcParams:
 
     p_max_pa: float = DEFAULT_P_MAX_PA  # supply limit; command clipped to [-p_max, p_max] [Pa]
     allow_negative: bool = True  # negative commands (opposite chamber) possible [-]
-    gain_ratio: float = 0.5  # a = G / delta, in [0, 1) [-]
+    gain_ratio: float = 0.8  # a = G / delta, in [0, 1) [-]; see the module docstring
     disturbance_step_bound_rad: float | None = None  # D >= |d(k)-d(k-1)| [rad]; None: 2 r
     switching_gain: float | None = None  # explicit G [units of s, SI] (experiments only)
     boundary_width: float | None = None  # explicit delta [units of s, SI] (experiments only)
     theta_limit_rad: float = DEFAULT_THETA_LIMIT_RAD  # plausible |theta|, |theta_ref| [rad]
     require_minimum_phase: bool = True  # refuse B(z) zeros with |z| >= 1 [-]
+    input_delay: int | None = None  # periods from a command to the model input it sets [-];
+    # None: model.meta["command_to_input_delay"] if given, else 0 (the paper's assumption)
 
     def __post_init__(self) -> None:
         check_range("p_max_pa", self.p_max_pa, 0.0, math.inf, "Pa", lo_open=True)
@@ -118,6 +134,12 @@ class SmcParams:
         if self.boundary_width is not None:
             check_range("boundary_width", self.boundary_width, 0.0, math.inf)
         check_range("theta_limit_rad", self.theta_limit_rad, 0.0, math.pi, "rad", lo_open=True)
+        if self.input_delay is not None and (
+            int(self.input_delay) != self.input_delay or not 0 <= self.input_delay <= 5
+        ):
+            raise ParameterError(
+                f"input_delay = {self.input_delay!r} periods; allowed: an integer 0..5"
+            )
 
 
 def _check_model(model: ArxModel, require_minimum_phase: bool) -> None:
@@ -226,6 +248,11 @@ class SmcController:
         self.u_sw_max_pa = abs(self._g_c3b0) / us
         self._lo, self._hi = command_limits(float(params.p_max_pa), bool(params.allow_negative))
         self._lim = float(params.theta_limit_rad)
+        if params.input_delay is None:
+            delay = model.meta.get("command_to_input_delay", 0) if model.meta else 0
+        else:
+            delay = params.input_delay
+        self.input_delay = int(delay)
         self._ready = False
         self._sig = (0.0, 0.0, -self._uoff, 0.0, 0.0, 0.0, 0.0)
 
@@ -246,7 +273,8 @@ class SmcController:
         v0 = u0 * self._us - self._uoff
         self._y0 = y0
         self._yh = [y0] * (len(self._A) + 1)  # y(k), y(k-1), ..., y(k-n) after the shift
-        self._vh = [v0] * len(self._B)  # v(k-1), ..., v(k-m)
+        # v(k+D-1), ..., v(k), v(k-1), ..., v(k-m): D inputs already commanded, then the past
+        self._vh = [v0] * (len(self._B) + self.input_delay)
         self._ref_pending = theta_ref_rad is None
         if theta_ref_rad is None:
             self._yr = 0.0
@@ -272,14 +300,16 @@ class SmcController:
             raise bad_angle("theta_ref_next_rad", theta_ref_next_rad, lim)
         ys, us, yoff, uoff = self._ys, self._us, self._yoff, self._uoff
         yh, vh = self._yh, self._vh
+        delay = self.input_delay
         if u_applied_prev is not None:
             if not -math.inf < u_applied_prev < math.inf:
                 raise bad_pressure("u_applied_prev", u_applied_prev)
-            vh[0] = u_applied_prev * us - uoff
+            vh[0] = u_applied_prev * us - uoff  # the newest realised input, v(k-1+delay)
         y = theta_rad * ys - yoff
         yh.pop()
         yh.insert(0, y)
-        d_hat = y - sum(map(mul, self._A0, yh)) - sum(map(mul, self._B, vh))  # (3)
+        past = vh[delay:] if delay else vh  # v(k-1), ..., v(k-m)
+        d_hat = y - sum(map(mul, self._A0, yh)) - sum(map(mul, self._B, past))  # (3)
         yr_next = theta_ref_next_rad * ys - yoff
         if self._ref_pending:  # reference before the first step = the first one given
             self._ref_pending = False
@@ -293,11 +323,27 @@ class SmcController:
             s = 0.0
         else:
             s = c1 * self._e2 + c2 * e1 + c3 * e  # s(k-1)
-        v_eq = (
-            -(sum(map(mul, self._A, yh)) + sum(map(mul, self._Bt, vh)) + d_hat - yr_next)
-            * self._inv_b0
-            - (c1 * e1 + c2 * e) * self._inv_c3b0
-        )  # (11)
+        if delay:
+            # the command sets v(k+delay): predict y(k+1..k+delay) from the model with d_hat
+            # held, then place y(k+delay+1) on the surface s(k+delay) = 0 (eq. 11 shifted)
+            yp = yh[:-1]
+            for i in range(1, delay + 1):
+                ahead = sum(map(mul, self._A, yp)) + sum(map(mul, self._B, vh[delay - i :]))
+                yp.insert(0, ahead + d_hat)
+                yp.pop()
+            e_d = yp[0] - yr_next
+            e_d1 = (yp[1] - yr_next) if delay > 1 else e
+            v_eq = (
+                -(sum(map(mul, self._A, yp)) + sum(map(mul, self._Bt, vh)) + d_hat - yr_next)
+                * self._inv_b0
+                - (c1 * e_d1 + c2 * e_d) * self._inv_c3b0
+            )
+        else:
+            v_eq = (
+                -(sum(map(mul, self._A, yh)) + sum(map(mul, self._Bt, vh)) + d_hat - yr_next)
+                * self._inv_b0
+                - (c1 * e1 + c2 * e) * self._inv_c3b0
+            )  # (11)
         if self._inv_delta:
             r = s * self._inv_delta
             sat = 1.0 if r > 1.0 else -1.0 if r < -1.0 else r  # (15)

@@ -1,8 +1,7 @@
 """Closed-loop checks on the default twin (figures 7 and 8 of Khan and Li 2024).
 
 One module-scoped set of runs (designed and run as ``twin compare`` does) feeds every check.
-Checks the twin does not meet yet are marked xfail with the measured numbers in the reason; the
-thresholds are the lead's, unchanged.
+Thresholds are the issue's.
 """
 
 from __future__ import annotations
@@ -67,15 +66,6 @@ def test_every_run_stays_within_supply_and_finite(fig8, cfg):
         assert r.pressure_pa.min() >= 0.0 and r.pressure_pa.max() <= sup, name
 
 
-LAG_REASON = (
-    "the SMC's command reaches the plant about one sample after its ARX model assumes (input ="
-    " measured pressure p(t_k); a model of the commanded pressure is non-minimum phase): the"
-    " response trails the target by about a sample, RMS 1.97 deg (b=20) and 1.83 deg (b=25);"
-    " the target against itself one sample late: 2.2 and 2.0 deg"
-)
-
-
-@pytest.mark.xfail(strict=True, reason=LAG_REASON)
 @pytest.mark.parametrize("b", [20.0, 25.0])
 def test_smc_follows_the_impedance_model(fig8, b):
     assert _impedance_rms_deg(fig8[0][f"smc_b{b:g}"], b) <= 1.5
@@ -83,7 +73,8 @@ def test_smc_follows_the_impedance_model(fig8, b):
 
 @pytest.mark.parametrize("b", [20.0, 25.0])
 def test_smc_tracks_the_impedance_model_better_than_one_sample_late(fig8, b):
-    # what the structural one-sample lag allows: no worse than the target shifted by a sample
+    # a command only sets the next sample's pressure: the loop must do better than the target
+    # shifted by that one sample
     run = fig8[0][f"smc_b{b:g}"]
     k0, n = run.release_index, round(1.0 / run.dt)
     free = (
@@ -101,11 +92,6 @@ def test_overshoot_is_ordered_b25_below_b20_below_open_loop(fig8):
     assert mt["smc_b20"]["overshoot_deg"] < mt["open"]["overshoot_deg"]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured 3.75 deg vs 16.66 deg open loop (77.5 % below; the"
-    " b=25 target itself has 2.23 deg): overshoot 2.57 deg vs 2.12 deg of the target",
-)
 def test_smc_b25_removes_most_of_the_residual_vibration(fig8):
     mt = fig8[1]
     assert mt["smc_b25"]["residual_vibration_deg"] <= 0.2 * mt["open"]["residual_vibration_deg"]

@@ -101,6 +101,42 @@ def test_constant_disturbance_follows_impedance_exactly(order: str) -> None:
     np.testing.assert_allclose(res[1:], 0.0, atol=1e-9 * scale)
 
 
+@pytest.mark.parametrize("order", ["3,3", "2,4"])
+def test_one_period_input_delay_still_enforces_the_impedance(order: str) -> None:
+    """A plant whose input is the PREVIOUS command (a pneumatic chamber that reaches its setpoint
+    within a period): with input_delay=1 the SMC predicts one step ahead and, with a constant
+    disturbance and G = 0, the error obeys eq. 7 exactly once the delay has passed."""
+    A, B = plant_coeffs(order)
+    p = SmcParams(p_max_pa=NO_CLIP, gain_ratio=0.0, input_delay=1)
+    ctl = SmcController(model(A, B), ImpedanceSpec(M_, B_, K_), p)
+    assert ctl.input_delay == 1
+    theta0, d, N = 0.3, 0.02, 80
+    u0 = rest_input(A, B, theta0)
+    plant = ArxPlant(A, B, theta0, u0)
+    ctl.reset(theta0, u0, theta_ref_rad=0.0)
+    th, pending = [], u0
+    for _ in range(N):
+        th.append(plant.theta)
+        u = ctl.step(plant.theta, 0.0, u_applied_prev=pending)  # v(k): the command of k-1
+        plant.advance(pending, d)
+        pending = u
+    th.append(plant.theta)
+    e = np.concatenate(([theta0], th))  # e(-1), e(0..N)
+    terms = np.stack([C1 * e[:-2], C2 * e[1:-1], C3 * e[2:]])
+    res, scale = terms.sum(axis=0), np.abs(terms).sum(axis=0).max()
+    assert abs(res[1]) > 1e-3 * scale  # the delay costs the first steps: the check can fail
+    np.testing.assert_allclose(res[3:], 0.0, atol=1e-9 * scale)
+
+
+def test_input_delay_comes_from_the_model_file() -> None:
+    A, B = plant_coeffs("3,3")
+    m = ArxModel(A=A, B=B, dt=DT, residual_bound=1e-4, meta={"command_to_input_delay": 1})
+    assert SmcController(m, ImpedanceSpec(M_, B_, K_)).input_delay == 1
+    assert SmcController(m, ImpedanceSpec(M_, B_, K_), SmcParams(input_delay=0)).input_delay == 0
+    with pytest.raises(ParameterError, match=r"input_delay = 7 periods; allowed: an integer 0..5"):
+        SmcParams(input_delay=7)
+
+
 def test_first_steps_match_independent_recurrence() -> None:
     """Tracking error = the target impedance driven by s(0) = c3 d (an independent recurrence)."""
     A, B = plant_coeffs("3,3")
@@ -150,9 +186,10 @@ def test_rule_values() -> None:
     assert c.boundary_width == pytest.approx(W / 0.75, rel=1e-12)
     assert c.switching_gain == pytest.approx(0.25 * W / 0.75, rel=1e-12)
     assert c.s_bound == pytest.approx(c.boundary_width, rel=1e-12)
-    c = SmcController(model(A, B, residual_bound=None, noise_std=1e-4), imp)
+    half = SmcParams(gain_ratio=0.5)
+    c = SmcController(model(A, B, residual_bound=None, noise_std=1e-4), imp, half)
     assert c.boundary_width == pytest.approx(C3 * 6e-4 / 0.5, rel=1e-12)
-    c = SmcController(model(A, B), imp, SmcParams(disturbance_step_bound_rad=3e-5))
+    c = SmcController(model(A, B), imp, SmcParams(disturbance_step_bound_rad=3e-5, gain_ratio=0.5))
     assert c.disturbance_band == pytest.approx(C3 * 3e-5, rel=1e-12)
     assert c.u_sw_max_pa == pytest.approx(0.5 * 3e-5 / 0.5 / B[0], rel=1e-12)
 
@@ -202,7 +239,9 @@ def test_gain_above_boundary_width_chatters() -> None:
     W = C3 * rho * DT
     delta = 2 * W
     G = 2 * delta  # deliberately bad: G > delta
-    p = SmcParams(p_max_pa=NO_CLIP, disturbance_step_bound_rad=rho * DT, switching_gain=G)
+    p = SmcParams(
+        p_max_pa=NO_CLIP, disturbance_step_bound_rad=rho * DT, switching_gain=G, gain_ratio=0.5
+    )
     ctl = SmcController(model(A, B), ImpedanceSpec(M_, B_, K_), p)
     assert ctl.boundary_width == pytest.approx(delta) and ctl.switching_gain == pytest.approx(G)
     _, _, sig, *_ = run(ctl, A, B, 0.3, lambda k: 0.0, d)

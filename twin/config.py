@@ -270,11 +270,17 @@ class PneumaticsConfig:
         source="assumption: about 1 % of the supply (0.5 deg of bend at the actuation gain)",
     )
     pneumatic_step_s: float = _f(
-        0.001, "s", "integration step of the gas model (divides the coupling step)", gt=0,
+        0.001,
+        "s",
+        "integration step of the gas model (divides the coupling step)",
+        gt=0,
         source="well below the 5-10 ms fill and vent times",
     )
     coupling_step_s: float = _f(
-        0.005, "s", "chamber forces on the body are updated this often (held in between)", gt=0,
+        0.005,
+        "s",
+        "chamber forces on the body are updated this often (held in between)",
+        gt=0,
         source="5 ms lag is 1/75 of the body's swing period; multiple of the physics step",
     )
 
@@ -389,13 +395,30 @@ class TwinConfig:
                 " integer multiple (refused rather than rounded)"
             )
         checks = (
-            ("pneumatics.coupling_step_s", pn.coupling_step_s, "sim.physics_dt_s", sim.physics_dt_s),
-            ("pneumatics.coupling_step_s", pn.coupling_step_s, "pneumatics.pneumatic_step_s",
-             pn.pneumatic_step_s),
-            ("sim.control_period_s", sim.control_period_s, "pneumatics.coupling_step_s",
-             pn.coupling_step_s),
-            ("sensor.latency_s", self.sensor.latency_s, "pneumatics.coupling_step_s",
-             pn.coupling_step_s),
+            (
+                "pneumatics.coupling_step_s",
+                pn.coupling_step_s,
+                "sim.physics_dt_s",
+                sim.physics_dt_s,
+            ),
+            (
+                "pneumatics.coupling_step_s",
+                pn.coupling_step_s,
+                "pneumatics.pneumatic_step_s",
+                pn.pneumatic_step_s,
+            ),
+            (
+                "sim.control_period_s",
+                sim.control_period_s,
+                "pneumatics.coupling_step_s",
+                pn.coupling_step_s,
+            ),
+            (
+                "sensor.latency_s",
+                self.sensor.latency_s,
+                "pneumatics.coupling_step_s",
+                pn.coupling_step_s,
+            ),
         )
         for name, value, of_name, of in checks:
             r = value / of
@@ -488,7 +511,8 @@ def load_config(path: str | Path, base: TwinConfig | None = None) -> TwinConfig:
     for section, table in data.items():
         if section not in SECTIONS or not isinstance(table, dict):
             raise ConfigError(
-                f"unknown config section {section!r} in {str(path)!r}; allowed: {', '.join(SECTIONS)}"
+                f"unknown config section {section!r} in {str(path)!r};"
+                f" allowed: {', '.join(SECTIONS)}"
             )
         for k, v in table.items():
             overrides[f"{section}.{k}"] = v

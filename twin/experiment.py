@@ -162,8 +162,11 @@ def run_deactuation(
             theta = m.signed_angle_rad(spec.chamber)
             p_now = _signed_pressure(m, spec.chamber, spec.opposite_chamber)
             if k < n_post:
-                if feed and k > 0 and math.isfinite(p_prev):
-                    u = controller.step(theta, 0.0, u_applied_prev=p_prev)
+                # the newest realised model input: v(k-1) = p(t_{k-1}), or with an input delay
+                # of one period (the command sets the next sample's pressure) v(k) = p(t_k)
+                p_feed = p_now if getattr(controller, "input_delay", 0) else p_prev
+                if feed and (k > 0 or p_feed is p_now) and math.isfinite(p_feed):
+                    u = controller.step(theta, 0.0, u_applied_prev=p_feed)
                 else:
                     u = controller.step(theta, 0.0)
                 sig = controller.signals()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -121,6 +122,9 @@ def identify_default_model(
     est, val = split(data, 0.3)
     sel = grid_search(est, val, [n], [m], 0, "ls", "initial")
     model = selected_model(sel, est, val, {**source, "preset": cfg.name})
+    # The input column is the pressure MEASURED at each sample: it is already set when the
+    # controller acts, and a setpoint commanded now is what the next sample measures.
+    model = replace(model, meta={**model.meta, "command_to_input_delay": 1})
     _MODEL_CACHE[key] = model
     return model
 
