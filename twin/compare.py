@@ -138,6 +138,34 @@ def run_job(job: RunJob) -> RunRecord:
     return run
 
 
+def run_jobs_on_rig(
+    jobs: list[RunJob], args: argparse.Namespace, folder: Path, progress=None
+) -> dict[str, RunRecord]:
+    """The same deactuations, one after the other, on the serial rig at ``args.rig``.
+
+    Each run streams its samples to ``folder/<label>/rig_stream.csv`` as they arrive; a fault or
+    Ctrl-C ends that run with all valves exhausted and the log marked aborted (and stops here).
+    """
+    from twin.commands import build_controller, open_plant
+    from twin.experiment import DeactuationSpec, run_deactuation
+
+    out: dict[str, RunRecord] = {}
+    for job in jobs:
+        sub = folder / job.label
+        sub.mkdir(parents=True, exist_ok=True)
+        ctrl = build_controller(job.kind, job.params, job.cfg, job.model)
+        plant, session, name = open_plant(args, job.cfg, sub, job.cfg.experiment.chamber)
+        with session:
+            out[job.label] = run_deactuation(
+                plant, ctrl, DeactuationSpec.from_config(job.cfg.experiment),
+                meta={"plant": name, "controller": job.kind, "controller_params": job.params,
+                      "label": job.label},
+            )  # fmt: skip
+        if progress:
+            progress(f"  done on the rig: {job.label}")
+    return out
+
+
 def _check_finite(label: str, run: RunRecord, supply_pa: float) -> None:
     if not (np.all(np.isfinite(run.signed_angle_rad)) and np.all(np.isfinite(run.pressure_pa))):
         raise RuntimeError(f"run {label!r} produced NaN; allowed: finite angles and pressures")
@@ -360,7 +388,13 @@ def cmd_compare(args: argparse.Namespace) -> int:
     nominal = config_from_args(args)
     perturbs = [parse_perturbation(p) for p in (args.perturb or [])]
     plant_cfg = perturbed(nominal, perturbs)
-    model, zn = design(nominal, True, True, _progress)
+    if args.model:
+        from controllers.arx_model import ArxModel
+
+        model = ArxModel.load(args.model)
+        _, zn = design(nominal, False, True, _progress)
+    else:
+        model, zn = design(nominal, True, True, _progress)
     assert zn is not None
     _progress(
         f"ZN on the nominal twin: Ku = {zn['ku_pa_per_rad'] * DEG / 1e3:.3g} kPa/deg,"
@@ -369,9 +403,17 @@ def cmd_compare(args: argparse.Namespace) -> int:
     _progress(
         "running 6 deactuations" + (f" on the perturbed twin {args.perturb}" if perturbs else "")
     )
-    runs = run_all(compare_jobs(nominal, plant_cfg, model, zn), _progress)
+    jobs = compare_jobs(nominal, plant_cfg, model, zn)
+    if args.rig:
+        from twin.runfolder import new_run_dir
+
+        args.out = str(new_run_dir("compare", args.out))
+        runs = run_jobs_on_rig(jobs, args, Path(args.out), _progress)
+    else:
+        runs = run_all(jobs, _progress)
     info = {
         "command": "compare",
+        "plant": f"rig {args.rig}" if args.rig else "twin",
         "perturb": {n: r for n, r in perturbs},
         "zn": zn,
         "pid_gain_pa_per_rad_s": PID_GAIN_PA_PER_RAD_S,
@@ -429,6 +471,12 @@ def register(sub, add_config_arguments, _add_controller_arguments, add_output_ar
         metavar="NAME=+-X%",
         help="run on a perturbed twin (controllers designed on the nominal one):"
         f" {', '.join(PERTURBABLE)}; repeatable",
+    )
+    p.add_argument("--rig", metavar="PORT", help="run the same controllers on the rig at PORT")
+    p.add_argument(
+        "--model",
+        metavar="ARX.json",
+        help="ARX model for the SMC (default: identified on the nominal twin)",
     )
     p.set_defaults(handler=cmd_compare)
 

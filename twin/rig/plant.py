@@ -204,10 +204,23 @@ class RigPlant:
 
     def _send(self) -> None:
         c = self._command
-        if c.mode is CommandMode.PRESSURE:
-            self.driver.set_pressures([float(v) for v in c.values])
-        else:
-            self.driver.set_valves([int(v) for v in c.values])
+        try:
+            if c.mode is CommandMode.PRESSURE:
+                self.driver.set_pressures([float(v) for v in c.values])
+            else:
+                self.driver.set_valves([int(v) for v in c.values])
+        except RigError:
+            self._raise_if_board_fault()
+            raise
+
+    def _raise_if_board_fault(self) -> None:
+        """A command refused because a fault latched: say which fault, not only the refusal."""
+        s = self.driver.latest()
+        if s is not None and (s.state == RigState.FAULT or s.faults & LATCHED):
+            raise PlantError(
+                f"rig at {self.port}: {describe_faults(s.faults)} (fault flags"
+                f" 0x{s.faults:02X}); the board exhausted all valves"
+            ) from None
 
     def _tick(self) -> None:
         ts = self.control_period_s
@@ -228,7 +241,11 @@ class RigPlant:
         self._lateness.append(time.perf_counter() - deadline)
 
     def _take_sample(self) -> None:
-        self.driver.check_link()
+        try:
+            self.driver.check_link()
+        except RigError:
+            self._raise_if_board_fault()
+            raise
         s = self.driver.latest()
         drv = self.driver
         if drv.lost_frames > self.max_lost_frames:
