@@ -106,7 +106,7 @@ def run_job(job: RunJob) -> RunRecord:
     """Build the controller and a twin of ``job.cfg`` and run the deactuation (worker side)."""
     from twin.commands import build_controller
     from twin.experiment import DeactuationSpec, run_deactuation
-    from twin.model import geometry_meta
+    from twin.model import body_names, geometry_meta
     from twin.sim import TwinPlant
 
     cfg = job.cfg
@@ -117,6 +117,7 @@ def run_job(job: RunJob) -> RunRecord:
             plant,
             ctrl,
             DeactuationSpec.from_config(cfg.experiment),
+            record_bodies=True,
             meta={
                 "plant": "twin",
                 "controller": job.kind,
@@ -127,6 +128,7 @@ def run_job(job: RunJob) -> RunRecord:
     finally:
         plant.close()
     run.meta["geometry"] = geometry_meta(cfg)
+    run.body_names = body_names(cfg)
     if job.kind == "smc":
         from controllers.impedance import ImpedanceSpec
 

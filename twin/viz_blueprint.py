@@ -88,10 +88,17 @@ def run_blueprint(
     ]
     hist: rrb.Container | rrb.View = hists[0] if len(hists) == 1 else rrb.Tabs(*hists)
 
+    # the sliding variable and the disturbance estimate first; any further internals in tabs so
+    # that a compare with several controllers does not split the row into slivers
+    first = [v for v in signals if v.name in ("s", "d_hat_deg", "smc_s", "smc_dhat_deg")][:2]
+    rest = [v for v in signals if v not in first]
+    bottom: list[rrb.Container | rrb.View] = [valves, *first]
+    if rest:
+        bottom.append(rest[0] if len(rest) == 1 else rrb.Tabs(*rest))
     right = rrb.Vertical(
         angle,
         rrb.Horizontal(command, pressure),
-        rrb.Horizontal(valves, *signals) if signals else valves,
+        rrb.Horizontal(*bottom) if len(bottom) > 1 else valves,
         row_shares=[3, 2, 2],
     )
     if has_3d:
