@@ -140,6 +140,7 @@ SECTIONS: dict[str, Callable[[], list[dict]] | str] = {
     "ident": "twin.ident.bench",
     "controllers": "controllers.bench",
     "rig": "twin.rig.bench",
+    "compare": "twin.compare",
     "viz": "twin.viz",
 }
 
