@@ -11,8 +11,10 @@ import pytest
 
 @pytest.fixture
 def emulator():
-    proc = subprocess.Popen([sys.executable, "-m", "twin.cli", "emulate"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    # a longer watchdog than the firmware's 100 ms: this test is about the CLI path and must not
+    # depend on the scheduler of a loaded CI machine (the watchdog has its own tests)
+    argv = [sys.executable, "-m", "twin.cli", "emulate", "--watchdog-ms", "400"]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         line = proc.stdout.readline().strip()
         assert line.startswith("/dev/"), proc.stderr.read() if proc.poll() is not None else line
