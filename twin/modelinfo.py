@@ -171,7 +171,7 @@ def format_model_report(r: dict[str, Any]) -> str:
             r["f1_gravity_mujoco_hz"],
             "Hz",
             r["f1_gravity_reference_hz"],
-            "Rayleigh column",
+            f"{r['f1_reference_kind']} column",
         ),
         row(
             "static bend per kPa, one chamber",
