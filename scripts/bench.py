@@ -41,7 +41,8 @@ class _DampingBrake:
         return {}
 
 
-def bench_twin(repeats: int = 5) -> list[dict]:
+def _twin_rtf(controller_factory, repeats: int) -> tuple[float, float, float, int]:
+    """(median loop wall [s], median bare wall [s], median ratio, physics steps) for a 5 s run."""
     from twin.config import TwinConfig
     from twin.experiment import DeactuationSpec, run_deactuation
     from twin.plant import InitialState
@@ -54,35 +55,42 @@ def bench_twin(repeats: int = 5) -> list[dict]:
     n_steps = round(spec.duration_s / cfg.sim.physics_dt_s)
     for _ in range(repeats):
         t0 = time.perf_counter()
-        run_deactuation(plant, _DampingBrake(), spec)
+        run_deactuation(plant, controller_factory(), spec)
         loop.append(time.perf_counter() - t0)
         plant.reset(InitialState.chamber_held(0, spec.actuation_pressure_pa, settle_s=0.0))
         t0 = time.perf_counter()
         mujoco.mj_step(plant.model, plant.data, nstep=n_steps)
         bare.append(time.perf_counter() - t0)
-    med_loop, med_bare = statistics.median(loop), statistics.median(bare)
     ratios = [a / b for a, b in zip(loop, bare, strict=True)]
-    return [
-        {
-            "name": "twin closed loop (pneumatics, sensor, trivial controller, logging)",
-            "value": spec.duration_s / med_loop,
-            "unit": "x real time",
-            "note": f"median of {repeats} runs of {spec.duration_s:g} s,"
-            f" {cfg.body.n_segments} segments",
-        },
-        {
-            "name": "bare mj_step, same model",
-            "value": spec.duration_s / med_bare,
-            "unit": "x real time",
-            "note": f"{n_steps / med_bare:,.0f} steps/s",
-        },
-        {
-            "name": "twin overhead over bare stepping",
-            "value": 100 * (statistics.median(ratios) - 1),
-            "unit": "%",
-            "note": "median of per-run ratios (target <= 30%)",
-        },
-    ]
+    return statistics.median(loop), statistics.median(bare), statistics.median(ratios), n_steps
+
+
+def bench_twin(repeats: int = 5) -> list[dict]:
+    from controllers.open_loop import OpenLoop, OpenLoopParams
+    from twin.commands import build_controller
+    from twin.config import TwinConfig
+    from twin.identify_twin import identify_default_model
+
+    cfg = TwinConfig()
+    model = identify_default_model(cfg)
+    rows = []
+    cases = (
+        ("open-loop deactuation (plain exhaust)", lambda: OpenLoop(OpenLoopParams(dt=0.02))),
+        ("SMC m=1 b=20 k_bar=500",
+         lambda: build_controller("smc", {"m": 1.0, "b": 20.0, "k_bar": 500.0}, cfg, model)),
+        ("worst case: a damping brake regulating two chambers every period", _DampingBrake),
+    )  # fmt: skip
+    for label, factory in cases:
+        med_loop, med_bare, ratio, n_steps = _twin_rtf(factory, repeats)
+        rows += [
+            {"name": f"twin closed loop, {label}", "value": 5.0 / med_loop, "unit": "x real time",
+             "note": f"pneumatics, sensor, controller, in-memory logging; median of {repeats}"},
+            {"name": "  bare mj_step, same model, same run", "value": 5.0 / med_bare,
+             "unit": "x real time", "note": f"{n_steps / med_bare:,.0f} steps/s"},
+            {"name": "  twin overhead over bare stepping", "value": 100 * (ratio - 1),
+             "unit": "%", "note": "median of per-run ratios (target <= 30%, >= 40x real time)"},
+        ]  # fmt: skip
+    return rows
 
 
 def bench_recording(repeats: int = 5) -> list[dict]:
