@@ -47,5 +47,8 @@ def test_trajectory_writes_png_metrics_and_both_runs(tmp_path):
         assert [r["chamber"] for r in rows] == [0, 3]
         for r in rows:
             assert 20 < r["release_angle_deg"] < 50  # each release starts from a real bend
+    # impedance control acts in the bending plane of each released chamber: less overshoot
+    for open_row, smc_row in zip(*summary["runs"].values(), strict=True):
+        assert smc_row["overshoot_deg"] < 0.5 * open_row["overshoot_deg"], (open_row, smc_row)
     ents = read(folder / "run.rrd")
     assert {"/world/open_loop/tip_trace", "/world/SMC_m_1_b_25_k_500/tip_trace"} <= set(ents)

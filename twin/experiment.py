@@ -61,7 +61,8 @@ def accepts_applied_input(controller: Controller) -> bool:
         return False
 
 
-def _signed_pressure(m: Measurement, chamber: int, opposite: bool) -> float:
+def signed_pressure(m: Measurement, chamber: int, opposite: bool = True) -> float:
+    """The chamber's measured pressure minus the opposite one's [Pa] (the signed input)."""
     p = m.pressure_pa
     value = float(p[chamber])
     if opposite:
@@ -157,10 +158,10 @@ def run_deactuation(
         controller.reset(theta0, spec.actuation_pressure_pa)
         events.append((m.t_s, f"release chamber {spec.chamber} at {math.degrees(theta0):.2f} deg"))
         feed = spec.feed_applied_pressure and accepts_applied_input(controller)
-        p_prev = _signed_pressure(m, spec.chamber, spec.opposite_chamber)
+        p_prev = signed_pressure(m, spec.chamber, spec.opposite_chamber)
         for k in range(n_post + 1):
             theta = m.signed_angle_rad(spec.chamber)
-            p_now = _signed_pressure(m, spec.chamber, spec.opposite_chamber)
+            p_now = signed_pressure(m, spec.chamber, spec.opposite_chamber)
             if k < n_post:
                 # the newest realised model input: v(k-1) = p(t_{k-1}), or with an input delay
                 # of one period (the command sets the next sample's pressure) v(k) = p(t_k)

@@ -20,6 +20,7 @@ import numpy as np
 
 from controllers.chamber_map import ChamberMap
 from twin.config import TwinConfig
+from twin.experiment import accepts_applied_input, signed_pressure
 from twin.metrics import METRIC_NAMES, deactuation_metrics
 from twin.plant import N_CHAMBERS, Command, InitialState, Plant
 from twin.runlog import RunRecord
@@ -88,8 +89,12 @@ def run_trajectory(plant: Plant, make_controller, spec: TrajectorySpec, *, name:
             ctrl.reset(theta0, float(m.pressure_pa[c]))
             phases.append({"chamber": c, "release_index": k})
             events.append((m.t_s, f"release chamber {c} at {math.degrees(theta0):.2f} deg"))
+            feed = accepts_applied_input(ctrl) and getattr(ctrl, "input_delay", 0) > 0
             for _ in range(n_rel):
-                u = ctrl.step(m.signed_angle_rad(c), 0.0)
+                if feed:  # the newest realised input: the pressure measured now
+                    u = ctrl.step(m.signed_angle_rad(c), 0.0, u_applied_prev=signed_pressure(m, c))
+                else:
+                    u = ctrl.step(m.signed_angle_rad(c), 0.0)
                 record(m, c, u)
                 plant.write(Command.pressures(cmap.pressures(u)))
                 plant.advance()
