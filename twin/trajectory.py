@@ -106,6 +106,7 @@ def run_trajectory(plant: Plant, make_controller, spec: TrajectorySpec, *, name:
     for ph in phases:
         i0 = ph["release_index"]
         i1 = min(i0 + n_rel, k - 1)
+        ph["end_index"] = i1
         ph["metrics"] = deactuation_metrics(t[i0 : i1 + 1], signed[i0 : i1 + 1])
     return RunRecord(
         dt=ts, chamber=spec.chambers[0], t_s=t[:k], angle_rad=angle[:k],
@@ -118,29 +119,41 @@ def run_trajectory(plant: Plant, make_controller, spec: TrajectorySpec, *, name:
 
 
 def tip_path_png(path: Path, runs: dict[str, RunRecord]) -> Path:
-    """A 3D plot of the plate centre's path for each run (the paper's figure 9)."""
+    """The plate centre's path for each run (the paper's figure 9): 3D on top, the top view of
+    the releases below; the motion after each release (the vibration) in red."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig = plt.figure(figsize=(5.5 * len(runs), 5))
+    n = len(runs)
+    fig = plt.figure(figsize=(5.5 * n, 9))
     for i, (name, run) in enumerate(runs.items()):
-        ax = fig.add_subplot(1, len(runs), i + 1, projection="3d")
         if run.body_pos is not None:
             tip = run.body_pos[:, -1, :] * 1e3
-        else:  # rig: a unit-length pointer along the plate normal
+        else:  # rig: a pointer of the body's length along the plate normal
             a, d = run.angle_rad, run.direction_rad
             tip = np.stack([np.sin(a) * np.cos(d), np.sin(a) * np.sin(d), np.cos(a)], 1) * 100
-        ax.plot(tip[:, 0], tip[:, 1], tip[:, 2], lw=0.8)
-        for ph in run.meta["phases"]:
-            i0 = ph["release_index"]
-            ax.scatter(*tip[i0], s=12, color="C3")
+        releases = [ph["release_index"] for ph in run.meta["phases"]]
+        ends = [ph["end_index"] + 1 for ph in run.meta["phases"]]
+        ax = fig.add_subplot(2, n, i + 1, projection="3d")
+        ax.plot(tip[:, 0], tip[:, 1], tip[:, 2], lw=0.7, color="C0")
+        top = fig.add_subplot(2, n, n + i + 1)
+        for i0, i1 in zip(releases, ends, strict=True):
+            seg = tip[i0:i1]
+            ax.plot(seg[:, 0], seg[:, 1], seg[:, 2], lw=1.2, color="C3")
+            top.plot(seg[:, 0], seg[:, 1], lw=1.0, color="C3")
+            top.scatter(*seg[0, :2], s=12, color="k")
         ax.set_xlabel("x [mm]")
         ax.set_ylabel("y [mm]")
         ax.set_zlabel("z [mm]")
-        swings = ", ".join(f"{ph['metrics']['swing_deg']:.1f}" for ph in run.meta["phases"])
-        ax.set_title(f"{name}\nswing per release [deg]: {swings}", fontsize=9)
+        top.set_aspect("equal")
+        top.grid(alpha=0.3)
+        top.set_xlabel("x [mm]")
+        top.set_ylabel("y [mm]")
+        over = ", ".join(f"{ph['metrics']['overshoot_deg']:.1f}" for ph in run.meta["phases"])
+        ax.set_title(f"{name}\ntip path; red: after each release", fontsize=9)
+        top.set_title(f"top view of the releases; overshoot [deg]: {over}", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
