@@ -5,20 +5,30 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 
 import pytest
 
 
 @pytest.fixture
-def emulator():
+def emulator(tmp_path):
     # a longer watchdog than the firmware's 100 ms: this test is about the CLI path and must not
-    # depend on the scheduler of a loaded CI machine (the watchdog has its own tests)
-    argv = [sys.executable, "-m", "twin.cli", "emulate", "--watchdog-ms", "400"]
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # depend on the scheduler of a loaded CI machine (the watchdog has its own tests); output to
+    # a file, not a pipe nobody reads, so a chatty emulator can never block on a full pipe
+    out = tmp_path / "emulator.out"
+    argv = [sys.executable, "-m", "twin.cli", "emulate", "--watchdog-ms", "1000"]
+    with out.open("w") as fh:
+        proc = subprocess.Popen(argv, stdout=fh, stderr=subprocess.STDOUT, text=True)
     try:
-        line = proc.stdout.readline().strip()
-        assert line.startswith("/dev/"), proc.stderr.read() if proc.poll() is not None else line
-        yield line.split()[-1]
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and proc.poll() is None:
+            lines = out.read_text().splitlines()
+            if lines and lines[0].startswith("/dev/"):
+                break
+            time.sleep(0.05)
+        lines = out.read_text().splitlines()
+        assert lines and lines[0].startswith("/dev/"), out.read_text()
+        yield lines[0].split()[-1]
     finally:
         proc.terminate()
         proc.wait(10)
