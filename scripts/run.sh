@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Install softtwin into .venv and run the main job on the built-in twin:
-# the paper's open-loop deactuation, then the controller comparison (figure 8).
+# the paper's open-loop deactuation (its figure 1). Extra arguments go to `twin simulate`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY="${PYTHON:-python3}"
