@@ -69,7 +69,9 @@ def test_prbs_bounded_and_two_level():
 
 
 def test_steps_bounded_levels_and_holds():
-    s = steps_schedule(duration_s=60.0, dt=0.02, p_max_pa=30e3, levels=4, seed=3)
+    s = steps_schedule(
+        duration_s=60.0, dt=0.02, p_max_pa=30e3, levels=4, hold_min_s=0.3, hold_max_s=1.5, seed=3
+    )
     assert len(s) == 3000
     assert s.values.min() >= 0.0 and s.values.max() <= 30e3
     assert set(np.unique(s.values)) <= set(np.linspace(0, 30e3, 4))

@@ -160,9 +160,22 @@ def cmd_identify(args: argparse.Namespace) -> int:
         return record
 
     rc = run_identify(args, None if args.data else collect)
-    if rc in (0, 1) and not getattr(args, "no_rrd", False):
-        record_identification(folder, args)
+    if rc in (0, 1):
+        _mark_input_delay(folder / "arx_model.json", args.input_column)
+        if not getattr(args, "no_rrd", False):
+            record_identification(folder, args)
     return rc
+
+
+def _mark_input_delay(model_path, input_column: str | None) -> None:
+    """A model of the MEASURED chamber pressure (the default input column ``p{c}_kpa``) tells the
+    SMC that a setpoint sent now is what the next sample measures (``input_delay`` = 1)."""
+    column = input_column or "p_kpa"
+    if not (column.startswith("p") and column.endswith("_kpa")):
+        return
+    model = ArxModel.load(model_path)
+    meta = {**model.meta, "command_to_input_delay": 1}
+    replace(model, meta=meta).save(model_path)
 
 
 def record_identification(folder, args: argparse.Namespace) -> None:

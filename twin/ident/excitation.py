@@ -194,12 +194,13 @@ def steps_schedule(
     dt: float = 0.02,
     chamber: int = 0,
     p_max_pa: float = 40e3,
-    levels: int = 5,
-    hold_min_s: float = 0.3,
-    hold_max_s: float = 1.5,
+    levels: int = 8,
+    hold_min_s: float = 0.04,
+    hold_max_s: float = 0.4,
     seed: int = 0,
 ) -> Schedule:
-    """Random multi-level pressure steps: each step picks one of ``levels`` equally spaced levels
+    """Random multi-level pressure steps (defaults: the SMC's identification recipe on the twin,
+    ``twin.identify_twin.identify_default_model``): each step picks one of ``levels`` equally spaced levels
     in [0, p_max] (never the current one) and holds it for a random time in
     [hold_min_s, hold_max_s] [s]."""
     _check_common(dt, chamber)
