@@ -35,6 +35,8 @@ def test_selected_model_is_stable_and_fits_held_out_cycles(identified):
     assert model.is_stable() and model.dt == pytest.approx(0.02, rel=1e-12)
     assert (model.y_unit, model.u_unit) == ("rad", "Pa")
     assert model.matlab_orders == (sel["n"], sel["m"], 1)
+    # its input is the measured chamber pressure: the SMC must know a command lands a period later
+    assert model.meta["command_to_input_delay"] == 1
 
 
 def test_the_run_log_refits_to_the_same_model(identified):
