@@ -88,7 +88,8 @@ def _add_controller_arguments(p: argparse.ArgumentParser) -> None:
         "--pid-gain",
         type=float,
         default=None,
-        help="PID output gain [kPa per deg/s] (default: Ziegler-Nichols)",
+        help="PID output gain [kPa per deg/s] (default: 0.021 with --k1/--k2, as twin compare;"
+        " else Ziegler-Nichols)",
     )
     g.add_argument(
         "--no-opposite",

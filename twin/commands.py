@@ -38,6 +38,11 @@ def controller_params(args: argparse.Namespace) -> dict[str, Any]:
             p["k2"] = args.k2
         if args.pid_gain is not None:
             p["gain_pa_per_rad_s"] = args.pid_gain * 1e3 / DEG
+        elif "k1" in p and "k2" in p:
+            from twin.compare import PID_GAIN_PA_PER_RAD_S
+
+            # the paper's (k1, k2) pairs come with no output gain: the one `twin compare` uses
+            p["gain_pa_per_rad_s"] = PID_GAIN_PA_PER_RAD_S
         return p
     return {}
 
