@@ -387,7 +387,7 @@ def test_benchmark_rows():
 
 def test_only_viz_imports_rerun():
     pattern = re.compile(r"^\s*(import\s+rerun|from\s+rerun)\b", re.MULTILINE)
-    allowed = {ROOT / "twin" / "viz.py", ROOT / "twin" / "viz_blueprint.py"}
+    allowed = {ROOT / "twin" / f"viz{part}.py" for part in ("", "_blueprint", "_viewer", "_bench")}
     offenders = [
         str(p.relative_to(ROOT))
         for d in ("twin", "controllers")

@@ -1,4 +1,5 @@
-"""Rerun recordings of runs: the only module (with ``twin/viz_blueprint.py``) that imports Rerun.
+"""Rerun recordings of runs: with ``viz_blueprint``, ``viz_viewer`` and ``viz_bench`` the only
+modules that import Rerun (``twin.viz`` is their front door).
 
 rerun-sdk is pinned to 0.41.0 and its API changes every release, so every call lives here.
 Everything is logged in bulk with ``send_columns`` on the timeline ``time`` (a duration in s),
@@ -10,15 +11,7 @@ Servers and viewers bind 127.0.0.1 only.
 from __future__ import annotations
 
 import math
-import os
-import shutil
-import socket
-import statistics
 import subprocess
-import sys
-import tempfile
-import time
-import urllib.parse
 import uuid
 from pathlib import Path
 from typing import Any
@@ -29,6 +22,16 @@ import rerun as rr
 
 from twin import viz_blueprint as bp
 from twin.runlog import PA2KPA, RAD2DEG, RunRecord
+from twin.viz_viewer import (  # noqa: F401  (re-exported: twin.viz is the layer's front door)
+    _start_web_viewer,
+    free_loopback_port,
+    resolve_recording,
+    save_screenshot,
+    view,
+    viewer_binary,
+    vulkan_available,
+    web_viewer_url,
+)
 
 APP_ID = "softtwin"
 TIME = "time"
@@ -546,197 +549,8 @@ class LiveRecorder:
         self.close()
 
 
-# --- viewer --------------------------------------------------------------------------------------
-def free_loopback_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def viewer_binary() -> Path:
-    """The viewer executable bundled in the rerun-sdk wheel (package ``rerun_cli``)."""
-    import rerun_cli
-
-    exe = Path(rerun_cli.__file__).parent / ("rerun.exe" if sys.platform == "win32" else "rerun")
-    if not exe.exists():
-        found = shutil.which("rerun")
-        if found is None:
-            raise FileNotFoundError(f"no Rerun viewer at {exe} nor on PATH")
-        exe = Path(found)
-    return exe
-
-
-def web_viewer_url(web_port: int, grpc_url: str) -> str:
-    return f"http://127.0.0.1:{web_port}/?url={urllib.parse.quote(grpc_url, safe='')}"
-
-
-def _start_web_viewer(source: str) -> tuple[subprocess.Popen, str]:
-    """Serve the web viewer for ``source`` (a gRPC URL, or a file it then also serves over gRPC)
-    on 127.0.0.1 only, with the bundled binary (``rr.serve_web_viewer`` binds 0.0.0.0)."""
-    web_port = free_loopback_port()
-    args = [str(viewer_binary()), source, "--serve-web", "--bind", "127.0.0.1",
-            "--web-viewer-port", str(web_port)]  # fmt: skip
-    grpc_url = source
-    if not source.startswith("rerun"):
-        grpc_port = free_loopback_port()
-        args += ["--port", str(grpc_port)]
-        grpc_url = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
-    proc = subprocess.Popen(args, env={**os.environ, "RUST_LOG": "warn"})
-    return proc, web_viewer_url(web_port, grpc_url)
-
-
-def resolve_recording(target: Path) -> Path:
-    """A run folder's ``run.rrd``, or the .rrd file itself; FileNotFoundError (one line) if not."""
-    target = Path(target)
-    if target.is_dir():
-        if not (target / "run.rrd").is_file():
-            raise FileNotFoundError(f"{target} has no run.rrd (was it recorded with --rrd?)")
-        return target / "run.rrd"
-    if not target.is_file():
-        raise FileNotFoundError(f"{target}: no such run folder or .rrd file")
-    if target.suffix != ".rrd":
-        raise FileNotFoundError(f"{target} is not a .rrd recording")
-    return target
-
-
-def view(target: Path, serve: bool = False) -> int:
-    """``twin view``: open a run folder or .rrd in the bundled viewer, or (``serve``) host a
-    web viewer on 127.0.0.1 and print its URL. Returns an exit code."""
-    try:
-        rrd, exe = resolve_recording(target), viewer_binary()
-    except FileNotFoundError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    if not serve:
-        return subprocess.call([str(exe), str(rrd), "--bind", "127.0.0.1"])
-    proc, url = _start_web_viewer(str(rrd))
-    print(f"web viewer: {url}  (Ctrl-C to stop)", flush=True)
-    try:
-        return proc.wait()
-    except KeyboardInterrupt:
-        proc.terminate()
-        proc.wait(timeout=10)
-        return 0
-
-
-VULKAN_ICD_DIRS = ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d", "/usr/local/share/vulkan/icd.d")
-
-
-def vulkan_available() -> bool:
-    """The headless viewer renders with Vulkan: is any Vulkan driver (ICD) installed?"""
-    dirs = [*VULKAN_ICD_DIRS, *os.environ.get("VK_ICD_FILENAMES", "").split(os.pathsep)]
-    return any(Path(d).is_dir() and any(Path(d).glob("*.json")) for d in dirs if d)
-
-
-def save_screenshot(rrd: Path, png: Path, *, size: str = "1600x1000", time_s: float | None = None,
-                    timeout_s: float = 60.0) -> Path:  # fmt: skip
-    """Open ``rrd`` in the bundled viewer headless on 127.0.0.1 and save the window as ``png``.
-
-    Waits until everything is loaded; ``time_s`` moves the time cursor there first. Needs a
-    Vulkan driver (Debian: ``mesa-vulkan-drivers``).
-    """
-    from rerun.experimental import ViewerClient
-
-    rrd, png = Path(rrd).resolve(), Path(png).resolve()
-    png.parent.mkdir(parents=True, exist_ok=True)
-    port = free_loopback_port()
-    args = [str(viewer_binary()), "--headless", "--bind", "127.0.0.1", "--port", str(port),
-            "--hide-welcome-screen", "--window-size", size, str(rrd)]  # fmt: skip
-    env = {**os.environ, "RUST_LOG": "error", "CI": os.environ.get("CI", "1")}  # CI: no analytics
-    proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    try:
-        client, deadline = None, time.monotonic() + timeout_s
-        while True:
-            if proc.poll() is not None:
-                err = proc.stderr.read().decode(errors="replace").strip().splitlines()
-                raise RuntimeError(f"viewer exited with {proc.returncode}: {err[-1:]}")
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"viewer did not load {rrd} within {timeout_s} s")
-            try:
-                client = client or ViewerClient(f"rerun+http://127.0.0.1:{port}/proxy")
-                state = client.get_state()
-                if not state.loading and any(r.timelines for r in state.recordings):
-                    break
-            except Exception:  # not listening yet
-                pass
-            time.sleep(0.2)
-        if time_s is not None:
-            client.set_time(TIME, duration=float(time_s), play_state="paused")
-        time.sleep(0.5)  # a few frames for the plots to fit their axes
-        client.save_screenshot(str(png))
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    return png
-
-
-# --- benchmark -----------------------------------------------------------------------------------
-def _synthetic_run(T: int = 250, n_disks: int = 11, dt: float = 0.02) -> RunRecord:
-    """A plausible run (damped bending oscillation after release) with body poses."""
-    t = np.arange(T) * dt
-    signed = np.deg2rad(8.0) * np.exp(-t / 1.5) * np.cos(2 * np.pi * 1.2 * t)
-    ang, dirn = np.abs(signed), np.where(signed >= 0, np.pi, 0.0)
-    seg, nb = 0.01, n_disks + 1
-    tilt = signed[:, None] * (np.arange(nb) / (nb - 1))[None, :]  # bends in the x-z plane
-    pos = np.zeros((T, nb, 3))
-    pos[..., 0] = -np.sin(tilt) * seg * np.arange(nb)
-    pos[..., 2] = np.cos(tilt) * seg * np.arange(nb)
-    quat = np.zeros((T, nb, 4))
-    quat[..., 0], quat[..., 2] = np.cos(tilt / 2), -np.sin(tilt / 2)
-    p = np.zeros((T, 6))
-    p[:, 0] = 60e3 * np.exp(-t / 0.5)
-    geom = {"disk_radius_m": 0.03, "segment_length_m": seg, "chamber_radius_m": 0.02,
-            "chamber_azimuth_rad": list(np.arange(6) * np.pi / 3), "plate_radius_m": 0.04,
-            "plate_thickness_m": 0.005, "n_disks": n_disks}  # fmt: skip
-    return RunRecord(
-        dt=dt, chamber=0, t_s=t, angle_rad=ang, direction_rad=dirn, signed_angle_rad=signed,
-        reference_rad=np.zeros(T), command_pa=-p[:, 0], pressure_pa=p,
-        valve_state=np.full((T, 6), 2, np.int8), fresh=np.ones(T, bool), sample_age_s=np.zeros(T),
-        release_index=T // 10, impedance_reference_rad=0.9 * signed,
-        controller_signals={"smc_s": np.sin(t), "smc_dhat_rad": 0.01 * np.cos(t)},
-        body_pos=pos, body_quat=quat, body_names=[f"disk{i}" for i in range(n_disks)] + ["plate"],
-        events=[(t[T // 10], "release chamber 0")], meta={"geometry": geom, "p_max_pa": 100e3},
-    )  # fmt: skip
-
-
-def _import_time_s(module: str, repeats: int) -> float:
-    """Median wall time [s] of ``python -c "import numpy, <module>"`` minus ``import numpy``."""
-
-    def once(code: str) -> float:
-        t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-c", code], check=True, env={**os.environ, "CI": "1"})
-        return time.perf_counter() - t0
-
-    base = statistics.median(once("import numpy") for _ in range(repeats))
-    return statistics.median(once(f"import numpy, {module}") for _ in range(repeats)) - base
-
-
 def run_benchmarks(repeats: int = 7, *, import_time: bool = True) -> list[dict]:
-    """Time ``record_run`` on a synthetic 5 s run at 50 Hz with 12 bodies (median of repeats),
-    and (``import_time``) the one-off cost of importing Rerun in a fresh process."""
-    run = _synthetic_run(T=250, n_disks=11)
-    times, size = [], 0
-    with tempfile.TemporaryDirectory() as d:
-        record_run(Path(d) / "warmup.rrd", run, name="bench")
-        for k in range(repeats):
-            t0 = time.perf_counter()
-            size = record_run(Path(d) / f"run{k}.rrd", run, name="bench").stat().st_size
-            times.append(time.perf_counter() - t0)
-    med = statistics.median(times)
-    note = f"synthetic 5 s run, 250 samples at 50 Hz, 12 bodies, median of {repeats}"
-    share = "record_run time / 0.3 s, a typical simulation time of such a run"
-    row = lambda name, value, unit, note: {"name": name, "value": value, "unit": unit, "note": note}  # noqa: E731
-    rows = [
-        row("viz.record_run_5s_12bodies", round(med * 1e3, 2), "ms", note),
-        row("viz.record_run_share_of_0.3s_sim", round(100 * med / 0.3, 1), "%", share),
-        row("viz.record_run_rrd_size", round(size / 1024, 1), "KiB", note),
-    ]
-    if import_time:
-        dt = _import_time_s("twin.viz", max(3, repeats // 2))
-        what = "one-off per process: import twin.viz (rerun, pyarrow) beyond numpy"
-        rows.append(row("viz.import_time", round(dt * 1e3, 1), "ms", what))
-    return rows
+    """See ``twin.viz_bench.run_benchmarks``."""
+    from twin.viz_bench import run_benchmarks as bench
+
+    return bench(repeats, import_time=import_time)

@@ -1,0 +1,146 @@
+"""The Rerun viewer: open a recording, serve it on loopback, take a headless screenshot.
+
+Part of the Rerun layer (``twin/viz*.py``, the only modules that touch rerun): the viewer binary
+ships in the rerun-sdk wheel. Servers and viewers bind 127.0.0.1 only.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+import urllib.parse
+from pathlib import Path
+
+TIME = "time"  # the timeline every recording uses (twin.viz.TIME)
+
+
+# --- viewer --------------------------------------------------------------------------------------
+def free_loopback_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def viewer_binary() -> Path:
+    """The viewer executable bundled in the rerun-sdk wheel (package ``rerun_cli``)."""
+    import rerun_cli
+
+    exe = Path(rerun_cli.__file__).parent / ("rerun.exe" if sys.platform == "win32" else "rerun")
+    if not exe.exists():
+        found = shutil.which("rerun")
+        if found is None:
+            raise FileNotFoundError(f"no Rerun viewer at {exe} nor on PATH")
+        exe = Path(found)
+    return exe
+
+
+def web_viewer_url(web_port: int, grpc_url: str) -> str:
+    return f"http://127.0.0.1:{web_port}/?url={urllib.parse.quote(grpc_url, safe='')}"
+
+
+def _start_web_viewer(source: str) -> tuple[subprocess.Popen, str]:
+    """Serve the web viewer for ``source`` (a gRPC URL, or a file it then also serves over gRPC)
+    on 127.0.0.1 only, with the bundled binary (``rr.serve_web_viewer`` binds 0.0.0.0)."""
+    web_port = free_loopback_port()
+    args = [str(viewer_binary()), source, "--serve-web", "--bind", "127.0.0.1",
+            "--web-viewer-port", str(web_port)]  # fmt: skip
+    grpc_url = source
+    if not source.startswith("rerun"):
+        grpc_port = free_loopback_port()
+        args += ["--port", str(grpc_port)]
+        grpc_url = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+    proc = subprocess.Popen(args, env={**os.environ, "RUST_LOG": "warn"})
+    return proc, web_viewer_url(web_port, grpc_url)
+
+
+def resolve_recording(target: Path) -> Path:
+    """A run folder's ``run.rrd``, or the .rrd file itself; FileNotFoundError (one line) if not."""
+    target = Path(target)
+    if target.is_dir():
+        if not (target / "run.rrd").is_file():
+            raise FileNotFoundError(f"{target} has no run.rrd (was it recorded with --rrd?)")
+        return target / "run.rrd"
+    if not target.is_file():
+        raise FileNotFoundError(f"{target}: no such run folder or .rrd file")
+    if target.suffix != ".rrd":
+        raise FileNotFoundError(f"{target} is not a .rrd recording")
+    return target
+
+
+def view(target: Path, serve: bool = False) -> int:
+    """``twin view``: open a run folder or .rrd in the bundled viewer, or (``serve``) host a
+    web viewer on 127.0.0.1 and print its URL. Returns an exit code."""
+    try:
+        rrd, exe = resolve_recording(target), viewer_binary()
+    except FileNotFoundError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if not serve:
+        return subprocess.call([str(exe), str(rrd), "--bind", "127.0.0.1"])
+    proc, url = _start_web_viewer(str(rrd))
+    print(f"web viewer: {url}  (Ctrl-C to stop)", flush=True)
+    try:
+        return proc.wait()
+    except KeyboardInterrupt:
+        proc.terminate()
+        proc.wait(timeout=10)
+        return 0
+
+
+VULKAN_ICD_DIRS = ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d", "/usr/local/share/vulkan/icd.d")
+
+
+def vulkan_available() -> bool:
+    """The headless viewer renders with Vulkan: is any Vulkan driver (ICD) installed?"""
+    dirs = [*VULKAN_ICD_DIRS, *os.environ.get("VK_ICD_FILENAMES", "").split(os.pathsep)]
+    return any(Path(d).is_dir() and any(Path(d).glob("*.json")) for d in dirs if d)
+
+
+def save_screenshot(rrd: Path, png: Path, *, size: str = "1600x1000", time_s: float | None = None,
+                    timeout_s: float = 60.0) -> Path:  # fmt: skip
+    """Open ``rrd`` in the bundled viewer headless on 127.0.0.1 and save the window as ``png``.
+
+    Waits until everything is loaded; ``time_s`` moves the time cursor there first. Needs a
+    Vulkan driver (Debian: ``mesa-vulkan-drivers``).
+    """
+    from rerun.experimental import ViewerClient
+
+    rrd, png = Path(rrd).resolve(), Path(png).resolve()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    port = free_loopback_port()
+    args = [str(viewer_binary()), "--headless", "--bind", "127.0.0.1", "--port", str(port),
+            "--hide-welcome-screen", "--window-size", size, str(rrd)]  # fmt: skip
+    env = {**os.environ, "RUST_LOG": "error", "CI": os.environ.get("CI", "1")}  # CI: no analytics
+    proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        client, deadline = None, time.monotonic() + timeout_s
+        while True:
+            if proc.poll() is not None:
+                err = proc.stderr.read().decode(errors="replace").strip().splitlines()
+                raise RuntimeError(f"viewer exited with {proc.returncode}: {err[-1:]}")
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"viewer did not load {rrd} within {timeout_s} s")
+            try:
+                client = client or ViewerClient(f"rerun+http://127.0.0.1:{port}/proxy")
+                state = client.get_state()
+                if not state.loading and any(r.timelines for r in state.recordings):
+                    break
+            except Exception:  # not listening yet
+                pass
+            time.sleep(0.2)
+        if time_s is not None:
+            client.set_time(TIME, duration=float(time_s), play_state="paused")
+        time.sleep(0.5)  # a few frames for the plots to fit their axes
+        client.save_screenshot(str(png))
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return png
