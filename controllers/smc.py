@@ -65,6 +65,10 @@ poles of modulus a^(1/(D+1)): stable for a < 1, but closer to the unit circle as
 Gain ratio: a = 0.8 by default. On the twin (D = 1, r = 2.6 deg max one-step residual) the RMS
 distance to the eq. (7) free response falls from 2.3 deg (a = 0) through 1.64 (a = 0.5) to
 1.45 deg (a = 0.8) and the layer is lost at a = 0.9 (chatter); 0.8 keeps a margin below that.
+The price is robustness: on a robot 20 % softer than its model the large G saturates the
+command and the loop chatters (residual vibration 37 deg vs 24 deg open loop), while a = 0.3
+still cuts it to 7.7 deg (tracking the nominal model within 1.9 deg RMS instead of 1.45). Choose
+a small a when the plant may drift from its identified model (wear, another robot).
 
 Refused models (``ModelError``): delay > 0; B_0 = 0 or |B_0| <= 3 B_std[0] when B_std is known;
 zeros of B(z) on or outside the unit circle (u_eq inverts B, so the input would diverge) unless

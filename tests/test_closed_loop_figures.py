@@ -121,3 +121,21 @@ def test_increasing_m_raises_overshoot_and_iae(sweeps):
     mts = [sweeps[f"smc_m{m:g}"] for m in (1, 2, 4)]
     assert mts[0]["overshoot_deg"] < mts[1]["overshoot_deg"] < mts[2]["overshoot_deg"]
     assert mts[0]["iae_deg_s"] < mts[1]["iae_deg_s"] < mts[2]["iae_deg_s"]
+
+
+def test_smc_with_a_low_gain_ratio_stays_robust_on_a_softer_robot(cfg):
+    """Wear (E -20 %), controllers designed on the nominal twin: with G/delta = 0.3 the SMC still
+    beats open loop clearly (the default 0.8 tracks the nominal model closer but chatters here;
+    see the smc module docstring)."""
+    soft = compare.perturbed(cfg, [compare.parse_perturbation("youngs_modulus=-20%")])
+    model, _ = compare.design(cfg, True, False)
+    jobs = [
+        j
+        for j in compare.compare_jobs(cfg, soft, model, dict.fromkeys(
+            ("k1", "k2", "gain_pa_per_rad_s", "ku_pa_per_rad", "tu_s"), 1.0),
+            smc_extra={"gain_ratio": 0.3})
+        if j.label in ("open", "smc_b25")
+    ]  # fmt: skip
+    mt = compare.metrics_of(compare.run_all(jobs))
+    assert mt["smc_b25"]["overshoot_deg"] < 0.5 * mt["open"]["overshoot_deg"]
+    assert mt["smc_b25"]["residual_vibration_deg"] < 0.5 * mt["open"]["residual_vibration_deg"]

@@ -92,6 +92,14 @@ def _add_controller_arguments(p: argparse.ArgumentParser) -> None:
         " else Ziegler-Nichols)",
     )
     g.add_argument(
+        "--gain-ratio",
+        type=float,
+        default=None,
+        metavar="A",
+        help="SMC switching gain ratio G/delta in [0, 1) (default 0.8: closest tracking of the"
+        " nominal twin; 0.3 stays robust when the robot differs from its model)",
+    )
+    g.add_argument(
         "--no-opposite",
         action="store_true",
         help="never inflate the opposite chamber for negative commands",

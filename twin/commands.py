@@ -29,7 +29,10 @@ def _say(args: argparse.Namespace, text: str) -> None:
 def controller_params(args: argparse.Namespace) -> dict[str, Any]:
     """Flat controller parameters (SI) from the CLI flags of ``--controller``."""
     if args.controller == "smc":
-        return {"m": args.m, "b": args.b, "k_bar": args.k}
+        p_smc: dict[str, Any] = {"m": args.m, "b": args.b, "k_bar": args.k}
+        if getattr(args, "gain_ratio", None) is not None:
+            p_smc["gain_ratio"] = args.gain_ratio
+        return p_smc
     if args.controller == "pid":
         p: dict[str, Any] = {"epsilon_rad_s": args.deadband * DEG}
         if args.k1 is not None:

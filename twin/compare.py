@@ -225,13 +225,18 @@ def compare_jobs(
     model,
     zn: dict[str, float],
     pid_gain: float = PID_GAIN_PA_PER_RAD_S,
+    smc_extra: dict[str, Any] | None = None,
 ) -> list[RunJob]:
-    """Figure 8: open loop, SMC b = 20 and 25, PID (1, 1.5), (1.5, 0.5) and ZN, one plant."""
+    """Figure 8: open loop, SMC b = 20 and 25, PID (1, 1.5), (1.5, 0.5) and ZN, one plant.
+
+    ``smc_extra``: further SMC parameters (e.g. ``{"gain_ratio": 0.3}``) for both SMC runs.
+    """
     zn_pid = {k: zn[k] for k in ("k1", "k2", "gain_pa_per_rad_s")}
+    smc = {**PAPER_SMC, **(smc_extra or {})}
     return [
         RunJob("open", "open", {}, cfg_plant),
-        RunJob("smc_b20", "smc", {**PAPER_SMC, "b": 20.0}, cfg_plant, model),
-        RunJob("smc_b25", "smc", {**PAPER_SMC, "b": 25.0}, cfg_plant, model),
+        RunJob("smc_b20", "smc", {**smc, "b": 20.0}, cfg_plant, model),
+        RunJob("smc_b25", "smc", {**smc, "b": 25.0}, cfg_plant, model),
         RunJob(
             "pid_k1_1_k2_1.5",
             "pid",
@@ -405,7 +410,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     _progress(
         "running 6 deactuations" + (f" on the perturbed twin {args.perturb}" if perturbs else "")
     )
-    jobs = compare_jobs(nominal, plant_cfg, model, zn)
+    extra = {"gain_ratio": args.gain_ratio} if args.gain_ratio is not None else None
+    jobs = compare_jobs(nominal, plant_cfg, model, zn, smc_extra=extra)
     if args.rig:
         from twin.runfolder import new_run_dir
 
@@ -475,6 +481,14 @@ def register(sub, add_config_arguments, _add_controller_arguments, add_output_ar
         f" {', '.join(PERTURBABLE)}; repeatable",
     )
     p.add_argument("--rig", metavar="PORT", help="run the same controllers on the rig at PORT")
+    p.add_argument(
+        "--gain-ratio",
+        type=float,
+        default=None,
+        metavar="A",
+        help="SMC switching gain ratio G/delta in [0, 1) (default 0.8: closest tracking"
+        " of the nominal twin; 0.3 stays robust on a perturbed one)",
+    )
     p.add_argument(
         "--model",
         metavar="ARX.json",
