@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
-
 import pytest
 from test_rig_support import Emulator
 
@@ -11,10 +9,7 @@ from twin.plant import Command, InitialState
 from twin.rig.bench import run_benchmarks
 from twin.rig.plant import RigPlant
 
-HAVE_TWIN = importlib.util.find_spec("twin.sim") is not None
 
-
-@pytest.mark.skipif(not HAVE_TWIN, reason="twin.sim (MuJoCo twin) not present")
 def test_emulator_with_mujoco_twin() -> None:
     with Emulator("--pressure-sensors", "all", "--angle-limit-deg", "120", plant="twin") as emu:
         plant = RigPlant(emu.path)

@@ -9,9 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-pytest.importorskip("rerun")
-
 import rerun as rr  # tests read recordings back; in twin/ only viz imports it
 from rerun.chunk import RrdReader
 
@@ -312,7 +309,8 @@ def test_live_recorder_chunks_add_up(tmp_path):
 
 
 def test_live_recorder_serves_on_loopback_only(tmp_path):
-    psutil = pytest.importorskip("psutil")
+    import psutil  # comes with rerun-sdk
+
     me = psutil.Process()
     before = {c.laddr for c in me.net_connections("tcp") if c.status == psutil.CONN_LISTEN}
     live = viz.LiveRecorder("rig", chunk=4)
@@ -387,7 +385,7 @@ def test_benchmark_rows():
 
 def test_only_viz_imports_rerun():
     pattern = re.compile(r"^\s*(import\s+rerun|from\s+rerun)\b", re.MULTILINE)
-    allowed = {ROOT / "twin" / f"viz{part}.py" for part in ("", "_blueprint", "_viewer", "_bench")}
+    allowed = {ROOT / "twin" / "viz.py"}
     offenders = [
         str(p.relative_to(ROOT))
         for d in ("twin", "controllers")

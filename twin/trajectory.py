@@ -24,6 +24,7 @@ from twin.experiment import accepts_applied_input, signed_pressure
 from twin.metrics import METRIC_NAMES, deactuation_metrics
 from twin.plant import N_CHAMBERS, Command, InitialState, Plant
 from twin.runlog import RunRecord
+from twin.viz_geometry import plate_normals
 
 
 @dataclass(frozen=True)
@@ -132,8 +133,7 @@ def tip_path_png(path: Path, runs: dict[str, RunRecord]) -> Path:
         if run.body_pos is not None:
             tip = run.body_pos[:, -1, :] * 1e3
         else:  # rig: a pointer of the body's length along the plate normal
-            a, d = run.angle_rad, run.direction_rad
-            tip = np.stack([np.sin(a) * np.cos(d), np.sin(a) * np.sin(d), np.cos(a)], 1) * 100
+            tip = plate_normals(run.angle_rad, run.direction_rad) * 100
         releases = [ph["release_index"] for ph in run.meta["phases"]]
         ends = [ph["end_index"] + 1 for ph in run.meta["phases"]]
         ax = fig.add_subplot(2, n, i + 1, projection="3d")

@@ -1,5 +1,4 @@
-"""Rerun recordings of runs: with ``viz_blueprint``, ``viz_viewer`` and ``viz_bench`` the only
-modules that import Rerun (``twin.viz`` is their front door).
+"""Rerun recordings of runs: the only module that imports Rerun (layouts, logging, screenshots).
 
 rerun-sdk is pinned to 0.41.0 and its API changes every release, so every call lives here.
 Everything is logged in bulk with ``send_columns`` on the timeline ``time`` (a duration in s),
@@ -11,7 +10,9 @@ Servers and viewers bind 127.0.0.1 only.
 from __future__ import annotations
 
 import math
+import os
 import subprocess
+import time
 import uuid
 from pathlib import Path
 from typing import Any
@@ -19,14 +20,31 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 import rerun as rr
+import rerun.blueprint as rrb
 
-from twin import viz_blueprint as bp
 from twin.runlog import PA2KPA, RAD2DEG, RunRecord
+from twin.viz_geometry import (  # noqa: F401  (public names re-exported: twin.viz is the front door)
+    AMBER,
+    CHAMBER_COLORS,
+    GREY,
+    HIST_CENTRES_DEG,
+    HIST_EDGES_DEG,
+    RUN_COLORS,
+    _event_level,
+    _height,
+    _rotate,
+    _signal_plot_name,
+    angle_histogram,
+    chamber_points,
+    entity_name,
+    plate_normals,
+    pressure_colors,
+    segment_lengths,
+)
 from twin.viz_viewer import (  # noqa: F401  (re-exported: twin.viz is the layer's front door)
     _start_web_viewer,
     free_loopback_port,
     resolve_recording,
-    save_screenshot,
     view,
     viewer_binary,
     vulkan_available,
@@ -35,15 +53,136 @@ from twin.viz_viewer import (  # noqa: F401  (re-exported: twin.viz is the layer
 
 APP_ID = "softtwin"
 TIME = "time"
-HIST_EDGES_DEG = np.arange(-10.0, 10.5, 1.0)  # 20 bins of 1 deg, as in the paper's figure 8
-HIST_CENTRES_DEG = 0.5 * (HIST_EDGES_DEG[:-1] + HIST_EDGES_DEG[1:])
-RUN_COLORS = [(31, 119, 180), (214, 39, 40), (44, 160, 44), (255, 127, 14), (148, 103, 189),
-              (140, 86, 75), (227, 119, 194), (23, 190, 207)]  # fmt: skip
-CHAMBER_COLORS = [(230, 25, 75), (245, 130, 48), (210, 190, 40), (60, 180, 75), (0, 130, 200),
-                  (145, 30, 180)]  # fmt: skip
-GREY, AMBER = (128, 128, 128), (250, 200, 60)
-# viridis at 0, 1/4, 1/2, 3/4, 1: chamber colour from 0 (dark purple) to p_max (yellow)
-_CMAP = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], float)
+
+
+# --- layouts (blueprints) ----------------------------------------------------------------------
+# Entity paths. Units are part of the names; each run logs its own leaf: ``plots/angle_deg/<run>``.
+WORLD = "world"
+PLOTS = "plots"
+EVENTS = "events"
+ANGLE_PLOTS = ("angle_deg", "signed_angle_deg", "reference_deg", "impedance_reference_deg")
+COMMAND_PLOT = "command_kpa"
+PRESSURE_PLOT = "pressure_kpa"
+VALVE_PLOT = "valve_state"  # 1 inflate, 2 hold, 3 exhaust
+HISTOGRAM = "angle_histogram_deg"
+
+
+def _plot_paths(*names: str) -> list[str]:
+    return [f"+ /{PLOTS}/{n}/**" for n in names]
+
+
+def run_blueprint(
+    run_names: list[str],
+    signal_plots: list[str],
+    *,
+    has_3d: bool,
+    eye: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None,
+    p_max_kpa: float | None = None,
+) -> rrb.Blueprint:
+    """3D robot(s) and event log on the left, time-series plots on the right, histogram below.
+
+    ``signal_plots``: the plot names of the controller's extra signals (e.g. ``smc_s``);
+    ``eye``: (camera position, look target) [m] framing all robots.
+    """
+    left: list[rrb.Container | rrb.View] = []
+    if has_3d:
+        scale = f"chambers: purple 0 .. yellow {p_max_kpa:.0f} kPa" if p_max_kpa else "3D"
+        controls = None
+        if eye is not None:
+            controls = rrb.EyeControls3D(position=eye[0], look_target=eye[1], eye_up=(0, 0, 1))
+        left.append(rrb.Spatial3DView(origin=WORLD, name=f"Robot ({scale})", eye_controls=controls))
+    left.append(rrb.TextLogView(origin=EVENTS, name="Events"))
+
+    angle = rrb.TimeSeriesView(
+        origin=PLOTS,
+        contents=_plot_paths(*ANGLE_PLOTS),
+        name="Angle [deg]",
+        plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop),
+    )
+    command = rrb.TimeSeriesView(
+        origin=PLOTS,
+        contents=_plot_paths(COMMAND_PLOT),
+        name="Controller command [kPa]",
+        plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop),
+    )
+    pressure = rrb.TimeSeriesView(
+        origin=PLOTS,
+        contents=_plot_paths(PRESSURE_PLOT),
+        name="Chamber pressure [kPa]",
+        plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop),
+    )
+    valves = rrb.TimeSeriesView(
+        origin=PLOTS,
+        contents=_plot_paths(VALVE_PLOT),
+        name="Valve state (1 inflate, 2 hold, 3 exhaust)",
+        axis_y=rrb.ScalarAxis(range=(0.5, 3.5)),
+        plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop),
+    )
+    signals = [
+        rrb.TimeSeriesView(
+            origin=PLOTS,
+            contents=_plot_paths(s),
+            name=s,
+            plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop),
+        )
+        for s in signal_plots
+    ]
+    hists = [
+        rrb.BarChartView(
+            origin=f"{PLOTS}/{HISTOGRAM}/{r}",
+            name=f"Angle after release, 1 deg bins [count] ({r})",
+        )
+        for r in run_names
+    ]
+    hist: rrb.Container | rrb.View = hists[0] if len(hists) == 1 else rrb.Tabs(*hists)
+
+    # the sliding variable and the disturbance estimate first; any further internals in tabs so
+    # that a compare with several controllers does not split the row into slivers
+    first = [v for v in signals if v.name in ("s", "d_hat_deg", "smc_s", "smc_dhat_deg")][:2]
+    rest = [v for v in signals if v not in first]
+    bottom: list[rrb.Container | rrb.View] = [valves, *first]
+    if rest:
+        bottom.append(rest[0] if len(rest) == 1 else rrb.Tabs(*rest))
+    right = rrb.Vertical(
+        angle,
+        rrb.Horizontal(command, pressure),
+        rrb.Horizontal(*bottom) if len(bottom) > 1 else valves,
+        row_shares=[3, 2, 2],
+    )
+    if has_3d:
+        left_col = rrb.Vertical(left[0], rrb.Horizontal(left[1], hist), row_shares=[3, 1])
+    else:
+        left_col = rrb.Vertical(hist, left[0], row_shares=[1, 1])
+    return rrb.Blueprint(
+        rrb.Horizontal(left_col, right, column_shares=[2, 3]),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline="time", play_state="following"),
+    )
+
+
+def series_blueprint(units_to_paths: dict[str, list[str]], title: str) -> rrb.Blueprint:
+    """One time-series view per unit, stacked: for identification data and other plain series."""
+    views = [
+        rrb.TimeSeriesView(
+            origin="/",
+            contents=[f"+ /{p}" for p in paths],
+            name=f"{title} [{unit}]" if unit else title,
+        )
+        for unit, paths in units_to_paths.items()
+    ]
+    return rrb.Blueprint(
+        rrb.Vertical(*views),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline="time"),
+    )
+
+
+def live_blueprint(name: str, signal_plots: list[str], height_m: float) -> rrb.Blueprint:
+    """Layout of a live rig run: the same screen as a finished run, with the top-plate arrow."""
+    eye = ((1.5 * height_m, -2.5 * height_m, 1.5 * height_m), (0.0, 0.0, 0.5 * height_m))
+    return run_blueprint([name], signal_plots, has_3d=True, eye=eye)
 
 
 def set_strict(strict: bool) -> None:
@@ -106,93 +245,6 @@ def _send_scalars(rec: rr.RecordingStream, path: str, t_s: Any, v: Any) -> None:
     rec.send_columns(path, indexes=_tcol(t_s), columns=cols)
 
 
-def _signal_plot_name(key: str) -> tuple[str, float]:
-    """Plot name and scale of a controller signal in SI: ``*_rad`` shown in deg, ``*_pa`` in kPa."""
-    for si, unit, scale in (("_rad", "_deg", RAD2DEG), ("_pa", "_kpa", PA2KPA)):
-        if key.endswith(si):
-            return key[: -len(si)] + unit, scale
-    return key, 1.0
-
-
-def entity_name(name: str) -> str:
-    """A run name as one entity-path part: letters, digits, ``_-.`` kept, the rest ``_``."""
-    return "".join(c if c.isalnum() or c in "_-." else "_" for c in name) or "_"
-
-
-def _event_level(text: str) -> str:
-    s = text.lower()
-    if "fault" in s or "error" in s:
-        return "ERROR"
-    return "WARN" if ("overrun" in s or "warn" in s or "stale" in s) else "INFO"
-
-
-# --- geometry (no Rerun) -------------------------------------------------------------------------
-def pressure_colors(p_pa: Any, p_max_pa: float) -> np.ndarray:
-    """RGBA uint8 colours (viridis) of pressures from 0 to ``p_max_pa``; shape (..., 4)."""
-    x = np.clip(np.nan_to_num(np.asarray(p_pa, float)) / max(p_max_pa, 1e-9), 0.0, 1.0) * 4.0
-    i = np.minimum(x.astype(int), 3)
-    f = (x - i)[..., None]
-    rgb = _CMAP[i] * (1.0 - f) + _CMAP[i + 1] * f
-    return np.concatenate([rgb, np.full((*rgb.shape[:-1], 1), 255.0)], axis=-1).astype(np.uint8)
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    a0, a1, a2, b0, b1, b2 = a[..., 0], a[..., 1], a[..., 2], b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
-
-
-def _rotate(q_wxyz: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate vectors ``v`` (..., 3) by unit quaternions (..., 4) wxyz (broadcasting)."""
-    w, u = q_wxyz[..., :1], q_wxyz[..., 1:]
-    c = _cross(u, v)
-    return v + 2.0 * w * c + 2.0 * _cross(u, c)
-
-
-def chamber_points(run: RunRecord) -> np.ndarray:
-    """(T, 6, n_disks + 2, 3) points of each chamber: on the base (z = 0), at each disk's frame
-    and at the plate's frame (its lower face), at the chamber radius and azimuth.
-
-    Body frames follow ``twin/model.py``: each body's frame is its lower face, the body extends
-    along its local +z.
-    """
-    g, names = run.meta["geometry"], list(run.body_names)
-    idx = [i for i, n in enumerate(names) if n.startswith("disk")] + [names.index("plate")]
-    az, rc = np.asarray(g["chamber_azimuth_rad"], float), float(g["chamber_radius_m"])
-    off = np.stack([rc * np.cos(az), rc * np.sin(az), np.zeros_like(az)], axis=-1)  # (6, 3)
-    on_bodies = run.body_pos[:, idx][:, None] + _rotate(
-        run.body_quat[:, idx][:, None], off[:, None]
-    )
-    base = np.broadcast_to(off[None, :, None, :], (len(run.t_s), az.size, 1, 3))
-    return np.concatenate([base, on_bodies], axis=2)
-
-
-def segment_lengths(run: RunRecord) -> np.ndarray:
-    """Length [m] of each disk's segment: from its frame to the next body's, at t = 0."""
-    names = list(run.body_names)
-    idx = [i for i, n in enumerate(names) if n.startswith("disk")] + [names.index("plate")]
-    return np.linalg.norm(np.diff(run.body_pos[0, idx], axis=0), axis=-1)
-
-
-def plate_normals(angle_rad: Any, direction_rad: Any) -> np.ndarray:
-    """(T, 3) unit normals of the top plate tilted by ``angle`` toward azimuth ``direction``."""
-    a, d = np.asarray(angle_rad, float), np.asarray(direction_rad, float)
-    return np.stack([np.sin(a) * np.cos(d), np.sin(a) * np.sin(d), np.cos(a)], axis=-1)
-
-
-def _height(geometry: dict | None) -> float:
-    """The robot's height [m] from its geometry (length of the top-plate normal arrow)."""
-    g = geometry or {}
-    if "segment_length_m" in g and "n_disks" in g:
-        return float(g["segment_length_m"]) * float(g["n_disks"])
-    return 0.1
-
-
-def angle_histogram(signed_angle_rad: Any) -> np.ndarray:
-    """Counts of the signed angle in 1 deg bins over [-10, 10] deg."""
-    a = np.asarray(signed_angle_rad, float) * RAD2DEG
-    return np.histogram(a[np.isfinite(a)], bins=HIST_EDGES_DEG)[0]
-
-
 # --- plots ---------------------------------------------------------------------------------------
 def _plot_styles(name: str, color: tuple, nc: int, signals: list[str]) -> dict[str, dict]:
     """Series style (legend names, colours) per plot of one run."""
@@ -203,9 +255,9 @@ def _plot_styles(name: str, color: tuple, nc: int, signals: list[str]) -> dict[s
         "signed_angle_deg": {"names": f"{name} signed angle", "colors": _pack(light)},
         "reference_deg": {"names": f"{name} reference", "colors": _pack(GREY)},
         "impedance_reference_deg": {"names": f"{name} impedance ref.", "colors": _pack(AMBER)},
-        bp.COMMAND_PLOT: {"names": f"{name} command", "colors": _pack(color)},
-        bp.PRESSURE_PLOT: {"names": [f"{name} p{i}" for i in range(nc)], "colors": chambers},
-        bp.VALVE_PLOT: {"names": [f"{name} valve{i}" for i in range(nc)], "colors": chambers,
+        COMMAND_PLOT: {"names": f"{name} command", "colors": _pack(color)},
+        PRESSURE_PLOT: {"names": [f"{name} p{i}" for i in range(nc)], "colors": chambers},
+        VALVE_PLOT: {"names": [f"{name} valve{i}" for i in range(nc)], "colors": chambers,
                         "interpolation_mode": "StepAfter"},
     }  # fmt: skip
     for key in signals:
@@ -218,8 +270,8 @@ def _plot_values(angle, signed, ref, imp, cmd, p, valves, signals: dict) -> dict
     """Plot values in display units from SI arrays (``imp`` may be None)."""
     deg = lambda x: np.asarray(x, float) * RAD2DEG  # noqa: E731
     out = {"angle_deg": deg(angle), "signed_angle_deg": deg(signed), "reference_deg": deg(ref),
-           bp.COMMAND_PLOT: np.asarray(cmd, float) * PA2KPA,
-           bp.PRESSURE_PLOT: np.asarray(p, float) * PA2KPA, bp.VALVE_PLOT: valves}  # fmt: skip
+           COMMAND_PLOT: np.asarray(cmd, float) * PA2KPA,
+           PRESSURE_PLOT: np.asarray(p, float) * PA2KPA, VALVE_PLOT: valves}  # fmt: skip
     if imp is not None:
         out["impedance_reference_deg"] = deg(imp)
     for key, v in signals.items():
@@ -230,21 +282,21 @@ def _plot_values(angle, signed, ref, imp, cmd, p, valves, signals: dict) -> dict
 
 def _log_styles(rec: rr.RecordingStream, name: str, styles: dict[str, dict]) -> None:
     for plot, style in styles.items():
-        rec.log(f"{bp.PLOTS}/{plot}/{name}", rr.SeriesLines(**style), static=True)
+        rec.log(f"{PLOTS}/{plot}/{name}", rr.SeriesLines(**style), static=True)
 
 
 def _log_histogram(rec: rr.RecordingStream, name: str, counts: np.ndarray, color: tuple) -> None:
     chart = rr.BarChart(
         _tensor_1d(counts), abscissa=_tensor_1d(HIST_CENTRES_DEG), color=_pack(color)
     )
-    rec.log(f"{bp.PLOTS}/{bp.HISTOGRAM}/{name}", chart, static=True)
+    rec.log(f"{PLOTS}/{HISTOGRAM}/{name}", chart, static=True)
 
 
 def _log_events(rec: rr.RecordingStream, name: str, events: list[tuple[float, str]]) -> None:
     if events:
         texts = [str(e[1]) for e in events]
         cols = rr.TextLog.columns(text=texts, level=[_event_level(s) for s in texts])
-        rec.send_columns(f"{bp.EVENTS}/{name}", indexes=_tcol([e[0] for e in events]), columns=cols)
+        rec.send_columns(f"{EVENTS}/{name}", indexes=_tcol([e[0] for e in events]), columns=cols)
 
 
 def _log_plots(rec, run: RunRecord, name: str, label: str, color: tuple, tag: bool) -> None:
@@ -255,7 +307,7 @@ def _log_plots(rec, run: RunRecord, name: str, label: str, color: tuple, tag: bo
     styles = _plot_styles(label, color, run.pressure_pa.shape[1], sorted(run.controller_signals))
     _log_styles(rec, name, {k: s for k, s in styles.items() if k in values})
     for plot, v in values.items():
-        _send_scalars(rec, f"{bp.PLOTS}/{plot}/{name}", run.t_s, v)
+        _send_scalars(rec, f"{PLOTS}/{plot}/{name}", run.t_s, v)
     _log_histogram(rec, name, angle_histogram(run.signed_angle_rad[run.release_index :]), color)
     _log_events(rec, name, [(t, f"{label}: {e}" if tag else e) for t, e in run.events])
 
@@ -366,15 +418,15 @@ def record_runs(path: Path, runs: dict[str, RunRecord], *, p_max_pa: float | Non
     names = [entity_name(r) for r in runs]
     if len(set(names)) < len(names):
         raise ValueError(f"run names {list(runs)} collide as entity paths {names}")
-    layout = bp.run_blueprint(names, signals, has_3d=True, eye=_eye(runs, dx),
+    layout = run_blueprint(names, signals, has_3d=True, eye=_eye(runs, dx),
                               p_max_kpa=p_max_pa * PA2KPA)  # fmt: skip
     rec = _stream(entity_name(next(iter(runs))) if len(runs) == 1 else "compare")
     try:
         rec.save(path, default_blueprint=layout)
-        rec.log(bp.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         for k, (label, run) in enumerate(runs.items()):
             name, color = entity_name(label), RUN_COLORS[k % len(RUN_COLORS)]
-            root = f"{bp.WORLD}/{name}"
+            root = f"{WORLD}/{name}"
             rec.log(root, rr.Transform3D(translation=[k * dx, 0.0, 0.0]), static=True)
             if run.body_pos is not None and run.body_quat is not None and "geometry" in run.meta:
                 _log_body(rec, run, root, label, p_max_pa)
@@ -403,14 +455,14 @@ def record_series(path: Path, series: dict[str, tuple[np.ndarray, np.ndarray]],
     path.parent.mkdir(parents=True, exist_ok=True)
     slug = lambda s, keep: "".join(c if c.isalnum() or c in keep else "_" for c in s)  # noqa: E731
     entity = {
-        n: f"{bp.PLOTS}/{slug(units.get(n, ''), '_-') or 'value'}/{slug(n, '_-/')}" for n in series
+        n: f"{PLOTS}/{slug(units.get(n, ''), '_-') or 'value'}/{slug(n, '_-/')}" for n in series
     }
     groups: dict[str, list[str]] = {}
     for n in series:
         groups.setdefault(units.get(n, ""), []).append(entity[n])
     rec = _stream("series")
     try:
-        rec.save(path, default_blueprint=bp.series_blueprint(groups, title))
+        rec.save(path, default_blueprint=series_blueprint(groups, title))
         for k, (n, (t, v)) in enumerate(series.items()):
             _send_scalars(rec, entity[n], t, v)
             style = rr.SeriesLines(names=n, colors=_pack(RUN_COLORS[k % len(RUN_COLORS)]))
@@ -467,12 +519,12 @@ class LiveRecorder:
         plots = [_signal_plot_name(s)[0] for s in self._signals]
         self.rec = _stream(self.name)
         self.rec.set_sinks(
-            *sinks, default_blueprint=bp.live_blueprint(self.name, plots, self.height_m)
+            *sinks, default_blueprint=live_blueprint(self.name, plots, self.height_m)
         )
-        self.rec.log(bp.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        self.rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         _log_styles(self.rec, self.name, _plot_styles(self.label, RUN_COLORS[0], 6, self._signals))
         arrow = rr.Arrows3D.from_fields(radii=[0.02 * self.height_m], colors=_pack((120, 160, 210)))
-        self.rec.log(f"{bp.WORLD}/{self.name}/plate_normal", arrow, static=True)
+        self.rec.log(f"{WORLD}/{self.name}/plate_normal", arrow, static=True)
         if serve and web:
             self._web, self.url = _start_web_viewer(self.url)
         return self.url
@@ -522,9 +574,9 @@ class LiveRecorder:
         signals = {k: sig[:, i] for i, k in enumerate(self._signals)}
         values = _plot_values(a, sa, ref, None, cmd, np.stack(p), np.stack(v), signals)
         for plot, x in values.items():
-            _send_scalars(self.rec, f"{bp.PLOTS}/{plot}/{self.name}", t, x)
+            _send_scalars(self.rec, f"{PLOTS}/{plot}/{self.name}", t, x)
         normals = plate_normals(a, d)
-        _log_arrow(self.rec, f"{bp.WORLD}/{self.name}", t, normals, self.height_m, style=False)
+        _log_arrow(self.rec, f"{WORLD}/{self.name}", t, normals, self.height_m, style=False)
         self.chunks_sent.append(len(t))
         self._buf.clear()
         return len(t)
@@ -554,3 +606,50 @@ def run_benchmarks(repeats: int = 7, *, import_time: bool = True) -> list[dict]:
     from twin.viz_bench import run_benchmarks as bench
 
     return bench(repeats, import_time=import_time)
+
+
+# --- screenshot --------------------------------------------------------------------------------
+def save_screenshot(rrd: Path, png: Path, *, size: str = "1600x1000", time_s: float | None = None,
+                    timeout_s: float = 60.0) -> Path:  # fmt: skip
+    """Open ``rrd`` in the bundled viewer headless on 127.0.0.1 and save the window as ``png``.
+
+    Waits until everything is loaded; ``time_s`` moves the time cursor there first. Needs a
+    Vulkan driver (Debian: ``mesa-vulkan-drivers``).
+    """
+    from rerun.experimental import ViewerClient
+
+    rrd, png = Path(rrd).resolve(), Path(png).resolve()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    port = free_loopback_port()
+    args = [str(viewer_binary()), "--headless", "--bind", "127.0.0.1", "--port", str(port),
+            "--hide-welcome-screen", "--window-size", size, str(rrd)]  # fmt: skip
+    env = {**os.environ, "RUST_LOG": "error", "CI": os.environ.get("CI", "1")}  # CI: no analytics
+    proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        client, deadline = None, time.monotonic() + timeout_s
+        while True:
+            if proc.poll() is not None:
+                err = proc.stderr.read().decode(errors="replace").strip().splitlines()
+                raise RuntimeError(f"viewer exited with {proc.returncode}: {err[-1:]}")
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"viewer did not load {rrd} within {timeout_s} s")
+            try:
+                client = client or ViewerClient(f"rerun+http://127.0.0.1:{port}/proxy")
+                state = client.get_state()
+                if not state.loading and any(r.timelines for r in state.recordings):
+                    break
+            except Exception:  # not listening yet
+                pass
+            time.sleep(0.2)
+        if time_s is not None:
+            client.set_time(TIME, duration=float(time_s), play_state="paused")
+        time.sleep(0.5)  # a few frames for the plots to fit their axes
+        client.save_screenshot(str(png))
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return png

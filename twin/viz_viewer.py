@@ -1,7 +1,7 @@
 """The Rerun viewer: open a recording, serve it on loopback, take a headless screenshot.
 
-Part of the Rerun layer (``twin/viz*.py``, the only modules that touch rerun): the viewer binary
-ships in the rerun-sdk wheel. Servers and viewers bind 127.0.0.1 only.
+No Rerun import here (``twin.viz`` has them all): the viewer binary ships in the rerun-sdk
+wheel and runs as a subprocess. Servers and viewers bind 127.0.0.1 only.
 """
 
 from __future__ import annotations
@@ -11,7 +11,6 @@ import shutil
 import socket
 import subprocess
 import sys
-import time
 import urllib.parse
 from pathlib import Path
 
@@ -98,49 +97,3 @@ def vulkan_available() -> bool:
     """The headless viewer renders with Vulkan: is any Vulkan driver (ICD) installed?"""
     dirs = [*VULKAN_ICD_DIRS, *os.environ.get("VK_ICD_FILENAMES", "").split(os.pathsep)]
     return any(Path(d).is_dir() and any(Path(d).glob("*.json")) for d in dirs if d)
-
-
-def save_screenshot(rrd: Path, png: Path, *, size: str = "1600x1000", time_s: float | None = None,
-                    timeout_s: float = 60.0) -> Path:  # fmt: skip
-    """Open ``rrd`` in the bundled viewer headless on 127.0.0.1 and save the window as ``png``.
-
-    Waits until everything is loaded; ``time_s`` moves the time cursor there first. Needs a
-    Vulkan driver (Debian: ``mesa-vulkan-drivers``).
-    """
-    from rerun.experimental import ViewerClient
-
-    rrd, png = Path(rrd).resolve(), Path(png).resolve()
-    png.parent.mkdir(parents=True, exist_ok=True)
-    port = free_loopback_port()
-    args = [str(viewer_binary()), "--headless", "--bind", "127.0.0.1", "--port", str(port),
-            "--hide-welcome-screen", "--window-size", size, str(rrd)]  # fmt: skip
-    env = {**os.environ, "RUST_LOG": "error", "CI": os.environ.get("CI", "1")}  # CI: no analytics
-    proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    try:
-        client, deadline = None, time.monotonic() + timeout_s
-        while True:
-            if proc.poll() is not None:
-                err = proc.stderr.read().decode(errors="replace").strip().splitlines()
-                raise RuntimeError(f"viewer exited with {proc.returncode}: {err[-1:]}")
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"viewer did not load {rrd} within {timeout_s} s")
-            try:
-                client = client or ViewerClient(f"rerun+http://127.0.0.1:{port}/proxy")
-                state = client.get_state()
-                if not state.loading and any(r.timelines for r in state.recordings):
-                    break
-            except Exception:  # not listening yet
-                pass
-            time.sleep(0.2)
-        if time_s is not None:
-            client.set_time(TIME, duration=float(time_s), play_state="paused")
-        time.sleep(0.5)  # a few frames for the plots to fit their axes
-        client.save_screenshot(str(png))
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    return png
