@@ -140,6 +140,14 @@ def check_angle(name: str, value: float, limit_rad: float) -> float:
     return v
 
 
+def check_step_inputs(theta_rad: float, theta_ref_next_rad: float, limit_rad: float) -> None:
+    """The checks every ``step`` makes: both angles finite and within +-``limit_rad``."""
+    if not -limit_rad <= theta_rad <= limit_rad:  # also False for NaN
+        raise bad_angle("theta_rad", theta_rad, limit_rad)
+    if not -limit_rad <= theta_ref_next_rad <= limit_rad:
+        raise bad_angle("theta_ref_next_rad", theta_ref_next_rad, limit_rad)
+
+
 def clip(x: float, lo: float, hi: float) -> float:
     """``x`` limited to [lo, hi] (plain floats, no numpy)."""
     return lo if x < lo else hi if x > hi else x

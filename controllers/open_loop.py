@@ -15,10 +15,10 @@ from dataclasses import dataclass
 from controllers.base import (
     DEFAULT_THETA_LIMIT_RAD,
     NotResetError,
-    bad_angle,
     check_angle,
     check_dt,
     check_range,
+    check_step_inputs,
 )
 
 
@@ -52,11 +52,7 @@ class OpenLoop:
         """Return 0.0 Pa after checking theta(k) and theta_ref(k+1) [rad]."""
         if not self._ready:
             raise NotResetError("OpenLoop.step called before reset(); allowed: reset first")
-        lim = self._lim
-        if not -lim <= theta_rad <= lim:
-            raise bad_angle("theta_rad", theta_rad, lim)
-        if not -lim <= theta_ref_next_rad <= lim:
-            raise bad_angle("theta_ref_next_rad", theta_ref_next_rad, lim)
+        check_step_inputs(theta_rad, theta_ref_next_rad, self._lim)
         return 0.0
 
     def signals(self) -> dict[str, float]:

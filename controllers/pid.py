@@ -35,10 +35,10 @@ from controllers.base import (
     DEFAULT_P_MAX_PA,
     DEFAULT_THETA_LIMIT_RAD,
     NotResetError,
-    bad_angle,
     check_angle,
     check_dt,
     check_range,
+    check_step_inputs,
     command_limits,
 )
 
@@ -106,11 +106,7 @@ class PidController:
         """Command u(k) [Pa] from theta(k) [rad]; ``theta_ref_next_rad`` is theta_ref(k+1) [rad]."""
         if not self._ready:
             raise NotResetError("PidController.step called before reset(); allowed: reset first")
-        lim = self._lim
-        if not -lim <= theta_rad <= lim:
-            raise bad_angle("theta_rad", theta_rad, lim)
-        if not -lim <= theta_ref_next_rad <= lim:
-            raise bad_angle("theta_ref_next_rad", theta_ref_next_rad, lim)
+        check_step_inputs(theta_rad, theta_ref_next_rad, self._lim)
         if self._ref_pending:
             self._ref_pending = False
             self._ref = theta_ref_next_rad

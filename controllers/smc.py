@@ -100,12 +100,12 @@ from controllers.base import (
     ModelError,
     NotResetError,
     ParameterError,
-    bad_angle,
     bad_pressure,
     check_angle,
     check_dt,
     check_range,
     check_same_dt,
+    check_step_inputs,
     command_limits,
 )
 from controllers.impedance import DiscreteImpedance, ImpedanceSpec
@@ -297,11 +297,7 @@ class SmcController:
         """Command u(k) [Pa] from theta(k) [rad] and theta_ref(k+1) [rad] (eqs. 3, 11-13, 15)."""
         if not self._ready:
             raise NotResetError("SmcController.step called before reset(); allowed: reset first")
-        lim = self._lim
-        if not -lim <= theta_rad <= lim:
-            raise bad_angle("theta_rad", theta_rad, lim)
-        if not -lim <= theta_ref_next_rad <= lim:
-            raise bad_angle("theta_ref_next_rad", theta_ref_next_rad, lim)
+        check_step_inputs(theta_rad, theta_ref_next_rad, self._lim)
         ys, us, yoff, uoff = self._ys, self._us, self._yoff, self._uoff
         yh, vh = self._yh, self._vh
         delay = self.input_delay
