@@ -247,17 +247,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _attach_impedance_reference(run, args: argparse.Namespace) -> None:
-    if args.controller != "smc":
-        return
-    from controllers.impedance import ImpedanceSpec
+    if args.controller == "smc":
+        from twin.experiment import impedance_reference
 
-    imp = ImpedanceSpec(m=args.m, b=args.b, k_bar=args.k).discretize(run.dt)
-    k0 = run.release_index
-    e0 = float(run.signed_angle_rad[k0])
-    free = imp.free_response(e0, len(run) - k0 - 1)
-    ref = run.signed_angle_rad.copy()
-    ref[k0:] = free[: len(run) - k0]
-    run.impedance_reference_rad = ref
+        run.impedance_reference_rad = impedance_reference(run, args.m, args.b, args.k)
 
 
 # ---- model ---------------------------------------------------------------------------------

@@ -105,7 +105,7 @@ def _zn(cfg: TwinConfig) -> dict[str, float]:
 def run_job(job: RunJob) -> RunRecord:
     """Build the controller and a twin of ``job.cfg`` and run the deactuation (worker side)."""
     from twin.commands import build_controller
-    from twin.experiment import DeactuationSpec, run_deactuation
+    from twin.experiment import DeactuationSpec, impedance_reference, run_deactuation
     from twin.model import body_names, geometry_meta
     from twin.sim import TwinPlant
 
@@ -130,13 +130,8 @@ def run_job(job: RunJob) -> RunRecord:
     run.meta["geometry"] = geometry_meta(cfg)
     run.body_names = body_names(cfg)
     if job.kind == "smc":
-        from controllers.impedance import ImpedanceSpec
-
-        imp = ImpedanceSpec(job.params["m"], job.params["b"], job.params["k_bar"])
-        k0 = run.release_index
-        ref = run.signed_angle_rad.copy()
-        ref[k0:] = imp.discretize(run.dt).free_response(float(ref[k0]), len(run) - k0 - 1)
-        run.impedance_reference_rad = ref
+        p = job.params
+        run.impedance_reference_rad = impedance_reference(run, p["m"], p["b"], p["k_bar"])
     return run
 
 

@@ -61,17 +61,50 @@ def accepts_applied_input(controller: Controller) -> bool:
         return False
 
 
-def signed_pressure(m: Measurement, chamber: int, opposite: bool = True) -> float:
-    """The chamber's measured pressure minus the opposite one's [Pa] (the signed input)."""
-    p = m.pressure_pa
-    value = float(p[chamber])
+def signed_pressure(pressure_pa: Any, chamber: int, opposite: bool = True) -> Any:
+    """The signed input [Pa] of the deactuation loop: the released chamber's pressure minus the
+    opposite one's (or only the chamber's, ``opposite=False``); per sample for (..., 6) arrays."""
+    p = np.asarray(pressure_pa, dtype=float)
+    value = p[..., chamber]
     if opposite:
-        value -= float(p[(chamber + N_CHAMBERS // 2) % N_CHAMBERS])
-    return value
+        value = value - p[..., (chamber + N_CHAMBERS // 2) % N_CHAMBERS]
+    return float(value) if value.ndim == 0 else value
 
 
-class _Recorder:
-    def __init__(self, n: int, with_bodies: int) -> None:
+def controller_step(
+    controller: Controller,
+    m: Measurement,
+    chamber: int,
+    opposite: bool,
+    p_prev: float | None,
+    *,
+    feed: bool = True,
+) -> float:
+    """The controller's command [Pa] for the period after ``m``.
+
+    A controller that takes ``u_applied_prev`` is told the newest realised model input: the
+    signed pressure measured at the previous sample, v(k-1) = p(t_{k-1}) (``p_prev``; None on
+    the first step), or with an input delay of one period (a setpoint sent now is what the next
+    sample measures) the pressure measured now, v(k) = p(t_k).
+    """
+    theta = m.signed_angle_rad(chamber)
+    if feed:
+        p = (
+            signed_pressure(m.pressure_pa, chamber, opposite)
+            if getattr(controller, "input_delay", 0)
+            else p_prev
+        )
+        if p is not None and math.isfinite(p):
+            return controller.step(theta, 0.0, u_applied_prev=p)
+    return controller.step(theta, 0.0)
+
+
+class RunRecorder:
+    """Preallocated per-sample arrays of a run; ``record()`` turns what was added into a
+    ``RunRecord``. Shared by every loop that drives a plant (deactuation, trajectory, schedules).
+    """
+
+    def __init__(self, n: int, with_bodies: int = 0) -> None:
         self.t = np.zeros(n)
         self.angle = np.zeros(n)
         self.direction = np.zeros(n)
@@ -116,6 +149,29 @@ class _Recorder:
             self.pos[k], self.quat[k] = poses
         self.k += 1
 
+    def record(self, dt: float, chamber: int, release_index: int = 0, **extra: Any) -> RunRecord:
+        """The samples added so far; ``extra`` fills the remaining RunRecord fields."""
+        n = self.k
+        return RunRecord(
+            dt=dt,
+            chamber=chamber,
+            t_s=self.t[:n],
+            angle_rad=self.angle[:n],
+            direction_rad=self.direction[:n],
+            signed_angle_rad=self.signed[:n],
+            reference_rad=self.ref[:n],
+            command_pa=self.cmd[:n],
+            pressure_pa=self.p[:n],
+            valve_state=self.v[:n],
+            fresh=self.fresh[:n],
+            sample_age_s=self.age[:n],
+            release_index=release_index,
+            controller_signals={k: v[:n] for k, v in self.signals.items()},
+            body_pos=None if self.pos is None else self.pos[:n],
+            body_quat=None if self.quat is None else self.quat[:n],
+            **extra,
+        )
+
 
 def run_deactuation(
     plant: Plant,
@@ -137,7 +193,7 @@ def run_deactuation(
     cmap = ChamberMap(spec.chamber, opposite=spec.opposite_chamber)
     poses = getattr(plant, "body_poses", None) if record_bodies else None
     nb = poses()[0].shape[0] if poses else 0
-    rec = _Recorder(n_pre + n_post + 1, nb)
+    rec = RunRecorder(n_pre + n_post + 1, nb)
     wall0 = time.perf_counter()
     m = plant.reset(
         InitialState.chamber_held(spec.chamber, spec.actuation_pressure_pa, spec.settle_s)
@@ -158,18 +214,11 @@ def run_deactuation(
         controller.reset(theta0, spec.actuation_pressure_pa)
         events.append((m.t_s, f"release chamber {spec.chamber} at {math.degrees(theta0):.2f} deg"))
         feed = spec.feed_applied_pressure and accepts_applied_input(controller)
-        p_prev = signed_pressure(m, spec.chamber, spec.opposite_chamber)
+        p_prev: float | None = None  # no realised input of the released run yet
         for k in range(n_post + 1):
-            theta = m.signed_angle_rad(spec.chamber)
-            p_now = signed_pressure(m, spec.chamber, spec.opposite_chamber)
             if k < n_post:
-                # the newest realised model input: v(k-1) = p(t_{k-1}), or with an input delay
-                # of one period (the command sets the next sample's pressure) v(k) = p(t_k)
-                p_feed = p_now if getattr(controller, "input_delay", 0) else p_prev
-                if feed and (k > 0 or p_feed is p_now) and math.isfinite(p_feed):
-                    u = controller.step(theta, 0.0, u_applied_prev=p_feed)
-                else:
-                    u = controller.step(theta, 0.0)
+                u = controller_step(controller, m, spec.chamber, spec.opposite_chamber, p_prev,
+                                    feed=feed)  # fmt: skip
                 sig = controller.signals()
             else:
                 u, sig = 0.0, {}
@@ -177,31 +226,24 @@ def run_deactuation(
             if k == n_post:
                 break
             plant.write(Command.pressures(cmap.pressures(u)))
+            p_prev = signed_pressure(m.pressure_pa, spec.chamber, spec.opposite_chamber)
             plant.advance()
             m = plant.read()
-            p_prev = p_now
     except BaseException:
         plant.write(Command.exhaust_all())  # leave the chambers vented whatever went wrong
         raise
     wall = time.perf_counter() - wall0
-    n = rec.k
-    return RunRecord(
-        dt=ts,
-        chamber=spec.chamber,
-        t_s=rec.t[:n],
-        angle_rad=rec.angle[:n],
-        direction_rad=rec.direction[:n],
-        signed_angle_rad=rec.signed[:n],
-        reference_rad=rec.ref[:n],
-        command_pa=rec.cmd[:n],
-        pressure_pa=rec.p[:n],
-        valve_state=rec.v[:n],
-        fresh=rec.fresh[:n],
-        sample_age_s=rec.age[:n],
-        release_index=n_pre,
-        controller_signals={k: v[:n] for k, v in rec.signals.items()},
-        body_pos=None if rec.pos is None else rec.pos[:n],
-        body_quat=None if rec.quat is None else rec.quat[:n],
-        events=events,
-        meta={"wall_time_s": wall, **(meta or {})},
-    )
+    return rec.record(ts, spec.chamber, n_pre, events=events,
+                      meta={"wall_time_s": wall, **(meta or {})})  # fmt: skip
+
+
+def impedance_reference(run: RunRecord, m: float, b: float, k_bar: float) -> np.ndarray:
+    """The run's angle [rad] up to the release, then the free response of the discrete impedance
+    model (eq. 7) started at rest from the release angle: what the SMC should follow."""
+    from controllers.impedance import ImpedanceSpec
+
+    k0 = run.release_index
+    ref = run.signed_angle_rad.copy()
+    imp = ImpedanceSpec(m=m, b=b, k_bar=k_bar).discretize(run.dt)
+    ref[k0:] = imp.free_response(float(ref[k0]), len(run) - k0 - 1)
+    return ref

@@ -6,11 +6,10 @@ import argparse
 import math
 from dataclasses import replace
 
-import numpy as np
-
 from controllers.arx_model import ArxModel
 from twin.config import TwinConfig
-from twin.plant import N_CHAMBERS, InitialState, Plant
+from twin.experiment import RunRecorder, signed_pressure
+from twin.plant import InitialState, Plant
 from twin.runlog import RunRecord
 
 
@@ -25,46 +24,17 @@ def play_schedule(plant: Plant, schedule, *, settle_s: float = 0.5) -> RunRecord
             f" {plant.control_period_s:g} s; allowed: equal"
         )
     n = len(schedule)
-    t = np.zeros(n + 1)
-    angle, direction, signed = np.zeros(n + 1), np.zeros(n + 1), np.zeros(n + 1)
-    cmd = np.zeros(n + 1)
-    p = np.zeros((n + 1, N_CHAMBERS))
-    v = np.zeros((n + 1, N_CHAMBERS), dtype=np.int8)
-    fresh, age = np.ones(n + 1, dtype=bool), np.zeros(n + 1)
+    rec = RunRecorder(n + 1)
     m = plant.reset(InitialState(settle_s=settle_s))
     c = schedule.chamber
-    for k in range(n + 1):
-        t[k], angle[k], direction[k] = m.t_s, m.angle_rad, m.direction_rad
-        signed[k] = m.signed_angle_rad(c)
-        p[k], v[k], fresh[k], age[k] = m.pressure_pa, m.valve_state, m.fresh, m.sample_age_s
-        if k == n:
-            break
+    for k in range(n):
         command = schedule.command(k)
-        cmd[k] = float(command.values[c]) if schedule.kind != "cycle" else float("nan")
+        rec.add(m, c, 0.0, float(command.values[c]) if schedule.kind != "cycle" else 0.0, {}, None)
         plant.write(command)
         plant.advance()
         m = plant.read()
-    return RunRecord(
-        dt=schedule.dt,
-        chamber=c,
-        t_s=t,
-        angle_rad=angle,
-        direction_rad=direction,
-        signed_angle_rad=signed,
-        reference_rad=np.zeros(n + 1),
-        command_pa=np.nan_to_num(cmd),
-        pressure_pa=p,
-        valve_state=v,
-        fresh=fresh,
-        sample_age_s=age,
-        meta={"schedule": schedule.to_dict()},
-    )
-
-
-def signed_pressure(pressure_pa: np.ndarray, chamber: int) -> np.ndarray:
-    """Signed input [Pa] of the deactuation loop: released chamber minus the opposite one."""
-    p = np.asarray(pressure_pa, dtype=float)
-    return p[..., chamber] - p[..., (chamber + N_CHAMBERS // 2) % N_CHAMBERS]
+    rec.add(m, c, 0.0, 0.0, {}, None)
+    return rec.record(schedule.dt, c, meta={"schedule": schedule.to_dict()})
 
 
 _MODEL_CACHE: dict[tuple, ArxModel] = {}

@@ -20,7 +20,7 @@ import numpy as np
 
 from controllers.chamber_map import ChamberMap
 from twin.config import TwinConfig
-from twin.experiment import accepts_applied_input, signed_pressure
+from twin.experiment import RunRecorder, accepts_applied_input, controller_step, signed_pressure
 from twin.metrics import METRIC_NAMES, deactuation_metrics
 from twin.plant import N_CHAMBERS, Command, InitialState, Plant
 from twin.runlog import RunRecord
@@ -51,27 +51,13 @@ def run_trajectory(plant: Plant, make_controller, spec: TrajectorySpec, *, name:
     n_inf, n_rel = round(spec.inflate_s / ts), round(spec.release_s / ts)
     total = len(spec.chambers) * (n_inf + n_rel) + 1
     poses = getattr(plant, "body_poses", None)
-    nb = poses()[0].shape[0] if poses else 0
-    t = np.zeros(total)
-    angle, direction, signed, cmd = (np.zeros(total) for _ in range(4))
-    p = np.zeros((total, N_CHAMBERS))
-    v = np.zeros((total, N_CHAMBERS), dtype=np.int8)
-    fresh, age = np.ones(total, dtype=bool), np.zeros(total)
-    pos = np.zeros((total, nb, 3)) if nb else None
-    quat = np.zeros((total, nb, 4)) if nb else None
+    rec = RunRecorder(total, poses()[0].shape[0] if poses else 0)
     phases: list[dict[str, Any]] = []
     events: list[tuple[float, str]] = []
     m = plant.reset(InitialState(settle_s=0.5))
-    k = 0
 
     def record(m, chamber: int, u: float) -> None:
-        nonlocal k
-        t[k], angle[k], direction[k] = m.t_s, m.angle_rad, m.direction_rad
-        signed[k], cmd[k] = m.signed_angle_rad(chamber), u
-        p[k], v[k], fresh[k], age[k] = m.pressure_pa, m.valve_state, m.fresh, m.sample_age_s
-        if pos is not None and quat is not None:
-            pos[k], quat[k] = poses()
-        k += 1
+        rec.add(m, chamber, 0.0, u, {}, poses() if poses else None)
 
     try:
         for c in spec.chambers:
@@ -88,16 +74,14 @@ def run_trajectory(plant: Plant, make_controller, spec: TrajectorySpec, *, name:
             ctrl, cmap = make_controller(), ChamberMap(c)
             theta0 = m.signed_angle_rad(c)
             ctrl.reset(theta0, float(m.pressure_pa[c]))
-            phases.append({"chamber": c, "release_index": k})
+            phases.append({"chamber": c, "release_index": rec.k})
             events.append((m.t_s, f"release chamber {c} at {math.degrees(theta0):.2f} deg"))
-            feed = accepts_applied_input(ctrl) and getattr(ctrl, "input_delay", 0) > 0
+            feed, p_prev = accepts_applied_input(ctrl), None
             for _ in range(n_rel):
-                if feed:  # the newest realised input: the pressure measured now
-                    u = ctrl.step(m.signed_angle_rad(c), 0.0, u_applied_prev=signed_pressure(m, c))
-                else:
-                    u = ctrl.step(m.signed_angle_rad(c), 0.0)
+                u = controller_step(ctrl, m, c, True, p_prev, feed=feed)
                 record(m, c, u)
                 plant.write(Command.pressures(cmap.pressures(u)))
+                p_prev = signed_pressure(m.pressure_pa, c)
                 plant.advance()
                 m = plant.read()
         record(m, spec.chambers[-1], 0.0)
@@ -106,17 +90,11 @@ def run_trajectory(plant: Plant, make_controller, spec: TrajectorySpec, *, name:
         raise
     for ph in phases:
         i0 = ph["release_index"]
-        i1 = min(i0 + n_rel, k - 1)
+        i1 = min(i0 + n_rel, rec.k - 1)
         ph["end_index"] = i1
-        ph["metrics"] = deactuation_metrics(t[i0 : i1 + 1], signed[i0 : i1 + 1])
-    return RunRecord(
-        dt=ts, chamber=spec.chambers[0], t_s=t[:k], angle_rad=angle[:k],
-        direction_rad=direction[:k], signed_angle_rad=signed[:k], reference_rad=np.zeros(k),
-        command_pa=cmd[:k], pressure_pa=p[:k], valve_state=v[:k], fresh=fresh[:k],
-        sample_age_s=age[:k], release_index=phases[0]["release_index"],
-        body_pos=None if pos is None else pos[:k], body_quat=None if quat is None else quat[:k],
-        events=events, meta={"name": name, "phases": phases},
-    )  # fmt: skip
+        ph["metrics"] = deactuation_metrics(rec.t[i0 : i1 + 1], rec.signed[i0 : i1 + 1])
+    return rec.record(ts, spec.chambers[0], phases[0]["release_index"], events=events,
+                      meta={"name": name, "phases": phases})  # fmt: skip
 
 
 def tip_path_png(path: Path, runs: dict[str, RunRecord]) -> Path:
