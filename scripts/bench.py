@@ -43,10 +43,10 @@ class _DampingBrake:
 
 def _twin_rtf(controller_factory, repeats: int) -> tuple[float, float, float, int]:
     """(median loop wall [s], median bare wall [s], median ratio, physics steps) for a 5 s run."""
-    from twin.config import TwinConfig
     from twin.experiment import DeactuationSpec, run_deactuation
+    from twin.physics.config import TwinConfig
+    from twin.physics.twin_plant import TwinPlant
     from twin.plant import InitialState
-    from twin.sim import TwinPlant
 
     cfg = TwinConfig()
     spec = DeactuationSpec(duration_s=5.0, pre_release_s=0.0, settle_s=0.0)
@@ -68,8 +68,8 @@ def _twin_rtf(controller_factory, repeats: int) -> tuple[float, float, float, in
 def bench_twin(repeats: int = 5) -> list[dict]:
     from controllers.open_loop import OpenLoop, OpenLoopParams
     from twin.commands import build_controller
-    from twin.config import TwinConfig
     from twin.identify_twin import identify_default_model
+    from twin.physics.config import TwinConfig
 
     cfg = TwinConfig()
     model = identify_default_model(cfg)
@@ -96,10 +96,10 @@ def bench_twin(repeats: int = 5) -> list[dict]:
 def bench_recording(repeats: int = 5) -> list[dict]:
     """What writing run.rrd adds to a simulated run (the recording is written after the run)."""
     from twin import viz
-    from twin.config import TwinConfig
     from twin.experiment import DeactuationSpec, run_deactuation
-    from twin.model import body_names, geometry_meta
-    from twin.sim import TwinPlant
+    from twin.physics.body import body_names, geometry_meta
+    from twin.physics.config import TwinConfig
+    from twin.physics.twin_plant import TwinPlant
 
     cfg = TwinConfig()
     spec = DeactuationSpec(duration_s=5.0)

@@ -13,8 +13,8 @@ import sys
 from dataclasses import fields
 from pathlib import Path
 
-from twin.config import SECTIONS, preset
-from twin.model import ROBOT_NAME, BodyProperties, build_mjcf
+from twin.physics.body import ROBOT_NAME, BodyProperties, build_mjcf
+from twin.physics.config import SECTIONS, preset
 
 ROOT = Path(__file__).resolve().parents[1]
 ASSET = ROOT / "assets" / ROBOT_NAME

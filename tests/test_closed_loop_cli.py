@@ -12,10 +12,10 @@ import pytest
 
 from controllers.base import ControllerError
 from twin.commands import build_controller
-from twin.config import ConfigError, TwinConfig
 from twin.experiment import DeactuationSpec, run_deactuation
+from twin.physics.config import ConfigError, TwinConfig
+from twin.physics.twin_plant import TwinPlant
 from twin.plant import Measurement, ValveState
-from twin.sim import TwinPlant
 
 
 def test_compare_cli_writes_the_table_folder_and_figure(tmp_path):

@@ -14,7 +14,7 @@ import pytest
 
 from controllers.impedance import ImpedanceSpec
 from twin import compare
-from twin.config import TwinConfig
+from twin.physics.config import TwinConfig
 
 DEG = math.pi / 180.0
 

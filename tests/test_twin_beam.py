@@ -7,10 +7,10 @@ from dataclasses import replace
 
 import pytest
 
-from twin.beam import BeamSpec, euler_bernoulli_tip_mass_f1_hz, natural_frequencies_hz
-from twin.config import BodyConfig, TwinConfig
-from twin.model import BodyProperties, Section
-from twin.modelinfo import beam_spec, mujoco_frequencies_hz, static_bend_per_kpa_deg
+from twin.physics.beam import BeamSpec, euler_bernoulli_tip_mass_f1_hz, natural_frequencies_hz
+from twin.physics.body import BodyProperties, Section
+from twin.physics.config import BodyConfig, TwinConfig
+from twin.physics.report import beam_spec, mujoco_frequencies_hz, static_bend_per_kpa_deg
 
 
 def test_section_second_moment_against_hand_computation():

@@ -10,8 +10,8 @@ import tomllib
 
 import pytest
 
-from twin.config import load_config, preset
 from twin.metrics import METRIC_NAMES
+from twin.physics.config import load_config, preset
 
 
 def _twin(*argv, cwd):
@@ -73,7 +73,7 @@ def test_model_json_reports_frequencies_beside_references(tmp_path):
 def test_shipped_asset_matches_the_builder():
     from pathlib import Path
 
-    from twin.model import build_mjcf
+    from twin.physics.body import build_mjcf
 
     asset = Path(__file__).resolve().parents[1] / "assets" / "soft_parallel_robot" / "robot.xml"
     assert asset.read_text() == build_mjcf(preset("paper")), "run: python scripts/write_asset.py"

@@ -9,7 +9,7 @@ from dataclasses import replace
 
 import pytest
 
-from twin.config import BodyConfig, ConfigError, SimConfig, TwinConfig, load_config, preset
+from twin.physics.config import BodyConfig, ConfigError, SimConfig, TwinConfig, load_config, preset
 
 
 @pytest.mark.parametrize(

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 from controllers.open_loop import OpenLoop, OpenLoopParams
-from twin.config import BodyConfig, SensorConfig, SimConfig, TwinConfig
 from twin.experiment import DeactuationSpec, run_deactuation
 from twin.metrics import deactuation_metrics
+from twin.physics.config import BodyConfig, SensorConfig, SimConfig, TwinConfig
+from twin.physics.sensor import tilt_from_quat
+from twin.physics.twin_plant import TwinPlant
 from twin.plant import Command, InitialState, Plant, ValveState
-from twin.sensor import tilt_from_quat
-from twin.sim import TwinPlant
 
 
 def _quat_axis_angle(axis, angle):

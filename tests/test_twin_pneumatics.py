@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from twin.config import PneumaticsConfig
+from twin.physics.config import PneumaticsConfig
+from twin.physics.pneumatics import R_AIR, RHO0, Pneumatics, iso6358_mass_flow, regulator_decision
 from twin.plant import ValveState
-from twin.pneumatics import R_AIR, RHO0, Pneumatics, iso6358_mass_flow, regulator_decision
 
 I, H, E = int(ValveState.INFLATE), int(ValveState.HOLD), int(ValveState.EXHAUST)
 AREA = 5e-5

@@ -24,7 +24,7 @@ class UserError(Exception):
 def _user_error_types() -> tuple[type[BaseException], ...]:
     from controllers.arx_model import ArxModelError
     from controllers.base import ControllerError
-    from twin.config import ConfigError
+    from twin.physics.config import ConfigError
     from twin.plant import PlantError
 
     types: list[type[BaseException]] = [

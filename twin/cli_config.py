@@ -13,7 +13,7 @@ import math
 from dataclasses import MISSING, fields
 from typing import Any
 
-from twin.config import PRESETS, SECTIONS, ConfigError, TwinConfig, load_config, preset
+from twin.physics.config import PRESETS, SECTIONS, ConfigError, TwinConfig, load_config, preset
 
 
 def _bool(text: str) -> bool:

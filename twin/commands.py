@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from twin.cli_config import config_from_args
-from twin.config import TwinConfig
+from twin.physics.config import TwinConfig
 
 DEG = math.pi / 180.0
 
@@ -107,7 +107,7 @@ def open_plant(args: argparse.Namespace, cfg: TwinConfig, folder: Path, chamber:
                 print(f"live view: {view.url}", file=sys.stderr, flush=True)
             return view, _closing_view(session, view), f"rig {args.rig}"
         return plant, session, f"rig {args.rig}"
-    from twin.sim import TwinPlant
+    from twin.physics.twin_plant import TwinPlant
 
     return TwinPlant(cfg), contextlib.nullcontext(), "twin"
 
@@ -198,7 +198,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from controllers.arx_model import ArxModel
     from twin.experiment import DeactuationSpec, run_deactuation
     from twin.metrics import deactuation_metrics, format_metrics_table
-    from twin.model import body_names, geometry_meta
+    from twin.physics.body import body_names, geometry_meta
     from twin.runfolder import new_run_dir, write_run
 
     cfg = config_from_args(args)
@@ -255,8 +255,8 @@ def _attach_impedance_reference(run, args: argparse.Namespace) -> None:
 
 # ---- model ---------------------------------------------------------------------------------
 def cmd_model(args: argparse.Namespace) -> int:
-    from twin.model import build_mjcf
-    from twin.modelinfo import format_model_report, model_report
+    from twin.physics.body import build_mjcf
+    from twin.physics.report import format_model_report, model_report
 
     cfg = config_from_args(args)
     report = model_report(cfg)

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from twin.config import ConfigError, TwinConfig
+from twin.physics.config import ConfigError, TwinConfig
 from twin.runlog import RunRecord
 
 DEG = math.pi / 180.0
@@ -106,8 +106,8 @@ def run_job(job: RunJob) -> RunRecord:
     """Build the controller and a twin of ``job.cfg`` and run the deactuation (worker side)."""
     from twin.commands import build_controller
     from twin.experiment import DeactuationSpec, impedance_reference, run_deactuation
-    from twin.model import body_names, geometry_meta
-    from twin.sim import TwinPlant
+    from twin.physics.body import body_names, geometry_meta
+    from twin.physics.twin_plant import TwinPlant
 
     cfg = job.cfg
     ctrl = build_controller(job.kind, job.params, cfg, job.model)

@@ -24,7 +24,7 @@ import numpy as np
 
 from controllers.base import Controller
 from controllers.chamber_map import ChamberMap
-from twin.config import ExperimentConfig
+from twin.physics.config import ExperimentConfig
 from twin.plant import N_CHAMBERS, Command, InitialState, Measurement, Plant, ValveState
 from twin.runlog import RunRecord
 

@@ -7,8 +7,8 @@ import math
 from dataclasses import replace
 
 from controllers.arx_model import ArxModel
-from twin.config import TwinConfig
 from twin.experiment import RunRecorder, signed_pressure
+from twin.physics.config import TwinConfig
 from twin.plant import InitialState, Plant
 from twin.runlog import RunRecord
 
@@ -60,7 +60,7 @@ def identify_default_model(
     from twin.ident import from_arrays, split, steps_schedule
     from twin.ident.report import selected_model
     from twin.ident.select import grid_search
-    from twin.sim import TwinPlant
+    from twin.physics.twin_plant import TwinPlant
 
     key = (cfg, float(duration_s), int(n), int(m), int(seed))
     if key in _MODEL_CACHE:

@@ -14,7 +14,7 @@ import datetime as _dt
 from pathlib import Path
 from typing import Any
 
-from twin.config import TwinConfig
+from twin.physics.config import TwinConfig
 from twin.runlog import RunRecord, write_json
 
 

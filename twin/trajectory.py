@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 
 from controllers.chamber_map import ChamberMap
-from twin.config import TwinConfig
 from twin.experiment import RunRecorder, accepts_applied_input, controller_step, signed_pressure
 from twin.metrics import METRIC_NAMES, deactuation_metrics
+from twin.physics.config import TwinConfig
 from twin.plant import N_CHAMBERS, Command, InitialState, Plant
 from twin.runlog import RunRecord
 from twin.viz_geometry import plate_normals
@@ -141,7 +141,7 @@ def tip_path_png(path: Path, runs: dict[str, RunRecord]) -> Path:
 def cmd_trajectory(args: argparse.Namespace) -> int:
     from twin.cli_config import config_from_args
     from twin.commands import _print_json, _say, build_controller, open_plant
-    from twin.model import body_names, geometry_meta
+    from twin.physics.body import body_names, geometry_meta
     from twin.runfolder import new_run_dir
 
     cfg: TwinConfig = config_from_args(args)

@@ -16,8 +16,8 @@ import math
 import numpy as np
 
 from controllers.ziegler_nichols import UltimateGain, ZnGains, find_ultimate_gain, zn_gains
-from twin.config import TwinConfig
 from twin.experiment import DeactuationSpec, run_deactuation
+from twin.physics.config import TwinConfig
 
 _CACHE: dict[tuple[TwinConfig, float], tuple[UltimateGain, ZnGains]] = {}
 P_LOOP_DURATION_S = 3.0  # long enough for about ten periods of the body's swing [s]
@@ -48,7 +48,7 @@ def p_loop_response(
     cfg: TwinConfig, gain_pa_per_rad: float, duration_s: float = P_LOOP_DURATION_S
 ) -> np.ndarray:
     """Signed angle [rad] after release under u = -K theta on a fresh twin of ``cfg``."""
-    from twin.sim import TwinPlant
+    from twin.physics.twin_plant import TwinPlant
 
     e = cfg.experiment
     spec = DeactuationSpec(e.chamber, e.actuation_pressure_pa, e.settle_s, 0.0, duration_s)

@@ -68,8 +68,8 @@ def chamber_points(run: RunRecord) -> np.ndarray:
     """(T, 6, n_disks + 2, 3) points of each chamber: on the base (z = 0), at each disk's frame
     and at the plate's frame (its lower face), at the chamber radius and azimuth.
 
-    Body frames follow ``twin/model.py``: each body's frame is its lower face, the body extends
-    along its local +z.
+    Body frames follow ``twin/physics/body.py``: each body's frame is its lower face, the body
+    extends along its local +z.
     """
     g, names = run.meta["geometry"], list(run.body_names)
     idx = [i for i, n in enumerate(names) if n.startswith("disk")] + [names.index("plate")]

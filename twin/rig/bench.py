@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def default_plant_spec() -> str:
     """The MuJoCo twin if present, else the tests' first-order fake (a repo checkout)."""
-    if importlib.util.find_spec("twin.sim") is not None:
+    if importlib.util.find_spec("twin.physics.twin_plant") is not None:
         return "twin"
     return "test_rig_support:FirstOrderPlant"
 

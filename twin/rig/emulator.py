@@ -233,19 +233,19 @@ class VirtualRig:
 
 
 def resolve_plant_factory(spec: str, config: str | None = None) -> Callable[[], Plant]:
-    """``twin`` (the MuJoCo twin, ``twin.sim.TwinPlant``) or ``module:callable``."""
+    """``twin`` (the MuJoCo twin, ``twin.physics.twin_plant.TwinPlant``) or ``module:callable``."""
     if spec == "twin":
         try:
-            sim = importlib.import_module("twin.sim")
+            sim = importlib.import_module("twin.physics.twin_plant")
             cls = sim.TwinPlant
         except (ImportError, AttributeError) as exc:
             raise RigError(
-                f"--plant twin: twin.sim.TwinPlant is not available ({exc}); allowed: twin or"
-                " MODULE:CALLABLE"
+                f"--plant twin: twin.physics.twin_plant.TwinPlant is not available ({exc});"
+                " allowed: twin or MODULE:CALLABLE"
             ) from exc
         if config is None:
             return cls
-        from twin.config import load_config
+        from twin.physics.config import load_config
 
         return lambda: cls(load_config(config))
     mod, sep, attr = spec.partition(":")

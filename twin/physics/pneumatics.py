@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 
-from twin.config import PneumaticsConfig
+from twin.physics.config import PneumaticsConfig
 from twin.plant import N_CHAMBERS, ValveState
 
 R_AIR = 287.05  # specific gas constant of air [J/(kg K)]

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from twin.config import SensorConfig
+from twin.physics.config import SensorConfig
 
 
 def tilt_from_quat(q_wxyz: np.ndarray) -> tuple[float, float]:

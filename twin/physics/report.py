@@ -9,9 +9,9 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from twin.beam import BeamSpec, euler_bernoulli_tip_mass_f1_hz, natural_frequencies_hz
-from twin.config import TwinConfig
-from twin.model import BodyProperties, build_mjcf
+from twin.physics.beam import BeamSpec, euler_bernoulli_tip_mass_f1_hz, natural_frequencies_hz
+from twin.physics.body import BodyProperties, build_mjcf
+from twin.physics.config import TwinConfig
 
 
 def beam_spec(
@@ -79,7 +79,7 @@ def static_bend_per_kpa_deg(cfg: TwinConfig, pressure_pa: float = 1e3) -> float:
     d.ctrl[0] = pressure_pa
     mujoco.mj_step(m, d, nstep=int(3.0 / m.opt.timestep))
     q = d.sensordata[m.sensor("imu_quat").adr[0] : m.sensor("imu_quat").adr[0] + 4]
-    from twin.sensor import tilt_from_quat
+    from twin.physics.sensor import tilt_from_quat
 
     angle, _ = tilt_from_quat(q)
     return math.degrees(angle) / (pressure_pa / 1e3)

@@ -8,11 +8,11 @@ from collections import deque
 import mujoco
 import numpy as np
 
-from twin.config import TwinConfig
-from twin.model import BodyProperties, body_names, build_mjcf
+from twin.physics.body import BodyProperties, body_names, build_mjcf
+from twin.physics.config import TwinConfig
+from twin.physics.pneumatics import Pneumatics
+from twin.physics.sensor import SensorLink
 from twin.plant import N_CHAMBERS, Command, CommandMode, InitialState, Measurement, ValveState
-from twin.pneumatics import Pneumatics
-from twin.sensor import SensorLink
 
 
 class TwinPlant:
