@@ -14,7 +14,9 @@ import importlib
 import math
 import platform
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -43,7 +45,7 @@ class _DampingBrake:
 
 def _twin_rtf(controller_factory, repeats: int) -> tuple[float, float, float, int]:
     """(median loop wall [s], median bare wall [s], median ratio, physics steps) for a 5 s run."""
-    from twin.experiment import DeactuationSpec, run_deactuation
+    from twin.experiments.episode import DeactuationSpec, run_deactuation
     from twin.physics.config import TwinConfig
     from twin.physics.twin_plant import TwinPlant
     from twin.plant import InitialState
@@ -67,8 +69,8 @@ def _twin_rtf(controller_factory, repeats: int) -> tuple[float, float, float, in
 
 def bench_twin(repeats: int = 5) -> list[dict]:
     from controllers.open_loop import OpenLoop, OpenLoopParams
-    from twin.commands import build_controller
-    from twin.identify_twin import identify_default_model
+    from twin.cli.commands import build_controller
+    from twin.experiments.identification import identify_default_model
     from twin.physics.config import TwinConfig
 
     cfg = TwinConfig()
@@ -96,7 +98,7 @@ def bench_twin(repeats: int = 5) -> list[dict]:
 def bench_recording(repeats: int = 5) -> list[dict]:
     """What writing run.rrd adds to a simulated run (the recording is written after the run)."""
     from twin import viz
-    from twin.experiment import DeactuationSpec, run_deactuation
+    from twin.experiments.episode import DeactuationSpec, run_deactuation
     from twin.physics.body import body_names, geometry_meta
     from twin.physics.config import TwinConfig
     from twin.physics.twin_plant import TwinPlant
@@ -142,14 +144,34 @@ def bench_recording(repeats: int = 5) -> list[dict]:
     ]
 
 
+def bench_compare() -> list[dict]:
+    """Wall time of a full ``twin compare --no-rrd --json`` (cold process, target < 10 s)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        subprocess.run(
+            [sys.executable, "-m", "twin.cli", "compare", "--no-rrd", "--json", "--out", tmp],
+            check=True,
+            capture_output=True,
+        )
+        wall = time.perf_counter() - t0
+    return [
+        {
+            "name": "twin compare (6 runs, ARX + ZN design, 2 workers)",
+            "value": wall,
+            "unit": "s",
+            "note": "cold process, --no-rrd; target < 10 s",
+        }
+    ]
+
+
 SECTIONS: dict[str, Callable[[], list[dict]] | str] = {
     "twin": bench_twin,
     "recording": bench_recording,
     "ident": "twin.ident.bench",
     "controllers": "controllers.bench",
     "rig": "twin.rig.bench",
-    "compare": "twin.compare",
-    "viz": "twin.viz",
+    "compare": bench_compare,
+    "viz": "twin.viz.bench",
 }
 
 

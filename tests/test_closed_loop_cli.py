@@ -1,4 +1,4 @@
-"""``twin compare`` end to end, ``twin.tuning`` on the twin, and a NaN fed to a controller."""
+"""``twin compare`` end to end, ZN tuning on the twin, and a NaN fed to a controller."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from controllers.base import ControllerError
-from twin.commands import build_controller
-from twin.experiment import DeactuationSpec, run_deactuation
+from twin.experiments.design import ControllerDesign
+from twin.experiments.episode import DeactuationSpec, run_deactuation
 from twin.physics.config import ConfigError, TwinConfig
 from twin.physics.twin_plant import TwinPlant
 from twin.plant import Measurement, ValveState
@@ -44,7 +44,7 @@ def test_compare_cli_writes_the_table_folder_and_figure(tmp_path):
 
 
 def test_perturbation_parser_names_the_allowed_values():
-    from twin.compare import parse_perturbation, perturbed
+    from twin.experiments.jobs import parse_perturbation, perturbed
 
     assert parse_perturbation("youngs_modulus=-20%") == ("youngs_modulus", pytest.approx(-0.2))
     cfg = perturbed(TwinConfig(), [("plate_mass", 0.5)])
@@ -54,14 +54,12 @@ def test_perturbation_parser_names_the_allowed_values():
 
 
 def test_ziegler_nichols_on_twin_gives_a_usable_pid():
-    from twin.tuning import ultimate_gain_on_twin, ziegler_nichols_on_twin
-
     cfg = TwinConfig()
-    ult = ultimate_gain_on_twin(cfg)
+    design = ControllerDesign(cfg)
+    ult, zn = design.ziegler_nichols()
     assert 0.05 < ult.tu_s < 1.0 and ult.ku > 0
-    zn = ziegler_nichols_on_twin(cfg)
     assert zn.kp == pytest.approx(0.6 * ult.ku)
-    ctrl = build_controller("pid", {}, cfg)  # gains from ZN
+    ctrl = design.controller("pid", {})  # gains from ZN
     ctrl.reset(0.1)
     assert math.isfinite(ctrl.step(0.1, 0.0))
 
@@ -79,7 +77,8 @@ class _NanSensor(TwinPlant):
 def test_a_nan_angle_stops_the_run_with_a_clear_error_and_vents():
     cfg = TwinConfig()
     plant = _NanSensor(cfg)
-    pid = build_controller("pid", {"k1": 1.0, "k2": 1.5, "gain_pa_per_rad_s": 1200.0}, cfg)
+    gains = {"k1": 1.0, "k2": 1.5, "gain_pa_per_rad_s": 1200.0}
+    pid = ControllerDesign(cfg).controller("pid", gains)
     with pytest.raises(ControllerError, match="theta"):
         run_deactuation(plant, pid, DeactuationSpec(duration_s=0.5))
     assert np.all(plant.pneumatics._requested == np.full(6, int(ValveState.EXHAUST)))

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from controllers.impedance import ImpedanceSpec
-from twin import compare
+from twin.experiments import jobs as compare
 from twin.physics.config import TwinConfig
 
 DEG = math.pi / 180.0
@@ -28,12 +28,12 @@ def cfg() -> TwinConfig:
 def fig8(cfg):
     model, zn = compare.design(cfg, True, True)
     runs = compare.run_all(compare.compare_jobs(cfg, cfg, model, zn))
-    return runs, compare.metrics_of(runs)
+    return runs, compare.metrics_of(runs), model
 
 
 @pytest.fixture(scope="module")
 def sweeps(cfg, fig8):
-    model, _ = compare.design(cfg, True, False)  # cached in this process
+    model = fig8[2]  # designed once, on the nominal twin
     base = {"m": 1.0, "b": 20.0, "k_bar": 500.0}
     jobs = compare.sweep_jobs(cfg, cfg, "b", [15.0, 20.0, 25.0, 30.0], model, base)
     jobs += compare.sweep_jobs(cfg, cfg, "m", [1.0, 2.0, 4.0], model, base)
@@ -59,7 +59,7 @@ def test_open_loop_keeps_the_paper_swing_and_settling(fig8):
 
 
 def test_every_run_stays_within_supply_and_finite(fig8, cfg):
-    runs, _ = fig8
+    runs = fig8[0]
     sup = cfg.pneumatics.supply_pressure_pa
     for name, r in runs.items():
         assert np.all(np.isfinite(r.signed_angle_rad)) and np.all(np.isfinite(r.pressure_pa)), name

@@ -13,9 +13,9 @@ import pytest
 from scipy.signal import lfilter
 
 from controllers.arx_model import ArxModel
-from twin.ident.cli import add_identify_arguments, run_identify
+from twin.cli.identify import add_identify_arguments, run_identify
+from twin.experiments.runlog import RunRecord
 from twin.ident.excitation import Schedule
-from twin.runlog import RunRecord
 
 ROOT = Path(__file__).resolve().parents[1]
 A_TRUE = -np.real(np.poly([0.93 * np.exp(0.35j), 0.93 * np.exp(-0.35j), 0.5]))[1:]
@@ -135,7 +135,8 @@ def test_bad_input_exit_2_one_line(tmp_path, capsys, argv, message):
 
 def test_package_imports_no_mujoco():
     code = (
-        "import sys, twin.ident, twin.ident.cli, twin.ident.bench; print('mujoco' in sys.modules)"
+        "import sys, twin.ident, twin.cli.identify, twin.ident.bench;"
+        " print('mujoco' in sys.modules)"
     )
     out = subprocess.run(
         [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True,

@@ -1,4 +1,4 @@
-"""Loading run CSVs (twin.runlog format) for identification, and every bad-input message."""
+"""Loading run CSVs (the runlog format) for identification, and every bad-input message."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
+from twin.experiments.runlog import RunRecord
 from twin.ident.data import IdentificationError
 from twin.ident.logs import from_record, load_log
-from twin.runlog import RunRecord
 
 
 def record(N=300, dt=0.02, chamber=2, jitter=None, seed=0):

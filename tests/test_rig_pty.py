@@ -18,13 +18,13 @@ import pytest
 import serial
 from test_rig_support import ROOT, Emulator, env, wait_for
 
+from twin.experiments.runlog import PRESSURE_COLUMNS, SCALAR_COLUMNS, VALVE_COLUMNS, RunRecord
 from twin.plant import Command, InitialState, Measurement, PlantError
 from twin.rig import RigError, codec
 from twin.rig.driver import RigDriver, connect
 from twin.rig.plant import RigPlant
 from twin.rig.session import StreamingCsvLog, run_rig_session
 from twin.rig.transport import describe_open_error
-from twin.runlog import PRESSURE_COLUMNS, SCALAR_COLUMNS, VALVE_COLUMNS, RunRecord
 
 
 def test_handshake_and_ping() -> None:
@@ -337,7 +337,7 @@ def test_streaming_log_matches_runlog_write_csv(tmp_path: Path) -> None:
 
 def test_open_rig_plant_streams_log_and_close_marks_status(tmp_path: Path) -> None:
     """The lead's loop style: plain try/finally plant.close(), no session wrapper."""
-    from twin.rig.cli import open_rig_plant
+    from twin.cli.rig import open_rig_plant
 
     with Emulator() as emu:
         for name, fail in (("ok", False), ("interrupted", True)):

@@ -76,10 +76,10 @@ def env() -> dict[str, str]:
 
 
 class Emulator:
-    """``python -m twin.rig.emulator --plant FAKE ...`` in a child process; ``.path`` is the pty."""
+    """``python -m twin.cli emulate --plant FAKE ...`` in a child process; ``.path`` is the pty."""
 
     def __init__(self, *args: str, plant: str = FAKE, event_log: Path | None = None) -> None:
-        cmd = [sys.executable, "-m", "twin.rig.emulator", "--plant", plant, *args]
+        cmd = [sys.executable, "-m", "twin.cli", "emulate", "--plant", plant, *args]
         if event_log is not None:
             cmd += ["--event-log", str(event_log)]
         self.event_log = event_log

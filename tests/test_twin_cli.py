@@ -10,7 +10,7 @@ import tomllib
 
 import pytest
 
-from twin.metrics import METRIC_NAMES
+from twin.experiments.metrics import METRIC_NAMES
 from twin.physics.config import load_config, preset
 
 

@@ -100,8 +100,8 @@ def test_cli_bad_input_exits_2_with_one_line(argv, fragment, tmp_path):
 
 
 def test_kpa_flags_reach_the_si_field():
-    from twin.cli import build_parser
-    from twin.cli_config import config_from_args
+    from twin.cli.config import config_from_args
+    from twin.cli.main import build_parser
 
     args = build_parser().parse_args(
         ["simulate", "--actuation-pressure-kpa", "20", "--length-m", "0.12"]

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from twin.metrics import METRIC_NAMES, deactuation_metrics
+from twin.experiments.metrics import METRIC_NAMES, deactuation_metrics
 
 D = math.pi / 180
 

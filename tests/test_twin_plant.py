@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from controllers.open_loop import OpenLoop, OpenLoopParams
-from twin.experiment import DeactuationSpec, run_deactuation
-from twin.metrics import deactuation_metrics
+from twin.experiments.episode import DeactuationSpec, run_deactuation
+from twin.experiments.metrics import deactuation_metrics
 from twin.physics.config import BodyConfig, SensorConfig, SimConfig, TwinConfig
 from twin.physics.sensor import tilt_from_quat
 from twin.physics.twin_plant import TwinPlant

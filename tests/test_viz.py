@@ -1,4 +1,4 @@
-"""Recordings written by twin/viz.py, read back from the .rrd files (Rerun strict mode)."""
+"""Recordings written by twin.viz, read back from the .rrd files (Rerun strict mode)."""
 
 from __future__ import annotations
 
@@ -13,8 +13,9 @@ import rerun as rr  # tests read recordings back; in twin/ only viz imports it
 from rerun.chunk import RrdReader
 
 from twin import viz
+from twin.experiments.runlog import RunRecord
 from twin.plant import Measurement
-from twin.runlog import RunRecord
+from twin.viz import bench as viz_bench
 
 ROOT = Path(__file__).resolve().parents[1]
 T, DT, N_DISKS = 250, 0.02, 10
@@ -377,7 +378,7 @@ def test_strict_mode_raises_on_misuse():
 
 
 def test_benchmark_rows():
-    rows = viz.run_benchmarks(repeats=1, import_time=False)
+    rows = viz_bench.run_benchmarks(repeats=1, import_time=False)
     assert {r["name"] for r in rows} >= {"viz.record_run_5s_12bodies"}
     for r in rows:
         assert set(r) == {"name", "value", "unit", "note"} and r["value"] > 0
@@ -385,12 +386,12 @@ def test_benchmark_rows():
 
 def test_only_viz_imports_rerun():
     pattern = re.compile(r"^\s*(import\s+rerun|from\s+rerun)\b", re.MULTILINE)
-    allowed = {ROOT / "twin" / "viz.py"}
+    viz = ROOT / "twin" / "viz"
     offenders = [
         str(p.relative_to(ROOT))
         for d in ("twin", "controllers")
         for p in sorted((ROOT / d).rglob("*.py"))
-        if p not in allowed and pattern.search(p.read_text(encoding="utf-8", errors="replace"))
+        if p.parent != viz and pattern.search(p.read_text(encoding="utf-8", errors="replace"))
     ]
     assert offenders == []
 

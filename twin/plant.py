@@ -10,7 +10,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -91,6 +91,15 @@ class Measurement:
         """
         away = chamber * CHAMBER_SPACING_RAD + math.pi
         return self.angle_rad * math.cos(self.direction_rad - away)
+
+
+def plate_normals(angle_rad: Any, direction_rad: Any) -> np.ndarray:
+    """(T, 3) unit normals of the top plate tilted by ``angle`` toward azimuth ``direction``.
+
+    Convention of ``Measurement.angle_rad`` and ``direction_rad`` (tilt, then its azimuth).
+    """
+    a, d = np.asarray(angle_rad, float), np.asarray(direction_rad, float)
+    return np.stack([np.sin(a) * np.cos(d), np.sin(a) * np.sin(d), np.cos(a)], axis=-1)
 
 
 @dataclass(frozen=True)

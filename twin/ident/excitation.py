@@ -202,7 +202,7 @@ def steps_schedule(
     """Random multi-level pressure steps: each step picks one of ``levels`` equally spaced levels
     in [0, p_max] (never the current one) and holds it for a random time in
     [hold_min_s, hold_max_s] [s]. The defaults are the SMC's identification recipe on the twin
-    (``twin.identify_twin.identify_default_model``)."""
+    (``twin.experiments.identification.identify_default_model``)."""
     _check_common(dt, chamber)
     if not p_max_pa > 0:
         raise IdentificationError(f"p_max = {p_max_pa!r} Pa; allowed: > 0")

@@ -1,4 +1,4 @@
-"""Identification data from a run CSV (format of ``twin.runlog.RunRecord.write_csv``) or a record.
+"""Identification data from a run CSV (``twin.experiments.runlog.RunRecord.write_csv``) or a record.
 
 The CSV names its units in the column names (``_deg``, ``_kpa``, ``_s``); everything returned is
 SI (s, rad, Pa). Problems raise :class:`IdentificationError` with a one-line message.
@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
+from twin.experiments.runlog import PRESSURE_COLUMNS, SCALAR_COLUMNS, VALVE_COLUMNS
 from twin.ident.data import IdentData, IdentificationError
 from twin.ident.regressors import required_samples
-from twin.runlog import PRESSURE_COLUMNS, SCALAR_COLUMNS, VALVE_COLUMNS
 
 DEFAULT_OUTPUT_COLUMN = "signed_angle_deg"
 TIME_COLUMN = "time_s"

@@ -33,7 +33,7 @@ def _start_emulator(plant: str, extra: list[str]) -> tuple[subprocess.Popen, str
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), str(ROOT / "tests"), env.get("PYTHONPATH", "")])
     proc = subprocess.Popen(
-        [sys.executable, "-m", "twin.rig.emulator", "--plant", plant, *extra],
+        [sys.executable, "-m", "twin.cli", "emulate", "--plant", plant, *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True,
     )  # fmt: skip
     path = proc.stdout.readline().strip()

@@ -6,12 +6,11 @@ orientation sensor's samples reach the core as the Bluetooth sensor lines the bo
 optional latency, jitter and drops. Fault injection on the host link: garbage, dropped and split
 frames, disconnect after N seconds.
 
-    python -m twin.rig.emulator --plant twin            # prints the device path, then serves
+    twin emulate --plant twin            # prints the device path, then serves
 """
 
 from __future__ import annotations
 
-import argparse
 import heapq
 import importlib
 import json
@@ -19,7 +18,6 @@ import math
 import os
 import random
 import select
-import sys
 import time
 import tty
 from collections import deque
@@ -282,15 +280,3 @@ def emulate(
     finally:
         os.close(master)
         os.close(slave)
-
-
-def main(argv: list[str] | None = None) -> int:
-    from twin.rig.cli import add_emulate_arguments, run_emulate
-
-    parser = argparse.ArgumentParser(prog="python -m twin.rig.emulator", description=__doc__)
-    add_emulate_arguments(parser)
-    return run_emulate(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,6 +1,6 @@
 """Crash-safe rig runs: a CSV log written as it goes, and a session that always ends safe.
 
-``StreamingCsvLog`` writes the columns of ``twin.runlog.RunRecord.write_csv`` one row per sample,
+``StreamingCsvLog`` writes the columns of ``runlog.RunRecord.write_csv`` one row per sample,
 flushing every row and fsyncing every few; ``status.json`` says running / completed / aborted
 (with the reason). ``rig_session`` guarantees on Ctrl-C, SIGTERM or any exception: exhaust all
 sent, port closed, log flushed, run marked aborted.
@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from twin.experiments.runlog import PA2KPA, PRESSURE_COLUMNS, SCALAR_COLUMNS, VALVE_COLUMNS, _fmt
 from twin.plant import Command, InitialState, Measurement, Plant
-from twin.runlog import PA2KPA, PRESSURE_COLUMNS, SCALAR_COLUMNS, VALVE_COLUMNS, _fmt
 
 
 def _utc() -> str:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.runlog import RunRecord
+from twin.experiments.runlog import RunRecord
 from twin.viz import record_run
 
 

@@ -1,29 +1,34 @@
-"""Command-line building blocks of ``identify``: the options and the run.
+"""``twin identify``: the options, the run, and the paper's experiment on the twin or the rig.
 
 The caller owns the plant: without ``--data``, :func:`run_identify` builds the excitation schedule
 and hands it to ``collect``, which plays it (twin or rig) and returns the samples.
-Standalone, ``python -m twin.ident.cli --data run.csv`` fits a recorded log.
+Standalone, ``python -m twin.cli.identify --data run.csv`` fits a recorded log.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from controllers.arx_model import ArxModelError
+from controllers.arx_model import ArxModel, ArxModelError
+from twin.cli.config import add_config_arguments, config_from_args
+from twin.cli.runfolder import new_run_dir
+from twin.experiments.identification import play_schedule
+from twin.experiments.runlog import write_json
 from twin.ident.data import IdentData, IdentificationError, from_arrays, split
 from twin.ident.excitation import KINDS, Schedule, make_schedule
 from twin.ident.fit import METHODS
 from twin.ident.logs import DEFAULT_OUTPUT_COLUMN, from_record, load_log
 from twin.ident.report import format_table, identification_dict, jsonable, selected_model
 from twin.ident.select import grid_search, parse_range
-from twin.runlog import write_json
 
 MODEL_FILE = "arx_model.json"
 REPORT_FILE = "identification.json"
@@ -216,6 +221,93 @@ def main(argv: Sequence[str] | None = None) -> int:
         argparse.ArgumentParser(prog="identify", description="ARX identification (paper eq. 2)")
     )
     return run_identify(parser.parse_args(argv))
+
+
+# ---- twin identify: the paper's experiment on the twin or the rig -------------------------
+def cmd_identify(args: argparse.Namespace) -> int:
+    """``twin identify``: the paper's experiment on the twin (or the rig), or a log with --data."""
+    cfg = config_from_args(args)
+    if getattr(args, "dt", None) in (None, 0.02):
+        args.dt = cfg.sim.control_period_s
+    if args.chamber is None:
+        args.chamber = cfg.experiment.chamber
+    folder = new_run_dir("identify", args.out)
+    args.out = str(folder)
+    if getattr(args, "rig", None) and not args.data:
+        # board timestamps jitter by a fraction of a millisecond; refit on the Ts grid rather
+        # than refuse data that took the whole experiment to collect
+        args.resample = True
+
+    def collect(schedule):
+        from twin.cli.commands import open_plant
+
+        plant, session, _ = open_plant(args, cfg, folder, schedule.chamber)
+        with session:  # on the rig: samples streamed to rig_stream.csv, exhaust-all at the end
+            record = play_schedule(plant, schedule)
+        if not getattr(args, "rig", None):
+            plant.close()
+        record.write_csv(folder / "timeseries.csv")
+        (folder / "config.toml").write_text(cfg.to_toml())
+        return record
+
+    rc = run_identify(args, None if args.data else collect)
+    if rc in (0, 1):
+        _mark_input_delay(folder / "arx_model.json", args.input_column)
+        if not getattr(args, "no_rrd", False):
+            record_identification(folder, args)
+    return rc
+
+
+def _mark_input_delay(model_path, input_column: str | None) -> None:
+    """A model of the MEASURED chamber pressure (the default input column ``p{c}_kpa``) tells the
+    SMC that a setpoint sent now is what the next sample measures (``input_delay`` = 1)."""
+    column = input_column or "p_kpa"
+    if not (column.startswith("p") and column.endswith("_kpa")):
+        return
+    model = ArxModel.load(model_path)
+    meta = {**model.meta, "command_to_input_delay": 1}
+    replace(model, meta=meta).save(model_path)
+
+
+def record_identification(folder, args: argparse.Namespace) -> None:
+    """``run.rrd`` of an identification: input, output and the selected model's free-run output."""
+    from twin import viz
+    from twin.ident import load_log, simulate
+
+    folder = Path(folder)
+    log = Path(args.data) if args.data else folder / "timeseries.csv"
+    data = load_log(log, args.output_column, args.input_column, args.chamber, args.resample)
+    model = ArxModel.load(folder / "arx_model.json")
+    y_sim = simulate(model, data.u, data.y)
+    deg = 180.0 / math.pi
+    viz.record_series(
+        folder / "run.rrd",
+        {
+            "input pressure": (data.t, data.u * 1e-3),
+            "measured angle": (data.t, data.y * deg),
+            f"model free run (n={model.n}, m={model.m})": (data.t, y_sim * deg),
+        },
+        {"input pressure": "kPa", "measured angle": "deg",
+         f"model free run (n={model.n}, m={model.m})": "deg"},
+        "identification",
+    )  # fmt: skip
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "identify",
+        help="ARX identification: the paper's experiment or a log",
+        conflict_handler="resolve",
+    )
+    add_config_arguments(p)
+    p.add_argument("--rig", metavar="PORT", help="play the experiment on the serial rig at PORT")
+    p.add_argument("--no-rrd", action="store_true", help="do not write the Rerun recording")
+    p.add_argument(
+        "--out", metavar="DIR", default=None, help="run folder (default: runs/identify-<UTC time>)"
+    )
+    p.add_argument("--chamber", type=int, default=None, help="chamber 0..5 (default: the config's)")
+    add_identify_arguments(p)
+    p.set_defaults(handler=cmd_identify)
 
 
 if __name__ == "__main__":

@@ -7,9 +7,10 @@ controller that always commands 0, i.e. both chambers vent (plain exhaust).
 
 Controllers whose ``step`` takes ``u_applied_prev`` (the SMC) are told what the plant really
 applied: the signed measured pressure (released minus opposite chamber) of the previous sample,
-the input column the default ARX model is fitted on (``twin.identify_twin``). The command is a
-setpoint the inner regulator realises during the next period; the measured pressure also carries
-clipping at the supply, regulator error and a chamber that cannot vent faster.
+the input column the default ARX model is fitted on (``twin.experiments.identification``).
+The command is a setpoint the inner regulator realises during the next period; the measured
+pressure also carries clipping at the supply, regulator error and a chamber that cannot vent
+faster.
 """
 
 from __future__ import annotations
@@ -24,9 +25,9 @@ import numpy as np
 
 from controllers.base import Controller
 from controllers.chamber_map import ChamberMap
+from twin.experiments.runlog import RunRecord
 from twin.physics.config import ExperimentConfig
 from twin.plant import N_CHAMBERS, Command, InitialState, Measurement, Plant, ValveState
-from twin.runlog import RunRecord
 
 
 @dataclass(frozen=True)

@@ -94,11 +94,11 @@ def _fmt(x: float) -> str:
 
 def write_json(path: str | Path, obj: Any) -> Path:
     path = Path(path)
-    path.write_text(json.dumps(obj, indent=2, default=_json_default) + "\n")
+    path.write_text(json.dumps(obj, indent=2, default=json_default) + "\n")
     return path
 
 
-def _json_default(o: Any) -> Any:
+def json_default(o: Any) -> Any:
     if isinstance(o, np.ndarray):
         return o.tolist()
     if isinstance(o, np.generic):

@@ -3,7 +3,7 @@
 Layout of ``runs/<command>-<UTC time>/`` (or ``--out DIR``):
 
 - ``timeseries.csv``: samples at the control period, units in the column names;
-- ``metrics.json``: the deactuation metrics (names from ``twin.metrics``) and run facts;
+- ``metrics.json``: the deactuation metrics (names from ``twin.experiments.metrics``) and run facts;
 - ``config.toml``: the full config used (``twin simulate --config`` reads it back);
 - ``run.rrd``: the Rerun recording (``twin view`` opens it).
 """
@@ -14,8 +14,8 @@ import datetime as _dt
 from pathlib import Path
 from typing import Any
 
+from twin.experiments.runlog import RunRecord, write_json
 from twin.physics.config import TwinConfig
-from twin.runlog import RunRecord, write_json
 
 
 def new_run_dir(command: str, out: str | Path | None = None, base: str | Path = "runs") -> Path:

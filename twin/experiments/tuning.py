@@ -5,8 +5,8 @@ plant: the chamber is held at the actuation pressure, released, and from then on
 command u = -K theta [Pa] (clipped to the supply, negative values inflating the opposite chamber)
 drives the same pressure setpoints as every controller. ``find_ultimate_gain`` brackets and
 bisects the smallest K whose oscillation no longer decays; the classic ZN rule then gives the
-PID (``controllers.ziegler_nichols.zn_gains``). Results are cached per configuration in the
-process (one search is a few dozen 2 s runs).
+PID (``controllers.ziegler_nichols.zn_gains``). Nothing is cached here: one search is a few
+dozen 3 s runs, so callers keep the result (``twin.experiments.design.ControllerDesign`` does).
 """
 
 from __future__ import annotations
@@ -16,16 +16,17 @@ import math
 import numpy as np
 
 from controllers.ziegler_nichols import UltimateGain, ZnGains, find_ultimate_gain, zn_gains
-from twin.experiment import DeactuationSpec, run_deactuation
+from twin.experiments.episode import DeactuationSpec, run_deactuation
 from twin.physics.config import TwinConfig
 
-_CACHE: dict[tuple[TwinConfig, float], tuple[UltimateGain, ZnGains]] = {}
 P_LOOP_DURATION_S = 3.0  # long enough for about ten periods of the body's swing [s]
 GAINS_TO_TRY_PA_PER_RAD = tuple(1e3 * 2.0**k for k in range(0, 12))  # 1 kPa/rad .. 2 MPa/rad
 
 
 class _PLoop:
     """u = -K theta [Pa], clipped to +- p_max (the ultimate-gain experiment's controller)."""
+
+    takes_applied_input = False
 
     def __init__(self, gain_pa_per_rad: float, dt: float, p_max_pa: float) -> None:
         self.gain, self.dt, self.p_max = float(gain_pa_per_rad), float(dt), float(p_max_pa)
@@ -64,26 +65,26 @@ def p_loop_response(
     return run.signed_angle_rad[run.release_index :]
 
 
+def tune_on_twin(
+    cfg: TwinConfig, duration_s: float = P_LOOP_DURATION_S
+) -> tuple[UltimateGain, ZnGains]:
+    """Ku [Pa/rad] and Tu [s] of the P-loop on the twin, and the classic ZN PID gains from them."""
+    ult = find_ultimate_gain(
+        lambda k: p_loop_response(cfg, k, duration_s),
+        cfg.sim.control_period_s,
+        gains_to_try=GAINS_TO_TRY_PA_PER_RAD,
+        gain_rtol=0.02,
+        ratio_tol=0.02,
+        max_runs=40,
+    )
+    return ult, zn_gains(ult.ku, ult.tu_s)
+
+
 def ultimate_gain_on_twin(cfg: TwinConfig, duration_s: float = P_LOOP_DURATION_S) -> UltimateGain:
-    """Ku [Pa/rad] and Tu [s] of the P-loop on the twin (cached with the ZN gains)."""
-    return _tune(cfg, duration_s)[0]
+    """Ku [Pa/rad] and Tu [s] of the P-loop on the twin (one search; see ``tune_on_twin``)."""
+    return tune_on_twin(cfg, duration_s)[0]
 
 
 def ziegler_nichols_on_twin(cfg: TwinConfig, duration_s: float = P_LOOP_DURATION_S) -> ZnGains:
     """Classic ZN PID gains (Kp [Pa/rad], Ti [s], Td [s]) found by experiment on the twin."""
-    return _tune(cfg, duration_s)[1]
-
-
-def _tune(cfg: TwinConfig, duration_s: float) -> tuple[UltimateGain, ZnGains]:
-    key = (cfg, float(duration_s))
-    if key not in _CACHE:
-        ult = find_ultimate_gain(
-            lambda k: p_loop_response(cfg, k, duration_s),
-            cfg.sim.control_period_s,
-            gains_to_try=GAINS_TO_TRY_PA_PER_RAD,
-            gain_rtol=0.02,
-            ratio_tol=0.02,
-            max_runs=40,
-        )
-        _CACHE[key] = (ult, zn_gains(ult.ku, ult.tu_s))
-    return _CACHE[key]
+    return tune_on_twin(cfg, duration_s)[1]

@@ -1,6 +1,6 @@
 """Run geometry and plot data for the Rerun layer, in numpy only (no Rerun here).
 
-``twin.viz`` logs what these compute; ``twin.trajectory`` draws its PNG from them too.
+``twin.viz`` logs what these compute; ``twin.experiments.trajectory`` draws its PNG from them too.
 """
 
 from __future__ import annotations
@@ -9,7 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from twin.runlog import PA2KPA, RAD2DEG, RunRecord
+from twin.experiments.runlog import PA2KPA, RAD2DEG, RunRecord
+from twin.plant import plate_normals  # noqa: F401  (the viz layer's name for it)
 
 HIST_EDGES_DEG = np.arange(-10.0, 10.5, 1.0)  # 20 bins of 1 deg, as in the paper's figure 8
 HIST_CENTRES_DEG = 0.5 * (HIST_EDGES_DEG[:-1] + HIST_EDGES_DEG[1:])
@@ -87,12 +88,6 @@ def segment_lengths(run: RunRecord) -> np.ndarray:
     names = list(run.body_names)
     idx = [i for i, n in enumerate(names) if n.startswith("disk")] + [names.index("plate")]
     return np.linalg.norm(np.diff(run.body_pos[0, idx], axis=0), axis=-1)
-
-
-def plate_normals(angle_rad: Any, direction_rad: Any) -> np.ndarray:
-    """(T, 3) unit normals of the top plate tilted by ``angle`` toward azimuth ``direction``."""
-    a, d = np.asarray(angle_rad, float), np.asarray(direction_rad, float)
-    return np.stack([np.sin(a) * np.cos(d), np.sin(a) * np.sin(d), np.cos(a)], axis=-1)
 
 
 def _height(geometry: dict | None) -> float:

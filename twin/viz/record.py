@@ -1,4 +1,4 @@
-"""Rerun recordings of runs: the only module that imports Rerun (layouts, logging, screenshots).
+"""Rerun recordings of finished runs (3D body, chambers, plots, histogram, events).
 
 rerun-sdk is pinned to 0.41.0 and its API changes every release, so every call lives here.
 Everything is logged in bulk with ``send_columns`` on the timeline ``time`` (a duration in s),
@@ -9,10 +9,6 @@ Servers and viewers bind 127.0.0.1 only.
 
 from __future__ import annotations
 
-import math
-import os
-import subprocess
-import time
 import uuid
 from pathlib import Path
 from typing import Any
@@ -20,15 +16,24 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 import rerun as rr
-import rerun.blueprint as rrb
 
-from twin.runlog import PA2KPA, RAD2DEG, RunRecord
-from twin.viz_geometry import (  # noqa: F401  (public names re-exported: twin.viz is the front door)
+from twin.experiments.runlog import PA2KPA, RAD2DEG, RunRecord
+from twin.viz.blueprints import (
+    COMMAND_PLOT,
+    EVENTS,
+    HISTOGRAM,
+    PLOTS,
+    PRESSURE_PLOT,
+    VALVE_PLOT,
+    WORLD,
+    run_blueprint,
+    series_blueprint,
+)
+from twin.viz.geometry import (
     AMBER,
     CHAMBER_COLORS,
     GREY,
     HIST_CENTRES_DEG,
-    HIST_EDGES_DEG,
     RUN_COLORS,
     _event_level,
     _height,
@@ -41,148 +46,9 @@ from twin.viz_geometry import (  # noqa: F401  (public names re-exported: twin.v
     pressure_colors,
     segment_lengths,
 )
-from twin.viz_viewer import (  # noqa: F401  (re-exported: twin.viz is the layer's front door)
-    _start_web_viewer,
-    free_loopback_port,
-    resolve_recording,
-    view,
-    viewer_binary,
-    vulkan_available,
-    web_viewer_url,
-)
 
 APP_ID = "softtwin"
 TIME = "time"
-
-
-# --- layouts (blueprints) ----------------------------------------------------------------------
-# Entity paths. Units are part of the names; each run logs its own leaf: ``plots/angle_deg/<run>``.
-WORLD = "world"
-PLOTS = "plots"
-EVENTS = "events"
-ANGLE_PLOTS = ("angle_deg", "signed_angle_deg", "reference_deg", "impedance_reference_deg")
-COMMAND_PLOT = "command_kpa"
-PRESSURE_PLOT = "pressure_kpa"
-VALVE_PLOT = "valve_state"  # 1 inflate, 2 hold, 3 exhaust
-HISTOGRAM = "angle_histogram_deg"
-
-
-def _plot_paths(*names: str) -> list[str]:
-    return [f"+ /{PLOTS}/{n}/**" for n in names]
-
-
-def run_blueprint(
-    run_names: list[str],
-    signal_plots: list[str],
-    *,
-    has_3d: bool,
-    eye: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None,
-    p_max_kpa: float | None = None,
-) -> rrb.Blueprint:
-    """3D robot(s) and event log on the left, time-series plots on the right, histogram below.
-
-    ``signal_plots``: the plot names of the controller's extra signals (e.g. ``smc_s``);
-    ``eye``: (camera position, look target) [m] framing all robots.
-    """
-    left: list[rrb.Container | rrb.View] = []
-    if has_3d:
-        scale = f"chambers: purple 0 .. yellow {p_max_kpa:.0f} kPa" if p_max_kpa else "3D"
-        controls = None
-        if eye is not None:
-            controls = rrb.EyeControls3D(position=eye[0], look_target=eye[1], eye_up=(0, 0, 1))
-        left.append(rrb.Spatial3DView(origin=WORLD, name=f"Robot ({scale})", eye_controls=controls))
-    left.append(rrb.TextLogView(origin=EVENTS, name="Events"))
-
-    angle = rrb.TimeSeriesView(
-        origin=PLOTS,
-        contents=_plot_paths(*ANGLE_PLOTS),
-        name="Angle [deg]",
-        plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop),
-    )
-    command = rrb.TimeSeriesView(
-        origin=PLOTS,
-        contents=_plot_paths(COMMAND_PLOT),
-        name="Controller command [kPa]",
-        plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop),
-    )
-    pressure = rrb.TimeSeriesView(
-        origin=PLOTS,
-        contents=_plot_paths(PRESSURE_PLOT),
-        name="Chamber pressure [kPa]",
-        plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop),
-    )
-    valves = rrb.TimeSeriesView(
-        origin=PLOTS,
-        contents=_plot_paths(VALVE_PLOT),
-        name="Valve state (1 inflate, 2 hold, 3 exhaust)",
-        axis_y=rrb.ScalarAxis(range=(0.5, 3.5)),
-        plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop),
-    )
-    signals = [
-        rrb.TimeSeriesView(
-            origin=PLOTS,
-            contents=_plot_paths(s),
-            name=s,
-            plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop),
-        )
-        for s in signal_plots
-    ]
-    hists = [
-        rrb.BarChartView(
-            origin=f"{PLOTS}/{HISTOGRAM}/{r}",
-            name=f"Angle after release, 1 deg bins [count] ({r})",
-        )
-        for r in run_names
-    ]
-    hist: rrb.Container | rrb.View = hists[0] if len(hists) == 1 else rrb.Tabs(*hists)
-
-    # the sliding variable and the disturbance estimate first; any further internals in tabs so
-    # that a compare with several controllers does not split the row into slivers
-    first = [v for v in signals if v.name in ("s", "d_hat_deg", "smc_s", "smc_dhat_deg")][:2]
-    rest = [v for v in signals if v not in first]
-    bottom: list[rrb.Container | rrb.View] = [valves, *first]
-    if rest:
-        bottom.append(rest[0] if len(rest) == 1 else rrb.Tabs(*rest))
-    right = rrb.Vertical(
-        angle,
-        rrb.Horizontal(command, pressure),
-        rrb.Horizontal(*bottom) if len(bottom) > 1 else valves,
-        row_shares=[3, 2, 2],
-    )
-    if has_3d:
-        left_col = rrb.Vertical(left[0], rrb.Horizontal(left[1], hist), row_shares=[3, 1])
-    else:
-        left_col = rrb.Vertical(hist, left[0], row_shares=[1, 1])
-    return rrb.Blueprint(
-        rrb.Horizontal(left_col, right, column_shares=[2, 3]),
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(state="collapsed", timeline="time", play_state="following"),
-    )
-
-
-def series_blueprint(units_to_paths: dict[str, list[str]], title: str) -> rrb.Blueprint:
-    """One time-series view per unit, stacked: for identification data and other plain series."""
-    views = [
-        rrb.TimeSeriesView(
-            origin="/",
-            contents=[f"+ /{p}" for p in paths],
-            name=f"{title} [{unit}]" if unit else title,
-        )
-        for unit, paths in units_to_paths.items()
-    ]
-    return rrb.Blueprint(
-        rrb.Vertical(*views),
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(state="collapsed", timeline="time"),
-    )
-
-
-def live_blueprint(name: str, signal_plots: list[str], height_m: float) -> rrb.Blueprint:
-    """Layout of a live rig run: the same screen as a finished run, with the top-plate arrow."""
-    eye = ((1.5 * height_m, -2.5 * height_m, 1.5 * height_m), (0.0, 0.0, 0.5 * height_m))
-    return run_blueprint([name], signal_plots, has_3d=True, eye=eye)
 
 
 def set_strict(strict: bool) -> None:
@@ -474,182 +340,3 @@ def record_series(path: Path, series: dict[str, tuple[np.ndarray, np.ndarray]],
 
 
 record_identification = record_series
-
-
-class LiveRecorder:
-    """Records a rig run while it happens: buffers samples, sends them every ``chunk`` samples.
-
-    A send (``flush``) costs ~3 ms (up to ~7 ms) for 25 samples: a control loop can pass
-    ``chunk=0`` and call ``flush()`` itself where it has slack before the next deadline.
-
-    ``open(path)`` writes an .rrd; ``open(path_or_None, serve=True)`` also hosts the data on a
-    gRPC server bound to 127.0.0.1 (``web=True``: plus a loopback web viewer); returns its URL.
-    """
-
-    def __init__(self, name: str = "rig", *, chunk: int = 25, geometry: dict | None = None):
-        self.label, self.name = name, entity_name(name)
-        self.chunk, self.height_m = int(chunk), _height(geometry)
-        self.rec: rr.RecordingStream | None = None
-        self.url: str | None = None  # the web viewer's (web=True) or else the gRPC server's
-        self.grpc_url: str | None = None
-        self.chunks_sent: list[int] = []  # samples per chunk sent
-        self._web: subprocess.Popen | None = None
-        self._buf: list[tuple] = []
-        self._signals: list[str] = []
-        self._release_t: float | None = None
-        self._after_release: list[float] = []
-
-    def open(self, path: Path | None = None, *, serve: bool = False, web: bool = False,
-             signals: list[str] | tuple[str, ...] = ()) -> str | None:  # fmt: skip
-        """Start recording to ``path`` and/or (``serve``) a loopback gRPC server.
-
-        ``signals``: the controller signal keys (SI, e.g. ``smc_s``) ``log_sample`` will get.
-        """
-        if path is None and not serve:
-            raise ValueError("LiveRecorder.open: give a path, serve=True, or both")
-        self._signals = list(signals)
-        sinks: list[Any] = []
-        if path is not None:
-            Path(path).parent.mkdir(parents=True, exist_ok=True)
-            sinks.append(rr.FileSink(str(path)))
-        if serve:
-            port = free_loopback_port()
-            sinks.append(rr.GrpcServerSink(bind_ip="127.0.0.1", port=port))
-            self.url = self.grpc_url = f"rerun+http://127.0.0.1:{port}/proxy"
-        plots = [_signal_plot_name(s)[0] for s in self._signals]
-        self.rec = _stream(self.name)
-        self.rec.set_sinks(
-            *sinks, default_blueprint=live_blueprint(self.name, plots, self.height_m)
-        )
-        self.rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        _log_styles(self.rec, self.name, _plot_styles(self.label, RUN_COLORS[0], 6, self._signals))
-        arrow = rr.Arrows3D.from_fields(radii=[0.02 * self.height_m], colors=_pack((120, 160, 210)))
-        self.rec.log(f"{WORLD}/{self.name}/plate_normal", arrow, static=True)
-        if serve and web:
-            self._web, self.url = _start_web_viewer(self.url)
-        return self.url
-
-    def log_sample(self, t_s: float, *, angle_rad: float, direction_rad: float = 0.0,
-                   signed_angle_rad: float = math.nan, reference_rad: float = math.nan,
-                   command_pa: float = math.nan, pressure_pa: Any = None, valve_state: Any = None,
-                   signals: dict[str, float] | None = None) -> None:  # fmt: skip
-        """Buffer one sample (SI units, NaN where unknown); sends a chunk every ``chunk``."""
-        if self.rec is None:
-            raise RuntimeError("LiveRecorder.log_sample before open()")
-        nan6 = np.full(6, math.nan)
-        p = nan6 if pressure_pa is None else np.asarray(pressure_pa, float)
-        v = nan6 if valve_state is None else np.asarray(valve_state, float)
-        s = [float((signals or {}).get(k, math.nan)) for k in self._signals]
-        self._buf.append((float(t_s), angle_rad, direction_rad, signed_angle_rad, reference_rad,
-                          command_pa, p, v, s))  # fmt: skip
-        if self._release_t is not None and t_s >= self._release_t:
-            self._after_release.append(signed_angle_rad)
-        if 0 < self.chunk <= len(self._buf):
-            self.flush()
-
-    def log_measurement(
-        self, m: Any, *, chamber: int, reference_rad: float = math.nan,
-        command_pa: float = math.nan, signals: dict | None = None,
-    ) -> None:  # fmt: skip
-        """``log_sample`` from a ``twin.plant.Measurement`` (signed angle for ``chamber``)."""
-        self.log_sample(m.t_s, angle_rad=m.angle_rad, direction_rad=m.direction_rad,
-                        signed_angle_rad=m.signed_angle_rad(chamber), reference_rad=reference_rad,
-                        command_pa=command_pa, pressure_pa=m.pressure_pa,
-                        valve_state=m.valve_state, signals=signals)  # fmt: skip
-
-    def event(self, t_s: float, text: str) -> None:
-        """Log an event (release, fault, overrun); "release..." starts the angle histogram."""
-        if self.rec is None:
-            raise RuntimeError("LiveRecorder.event before open()")
-        if text.lower().startswith("release") and self._release_t is None:
-            self._release_t = float(t_s)
-        _log_events(self.rec, self.name, [(t_s, text)])
-
-    def flush(self) -> int:
-        """Send the buffered samples, one chunk per entity; returns how many were sent."""
-        if not self._buf or self.rec is None:
-            return 0
-        t, a, d, sa, ref, cmd, p, v, s = zip(*self._buf, strict=True)
-        sig = np.array(s, float).reshape(len(t), len(self._signals))
-        signals = {k: sig[:, i] for i, k in enumerate(self._signals)}
-        values = _plot_values(a, sa, ref, None, cmd, np.stack(p), np.stack(v), signals)
-        for plot, x in values.items():
-            _send_scalars(self.rec, f"{PLOTS}/{plot}/{self.name}", t, x)
-        normals = plate_normals(a, d)
-        _log_arrow(self.rec, f"{WORLD}/{self.name}", t, normals, self.height_m, style=False)
-        self.chunks_sent.append(len(t))
-        self._buf.clear()
-        return len(t)
-
-    def close(self) -> None:
-        """Send what is buffered and the histogram of the signed angle after release; stop."""
-        if self.rec is not None:
-            self.flush()
-            _log_histogram(self.rec, self.name, angle_histogram(self._after_release), RUN_COLORS[0])
-            self.rec.flush()
-            self.rec.disconnect()
-            self.rec = None
-        if self._web is not None:
-            self._web.terminate()
-            self._web.wait(timeout=10)
-            self._web = None
-
-    def __enter__(self) -> LiveRecorder:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-
-def run_benchmarks(repeats: int = 7, *, import_time: bool = True) -> list[dict]:
-    """See ``twin.viz_bench.run_benchmarks``."""
-    from twin.viz_bench import run_benchmarks as bench
-
-    return bench(repeats, import_time=import_time)
-
-
-# --- screenshot --------------------------------------------------------------------------------
-def save_screenshot(rrd: Path, png: Path, *, size: str = "1600x1000", time_s: float | None = None,
-                    timeout_s: float = 60.0) -> Path:  # fmt: skip
-    """Open ``rrd`` in the bundled viewer headless on 127.0.0.1 and save the window as ``png``.
-
-    Waits until everything is loaded; ``time_s`` moves the time cursor there first. Needs a
-    Vulkan driver (Debian: ``mesa-vulkan-drivers``).
-    """
-    from rerun.experimental import ViewerClient
-
-    rrd, png = Path(rrd).resolve(), Path(png).resolve()
-    png.parent.mkdir(parents=True, exist_ok=True)
-    port = free_loopback_port()
-    args = [str(viewer_binary()), "--headless", "--bind", "127.0.0.1", "--port", str(port),
-            "--hide-welcome-screen", "--window-size", size, str(rrd)]  # fmt: skip
-    env = {**os.environ, "RUST_LOG": "error", "CI": os.environ.get("CI", "1")}  # CI: no analytics
-    proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    try:
-        client, deadline = None, time.monotonic() + timeout_s
-        while True:
-            if proc.poll() is not None:
-                err = proc.stderr.read().decode(errors="replace").strip().splitlines()
-                raise RuntimeError(f"viewer exited with {proc.returncode}: {err[-1:]}")
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"viewer did not load {rrd} within {timeout_s} s")
-            try:
-                client = client or ViewerClient(f"rerun+http://127.0.0.1:{port}/proxy")
-                state = client.get_state()
-                if not state.loading and any(r.timelines for r in state.recordings):
-                    break
-            except Exception:  # not listening yet
-                pass
-            time.sleep(0.2)
-        if time_s is not None:
-            client.set_time(TIME, duration=float(time_s), play_state="paused")
-        time.sleep(0.5)  # a few frames for the plots to fit their axes
-        client.save_screenshot(str(png))
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    return png

@@ -1,4 +1,4 @@
-"""What each ``twin`` subcommand does (the parser lives in ``twin.cli``)."""
+"""``twin simulate``, ``twin model`` and ``twin view``; the controller and plant the flags name."""
 
 from __future__ import annotations
 
@@ -8,21 +8,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from twin.cli_config import config_from_args
+from twin.cli.args import add_config_arguments, add_controller_arguments, add_output_arguments
+from twin.cli.config import config_from_args
+from twin.cli.output import print_json, say
+from twin.experiments.design import ControllerDesign
+from twin.experiments.jobs import PID_GAIN_PA_PER_RAD_S
 from twin.physics.config import TwinConfig
 
 DEG = math.pi / 180.0
-
-
-def _print_json(obj: object) -> None:
-    from twin.cli import print_json
-
-    print_json(obj)
-
-
-def _say(args: argparse.Namespace, text: str) -> None:
-    """Human-readable progress: stdout normally, stderr when stdout carries JSON."""
-    print(text, file=sys.stderr if getattr(args, "json", False) else sys.stdout, flush=True)
 
 
 # ---- controllers from the command line -------------------------------------------------------
@@ -42,47 +35,18 @@ def controller_params(args: argparse.Namespace) -> dict[str, Any]:
         if args.pid_gain is not None:
             p["gain_pa_per_rad_s"] = args.pid_gain * 1e3 / DEG
         elif "k1" in p and "k2" in p:
-            from twin.compare import PID_GAIN_PA_PER_RAD_S
-
             # the paper's (k1, k2) pairs come with no output gain: the one `twin compare` uses
             p["gain_pa_per_rad_s"] = PID_GAIN_PA_PER_RAD_S
         return p
     return {}
 
 
-def build_controller(
-    name: str,
-    params: dict[str, Any],
-    cfg: TwinConfig,
-    model=None,
-    *,
-    allow_negative: bool = True,
-    progress=None,
-):
-    """A controller by name; fills what the user left out (SMC model, PID gains) from the twin."""
-    from controllers.registry import build_controller as build
+def controller_design(args: argparse.Namespace, cfg: TwinConfig) -> ControllerDesign:
+    """The design of ``--controller`` on the twin ``cfg``: ``--model`` if given, else identified."""
+    from controllers.arx_model import ArxModel
 
-    p = dict(params)
-    p_max = cfg.pneumatics.supply_pressure_pa
-    if name in ("smc", "pid"):
-        p.setdefault("p_max_pa", p_max)
-        p.setdefault("allow_negative", allow_negative)
-    if name == "smc" and model is None:
-        from twin.identify_twin import identify_default_model
-
-        if progress:
-            progress("no --model given: identifying an ARX model on the twin first")
-        model = identify_default_model(cfg)
-    if name == "pid" and not {"k1", "k2", "gain_pa_per_rad_s"} <= set(p):
-        from twin.tuning import ziegler_nichols_on_twin
-
-        if progress:
-            progress("PID gains not all given: Ziegler-Nichols tuning on the twin")
-        zn = ziegler_nichols_on_twin(cfg)
-        for key, value in zn.pid_params(cfg.sim.control_period_s).__dict__.items():
-            if key in ("k1", "k2", "gain_pa_per_rad_s"):
-                p.setdefault(key, value)
-    return build(name, dt=cfg.sim.control_period_s, model=model, **p)
+    model = ArxModel.load(args.model) if getattr(args, "model", None) else None
+    return ControllerDesign(cfg, model=model, progress=lambda s: say(args, s))
 
 
 # ---- plants ---------------------------------------------------------------------------------
@@ -96,13 +60,14 @@ def open_plant(args: argparse.Namespace, cfg: TwinConfig, folder: Path, chamber:
     import contextlib
 
     if getattr(args, "rig", None):
-        from twin.rig.cli import open_rig_plant
+        from twin.cli.rig import open_rig_plant
         from twin.rig.session import rig_session
+        from twin.viz.live import LivePlantView
 
         plant = open_rig_plant(args.rig, log_dir=folder, chamber=chamber)
         session = rig_session(plant)
         if getattr(args, "serve", False) or getattr(args, "live", False):
-            view = LiveView(plant, folder, chamber, serve=getattr(args, "serve", False))
+            view = LivePlantView(plant, folder, chamber, serve=getattr(args, "serve", False))
             if view.url:
                 print(f"live view: {view.url}", file=sys.stderr, flush=True)
             return view, _closing_view(session, view), f"rig {args.rig}"
@@ -110,59 +75,6 @@ def open_plant(args: argparse.Namespace, cfg: TwinConfig, folder: Path, chamber:
     from twin.physics.twin_plant import TwinPlant
 
     return TwinPlant(cfg), contextlib.nullcontext(), "twin"
-
-
-class LiveView:
-    """A plant wrapper that streams every measurement to a live Rerun recording as it arrives.
-
-    For rig runs watched as they happen: ``twin simulate --rig PORT --serve`` serves a web viewer
-    on 127.0.0.1 and prints its URL; the samples also go to ``live.rrd`` in the run folder.
-    """
-
-    def __init__(self, plant, folder: Path, chamber: int, serve: bool) -> None:
-        from twin import viz
-
-        self.plant = plant
-        self.control_period_s = plant.control_period_s
-        self.n_chambers = plant.n_chambers
-        self._chamber = chamber
-        self._command = 0.0
-        self.recorder = viz.LiveRecorder(name="rig", chunk=5)
-        self.url = self.recorder.open(folder / "live.rrd", serve=serve, web=serve)
-
-    def reset(self, initial):
-        m = self.plant.reset(initial)
-        self.recorder.event(m.t_s, "reset done")
-        return self._log(m)
-
-    def write(self, command) -> None:
-        from controllers.chamber_map import ChamberMap
-
-        if command.mode.value == "pressure":
-            self._command = ChamberMap(self._chamber).signed_input(command.values)
-        self.plant.write(command)
-
-    def advance(self) -> None:
-        self.plant.advance()
-
-    def read(self):
-        return self._log(self.plant.read())
-
-    def close(self) -> None:
-        try:
-            self.plant.close()
-        finally:
-            self.recorder.close()
-
-    def __getattr__(self, name: str):
-        return getattr(self.plant, name)
-
-    def _log(self, m):
-        self.recorder.log_measurement(m, chamber=self._chamber, reference_rad=0.0,
-                                      command_pa=self._command, signals={})  # fmt: skip
-        if not m.fresh:
-            self.recorder.event(m.t_s, "stale sensor sample (held)")
-        return m
 
 
 def _closing_view(session, view):
@@ -179,37 +91,16 @@ def _closing_view(session, view):
     return both()
 
 
-def cmd_emulate(args: argparse.Namespace) -> int:
-    from twin.rig.cli import run_emulate
-
-    return run_emulate(args)
-
-
-def register_emulate(sub, *_: object) -> None:
-    from twin.rig.cli import add_emulate_arguments
-
-    p = sub.add_parser("emulate", help="virtual rig on a pseudo-terminal, the twin behind it")
-    add_emulate_arguments(p)
-    p.set_defaults(handler=cmd_emulate)
-
-
 # ---- simulate ------------------------------------------------------------------------------
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from controllers.arx_model import ArxModel
-    from twin.experiment import DeactuationSpec, run_deactuation
-    from twin.metrics import deactuation_metrics, format_metrics_table
+    from twin.cli.runfolder import new_run_dir, write_run
+    from twin.experiments.episode import DeactuationSpec, run_deactuation
+    from twin.experiments.metrics import deactuation_metrics, format_metrics_table
     from twin.physics.body import body_names, geometry_meta
-    from twin.runfolder import new_run_dir, write_run
 
     cfg = config_from_args(args)
-    model = ArxModel.load(args.model) if args.model else None
-    ctrl = build_controller(
-        args.controller,
-        controller_params(args),
-        cfg,
-        model,
-        allow_negative=not args.no_opposite,
-        progress=lambda s: _say(args, s),
+    ctrl = controller_design(args, cfg).controller(
+        args.controller, controller_params(args), allow_negative=not args.no_opposite
     )
     spec = DeactuationSpec.from_config(cfg.experiment, opposite_chamber=not args.no_opposite)
     folder = new_run_dir("simulate", args.out)
@@ -236,7 +127,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     }
     write_run(folder, run, info, cfg, rrd=not args.no_rrd, name=args.controller)
     if args.json:
-        _print_json(info)
+        print_json(info)
     else:
         print(format_metrics_table({args.controller: metrics}))
         print(
@@ -248,9 +139,30 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def _attach_impedance_reference(run, args: argparse.Namespace) -> None:
     if args.controller == "smc":
-        from twin.experiment import impedance_reference
+        from twin.experiments.episode import impedance_reference
 
         run.impedance_reference_rad = impedance_reference(run, args.m, args.b, args.k)
+
+
+def register_simulate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("simulate", help="one deactuation run (open loop or closed loop)")
+    add_config_arguments(p)
+    add_controller_arguments(p)
+    add_output_arguments(p)
+    p.add_argument(
+        "--rig", metavar="PORT", help="run on the serial rig at PORT instead of the twin"
+    )
+    p.add_argument(
+        "--live",
+        action="store_true",
+        help="rig runs: also stream every sample to live.rrd as it arrives",
+    )
+    p.add_argument(
+        "--serve",
+        action="store_true",
+        help="rig runs: serve a live web viewer on 127.0.0.1 (prints its URL)",
+    )
+    p.set_defaults(handler=cmd_simulate)
 
 
 # ---- model ---------------------------------------------------------------------------------
@@ -265,10 +177,18 @@ def cmd_model(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
         (out / "robot.xml").write_text(build_mjcf(cfg))
     if args.json:
-        _print_json(report)
+        print_json(report)
     else:
         print(format_model_report(report))
     return 0
+
+
+def register_model(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("model", help="derived properties of the model beside beam theory")
+    add_config_arguments(p)
+    p.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
+    p.add_argument("--write-asset", metavar="DIR", help="also write the MJCF to DIR/robot.xml")
+    p.set_defaults(handler=cmd_model)
 
 
 def cmd_view(args: argparse.Namespace) -> int:
@@ -277,7 +197,7 @@ def cmd_view(args: argparse.Namespace) -> int:
     return viz.view(Path(args.target), serve=args.serve)
 
 
-def register_view(sub, *_: object) -> None:
+def register_view(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("view", help="open a run folder or .rrd in the bundled Rerun viewer")
     p.add_argument("target", metavar="RUN_FOLDER_OR_RRD")
     p.add_argument(
@@ -286,18 +206,3 @@ def register_view(sub, *_: object) -> None:
         help="serve a web viewer on 127.0.0.1 instead of opening a window",
     )
     p.set_defaults(handler=cmd_view)
-
-
-def _extra_commands() -> list:
-    from twin import compare, identify_twin, trajectory
-
-    return [
-        identify_twin.register,
-        compare.register,
-        trajectory.register,
-        register_emulate,
-        register_view,
-    ]
-
-
-EXTRA_COMMANDS = _extra_commands()

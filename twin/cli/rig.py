@@ -1,7 +1,8 @@
-"""Command-line glue: ``twin emulate`` and ``twin simulate --rig PORT``.
+"""Command-line glue of the rig: ``twin emulate`` and the plant of ``--rig PORT``.
 
-The lead's ``twin.cli`` calls :func:`add_emulate_arguments` / :func:`run_emulate` for the
-``emulate`` subcommand and :func:`open_rig_plant` for ``simulate --rig PORT``.
+``twin.cli.main`` registers ``emulate`` here (:func:`register_emulate`); ``twin.cli.commands``
+opens the rig of ``simulate --rig PORT`` (and compare, trajectory, identify) with
+:func:`open_rig_plant`.
 """
 
 from __future__ import annotations
@@ -164,4 +165,10 @@ def _info(plant: Any) -> dict[str, Any]:
             "pressure_fitted": i.pressure_fitted, "chambers_fitted": i.chambers_fitted}  # fmt: skip
 
 
-__all__ = ["add_emulate_arguments", "open_rig_plant", "run_emulate"]
+def register_emulate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("emulate", help="virtual rig on a pseudo-terminal, the twin behind it")
+    add_emulate_arguments(p)
+    p.set_defaults(handler=run_emulate)
+
+
+__all__ = ["add_emulate_arguments", "open_rig_plant", "register_emulate", "run_emulate"]

@@ -1,0 +1,14 @@
+"""The ``twin`` command line: argument parsing, the commands, console output and run folders.
+
+What it is: the only package that parses arguments or prints. ``main`` builds the parser from
+each command module's ``register``; ``commands`` (simulate, model, view, the plant and controller
+the flags name), ``compare`` (compare, sweep), ``trajectory``, ``identify``, ``rig`` (emulate,
+``--rig PORT``), ``config`` (one flag per config field), ``runfolder`` and ``output``.
+
+May import: everything (``twin.physics``, ``twin.experiments``, ``twin.figures``, ``twin.viz``,
+``twin.ident``, ``twin.rig``, ``controllers``). Nothing outside ``twin.cli`` imports it.
+"""
+
+from twin.cli.main import UserError, build_parser, main
+
+__all__ = ["UserError", "build_parser", "main"]

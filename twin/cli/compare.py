@@ -1,0 +1,248 @@
+"""``twin compare`` and ``twin sweep``: options, the console table, the run folder, the figure."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+from twin.cli.args import add_config_arguments, add_output_arguments
+from twin.cli.config import config_from_args
+from twin.cli.output import print_json
+from twin.cli.output import progress as _progress
+from twin.cli.runfolder import new_run_dir
+from twin.experiments.design import ControllerDesign
+from twin.experiments.episode import DeactuationSpec, run_deactuation
+from twin.experiments.jobs import (
+    PERTURBABLE,
+    PID_GAIN_PA_PER_RAD_S,
+    RunJob,
+    check_finite,
+    compare_jobs,
+    design,
+    metrics_of,
+    parse_perturbation,
+    perturbed,
+    run_all,
+    sweep_jobs,
+)
+from twin.experiments.runlog import RunRecord
+from twin.figures.deactuation import write_figure
+from twin.physics.config import ConfigError, TwinConfig
+
+DEG = math.pi / 180.0
+
+
+def run_jobs_on_rig(
+    jobs: list[RunJob], args: argparse.Namespace, folder: Path, progress=None
+) -> dict[str, RunRecord]:
+    """The same deactuations, one after the other, on the serial rig at ``args.rig``.
+
+    Each run streams its samples to ``folder/<label>/rig_stream.csv`` as they arrive; a fault or
+    Ctrl-C ends that run with all valves exhausted and the log marked aborted (and stops here).
+    """
+    from twin.cli.commands import open_plant
+
+    out: dict[str, RunRecord] = {}
+    for job in jobs:
+        sub = folder / job.label
+        sub.mkdir(parents=True, exist_ok=True)
+        ctrl = ControllerDesign(job.cfg, model=job.model).controller(job.kind, job.params)
+        plant, session, name = open_plant(args, job.cfg, sub, job.cfg.experiment.chamber)
+        with session:
+            out[job.label] = run_deactuation(
+                plant, ctrl, DeactuationSpec.from_config(job.cfg.experiment),
+                meta={"plant": name, "controller": job.kind, "controller_params": job.params,
+                      "label": job.label},
+            )  # fmt: skip
+        if progress:
+            progress(f"  done on the rig: {job.label}")
+    return out
+
+
+def write_folder(
+    folder: Path,
+    runs: dict[str, RunRecord],
+    metrics: dict[str, dict[str, Any]],
+    info: dict[str, Any],
+    cfg: TwinConfig,
+    rrd: bool,
+) -> None:
+    from twin.experiments.runlog import write_json
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, r in runs.items():
+        r.write_csv(folder / f"{name}.csv")
+    write_json(folder / "metrics.json", {**info, "metrics": metrics})
+    (folder / "config.toml").write_text(cfg.to_toml())
+    if rrd:
+        from twin import viz
+
+        viz.record_runs(folder / "run.rrd", runs)
+
+
+def format_table(metrics: dict[str, dict[str, Any]]) -> str:
+    from twin.experiments.metrics import HISTOGRAM_EDGES_DEG, format_metrics_table
+
+    lines = [
+        format_metrics_table(metrics),
+        "",
+        f"histogram_counts (deg bins {HISTOGRAM_EDGES_DEG[0]:g}..{HISTOGRAM_EDGES_DEG[-1]:g}):",
+    ]
+    width = max(len(k) for k in metrics)
+    for name, mt in metrics.items():
+        lines.append(f"{name.ljust(width)}  " + " ".join(f"{c:3d}" for c in mt["histogram_counts"]))
+    return "\n".join(lines)
+
+
+def _finish(args, kind: str, runs, cfg_plant, info, title) -> int:
+    supply = cfg_plant.pneumatics.supply_pressure_pa
+    for label, r in runs.items():
+        check_finite(label, r, supply)
+    metrics = metrics_of(runs)
+    folder = new_run_dir(kind, args.out)
+    info = {**info, "run_folder": str(folder), "figure": str(folder / f"{kind}.png")}
+    write_folder(folder, runs, metrics, info, cfg_plant, rrd=not args.no_rrd)
+    write_figure(folder / f"{kind}.png", runs, metrics, title)
+    if args.json:
+        print_json({**info, "metrics": metrics})
+    else:
+        print(format_table(metrics))
+        print(f"run folder: {folder}")
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    t0 = time.perf_counter()
+    nominal = config_from_args(args)
+    perturbs = [parse_perturbation(p) for p in (args.perturb or [])]
+    plant_cfg = perturbed(nominal, perturbs)
+    if args.model:
+        from controllers.arx_model import ArxModel
+
+        model = ArxModel.load(args.model)
+        _, zn = design(nominal, False, True, _progress)
+    else:
+        model, zn = design(nominal, True, True, _progress)
+    assert zn is not None
+    _progress(
+        f"ZN on the nominal twin: Ku = {zn['ku_pa_per_rad'] * DEG / 1e3:.3g} kPa/deg,"
+        f" Tu = {zn['tu_s']:.3g} s"
+    )
+    _progress(
+        "running 6 deactuations" + (f" on the perturbed twin {args.perturb}" if perturbs else "")
+    )
+    extra = {"gain_ratio": args.gain_ratio} if args.gain_ratio is not None else None
+    jobs = compare_jobs(nominal, plant_cfg, model, zn, smc_extra=extra)
+    if args.rig:
+        args.out = str(new_run_dir("compare", args.out))
+        runs = run_jobs_on_rig(jobs, args, Path(args.out), _progress)
+    else:
+        runs = run_all(jobs, _progress)
+    info = {
+        "command": "compare",
+        "plant": f"rig {args.rig}" if args.rig else "twin",
+        "perturb": {n: r for n, r in perturbs},
+        "zn": zn,
+        "pid_gain_pa_per_rad_s": PID_GAIN_PA_PER_RAD_S,
+        "smc_model": {"A": model.A.tolist(), "B": model.B.tolist()},
+        "wall_time_s": time.perf_counter() - t0,
+    }
+    title = "deactuation: figure 8" + (
+        f" (perturbed: {', '.join(args.perturb)})" if perturbs else ""
+    )
+    return _finish(args, "compare", runs, plant_cfg, info, title)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    t0 = time.perf_counter()
+    nominal = config_from_args(args)
+    plant_cfg = perturbed(nominal, [parse_perturbation(p) for p in (args.perturb or [])])
+    values = [float(v) for v in args.values]
+    if not values or not all(math.isfinite(v) and v >= 0 for v in values):
+        raise ConfigError(f"--values {args.values}; allowed: one or more finite numbers >= 0")
+    if args.param == "initial":
+        sup = plant_cfg.pneumatics.supply_pressure_pa
+        values = [v * 1e3 for v in values]  # kPa on the command line
+        if not all(0 < v <= sup for v in values):
+            raise ConfigError(
+                f"--values {args.values} kPa; allowed: > 0 and <= the supply {sup / 1e3:g} kPa"
+            )
+        model = None
+    else:
+        model, _ = design(nominal, True, False, _progress)
+    base = {"m": args.m, "b": args.b, "k_bar": args.k}
+    _progress(f"running {len(values)} deactuations, {args.param} = {args.values}")
+    runs = run_all(sweep_jobs(nominal, plant_cfg, args.param, values, model, base), _progress)
+    info = {
+        "command": "sweep",
+        "param": args.param,
+        "values": values,
+        "base": base,
+        "wall_time_s": time.perf_counter() - t0,
+    }
+    title = f"deactuation: figure 7, {args.param} varied"
+    return _finish(args, "sweep", runs, plant_cfg, info, title)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "compare", help="figure 8: open loop, SMC and PID on one twin", conflict_handler="resolve"
+    )
+    add_config_arguments(p)
+    add_output_arguments(p)
+    p.add_argument(
+        "--perturb",
+        action="append",
+        metavar="NAME=+-X%",
+        help="run on a perturbed twin (controllers designed on the nominal one):"
+        f" {', '.join(PERTURBABLE)}; repeatable",
+    )
+    p.add_argument("--rig", metavar="PORT", help="run the same controllers on the rig at PORT")
+    p.add_argument(
+        "--gain-ratio",
+        type=float,
+        default=None,
+        metavar="A",
+        help="SMC switching gain ratio G/delta in [0, 1) (default 0.8: closest tracking"
+        " of the nominal twin; 0.3 stays robust on a perturbed one)",
+    )
+    p.add_argument(
+        "--model",
+        metavar="ARX.json",
+        help="ARX model for the SMC (default: identified on the nominal twin)",
+    )
+    p.set_defaults(handler=cmd_compare)
+
+    s = sub.add_parser(
+        "sweep",
+        help="figure 7: one impedance parameter (or the initial actuation) varied",
+        conflict_handler="resolve",
+    )
+    add_config_arguments(s)
+    add_output_arguments(s)
+    s.add_argument(
+        "--param",
+        required=True,
+        choices=("m", "b", "k", "initial"),
+        help="m, b, k (impedance, SMC) or initial (open loop, actuation pressure)",
+    )
+    s.add_argument(
+        "--values",
+        required=True,
+        nargs="+",
+        metavar="V",
+        help="values of the parameter (initial: actuation pressures in kPa)",
+    )
+    s.add_argument("--m", type=float, default=1.0, help="impedance m of the other runs (1)")
+    s.add_argument("--b", type=float, default=20.0, help="impedance b [1/s] (20)")
+    s.add_argument("--k", type=float, default=500.0, help="impedance k_bar [1/s^2] (500)")
+    s.add_argument(
+        "--perturb",
+        action="append",
+        metavar="NAME=+-X%",
+        help="run on a perturbed twin (SMC model from the nominal one)",
+    )
+    s.set_defaults(handler=cmd_sweep)

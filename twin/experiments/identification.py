@@ -1,0 +1,91 @@
+"""Identification experiments played on the twin (or any plant): schedules and the default model."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+from controllers.arx_model import ArxModel
+from twin.experiments.episode import RunRecorder, signed_pressure
+from twin.experiments.runlog import RunRecord
+from twin.physics.config import TwinConfig
+from twin.plant import InitialState, Plant
+
+
+def play_schedule(plant: Plant, schedule, *, settle_s: float = 0.5) -> RunRecord:
+    """Play an excitation schedule from rest and record every control period.
+
+    Sample k is measured at the start of period k, before that period's command acts.
+    """
+    if not math.isclose(schedule.dt, plant.control_period_s, rel_tol=1e-9):
+        raise ValueError(
+            f"schedule dt = {schedule.dt:g} s differs from the plant's control period"
+            f" {plant.control_period_s:g} s; allowed: equal"
+        )
+    n = len(schedule)
+    rec = RunRecorder(n + 1)
+    m = plant.reset(InitialState(settle_s=settle_s))
+    c = schedule.chamber
+    for k in range(n):
+        command = schedule.command(k)
+        rec.add(m, c, 0.0, float(command.values[c]) if schedule.kind != "cycle" else 0.0, {}, None)
+        plant.write(command)
+        plant.advance()
+        m = plant.read()
+    rec.add(m, c, 0.0, 0.0, {}, None)
+    return rec.record(schedule.dt, c, meta={"schedule": schedule.to_dict()})
+
+
+def identify_default_model(
+    cfg: TwinConfig, *, duration_s: float = 20.0, n: int = 3, m: int = 2, seed: int = 0
+) -> ArxModel:
+    """The model the SMC uses when none is given: an ARX (eq. 2) fitted on this twin.
+
+    Recipe. Excitation: random pressure setpoint steps of the experiment's chamber (8 levels in
+    [0, supply], holds of 2 to 20 control periods, ``duration_s`` [s]); the paper's 2 s
+    inflate-hold-deflate cycle repeats one slow step shape and leaves the input timing
+    unidentified. Input column: the MEASURED signed chamber pressure p(t_k) at each sample
+    (the paper's "input air pressure"), so that the loop can feed the SMC, through
+    ``u_applied_prev``, exactly the quantity the model was fitted on. A commanded-setpoint (or
+    end-of-period pressure) column is non-minimum phase at Ts = 20 ms: the plant has relative
+    degree 2 from pressure to angle, its sampling zero lies near -0.93 even with an ideal
+    actuator and outside the unit circle with any valve lag (B1 > B0), and the SMC inverts B(z).
+    Orders n = 3 (the paper's), m = 2: one zero, inside the unit circle; least squares, scored
+    on the held-out last 30 %. Not cached: keep the result (``ControllerDesign`` does).
+    """
+    from twin.ident import from_arrays, split, steps_schedule
+    from twin.ident.report import selected_model
+    from twin.ident.select import grid_search
+    from twin.physics.twin_plant import TwinPlant
+
+    dt, ch = cfg.sim.control_period_s, cfg.experiment.chamber
+    schedule = steps_schedule(
+        duration_s,
+        dt,
+        ch,
+        cfg.pneumatics.supply_pressure_pa,
+        levels=8,
+        hold_min_s=2 * dt,
+        hold_max_s=20 * dt,
+        seed=seed,
+    )
+    plant = TwinPlant(cfg)
+    try:
+        record = play_schedule(plant, schedule)
+    finally:
+        plant.close()
+    u = signed_pressure(record.pressure_pa, ch)
+    source = {
+        "plant": "twin",
+        "input": "measured signed chamber pressure p(t_k)",
+        "chamber": ch,
+        "schedule": schedule.to_dict(),
+    }
+    data = from_arrays(record.t_s, u, record.signed_angle_rad, dt, source=source)
+    est, val = split(data, 0.3)
+    sel = grid_search(est, val, [n], [m], 0, "ls", "initial")
+    model = selected_model(sel, est, val, {**source, "preset": cfg.name})
+    # The input column is the pressure MEASURED at each sample: it is already set when the
+    # controller acts, and a setpoint commanded now is what the next sample measures.
+    model = replace(model, meta={**model.meta, "command_to_input_delay": 1})
+    return model

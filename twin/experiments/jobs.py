@@ -1,0 +1,232 @@
+"""The jobs of ``twin compare`` (the paper's figure 8) and ``twin sweep`` (figure 7) on the twin.
+
+Every run is the default deactuation (release of the experiment's chamber from its actuation
+pressure) of a fresh twin built in a worker process (MuJoCo models are not picklable, configs
+are). Controllers are designed on the NOMINAL configuration: the SMC's ARX model is identified
+on it, the ZN gains are found on it; ``--perturb`` changes only the plant they run on.
+``progress`` callbacks get one line of text per step; printing and files are ``twin.cli``'s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+import numpy as np
+
+from twin.experiments.design import ControllerDesign
+from twin.experiments.episode import DeactuationSpec, impedance_reference, run_deactuation
+from twin.experiments.metrics import deactuation_metrics
+from twin.experiments.runlog import RunRecord
+from twin.physics.config import ConfigError, TwinConfig
+
+DEG = math.pi / 180.0
+# PID output gain of the paper's runs (eq. 17 gives none): 1.2 kPa per rad/s puts the overshoot of
+# both of the paper's (k1, k2) pairs near SMC b = 20's, as in figure 8d.
+PID_GAIN_PA_PER_RAD_S = 1200.0
+PAPER_SMC = {"m": 1.0, "k_bar": 500.0}
+PERTURBABLE = {
+    "youngs_modulus": ("body", "youngs_modulus_pa"),
+    "damping": ("body", "damping_beta_s"),
+    "plate_mass": ("body", "plate_mass_kg"),
+}
+MAX_WORKERS = 2
+
+
+# ---- configurations -----------------------------------------------------------------------
+def parse_perturbation(text: str) -> tuple[str, float]:
+    """``name=+-X%`` -> (name, relative change); names from ``PERTURBABLE``."""
+    name, sep, value = text.partition("=")
+    name = name.strip().replace("-", "_")
+    if not sep or name not in PERTURBABLE or not value.strip().endswith("%"):
+        raise ConfigError(
+            f"--perturb {text!r}; allowed: NAME=+-X% with NAME one of {', '.join(PERTURBABLE)}"
+        )
+    try:
+        rel = float(value.strip()[:-1]) / 100.0
+    except ValueError:
+        raise ConfigError(f"--perturb {text!r}; allowed: a number before %, e.g. -20%") from None
+    if not -1.0 < rel < 10.0 or not math.isfinite(rel):
+        raise ConfigError(f"--perturb {text!r} = {rel * 100:g}%; allowed: > -100% and < 1000%")
+    return name, rel
+
+
+def perturbed(cfg: TwinConfig, perturbations: list[tuple[str, float]]) -> TwinConfig:
+    """``cfg`` with each named parameter scaled by (1 + relative change)."""
+    for name, rel in perturbations:
+        section, field = PERTURBABLE[name]
+        sec = getattr(cfg, section)
+        sec = dataclasses.replace(sec, **{field: getattr(sec, field) * (1.0 + rel)})
+        cfg = dataclasses.replace(cfg, **{section: sec})
+    return cfg
+
+
+def with_actuation(cfg: TwinConfig, pressure_pa: float) -> TwinConfig:
+    exp = dataclasses.replace(cfg.experiment, actuation_pressure_pa=float(pressure_pa))
+    return dataclasses.replace(cfg, experiment=exp)
+
+
+# ---- workers ------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class RunJob:
+    """One deactuation: controller ``kind`` with flat SI ``params`` on the plant ``cfg``."""
+
+    label: str
+    kind: str  # open, smc, pid
+    params: dict[str, Any]
+    cfg: TwinConfig  # the plant
+    model: Any = None  # ArxModel for the SMC (designed on the nominal twin)
+
+
+def _identify(cfg: TwinConfig):
+    return ControllerDesign(cfg).arx_model()
+
+
+def _zn(cfg: TwinConfig) -> dict[str, float]:
+    return ControllerDesign(cfg).zn_summary()
+
+
+def run_job(job: RunJob) -> RunRecord:
+    """Build the controller and a twin of ``job.cfg`` and run the deactuation (worker side)."""
+    from twin.physics.body import body_names, geometry_meta
+    from twin.physics.twin_plant import TwinPlant
+
+    cfg = job.cfg
+    ctrl = ControllerDesign(cfg, model=job.model).controller(job.kind, job.params)
+    plant = TwinPlant(cfg)
+    try:
+        run = run_deactuation(
+            plant,
+            ctrl,
+            DeactuationSpec.from_config(cfg.experiment),
+            record_bodies=True,
+            meta={
+                "plant": "twin",
+                "controller": job.kind,
+                "controller_params": job.params,
+                "label": job.label,
+            },
+        )
+    finally:
+        plant.close()
+    run.meta["geometry"] = geometry_meta(cfg)
+    run.body_names = body_names(cfg)
+    if job.kind == "smc":
+        p = job.params
+        run.impedance_reference_rad = impedance_reference(run, p["m"], p["b"], p["k_bar"])
+    return run
+
+
+def check_finite(label: str, run: RunRecord, supply_pa: float) -> None:
+    if not (np.all(np.isfinite(run.signed_angle_rad)) and np.all(np.isfinite(run.pressure_pa))):
+        raise RuntimeError(f"run {label!r} produced NaN; allowed: finite angles and pressures")
+    lo, hi = float(run.pressure_pa.min()), float(run.pressure_pa.max())
+    if lo < -1e-6 or hi > supply_pa + 1e-6:
+        raise RuntimeError(f"run {label!r} pressures {lo:g}..{hi:g} Pa; allowed: 0..{supply_pa:g}")
+
+
+def run_all(jobs: list[RunJob], progress=None, workers: int = MAX_WORKERS) -> dict[str, RunRecord]:
+    """Run ``jobs`` on up to ``workers`` processes; results keyed by label, in job order."""
+    out: dict[str, RunRecord] = {}
+    if workers <= 1 or len(jobs) <= 1:
+        for job in jobs:
+            out[job.label] = run_job(job)
+            if progress:
+                progress(f"  done: {job.label}")
+        return out
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = [(job, pool.submit(run_job, job)) for job in jobs]
+        for job, fut in futures:
+            out[job.label] = fut.result()
+            if progress:
+                progress(f"  done: {job.label}")
+    return out
+
+
+def design(
+    cfg_nominal: TwinConfig,
+    need_model: bool,
+    need_zn: bool,
+    progress=None,
+    workers: int = MAX_WORKERS,
+) -> tuple[Any, dict[str, float] | None]:
+    """SMC model and ZN gains on the nominal twin (both at once on two processes)."""
+    if progress and (need_model or need_zn):
+        progress(
+            "designing on the nominal twin: "
+            + " and ".join(
+                x
+                for x, n in (("ARX identification", need_model), ("Ziegler-Nichols", need_zn))
+                if n
+            )
+        )
+    if need_model and need_zn and workers > 1:
+        with ProcessPoolExecutor(max_workers=2) as pool:
+            fm, fz = pool.submit(_identify, cfg_nominal), pool.submit(_zn, cfg_nominal)
+            return fm.result(), fz.result()
+    return (_identify(cfg_nominal) if need_model else None, _zn(cfg_nominal) if need_zn else None)
+
+
+# ---- the two experiments ------------------------------------------------------------------
+def compare_jobs(
+    cfg_nominal: TwinConfig,
+    cfg_plant: TwinConfig,
+    model,
+    zn: dict[str, float],
+    pid_gain: float = PID_GAIN_PA_PER_RAD_S,
+    smc_extra: dict[str, Any] | None = None,
+) -> list[RunJob]:
+    """Figure 8: open loop, SMC b = 20 and 25, PID (1, 1.5), (1.5, 0.5) and ZN, one plant.
+
+    ``smc_extra``: further SMC parameters (e.g. ``{"gain_ratio": 0.3}``) for both SMC runs.
+    """
+    zn_pid = {k: zn[k] for k in ("k1", "k2", "gain_pa_per_rad_s")}
+    smc = {**PAPER_SMC, **(smc_extra or {})}
+    return [
+        RunJob("open", "open", {}, cfg_plant),
+        RunJob("smc_b20", "smc", {**smc, "b": 20.0}, cfg_plant, model),
+        RunJob("smc_b25", "smc", {**smc, "b": 25.0}, cfg_plant, model),
+        RunJob(
+            "pid_k1_1_k2_1.5",
+            "pid",
+            {"k1": 1.0, "k2": 1.5, "gain_pa_per_rad_s": pid_gain},
+            cfg_plant,
+        ),
+        RunJob(
+            "pid_k1_1.5_k2_0.5",
+            "pid",
+            {"k1": 1.5, "k2": 0.5, "gain_pa_per_rad_s": pid_gain},
+            cfg_plant,
+        ),
+        RunJob("pid_zn", "pid", zn_pid, cfg_plant),
+    ]
+
+
+def sweep_jobs(
+    cfg_nominal: TwinConfig,
+    cfg_plant: TwinConfig,
+    param: str,
+    values: list[float],
+    model,
+    base: dict[str, float],
+) -> list[RunJob]:
+    """Figure 7: the SMC with one impedance parameter varied, or open loop from several
+    actuation pressures [Pa] (``param == "initial"``)."""
+    if param == "initial":
+        return [
+            RunJob(f"open_p{v / 1e3:g}kPa", "open", {}, with_actuation(cfg_plant, v))
+            for v in values
+        ]
+    key = {"m": "m", "b": "b", "k": "k_bar"}[param]
+    return [
+        RunJob(f"smc_{param}{v:g}", "smc", {**base, key: float(v)}, cfg_plant, model)
+        for v in values
+    ]
+
+
+def metrics_of(runs: dict[str, RunRecord]) -> dict[str, dict[str, Any]]:
+    return {
+        k: deactuation_metrics(r.t_s, r.signed_angle_rad, r.release_index) for k, r in runs.items()
+    }
