@@ -1,6 +1,6 @@
 """softtwin controllers, numpy only: the same code runs on the twin, the rig and a microcontroller.
 
-Nothing in this package may import mujoco, serial or rerun (a test guards this).
+May import: numpy and the standard library only, never ``twin`` (tests/test_architecture.py).
 """
 
 from controllers.arx_model import ArxModel, ArxModelError

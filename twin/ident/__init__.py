@@ -2,6 +2,9 @@
 
 y(k+1) = sum_{i<n} A_i y(k-i) + sum_{j<m} B_j v(k-delay-j) in deviation variables, SI units
 (y [rad], u [Pa]); the product is a :class:`controllers.arx_model.ArxModel`.
+
+May import: numpy, scipy, ``controllers``, ``twin.plant`` and ``twin.experiments.runlog`` (the
+run CSV columns). Never mujoco, ``twin.cli``, ``twin.viz``, ``twin.figures`` or ``twin.rig``.
 """
 
 from twin.ident.data import IdentData, IdentificationError, from_arrays, operating_point, split
