@@ -10,7 +10,10 @@ Every controller in this package (``OpenLoop``, ``SmcController``, ``PidControll
   the reference for the next sample theta_ref(k+1) [rad], return the signed pressure command
   u(k) [Pa] to hold during the next period (u >= 0: the released chamber; u < 0: the opposite
   chamber, see ``controllers.chamber_map``). The command is already clipped to the actuator range;
-* ``signals() -> dict[str, float]``: internals of the last step (SI units) for logging.
+* ``signals() -> dict[str, float]``: internals of the last step (SI units) for logging;
+* ``takes_applied_input`` (declared, a class attribute): True when ``step`` also takes
+  ``u_applied_prev`` [Pa], the input the plant really applied (the SMC); such a controller also
+  declares ``input_delay`` [periods] from a command to the model input it sets.
 
 A measured angle or a reference that is NaN, infinite or outside the plausible range
 (``|theta| <= theta_limit_rad``, default 90 deg) raises ``MeasurementError`` instead of
@@ -60,6 +63,7 @@ class Controller(Protocol):
     """What every controller offers (see the module docstring)."""
 
     dt: float  # control period [s]
+    takes_applied_input: bool  # step(..., u_applied_prev=...) is accepted
 
     def reset(self, theta0_rad: float, u0_pa: float = 0.0) -> None: ...
 

@@ -37,6 +37,8 @@ class OpenLoopParams:
 class OpenLoop:
     """Command 0 Pa (every chamber exhausted) whatever the angle."""
 
+    takes_applied_input = False
+
     def __init__(self, params: OpenLoopParams) -> None:
         self.params = params
         self.dt = float(params.dt)

@@ -71,6 +71,8 @@ class PidParams:
 class PidController:
     """sigma-form PID with deadband and the brake-only rule (see the module docstring)."""
 
+    takes_applied_input = False
+
     def __init__(self, params: PidParams) -> None:
         self.params = params
         self.dt = float(params.dt)

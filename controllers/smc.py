@@ -183,6 +183,8 @@ def _check_model(model: ArxModel, require_minimum_phase: bool) -> None:
 class SmcController:
     """Discrete sliding-mode impedance controller for an ArxModel (see the module docstring)."""
 
+    takes_applied_input = True  # step(..., u_applied_prev=v) corrects the input history
+
     def __init__(
         self,
         model: ArxModel,

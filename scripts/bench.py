@@ -30,6 +30,7 @@ class _DampingBrake:
     """A trivial controller: brake the return with pressure proportional to the angular rate."""
 
     dt = 0.02
+    takes_applied_input = False
 
     def reset(self, theta0_rad: float, u0_pa: float = 0.0) -> None:
         self.prev = theta0_rad

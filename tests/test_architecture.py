@@ -214,3 +214,23 @@ def test_no_source_file_over_the_line_cap():
         if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_LINES
     }
     assert set(over) == OVER_CAP, f"over {MAX_LINES} lines: {over}"
+
+
+def test_capabilities_are_declared_and_match_what_the_code_does():
+    import inspect
+
+    from controllers.open_loop import OpenLoop
+    from controllers.pid import PidController
+    from controllers.smc import SmcController
+    from twin.physics.twin_plant import TwinPlant
+    from twin.plant import Plant
+    from twin.rig.plant import RigPlant
+
+    for cls in (TwinPlant, RigPlant):
+        for cap in ("regulates_pressure", "has_pressure_sensors", "reports_body_poses"):
+            assert cap in vars(cls), f"{cls.__name__} does not declare {cap}"
+        assert hasattr(cls, "body_poses") == (vars(cls)["reports_body_poses"] is True)
+    assert isinstance(TwinPlant(), Plant)
+    for cls in (OpenLoop, PidController, SmcController):
+        takes = "u_applied_prev" in inspect.signature(cls.step).parameters
+        assert vars(cls)["takes_applied_input"] is takes, cls.__name__

@@ -27,6 +27,9 @@ class FirstOrderPlant:
     control_period_s = 0.02
     n_chambers = 6
     supply_pa = 60e3
+    regulates_pressure = False  # the board's band regulator works on it
+    has_pressure_sensors = True
+    reports_body_poses = False
     tau_fill_s = 0.3
     tau_vent_s = 0.1
     tau_tilt_s = 0.15

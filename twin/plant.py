@@ -120,10 +120,20 @@ class InitialState:
 
 @runtime_checkable
 class Plant(Protocol):
-    """What every plant (twin, rig) offers."""
+    """What every plant (twin, rig) offers.
+
+    Capabilities are declared, never guessed from what an object happens to have:
+    ``regulates_pressure`` (pressure setpoints are realised by the plant's own valve regulator),
+    ``has_pressure_sensors`` (``Measurement.pressure_pa`` is measured, not NaN) and
+    ``reports_body_poses`` (the plant offers ``body_poses() -> (positions (nb, 3) [m],
+    orientations (nb, 4) wxyz)`` of its moving bodies, for 3D recordings).
+    """
 
     control_period_s: float  # Ts [s]
     n_chambers: int
+    regulates_pressure: bool
+    has_pressure_sensors: bool
+    reports_body_poses: bool
 
     def reset(self, initial: InitialState) -> Measurement:
         """Bring the plant to ``initial`` and return the first measurement (t = 0)."""

@@ -5,7 +5,7 @@ state, then releases: from then on the controller's signed command u(k) [Pa] is 
 released chamber (u >= 0) or the opposite one (u < 0) as pressure setpoints. Open loop is the
 controller that always commands 0, i.e. both chambers vent (plain exhaust).
 
-Controllers whose ``step`` takes ``u_applied_prev`` (the SMC) are told what the plant really
+Controllers that declare ``takes_applied_input`` (the SMC) are told what the plant really
 applied: the signed measured pressure (released minus opposite chamber) of the previous sample,
 the input column the default ARX model is fitted on (``twin.experiments.identification``).
 The command is a setpoint the inner regulator realises during the next period; the measured
@@ -15,7 +15,6 @@ faster.
 
 from __future__ import annotations
 
-import inspect
 import math
 import time
 from dataclasses import dataclass
@@ -54,14 +53,6 @@ class DeactuationSpec:
         )
 
 
-def accepts_applied_input(controller: Controller) -> bool:
-    """True when ``controller.step`` takes ``u_applied_prev`` [Pa]."""
-    try:
-        return "u_applied_prev" in inspect.signature(controller.step).parameters
-    except (TypeError, ValueError):
-        return False
-
-
 def signed_pressure(pressure_pa: Any, chamber: int, opposite: bool = True) -> Any:
     """The signed input [Pa] of the deactuation loop: the released chamber's pressure minus the
     opposite one's (or only the chamber's, ``opposite=False``); per sample for (..., 6) arrays."""
@@ -92,7 +83,7 @@ def controller_step(
     if feed:
         p = (
             signed_pressure(m.pressure_pa, chamber, opposite)
-            if getattr(controller, "input_delay", 0)
+            if controller.input_delay  # declared by every controller that takes the input
             else p_prev
         )
         if p is not None and math.isfinite(p):
@@ -192,7 +183,7 @@ def run_deactuation(
     n_pre = round(spec.pre_release_s / ts)
     n_post = max(1, round(spec.duration_s / ts))
     cmap = ChamberMap(spec.chamber, opposite=spec.opposite_chamber)
-    poses = getattr(plant, "body_poses", None) if record_bodies else None
+    poses = plant.body_poses if record_bodies and plant.reports_body_poses else None
     nb = poses()[0].shape[0] if poses else 0
     rec = RunRecorder(n_pre + n_post + 1, nb)
     wall0 = time.perf_counter()
@@ -214,7 +205,7 @@ def run_deactuation(
         theta0 = m.signed_angle_rad(spec.chamber)
         controller.reset(theta0, spec.actuation_pressure_pa)
         events.append((m.t_s, f"release chamber {spec.chamber} at {math.degrees(theta0):.2f} deg"))
-        feed = spec.feed_applied_pressure and accepts_applied_input(controller)
+        feed = spec.feed_applied_pressure and controller.takes_applied_input
         p_prev: float | None = None  # no realised input of the released run yet
         for k in range(n_post + 1):
             if k < n_post:

@@ -19,7 +19,6 @@ import numpy as np
 from controllers.chamber_map import ChamberMap
 from twin.experiments.episode import (
     RunRecorder,
-    accepts_applied_input,
     controller_step,
     signed_pressure,
 )
@@ -51,7 +50,7 @@ def run_trajectory(plant: Plant, make_controller, spec: TrajectorySpec, *, name:
     ts = plant.control_period_s
     n_inf, n_rel = round(spec.inflate_s / ts), round(spec.release_s / ts)
     total = len(spec.chambers) * (n_inf + n_rel) + 1
-    poses = getattr(plant, "body_poses", None)
+    poses = plant.body_poses if plant.reports_body_poses else None
     rec = RunRecorder(total, poses()[0].shape[0] if poses else 0)
     phases: list[dict[str, Any]] = []
     events: list[tuple[float, str]] = []
@@ -77,7 +76,7 @@ def run_trajectory(plant: Plant, make_controller, spec: TrajectorySpec, *, name:
             ctrl.reset(theta0, float(m.pressure_pa[c]))
             phases.append({"chamber": c, "release_index": rec.k})
             events.append((m.t_s, f"release chamber {c} at {math.degrees(theta0):.2f} deg"))
-            feed, p_prev = accepts_applied_input(ctrl), None
+            feed, p_prev = ctrl.takes_applied_input, None
             for _ in range(n_rel):
                 u = controller_step(ctrl, m, c, True, p_prev, feed=feed)
                 record(m, c, u)

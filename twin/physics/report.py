@@ -72,7 +72,6 @@ def static_bend_per_kpa_deg(cfg: TwinConfig, pressure_pa: float = 1e3) -> float:
     c = replace(cfg, sim=replace(cfg.sim, gravity=False))
     m = mujoco.MjModel.from_xml_string(build_mjcf(c))
     d = mujoco.MjData(m)
-    m.dof_damping[:] *= 0.0
     # a static solve: relax with strong damping until at rest
     k = m.jnt_stiffness[m.dof_jntid]
     m.dof_damping[:] = k * 0.2

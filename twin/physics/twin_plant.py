@@ -20,6 +20,8 @@ class TwinPlant:
 
     n_chambers = N_CHAMBERS
     regulates_pressure = True  # pressure setpoints are realised by its own valve regulator
+    has_pressure_sensors = True
+    reports_body_poses = True
 
     def __init__(self, cfg: TwinConfig | None = None) -> None:
         self.cfg = cfg or TwinConfig()
@@ -132,10 +134,6 @@ class TwinPlant:
         return self._last  # type: ignore[return-value]
 
     # ---- extras -------------------------------------------------------------------------
-    @property
-    def time_s(self) -> float:
-        return self._k * self.control_period_s
-
     def body_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """World positions (nb, 3) [m] and orientations (nb, 4) wxyz of the moving bodies."""
         ids = self._body_ids

@@ -127,7 +127,7 @@ class VirtualRig:
 
     def _step_physics(self, now: float) -> None:
         core = self.core
-        delegate = getattr(self.plant, "regulates_pressure", False)
+        delegate = self.plant.regulates_pressure
         if delegate and core.state == RigState.ARMED and core.mode == MODE_PRESSURE:
             # The board regulates on every loop pass (kHz) from fresh pressure readings; stepping
             # the physics every 20 ms cannot show that, so the twin's own valve-level regulator

@@ -39,6 +39,15 @@ class RigPlant:
     """
 
     n_chambers = 6
+    reports_body_poses = False  # the rig measures the top plate's tilt only
+
+    @property
+    def has_pressure_sensors(self) -> bool:
+        return self.info.has_pressure_sensors
+
+    @property
+    def regulates_pressure(self) -> bool:
+        return self.info.has_pressure_sensors  # the board's band regulator needs the sensors
 
     def __init__(
         self,

@@ -170,6 +170,9 @@ class LivePlantView:
         self.plant = plant
         self.control_period_s = plant.control_period_s
         self.n_chambers = plant.n_chambers
+        self.regulates_pressure = plant.regulates_pressure
+        self.has_pressure_sensors = plant.has_pressure_sensors
+        self.reports_body_poses = plant.reports_body_poses
         self._chamber = chamber
         self._command = 0.0
         self.recorder = LiveRecorder(name="rig", chunk=5)
