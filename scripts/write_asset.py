@@ -1,9 +1,11 @@
-"""Write the default robot's MJCF and its parameter table to assets/soft_parallel_robot/.
+"""Write the default robot's asset folder (laid out as MuJoCo Menagerie's) into assets/.
 
     python scripts/write_asset.py          # rewrite
     python scripts/write_asset.py --check  # exit 1 if the shipped files differ from the builder
 
-The README's text outside the generated table is kept.
+Files: ``robot.xml`` (the builder's MJCF of the ``paper`` preset without its light: the scene
+lights it), ``scene.xml`` (light, floor, camera; includes ``robot.xml``), ``LICENSE`` (the
+repository's Apache-2.0) and the parameter table of ``README.md`` (its other text is kept).
 """
 
 from __future__ import annotations
@@ -19,6 +21,33 @@ from twin.physics.config import SECTIONS, preset
 ROOT = Path(__file__).resolve().parents[1]
 ASSET = ROOT / "assets" / ROBOT_NAME
 BEGIN, END = "<!-- BEGIN GENERATED TABLE -->", "<!-- END GENERATED TABLE -->"
+# The floor sits at the bottom of the clamp (z = -10 mm); contacts are off in robot.xml, so it is
+# scenery. The camera looks at the body's middle from the front right.
+SCENE_XML = f"""<mujoco model="{ROBOT_NAME} scene">
+  <!-- written by scripts/write_asset.py; the robot itself is robot.xml -->
+  <include file="robot.xml"/>
+  <statistic center="0 0 0.05" extent="0.15"/>
+  <visual>
+    <headlight ambient="0.25 0.25 0.25" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
+    <global azimuth="135" elevation="-20"/>
+  </visual>
+  <asset>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.35 0.45 0.6" rgb2="0.05 0.05 0.1"
+             width="256" height="1536"/>
+    <texture name="floor" type="2d" builtin="checker" mark="edge" rgb1="0.22 0.25 0.3"
+             rgb2="0.16 0.18 0.22" markrgb="0.6 0.6 0.6" width="256" height="256"/>
+    <material name="floor" texture="floor" texuniform="true" texrepeat="20 20" reflectance="0.1"/>
+  </asset>
+  <worldbody>
+    <light name="key" type="directional" pos="0.3 -0.4 0.8" dir="-0.3 0.4 -0.8"/>
+    <light name="fill" pos="-0.3 0.3 0.4" dir="0.5 -0.5 -0.5" diffuse="0.3 0.3 0.3"
+           castshadow="false"/>
+    <geom name="floor" type="plane" size="0.5 0.5 0.01" pos="0 0 -0.01" material="floor"
+          contype="0" conaffinity="0"/>
+    <camera name="overview" pos="0.3 -0.3 0.15" xyaxes="0.7071 0.7071 0 -0.236 0.236 0.943"/>
+  </worldbody>
+</mujoco>
+"""
 
 
 def parameter_table() -> str:
@@ -48,11 +77,30 @@ def parameter_table() -> str:
     return "\n".join(rows)
 
 
+def robot_xml() -> str:
+    """The builder's MJCF of the ``paper`` preset without its ``<light>`` (``scene.xml`` has one).
+
+    The light is the only element dropped: it changes nothing the physics computes (a test
+    compares the compiled models).
+    """
+    lines = build_mjcf(preset("paper")).splitlines(keepends=True)
+    return "".join(x for x in lines if not x.lstrip().startswith("<light "))
+
+
+def expected_files() -> dict[str, str]:
+    """File name -> the text the asset folder must hold (README: see ``main``)."""
+    return {
+        "robot.xml": robot_xml(),
+        "scene.xml": SCENE_XML,
+        "LICENSE": (ROOT / "LICENSE").read_text(),
+    }
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--check", action="store_true")
     args = ap.parse_args()
-    xml = build_mjcf(preset("paper"))
+    files = expected_files()
     readme_path = ASSET / "README.md"
     readme = (
         readme_path.read_text() if readme_path.exists() else f"# {ROBOT_NAME}\n\n{BEGIN}\n{END}\n"
@@ -61,7 +109,10 @@ def main() -> int:
     _, tail = rest.split(END, 1)
     new_readme = f"{head}{BEGIN}\n{parameter_table()}\n{END}{tail}"
     if args.check:
-        ok = (ASSET / "robot.xml").read_text() == xml and readme == new_readme
+        ok = readme == new_readme and all(
+            (ASSET / name).is_file() and (ASSET / name).read_text() == text
+            for name, text in files.items()
+        )
         print(
             "asset up to date"
             if ok
@@ -69,9 +120,10 @@ def main() -> int:
         )
         return 0 if ok else 1
     ASSET.mkdir(parents=True, exist_ok=True)
-    (ASSET / "robot.xml").write_text(xml)
+    for name, text in files.items():
+        (ASSET / name).write_text(text)
     readme_path.write_text(new_readme)
-    print(f"wrote {ASSET / 'robot.xml'} and {readme_path}")
+    print(f"wrote {', '.join(files)} and README.md in {ASSET}")
     return 0
 
 

@@ -76,4 +76,8 @@ def test_shipped_asset_matches_the_builder():
     from twin.physics.body import build_mjcf
 
     asset = Path(__file__).resolve().parents[1] / "assets" / "soft_parallel_robot" / "robot.xml"
-    assert asset.read_text() == build_mjcf(preset("paper")), "run: python scripts/write_asset.py"
+    # the shipped robot.xml is the builder's text without its light (scene.xml has the lights)
+    built = [
+        x for x in build_mjcf(preset("paper")).splitlines() if not x.lstrip().startswith("<light ")
+    ]
+    assert asset.read_text().splitlines() == built, "run: python scripts/write_asset.py"

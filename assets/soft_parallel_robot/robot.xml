@@ -7,7 +7,6 @@
   </option>
   <visual><global offwidth="1280" offheight="960"/></visual>
   <worldbody>
-    <light pos="0.2 -0.3 0.4" dir="-0.4 0.6 -0.6"/>
     <geom name="clamp" type="cylinder" size="0.0245 0.005" pos="0 0 -0.005" rgba="0.3 0.3 0.3 1" contype="0" conaffinity="0"/>
     <site name="ch0_base" pos="0.011 0 0" size="0.001"/>
     <site name="ch1_base" pos="0.0055 0.009526279442 0" size="0.001"/>
