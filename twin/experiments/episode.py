@@ -1,7 +1,13 @@
-"""Deactuation runs: one loop for every controller and every plant (twin or rig).
+"""The episode loop: one loop for every experiment, every controller and every plant.
 
-A run holds one chamber at the actuation pressure, settles, logs ``pre_release_s`` of the held
-state, then releases: from then on the controller's signed command u(k) [Pa] is mapped onto the
+``run_episode`` resets a plant and plays segments one after the other: ``Commands`` (a hold, a
+ramp, an excitation schedule) and ``Controlled`` (a release under a controller), recording every
+control period in a ``RunRecorder``. The deactuation run (below), the trajectory
+(``twin.experiments.trajectory``), schedule playback (``twin.experiments.identification``), the
+compare and sweep jobs and the ZN experiment are all this loop.
+
+A deactuation holds one chamber at the actuation pressure, settles, logs ``pre_release_s`` of the
+held state, then releases: from then on the controller's signed command u(k) [Pa] is mapped onto the
 released chamber (u >= 0) or the opposite one (u < 0) as pressure setpoints. Open loop is the
 controller that always commands 0, i.e. both chambers vent (plain exhaust).
 
@@ -17,6 +23,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -165,6 +172,101 @@ class RunRecorder:
         )
 
 
+@dataclass(frozen=True)
+class Commands:
+    """``n`` periods of commands that do not depend on the measurement (a schedule, a hold, a
+    ramp): ``command(k)`` gives the k-th Command and the value [Pa] recorded as the command."""
+
+    n: int
+    chamber: int  # bending plane of the recorded signed angle
+    command: Callable[[int], tuple[Command, float]]
+
+
+@dataclass(frozen=True)
+class Controlled:
+    """``n`` periods under ``controller`` acting in ``chamber``'s bending plane (a release).
+
+    Its signed command u [Pa] goes to the chamber (u >= 0) or the opposite one (u < 0,
+    ``opposite``) as pressure setpoints. At the start the controller is reset at the measured
+    angle under ``u0_pa`` (None: the chamber's measured pressure).
+    """
+
+    n: int
+    chamber: int
+    controller: Controller
+    opposite: bool = True
+    u0_pa: float | None = None
+    feed_applied_pressure: bool = True  # only for controllers that declare takes_applied_input
+    record_signals: bool = True
+
+
+Segment = Commands | Controlled
+
+
+@dataclass
+class Episode:
+    """What ``run_episode`` returns: the recorder, each segment's first sample, the events."""
+
+    recorder: RunRecorder
+    starts: list[int]
+    events: list[tuple[float, str]]
+
+
+def run_episode(
+    plant: Plant, initial: InitialState, segments: list[Segment], *, record_bodies: bool = False
+) -> Episode:
+    """The one loop: reset ``plant`` to ``initial``, play ``segments`` one after the other,
+    record every control period and one last sample; vent all chambers if anything fails.
+
+    Sample k is measured at the start of period k, before that period's command acts.
+    """
+    if not segments:
+        raise ValueError("segments = []; allowed: at least one segment")
+    for seg in segments:
+        if isinstance(seg, Controlled) and not math.isclose(
+            seg.controller.dt, plant.control_period_s, rel_tol=1e-9
+        ):
+            raise ValueError(
+                f"controller dt = {seg.controller.dt:g} s differs from the plant's control period"
+                f" {plant.control_period_s:g} s; allowed: equal"
+            )
+    poses = plant.body_poses if record_bodies and plant.reports_body_poses else None
+    rec = RunRecorder(sum(s.n for s in segments) + 1, poses()[0].shape[0] if poses else 0)
+    ep = Episode(rec, [], [])
+    m = plant.reset(initial)
+    try:
+        for seg in segments:
+            ep.starts.append(rec.k)
+            if isinstance(seg, Commands):
+                for k in range(seg.n):
+                    command, u = seg.command(k)
+                    rec.add(m, seg.chamber, 0.0, u, {}, poses() if poses else None)
+                    plant.write(command)
+                    plant.advance()
+                    m = plant.read()
+                continue
+            ctrl, c = seg.controller, seg.chamber
+            cmap = ChamberMap(c, opposite=seg.opposite)
+            theta0 = m.signed_angle_rad(c)
+            ctrl.reset(theta0, float(m.pressure_pa[c]) if seg.u0_pa is None else seg.u0_pa)
+            ep.events.append((m.t_s, f"release chamber {c} at {math.degrees(theta0):.2f} deg"))
+            feed = seg.feed_applied_pressure and ctrl.takes_applied_input
+            p_prev: float | None = None  # no realised input of this release yet
+            for _ in range(seg.n):
+                u = controller_step(ctrl, m, c, seg.opposite, p_prev, feed=feed)
+                sig = ctrl.signals() if seg.record_signals else {}
+                rec.add(m, c, 0.0, u, sig, poses() if poses else None)
+                plant.write(Command.pressures(cmap.pressures(u)))
+                p_prev = signed_pressure(m.pressure_pa, c, seg.opposite)
+                plant.advance()
+                m = plant.read()
+        rec.add(m, segments[-1].chamber, 0.0, 0.0, {}, poses() if poses else None)
+    except BaseException:
+        plant.write(Command.exhaust_all())  # leave the chambers vented whatever went wrong
+        raise
+    return ep
+
+
 def run_deactuation(
     plant: Plant,
     controller: Controller,
@@ -175,58 +277,30 @@ def run_deactuation(
 ) -> RunRecord:
     """Run one deactuation and return its record (samples at the control period)."""
     ts = plant.control_period_s
-    if not math.isclose(controller.dt, ts, rel_tol=1e-9):
-        raise ValueError(
-            f"controller dt = {controller.dt:g} s differs from the plant's control period"
-            f" {ts:g} s; allowed: equal"
-        )
-    n_pre = round(spec.pre_release_s / ts)
-    n_post = max(1, round(spec.duration_s / ts))
-    cmap = ChamberMap(spec.chamber, opposite=spec.opposite_chamber)
-    poses = plant.body_poses if record_bodies and plant.reports_body_poses else None
-    nb = poses()[0].shape[0] if poses else 0
-    rec = RunRecorder(n_pre + n_post + 1, nb)
-    wall0 = time.perf_counter()
-    m = plant.reset(
-        InitialState.chamber_held(spec.chamber, spec.actuation_pressure_pa, spec.settle_s)
-    )
     hold = [int(ValveState.EXHAUST)] * N_CHAMBERS
     hold[spec.chamber] = int(ValveState.HOLD)
     hold_cmd = Command.valves(hold)
-    events: list[tuple[float, str]] = []
-    try:
-        for _ in range(n_pre):
-            rec.add(
-                m, spec.chamber, 0.0, spec.actuation_pressure_pa, {}, poses() if poses else None
-            )
-            plant.write(hold_cmd)
-            plant.advance()
-            m = plant.read()
-        theta0 = m.signed_angle_rad(spec.chamber)
-        controller.reset(theta0, spec.actuation_pressure_pa)
-        events.append((m.t_s, f"release chamber {spec.chamber} at {math.degrees(theta0):.2f} deg"))
-        feed = spec.feed_applied_pressure and controller.takes_applied_input
-        p_prev: float | None = None  # no realised input of the released run yet
-        for k in range(n_post + 1):
-            if k < n_post:
-                u = controller_step(controller, m, spec.chamber, spec.opposite_chamber, p_prev,
-                                    feed=feed)  # fmt: skip
-                sig = controller.signals()
-            else:
-                u, sig = 0.0, {}
-            rec.add(m, spec.chamber, 0.0, u, sig, poses() if poses else None)
-            if k == n_post:
-                break
-            plant.write(Command.pressures(cmap.pressures(u)))
-            p_prev = signed_pressure(m.pressure_pa, spec.chamber, spec.opposite_chamber)
-            plant.advance()
-            m = plant.read()
-    except BaseException:
-        plant.write(Command.exhaust_all())  # leave the chambers vented whatever went wrong
-        raise
+    segments: list[Segment] = [
+        Commands(
+            round(spec.pre_release_s / ts),
+            spec.chamber,
+            lambda _k: (hold_cmd, spec.actuation_pressure_pa),
+        ),
+        Controlled(
+            max(1, round(spec.duration_s / ts)),
+            spec.chamber,
+            controller,
+            opposite=spec.opposite_chamber,
+            u0_pa=spec.actuation_pressure_pa,
+            feed_applied_pressure=spec.feed_applied_pressure,
+        ),
+    ]
+    wall0 = time.perf_counter()
+    initial = InitialState.chamber_held(spec.chamber, spec.actuation_pressure_pa, spec.settle_s)
+    ep = run_episode(plant, initial, segments, record_bodies=record_bodies)
     wall = time.perf_counter() - wall0
-    return rec.record(ts, spec.chamber, n_pre, events=events,
-                      meta={"wall_time_s": wall, **(meta or {})})  # fmt: skip
+    return ep.recorder.record(ts, spec.chamber, ep.starts[1], events=ep.events,
+                              meta={"wall_time_s": wall, **(meta or {})})  # fmt: skip
 
 
 def impedance_reference(run: RunRecord, m: float, b: float, k_bar: float) -> np.ndarray:

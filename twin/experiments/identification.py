@@ -6,10 +6,10 @@ import math
 from dataclasses import replace
 
 from controllers.arx_model import ArxModel
-from twin.experiments.episode import RunRecorder, signed_pressure
+from twin.experiments.episode import Commands, run_episode, signed_pressure
 from twin.experiments.runlog import RunRecord
 from twin.physics.config import TwinConfig
-from twin.plant import InitialState, Plant
+from twin.plant import Command, InitialState, Plant
 
 
 def play_schedule(plant: Plant, schedule, *, settle_s: float = 0.5) -> RunRecord:
@@ -22,18 +22,14 @@ def play_schedule(plant: Plant, schedule, *, settle_s: float = 0.5) -> RunRecord
             f"schedule dt = {schedule.dt:g} s differs from the plant's control period"
             f" {plant.control_period_s:g} s; allowed: equal"
         )
-    n = len(schedule)
-    rec = RunRecorder(n + 1)
-    m = plant.reset(InitialState(settle_s=settle_s))
     c = schedule.chamber
-    for k in range(n):
-        command = schedule.command(k)
-        rec.add(m, c, 0.0, float(command.values[c]) if schedule.kind != "cycle" else 0.0, {}, None)
-        plant.write(command)
-        plant.advance()
-        m = plant.read()
-    rec.add(m, c, 0.0, 0.0, {}, None)
-    return rec.record(schedule.dt, c, meta={"schedule": schedule.to_dict()})
+
+    def command(k: int) -> tuple[Command, float]:
+        cmd = schedule.command(k)
+        return cmd, float(cmd.values[c]) if schedule.kind != "cycle" else 0.0
+
+    ep = run_episode(plant, InitialState(settle_s=settle_s), [Commands(len(schedule), c, command)])
+    return ep.recorder.record(schedule.dt, c, meta={"schedule": schedule.to_dict()})
 
 
 def identify_default_model(
