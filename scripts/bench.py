@@ -70,17 +70,17 @@ def _twin_rtf(controller_factory, repeats: int) -> tuple[float, float, float, in
 
 def bench_twin(repeats: int = 5) -> list[dict]:
     from controllers.open_loop import OpenLoop, OpenLoopParams
-    from twin.cli.commands import build_controller
-    from twin.experiments.identification import identify_default_model
+    from twin.experiments.design import ControllerDesign
     from twin.physics.config import TwinConfig
 
     cfg = TwinConfig()
-    model = identify_default_model(cfg)
+    design = ControllerDesign(cfg)
+    design.arx_model()  # identified once, outside the timed runs
     rows = []
     cases = (
         ("open-loop deactuation (plain exhaust)", lambda: OpenLoop(OpenLoopParams(dt=0.02))),
         ("SMC m=1 b=20 k_bar=500",
-         lambda: build_controller("smc", {"m": 1.0, "b": 20.0, "k_bar": 500.0}, cfg, model)),
+         lambda: design.controller("smc", {"m": 1.0, "b": 20.0, "k_bar": 500.0})),
         ("worst case: a damping brake regulating two chambers every period", _DampingBrake),
     )  # fmt: skip
     for label, factory in cases:
