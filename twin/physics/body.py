@@ -1,44 +1,46 @@
 """The robot's MJCF, built in code from the config, and its section properties.
 
-Body model (see ``assets/soft_parallel_robot/README.md``): a chain of ``N`` rigid disks with ball
-joints at the segment MIDPOINTS, z_j = (j + 1/2) l, l = L / N: the first half segment is in the
-clamp, the last half segment carries the top plate. Each joint stands for one segment of length l,
-so its bending stiffness is k = E I / l (this placement converges at second order). Damping per
-joint is beta * k (stiffness-proportional, material loss). Optional shear flexibility adds two slide
-joints per node with stiffness kappa G A / l (Timoshenko).
+Body model (see ``assets/soft_parallel_robot/README.md``): a chain of ``N`` rigid disks jointed at
+the segment MIDPOINTS, z_j = (j + 1/2) l, l = L / N: the first half segment is in the clamp, the
+last half segment carries the top plate. Each node has a PAIR of hinge joints, ``bend{j}_1`` and
+``bend{j}_2``, about the section's principal bending axes (x and y when the section is symmetric),
+and no twist freedom: the body's torsion mode, far stiffer and faster than bending and never
+excited by the chambers, is left out instead of being modelled with a wrong stiffness. Each hinge
+stands for one segment of length l, so its stiffness is k = E I / l (this placement converges at
+second order). Damping per hinge is beta * k (stiffness-proportional, material loss). Optional
+shear flexibility adds two slide joints per node with stiffness kappa G A / l (Timoshenko).
 
-Chambers are spatial tendons through sites at the chamber radius; a motor on each tendon with gain
-equal to the chamber area turns ctrl = gauge pressure [Pa] into the tendon force p * A, which
-lengthens the chamber and bends the top away from it.
+Chambers are FIXED tendons on the hinge angles. Chamber i, centre p_i, lengthens by
+(u x (p_i - c))_z per radian of a hinge about the unit axis u through the neutral axis c
+(symmetric section: r (sin(a_i) theta_1 - cos(a_i) theta_2), a_i = 60 deg * i), which is exact for
+a bent continuum with plane sections (a fibre at distance d from the neutral axis of an arc of
+angle phi is d * phi longer). So the tendon length ``ten_length`` is the chamber's ELONGATION
+relative to the straight body (zero at ``qpos0``): chamber length = L + ten_length, and the gas
+model's volume is V = A_i (L + ten_length) + V_dead. A motor on each tendon with gear = A_i turns
+ctrl = gauge pressure [Pa] into the generalised force p A_i times the lever arm on every hinge,
+i.e. the chamber's moment p A_i r_i at its true arm at any bend; it bends the top away from the
+chamber (toward azimuth 60 deg * i + 180 deg).
+
+``build_mjcf(cfg, legacy=True)`` builds the previous model (ball joints, spatial tendons through
+sites 10 mm either side of each joint, whose chord arm shrinks with the bend), kept only as the
+reference of the accuracy and speed comparison (``scripts/bench.py``, the body tests).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
 
 from twin.physics.config import BodyConfig, TwinConfig
+from twin.physics.section import BendingSection, Section
 from twin.plant import CHAMBER_SPACING_RAD, N_CHAMBERS
 
+__all__ = ["BodyProperties", "Section", "BendingSection", "build_mjcf", "fastest_mode_hz"]
+
 ROBOT_NAME = "soft_parallel_robot"
-
-
-@dataclass(frozen=True)
-class Section:
-    """Cross-section of the body with its six chambers (SI units)."""
-
-    area_m2: float  # silicone area
-    second_moment_m4: float  # I about any diameter (6-fold symmetry makes it isotropic)
-    chamber_area_m2: float  # one chamber's area (the pressure acts on it)
-
-    @classmethod
-    def of(cls, body: BodyConfig) -> Section:
-        d_out, d_ch, r_ch = body.outer_diameter_m, body.chamber_diameter_m, body.chamber_radius_m
-        a_ch = math.pi * d_ch**2 / 4
-        area = math.pi * d_out**2 / 4 - N_CHAMBERS * a_ch
-        # Parallel axis over the six chambers: sum of y_i^2 over 60-degree spacing = 3 r^2.
-        i_holes = N_CHAMBERS * math.pi * d_ch**4 / 64 + a_ch * (N_CHAMBERS / 2) * r_ch**2
-        return cls(area, math.pi * d_out**4 / 64 - i_holes, a_ch)
 
 
 @dataclass(frozen=True)
@@ -46,7 +48,7 @@ class BodyProperties:
     """Properties derived from the config (SI units)."""
 
     section: Section
-    bending_stiffness_nm2: float  # E I
+    bending_stiffness_nm2: float  # E I of the nominal section
     shear_stiffness_n: float  # kappa G A
     body_mass_kg: float  # silicone above the clamp
     moving_mass_kg: float  # silicone above the first joint + plate
@@ -56,6 +58,8 @@ class BodyProperties:
     joint_damping_nms_rad: float  # beta E I / l
     shear_joint_stiffness_n_m: float  # kappa G A / l
     bend_per_pa_rad: float  # M L / (E I) per pascal in one chamber, no gravity
+    chamber_areas_m2: tuple[float, ...]  # A_i with the manufacturing deviations (the gas model's)
+    bending: BendingSection  # principal axes, EI_1, EI_2, lever arms (with deviations)
 
     @classmethod
     def of(cls, body: BodyConfig) -> BodyProperties:
@@ -63,7 +67,9 @@ class BodyProperties:
         ei = body.youngs_modulus_pa * s.second_moment_m4
         kga = body.shear_coefficient * body.shear_modulus_pa * s.area_m2
         l = body.length_m / body.n_segments
-        m_body = body.density_kg_m3 * s.area_m2 * body.length_m
+        bend = _symmetric_bending(body, ei) if body.symmetric else BendingSection.of(body)
+        area = math.pi * body.outer_diameter_m**2 / 4 - sum(bend.chamber_areas_m2)
+        m_body = body.density_kg_m3 * area * body.length_m
         k = ei / l
         return cls(
             section=s,
@@ -77,7 +83,22 @@ class BodyProperties:
             joint_damping_nms_rad=body.damping_beta_s * k,
             shear_joint_stiffness_n_m=kga / l,
             bend_per_pa_rad=s.chamber_area_m2 * body.chamber_radius_m * body.length_m / ei,
+            chamber_areas_m2=bend.chamber_areas_m2,
+            bending=bend,
         )
+
+
+def _symmetric_bending(body: BodyConfig, ei: float) -> BendingSection:
+    """The nominal section in the same form as ``BendingSection.of`` (axes x, y; no offsets)."""
+    xy = tuple(chamber_xy(body, i) for i in range(N_CHAMBERS))
+    return BendingSection(
+        neutral_axis_m=(0.0, 0.0),
+        axes=((1.0, 0.0), (0.0, 1.0)),
+        ei_nm2=(ei, ei),
+        chamber_areas_m2=(math.pi * body.chamber_diameter_m**2 / 4,) * N_CHAMBERS,
+        chamber_xy_m=xy,
+        lever_arms_m=tuple((y, -x) for x, y in xy),
+    )
 
 
 def _g(x: float) -> str:
@@ -89,6 +110,7 @@ def _v(*xs: float) -> str:
 
 
 def chamber_xy(body: BodyConfig, i: int) -> tuple[float, float]:
+    """Nominal chamber centre (x, y) [m] at azimuth 60 deg * i."""
     a = i * CHAMBER_SPACING_RAD
     # rounded so that the generated MJCF shows 0 rather than 1e-18
     return round(body.chamber_radius_m * math.cos(a), 12), round(
@@ -96,15 +118,20 @@ def chamber_xy(body: BodyConfig, i: int) -> tuple[float, float]:
     )
 
 
-def build_mjcf(cfg: TwinConfig) -> str:
-    """The MJCF text of the robot for ``cfg`` (deterministic: the shipped asset is this text)."""
+def build_mjcf(cfg: TwinConfig, *, legacy: bool = False) -> str:
+    """The MJCF text of the robot for ``cfg`` (deterministic: the shipped asset is this text).
+
+    ``legacy=True``: the previous ball-joint, spatial-tendon model (symmetric section only), for
+    comparisons; the twin never uses it.
+    """
     b, sim = cfg.body, cfg.sim
     p = BodyProperties.of(b)
+    bs = p.bending
     n, l = b.n_segments, p.segment_length_m
     r_out = b.outer_diameter_m / 2
-    rho_a, rho_i = b.density_kg_m3 * p.section.area_m2, b.density_kg_m3 * p.section.second_moment_m4
-    k, c = p.joint_stiffness_nm_rad, p.joint_damping_nms_rad
-    quad = b.damping_quadratic * c
+    area = math.pi * b.outer_diameter_m**2 / 4 - sum(bs.chamber_areas_m2)
+    rho_a, rho_i = b.density_kg_m3 * area, b.density_kg_m3 * p.section.second_moment_m4
+    k_axes = [ei / l for ei in bs.ei_nm2]
     gravity = "0 0 -9.81" if sim.gravity else "0 0 0"
     out: list[str] = []
     w = out.append
@@ -119,7 +146,8 @@ def build_mjcf(cfg: TwinConfig) -> str:
         f'  <option timestep="{_g(sim.physics_dt_s)}" integrator="{sim.integrator}"'
         f' gravity="{gravity}">'
     )
-    w('    <flag contact="disable"/>')
+    # no contacts and no constraints of any kind in this model: skip those pipeline stages
+    w('    <flag contact="disable"/>' if legacy else '    <flag contact="disable" constraint="disable"/>')
     w("  </option>")
     w('  <visual><global offwidth="1280" offheight="960"/></visual>')
     w("  <worldbody>")
@@ -128,9 +156,12 @@ def build_mjcf(cfg: TwinConfig) -> str:
         f'    <geom name="clamp" type="cylinder" size="{_v(r_out * 1.4, 0.005)}" pos="0 0 -0.005"'
         ' rgba="0.3 0.3 0.3 1" contype="0" conaffinity="0"/>'
     )
-    for i in range(N_CHAMBERS):
-        x, y = chamber_xy(b, i)
-        w(f'    <site name="ch{i}_base" pos="{_v(x, y, 0.0)}" size="0.001"/>')
+    if legacy:
+        for i in range(N_CHAMBERS):
+            x, y = chamber_xy(b, i)
+            w(f'    <site name="ch{i}_base" pos="{_v(x, y, 0.0)}" size="0.001"/>')
+    cx, cy = bs.neutral_axis_m
+    jpos = "" if (cx, cy) == (0.0, 0.0) else f' pos="{_v(cx, cy, 0.0)}"'
     indent = "    "
     for j in range(n):
         z0 = 0.5 * l if j == 0 else l  # joint j sits at (j + 1/2) l; bodies nest at joints
@@ -146,8 +177,19 @@ def build_mjcf(cfg: TwinConfig) -> str:
                     f'{ind}<joint name="shear{j}_{ax}" type="slide" axis="{axis}"'
                     f' stiffness="{_g(ks)}" damping="{_g(b.damping_beta_s * ks)}"/>'
                 )
-        damping = _g(c) if quad == 0 else _v(c, quad)
-        w(f'{ind}<joint name="bend{j}" type="ball" stiffness="{_g(k)}" damping="{damping}"/>')
+        if legacy:
+            w(f'{ind}<joint name="bend{j}" type="ball" stiffness="{_g(k_axes[0])}"'
+              f' damping="{_damping(b, k_axes[0])}"/>')  # fmt: skip
+        else:
+            # hinge order alternates from node to node: a Cardan pair's second-order twist
+            # (theta_1 theta_2 / 2) cancels between neighbours instead of accumulating
+            order = (0, 1) if j % 2 == 0 else (1, 0)
+            for h in order:
+                (ux, uy), k = bs.axes[h], k_axes[h]
+                w(
+                    f'{ind}<joint name="bend{j}_{h + 1}" type="hinge" axis="{_v(ux, uy, 0)}"{jpos}'
+                    f' stiffness="{_g(k)}" damping="{_damping(b, k)}"/>'
+                )
         w(
             f'{ind}<inertial pos="{_v(0, 0, seg / 2)}" mass="{_g(mass)}"'
             f' diaginertia="{_v(i_diam, i_diam, 2 * rho_i * seg)}"/>'
@@ -157,10 +199,11 @@ def build_mjcf(cfg: TwinConfig) -> str:
             f' pos="{_v(0, 0, seg / 2)}" mass="0" rgba="0.85 0.75 0.6 0.6"'
             ' contype="0" conaffinity="0"/>'
         )
-        site_z = seg / 2 if j < n - 1 else seg
-        for i in range(N_CHAMBERS):
-            x, y = chamber_xy(b, i)
-            w(f'{ind}<site name="ch{i}_{j}" pos="{_v(x, y, site_z)}" size="0.001"/>')
+        if legacy:
+            site_z = seg / 2 if j < n - 1 else seg
+            for i in range(N_CHAMBERS):
+                x, y = chamber_xy(b, i)
+                w(f'{ind}<site name="ch{i}_{j}" pos="{_v(x, y, site_z)}" size="0.001"/>')
         indent = ind
     # top plate welded on the last half segment
     tp, mp = b.plate_thickness_m, b.plate_mass_kg
@@ -184,18 +227,26 @@ def build_mjcf(cfg: TwinConfig) -> str:
     w("  </worldbody>")
     w("  <tendon>")
     for i in range(N_CHAMBERS):
-        w(f'    <spatial name="chamber{i}" width="0.0008" rgba="0.9 0.2 0.2 1">')
-        w(f'      <site site="ch{i}_base"/>')
+        if legacy:
+            w(f'    <spatial name="chamber{i}" width="0.0008" rgba="0.9 0.2 0.2 1">')
+            w(f'      <site site="ch{i}_base"/>')
+            for j in range(n):
+                w(f'      <site site="ch{i}_{j}"/>')
+            w("    </spatial>")
+            continue
+        # length = elongation relative to straight: lever arm [m] per radian of each hinge
+        w(f'    <fixed name="chamber{i}">')
         for j in range(n):
-            w(f'      <site site="ch{i}_{j}"/>')
-        w("    </spatial>")
+            for h, arm in enumerate(bs.lever_arms_m[i]):
+                if arm != 0.0:
+                    w(f'      <joint joint="bend{j}_{h + 1}" coef="{_g(arm)}"/>')
+        w("    </fixed>")
     w("  </tendon>")
     w("  <actuator>")
-    area = p.section.chamber_area_m2
     for i in range(N_CHAMBERS):
-        # ctrl = gauge pressure [Pa]; force = area * ctrl lengthens the chamber tendon
+        # ctrl = gauge pressure [Pa]; force = A_i * ctrl lengthens the chamber tendon
         w(
-            f'    <motor name="pressure{i}" tendon="chamber{i}" gear="{_g(area)}"'
+            f'    <motor name="pressure{i}" tendon="chamber{i}" gear="{_g(bs.chamber_areas_m2[i])}"'
             f' ctrlrange="0 {_g(cfg.pneumatics.supply_pressure_pa)}"/>'
         )
     w("  </actuator>")
@@ -207,6 +258,12 @@ def build_mjcf(cfg: TwinConfig) -> str:
     w("  </sensor>")
     w("</mujoco>")
     return "\n".join(out) + "\n"
+
+
+def _damping(b: BodyConfig, k: float) -> str:
+    c = b.damping_beta_s * k
+    quad = b.damping_quadratic * c
+    return _g(c) if quad == 0 else _v(c, quad)
 
 
 def body_names(cfg: TwinConfig) -> list[str]:

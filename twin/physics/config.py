@@ -27,7 +27,7 @@ class ConfigError(ValueError):
 
 
 def _f(
-    default: float | int | bool | str,
+    default: float | int | bool | str | tuple[float, ...],
     unit: str,
     help: str,
     *,
@@ -73,6 +73,9 @@ def _validate_fields(section: str, obj: Any) -> None:
             if v not in md["choices"]:
                 raise ConfigError(f"{name} = {v!r}; allowed: {_range_text(md)}")
             continue
+        if isinstance(f.default, tuple):
+            _validate_tuple(name, obj, f, v, unit)
+            continue
         if isinstance(f.default, bool):
             if not isinstance(v, bool):
                 raise ConfigError(f"{name} = {v!r}; allowed: true or false")
@@ -96,6 +99,32 @@ def _validate_fields(section: str, obj: Any) -> None:
         )
         if not ok:
             raise ConfigError(f"{name} = {v:g}{unit}; allowed: {_range_text(md)}{unit}")
+
+
+def _validate_tuple(name: str, obj: Any, f: dataclasses.Field, v: Any, unit: str) -> None:
+    """A fixed-length tuple of numbers, each within the field's range (lists accepted)."""
+    md, n = f.metadata, len(f.default)
+    if isinstance(v, str):
+        try:
+            v = tuple(float(x) for x in v.split(","))
+        except ValueError:
+            v = None
+    ok = isinstance(v, list | tuple) and len(v) == n
+    ok = ok and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
+    if not ok:
+        raise ConfigError(f"{name} = {v!r}; allowed: {n} numbers {_range_text(md)}{unit}")
+    v = tuple(float(x) for x in v)
+    object.__setattr__(obj, f.name, v)
+    for i, x in enumerate(v):
+        inside = (
+            math.isfinite(x)
+            and (md.get("gt") is None or x > md["gt"])
+            and (md.get("ge") is None or x >= md["ge"])
+            and (md.get("lt") is None or x < md["lt"])
+            and (md.get("le") is None or x <= md["le"])
+        )
+        if not inside:
+            raise ConfigError(f"{name}[{i}] = {x:g}{unit}; allowed: {_range_text(md)}{unit}")
 
 
 ECOFLEX = "Smooth-On Ecoflex 00-30 technical bulletin"
@@ -180,6 +209,30 @@ class BodyConfig:
         le=1,
         source="solid circle 6(1+nu)/(7+6nu)",
     )
+    chamber_area_deviation: tuple[float, ...] = _f(
+        (0.0,) * 6,
+        "-",
+        "relative deviation of each chamber's area from nominal, chambers 0..5",
+        ge=-0.5,
+        le=0.5,
+        source="manufacturing asymmetry; 0 = symmetric (a few % plausible for cast silicone)",
+    )
+    chamber_radius_deviation: tuple[float, ...] = _f(
+        (0.0,) * 6,
+        "-",
+        "relative deviation of each chamber's radial position from nominal, chambers 0..5",
+        ge=-0.2,
+        le=0.2,
+        source="manufacturing asymmetry (core pin offset); 0 = symmetric",
+    )
+    wall_stiffness_deviation: tuple[float, ...] = _f(
+        (0.0,) * 6,
+        "-",
+        "relative deviation of the modulus of the 60-degree sector around each chamber",
+        ge=-0.5,
+        le=0.5,
+        source="manufacturing asymmetry (uneven mixing or curing); 0 = symmetric",
+    )
 
     def __post_init__(self) -> None:
         _validate_fields("body", self)
@@ -198,6 +251,27 @@ class BodyConfig:
                 f" adjacent chambers of diameter {self.chamber_diameter_m:g} m; allowed:"
                 f" chamber_radius_m > {self.chamber_diameter_m:g} m"
             )
+        for i in range(6):
+            d_i = self.chamber_diameter_m * math.sqrt(1.0 + self.chamber_area_deviation[i])
+            r_i = self.chamber_radius_m * (1.0 + self.chamber_radius_deviation[i])
+            # each hole must stay inside the body and inside its own 60-degree sector
+            if r_i + d_i / 2 >= r_out or d_i >= r_i:
+                raise ConfigError(
+                    f"body.chamber_radius_deviation[{i}] = {self.chamber_radius_deviation[i]:g}"
+                    f" with chamber_area_deviation[{i}] = {self.chamber_area_deviation[i]:g}"
+                    f" puts chamber {i} (radius {r_i:g} m, diameter {d_i:g} m) through a wall;"
+                    f" allowed: radius + diameter/2 < {r_out:g} m and diameter < radius"
+                )
+
+    @property
+    def symmetric(self) -> bool:
+        """No manufacturing deviation: the nominal six-fold symmetric section."""
+        devs = (
+            self.chamber_area_deviation
+            + self.chamber_radius_deviation
+            + self.wall_stiffness_deviation
+        )
+        return not any(devs)
 
     @property
     def shear_modulus_pa(self) -> float:
@@ -462,6 +536,8 @@ class TwinConfig:
                     text = "true" if v else "false"
                 elif isinstance(v, str):
                     text = f'"{v}"'
+                elif isinstance(v, tuple):
+                    text = "[" + ", ".join(repr(x) for x in v) + "]"
                 else:
                     text = repr(v)
                 lines.append(f"{f.name} = {text}  # [{unit}] {f.metadata.get('help', '')}")

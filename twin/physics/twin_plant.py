@@ -36,6 +36,7 @@ class TwinPlant:
         self._chunks_per_ctrl = round(self.control_period_s / self._chunk)
         self.pneumatics = Pneumatics(self.cfg.pneumatics, self.props.section.chamber_area_m2)
         self.sensor = SensorLink(self.cfg.sensor)
+        self._length = self.cfg.body.length_m  # chamber length = L + fixed-tendon elongation
         self._nominal_damping = self.model.dof_damping.copy()
         jnt = self.model.dof_jntid
         self._dof_stiffness = self.model.jnt_stiffness[jnt].copy()
@@ -75,7 +76,7 @@ class TwinPlant:
         d.time = 0.0
         mujoco.mj_forward(m, d)
         valves = [int(ValveState.HOLD) if p > 0 else int(ValveState.EXHAUST) for p in held]
-        self.pneumatics.reset(held, self.pneumatics.volumes_from_lengths(d.ten_length), valves)
+        self.pneumatics.reset(held, self.pneumatics.volumes_from_lengths(d.ten_length + self._length), valves)
         self.sensor.reset()
         self._history.clear()
         self._snapshot()
@@ -105,9 +106,9 @@ class TwinPlant:
                 break
             # chamber forces held over the chunk; the gas follows the chamber lengths within it
             ctrl[:] = [p - atm for p in pn.p_abs]
-            start = d.ten_length.tolist()
+            start = (d.ten_length + self._length).tolist()
             mujoco.mj_step(m, d, nstep=nphys)
-            end = d.ten_length.tolist()
+            end = (d.ten_length + self._length).tolist()
             pn.advance(h, nsub, start, end)
             if track:
                 self._snapshot()
