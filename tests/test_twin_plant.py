@@ -42,8 +42,10 @@ def test_inflating_a_chamber_bends_the_top_away_from_it(chamber):
     m = plant.reset(InitialState.chamber_held(chamber, 20e3, settle_s=1.0))
     away = math.radians(60 * chamber + 180)
     assert math.cos(m.direction_rad - away) == pytest.approx(1.0, abs=1e-6)
-    assert m.signed_angle_rad(chamber) == pytest.approx(m.angle_rad, rel=1e-9)
-    assert m.signed_angle_rad((chamber + 3) % 6) == pytest.approx(-m.angle_rad, rel=1e-9)
+    # a hinge pair is a Cardan joint: an oblique bend leaves the plane by < 0.05 deg at 20 kPa
+    # (the same 1e-6 as the direction check above allows)
+    assert m.signed_angle_rad(chamber) == pytest.approx(m.angle_rad, rel=1e-6)
+    assert m.signed_angle_rad((chamber + 3) % 6) == pytest.approx(-m.angle_rad, rel=1e-6)
     assert m.pressure_pa[chamber] == pytest.approx(20e3, rel=1e-9)
     assert m.valve_state[chamber] == ValveState.HOLD
 

@@ -395,7 +395,8 @@ class SimConfig:
         "MuJoCo time step",
         gt=0,
         le=0.01,
-        source="notes: stable and energy-consistent at 1 ms",
+        source="notes: stable and energy-consistent at 1 ms; refused above 0.8 of the stability"
+        " limit of the fastest mode (2.6 ms at 5 segments, 1.06 ms at 10, 0.51 ms at 20)",
     )
     control_period_s: float = _f(
         0.02,
@@ -439,6 +440,22 @@ class ExperimentConfig:
         _validate_fields("experiment", self)
 
 
+# Largest stable step times omega_max, for each integrator with explicit joint stiffness (MuJoCo's
+# Euler, implicit and implicitfast treat damping implicitly but stiffness explicitly: semi-implicit
+# Euler, stable for omega h < 2; RK4 reaches 2 sqrt(2) on the imaginary axis). The margin keeps
+# the step 20% below the limit measured with zero damping (scripts/stability_limit.py).
+_STABLE_OMEGA_H = {"implicitfast": 2.0, "implicit": 2.0, "Euler": 2.0, "RK4": 2.0 * math.sqrt(2)}
+STABILITY_MARGIN = 0.8
+
+
+def stable_step_limit_s(body: BodyConfig, integrator: str) -> float:
+    """The largest physics step [s] the config accepts for ``body`` with ``integrator``."""
+    from twin.physics.body import fastest_mode_hz  # the builder imports this module
+
+    omega = 2 * math.pi * fastest_mode_hz(body)
+    return STABILITY_MARGIN * _STABLE_OMEGA_H[integrator] / omega
+
+
 SECTIONS: dict[str, type] = {
     "body": BodyConfig,
     "pneumatics": PneumaticsConfig,
@@ -461,6 +478,17 @@ class TwinConfig:
 
     def __post_init__(self) -> None:
         sim, pn = self.sim, self.pneumatics
+        limit = stable_step_limit_s(self.body, sim.integrator)
+        if sim.physics_dt_s > limit:
+            from twin.physics.body import fastest_mode_hz
+
+            raise ConfigError(
+                f"sim.physics_dt_s = {sim.physics_dt_s:g} s; allowed: <= {limit:.3g} s for"
+                f" {self.body.n_segments} segments with {sim.integrator}"
+                f" (fastest mode {fastest_mode_hz(self.body):.0f} Hz, stable below"
+                f" {_STABLE_OMEGA_H[sim.integrator]:.3g}/omega, {STABILITY_MARGIN:g} of that"
+                " allowed)"
+            )
         ratio = sim.control_period_s / sim.physics_dt_s
         if abs(ratio - round(ratio)) > 1e-9 * ratio:
             raise ConfigError(

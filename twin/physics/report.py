@@ -12,6 +12,8 @@ import numpy as np
 from twin.physics.beam import BeamSpec, euler_bernoulli_tip_mass_f1_hz, natural_frequencies_hz
 from twin.physics.body import BodyProperties, build_mjcf
 from twin.physics.config import TwinConfig
+from twin.physics.elastica import ElasticaSpec, tip_angle_rad
+from twin.physics.sensor import tilt_from_quat
 
 
 def beam_spec(
@@ -54,8 +56,8 @@ def mujoco_frequencies_hz(cfg: TwinConfig, *, gravity: bool, count: int = 2) -> 
     z = np.linalg.eigvals(a)
     s = np.log(z.astype(complex)) / m.opt.timestep
     freqs = np.sort(np.abs(s.imag[s.imag > 1e-6])) / (2 * math.pi)
-    # drop the torsion mode: its frequency equals sqrt(k / polar inertia) families; bending pairs
-    # are degenerate, so keep values that appear twice
+    # bending modes come in degenerate pairs (the two bending planes of the symmetric section):
+    # keep values that appear twice (the legacy ball-joint model also has unpaired torsion modes)
     out: list[float] = []
     i = 0
     while i < freqs.size - 1 and len(out) < count:
@@ -67,22 +69,52 @@ def mujoco_frequencies_hz(cfg: TwinConfig, *, gravity: bool, count: int = 2) -> 
     return out
 
 
-def static_bend_per_kpa_deg(cfg: TwinConfig, pressure_pa: float = 1e3) -> float:
-    """Tip rotation [deg] per kPa in one chamber at small pressure, gravity off."""
-    c = replace(cfg, sim=replace(cfg.sim, gravity=False))
-    m = mujoco.MjModel.from_xml_string(build_mjcf(c))
-    d = mujoco.MjData(m)
-    m.dof_damping[:] *= 0.0
-    # a static solve: relax with strong damping until at rest
-    k = m.jnt_stiffness[m.dof_jntid]
-    m.dof_damping[:] = k * 0.2
-    d.ctrl[0] = pressure_pa
-    mujoco.mj_step(m, d, nstep=int(3.0 / m.opt.timestep))
-    q = d.sensordata[m.sensor("imu_quat").adr[0] : m.sensor("imu_quat").adr[0] + 4]
-    from twin.physics.sensor import tilt_from_quat
+def static_tilt_rad(
+    cfg: TwinConfig, chamber: int, pressure_pa: float, *, legacy: bool = False
+) -> tuple[float, float]:
+    """(tip angle [rad], direction [rad]) at rest with ``pressure_pa`` gauge in one chamber.
 
-    angle, _ = tilt_from_quat(q)
-    return math.degrees(angle) / (pressure_pa / 1e3)
+    A static solve by relaxation: strong stiffness-proportional damping (beta = 0.2 s, every mode
+    overdamped) for 4 s of simulated time, then the residual acceleration is checked. The supply
+    limit on ctrl is lifted so that bends beyond what the pump reaches can be checked too.
+    """
+    m = mujoco.MjModel.from_xml_string(build_mjcf(cfg, legacy=legacy))
+    m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CLAMPCTRL
+    d = mujoco.MjData(m)
+    m.dof_damping[:] = m.jnt_stiffness[m.dof_jntid] * 0.2
+    d.ctrl[chamber] = pressure_pa
+    mujoco.mj_step(m, d, nstep=round(4.0 / m.opt.timestep))
+    if not np.abs(d.qacc).max() < 1e-5:
+        raise RuntimeError(f"static solve did not settle: max |qacc| {np.abs(d.qacc).max():.3g}")
+    adr = m.sensor("imu_quat").adr[0]
+    return tilt_from_quat(d.sensordata[adr : adr + 4])
+
+
+def static_bend_per_kpa_deg(cfg: TwinConfig, pressure_pa: float = 1e3) -> float:
+    """Tip rotation [deg] per kPa in one chamber, gravity off."""
+    c = replace(cfg, sim=replace(cfg.sim, gravity=False))
+    return math.degrees(static_tilt_rad(c, 0, pressure_pa)[0]) / (pressure_pa / 1e3)
+
+
+def elastica_spec(cfg: TwinConfig) -> ElasticaSpec:
+    """The large-deflection reference for ``cfg``: body weight, plate as a rigid tip body."""
+    b = cfg.body
+    p = BodyProperties.of(b)
+    g = 9.81 if cfg.sim.gravity else 0.0
+    return ElasticaSpec(
+        length_m=b.length_m,
+        ei_nm2=p.bending_stiffness_nm2,
+        mass_per_length_kg_m=p.body_mass_kg / b.length_m,
+        tip_mass_kg=b.plate_mass_kg,
+        tip_offset_m=b.plate_thickness_m / 2,
+        gravity_m_s2=g,
+    )
+
+
+def chamber_moment_nm(cfg: TwinConfig, pressure_pa: float) -> float:
+    """The uniform internal moment p A r [N m] of one pressurised chamber (nominal section)."""
+    b = cfg.body
+    return pressure_pa * BodyProperties.of(b).section.chamber_area_m2 * b.chamber_radius_m
 
 
 def model_report(cfg: TwinConfig) -> dict[str, Any]:
@@ -100,6 +132,10 @@ def model_report(cfg: TwinConfig) -> dict[str, Any]:
     mj_g = mujoco_frequencies_hz(cfg, gravity=True, count=1)
     bend = static_bend_per_kpa_deg(cfg)
     bend_ref = math.degrees(p.bend_per_pa_rad) * 1e3
+    p_act = cfg.experiment.actuation_pressure_pa
+    upright = replace(cfg, sim=replace(cfg.sim, gravity=True))
+    held = math.degrees(static_tilt_rad(upright, 0, p_act)[0])
+    held_ref = math.degrees(tip_angle_rad(elastica_spec(upright), chamber_moment_nm(cfg, p_act)))
     return {
         "preset": cfg.name,
         "n_segments": b.n_segments,
@@ -127,6 +163,10 @@ def model_report(cfg: TwinConfig) -> dict[str, Any]:
         "static_bend_deg_per_kpa": bend,
         "static_bend_reference_deg_per_kpa": bend_ref,
         "static_bend_error_pct": 100.0 * (bend / bend_ref - 1.0),
+        "actuation_pressure_pa": p_act,
+        "held_bend_gravity_deg": held,
+        "held_bend_elastica_deg": held_ref,
+        "held_bend_error_pct": 100.0 * (held / held_ref - 1.0),
     }
 
 
@@ -179,6 +219,13 @@ def format_model_report(r: dict[str, Any]) -> str:
             "deg/kPa",
             r["static_bend_reference_deg_per_kpa"],
             "M L / EI",
+        ),
+        row(
+            f"held bend at {r['actuation_pressure_pa'] / 1e3:g} kPa, upright",
+            r["held_bend_gravity_deg"],
+            "deg",
+            r["held_bend_elastica_deg"],
+            "elastica with weight",
         ),
     ]
     return "\n".join(lines)

@@ -23,11 +23,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from twin.physics.config import BodyConfig
 from twin.plant import CHAMBER_SPACING_RAD, N_CHAMBERS
+
+if TYPE_CHECKING:
+    from twin.physics.config import BodyConfig
 
 
 @dataclass(frozen=True)
@@ -100,7 +103,7 @@ class BendingSection:
         arms = []
         for px, py in centres:
             dx, dy = px - c[0], py - c[1]
-            arms.append(tuple(ux * dy - uy * dx for ux, uy in axes))
+            arms.append(tuple(float(ux * dy - uy * dx) for ux, uy in axes))
         return cls(
             neutral_axis_m=(float(c[0]), float(c[1])),
             axes=axes,  # type: ignore[arg-type]
