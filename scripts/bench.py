@@ -3,7 +3,8 @@
     python scripts/bench.py            # everything
     python scripts/bench.py twin ident # some sections
 
-Sections: twin (real-time factor beside bare mj_step), ident, controllers, rig, viz.
+Sections: body (bare mj_step of the body model, old vs new), twin (real-time factor beside bare
+mj_step), ident, controllers, rig, viz.
 Timings are medians over repeats on this machine, measured in one run; ratios compare numbers
 from the same run. Nothing here is asserted in tests.
 """
@@ -142,7 +143,42 @@ def bench_recording(repeats: int = 5) -> list[dict]:
     ]
 
 
+def bench_body(repeats: int = 9, nstep: int = 5000) -> list[dict]:
+    """Bare ``mj_step`` of the body model: hinge pairs with fixed tendons vs the previous ball
+    joints with spatial tendons, 5 and 10 segments, interleaved repeats in one run."""
+    from twin.physics.body import build_mjcf
+    from twin.physics.config import BodyConfig, TwinConfig
+
+    rows = []
+    for n in (5, 10):
+        cfg = TwinConfig(body=BodyConfig(n_segments=n))
+        models = {}
+        for legacy in (False, True):
+            m = mujoco.MjModel.from_xml_string(build_mjcf(cfg, legacy=legacy))
+            models[legacy] = (m, mujoco.MjData(m))
+        times: dict[bool, list[float]] = {False: [], True: []}
+        for _ in range(repeats):
+            for legacy, (m, d) in models.items():
+                mujoco.mj_resetData(m, d)
+                d.ctrl[0] = 30e3  # a held chamber, then free motion: a typical run's work
+                t0 = time.perf_counter()
+                mujoco.mj_step(m, d, nstep=nstep)
+                times[legacy].append(time.perf_counter() - t0)
+        new, old = statistics.median(times[False]), statistics.median(times[True])
+        ratios = [o / w for o, w in zip(times[True], times[False], strict=True)]
+        rows += [
+            {"name": f"bare mj_step, body model, {n} segments: hinge pairs + fixed tendons",
+             "value": nstep / new, "unit": "steps/s", "note": f"median of {repeats}"},
+            {"name": f"  previous ball joints + spatial tendons, {n} segments", "value": nstep / old,
+             "unit": "steps/s", "note": "same run, interleaved"},
+            {"name": "  speed-up of the hinge-pair model", "value": statistics.median(ratios),
+             "unit": "x", "note": "median of per-repeat ratios"},
+        ]  # fmt: skip
+    return rows
+
+
 SECTIONS: dict[str, Callable[[], list[dict]] | str] = {
+    "body": bench_body,
     "twin": bench_twin,
     "recording": bench_recording,
     "ident": "twin.ident.bench",

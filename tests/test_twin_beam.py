@@ -9,7 +9,7 @@ import pytest
 
 from twin.physics.beam import BeamSpec, euler_bernoulli_tip_mass_f1_hz, natural_frequencies_hz
 from twin.physics.body import BodyProperties, Section
-from twin.physics.config import BodyConfig, TwinConfig
+from twin.physics.config import BodyConfig, SimConfig, TwinConfig
 from twin.physics.report import beam_spec, mujoco_frequencies_hz, static_bend_per_kpa_deg
 
 
@@ -72,7 +72,11 @@ GEOMETRIES = {
 def test_f1_converges_to_the_beam_reference(name, shear):
     errors = []
     for n in (3, 5, 10):
-        cfg = TwinConfig(body=replace(GEOMETRIES[name], n_segments=n, shear=shear))
+        # a step well inside the stability limit of the stiffest geometry (the config checks it)
+        cfg = TwinConfig(
+            body=replace(GEOMETRIES[name], n_segments=n, shear=shear),
+            sim=SimConfig(physics_dt_s=2e-4),
+        )
         f = mujoco_frequencies_hz(cfg, gravity=False, count=1)[0]
         ref = natural_frequencies_hz(beam_spec(cfg), 1)[0]
         errors.append(abs(f / ref - 1))

@@ -3,68 +3,37 @@
   <!-- preset "paper": L=0.1 m, D=0.035 m, E=69000 Pa, N=5 -->
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.001" integrator="implicitfast" gravity="0 0 -9.81">
-    <flag contact="disable"/>
+    <flag contact="disable" constraint="disable"/>
   </option>
   <visual><global offwidth="1280" offheight="960"/></visual>
   <worldbody>
     <light pos="0.2 -0.3 0.4" dir="-0.4 0.6 -0.6"/>
     <geom name="clamp" type="cylinder" size="0.0245 0.005" pos="0 0 -0.005" rgba="0.3 0.3 0.3 1" contype="0" conaffinity="0"/>
-    <site name="ch0_base" pos="0.011 0 0" size="0.001"/>
-    <site name="ch1_base" pos="0.0055 0.009526279442 0" size="0.001"/>
-    <site name="ch2_base" pos="-0.0055 0.009526279442 0" size="0.001"/>
-    <site name="ch3_base" pos="-0.011 0 0" size="0.001"/>
-    <site name="ch4_base" pos="-0.0055 -0.009526279442 0" size="0.001"/>
-    <site name="ch5_base" pos="0.0055 -0.009526279442 0" size="0.001"/>
     <body name="disk0" pos="0 0 0.01">
-      <joint name="bend0" type="ball" stiffness="0.1870211042" damping="0.004114464293"/>
+      <joint name="bend0_1" type="hinge" axis="1 0 0" stiffness="0.1870211042" damping="0.004114464293"/>
+      <joint name="bend0_2" type="hinge" axis="0 1 0" stiffness="0.1870211042" damping="0.004114464293"/>
       <inertial pos="0 0 0.01" mass="0.01413512491" diaginertia="1.631243767e-06 1.631243767e-06 2.320145873e-06"/>
       <geom name="disk0" type="cylinder" size="0.0175 0.01" pos="0 0 0.01" mass="0" rgba="0.85 0.75 0.6 0.6" contype="0" conaffinity="0"/>
-      <site name="ch0_0" pos="0.011 0 0.01" size="0.001"/>
-      <site name="ch1_0" pos="0.0055 0.009526279442 0.01" size="0.001"/>
-      <site name="ch2_0" pos="-0.0055 0.009526279442 0.01" size="0.001"/>
-      <site name="ch3_0" pos="-0.011 0 0.01" size="0.001"/>
-      <site name="ch4_0" pos="-0.0055 -0.009526279442 0.01" size="0.001"/>
-      <site name="ch5_0" pos="0.0055 -0.009526279442 0.01" size="0.001"/>
       <body name="disk1" pos="0 0 0.02">
-        <joint name="bend1" type="ball" stiffness="0.1870211042" damping="0.004114464293"/>
+        <joint name="bend1_2" type="hinge" axis="0 1 0" stiffness="0.1870211042" damping="0.004114464293"/>
+        <joint name="bend1_1" type="hinge" axis="1 0 0" stiffness="0.1870211042" damping="0.004114464293"/>
         <inertial pos="0 0 0.01" mass="0.01413512491" diaginertia="1.631243767e-06 1.631243767e-06 2.320145873e-06"/>
         <geom name="disk1" type="cylinder" size="0.0175 0.01" pos="0 0 0.01" mass="0" rgba="0.85 0.75 0.6 0.6" contype="0" conaffinity="0"/>
-        <site name="ch0_1" pos="0.011 0 0.01" size="0.001"/>
-        <site name="ch1_1" pos="0.0055 0.009526279442 0.01" size="0.001"/>
-        <site name="ch2_1" pos="-0.0055 0.009526279442 0.01" size="0.001"/>
-        <site name="ch3_1" pos="-0.011 0 0.01" size="0.001"/>
-        <site name="ch4_1" pos="-0.0055 -0.009526279442 0.01" size="0.001"/>
-        <site name="ch5_1" pos="0.0055 -0.009526279442 0.01" size="0.001"/>
         <body name="disk2" pos="0 0 0.02">
-          <joint name="bend2" type="ball" stiffness="0.1870211042" damping="0.004114464293"/>
+          <joint name="bend2_1" type="hinge" axis="1 0 0" stiffness="0.1870211042" damping="0.004114464293"/>
+          <joint name="bend2_2" type="hinge" axis="0 1 0" stiffness="0.1870211042" damping="0.004114464293"/>
           <inertial pos="0 0 0.01" mass="0.01413512491" diaginertia="1.631243767e-06 1.631243767e-06 2.320145873e-06"/>
           <geom name="disk2" type="cylinder" size="0.0175 0.01" pos="0 0 0.01" mass="0" rgba="0.85 0.75 0.6 0.6" contype="0" conaffinity="0"/>
-          <site name="ch0_2" pos="0.011 0 0.01" size="0.001"/>
-          <site name="ch1_2" pos="0.0055 0.009526279442 0.01" size="0.001"/>
-          <site name="ch2_2" pos="-0.0055 0.009526279442 0.01" size="0.001"/>
-          <site name="ch3_2" pos="-0.011 0 0.01" size="0.001"/>
-          <site name="ch4_2" pos="-0.0055 -0.009526279442 0.01" size="0.001"/>
-          <site name="ch5_2" pos="0.0055 -0.009526279442 0.01" size="0.001"/>
           <body name="disk3" pos="0 0 0.02">
-            <joint name="bend3" type="ball" stiffness="0.1870211042" damping="0.004114464293"/>
+            <joint name="bend3_2" type="hinge" axis="0 1 0" stiffness="0.1870211042" damping="0.004114464293"/>
+            <joint name="bend3_1" type="hinge" axis="1 0 0" stiffness="0.1870211042" damping="0.004114464293"/>
             <inertial pos="0 0 0.01" mass="0.01413512491" diaginertia="1.631243767e-06 1.631243767e-06 2.320145873e-06"/>
             <geom name="disk3" type="cylinder" size="0.0175 0.01" pos="0 0 0.01" mass="0" rgba="0.85 0.75 0.6 0.6" contype="0" conaffinity="0"/>
-            <site name="ch0_3" pos="0.011 0 0.01" size="0.001"/>
-            <site name="ch1_3" pos="0.0055 0.009526279442 0.01" size="0.001"/>
-            <site name="ch2_3" pos="-0.0055 0.009526279442 0.01" size="0.001"/>
-            <site name="ch3_3" pos="-0.011 0 0.01" size="0.001"/>
-            <site name="ch4_3" pos="-0.0055 -0.009526279442 0.01" size="0.001"/>
-            <site name="ch5_3" pos="0.0055 -0.009526279442 0.01" size="0.001"/>
             <body name="disk4" pos="0 0 0.02">
-              <joint name="bend4" type="ball" stiffness="0.1870211042" damping="0.004114464293"/>
+              <joint name="bend4_1" type="hinge" axis="1 0 0" stiffness="0.1870211042" damping="0.004114464293"/>
+              <joint name="bend4_2" type="hinge" axis="0 1 0" stiffness="0.1870211042" damping="0.004114464293"/>
               <inertial pos="0 0 0.005" mass="0.007067562453" diaginertia="6.38932822e-07 6.38932822e-07 1.160072936e-06"/>
               <geom name="disk4" type="cylinder" size="0.0175 0.005" pos="0 0 0.005" mass="0" rgba="0.85 0.75 0.6 0.6" contype="0" conaffinity="0"/>
-              <site name="ch0_4" pos="0.011 0 0.01" size="0.001"/>
-              <site name="ch1_4" pos="0.0055 0.009526279442 0.01" size="0.001"/>
-              <site name="ch2_4" pos="-0.0055 0.009526279442 0.01" size="0.001"/>
-              <site name="ch3_4" pos="-0.011 0 0.01" size="0.001"/>
-              <site name="ch4_4" pos="-0.0055 -0.009526279442 0.01" size="0.001"/>
-              <site name="ch5_4" pos="0.0055 -0.009526279442 0.01" size="0.001"/>
               <body name="plate" pos="0 0 0.01">
                 <inertial pos="0 0 0.002" mass="0.01" diaginertia="7.789583333e-07 7.789583333e-07 1.53125e-06"/>
                 <geom name="plate" type="cylinder" size="0.0175 0.002" pos="0 0 0.002" mass="0" rgba="0.2 0.4 0.8 1" contype="0" conaffinity="0"/>
@@ -77,54 +46,68 @@
     </body>
   </worldbody>
   <tendon>
-    <spatial name="chamber0" width="0.0008" rgba="0.9 0.2 0.2 1">
-      <site site="ch0_base"/>
-      <site site="ch0_0"/>
-      <site site="ch0_1"/>
-      <site site="ch0_2"/>
-      <site site="ch0_3"/>
-      <site site="ch0_4"/>
-    </spatial>
-    <spatial name="chamber1" width="0.0008" rgba="0.9 0.2 0.2 1">
-      <site site="ch1_base"/>
-      <site site="ch1_0"/>
-      <site site="ch1_1"/>
-      <site site="ch1_2"/>
-      <site site="ch1_3"/>
-      <site site="ch1_4"/>
-    </spatial>
-    <spatial name="chamber2" width="0.0008" rgba="0.9 0.2 0.2 1">
-      <site site="ch2_base"/>
-      <site site="ch2_0"/>
-      <site site="ch2_1"/>
-      <site site="ch2_2"/>
-      <site site="ch2_3"/>
-      <site site="ch2_4"/>
-    </spatial>
-    <spatial name="chamber3" width="0.0008" rgba="0.9 0.2 0.2 1">
-      <site site="ch3_base"/>
-      <site site="ch3_0"/>
-      <site site="ch3_1"/>
-      <site site="ch3_2"/>
-      <site site="ch3_3"/>
-      <site site="ch3_4"/>
-    </spatial>
-    <spatial name="chamber4" width="0.0008" rgba="0.9 0.2 0.2 1">
-      <site site="ch4_base"/>
-      <site site="ch4_0"/>
-      <site site="ch4_1"/>
-      <site site="ch4_2"/>
-      <site site="ch4_3"/>
-      <site site="ch4_4"/>
-    </spatial>
-    <spatial name="chamber5" width="0.0008" rgba="0.9 0.2 0.2 1">
-      <site site="ch5_base"/>
-      <site site="ch5_0"/>
-      <site site="ch5_1"/>
-      <site site="ch5_2"/>
-      <site site="ch5_3"/>
-      <site site="ch5_4"/>
-    </spatial>
+    <fixed name="chamber0">
+      <joint joint="bend0_2" coef="-0.011"/>
+      <joint joint="bend1_2" coef="-0.011"/>
+      <joint joint="bend2_2" coef="-0.011"/>
+      <joint joint="bend3_2" coef="-0.011"/>
+      <joint joint="bend4_2" coef="-0.011"/>
+    </fixed>
+    <fixed name="chamber1">
+      <joint joint="bend0_1" coef="0.009526279442"/>
+      <joint joint="bend0_2" coef="-0.0055"/>
+      <joint joint="bend1_1" coef="0.009526279442"/>
+      <joint joint="bend1_2" coef="-0.0055"/>
+      <joint joint="bend2_1" coef="0.009526279442"/>
+      <joint joint="bend2_2" coef="-0.0055"/>
+      <joint joint="bend3_1" coef="0.009526279442"/>
+      <joint joint="bend3_2" coef="-0.0055"/>
+      <joint joint="bend4_1" coef="0.009526279442"/>
+      <joint joint="bend4_2" coef="-0.0055"/>
+    </fixed>
+    <fixed name="chamber2">
+      <joint joint="bend0_1" coef="0.009526279442"/>
+      <joint joint="bend0_2" coef="0.0055"/>
+      <joint joint="bend1_1" coef="0.009526279442"/>
+      <joint joint="bend1_2" coef="0.0055"/>
+      <joint joint="bend2_1" coef="0.009526279442"/>
+      <joint joint="bend2_2" coef="0.0055"/>
+      <joint joint="bend3_1" coef="0.009526279442"/>
+      <joint joint="bend3_2" coef="0.0055"/>
+      <joint joint="bend4_1" coef="0.009526279442"/>
+      <joint joint="bend4_2" coef="0.0055"/>
+    </fixed>
+    <fixed name="chamber3">
+      <joint joint="bend0_2" coef="0.011"/>
+      <joint joint="bend1_2" coef="0.011"/>
+      <joint joint="bend2_2" coef="0.011"/>
+      <joint joint="bend3_2" coef="0.011"/>
+      <joint joint="bend4_2" coef="0.011"/>
+    </fixed>
+    <fixed name="chamber4">
+      <joint joint="bend0_1" coef="-0.009526279442"/>
+      <joint joint="bend0_2" coef="0.0055"/>
+      <joint joint="bend1_1" coef="-0.009526279442"/>
+      <joint joint="bend1_2" coef="0.0055"/>
+      <joint joint="bend2_1" coef="-0.009526279442"/>
+      <joint joint="bend2_2" coef="0.0055"/>
+      <joint joint="bend3_1" coef="-0.009526279442"/>
+      <joint joint="bend3_2" coef="0.0055"/>
+      <joint joint="bend4_1" coef="-0.009526279442"/>
+      <joint joint="bend4_2" coef="0.0055"/>
+    </fixed>
+    <fixed name="chamber5">
+      <joint joint="bend0_1" coef="-0.009526279442"/>
+      <joint joint="bend0_2" coef="-0.0055"/>
+      <joint joint="bend1_1" coef="-0.009526279442"/>
+      <joint joint="bend1_2" coef="-0.0055"/>
+      <joint joint="bend2_1" coef="-0.009526279442"/>
+      <joint joint="bend2_2" coef="-0.0055"/>
+      <joint joint="bend3_1" coef="-0.009526279442"/>
+      <joint joint="bend3_2" coef="-0.0055"/>
+      <joint joint="bend4_1" coef="-0.009526279442"/>
+      <joint joint="bend4_2" coef="-0.0055"/>
+    </fixed>
   </tendon>
   <actuator>
     <motor name="pressure0" tendon="chamber0" gear="5.026548246e-05" ctrlrange="0 40000"/>
