@@ -63,7 +63,7 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
             md = f.metadata
             default = f.default if f.default is not MISSING else None
             kind = type(default)
-            parse = _bool if kind is bool else (str if kind is str else _number(kind))
+            parse = _bool if kind is bool else (str if kind in (str, tuple) else _number(kind))
             dest = f"cfg__{section}__{f.name}"
             flag = "--" + f.name.replace("_", "-")
             help_text = f"{md.get('help', '')} [{md.get('unit', '')}] (default {default})"

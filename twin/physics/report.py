@@ -58,6 +58,9 @@ def mujoco_frequencies_hz(cfg: TwinConfig, *, gravity: bool, count: int = 2) -> 
     freqs = np.sort(np.abs(s.imag[s.imag > 1e-6])) / (2 * math.pi)
     # bending modes come in degenerate pairs (the two bending planes of the symmetric section):
     # keep values that appear twice (the legacy ball-joint model also has unpaired torsion modes)
+    if not cfg.body.symmetric:
+        # manufacturing deviations split each pair (two principal planes): the lower of each
+        return [float(f) for f in freqs[0::2][:count]]
     out: list[float] = []
     i = 0
     while i < freqs.size - 1 and len(out) < count:
