@@ -169,8 +169,8 @@ def bench_body(repeats: int = 9, nstep: int = 5000) -> list[dict]:
         rows += [
             {"name": f"bare mj_step, body model, {n} segments: hinge pairs + fixed tendons",
              "value": nstep / new, "unit": "steps/s", "note": f"median of {repeats}"},
-            {"name": f"  previous ball joints + spatial tendons, {n} segments", "value": nstep / old,
-             "unit": "steps/s", "note": "same run, interleaved"},
+            {"name": f"  previous ball joints + spatial tendons, {n} segments",
+             "value": nstep / old, "unit": "steps/s", "note": "same run, interleaved"},
             {"name": "  speed-up of the hinge-pair model", "value": statistics.median(ratios),
              "unit": "x", "note": "median of per-repeat ratios"},
         ]  # fmt: skip

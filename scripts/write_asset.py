@@ -13,8 +13,8 @@ import sys
 from dataclasses import fields
 from pathlib import Path
 
-from twin.physics.body import ROBOT_NAME, BodyProperties, build_mjcf
-from twin.physics.config import SECTIONS, preset
+from twin.physics.body import ROBOT_NAME, BodyProperties, build_mjcf, fastest_mode_hz
+from twin.physics.config import SECTIONS, preset, stable_step_limit_s
 
 ROOT = Path(__file__).resolve().parents[1]
 ASSET = ROOT / "assets" / ROBOT_NAME
@@ -44,6 +44,9 @@ def parameter_table() -> str:
         f"- joint stiffness EI/l {p.joint_stiffness_nm_rad:.4g} N m/rad, damping beta*EI/l"
         f" {p.joint_damping_nms_rad:.4g} N m s/rad,"
         f" chamber area {p.section.chamber_area_m2:.4g} m^2",
+        f"- fastest mode of the undamped chain {fastest_mode_hz(cfg.body):.1f} Hz: physics step"
+        f" allowed up to {stable_step_limit_s(cfg.body, cfg.sim.integrator) * 1e3:.3g} ms"
+        f" ({cfg.sim.integrator}, 0.8 of the stability limit 2 / omega_max)",
     ]
     return "\n".join(rows)
 

@@ -1,4 +1,4 @@
-"""The body model against independent references: large bends, the elastica, stability, asymmetry."""
+"""The body model against independent references: large bends, elastica, stability, asymmetry."""
 
 from __future__ import annotations
 

@@ -42,7 +42,7 @@ from twin.plant import CHAMBER_SPACING_RAD, N_CHAMBERS
 if TYPE_CHECKING:
     from twin.physics.config import BodyConfig, SimConfig, TwinConfig
 
-__all__ = ["BodyProperties", "Section", "BendingSection", "build_mjcf", "fastest_mode_hz"]
+__all__ = ["BendingSection", "BodyProperties", "Section", "build_mjcf", "fastest_mode_hz"]
 
 ROBOT_NAME = "soft_parallel_robot"
 
@@ -154,7 +154,11 @@ def _build(b: BodyConfig, sim: SimConfig, supply_pa: float, name: str, legacy: b
         f' gravity="{gravity}">'
     )
     # no contacts and no constraints of any kind in this model: skip those pipeline stages
-    w('    <flag contact="disable"/>' if legacy else '    <flag contact="disable" constraint="disable"/>')
+    w(
+        '    <flag contact="disable"/>'
+        if legacy
+        else '    <flag contact="disable" constraint="disable"/>'
+    )
     w("  </option>")
     w('  <visual><global offwidth="1280" offheight="960"/></visual>')
     w("  <worldbody>")

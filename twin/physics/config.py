@@ -176,10 +176,11 @@ class BodyConfig:
     n_segments: int = _f(
         5,
         "-",
-        "number of rigid segments (= bending joints)",
+        "number of rigid segments (= nodes with a pair of bending hinges)",
         ge=2,
         le=200,
-        source="convergence study: f1 +0.7% of the Rayleigh beam at 5 segments, +0.2% at 10",
+        source="convergence study: f1 +0.7% of the Rayleigh beam at 5 segments, +0.2% at 10;"
+        " held bend at 35 kPa +0.6% of the elastica at 5, +0.16% at 10",
     )
     damping_beta_s: float = _f(
         0.022,

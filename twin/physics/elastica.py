@@ -50,9 +50,7 @@ def _theta_at_clamp(spec: ElasticaSpec, moment_nm: float, theta_tip: float) -> f
     def rhs(s: float, y: list[float]) -> list[float]:
         return [y[1], -g * (w * (ln - s) + mt) * math.sin(y[0]) / ei]
 
-    sol = solve_ivp(
-        rhs, (ln, 0.0), [theta_tip, curv_tip], method="DOP853", rtol=1e-12, atol=1e-14
-    )
+    sol = solve_ivp(rhs, (ln, 0.0), [theta_tip, curv_tip], method="DOP853", rtol=1e-12, atol=1e-14)
     return float(sol.y[0, -1])
 
 

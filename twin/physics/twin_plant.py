@@ -76,7 +76,9 @@ class TwinPlant:
         d.time = 0.0
         mujoco.mj_forward(m, d)
         valves = [int(ValveState.HOLD) if p > 0 else int(ValveState.EXHAUST) for p in held]
-        self.pneumatics.reset(held, self.pneumatics.volumes_from_lengths(d.ten_length + self._length), valves)
+        self.pneumatics.reset(
+            held, self.pneumatics.volumes_from_lengths(d.ten_length + self._length), valves
+        )
         self.sensor.reset()
         self._history.clear()
         self._snapshot()
