@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import replace
 
 import mujoco
 import numpy as np
@@ -50,6 +49,9 @@ def largest_stable_step_s(cfg: TwinConfig) -> float:
 
 def main(argv: list[str]) -> int:
     counts = [int(a) for a in argv] or [5, 10, 20]
+    mujoco.set_mju_user_warning(
+        lambda msg: None
+    )  # divergence is expected here, read from d.warning
     print("| N | integrator | fastest mode [Hz] | 2/omega_max [ms] | measured limit [ms] |"
           " config allows [ms] |")  # fmt: skip
     print("|---|---|---|---|---|---|")
@@ -58,7 +60,7 @@ def main(argv: list[str]) -> int:
         f = fastest_mode_hz(body)
         for integ in ("implicitfast", "implicit", "Euler", "RK4"):
             cfg = TwinConfig(body=body, sim=SimConfig(integrator=integ, gravity=True))
-            meas = largest_stable_step_s(replace(cfg))
+            meas = largest_stable_step_s(cfg)
             allowed = stable_step_limit_s(body, integ)
             print(f"| {n} | {integ} | {f:.1f} | {2e3 / (2 * math.pi * f):.3f} | {meas * 1e3:.3f} |"
                   f" {allowed * 1e3:.3f} |")  # fmt: skip

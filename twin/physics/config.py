@@ -425,11 +425,12 @@ class ExperimentConfig:
 
     chamber: int = _f(0, "-", "chamber held and then released", ge=0, le=5, source="-")
     actuation_pressure_pa: float = _f(
-        35e3,
+        33e3,
         "Pa",
         "gauge pressure the chamber is held at before release",
         gt=0,
-        source="calibrated to the paper's figure 1 (swing)",
+        source="calibrated to the paper's figure 1 (swing 50 deg; 35 kPa before the chamber"
+        " moment acted at its true arm)",
     )
     settle_s: float = _f(
         1.0, "s", "settling time before release (heavily damped)", gt=0, source="-"
