@@ -25,7 +25,7 @@ NO_GRAVITY = SimConfig(gravity=False)
 
 def _ml_over_ei_per_pa(b: BodyConfig) -> float:
     """p A r L / EI per pascal, from the geometry by hand (six holes, parallel axis theorem)."""
-    a_ch = math.pi * b.chamber_diameter_m**4 / 4 / b.chamber_diameter_m**2
+    a_ch = math.pi * b.chamber_diameter_m**2 / 4
     i_sec = (
         math.pi * b.outer_diameter_m**4 / 64
         - 6 * math.pi * b.chamber_diameter_m**4 / 64
