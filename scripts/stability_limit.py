@@ -59,7 +59,8 @@ def main(argv: list[str]) -> int:
         body = BodyConfig(n_segments=n, damping_beta_s=0.0)
         f = fastest_mode_hz(body)
         for integ in ("implicitfast", "implicit", "Euler", "RK4"):
-            cfg = TwinConfig(body=body, sim=SimConfig(integrator=integ, gravity=True))
+            # any valid step here: _stable sets the step under test on the compiled model
+            cfg = TwinConfig(body=body, sim=SimConfig(physics_dt_s=1e-4, integrator=integ))
             meas = largest_stable_step_s(cfg)
             allowed = stable_step_limit_s(body, integ)
             print(f"| {n} | {integ} | {f:.1f} | {2e3 / (2 * math.pi * f):.3f} | {meas * 1e3:.3f} |"
