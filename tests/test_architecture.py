@@ -74,12 +74,25 @@ def _resolve(name: str) -> str | None:
     return name or None
 
 
+def _type_checking_only(tree: ast.Module) -> set[int]:
+    """ids of the import nodes inside ``if TYPE_CHECKING:`` blocks: annotations only, never run."""
+    skip: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING":
+            skip |= {id(n) for stmt in node.body for n in ast.walk(stmt)}
+    return skip
+
+
 @cache
 def imports(module: str) -> frozenset[str]:
-    """First-party modules ``module`` imports anywhere in its body (functions included)."""
+    """First-party modules ``module`` imports anywhere in its body (functions included; the
+    annotation-only imports under ``if TYPE_CHECKING:`` excepted, as they never run)."""
     tree = ast.parse(modules()[module].read_text(encoding="utf-8"))
+    skip = _type_checking_only(tree)
     out: set[str] = set()
     for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
         if isinstance(node, ast.Import):
             names = [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:

@@ -27,7 +27,7 @@ class ConfigError(ValueError):
 
 
 def _f(
-    default: float | int | bool | str,
+    default: float | int | bool | str | tuple[float, ...],
     unit: str,
     help: str,
     *,
@@ -73,6 +73,9 @@ def _validate_fields(section: str, obj: Any) -> None:
             if v not in md["choices"]:
                 raise ConfigError(f"{name} = {v!r}; allowed: {_range_text(md)}")
             continue
+        if isinstance(f.default, tuple):
+            _validate_tuple(name, obj, f, v, unit)
+            continue
         if isinstance(f.default, bool):
             if not isinstance(v, bool):
                 raise ConfigError(f"{name} = {v!r}; allowed: true or false")
@@ -96,6 +99,32 @@ def _validate_fields(section: str, obj: Any) -> None:
         )
         if not ok:
             raise ConfigError(f"{name} = {v:g}{unit}; allowed: {_range_text(md)}{unit}")
+
+
+def _validate_tuple(name: str, obj: Any, f: dataclasses.Field, v: Any, unit: str) -> None:
+    """A fixed-length tuple of numbers, each within the field's range (lists accepted)."""
+    md, n = f.metadata, len(f.default)
+    if isinstance(v, str):
+        try:
+            v = tuple(float(x) for x in v.split(","))
+        except ValueError:
+            v = None
+    ok = isinstance(v, list | tuple) and len(v) == n
+    ok = ok and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
+    if not ok:
+        raise ConfigError(f"{name} = {v!r}; allowed: {n} numbers {_range_text(md)}{unit}")
+    v = tuple(float(x) for x in v)
+    object.__setattr__(obj, f.name, v)
+    for i, x in enumerate(v):
+        inside = (
+            math.isfinite(x)
+            and (md.get("gt") is None or x > md["gt"])
+            and (md.get("ge") is None or x >= md["ge"])
+            and (md.get("lt") is None or x < md["lt"])
+            and (md.get("le") is None or x <= md["le"])
+        )
+        if not inside:
+            raise ConfigError(f"{name}[{i}] = {x:g}{unit}; allowed: {_range_text(md)}{unit}")
 
 
 ECOFLEX = "Smooth-On Ecoflex 00-30 technical bulletin"
@@ -147,10 +176,11 @@ class BodyConfig:
     n_segments: int = _f(
         5,
         "-",
-        "number of rigid segments (= bending joints)",
+        "number of rigid segments (= nodes with a pair of bending hinges)",
         ge=2,
         le=200,
-        source="convergence study: f1 +0.7% of the Rayleigh beam at 5 segments, +0.2% at 10",
+        source="convergence study: f1 +0.7% of the Rayleigh beam at 5 segments, +0.2% at 10;"
+        " held bend at 35 kPa +0.6% of the elastica at 5, +0.16% at 10",
     )
     damping_beta_s: float = _f(
         0.022,
@@ -180,6 +210,30 @@ class BodyConfig:
         le=1,
         source="solid circle 6(1+nu)/(7+6nu)",
     )
+    chamber_area_deviation: tuple[float, ...] = _f(
+        (0.0,) * 6,
+        "-",
+        "relative deviation of each chamber's area from nominal, chambers 0..5",
+        ge=-0.5,
+        le=0.5,
+        source="manufacturing asymmetry; 0 = symmetric (a few % plausible for cast silicone)",
+    )
+    chamber_radius_deviation: tuple[float, ...] = _f(
+        (0.0,) * 6,
+        "-",
+        "relative deviation of each chamber's radial position from nominal, chambers 0..5",
+        ge=-0.2,
+        le=0.2,
+        source="manufacturing asymmetry (core pin offset); 0 = symmetric",
+    )
+    wall_stiffness_deviation: tuple[float, ...] = _f(
+        (0.0,) * 6,
+        "-",
+        "relative deviation of the modulus of the 60-degree sector around each chamber",
+        ge=-0.5,
+        le=0.5,
+        source="manufacturing asymmetry (uneven mixing or curing); 0 = symmetric",
+    )
 
     def __post_init__(self) -> None:
         _validate_fields("body", self)
@@ -198,6 +252,27 @@ class BodyConfig:
                 f" adjacent chambers of diameter {self.chamber_diameter_m:g} m; allowed:"
                 f" chamber_radius_m > {self.chamber_diameter_m:g} m"
             )
+        for i in range(6):
+            d_i = self.chamber_diameter_m * math.sqrt(1.0 + self.chamber_area_deviation[i])
+            r_i = self.chamber_radius_m * (1.0 + self.chamber_radius_deviation[i])
+            # each hole must stay inside the body and inside its own 60-degree sector
+            if r_i + d_i / 2 >= r_out or d_i >= r_i:
+                raise ConfigError(
+                    f"body.chamber_radius_deviation[{i}] = {self.chamber_radius_deviation[i]:g}"
+                    f" with chamber_area_deviation[{i}] = {self.chamber_area_deviation[i]:g}"
+                    f" puts chamber {i} (radius {r_i:g} m, diameter {d_i:g} m) through a wall;"
+                    f" allowed: radius + diameter/2 < {r_out:g} m and diameter < radius"
+                )
+
+    @property
+    def symmetric(self) -> bool:
+        """No manufacturing deviation: the nominal six-fold symmetric section."""
+        devs = (
+            self.chamber_area_deviation
+            + self.chamber_radius_deviation
+            + self.wall_stiffness_deviation
+        )
+        return not any(devs)
 
     @property
     def shear_modulus_pa(self) -> float:
@@ -321,7 +396,8 @@ class SimConfig:
         "MuJoCo time step",
         gt=0,
         le=0.01,
-        source="notes: stable and energy-consistent at 1 ms",
+        source="notes: stable and energy-consistent at 1 ms; refused above 0.8 of the stability"
+        " limit of the fastest mode (2.6 ms at 5 segments, 1.06 ms at 10, 0.51 ms at 20)",
     )
     control_period_s: float = _f(
         0.02,
@@ -349,11 +425,12 @@ class ExperimentConfig:
 
     chamber: int = _f(0, "-", "chamber held and then released", ge=0, le=5, source="-")
     actuation_pressure_pa: float = _f(
-        35e3,
+        33e3,
         "Pa",
         "gauge pressure the chamber is held at before release",
         gt=0,
-        source="calibrated to the paper's figure 1 (swing)",
+        source="calibrated to the paper's figure 1 (swing 50 deg; 35 kPa before the chamber"
+        " moment acted at its true arm)",
     )
     settle_s: float = _f(
         1.0, "s", "settling time before release (heavily damped)", gt=0, source="-"
@@ -363,6 +440,22 @@ class ExperimentConfig:
 
     def __post_init__(self) -> None:
         _validate_fields("experiment", self)
+
+
+# Largest stable step times omega_max, for each integrator with explicit joint stiffness (MuJoCo's
+# Euler, implicit and implicitfast treat damping implicitly but stiffness explicitly: semi-implicit
+# Euler, stable for omega h < 2; RK4 reaches 2 sqrt(2) on the imaginary axis). The margin keeps
+# the step 20% below the limit measured with zero damping (scripts/stability_limit.py).
+_STABLE_OMEGA_H = {"implicitfast": 2.0, "implicit": 2.0, "Euler": 2.0, "RK4": 2.0 * math.sqrt(2)}
+STABILITY_MARGIN = 0.8
+
+
+def stable_step_limit_s(body: BodyConfig, integrator: str) -> float:
+    """The largest physics step [s] the config accepts for ``body`` with ``integrator``."""
+    from twin.physics.body import fastest_mode_hz  # the builder imports this module
+
+    omega = 2 * math.pi * fastest_mode_hz(body)
+    return STABILITY_MARGIN * _STABLE_OMEGA_H[integrator] / omega
 
 
 SECTIONS: dict[str, type] = {
@@ -387,6 +480,17 @@ class TwinConfig:
 
     def __post_init__(self) -> None:
         sim, pn = self.sim, self.pneumatics
+        limit = stable_step_limit_s(self.body, sim.integrator)
+        if sim.physics_dt_s > limit:
+            from twin.physics.body import fastest_mode_hz
+
+            raise ConfigError(
+                f"sim.physics_dt_s = {sim.physics_dt_s:g} s; allowed: <= {limit:.3g} s for"
+                f" {self.body.n_segments} segments with {sim.integrator}"
+                f" (fastest mode {fastest_mode_hz(self.body):.0f} Hz, stable below"
+                f" {_STABLE_OMEGA_H[sim.integrator]:.3g}/omega, {STABILITY_MARGIN:g} of that"
+                " allowed)"
+            )
         ratio = sim.control_period_s / sim.physics_dt_s
         if abs(ratio - round(ratio)) > 1e-9 * ratio:
             raise ConfigError(
@@ -462,6 +566,8 @@ class TwinConfig:
                     text = "true" if v else "false"
                 elif isinstance(v, str):
                     text = f'"{v}"'
+                elif isinstance(v, tuple):
+                    text = "[" + ", ".join(repr(x) for x in v) + "]"
                 else:
                     text = repr(v)
                 lines.append(f"{f.name} = {text}  # [{unit}] {f.metadata.get('help', '')}")
