@@ -269,21 +269,6 @@ class PneumaticsConfig:
         ge=0,
         source="assumption: about 1 % of the supply (0.5 deg of bend at the actuation gain)",
     )
-    pneumatic_step_s: float = _f(
-        0.001,
-        "s",
-        "integration step of the gas model (divides the coupling step)",
-        gt=0,
-        source="well below the 5-10 ms fill and vent times",
-    )
-    coupling_step_s: float = _f(
-        0.005,
-        "s",
-        "chamber forces on the body are updated this often (held in between)",
-        gt=0,
-        source="5 ms lag is 1/75 of the body's swing period; multiple of the physics step",
-    )
-
     def __post_init__(self) -> None:
         _validate_fields("pneumatics", self)
 
@@ -386,7 +371,7 @@ class TwinConfig:
     experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
 
     def __post_init__(self) -> None:
-        sim, pn = self.sim, self.pneumatics
+        sim = self.sim
         ratio = sim.control_period_s / sim.physics_dt_s
         if abs(ratio - round(ratio)) > 1e-9 * ratio:
             raise ConfigError(
@@ -396,28 +381,10 @@ class TwinConfig:
             )
         checks = (
             (
-                "pneumatics.coupling_step_s",
-                pn.coupling_step_s,
-                "sim.physics_dt_s",
-                sim.physics_dt_s,
-            ),
-            (
-                "pneumatics.coupling_step_s",
-                pn.coupling_step_s,
-                "pneumatics.pneumatic_step_s",
-                pn.pneumatic_step_s,
-            ),
-            (
-                "sim.control_period_s",
-                sim.control_period_s,
-                "pneumatics.coupling_step_s",
-                pn.coupling_step_s,
-            ),
-            (
                 "sensor.latency_s",
                 self.sensor.latency_s,
-                "pneumatics.coupling_step_s",
-                pn.coupling_step_s,
+                "sim.physics_dt_s",
+                sim.physics_dt_s,
             ),
         )
         for name, value, of_name, of in checks:
@@ -478,8 +445,17 @@ def all_keys() -> dict[str, tuple[str, dataclasses.Field]]:
     return out
 
 
+REMOVED_KEYS = {
+    "pneumatic_step_s": "the gas model advances with the body at sim.physics_dt_s",
+    "coupling_step_s": "chamber forces are updated every physics step (sim.physics_dt_s)",
+}
+
+
 def resolve_key(key: str) -> tuple[str, str]:
     """``"body.length_m"`` or ``"length_m"`` -> ``("body", "length_m")``."""
+    gone = REMOVED_KEYS.get(key.rsplit(".", 1)[-1])
+    if gone is not None:
+        raise ConfigError(f"config key {key!r} was removed: {gone}; delete it")
     if "." in key:
         section, name = key.split(".", 1)
         if section not in SECTIONS:

@@ -1,29 +1,34 @@
-"""Pump, 3/3 valves and chamber gas: ISO 6358 orifice flow into a volume that follows the chamber.
+"""Pump, 3/3 valves and chamber gas, advanced once per physics step (the pure-Python reference).
 
-Per chamber the state is the absolute pressure p [Pa] of a gas volume V = A * L_tendon + V_dead.
-With polytropic index n and inflow at the supply temperature T0,
+Per chamber the state is the gas mass m [kg] in a volume V [m^3] that follows the body,
+V_i = A_i (L + l_i - l0_i) + V_dead with l_i the chamber tendon length and l0_i its length at
+the straight reference pose. The gas obeys the polytropic relation referenced to atmosphere at
+the supply temperature T0,
 
-    dp/dt = n / V * (R T0 q_m - p dV/dt),
+    p = p_atm (m / (rho_atm V))^n,   rho_atm = p_atm / (R T0),
 
-q_m the mass flow through the open valve path (supply -> chamber when inflating, chamber ->
-atmosphere when exhausting, none when holding). ISO 6358: q_m = C rho0 p_up sqrt(T0/T_up) phi(r),
-r = p_down / p_up, phi = 1 for r <= b (choked), sqrt(1 - ((r - b) / (1 - b))^2) above, and a
-linear laminar branch for r > 0.999 (ISO 6358-3) so the flow has a finite slope at r -> 1.
-
-The volume term is integrated exactly (p V^n constant at fixed mass) and the flow term explicitly
-with a step limiter: a step never carries p past the upstream pressure it flows toward, which keeps
-the explicit update stable when the laminar time constant is shorter than the step.
-Pressures stay within [atmosphere, atmosphere + supply].
+so a sealed chamber keeps m and follows p V^n = const exactly, whatever the body does: pressures
+leave [atmosphere, supply] when the volume says so (equivalently m = p V / (R T) with the
+polytropic temperature T = T0 (p / p_atm)^((n-1)/n)). The mass flow through an open valve is
+ISO 6358, q = C rho0 p_up sqrt(T_ref / T_up) phi(r), r = p_down / p_up, phi = 1 for r <= b
+(choked), sqrt(1 - ((r - b) / (1 - b))^2) above, with a linear laminar branch for r > 0.999
+(ISO 6358-3) so the flow has a finite slope at r -> 1; it runs either way through the valve
+(a chamber compressed above the supply flows back into it). The flow is integrated explicitly on
+the mass; a step never carries the chamber past the pressure on the other side of the valve,
+where the flow is zero, which keeps the explicit step stable when the laminar time constant is
+shorter than the step. Nothing is clamped.
 
 Valves switch ``valve_delay_s`` after they are commanded, at any instant (a switch that lands
 within a step splits that step's flow). In pressure mode an inner regulator picks the valve
-state from the setpoint: it predicts the pressure at the moment a switch sent now would land
-(integrating the flow through the switches still in flight, as the chamber itself is integrated)
-and closes a flowing valve exactly when that prediction crosses the setpoint, so neither the
-delay nor a pulse shorter than it makes it overshoot; a closed valve reopens when the pressure
-leaves +- ``regulator_band_pa``. A setpoint within the band of atmosphere vents the chamber.
+state from the setpoint every physics step: it predicts the pressure at the moment a switch sent
+now would land (integrating the flow through the switches still in flight, as the chamber itself
+is integrated, volume held) and closes a flowing valve exactly when that prediction crosses the
+setpoint, so neither the delay nor a pulse shorter than a step makes it overshoot; a closed valve
+reopens when the pressure leaves +- ``regulator_band_pa``. A setpoint within the band of
+atmosphere vents the chamber.
 
-Plain Python floats on purpose: six scalars per step are cheaper than numpy's per-call overhead.
+``twin/physics/_gas.c`` is the same algorithm in C, operation for operation (the compiled path
+runs a whole control period, mj_step included); this module is its reference and fallback.
 """
 
 from __future__ import annotations
@@ -35,19 +40,21 @@ from twin.plant import N_CHAMBERS, ValveState
 
 R_AIR = 287.05  # specific gas constant of air [J/(kg K)]
 RHO0 = 1.185  # ISO 6358 reference density [kg/m^3] at 100 kPa, 293.15 K
+T_REF = 293.15  # ISO 6358 reference temperature [K]
 LAMINAR_RATIO = 0.999
+PENDING_CAPACITY = 64  # switches in flight per chamber (the C state has fixed arrays)
 
 _INFLATE, _HOLD, _EXHAUST = int(ValveState.INFLATE), int(ValveState.HOLD), int(ValveState.EXHAUST)
 
 
 def iso6358_mass_flow(
-    p_up: float, p_down: float, conductance: float, b: float, t_up: float = 293.15
+    p_up: float, p_down: float, conductance: float, b: float, t_up: float = T_REF
 ) -> float:
     """Mass flow [kg/s] from p_up to p_down [Pa absolute] through conductance C [m^3/(s Pa)]."""
     if p_up <= p_down:
         return 0.0
     r = p_down / p_up
-    q_choked = conductance * RHO0 * p_up * math.sqrt(293.15 / t_up)
+    q_choked = conductance * RHO0 * p_up * math.sqrt(T_REF / t_up)
     if r <= b:
         return q_choked
     if r <= LAMINAR_RATIO:
@@ -57,18 +64,111 @@ def iso6358_mass_flow(
     return q_choked * math.sqrt(1.0 - x * x) * (1.0 - r) / (1.0 - LAMINAR_RATIO)
 
 
-def regulator_decision(
-    sp: float, p_pred: float, requested: int, rate: float, h: float, band: float
-) -> tuple[int, float]:
-    """The regulator's next request; pressures absolute [Pa].
+class Gas:
+    """The constants of the gas model (SI), shared by every chamber."""
 
-    ``p_pred``: the pressure predicted for the moment a switch requested now takes effect (one
-    valve delay ahead, through the switches still in flight); ``requested``: the last state asked
-    for; ``rate``: dp/dt [Pa/s] of that state at ``p_pred``. Returns (state, tau): switch to
-    ``state`` tau [s] after that moment (0 <= tau < h), or (0, 0.0) for no new request. A flowing
-    valve closes on the setpoint itself, interpolated within the step ``h``; a closed one reopens
-    when the pressure leaves +- ``band``.
-    """
+    def __init__(self, cfg: PneumaticsConfig) -> None:
+        self.p_atm = cfg.atmosphere_pa
+        self.p_sup = cfg.atmosphere_pa + cfg.supply_pressure_pa
+        self.c_in = cfg.inflate_conductance_m3_s_pa
+        self.c_out = cfg.exhaust_conductance_m3_s_pa
+        self.b = cfg.critical_pressure_ratio
+        self.t0 = cfg.gas_temperature_k
+        self.n = cfg.polytropic_index
+        self.rho_atm = self.p_atm / (R_AIR * self.t0)
+        # density at the supply pressure on the same polytrope [kg/m^3]
+        self.rho_sup = self.rho_atm * (self.p_sup / self.p_atm) ** (1.0 / self.n)
+        self.band = cfg.regulator_band_pa
+        self.delay = cfg.valve_delay_s
+
+    def pressure(self, m: float, vol: float) -> float:
+        """Absolute pressure [Pa] of gas mass m [kg] in vol [m^3]."""
+        return self.p_atm * (m / (self.rho_atm * vol)) ** self.n
+
+    def mass(self, p: float, vol: float) -> float:
+        """Gas mass [kg] at absolute pressure p [Pa] in vol [m^3]."""
+        return self.rho_atm * vol * (p / self.p_atm) ** (1.0 / self.n)
+
+    def inflow(self, state: int, p: float) -> float:
+        """Mass flow into the chamber [kg/s] with its valve in ``state`` at p [Pa abs]."""
+        if state == _INFLATE:
+            up, c = self.p_sup, self.c_in
+        elif state == _EXHAUST:
+            up, c = self.p_atm, self.c_out
+        else:
+            return 0.0
+        if p < up:
+            return iso6358_mass_flow(up, p, c, self.b, self.t0)
+        if p > up:
+            t_ch = self.t0 * (p / self.p_atm) ** ((self.n - 1.0) / self.n)
+            return -iso6358_mass_flow(p, up, c, self.b, t_ch)
+        return 0.0
+
+    def flow_step(self, state: int, m: float, vol: float, dt: float) -> float:
+        """Mass [kg] after ``dt`` [s] of flow through ``state``, limited at the far side."""
+        if state == _HOLD or dt <= 0.0:
+            return m
+        q = self.inflow(state, self.pressure(m, vol))
+        if q == 0.0:
+            return m
+        m_new = m + dt * q
+        m_lim = (self.rho_sup if state == _INFLATE else self.rho_atm) * vol
+        if (q > 0.0 and m_new > m_lim) or (q < 0.0 and m_new < m_lim):
+            m_new = m_lim
+        return m_new
+
+    def rate(self, state: int, p: float, m: float) -> float:
+        """dp/dt [Pa/s] from the flow alone (volume held) at p [Pa abs], mass m [kg]."""
+        return self.n * p * self.inflow(state, p) / m
+
+
+def predict(
+    gas: Gas, m: float, vol: float, state: int, pend: list, ts: float, t_end: float, h: float
+) -> float:
+    """Mass [kg] at ``t_end`` from ``m`` at ``ts`` through the switches in ``pend``, in explicit
+    steps of at most ``h`` as the chamber is integrated (volume held)."""
+    t_seg, s_seg = ts, state
+    for t_next, s_next in (*pend, (t_end, 0)):
+        t_flow = t_next - t_seg
+        if t_flow > 1e-12 and s_seg != _HOLD:
+            pieces = max(1, math.ceil(t_flow / h - 1e-9))
+            dtp = t_flow / pieces
+            for _ in range(pieces):
+                m = gas.flow_step(s_seg, m, vol, dtp)
+        t_seg, s_seg = t_next, s_next
+    return m
+
+
+def regulate(
+    gas: Gas,
+    sp: float,
+    p: float,
+    m: float,
+    vol: float,
+    state: int,
+    requested: int,
+    pend: list,
+    ts: float,
+    h: float,
+) -> tuple[int, float]:
+    """The regulator's request at ``ts`` [s] for setpoint ``sp`` [Pa abs]: (state, tau) to
+    switch ``state`` one valve delay plus tau [s] from now, or (0, 0.0) for none. May queue an
+    extra switch in ``pend`` for a pulse shorter than a step."""
+    band, delay = gas.band, gas.delay
+    if requested == _HOLD and (state == _HOLD or pend):
+        # sealed, or closing: reopen only once closed and outside the band, so that a
+        # prediction error cannot chain pulses while it closes
+        if pend or sp - band <= p <= sp + band:
+            return 0, 0.0
+        want = _INFLATE if p < sp else _EXHAUST
+        rate = gas.rate(want, p, m)
+        if rate != 0.0 and (sp - p) / rate < h:
+            pend.append((ts + delay, want))
+            return _HOLD, (sp - p) / rate
+        return want, 0.0
+    m_pred = predict(gas, m, vol, state, pend, ts, ts + delay, h)
+    p_pred = gas.pressure(m_pred, vol)
+    rate = gas.rate(requested, p_pred, m_pred)
     if requested == _INFLATE:
         if p_pred + rate * h < sp:
             return 0, 0.0
@@ -88,100 +188,64 @@ def regulator_decision(
     return 0, 0.0
 
 
-def _flow_rate(state: int, p: float, vol: float, gas: tuple) -> float:
-    """dp/dt [Pa/s] from the flow alone with the valve in ``state`` at p [Pa abs], vol [m^3]."""
-    p_atm, p_sup, k_flow, c_in, c_out, b, temp = gas
-    if state == _INFLATE:
-        return k_flow * iso6358_mass_flow(p_sup, p, c_in, b, temp) / vol
-    if state == _EXHAUST:
-        return -k_flow * iso6358_mass_flow(p, p_atm, c_out, b, temp) / vol
-    return 0.0
-
-
-def _predict(
-    p: float, vol: float, state: int, pend: list, ts: float, t_end: float, h: float, gas: tuple
-) -> float:
-    """Pressure [Pa abs] at ``t_end`` from ``p`` at ``ts`` through the switches in ``pend``,
-    in explicit steps of at most ``h`` as the chamber is integrated (volume held)."""
-    p_atm, p_sup = gas[0], gas[1]
-    t_seg, s_seg = ts, state
-    for t_next, s_next in (*pend, (t_end, 0)):
-        t_flow = t_next - t_seg
-        if t_flow > 1e-12 and s_seg != _HOLD:
-            pieces = max(1, math.ceil(t_flow / h - 1e-9))
-            dtp = t_flow / pieces
-            for _ in range(pieces):
-                p = min(max(p + dtp * _flow_rate(s_seg, p, vol, gas), p_atm), p_sup)
-        t_seg, s_seg = t_next, s_next
-    return p
-
-
-def _regulate(
-    sp: float,
-    p: float,
-    vol: float,
-    state: int,
-    requested: int,
-    pend: list,
-    ts: float,
-    h: float,
-    delay: float,
-    band: float,
-    gas: tuple,
-) -> tuple[int, float]:
-    """The regulator's request at ``ts`` [s] for setpoint ``sp`` [Pa abs] (see the module doc);
-    may queue an extra switch in ``pend`` for a pulse shorter than a step."""
-    if requested == _HOLD and (state == _HOLD or pend):
-        # sealed, or closing: reopen only once closed and outside the band, so that a
-        # prediction error cannot chain pulses while it closes
-        if pend or sp - band <= p <= sp + band:
-            return 0, 0.0
-        want = _INFLATE if p < sp else _EXHAUST
-        rate = _flow_rate(want, p, vol, gas)
-        if rate != 0.0 and (sp - p) / rate < h:
-            pend.append((ts + delay, want))
-            return _HOLD, (sp - p) / rate
-        return want, 0.0
-    p_pred = _predict(p, vol, state, pend, ts, ts + delay, h, gas)
-    rate = _flow_rate(requested, p_pred, vol, gas)
-    return regulator_decision(sp, p_pred, requested, rate, h, band)
-
-
 class Pneumatics:
-    """Six chambers with their valves; call ``step`` once per pneumatic step."""
+    """Six chambers with their valves; ``step`` once per physics step (pure Python)."""
 
-    def __init__(self, cfg: PneumaticsConfig, chamber_area_m2: float) -> None:
+    def __init__(self, cfg: PneumaticsConfig, areas_m2: list[float], length_m: float) -> None:
+        if len(areas_m2) != N_CHAMBERS:
+            raise ValueError(f"{len(areas_m2)} chamber areas; allowed: {N_CHAMBERS}")
         self.cfg = cfg
-        self.area = chamber_area_m2
-        self.p_atm = cfg.atmosphere_pa
-        self.p_sup = cfg.atmosphere_pa + cfg.supply_pressure_pa
-        self._k_flow = cfg.polytropic_index * R_AIR * cfg.gas_temperature_k
+        self.gas = Gas(cfg)
+        self.areas = [float(a) for a in areas_m2]
+        self.length = float(length_m)
+        self.ten0 = [0.0] * N_CHAMBERS
+        self.p_atm = self.gas.p_atm
+        self.p_sup = self.gas.p_sup
         self.p_abs = [self.p_atm] * N_CHAMBERS
+        self.mass = [0.0] * N_CHAMBERS
         self.volume = [0.0] * N_CHAMBERS
         self.valve = [_EXHAUST] * N_CHAMBERS  # applied
         # switch commands still travelling through the valve delay, oldest first
         self._pending: list[list[tuple[float, int]]] = [[] for _ in range(N_CHAMBERS)]
         self.setpoint_abs: list[float | None] = [None] * N_CHAMBERS  # pressure mode when set
         self._requested = [_EXHAUST] * N_CHAMBERS  # what the regulator or the user last asked
-        self.t = 0.0
+        self.k = 0  # physics steps since reset
+        self.h = 0.0  # physics step [s]
 
     # ---- state --------------------------------------------------------------------------
-    def reset(self, gauge_pa: list[float], volumes_m3: list[float], valves: list[int]) -> None:
+    def volumes_from_lengths(self, lengths_m) -> list[float]:
+        """Chamber volumes [m^3] from the chamber tendon lengths [m]."""
+        dead, L = self.cfg.dead_volume_m3, self.length
+        return [
+            self.areas[i] * (L + float(lengths_m[i]) - self.ten0[i]) + dead
+            for i in range(N_CHAMBERS)
+        ]
+
+    def reset(
+        self, gauge_pa: list[float], lengths_m, ten0_m, valves: list[int], h: float
+    ) -> None:
+        """Chambers at ``gauge_pa`` [Pa] with the tendon lengths [m] now and at the straight
+        reference pose; ``h`` [s] is the physics step."""
+        self.ten0 = [float(x) for x in ten0_m]
+        vols = self.volumes_from_lengths(lengths_m)
         for i in range(N_CHAMBERS):
-            self.p_abs[i] = min(max(self.p_atm + gauge_pa[i], self.p_atm), self.p_sup)
-            self.volume[i] = volumes_m3[i]
+            self.p_abs[i] = self.p_atm + float(gauge_pa[i])
+            self.volume[i] = vols[i]
+            self.mass[i] = self.gas.mass(self.p_abs[i], vols[i])
             self.valve[i] = int(valves[i])
             self._requested[i] = int(valves[i])
             self._pending[i] = []
             self.setpoint_abs[i] = None
-        self.t = 0.0
+        self.k = 0
+        self.h = float(h)
+
+    @property
+    def t(self) -> float:
+        """Time since reset [s]."""
+        return self.k * self.h
 
     def gauge(self) -> list[float]:
         return [p - self.p_atm for p in self.p_abs]
-
-    def volumes_from_lengths(self, lengths_m) -> list[float]:
-        dead = self.cfg.dead_volume_m3
-        return [self.area * float(length) + dead for length in lengths_m]
 
     # ---- commands -----------------------------------------------------------------------
     def command_valves(self, states: list[int]) -> None:
@@ -198,111 +262,57 @@ class Pneumatics:
         if state == self._requested[i]:
             return
         self._requested[i] = state
-        self._pending[i].append((self.t + self.cfg.valve_delay_s, state))
+        self._push(i, self.t + self.cfg.valve_delay_s, state)
+
+    def _push(self, i: int, t_sw: float, state: int) -> None:
+        if len(self._pending[i]) >= PENDING_CAPACITY:
+            raise OverflowError(f"chamber {i}: more than {PENDING_CAPACITY} valve switches in flight")
+        self._pending[i].append((t_sw, state))
 
     # ---- integration --------------------------------------------------------------------
-    def quiescent(self) -> bool:
-        """True when every chamber is vented at atmosphere with nothing pending.
-
-        Such chambers stay at atmosphere whatever the body does, so the caller may step the
-        physics without calling ``step`` (the volumes are refreshed when a chamber wakes up).
-        """
-        p_atm, lim = self.p_atm, self.p_atm + self.cfg.regulator_band_pa
+    def step(self, lengths_m) -> None:
+        """Advance one physics step with the chamber tendon lengths [m] at its end."""
+        gas, h = self.gas, self.h
+        ts = self.k * h
+        te = ts + h
+        vols = self.volumes_from_lengths(lengths_m)
+        vent_limit = self.p_atm + gas.band
         for i in range(N_CHAMBERS):
             sp = self.setpoint_abs[i]
-            if (
-                self.valve[i] != _EXHAUST
-                or self._pending[i]
-                or self.p_abs[i] != p_atm
-                or (sp is not None and sp > lim)
-            ):
-                return False
-        return True
-
-    def idle(self, h: float) -> None:
-        """Let ``h`` [s] pass while ``quiescent()``."""
-        self.t += h
-
-    def step(self, h: float, lengths_m) -> None:
-        """Advance ``h`` [s] with the chamber tendon lengths [m] at the end of the step."""
-        self.advance(h, 1, lengths_m, lengths_m)
-
-    def advance(self, h: float, substeps: int, lengths_start, lengths_end) -> None:
-        """Advance ``substeps`` steps of ``h`` [s] while the chamber tendon lengths [m] move
-        linearly from ``lengths_start`` to ``lengths_end``.
-
-        Chamber by chamber with local variables: this inner loop is the twin's hot path.
-        """
-        cfg = self.cfg
-        t0 = self.t
-        area, dead, n = self.area, cfg.dead_volume_m3, cfg.polytropic_index
-        p_atm, p_sup, k_flow = self.p_atm, self.p_sup, self._k_flow
-        c_in, c_out = cfg.inflate_conductance_m3_s_pa, cfg.exhaust_conductance_m3_s_pa
-        b, temp = cfg.critical_pressure_ratio, cfg.gas_temperature_k
-        band, delay = cfg.regulator_band_pa, cfg.valve_delay_s
-        vent_limit = p_atm + band
-        flow = iso6358_mass_flow
-        gas = (p_atm, p_sup, k_flow, c_in, c_out, b, temp)
-        valve, p_abs, pending, setpoint = self.valve, self.p_abs, self._pending, self.setpoint_abs
-        for i in range(N_CHAMBERS):
-            sp = setpoint[i]
-            pend = pending[i]
-            if (
-                valve[i] == _EXHAUST
-                and p_abs[i] == p_atm
-                and not pend
-                and (sp is None or sp <= vent_limit)
-            ):
-                continue  # vented and staying so; the volume is refreshed when it wakes up
-            l0 = float(lengths_start[i])
-            dl = float(lengths_end[i]) - l0
-            p = p_abs[i]
-            vol = self.volume[i]
-            requested = self._requested[i]
-            state = valve[i]
-            for j in range(substeps):
-                ts = t0 + j * h
-                te = ts + h
-                if sp is not None:
-                    if sp <= vent_limit:
-                        want, tau = (_EXHAUST if requested != _EXHAUST else 0), 0.0
-                    elif (
-                        requested == _HOLD
-                        and state == _HOLD
-                        and not pend
-                        and (sp - band <= p <= sp + band)
-                    ):
-                        want = 0  # sealed within the band: the common case, kept inline
-                    else:
-                        want, tau = _regulate(
-                            sp, p, vol, state, requested, pend, ts, h, delay, band, gas
-                        )
-                    if want:
-                        requested = want
-                        pend.append((ts + delay + tau, want))
-                old = state
-                f_new = 1.0
-                while pend and te >= pend[0][0] - 1e-12:
-                    t_sw, state = pend.pop(0)
-                    f_new = min(max((te - t_sw) / h, 0.0), 1.0)
-                v_new = area * (l0 + dl * (j + 1) / substeps) + dead
-                if p == p_atm and old == _EXHAUST and state == _EXHAUST:
-                    vol = v_new
-                    continue  # vented: stays at atmosphere
-                p = p * (vol / v_new) ** n  # exact at fixed mass
-                vol = v_new
-                dp = 0.0
-                shares = ((old, 1.0 - f_new), (state, f_new)) if old != state else ((state, 1.0),)
-                for s_flow, share in shares:
-                    if share <= 0.0:
-                        continue
-                    if s_flow == _INFLATE and p < p_sup:
-                        dp += share * h * k_flow * flow(p_sup, p, c_in, b, temp) / v_new
-                    elif s_flow == _EXHAUST and p > p_atm:
-                        dp -= share * h * k_flow * flow(p, p_atm, c_out, b, temp) / v_new
-                p = min(max(p + dp, p_atm), p_sup)
-            p_abs[i] = p
+            pend = self._pending[i]
+            p, m, vol = self.p_abs[i], self.mass[i], self.volume[i]
+            state = self.valve[i]
+            if sp is not None:
+                requested = self._requested[i]
+                if sp <= vent_limit:
+                    want, tau = (_EXHAUST if requested != _EXHAUST else 0), 0.0
+                elif (
+                    requested == _HOLD
+                    and state == _HOLD
+                    and not pend
+                    and sp - gas.band <= p <= sp + gas.band
+                ):
+                    want, tau = 0, 0.0  # sealed within the band: the common case
+                else:
+                    want, tau = regulate(gas, sp, p, m, vol, state, requested, pend, ts, h)
+                    if len(pend) > PENDING_CAPACITY:
+                        raise OverflowError(f"chamber {i}: valve switch queue overflow")
+                if want:
+                    self._requested[i] = want
+                    self._push(i, ts + gas.delay + tau, want)
+            old = state
+            f_new = 1.0
+            while pend and te >= pend[0][0] - 1e-12:
+                t_sw, state = pend.pop(0)
+                f_new = min(max((te - t_sw) / h, 0.0), 1.0)
+            vol = vols[i]
+            if old != state:
+                m = gas.flow_step(old, m, vol, (1.0 - f_new) * h)
+                m = gas.flow_step(state, m, vol, f_new * h)
+            else:
+                m = gas.flow_step(state, m, vol, h)
+            self.mass[i] = m
             self.volume[i] = vol
-            self._requested[i] = requested
-            valve[i] = state
-        self.t = t0 + h * substeps
+            self.p_abs[i] = gas.pressure(m, vol)
+            self.valve[i] = state
+        self.k += 1

@@ -1,4 +1,11 @@
-"""The MuJoCo twin as a ``twin.plant.Plant``: physics, pneumatics and the orientation sensor."""
+"""The MuJoCo twin as a ``twin.plant.Plant``: physics, pneumatics and the orientation sensor.
+
+The gas, the valve delays and the regulator advance with the body at every physics step: before
+each ``mj_step`` the chamber gauge pressures are the actuator controls (force = gauge pressure *
+chamber area), after it the chamber volumes follow the tendon lengths. The compiled loop
+(``gas_native``) runs a whole control period in C; ``pneumatics.Pneumatics`` is the same
+algorithm in Python (reference and fallback).
+"""
 
 from __future__ import annotations
 
@@ -8,33 +15,63 @@ from collections import deque
 import mujoco
 import numpy as np
 
+from twin.physics import gas_native
 from twin.physics.body import BodyProperties, body_names, build_mjcf
 from twin.physics.config import TwinConfig
 from twin.physics.pneumatics import Pneumatics
 from twin.physics.sensor import SensorLink
-from twin.plant import N_CHAMBERS, Command, CommandMode, InitialState, Measurement, ValveState
+from twin.plant import (
+    N_CHAMBERS,
+    Command,
+    CommandMode,
+    InitialState,
+    Measurement,
+    PlantError,
+    ValveState,
+)
+
+
+def _ids(model: mujoco.MjModel, kind: str, prefix: str, count: int) -> list[int]:
+    """Ids of ``prefix0..prefixN-1`` (tendons or actuators)."""
+    return [getattr(model, kind)(f"{prefix}{i}").id for i in range(count)]
 
 
 class TwinPlant:
-    """The built-in twin. ``control_period_s`` is an integer number of physics steps."""
+    """The built-in twin. ``control_period_s`` is an integer number of physics steps.
+
+    ``native``: None picks the compiled gas loop when it builds, False forces pure Python.
+    """
 
     n_chambers = N_CHAMBERS
     regulates_pressure = True  # pressure setpoints are realised by its own valve regulator
 
-    def __init__(self, cfg: TwinConfig | None = None) -> None:
+    def __init__(self, cfg: TwinConfig | None = None, native: bool | None = None) -> None:
         self.cfg = cfg or TwinConfig()
         self.props = BodyProperties.of(self.cfg.body)
         self.model = mujoco.MjModel.from_xml_string(build_mjcf(self.cfg))
+        # pressures leave [atmosphere, supply] when the volume says so: no ctrl clipping
+        self.model.actuator_ctrllimited[:] = 0
         self.data = mujoco.MjData(self.model)
         self.control_period_s = self.cfg.sim.control_period_s
         self._dt = self.cfg.sim.physics_dt_s
-        pc = self.cfg.pneumatics
-        self._pn_step = pc.pneumatic_step_s
-        self._chunk = pc.coupling_step_s
-        self._phys_per_chunk = round(self._chunk / self._dt)
-        self._sub_per_chunk = round(self._chunk / self._pn_step)
-        self._chunks_per_ctrl = round(self.control_period_s / self._chunk)
-        self.pneumatics = Pneumatics(self.cfg.pneumatics, self.props.section.chamber_area_m2)
+        self._nstep = self.cfg.steps_per_control
+        self._ten_ids = _ids(self.model, "tendon", "chamber", N_CHAMBERS)
+        self._act_ids = _ids(self.model, "actuator", "pressure", N_CHAMBERS)
+        fresh = mujoco.MjData(self.model)
+        mujoco.mj_forward(self.model, fresh)  # tendon lengths of the straight reference pose
+        self._ten0 = fresh.ten_length[self._ten_ids].copy()
+        areas = getattr(self.props, "chamber_areas_m2", None)
+        if areas is None:
+            areas = [self.props.section.chamber_area_m2] * N_CHAMBERS
+        lib = gas_native.load() if native is not False else None
+        pc, length = self.cfg.pneumatics, self.cfg.body.length_m
+        if lib is not None:
+            self.pneumatics = gas_native.NativePneumatics(
+                lib, pc, list(areas), length, self._ten_ids, self._act_ids
+            )
+        else:
+            self.pneumatics = Pneumatics(pc, list(areas), length)
+        self.native = lib is not None
         self.sensor = SensorLink(self.cfg.sensor)
         self._nominal_damping = self.model.dof_damping.copy()
         jnt = self.model.dof_jntid
@@ -43,7 +80,8 @@ class TwinPlant:
         self._quat_adr = self.model.sensor("imu_quat").adr[0]
         self._gyro_adr = self.model.sensor("imu_gyro").adr[0]
         self._accel_adr = self.model.sensor("imu_accel").adr[0]
-        self._latency_steps = round(self.cfg.sensor.latency_s / self._chunk)
+        self._latency_steps = round(self.cfg.sensor.latency_s / self._dt)
+        self._quat_buf = np.zeros((self._nstep, 4)) if self._latency_steps > 0 else None
         self._history: deque[tuple[float, np.ndarray]] = deque(maxlen=self._latency_steps + 1)
         self._k = 0  # control periods since reset
         self._last: Measurement | None = None
@@ -64,18 +102,21 @@ class TwinPlant:
                 )
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        d.ctrl[:] = held
+        d.ctrl[self._act_ids] = held
         if initial.settle_s > 0:
             # Settle with the first mode about critically damped (a run starts from rest).
             m.dof_damping[:] = self._dof_stiffness * (2.0 / self._omega1_estimate())
             mujoco.mj_step(m, d, nstep=max(1, round(initial.settle_s / self._dt)))
             m.dof_damping[:] = self._nominal_damping
+            self._check(0.0, -1)
         d.qvel[:] = 0.0
         d.qacc_warmstart[:] = 0.0
         d.time = 0.0
         mujoco.mj_forward(m, d)
         valves = [int(ValveState.HOLD) if p > 0 else int(ValveState.EXHAUST) for p in held]
-        self.pneumatics.reset(held, self.pneumatics.volumes_from_lengths(d.ten_length), valves)
+        lengths = d.ten_length[self._ten_ids]
+        self.pneumatics.reset(held, lengths, self._ten0, valves, self._dt)
+        self._warn0 = [int(w) for w in d.warning.number]
         self.sensor.reset()
         self._history.clear()
         self._snapshot()
@@ -90,32 +131,59 @@ class TwinPlant:
             self.pneumatics.command_pressures([float(v) for v in command.values])
 
     def advance(self) -> None:
-        m, d, pn = self.model, self.data, self.pneumatics
-        nphys, nsub, h = self._phys_per_chunk, self._sub_per_chunk, self._pn_step
+        """One control period: the physics steps with the gas advancing between them."""
+        m, d, pn, n = self.model, self.data, self.pneumatics, self._nstep
         track = self._latency_steps > 0
-        ctrl = d.ctrl
-        atm = pn.p_atm
-        n_chunks = self._chunks_per_ctrl
-        for c in range(n_chunks):
-            if not track and pn.quiescent():
-                # vented chambers stay at atmosphere: step the rest of the period in one call
-                ctrl[:] = 0.0
-                mujoco.mj_step(m, d, nstep=nphys * (n_chunks - c))
-                pn.idle(self._chunk * (n_chunks - c))
-                break
-            # chamber forces held over the chunk; the gas follows the chamber lengths within it
-            ctrl[:] = [p - atm for p in pn.p_abs]
-            start = d.ten_length.tolist()
-            mujoco.mj_step(m, d, nstep=nphys)
-            end = d.ten_length.tolist()
-            pn.advance(h, nsub, start, end)
+        t0 = self._k * self.control_period_s
+        if self.native:
+            rc = pn.run(m, d, n, self._quat_buf, int(self._quat_adr))
+            if rc:
+                self._fail(rc, t0 + pn.steps_done * self._dt)
             if track:
-                self._snapshot()
-        ctrl[:] = [p - atm for p in pn.p_abs]
+                for j in range(n):
+                    self._history.append((t0 + (j + 1) * self._dt, self._quat_buf[j].copy()))
+        else:
+            ctrl, act, ten = d.ctrl, self._act_ids, self._ten_ids
+            atm = pn.p_atm
+            for j in range(n):
+                ctrl[act] = [p - atm for p in pn.p_abs]
+                mujoco.mj_step(m, d)
+                pn.step(d.ten_length[ten].tolist())
+                if track:
+                    self._snapshot()
+            ctrl[act] = [p - atm for p in pn.p_abs]
+            self._check(t0 + n * self._dt, 0)
         self._k += 1
         if not track:
             self._snapshot()
         self._last = self._measure()
+
+    # ---- divergence ---------------------------------------------------------------------
+    def _check(self, t: float, rc: int) -> None:
+        """Raise ``PlantError`` on a MuJoCo warning or a non-finite state (Python path)."""
+        d = self.data
+        base = getattr(self, "_warn0", None) if rc == 0 else None
+        counts = [int(w) for w in d.warning.number]
+        for w, c in enumerate(counts):
+            if c != (base[w] if base else 0):
+                self._fail(gas_native.GAS_WARNING + w, t)
+        if not (np.isfinite(d.qvel).all() and np.isfinite(self.pneumatics.p_abs).all()):
+            self._fail(2, t)
+
+    def _fail(self, rc: int, t: float) -> None:
+        b, dt = self.cfg.body, self._dt
+        if rc >= gas_native.GAS_WARNING:
+            what = f"MuJoCo warning {mujoco.mjtWarning(rc - gas_native.GAS_WARNING).name}"
+        elif rc == 1:
+            raise PlantError(f"at t = {t:.4f} s: more valve switches in flight than the twin holds")
+        else:
+            what = "a non-finite state"
+        raise PlantError(
+            f"the physics diverged at t = {t:.4f} s ({what}): sim.physics_dt_s = {dt:g} s is"
+            f" likely too large for body.n_segments = {b.n_segments}"
+            f" with body.damping_beta_s = {b.damping_beta_s:g} s (zero damping?); use a smaller"
+            " step or fewer segments"
+        )
 
     def read(self) -> Measurement:
         if self._last is None:

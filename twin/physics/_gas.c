@@ -1,0 +1,255 @@
+/* Copyright 2026 the softtwin authors. Licensed under the Apache License, Version 2.0.
+ *
+ * Chamber gas, valve delay and pressure regulator of the twin, and the loop that runs a whole
+ * control period: before each mj_step the chamber gauge pressures become the actuator controls
+ * (force = gauge pressure * area), after it the chamber volumes come from the tendon lengths and
+ * the gas advances one physics step. The algorithm is twin/physics/pneumatics.py operation for
+ * operation (same order of floating-point operations, no contraction), so both agree to rounding;
+ * read the physics there. Built at first use by twin/physics/gas_native.py. */
+#include <math.h>
+#include <string.h>
+
+#include <mujoco/mujoco.h>
+
+#define NCH 6
+#define CAP 64
+#define INFLATE 1
+#define HOLD 2
+#define EXHAUST 3
+
+static const double RHO0 = 1.185, T_REF = 293.15, LAMINAR_RATIO = 0.999;
+
+typedef struct {
+  double p[NCH], m[NCH], vol[NCH], sp[NCH]; /* sp NaN: valve mode */
+  double pend_t[NCH][CAP];
+  int pend_s[NCH][CAP];
+  int npend[NCH], valve[NCH], requested[NCH];
+  long long k;
+} gas_state;
+
+typedef struct {
+  double p_atm, p_sup, c_in, c_out, b, t0, n, rho_atm, rho_sup, band, delay, h, dead, length;
+  double area[NCH], ten0[NCH];
+  int ten_id[NCH], act_id[NCH];
+} gas_params;
+
+enum { GAS_OK = 0, GAS_OVERFLOW = 1, GAS_NONFINITE = 2, GAS_WARNING = 100 };
+
+static double iso_flow(double p_up, double p_down, double c, double b, double t_up) {
+  if (p_up <= p_down) return 0.0;
+  double r = p_down / p_up;
+  double q_choked = c * RHO0 * p_up * sqrt(T_REF / t_up);
+  if (r <= b) return q_choked;
+  if (r <= LAMINAR_RATIO) {
+    double x = (r - b) / (1.0 - b);
+    return q_choked * sqrt(1.0 - x * x);
+  }
+  double x = (LAMINAR_RATIO - b) / (1.0 - b);
+  return q_choked * sqrt(1.0 - x * x) * (1.0 - r) / (1.0 - LAMINAR_RATIO);
+}
+
+static double pressure(const gas_params* P, double m, double vol) {
+  return P->p_atm * pow(m / (P->rho_atm * vol), P->n);
+}
+
+static double inflow(const gas_params* P, int state, double p) {
+  double up, c;
+  if (state == INFLATE) {
+    up = P->p_sup;
+    c = P->c_in;
+  } else if (state == EXHAUST) {
+    up = P->p_atm;
+    c = P->c_out;
+  } else {
+    return 0.0;
+  }
+  if (p < up) return iso_flow(up, p, c, P->b, P->t0);
+  if (p > up) {
+    double t_ch = P->t0 * pow(p / P->p_atm, (P->n - 1.0) / P->n);
+    return -iso_flow(p, up, c, P->b, t_ch);
+  }
+  return 0.0;
+}
+
+static double flow_step(const gas_params* P, int state, double m, double vol, double dt) {
+  if (state == HOLD || dt <= 0.0) return m;
+  double q = inflow(P, state, pressure(P, m, vol));
+  if (q == 0.0) return m;
+  double m_new = m + dt * q;
+  double m_lim = (state == INFLATE ? P->rho_sup : P->rho_atm) * vol;
+  if ((q > 0.0 && m_new > m_lim) || (q < 0.0 && m_new < m_lim)) m_new = m_lim;
+  return m_new;
+}
+
+static double rate(const gas_params* P, int state, double p, double m) {
+  return P->n * p * inflow(P, state, p) / m;
+}
+
+static double predict(const gas_params* P, double m, double vol, int state, const double* pt,
+                      const int* ps, int np, double ts, double t_end, double h) {
+  double t_seg = ts;
+  int s_seg = state;
+  for (int j = 0; j <= np; j++) {
+    double t_next = j < np ? pt[j] : t_end;
+    int s_next = j < np ? ps[j] : 0;
+    double t_flow = t_next - t_seg;
+    if (t_flow > 1e-12 && s_seg != HOLD) {
+      double c = ceil(t_flow / h - 1e-9);
+      int pieces = c > 1.0 ? (int)c : 1;
+      double dtp = t_flow / pieces;
+      for (int k = 0; k < pieces; k++) m = flow_step(P, s_seg, m, vol, dtp);
+    }
+    t_seg = t_next;
+    s_seg = s_next;
+  }
+  return m;
+}
+
+static int push(gas_state* S, int i, double t_sw, int state) {
+  if (S->npend[i] >= CAP) return GAS_OVERFLOW;
+  S->pend_t[i][S->npend[i]] = t_sw;
+  S->pend_s[i][S->npend[i]] = state;
+  S->npend[i]++;
+  return GAS_OK;
+}
+
+/* the regulator's request (see pneumatics.regulate); *want = 0 for none */
+static int regulate(const gas_params* P, gas_state* S, int i, double sp, double p, double m,
+                    double vol, int state, int requested, double ts, double h, int* want,
+                    double* tau) {
+  double band = P->band, delay = P->delay;
+  int np = S->npend[i];
+  *want = 0;
+  *tau = 0.0;
+  if (requested == HOLD && (state == HOLD || np)) {
+    if (np || (sp - band <= p && p <= sp + band)) return GAS_OK;
+    int w = p < sp ? INFLATE : EXHAUST;
+    double r = rate(P, w, p, m);
+    if (r != 0.0 && (sp - p) / r < h) {
+      if (push(S, i, ts + delay, w)) return GAS_OVERFLOW;
+      *want = HOLD;
+      *tau = (sp - p) / r;
+      return GAS_OK;
+    }
+    *want = w;
+    return GAS_OK;
+  }
+  double m_pred = predict(P, m, vol, state, S->pend_t[i], S->pend_s[i], np, ts, ts + delay, h);
+  double p_pred = pressure(P, m_pred, vol);
+  double r = rate(P, requested, p_pred, m_pred);
+  if (requested == INFLATE) {
+    if (p_pred + r * h < sp) return GAS_OK;
+    if (p_pred > sp + band) {
+      *want = EXHAUST;
+      return GAS_OK;
+    }
+    *want = HOLD;
+    *tau = p_pred < sp ? (sp - p_pred) / r : 0.0;
+    return GAS_OK;
+  }
+  if (requested == EXHAUST) {
+    if (p_pred + r * h > sp) return GAS_OK;
+    if (p_pred < sp - band) {
+      *want = INFLATE;
+      return GAS_OK;
+    }
+    *want = HOLD;
+    *tau = p_pred > sp ? (sp - p_pred) / r : 0.0;
+    return GAS_OK;
+  }
+  if (p_pred < sp - band)
+    *want = INFLATE;
+  else if (p_pred > sp + band)
+    *want = EXHAUST;
+  return GAS_OK;
+}
+
+/* one physics step of the six chambers with the tendon lengths at its end */
+static int gas_step(const gas_params* P, gas_state* S, const double* lengths) {
+  double h = P->h;
+  double ts = (double)S->k * h;
+  double te = ts + h;
+  double vent_limit = P->p_atm + P->band;
+  for (int i = 0; i < NCH; i++) {
+    double sp = S->sp[i];
+    double p = S->p[i], m = S->m[i], vol = S->vol[i];
+    int state = S->valve[i];
+    if (!isnan(sp)) {
+      int requested = S->requested[i], want = 0;
+      double tau = 0.0;
+      if (sp <= vent_limit) {
+        want = requested != EXHAUST ? EXHAUST : 0;
+      } else if (requested == HOLD && state == HOLD && !S->npend[i] && sp - P->band <= p &&
+                 p <= sp + P->band) {
+        want = 0;
+      } else if (regulate(P, S, i, sp, p, m, vol, state, requested, ts, h, &want, &tau)) {
+        return GAS_OVERFLOW;
+      }
+      if (want) {
+        S->requested[i] = want;
+        if (push(S, i, ts + P->delay + tau, want)) return GAS_OVERFLOW;
+      }
+    }
+    int old = state;
+    double f_new = 1.0;
+    while (S->npend[i] && te >= S->pend_t[i][0] - 1e-12) {
+      double t_sw = S->pend_t[i][0];
+      state = S->pend_s[i][0];
+      int np = --S->npend[i];
+      memmove(S->pend_t[i], S->pend_t[i] + 1, np * sizeof(double));
+      memmove(S->pend_s[i], S->pend_s[i] + 1, np * sizeof(int));
+      double f = (te - t_sw) / h;
+      f_new = f < 0.0 ? 0.0 : f;
+      f_new = f_new > 1.0 ? 1.0 : f_new;
+    }
+    vol = P->area[i] * (P->length + lengths[i] - P->ten0[i]) + P->dead;
+    if (old != state) {
+      m = flow_step(P, old, m, vol, (1.0 - f_new) * h);
+      m = flow_step(P, state, m, vol, f_new * h);
+    } else {
+      m = flow_step(P, state, m, vol, h);
+    }
+    S->m[i] = m;
+    S->vol[i] = vol;
+    S->p[i] = pressure(P, m, vol);
+    S->valve[i] = state;
+    if (!isfinite(S->p[i])) return GAS_NONFINITE;
+  }
+  S->k++;
+  return GAS_OK;
+}
+
+/* nstep physics steps with the gas between them; quat_out (nstep x 4) or NULL receives the
+ * sensor quaternion after each step. Returns GAS_OK, an error, or GAS_WARNING + the index of
+ * the MuJoCo warning whose counter rose (the step it rose in is *done). */
+int gas_run(const mjModel* m, mjData* d, const gas_params* P, gas_state* S, int nstep,
+            double* quat_out, int quat_adr, int* done) {
+  int warn0[mjNWARNING];
+  double lengths[NCH];
+  for (int w = 0; w < mjNWARNING; w++) warn0[w] = d->warning[w].number;
+  for (int j = 0; j < nstep; j++) {
+    *done = j;
+    for (int i = 0; i < NCH; i++) d->ctrl[P->act_id[i]] = S->p[i] - P->p_atm;
+    mj_step(m, d);
+    for (int w = 0; w < mjNWARNING; w++)
+      if (d->warning[w].number != warn0[w]) return GAS_WARNING + w;
+    for (int v = 0; v < m->nv; v++)
+      if (!isfinite(d->qvel[v])) return GAS_NONFINITE;
+    for (int i = 0; i < NCH; i++) lengths[i] = d->ten_length[P->ten_id[i]];
+    int err = gas_step(P, S, lengths);
+    if (err) return err;
+    if (quat_out) memcpy(quat_out + 4 * j, d->sensordata + quat_adr, 4 * sizeof(double));
+  }
+  *done = nstep;
+  for (int i = 0; i < NCH; i++) d->ctrl[P->act_id[i]] = S->p[i] - P->p_atm;
+  return GAS_OK;
+}
+
+/* the gas alone for nstep steps at fixed tendon lengths (tests of the gas model) */
+int gas_steps(const gas_params* P, gas_state* S, const double* lengths, int nstep) {
+  for (int j = 0; j < nstep; j++) {
+    int err = gas_step(P, S, lengths);
+    if (err) return err;
+  }
+  return GAS_OK;
+}

@@ -1,0 +1,260 @@
+"""The compiled gas model: ``_gas.c`` built at first use and run through ctypes.
+
+The C loop runs a whole control period (the physics steps with the gas between them) on the
+``MjModel``/``MjData`` that Python owns, through their raw addresses. The shared library is built
+with the system C compiler against the headers and ``libmujoco`` shipped in the mujoco wheel,
+into ``$XDG_CACHE_HOME/softtwin`` (or ``~/.cache/softtwin``) under a name keyed by a hash of the
+source, the compiler flags and the mujoco version and path. Without a compiler, or with
+``SOFTTWIN_GAS=python``, ``load()`` returns None and the twin runs ``pneumatics.Pneumatics``
+(one warning line on stderr when the build failed).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from twin.physics.config import PneumaticsConfig
+from twin.physics.pneumatics import PENDING_CAPACITY, Gas
+from twin.plant import N_CHAMBERS, ValveState
+
+_SRC = Path(__file__).with_name("_gas.c")
+_FLAGS = ["-O2", "-ffp-contract=off", "-fno-fast-math", "-shared", "-fPIC"]
+_EXHAUST = int(ValveState.EXHAUST)
+GAS_WARNING = 100
+_lib: ctypes.CDLL | None = None
+_tried = False
+
+_D6 = ctypes.c_double * N_CHAMBERS
+_I6 = ctypes.c_int * N_CHAMBERS
+
+
+class GasState(ctypes.Structure):
+    """Mirror of ``gas_state`` in _gas.c."""
+
+    _fields_ = [
+        ("p", _D6),
+        ("m", _D6),
+        ("vol", _D6),
+        ("sp", _D6),
+        ("pend_t", (ctypes.c_double * PENDING_CAPACITY) * N_CHAMBERS),
+        ("pend_s", (ctypes.c_int * PENDING_CAPACITY) * N_CHAMBERS),
+        ("npend", _I6),
+        ("valve", _I6),
+        ("requested", _I6),
+        ("k", ctypes.c_longlong),
+    ]
+
+
+class GasParams(ctypes.Structure):
+    """Mirror of ``gas_params`` in _gas.c."""
+
+    _fields_ = [
+        (name, ctypes.c_double)
+        for name in (
+            "p_atm",
+            "p_sup",
+            "c_in",
+            "c_out",
+            "b",
+            "t0",
+            "n",
+            "rho_atm",
+            "rho_sup",
+            "band",
+            "delay",
+            "h",
+            "dead",
+            "length",
+        )
+    ] + [("area", _D6), ("ten0", _D6), ("ten_id", _I6), ("act_id", _I6)]
+
+
+def _mujoco_dir() -> Path:
+    return Path(mujoco.__file__).resolve().parent
+
+
+def library_path() -> Path:
+    """Where the built library lives for this source, flags and mujoco."""
+    mj = _mujoco_dir()
+    key = hashlib.sha256(
+        _SRC.read_bytes() + " ".join(_FLAGS).encode() + f"{mujoco.__version__}|{mj}".encode()
+    ).hexdigest()[:16]
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "softtwin"
+    return base / f"gas-{key}.so"
+
+
+def _build(out: Path) -> None:
+    mj = _mujoco_dir()
+    libs = sorted(mj.glob("libmujoco.so*"))
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if not libs or cc is None:
+        raise OSError("no C compiler (cc) or no libmujoco in the mujoco package")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
+        tmp_out = Path(tmp) / out.name
+        cmd = [cc, *_FLAGS, f"-I{mj / 'include'}", str(_SRC), "-o", str(tmp_out)]
+        cmd += [f"-l:{libs[0].name}", f"-L{mj}", f"-Wl,-rpath,{mj}", "-lm"]
+        res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        if res.returncode != 0:
+            raise OSError(f"{' '.join(cmd)} failed: {res.stderr.strip().splitlines()[-1:]}")
+        os.replace(tmp_out, out)  # atomic: concurrent builders never see half a library
+
+
+def load() -> ctypes.CDLL | None:
+    """The compiled gas library, built on first use; None for the pure-Python path."""
+    global _lib, _tried
+    if os.environ.get("SOFTTWIN_GAS", "").lower() == "python":
+        return None
+    if _tried:
+        return _lib
+    _tried = True
+    try:
+        path = library_path()
+        if not path.exists():
+            _build(path)
+        lib = ctypes.CDLL(str(path))
+    except OSError as exc:
+        print(f"softtwin: compiled gas model unavailable ({exc}); using Python", file=sys.stderr)
+        return None
+    lib.gas_run.restype = ctypes.c_int
+    lib.gas_run.argtypes = [
+        ctypes.c_void_p,
+        ctypes.c_void_p,
+        ctypes.POINTER(GasParams),
+        ctypes.POINTER(GasState),
+        ctypes.c_int,
+        ctypes.c_void_p,
+        ctypes.c_int,
+        ctypes.POINTER(ctypes.c_int),
+    ]
+    lib.gas_steps.restype = ctypes.c_int
+    lib.gas_steps.argtypes = [
+        ctypes.POINTER(GasParams),
+        ctypes.POINTER(GasState),
+        ctypes.c_void_p,
+        ctypes.c_int,
+    ]
+    _lib = lib
+    return lib
+
+
+class NativePneumatics:
+    """``pneumatics.Pneumatics`` with its state in the C struct (same interface)."""
+
+    def __init__(
+        self,
+        lib: ctypes.CDLL,
+        cfg: PneumaticsConfig,
+        areas_m2: list[float],
+        length_m: float,
+        ten_ids: list[int],
+        act_ids: list[int],
+    ) -> None:
+        self.lib, self.cfg = lib, cfg
+        gas = Gas(cfg)
+        self.gas = gas
+        self.p_atm, self.p_sup = gas.p_atm, gas.p_sup
+        P = GasParams()
+        for name in ("p_atm", "p_sup", "c_in", "c_out", "b", "t0", "n", "rho_atm", "rho_sup"):
+            setattr(P, name, getattr(gas, name))
+        P.band, P.delay = gas.band, gas.delay
+        P.dead, P.length = cfg.dead_volume_m3, float(length_m)
+        P.area[:] = [float(a) for a in areas_m2]
+        P.ten_id[:], P.act_id[:] = list(ten_ids), list(act_ids)
+        self.P, self.S = P, GasState()
+        self._pp, self._sp = ctypes.byref(P), ctypes.byref(self.S)
+        S = self.S
+        self.p_abs = np.ctypeslib.as_array(S.p)
+        self.mass = np.ctypeslib.as_array(S.m)
+        self.volume = np.ctypeslib.as_array(S.vol)
+        self._setpoint = np.ctypeslib.as_array(S.sp)
+        self.valve = np.ctypeslib.as_array(S.valve)
+        self._requested = np.ctypeslib.as_array(S.requested)
+        self._npend = np.ctypeslib.as_array(S.npend)
+        self._done = ctypes.c_int(0)
+
+    @property
+    def ten0(self) -> list[float]:
+        return list(self.P.ten0)
+
+    @property
+    def t(self) -> float:
+        return self.S.k * self.P.h
+
+    @property
+    def setpoint_abs(self) -> list[float | None]:
+        return [None if np.isnan(s) else float(s) for s in self._setpoint]
+
+    def pending(self, i: int) -> list[tuple[float, int]]:
+        S = self.S
+        return [(S.pend_t[i][j], S.pend_s[i][j]) for j in range(S.npend[i])]
+
+    def volumes_from_lengths(self, lengths_m) -> list[float]:
+        P = self.P
+        return [
+            P.area[i] * (P.length + float(lengths_m[i]) - P.ten0[i]) + P.dead
+            for i in range(N_CHAMBERS)
+        ]
+
+    def reset(self, gauge_pa, lengths_m, ten0_m, valves, h: float) -> None:
+        """As ``Pneumatics.reset``."""
+        self.P.ten0[:] = [float(x) for x in ten0_m]
+        self.P.h = float(h)
+        vols = self.volumes_from_lengths(lengths_m)
+        S = self.S
+        for i in range(N_CHAMBERS):
+            p = self.p_atm + float(gauge_pa[i])
+            S.p[i], S.vol[i], S.m[i] = p, vols[i], self.gas.mass(p, vols[i])
+            S.valve[i] = S.requested[i] = int(valves[i])
+            S.npend[i] = 0
+            S.sp[i] = math_nan
+        S.k = 0
+
+    def gauge(self) -> np.ndarray:
+        return self.p_abs - self.p_atm
+
+    def command_valves(self, states) -> None:
+        S, t_sw = self.S, self.t + self.cfg.valve_delay_s
+        for i in range(N_CHAMBERS):
+            S.sp[i] = math_nan
+            state = int(states[i])
+            if state != S.requested[i]:
+                n = S.npend[i]
+                if n >= PENDING_CAPACITY:
+                    raise OverflowError(f"chamber {i}: valve switch queue overflow")
+                S.requested[i] = state
+                S.pend_t[i][n], S.pend_s[i][n] = t_sw, state
+                S.npend[i] = n + 1
+
+    def command_pressures(self, setpoints_gauge_pa) -> None:
+        sup = self.cfg.supply_pressure_pa
+        self._setpoint[:] = self.p_atm + np.clip(np.asarray(setpoints_gauge_pa, float), 0.0, sup)
+
+    def run(self, model: mujoco.MjModel, data: mujoco.MjData, nstep: int, quat_out, adr) -> int:
+        """Run ``nstep`` physics steps in C; returns the C status (0 ok)."""
+        ptr = None if quat_out is None else quat_out.ctypes.data
+        return self.lib.gas_run(
+            model._address, data._address, self._pp, self._sp, nstep, ptr, adr, self._done
+        )
+
+    @property
+    def steps_done(self) -> int:
+        return self._done.value
+
+    def steps(self, lengths_m, nstep: int) -> int:
+        """The gas alone, ``nstep`` steps at fixed tendon lengths [m] (tests)."""
+        buf = np.ascontiguousarray(lengths_m, dtype=float)
+        return self.lib.gas_steps(self._pp, self._sp, buf.ctypes.data, nstep)
+
+
+math_nan = float("nan")
