@@ -166,9 +166,11 @@ def run_jobs_on_rig(
 def _check_finite(label: str, run: RunRecord, supply_pa: float) -> None:
     if not (np.all(np.isfinite(run.signed_angle_rad)) and np.all(np.isfinite(run.pressure_pa))):
         raise RuntimeError(f"run {label!r} produced NaN; allowed: finite angles and pressures")
-    lo, hi = float(run.pressure_pa.min()), float(run.pressure_pa.max())
-    if lo < -1e-6 or hi > supply_pa + 1e-6:
-        raise RuntimeError(f"run {label!r} pressures {lo:g}..{hi:g} Pa; allowed: 0..{supply_pa:g}")
+    # a sealed or slowly venting chamber leaves [0, supply] when its volume changes (physical);
+    # only a gauge pressure below vacuum is nonsense
+    lo = float(run.pressure_pa.min())
+    if lo < -101325.0:
+        raise RuntimeError(f"run {label!r} gauge pressure {lo:g} Pa; allowed: above vacuum")
 
 
 def run_all(jobs: list[RunJob], progress=None, workers: int = MAX_WORKERS) -> dict[str, RunRecord]:

@@ -1,9 +1,9 @@
 /* Copyright 2026 the softtwin authors. Licensed under the Apache License, Version 2.0.
  *
  * Chamber gas, valve delay and pressure regulator of the twin, and the loop that runs a whole
- * control period: before each mj_step the chamber gauge pressures become the actuator controls
- * (force = gauge pressure * area), after it the chamber volumes come from the tendon lengths and
- * the gas advances one physics step. The algorithm is twin/physics/pneumatics.py operation for
+ * control period: before each mj_step the gas advances one physics step (volume extrapolated)
+ * and the mean gauge pressures over the step become the actuator controls (force = gauge
+ * pressure * area), after it the chamber volumes come from the tendon lengths. The algorithm is twin/physics/pneumatics.py operation for
  * operation (same order of floating-point operations, no contraction), so both agree to rounding;
  * read the physics there. Built at first use by twin/physics/gas_native.py. */
 #include <math.h>
@@ -20,7 +20,7 @@
 static const double RHO0 = 1.185, T_REF = 293.15, LAMINAR_RATIO = 0.999;
 
 typedef struct {
-  double p[NCH], m[NCH], vol[NCH], sp[NCH]; /* sp NaN: valve mode */
+  double p[NCH], p_prev[NCH], m[NCH], vol[NCH], vol_prev[NCH], sp[NCH]; /* sp NaN: valve mode */
   double pend_t[NCH][CAP];
   int pend_s[NCH][CAP];
   int npend[NCH], valve[NCH], requested[NCH];
@@ -75,8 +75,11 @@ static double flow_step(const gas_params* P, int state, double m, double vol, do
   if (state == HOLD || dt <= 0.0) return m;
   double q = inflow(P, state, pressure(P, m, vol));
   if (q == 0.0) return m;
-  double m_new = m + dt * q;
   double m_lim = (state == INFLATE ? P->rho_sup : P->rho_atm) * vol;
+  double dm = 1e-7 * m;
+  double jac = (inflow(P, state, pressure(P, m + dm, vol)) - q) / dm;
+  if (jac > 0.0) jac = 0.0;
+  double m_new = m + dt * q / (1.0 - 0.5 * dt * jac);
   if ((q > 0.0 && m_new > m_lim) || (q < 0.0 && m_new < m_lim)) m_new = m_lim;
   return m_new;
 }
@@ -124,14 +127,18 @@ static int regulate(const gas_params* P, gas_state* S, int i, double sp, double 
   if (requested == HOLD && (state == HOLD || np)) {
     if (np || (sp - band <= p && p <= sp + band)) return GAS_OK;
     int w = p < sp ? INFLATE : EXHAUST;
+    double edge = w == INFLATE ? sp - band : sp + band;
+    double p_prev = S->p_prev[i];
+    double back = (p_prev - edge) * (p - edge) < 0.0 ? h * (p - edge) / (p - p_prev) : 0.0;
     double r = rate(P, w, p, m);
     if (r != 0.0 && (sp - p) / r < h) {
-      if (push(S, i, ts + delay, w)) return GAS_OVERFLOW;
+      if (push(S, i, ts + delay - back, w)) return GAS_OVERFLOW;
       *want = HOLD;
-      *tau = (sp - p) / r;
+      *tau = (sp - p) / r - back;
       return GAS_OK;
     }
     *want = w;
+    *tau = -back;
     return GAS_OK;
   }
   double m_pred = predict(P, m, vol, state, S->pend_t[i], S->pend_s[i], np, ts, ts + delay, h);
@@ -164,8 +171,9 @@ static int regulate(const gas_params* P, gas_state* S, int i, double sp, double 
   return GAS_OK;
 }
 
-/* one physics step of the six chambers with the tendon lengths at its end */
-static int gas_step(const gas_params* P, gas_state* S, const double* lengths) {
+/* the gas one physics step with the volume extrapolated to its end; ctrl: the mean gauge
+ * pressures over the step (see Pneumatics.gas_step) */
+static int gas_step(const gas_params* P, gas_state* S, double* ctrl) {
   double h = P->h;
   double ts = (double)S->k * h;
   double te = ts + h;
@@ -202,22 +210,33 @@ static int gas_step(const gas_params* P, gas_state* S, const double* lengths) {
       f_new = f < 0.0 ? 0.0 : f;
       f_new = f_new > 1.0 ? 1.0 : f_new;
     }
-    vol = P->area[i] * (P->length + lengths[i] - P->ten0[i]) + P->dead;
+    double v_end = 2.0 * vol - S->vol_prev[i];
     if (old != state) {
-      m = flow_step(P, old, m, vol, (1.0 - f_new) * h);
-      m = flow_step(P, state, m, vol, f_new * h);
+      m = flow_step(P, old, m, v_end, (1.0 - f_new) * h);
+      m = flow_step(P, state, m, v_end, f_new * h);
     } else {
-      m = flow_step(P, state, m, vol, h);
+      m = flow_step(P, state, m, v_end, h);
     }
     S->m[i] = m;
-    S->vol[i] = vol;
-    S->p[i] = pressure(P, m, vol);
+    S->p_prev[i] = p;
+    ctrl[i] = 0.5 * (p + pressure(P, m, v_end)) - P->p_atm;
     S->valve[i] = state;
-    if (!isfinite(S->p[i])) return GAS_NONFINITE;
+    if (!isfinite(ctrl[i])) return GAS_NONFINITE;
   }
   S->k++;
   return GAS_OK;
 }
+
+/* volumes and pressures at the body's tendon lengths after the step */
+static void follow_volume(const gas_params* P, gas_state* S, const double* lengths) {
+  for (int i = 0; i < NCH; i++) {
+    double vol = P->area[i] * (P->length + lengths[i] - P->ten0[i]) + P->dead;
+    S->vol_prev[i] = S->vol[i];
+    S->vol[i] = vol;
+    S->p[i] = pressure(P, S->m[i], vol);
+  }
+}
+
 
 /* nstep physics steps with the gas between them; quat_out (nstep x 4) or NULL receives the
  * sensor quaternion after each step. Returns GAS_OK, an error, or GAS_WARNING + the index of
@@ -225,31 +244,33 @@ static int gas_step(const gas_params* P, gas_state* S, const double* lengths) {
 int gas_run(const mjModel* m, mjData* d, const gas_params* P, gas_state* S, int nstep,
             double* quat_out, int quat_adr, int* done) {
   int warn0[mjNWARNING];
-  double lengths[NCH];
+  double lengths[NCH], ctrl[NCH];
   for (int w = 0; w < mjNWARNING; w++) warn0[w] = d->warning[w].number;
   for (int j = 0; j < nstep; j++) {
     *done = j;
-    for (int i = 0; i < NCH; i++) d->ctrl[P->act_id[i]] = S->p[i] - P->p_atm;
+    int err = gas_step(P, S, ctrl);
+    if (err) return err;
+    for (int i = 0; i < NCH; i++) d->ctrl[P->act_id[i]] = ctrl[i];
     mj_step(m, d);
     for (int w = 0; w < mjNWARNING; w++)
       if (d->warning[w].number != warn0[w]) return GAS_WARNING + w;
     for (int v = 0; v < m->nv; v++)
       if (!isfinite(d->qvel[v])) return GAS_NONFINITE;
     for (int i = 0; i < NCH; i++) lengths[i] = d->ten_length[P->ten_id[i]];
-    int err = gas_step(P, S, lengths);
-    if (err) return err;
+    follow_volume(P, S, lengths);
     if (quat_out) memcpy(quat_out + 4 * j, d->sensordata + quat_adr, 4 * sizeof(double));
   }
   *done = nstep;
-  for (int i = 0; i < NCH; i++) d->ctrl[P->act_id[i]] = S->p[i] - P->p_atm;
   return GAS_OK;
 }
 
 /* the gas alone for nstep steps at fixed tendon lengths (tests of the gas model) */
 int gas_steps(const gas_params* P, gas_state* S, const double* lengths, int nstep) {
+  double ctrl[NCH];
   for (int j = 0; j < nstep; j++) {
-    int err = gas_step(P, S, lengths);
+    int err = gas_step(P, S, ctrl);
     if (err) return err;
+    follow_volume(P, S, lengths);
   }
   return GAS_OK;
 }

@@ -43,8 +43,10 @@ class GasState(ctypes.Structure):
 
     _fields_ = [
         ("p", _D6),
+        ("p_prev", _D6),
         ("m", _D6),
         ("vol", _D6),
+        ("vol_prev", _D6),
         ("sp", _D6),
         ("pend_t", (ctypes.c_double * PENDING_CAPACITY) * N_CHAMBERS),
         ("pend_s", (ctypes.c_int * PENDING_CAPACITY) * N_CHAMBERS),
@@ -214,7 +216,8 @@ class NativePneumatics:
         S = self.S
         for i in range(N_CHAMBERS):
             p = self.p_atm + float(gauge_pa[i])
-            S.p[i], S.vol[i], S.m[i] = p, vols[i], self.gas.mass(p, vols[i])
+            S.p[i], S.p_prev[i], S.vol[i], S.vol_prev[i] = p, p, vols[i], vols[i]
+            S.m[i] = self.gas.mass(p, vols[i])
             S.valve[i] = S.requested[i] = int(valves[i])
             S.npend[i] = 0
             S.sp[i] = math_nan

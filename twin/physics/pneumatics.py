@@ -13,10 +13,11 @@ polytropic temperature T = T0 (p / p_atm)^((n-1)/n)). The mass flow through an o
 ISO 6358, q = C rho0 p_up sqrt(T_ref / T_up) phi(r), r = p_down / p_up, phi = 1 for r <= b
 (choked), sqrt(1 - ((r - b) / (1 - b))^2) above, with a linear laminar branch for r > 0.999
 (ISO 6358-3) so the flow has a finite slope at r -> 1; it runs either way through the valve
-(a chamber compressed above the supply flows back into it). The flow is integrated explicitly on
-the mass; a step never carries the chamber past the pressure on the other side of the valve,
-where the flow is zero, which keeps the explicit step stable when the laminar time constant is
-shorter than the step. Nothing is clamped.
+(a chamber compressed above the supply flows back into it). The flow is integrated on the mass
+with the linearised trapezoidal rule (second order, A-stable; the flow's slope dq/dm by a
+forward difference); a step never carries the chamber past the pressure on the other side of the
+valve, where the flow is zero, which keeps it monotone when the laminar time constant near equal
+pressures is shorter than the step. Nothing is clamped.
 
 Valves switch ``valve_delay_s`` after they are commanded, at any instant (a switch that lands
 within a step splits that step's flow). In pressure mode an inner regulator picks the valve
@@ -111,8 +112,14 @@ class Gas:
         q = self.inflow(state, self.pressure(m, vol))
         if q == 0.0:
             return m
-        m_new = m + dt * q
         m_lim = (self.rho_sup if state == _INFLATE else self.rho_atm) * vol
+        # linearised trapezoidal rule (second order, A-stable): the laminar branch near equal
+        # pressures is stiff; a step that would cross the far side ends there
+        dm = 1e-7 * m
+        jac = (self.inflow(state, self.pressure(m + dm, vol)) - q) / dm
+        if jac > 0.0:
+            jac = 0.0
+        m_new = m + dt * q / (1.0 - 0.5 * dt * jac)
         if (q > 0.0 and m_new > m_lim) or (q < 0.0 and m_new < m_lim):
             m_new = m_lim
         return m_new
@@ -143,6 +150,7 @@ def regulate(
     gas: Gas,
     sp: float,
     p: float,
+    p_prev: float,
     m: float,
     vol: float,
     state: int,
@@ -151,7 +159,8 @@ def regulate(
     ts: float,
     h: float,
 ) -> tuple[int, float]:
-    """The regulator's request at ``ts`` [s] for setpoint ``sp`` [Pa abs]: (state, tau) to
+    """The regulator's request at ``ts`` [s] for setpoint ``sp`` [Pa abs], ``p_prev`` the
+    pressure one step earlier [Pa abs]: (state, tau) to
     switch ``state`` one valve delay plus tau [s] from now, or (0, 0.0) for none. May queue an
     extra switch in ``pend`` for a pulse shorter than a step."""
     band, delay = gas.band, gas.delay
@@ -161,11 +170,14 @@ def regulate(
         if pend or sp - band <= p <= sp + band:
             return 0, 0.0
         want = _INFLATE if p < sp else _EXHAUST
+        # the band was left within the last step: reopen from that instant (linear in time)
+        edge = sp - band if want == _INFLATE else sp + band
+        back = h * (p - edge) / (p - p_prev) if (p_prev - edge) * (p - edge) < 0.0 else 0.0
         rate = gas.rate(want, p, m)
         if rate != 0.0 and (sp - p) / rate < h:
-            pend.append((ts + delay, want))
-            return _HOLD, (sp - p) / rate
-        return want, 0.0
+            pend.append((ts + delay - back, want))
+            return _HOLD, (sp - p) / rate - back
+        return want, -back
     m_pred = predict(gas, m, vol, state, pend, ts, ts + delay, h)
     p_pred = gas.pressure(m_pred, vol)
     rate = gas.rate(requested, p_pred, m_pred)
@@ -202,8 +214,10 @@ class Pneumatics:
         self.p_atm = self.gas.p_atm
         self.p_sup = self.gas.p_sup
         self.p_abs = [self.p_atm] * N_CHAMBERS
+        self.p_prev = [self.p_atm] * N_CHAMBERS  # one step earlier
         self.mass = [0.0] * N_CHAMBERS
         self.volume = [0.0] * N_CHAMBERS
+        self.volume_prev = [0.0] * N_CHAMBERS  # one step earlier
         self.valve = [_EXHAUST] * N_CHAMBERS  # applied
         # switch commands still travelling through the valve delay, oldest first
         self._pending: list[list[tuple[float, int]]] = [[] for _ in range(N_CHAMBERS)]
@@ -229,8 +243,8 @@ class Pneumatics:
         self.ten0 = [float(x) for x in ten0_m]
         vols = self.volumes_from_lengths(lengths_m)
         for i in range(N_CHAMBERS):
-            self.p_abs[i] = self.p_atm + float(gauge_pa[i])
-            self.volume[i] = vols[i]
+            self.p_abs[i] = self.p_prev[i] = self.p_atm + float(gauge_pa[i])
+            self.volume[i] = self.volume_prev[i] = vols[i]
             self.mass[i] = self.gas.mass(self.p_abs[i], vols[i])
             self.valve[i] = int(valves[i])
             self._requested[i] = int(valves[i])
@@ -270,13 +284,14 @@ class Pneumatics:
         self._pending[i].append((t_sw, state))
 
     # ---- integration --------------------------------------------------------------------
-    def step(self, lengths_m) -> None:
-        """Advance one physics step with the chamber tendon lengths [m] at its end."""
+    def gas_step(self) -> list[float]:
+        """Advance the gas one physics step with the volume extrapolated to its end; returns
+        the mean gauge pressures over the step [Pa], the controls for the coming mj_step."""
         gas, h = self.gas, self.h
         ts = self.k * h
         te = ts + h
-        vols = self.volumes_from_lengths(lengths_m)
         vent_limit = self.p_atm + gas.band
+        ctrl = [0.0] * N_CHAMBERS
         for i in range(N_CHAMBERS):
             sp = self.setpoint_abs[i]
             pend = self._pending[i]
@@ -294,7 +309,9 @@ class Pneumatics:
                 ):
                     want, tau = 0, 0.0  # sealed within the band: the common case
                 else:
-                    want, tau = regulate(gas, sp, p, m, vol, state, requested, pend, ts, h)
+                    want, tau = regulate(
+                        gas, sp, p, self.p_prev[i], m, vol, state, requested, pend, ts, h
+                    )
                     if len(pend) > PENDING_CAPACITY:
                         raise OverflowError(f"chamber {i}: valve switch queue overflow")
                 if want:
@@ -305,14 +322,32 @@ class Pneumatics:
             while pend and te >= pend[0][0] - 1e-12:
                 t_sw, state = pend.pop(0)
                 f_new = min(max((te - t_sw) / h, 0.0), 1.0)
-            vol = vols[i]
+            v_end = 2.0 * vol - self.volume_prev[i]  # linear extrapolation of the volume
             if old != state:
-                m = gas.flow_step(old, m, vol, (1.0 - f_new) * h)
-                m = gas.flow_step(state, m, vol, f_new * h)
+                m = gas.flow_step(old, m, v_end, (1.0 - f_new) * h)
+                m = gas.flow_step(state, m, v_end, f_new * h)
             else:
-                m = gas.flow_step(state, m, vol, h)
+                m = gas.flow_step(state, m, v_end, h)
             self.mass[i] = m
-            self.volume[i] = vol
-            self.p_abs[i] = gas.pressure(m, vol)
+            self.p_prev[i] = p
+            # trapezoidal force over the step: second order in h through valve transients
+            ctrl[i] = 0.5 * (p + gas.pressure(m, v_end)) - self.p_atm
             self.valve[i] = state
         self.k += 1
+        return ctrl
+
+    def follow_volume(self, lengths_m) -> None:
+        """The body's chamber tendon lengths [m] at the end of the step: volumes and pressures
+        at the gas mass of ``gas_step``."""
+        vols = self.volumes_from_lengths(lengths_m)
+        gas = self.gas
+        for i in range(N_CHAMBERS):
+            self.volume_prev[i] = self.volume[i]
+            self.volume[i] = vols[i]
+            self.p_abs[i] = gas.pressure(self.mass[i], vols[i])
+
+    def step(self, lengths_m) -> list[float]:
+        """``gas_step`` then ``follow_volume`` (the body held elsewhere); returns the controls."""
+        ctrl = self.gas_step()
+        self.follow_volume(lengths_m)
+        return ctrl

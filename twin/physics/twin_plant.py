@@ -144,14 +144,12 @@ class TwinPlant:
                     self._history.append((t0 + (j + 1) * self._dt, self._quat_buf[j].copy()))
         else:
             ctrl, act, ten = d.ctrl, self._act_ids, self._ten_ids
-            atm = pn.p_atm
-            for j in range(n):
-                ctrl[act] = [p - atm for p in pn.p_abs]
+            for _ in range(n):
+                ctrl[act] = pn.gas_step()
                 mujoco.mj_step(m, d)
-                pn.step(d.ten_length[ten].tolist())
+                pn.follow_volume(d.ten_length[ten].tolist())
                 if track:
                     self._snapshot()
-            ctrl[act] = [p - atm for p in pn.p_abs]
             self._check(t0 + n * self._dt, 0)
         self._k += 1
         if not track:
