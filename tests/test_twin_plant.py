@@ -11,10 +11,10 @@ import pytest
 from controllers.open_loop import OpenLoop, OpenLoopParams
 from twin.experiment import DeactuationSpec, run_deactuation
 from twin.metrics import deactuation_metrics
-from twin.physics.config import BodyConfig, SensorConfig, SimConfig, TwinConfig
+from twin.physics.config import BodyConfig, ConfigError, SensorConfig, SimConfig, TwinConfig
 from twin.physics.sensor import tilt_from_quat
 from twin.physics.twin_plant import TwinPlant
-from twin.plant import Command, InitialState, Plant, ValveState
+from twin.plant import Command, InitialState, Plant, PlantError, ValveState
 
 
 def _quat_axis_angle(axis, angle):
@@ -59,12 +59,14 @@ def test_measurements_are_stamped_on_the_control_period():
 def test_pressure_mode_holds_the_chamber_and_the_bend():
     plant = TwinPlant()
     plant.reset(InitialState())
-    for _ in range(50):
+    band = plant.cfg.pneumatics.regulator_band_pa
+    for _ in range(75):
         m = plant.step(Command.pressures([20e3, 0, 0, 0, 0, 0]))
-    assert m.pressure_pa[0] == pytest.approx(20e3, abs=2.5e3)
-    # at rest the bend follows the held pressure (static bend of the reset at 20 kPa)
-    ref = TwinPlant().reset(InitialState.chamber_held(0, 20e3))
-    assert m.angle_rad == pytest.approx(ref.angle_rad, rel=0.15)
+    assert abs(m.pressure_pa[0] - 20e3) <= band
+    # at rest the bend is the static bend at the pressure the chamber holds (0.3% is the
+    # angle's share of one band's pressure error plus the residual motion)
+    ref = TwinPlant().reset(InitialState.chamber_held(0, float(m.pressure_pa[0])))
+    assert m.angle_rad == pytest.approx(ref.angle_rad, rel=3e-3)
 
 
 def test_sensor_latency_noise_and_drops():
@@ -100,17 +102,22 @@ def test_timestep_convergence_within_one_degree():
 
 
 def test_undamped_chain_does_not_gain_energy_after_release():
-    cfg = TwinConfig(body=BodyConfig(damping_beta_s=0.0))
+    # at 0.2 ms: the semi-implicit step's bounded energy error (order omega h) stays below 1%
+    # (at 1 ms it reaches about 4% with the higher modes the release excites)
+    cfg = TwinConfig(body=BodyConfig(damping_beta_s=0.0), sim=SimConfig(physics_dt_s=2e-4))
+    rest = TwinPlant(cfg)
+    rest.reset(InitialState())  # the vented static equilibrium: the energy datum
+    e_rest = rest.kinetic_plus_potential_j()
     plant = TwinPlant(cfg)
     plant.reset(InitialState.chamber_held(0, 35e3))
     energies = []
     for k in range(100):
         plant.step(Command.exhaust_all())
         if k >= 5:  # chamber vented: no external work from here on
-            energies.append(plant.kinetic_plus_potential_j())
+            energies.append(plant.kinetic_plus_potential_j() - e_rest)
     e = np.asarray(energies)
-    scale = np.ptp(e) if np.ptp(e) > 0 else 1.0
-    assert e.max() <= e[0] + 0.02 * abs(e[0]) + 1e-12, (e[0], e.max(), scale)
+    assert e[0] > 1e-4  # joules above the rest state: the chain really swings
+    assert e.max() <= 1.01 * e[0], (e[0], e.max())
 
 
 def test_paper_preset_reproduces_figure_1():
@@ -122,10 +129,26 @@ def test_paper_preset_reproduces_figure_1():
     assert m["overshoot_deg"] > 5.0  # it really overshoots and rings
 
 
-def test_run_ends_with_pressures_in_limits_and_no_nan():
+def test_run_with_sensor_noise_is_finite_and_ends_vented():
     cfg = replace(TwinConfig(), sensor=SensorConfig(noise_std_rad=0.003, seed=1))
     run = run_deactuation(TwinPlant(cfg), OpenLoop(OpenLoopParams(dt=0.02)), DeactuationSpec())
     assert np.all(np.isfinite(run.signed_angle_rad))
-    assert np.all(run.pressure_pa >= 0) and np.all(
-        run.pressure_pa <= cfg.pneumatics.supply_pressure_pa
+    np.testing.assert_allclose(run.pressure_pa[-10:], 0.0, atol=50.0)
+
+
+def test_a_diverging_chain_raises_a_plant_error_naming_the_step():
+    cfg = TwinConfig().with_overrides(
+        {"body.n_segments": 16, "body.damping_beta_s": 0.0, "sim.physics_dt_s": 0.005}
     )
+    plant = TwinPlant(cfg)
+    with pytest.raises(PlantError, match=r"physics_dt_s = 0\.005 s is likely too large"):
+        plant.reset(InitialState.chamber_held(0, 35e3, settle_s=0.0))
+        for _ in range(50):
+            plant.step(Command.exhaust_all())
+
+
+def test_removed_step_keys_are_refused_in_one_line():
+    for key in ("pneumatics.coupling_step_s", "pneumatic_step_s"):
+        with pytest.raises(ConfigError, match="was removed") as exc:
+            TwinConfig().with_overrides({key: 0.001})
+        assert "\n" not in str(exc.value)

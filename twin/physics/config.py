@@ -269,6 +269,7 @@ class PneumaticsConfig:
         ge=0,
         source="assumption: about 1 % of the supply (0.5 deg of bend at the actuation gain)",
     )
+
     def __post_init__(self) -> None:
         _validate_fields("pneumatics", self)
 

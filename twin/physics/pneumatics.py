@@ -218,6 +218,7 @@ class Pneumatics:
         self.mass = [0.0] * N_CHAMBERS
         self.volume = [0.0] * N_CHAMBERS
         self.volume_prev = [0.0] * N_CHAMBERS  # one step earlier
+        self.valve_mass = [0.0] * N_CHAMBERS  # gas let in through the valves since reset [kg]
         self.valve = [_EXHAUST] * N_CHAMBERS  # applied
         # switch commands still travelling through the valve delay, oldest first
         self._pending: list[list[tuple[float, int]]] = [[] for _ in range(N_CHAMBERS)]
@@ -235,9 +236,7 @@ class Pneumatics:
             for i in range(N_CHAMBERS)
         ]
 
-    def reset(
-        self, gauge_pa: list[float], lengths_m, ten0_m, valves: list[int], h: float
-    ) -> None:
+    def reset(self, gauge_pa: list[float], lengths_m, ten0_m, valves: list[int], h: float) -> None:
         """Chambers at ``gauge_pa`` [Pa] with the tendon lengths [m] now and at the straight
         reference pose; ``h`` [s] is the physics step."""
         self.ten0 = [float(x) for x in ten0_m]
@@ -250,6 +249,7 @@ class Pneumatics:
             self._requested[i] = int(valves[i])
             self._pending[i] = []
             self.setpoint_abs[i] = None
+            self.valve_mass[i] = 0.0
         self.k = 0
         self.h = float(h)
 
@@ -280,7 +280,7 @@ class Pneumatics:
 
     def _push(self, i: int, t_sw: float, state: int) -> None:
         if len(self._pending[i]) >= PENDING_CAPACITY:
-            raise OverflowError(f"chamber {i}: more than {PENDING_CAPACITY} valve switches in flight")
+            raise OverflowError(f"chamber {i}: over {PENDING_CAPACITY} valve switches in flight")
         self._pending[i].append((t_sw, state))
 
     # ---- integration --------------------------------------------------------------------
@@ -317,7 +317,7 @@ class Pneumatics:
                 if want:
                     self._requested[i] = want
                     self._push(i, ts + gas.delay + tau, want)
-            old = state
+            old, m_start = state, m
             f_new = 1.0
             while pend and te >= pend[0][0] - 1e-12:
                 t_sw, state = pend.pop(0)
@@ -329,6 +329,7 @@ class Pneumatics:
             else:
                 m = gas.flow_step(state, m, v_end, h)
             self.mass[i] = m
+            self.valve_mass[i] += m - m_start
             self.p_prev[i] = p
             # trapezoidal force over the step: second order in h through valve transients
             ctrl[i] = 0.5 * (p + gas.pressure(m, v_end)) - self.p_atm
