@@ -3,7 +3,8 @@
     python scripts/bench.py            # everything
     python scripts/bench.py twin ident # some sections
 
-Sections: twin (real-time factor beside bare mj_step), ident, controllers, rig, viz.
+Sections: twin (real-time factor beside bare mj_step), gas (the plant alone: compiled vs
+Python gas, worst case and open loop), ident, controllers, rig, viz.
 Timings are medians over repeats on this machine, measured in one run; ratios compare numbers
 from the same run. Nothing here is asserted in tests.
 """
@@ -93,6 +94,112 @@ def bench_twin(repeats: int = 5) -> list[dict]:
     return rows
 
 
+def _worst_case_commands(n_periods: int):
+    """Pressure setpoints every period on two opposite chambers (0 and 3), both moving."""
+    import numpy as np
+
+    from twin.plant import Command
+
+    k = np.arange(n_periods)
+    a = 20e3 + 15e3 * np.sin(2 * np.pi * k / 17)
+    b = 20e3 - 15e3 * np.sin(2 * np.pi * k / 13)
+    return [Command.pressures([a[i], 0, 0, b[i], 0, 0]) for i in range(n_periods)]
+
+
+def _plant_rtf(native: bool, commands, repeats: int) -> tuple[float, float, float]:
+    """(median plant wall, median bare mj_step wall, median ratio) for the commands, 5 s."""
+    from twin.physics.twin_plant import TwinPlant
+    from twin.plant import InitialState
+
+    plant = TwinPlant(native=native)
+    n_steps = len(commands) * plant.cfg.steps_per_control
+    loop, bare = [], []
+    for _ in range(repeats):
+        plant.reset(InitialState(settle_s=0.0))
+        t0 = time.perf_counter()
+        for cmd in commands:
+            plant.step(cmd)
+        loop.append(time.perf_counter() - t0)
+        plant.reset(InitialState(settle_s=0.0))
+        t0 = time.perf_counter()
+        mujoco.mj_step(plant.model, plant.data, nstep=n_steps)
+        bare.append(time.perf_counter() - t0)
+    ratios = [a / b for a, b in zip(loop, bare, strict=True)]
+    return statistics.median(loop), statistics.median(bare), statistics.median(ratios)
+
+
+def _ctypes_per_step_rtf(commands, repeats: int) -> float:
+    """Alternative measured: mj_step from Python and one ctypes call of the C gas per step."""
+    import ctypes
+
+    import numpy as np
+
+    from twin.physics.twin_plant import TwinPlant
+    from twin.plant import InitialState
+
+    plant = TwinPlant(native=True)
+    pn, m, d = plant.pneumatics, plant.model, plant.data
+    ten, act, n = plant._ten_ids, plant._act_ids, plant.cfg.steps_per_control
+    buf = np.zeros(6)
+    ptr = buf.ctypes.data_as(ctypes.c_void_p)
+    walls = []
+    for _ in range(repeats):
+        plant.reset(InitialState(settle_s=0.0))
+        t0 = time.perf_counter()
+        for cmd in commands:
+            plant.write(cmd)
+            for _ in range(n):
+                d.ctrl[act] = pn.p_abs - pn.p_atm
+                mujoco.mj_step(m, d)
+                buf[:] = d.ten_length[ten]
+                pn.lib.gas_steps(pn._pp, pn._sp, ptr, 1)
+            plant._k += 1
+            plant._snapshot()
+            plant._last = plant._measure()
+        walls.append(time.perf_counter() - t0)
+    return statistics.median(walls)
+
+
+def bench_gas(repeats: int = 5) -> list[dict]:
+    """The plant alone under the worst case and open loop: compiled period, Python, ctypes/step."""
+    from twin.plant import Command
+
+    worst = _worst_case_commands(250)
+    vent = [Command.exhaust_all()] * 250
+    rows = []
+    for label, cmds in (
+        ("worst case: setpoints every period on chambers 0 and 3", worst),
+        ("open loop: all chambers venting", vent),
+    ):
+        for native, how in ((True, "C period loop"), (False, "pure-Python reference")):
+            loop, bare, ratio = _plant_rtf(native, cmds, repeats)
+            rows += [
+                {
+                    "name": f"plant.step, {label}, {how}",
+                    "value": 5.0 / loop,
+                    "unit": "x real time",
+                    "note": f"median of {repeats}; targets >= 100x, <= 30%",
+                },
+                {
+                    "name": "  over bare mj_step, same model, same simulated time",
+                    "value": 100 * (ratio - 1),
+                    "unit": "%",
+                    "note": f"bare: {5.0 / bare:.0f}x real time; median of per-run ratios",
+                },
+            ]
+    loop, bare, _ = _plant_rtf(True, worst, repeats)
+    per_step = _ctypes_per_step_rtf(worst, repeats)
+    rows.append(
+        {
+            "name": "  alternative: mj_step in Python + one ctypes gas call per step",
+            "value": 5.0 / per_step,
+            "unit": "x real time",
+            "note": f"same worst case; C period loop {5.0 / loop:.0f}x in the same run",
+        }
+    )
+    return rows  # fmt: skip
+
+
 def bench_recording(repeats: int = 5) -> list[dict]:
     """What writing run.rrd adds to a simulated run (the recording is written after the run)."""
     from twin import viz
@@ -144,6 +251,7 @@ def bench_recording(repeats: int = 5) -> list[dict]:
 
 SECTIONS: dict[str, Callable[[], list[dict]] | str] = {
     "twin": bench_twin,
+    "gas": bench_gas,
     "recording": bench_recording,
     "ident": "twin.ident.bench",
     "controllers": "controllers.bench",

@@ -18,6 +18,7 @@
 #define EXHAUST 3
 
 static const double RHO0 = 1.185, T_REF = 293.15, LAMINAR_RATIO = 0.999;
+static const double PREDICTION_STEP_S = 0.0025;
 
 typedef struct {
   double p[NCH], p_prev[NCH], m[NCH], vol[NCH], vol_prev[NCH], sp[NCH]; /* sp NaN: valve mode */
@@ -71,13 +72,38 @@ static double inflow(const gas_params* P, int state, double p) {
   return 0.0;
 }
 
+static double slope(const gas_params* P, int state, double p, double q) {
+  double up, c;
+  if (state == INFLATE) {
+    up = P->p_sup;
+    c = P->c_in;
+  } else {
+    up = P->p_atm;
+    c = P->c_out;
+  }
+  if (p > up) {
+    double dp = 1e-7 * p;
+    return (inflow(P, state, p + dp) - q) / dp;
+  }
+  double b = P->b;
+  double r = p / up;
+  if (r <= b) return 0.0;
+  double k = c * RHO0 * sqrt(T_REF / P->t0);
+  if (r <= LAMINAR_RATIO) {
+    double x = (r - b) / (1.0 - b);
+    return -k * x / ((1.0 - b) * sqrt(1.0 - x * x));
+  }
+  double x = (LAMINAR_RATIO - b) / (1.0 - b);
+  return -k * sqrt(1.0 - x * x) / (1.0 - LAMINAR_RATIO);
+}
+
 static double flow_step(const gas_params* P, int state, double m, double vol, double dt) {
   if (state == HOLD || dt <= 0.0) return m;
-  double q = inflow(P, state, pressure(P, m, vol));
+  double p = pressure(P, m, vol);
+  double q = inflow(P, state, p);
   if (q == 0.0) return m;
   double m_lim = (state == INFLATE ? P->rho_sup : P->rho_atm) * vol;
-  double dm = 1e-7 * m;
-  double jac = (inflow(P, state, pressure(P, m + dm, vol)) - q) / dm;
+  double jac = slope(P, state, p, q) * P->n * p / m;
   if (jac > 0.0) jac = 0.0;
   double m_new = m + dt * q / (1.0 - 0.5 * dt * jac);
   if ((q > 0.0 && m_new > m_lim) || (q < 0.0 && m_new < m_lim)) m_new = m_lim;
@@ -97,7 +123,7 @@ static double predict(const gas_params* P, double m, double vol, int state, cons
     int s_next = j < np ? ps[j] : 0;
     double t_flow = t_next - t_seg;
     if (t_flow > 1e-12 && s_seg != HOLD) {
-      double c = ceil(t_flow / h - 1e-9);
+      double c = ceil(t_flow / (h > PREDICTION_STEP_S ? h : PREDICTION_STEP_S) - 1e-9);
       int pieces = c > 1.0 ? (int)c : 1;
       double dtp = t_flow / pieces;
       for (int k = 0; k < pieces; k++) m = flow_step(P, s_seg, m, vol, dtp);
@@ -199,6 +225,7 @@ static int gas_step(const gas_params* P, gas_state* S, double* ctrl) {
       }
     }
     int old = state;
+    double m_start = m;
     double f_new = 1.0;
     while (S->npend[i] && te >= S->pend_t[i][0] - 1e-12) {
       double t_sw = S->pend_t[i][0];
@@ -219,7 +246,8 @@ static int gas_step(const gas_params* P, gas_state* S, double* ctrl) {
     }
     S->m[i] = m;
     S->p_prev[i] = p;
-    ctrl[i] = 0.5 * (p + pressure(P, m, v_end)) - P->p_atm;
+    double p_end = p * (1.0 + P->n * ((m - m_start) / m_start - (v_end - vol) / vol));
+    ctrl[i] = 0.5 * (p + p_end) - P->p_atm;
     S->valve[i] = state;
     if (!isfinite(ctrl[i])) return GAS_NONFINITE;
   }

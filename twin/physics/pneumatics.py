@@ -14,8 +14,8 @@ ISO 6358, q = C rho0 p_up sqrt(T_ref / T_up) phi(r), r = p_down / p_up, phi = 1 
 (choked), sqrt(1 - ((r - b) / (1 - b))^2) above, with a linear laminar branch for r > 0.999
 (ISO 6358-3) so the flow has a finite slope at r -> 1; it runs either way through the valve
 (a chamber compressed above the supply flows back into it). The flow is integrated on the mass
-with the linearised trapezoidal rule (second order, A-stable; the flow's slope dq/dm by a
-forward difference); a step never carries the chamber past the pressure on the other side of the
+with the linearised trapezoidal rule (second order, A-stable; with the flow's
+analytic slope); a step never carries the chamber past the pressure on the other side of the
 valve, where the flow is zero, which keeps it monotone when the laminar time constant near equal
 pressures is shorter than the step. Nothing is clamped.
 
@@ -43,6 +43,9 @@ R_AIR = 287.05  # specific gas constant of air [J/(kg K)]
 RHO0 = 1.185  # ISO 6358 reference density [kg/m^3] at 100 kPa, 293.15 K
 T_REF = 293.15  # ISO 6358 reference temperature [K]
 LAMINAR_RATIO = 0.999
+# the regulator's prediction integrates in steps of at least this [s] (second-order steps, well
+# below the ~10 ms fill time), so that what it predicts does not depend on the physics step
+PREDICTION_STEP_S = 0.0025
 PENDING_CAPACITY = 64  # switches in flight per chamber (the C state has fixed arrays)
 
 _INFLATE, _HOLD, _EXHAUST = int(ValveState.INFLATE), int(ValveState.HOLD), int(ValveState.EXHAUST)
@@ -105,18 +108,40 @@ class Gas:
             return -iso6358_mass_flow(p, up, c, self.b, t_ch)
         return 0.0
 
+    def slope(self, state: int, p: float, q: float) -> float:
+        """dq/dp [kg/(s Pa)] of the inflow ``q`` at p [Pa abs]: analytic where the chamber is
+        downstream, a forward difference for the rarer back flow."""
+        if state == _INFLATE:
+            up, c = self.p_sup, self.c_in
+        else:
+            up, c = self.p_atm, self.c_out
+        if p > up:
+            dp = 1e-7 * p
+            return (self.inflow(state, p + dp) - q) / dp
+        b = self.b
+        r = p / up
+        if r <= b:
+            return 0.0
+        k = c * RHO0 * math.sqrt(T_REF / self.t0)
+        if r <= LAMINAR_RATIO:
+            x = (r - b) / (1.0 - b)
+            return -k * x / ((1.0 - b) * math.sqrt(1.0 - x * x))
+        x = (LAMINAR_RATIO - b) / (1.0 - b)
+        return -k * math.sqrt(1.0 - x * x) / (1.0 - LAMINAR_RATIO)
+
     def flow_step(self, state: int, m: float, vol: float, dt: float) -> float:
         """Mass [kg] after ``dt`` [s] of flow through ``state``, limited at the far side."""
         if state == _HOLD or dt <= 0.0:
             return m
-        q = self.inflow(state, self.pressure(m, vol))
+        p = self.pressure(m, vol)
+        q = self.inflow(state, p)
         if q == 0.0:
             return m
         m_lim = (self.rho_sup if state == _INFLATE else self.rho_atm) * vol
         # linearised trapezoidal rule (second order, A-stable): the laminar branch near equal
-        # pressures is stiff; a step that would cross the far side ends there
-        dm = 1e-7 * m
-        jac = (self.inflow(state, self.pressure(m + dm, vol)) - q) / dm
+        # pressures is stiff; a step that would cross the far side ends there.
+        # dq/dm = dq/dp * dp/dm with dp/dm = n p / m on the polytrope
+        jac = self.slope(state, p, q) * self.n * p / m
         if jac > 0.0:
             jac = 0.0
         m_new = m + dt * q / (1.0 - 0.5 * dt * jac)
@@ -132,13 +157,13 @@ class Gas:
 def predict(
     gas: Gas, m: float, vol: float, state: int, pend: list, ts: float, t_end: float, h: float
 ) -> float:
-    """Mass [kg] at ``t_end`` from ``m`` at ``ts`` through the switches in ``pend``, in explicit
-    steps of at most ``h`` as the chamber is integrated (volume held)."""
+    """Mass [kg] at ``t_end`` from ``m`` at ``ts`` through the switches in ``pend``, in steps
+    of at most ``max(h, PREDICTION_STEP_S)`` of the chamber's own rule (volume held)."""
     t_seg, s_seg = ts, state
     for t_next, s_next in (*pend, (t_end, 0)):
         t_flow = t_next - t_seg
         if t_flow > 1e-12 and s_seg != _HOLD:
-            pieces = max(1, math.ceil(t_flow / h - 1e-9))
+            pieces = max(1, math.ceil(t_flow / max(h, PREDICTION_STEP_S) - 1e-9))
             dtp = t_flow / pieces
             for _ in range(pieces):
                 m = gas.flow_step(s_seg, m, vol, dtp)
@@ -331,8 +356,10 @@ class Pneumatics:
             self.mass[i] = m
             self.valve_mass[i] += m - m_start
             self.p_prev[i] = p
-            # trapezoidal force over the step: second order in h through valve transients
-            ctrl[i] = 0.5 * (p + gas.pressure(m, v_end)) - self.p_atm
+            # trapezoidal force over the step (second order in h through valve transients); the
+            # end pressure to first order in the step's relative mass and volume changes
+            p_end = p * (1.0 + gas.n * ((m - m_start) / m_start - (v_end - vol) / vol))
+            ctrl[i] = 0.5 * (p + p_end) - self.p_atm
             self.valve[i] = state
         self.k += 1
         return ctrl
