@@ -58,12 +58,12 @@ def test_open_loop_keeps_the_paper_swing_and_settling(fig8):
     assert 0.68 <= mt["settling_time_s"] <= 0.92
 
 
-def test_every_run_stays_within_supply_and_finite(fig8, cfg):
+def test_every_run_is_finite(fig8):
+    # (sealed chambers leave [0, supply] when the body changes their volume: no bound here;
+    # the polytropic law is tested in test_twin_pneumatics.py)
     runs, _ = fig8
-    sup = cfg.pneumatics.supply_pressure_pa
     for name, r in runs.items():
         assert np.all(np.isfinite(r.signed_angle_rad)) and np.all(np.isfinite(r.pressure_pa)), name
-        assert r.pressure_pa.min() >= 0.0 and r.pressure_pa.max() <= sup, name
 
 
 @pytest.mark.parametrize("b", [20.0, 25.0])

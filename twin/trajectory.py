@@ -125,7 +125,7 @@ def tip_path_png(path: Path, runs: dict[str, RunRecord]) -> Path:
         ax.set_xlabel("x [mm]")
         ax.set_ylabel("y [mm]")
         ax.set_zlabel("z [mm]")
-        top.set_aspect("equal")
+        top.set_aspect("equal", adjustable="datalim")  # an in-plane path has no y extent
         top.grid(alpha=0.3)
         top.set_xlabel("x [mm]")
         top.set_ylabel("y [mm]")
