@@ -120,7 +120,8 @@ def _plant_rtf(native: bool, commands, repeats: int) -> tuple[float, float, floa
         for cmd in commands:
             plant.step(cmd)
         loop.append(time.perf_counter() - t0)
-        plant.reset(InitialState(settle_s=0.0))
+        # a moving body too (released from a bend), as the plant's is
+        plant.reset(InitialState(held_pressure_pa=[30e3, 0, 0, 10e3, 0, 0], settle_s=0.0))
         t0 = time.perf_counter()
         mujoco.mj_step(plant.model, plant.data, nstep=n_steps)
         bare.append(time.perf_counter() - t0)
@@ -160,7 +161,7 @@ def _ctypes_per_step_rtf(commands, repeats: int) -> float:
     return statistics.median(walls)
 
 
-def bench_gas(repeats: int = 5) -> list[dict]:
+def bench_gas(repeats: int = 9) -> list[dict]:
     """The plant alone under the worst case and open loop: compiled period, Python, ctypes/step."""
     from twin.plant import Command
 

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -43,6 +47,20 @@ def test_c_and_python_agree_with_sensor_latency():
     cfg = TwinConfig().with_overrides({"sensor.latency_s": 0.015})
     c, py = _run(True, cfg), _run(False, cfg)
     np.testing.assert_allclose(c[:, :8], py[:, :8], rtol=1e-12, atol=1e-9)
+
+
+def test_without_a_compiler_the_python_gas_runs_after_one_warning_line(tmp_path):
+    env = {**os.environ, "CC": "/bin/false", "XDG_CACHE_HOME": str(tmp_path)}
+    code = (
+        "from twin.physics.twin_plant import TwinPlant; from twin.plant import InitialState;"
+        "p = TwinPlant(); p.reset(InitialState()); print(p.native)"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    )
+    assert res.stdout.strip() == "False"
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "compiled gas model unavailable" in lines[0]
 
 
 def test_the_library_is_cached_by_source_and_mujoco_version():

@@ -108,7 +108,8 @@ def _build(out: Path) -> None:
         cmd += [f"-l:{libs[0].name}", f"-L{mj}", f"-Wl,-rpath,{mj}", "-lm"]
         res = subprocess.run(cmd, capture_output=True, text=True, check=False)
         if res.returncode != 0:
-            raise OSError(f"{' '.join(cmd)} failed: {res.stderr.strip().splitlines()[-1:]}")
+            last = (res.stderr.strip().splitlines() or ["no message"])[-1]
+            raise OSError(f"{Path(cc).name} exited with {res.returncode}: {last}")
         os.replace(tmp_out, out)  # atomic: concurrent builders never see half a library
 
 
@@ -126,7 +127,10 @@ def load() -> ctypes.CDLL | None:
             _build(path)
         lib = ctypes.CDLL(str(path))
     except OSError as exc:
-        print(f"softtwin: compiled gas model unavailable ({exc}); using Python", file=sys.stderr)
+        print(
+            f"softtwin: compiled gas model unavailable ({exc}); using the slower Python one",
+            file=sys.stderr,
+        )
         return None
     lib.gas_run.restype = ctypes.c_int
     lib.gas_run.argtypes = [
