@@ -126,9 +126,9 @@ class TwinPlant:
 
     def write(self, command: Command) -> None:
         if command.mode is CommandMode.VALVES:
-            self.pneumatics.command_valves([int(v) for v in command.values])
+            self.pneumatics.command_valves(command.values.tolist())
         else:
-            self.pneumatics.command_pressures([float(v) for v in command.values])
+            self.pneumatics.command_pressures(command.values)
 
     def advance(self) -> None:
         """One control period: the physics steps with the gas advancing between them."""
