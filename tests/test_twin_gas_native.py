@@ -34,9 +34,11 @@ def _run(native: bool, cfg: TwinConfig) -> np.ndarray:
     return np.asarray(rows)
 
 
-@pytest.mark.parametrize("dt", [1e-3, 5e-4])
-def test_c_and_python_agree_over_a_whole_run(dt):
-    cfg = TwinConfig().with_overrides({"sim.physics_dt_s": dt})
+@pytest.mark.parametrize("dt, c_wall", [(1e-3, 0.0), (5e-4, 0.0), (1e-3, 3e-11)])
+def test_c_and_python_agree_over_a_whole_run(dt, c_wall):
+    cfg = TwinConfig().with_overrides(
+        {"sim.physics_dt_s": dt, "pneumatics.wall_compliance_m3_pa": c_wall}
+    )
     c, py = _run(True, cfg), _run(False, cfg)
     np.testing.assert_array_equal(c[:, 8:], py[:, 8:])  # valve states
     np.testing.assert_allclose(c[:, :8], py[:, :8], rtol=1e-12, atol=1e-9)

@@ -89,6 +89,22 @@ def test_sealed_chamber_follows_p_v_to_the_n_and_leaves_the_supply_range():
     assert pn.p_abs[0] == pytest.approx(p0, rel=1e-12)
 
 
+def test_a_compliant_sealed_chamber_keeps_p_times_its_gas_volume_to_the_n():
+    # wall compliance C: gas volume V_g + C (p - p_atm); sealed, p (V_g + C (p - p_atm))^1.2
+    # stays constant as the body changes V_g, and the pressure rises less than with rigid walls
+    c = 3e-11  # [m^3/Pa]: +10% volume at 35 kPa
+    pn = _chamber(PneumaticsConfig(wall_compliance_m3_pa=c), p_gauge=35e3, valve=H)
+    p0 = P_ATM + 35e3
+    inv0 = p0 * (_volume(0.0) + c * 35e3) ** 1.2
+    for k in range(1, 101):
+        dl = -0.008 * k / 100
+        pn.step(_lengths(dl))
+        p = pn.p_abs[0]
+        assert p * (_volume(dl) + c * (p - P_ATM)) ** 1.2 == pytest.approx(inv0, rel=1e-12)
+    rigid = p0 * (_volume(0.0) / _volume(-0.008)) ** 1.2
+    assert P_ATM + 35e3 < pn.p_abs[0] < rigid
+
+
 def test_gas_mass_changes_only_through_the_valves():
     # m = p V / (R T) with the polytropic temperature T = T0 (p / p_atm)^((n-1)/n), i.e.
     # m = rho_atm V (p / p_atm)^(1/n): its change over a run equals the gas let in through the

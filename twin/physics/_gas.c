@@ -30,6 +30,7 @@ typedef struct {
 
 typedef struct {
   double p_atm, p_sup, c_in, c_out, b, t0, n, rho_atm, rho_sup, band, delay, h, dead, length;
+  double c_wall;
   double area[NCH], ten0[NCH];
   int ten_id[NCH], act_id[NCH];
 } gas_params;
@@ -50,7 +51,21 @@ static double iso_flow(double p_up, double p_down, double c, double b, double t_
 }
 
 static double pressure(const gas_params* P, double m, double vol) {
-  return P->p_atm * pow(m / (P->rho_atm * vol), P->n);
+  double p = P->p_atm * pow(m / (P->rho_atm * vol), P->n);
+  double c = P->c_wall;
+  if (c == 0.0) return p;
+  double n = P->n, p_atm = P->p_atm, rho = P->rho_atm;
+  for (int k = 0; k < 5; k++) {
+    double v = vol + c * (p - p_atm);
+    double f = log(p / p_atm) - n * log(m / (rho * v));
+    p = p - f / (1.0 / p + n * c / v);
+  }
+  return p;
+}
+
+static double stiffening(const gas_params* P, double p, double vol) {
+  double c = P->c_wall;
+  return 1.0 / (1.0 + P->n * p * c / (vol + c * (p - P->p_atm)));
 }
 
 static double inflow(const gas_params* P, int state, double p) {
@@ -102,16 +117,17 @@ static double flow_step(const gas_params* P, int state, double m, double vol, do
   double p = pressure(P, m, vol);
   double q = inflow(P, state, p);
   if (q == 0.0) return m;
-  double m_lim = (state == INFLATE ? P->rho_sup : P->rho_atm) * vol;
-  double jac = slope(P, state, p, q) * P->n * p / m;
+  double m_lim = state == INFLATE ? P->rho_sup * (vol + P->c_wall * (P->p_sup - P->p_atm))
+                                   : P->rho_atm * (vol + P->c_wall * 0.0);
+  double jac = slope(P, state, p, q) * P->n * p / m * stiffening(P, p, vol);
   if (jac > 0.0) jac = 0.0;
   double m_new = m + dt * q / (1.0 - 0.5 * dt * jac);
   if ((q > 0.0 && m_new > m_lim) || (q < 0.0 && m_new < m_lim)) m_new = m_lim;
   return m_new;
 }
 
-static double rate(const gas_params* P, int state, double p, double m) {
-  return P->n * p * inflow(P, state, p) / m;
+static double rate(const gas_params* P, int state, double p, double m, double vol) {
+  return P->n * p * inflow(P, state, p) / m * stiffening(P, p, vol);
 }
 
 static double predict(const gas_params* P, double m, double vol, int state, const double* pt,
@@ -156,7 +172,7 @@ static int regulate(const gas_params* P, gas_state* S, int i, double sp, double 
     double edge = w == INFLATE ? sp - band : sp + band;
     double p_prev = S->p_prev[i];
     double back = (p_prev - edge) * (p - edge) < 0.0 ? h * (p - edge) / (p - p_prev) : 0.0;
-    double r = rate(P, w, p, m);
+    double r = rate(P, w, p, m, vol);
     if (r != 0.0 && (sp - p) / r < h) {
       if (push(S, i, ts + delay - back, w)) return GAS_OVERFLOW;
       *want = HOLD;
@@ -169,7 +185,7 @@ static int regulate(const gas_params* P, gas_state* S, int i, double sp, double 
   }
   double m_pred = predict(P, m, vol, state, S->pend_t[i], S->pend_s[i], np, ts, ts + delay, h);
   double p_pred = pressure(P, m_pred, vol);
-  double r = rate(P, requested, p_pred, m_pred);
+  double r = rate(P, requested, p_pred, m_pred, vol);
   if (requested == INFLATE) {
     if (p_pred + r * h < sp) return GAS_OK;
     if (p_pred > sp + band) {
@@ -246,7 +262,9 @@ static int gas_step(const gas_params* P, gas_state* S, double* ctrl) {
     }
     S->m[i] = m;
     S->p_prev[i] = p;
-    double p_end = p * (1.0 + P->n * ((m - m_start) / m_start - (v_end - vol) / vol));
+    double nk = P->n * stiffening(P, p, vol);
+    double v_gas = vol + P->c_wall * (p - P->p_atm);
+    double p_end = p * (1.0 + nk * ((m - m_start) / m_start - (v_end - vol) / v_gas));
     ctrl[i] = 0.5 * (p + p_end) - P->p_atm;
     S->valve[i] = state;
     if (!isfinite(ctrl[i])) return GAS_NONFINITE;

@@ -262,6 +262,16 @@ class PneumaticsConfig:
         source="assumption: small solenoid valve (catalogue response times 5-10 ms); also the"
         " SMC's margin: with 2 ms the command's effect within its own period destabilises it",
     )
+    wall_compliance_m3_pa: float = _f(
+        0.0,
+        "m^3/Pa",
+        "chamber wall compliance dV/dp: gas volume grows by this times the gauge pressure",
+        ge=0,
+        source="assumption: 0 (the surrounding silicone carries the chamber; its deformation is"
+        " the tendon elongation). A free thin-walled elastic tube (radius r, wall t, modulus E)"
+        " would give dV/dp = 2 r V / (E t) from the hoop strain p r / (E t) (thin-walled"
+        " pressure vessel, e.g. Timoshenko, Strength of Materials I, sec. 2.3)",
+    )
     regulator_band_pa: float = _f(
         500.0,
         "Pa",

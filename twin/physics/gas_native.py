@@ -77,6 +77,7 @@ class GasParams(ctypes.Structure):
             "h",
             "dead",
             "length",
+            "c_wall",
         )
     ] + [("area", _D6), ("ten0", _D6), ("ten_id", _I6), ("act_id", _I6)]
 
@@ -173,7 +174,7 @@ class NativePneumatics:
         P = GasParams()
         for name in ("p_atm", "p_sup", "c_in", "c_out", "b", "t0", "n", "rho_atm", "rho_sup"):
             setattr(P, name, getattr(gas, name))
-        P.band, P.delay = gas.band, gas.delay
+        P.band, P.delay, P.c_wall = gas.band, gas.delay, gas.c_wall
         P.dead, P.length = cfg.dead_volume_m3, float(length_m)
         P.area[:] = [float(a) for a in areas_m2]
         P.ten_id[:], P.act_id[:] = list(ten_ids), list(act_ids)

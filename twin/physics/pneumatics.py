@@ -84,14 +84,35 @@ class Gas:
         self.rho_sup = self.rho_atm * (self.p_sup / self.p_atm) ** (1.0 / self.n)
         self.band = cfg.regulator_band_pa
         self.delay = cfg.valve_delay_s
+        self.c_wall = cfg.wall_compliance_m3_pa
 
     def pressure(self, m: float, vol: float) -> float:
-        """Absolute pressure [Pa] of gas mass m [kg] in vol [m^3]."""
-        return self.p_atm * (m / (self.rho_atm * vol)) ** self.n
+        """Absolute pressure [Pa] of gas mass m [kg] in the chamber of geometric volume vol
+        [m^3] (with wall compliance C the gas volume is vol + C (p - p_atm): Newton, 5 steps
+        from the rigid-wall pressure, on ln p - n ln(m / (rho_atm V(p))))."""
+        p = self.p_atm * (m / (self.rho_atm * vol)) ** self.n
+        c = self.c_wall
+        if c == 0.0:
+            return p
+        n, p_atm, rho = self.n, self.p_atm, self.rho_atm
+        for _ in range(5):
+            v = vol + c * (p - p_atm)
+            f = math.log(p / p_atm) - n * math.log(m / (rho * v))
+            p = p - f / (1.0 / p + n * c / v)
+        return p
 
     def mass(self, p: float, vol: float) -> float:
-        """Gas mass [kg] at absolute pressure p [Pa] in vol [m^3]."""
-        return self.rho_atm * vol * (p / self.p_atm) ** (1.0 / self.n)
+        """Gas mass [kg] at absolute pressure p [Pa] in geometric volume vol [m^3]."""
+        return (
+            self.rho_atm
+            * (vol + self.c_wall * (p - self.p_atm))
+            * (p / self.p_atm) ** (1.0 / self.n)
+        )
+
+    def stiffening(self, p: float, vol: float) -> float:
+        """(dp/dm with compliance) / (dp/dm rigid) = 1 / (1 + n p C / V) (exactly 1 for C = 0)."""
+        c = self.c_wall
+        return 1.0 / (1.0 + self.n * p * c / (vol + c * (p - self.p_atm)))
 
     def inflow(self, state: int, p: float) -> float:
         """Mass flow into the chamber [kg/s] with its valve in ``state`` at p [Pa abs]."""
@@ -137,11 +158,14 @@ class Gas:
         q = self.inflow(state, p)
         if q == 0.0:
             return m
-        m_lim = (self.rho_sup if state == _INFLATE else self.rho_atm) * vol
+        if state == _INFLATE:
+            m_lim = self.rho_sup * (vol + self.c_wall * (self.p_sup - self.p_atm))
+        else:
+            m_lim = self.rho_atm * (vol + self.c_wall * 0.0)
         # linearised trapezoidal rule (second order, A-stable): the laminar branch near equal
         # pressures is stiff; a step that would cross the far side ends there.
         # dq/dm = dq/dp * dp/dm with dp/dm = n p / m on the polytrope
-        jac = self.slope(state, p, q) * self.n * p / m
+        jac = self.slope(state, p, q) * self.n * p / m * self.stiffening(p, vol)
         if jac > 0.0:
             jac = 0.0
         m_new = m + dt * q / (1.0 - 0.5 * dt * jac)
@@ -149,9 +173,9 @@ class Gas:
             m_new = m_lim
         return m_new
 
-    def rate(self, state: int, p: float, m: float) -> float:
+    def rate(self, state: int, p: float, m: float, vol: float) -> float:
         """dp/dt [Pa/s] from the flow alone (volume held) at p [Pa abs], mass m [kg]."""
-        return self.n * p * self.inflow(state, p) / m
+        return self.n * p * self.inflow(state, p) / m * self.stiffening(p, vol)
 
 
 def predict(
@@ -198,14 +222,14 @@ def regulate(
         # the band was left within the last step: reopen from that instant (linear in time)
         edge = sp - band if want == _INFLATE else sp + band
         back = h * (p - edge) / (p - p_prev) if (p_prev - edge) * (p - edge) < 0.0 else 0.0
-        rate = gas.rate(want, p, m)
+        rate = gas.rate(want, p, m, vol)
         if rate != 0.0 and (sp - p) / rate < h:
             pend.append((ts + delay - back, want))
             return _HOLD, (sp - p) / rate - back
         return want, -back
     m_pred = predict(gas, m, vol, state, pend, ts, ts + delay, h)
     p_pred = gas.pressure(m_pred, vol)
-    rate = gas.rate(requested, p_pred, m_pred)
+    rate = gas.rate(requested, p_pred, m_pred, vol)
     if requested == _INFLATE:
         if p_pred + rate * h < sp:
             return 0, 0.0
@@ -358,7 +382,9 @@ class Pneumatics:
             self.p_prev[i] = p
             # trapezoidal force over the step (second order in h through valve transients); the
             # end pressure to first order in the step's relative mass and volume changes
-            p_end = p * (1.0 + gas.n * ((m - m_start) / m_start - (v_end - vol) / vol))
+            nk = gas.n * gas.stiffening(p, vol)
+            v_gas = vol + gas.c_wall * (p - self.p_atm)
+            p_end = p * (1.0 + nk * ((m - m_start) / m_start - (v_end - vol) / v_gas))
             ctrl[i] = 0.5 * (p + p_end) - self.p_atm
             self.valve[i] = state
         self.k += 1
