@@ -136,7 +136,8 @@ def test_run_with_sensor_noise_is_finite_and_ends_vented():
     np.testing.assert_allclose(run.pressure_pa[-10:], 0.0, atol=50.0)
 
 
-def test_a_diverging_chain_raises_a_plant_error_naming_the_step():
+def test_a_diverging_chain_raises_a_plant_error_naming_the_step(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo appends its warning to ./MUJOCO_LOG.TXT
     cfg = TwinConfig().with_overrides(
         {"body.n_segments": 16, "body.damping_beta_s": 0.0, "sim.physics_dt_s": 0.005}
     )
