@@ -1,0 +1,322 @@
+/* Copyright 2026 the softtwin authors. Licensed under the Apache License, Version 2.0.
+ *
+ * Chamber gas, valve delay and pressure regulator of the twin, and the loop that runs a whole
+ * control period: before each mj_step the gas advances one physics step (volume extrapolated)
+ * and the mean gauge pressures over the step become the actuator controls (force = gauge
+ * pressure * area), after it the chamber volumes come from the tendon lengths. The algorithm is twin/physics/pneumatics.py operation for
+ * operation (same order of floating-point operations, no contraction), so both agree to rounding;
+ * read the physics there. Built at first use by twin/physics/gas_native.py. */
+#include <math.h>
+#include <string.h>
+
+#include <mujoco/mujoco.h>
+
+#define NCH 6
+#define CAP 64
+#define INFLATE 1
+#define HOLD 2
+#define EXHAUST 3
+
+static const double RHO0 = 1.185, T_REF = 293.15, LAMINAR_RATIO = 0.999;
+static const double PREDICTION_STEP_S = 0.0025;
+
+typedef struct {
+  double p[NCH], p_prev[NCH], m[NCH], vol[NCH], vol_prev[NCH], sp[NCH]; /* sp NaN: valve mode */
+  double pend_t[NCH][CAP];
+  int pend_s[NCH][CAP];
+  int npend[NCH], valve[NCH], requested[NCH];
+  long long k;
+} gas_state;
+
+typedef struct {
+  double p_atm, p_sup, c_in, c_out, b, t0, n, rho_atm, rho_sup, band, delay, h, dead, length;
+  double c_wall;
+  double area[NCH], ten0[NCH];
+  int ten_id[NCH], act_id[NCH];
+} gas_params;
+
+enum { GAS_OK = 0, GAS_OVERFLOW = 1, GAS_NONFINITE = 2, GAS_WARNING = 100 };
+
+static double iso_flow(double p_up, double p_down, double c, double b, double t_up) {
+  if (p_up <= p_down) return 0.0;
+  double r = p_down / p_up;
+  double q_choked = c * RHO0 * p_up * sqrt(T_REF / t_up);
+  if (r <= b) return q_choked;
+  if (r <= LAMINAR_RATIO) {
+    double x = (r - b) / (1.0 - b);
+    return q_choked * sqrt(1.0 - x * x);
+  }
+  double x = (LAMINAR_RATIO - b) / (1.0 - b);
+  return q_choked * sqrt(1.0 - x * x) * (1.0 - r) / (1.0 - LAMINAR_RATIO);
+}
+
+static double pressure(const gas_params* P, double m, double vol) {
+  double p = P->p_atm * pow(m / (P->rho_atm * vol), P->n);
+  double c = P->c_wall;
+  if (c == 0.0) return p;
+  double n = P->n, p_atm = P->p_atm, rho = P->rho_atm;
+  for (int k = 0; k < 5; k++) {
+    double v = vol + c * (p - p_atm);
+    double f = log(p / p_atm) - n * log(m / (rho * v));
+    p = p - f / (1.0 / p + n * c / v);
+  }
+  return p;
+}
+
+static double stiffening(const gas_params* P, double p, double vol) {
+  double c = P->c_wall;
+  return 1.0 / (1.0 + P->n * p * c / (vol + c * (p - P->p_atm)));
+}
+
+static double inflow(const gas_params* P, int state, double p) {
+  double up, c;
+  if (state == INFLATE) {
+    up = P->p_sup;
+    c = P->c_in;
+  } else if (state == EXHAUST) {
+    up = P->p_atm;
+    c = P->c_out;
+  } else {
+    return 0.0;
+  }
+  if (p < up) return iso_flow(up, p, c, P->b, P->t0);
+  if (p > up) {
+    double t_ch = P->t0 * pow(p / P->p_atm, (P->n - 1.0) / P->n);
+    return -iso_flow(p, up, c, P->b, t_ch);
+  }
+  return 0.0;
+}
+
+static double slope(const gas_params* P, int state, double p, double q) {
+  double up, c;
+  if (state == INFLATE) {
+    up = P->p_sup;
+    c = P->c_in;
+  } else {
+    up = P->p_atm;
+    c = P->c_out;
+  }
+  if (p > up) {
+    double dp = 1e-7 * p;
+    return (inflow(P, state, p + dp) - q) / dp;
+  }
+  double b = P->b;
+  double r = p / up;
+  if (r <= b) return 0.0;
+  double k = c * RHO0 * sqrt(T_REF / P->t0);
+  if (r <= LAMINAR_RATIO) {
+    double x = (r - b) / (1.0 - b);
+    return -k * x / ((1.0 - b) * sqrt(1.0 - x * x));
+  }
+  double x = (LAMINAR_RATIO - b) / (1.0 - b);
+  return -k * sqrt(1.0 - x * x) / (1.0 - LAMINAR_RATIO);
+}
+
+static double flow_step(const gas_params* P, int state, double m, double vol, double dt) {
+  if (state == HOLD || dt <= 0.0) return m;
+  double p = pressure(P, m, vol);
+  double q = inflow(P, state, p);
+  if (q == 0.0) return m;
+  double m_lim = state == INFLATE ? P->rho_sup * (vol + P->c_wall * (P->p_sup - P->p_atm))
+                                   : P->rho_atm * (vol + P->c_wall * 0.0);
+  double jac = slope(P, state, p, q) * P->n * p / m * stiffening(P, p, vol);
+  if (jac > 0.0) jac = 0.0;
+  double m_new = m + dt * q / (1.0 - 0.5 * dt * jac);
+  if ((q > 0.0 && m_new > m_lim) || (q < 0.0 && m_new < m_lim)) m_new = m_lim;
+  return m_new;
+}
+
+static double rate(const gas_params* P, int state, double p, double m, double vol) {
+  return P->n * p * inflow(P, state, p) / m * stiffening(P, p, vol);
+}
+
+static double predict(const gas_params* P, double m, double vol, int state, const double* pt,
+                      const int* ps, int np, double ts, double t_end, double h) {
+  double t_seg = ts;
+  int s_seg = state;
+  for (int j = 0; j <= np; j++) {
+    double t_next = j < np ? pt[j] : t_end;
+    int s_next = j < np ? ps[j] : 0;
+    double t_flow = t_next - t_seg;
+    if (t_flow > 1e-12 && s_seg != HOLD) {
+      double c = ceil(t_flow / (h > PREDICTION_STEP_S ? h : PREDICTION_STEP_S) - 1e-9);
+      int pieces = c > 1.0 ? (int)c : 1;
+      double dtp = t_flow / pieces;
+      for (int k = 0; k < pieces; k++) m = flow_step(P, s_seg, m, vol, dtp);
+    }
+    t_seg = t_next;
+    s_seg = s_next;
+  }
+  return m;
+}
+
+static int push(gas_state* S, int i, double t_sw, int state) {
+  if (S->npend[i] >= CAP) return GAS_OVERFLOW;
+  S->pend_t[i][S->npend[i]] = t_sw;
+  S->pend_s[i][S->npend[i]] = state;
+  S->npend[i]++;
+  return GAS_OK;
+}
+
+/* the regulator's request (see pneumatics.regulate); *want = 0 for none */
+static int regulate(const gas_params* P, gas_state* S, int i, double sp, double p, double m,
+                    double vol, int state, int requested, double ts, double h, int* want,
+                    double* tau) {
+  double band = P->band, delay = P->delay;
+  int np = S->npend[i];
+  *want = 0;
+  *tau = 0.0;
+  if (requested == HOLD && (state == HOLD || np)) {
+    if (np || (sp - band <= p && p <= sp + band)) return GAS_OK;
+    int w = p < sp ? INFLATE : EXHAUST;
+    double edge = w == INFLATE ? sp - band : sp + band;
+    double p_prev = S->p_prev[i];
+    double back = (p_prev - edge) * (p - edge) < 0.0 ? h * (p - edge) / (p - p_prev) : 0.0;
+    double r = rate(P, w, p, m, vol);
+    if (r != 0.0 && (sp - p) / r < h) {
+      if (push(S, i, ts + delay - back, w)) return GAS_OVERFLOW;
+      *want = HOLD;
+      *tau = (sp - p) / r - back;
+      return GAS_OK;
+    }
+    *want = w;
+    *tau = -back;
+    return GAS_OK;
+  }
+  double m_pred = predict(P, m, vol, state, S->pend_t[i], S->pend_s[i], np, ts, ts + delay, h);
+  double p_pred = pressure(P, m_pred, vol);
+  double r = rate(P, requested, p_pred, m_pred, vol);
+  if (requested == INFLATE) {
+    if (p_pred + r * h < sp) return GAS_OK;
+    if (p_pred > sp + band) {
+      *want = EXHAUST;
+      return GAS_OK;
+    }
+    *want = HOLD;
+    *tau = p_pred < sp ? (sp - p_pred) / r : 0.0;
+    return GAS_OK;
+  }
+  if (requested == EXHAUST) {
+    if (p_pred + r * h > sp) return GAS_OK;
+    if (p_pred < sp - band) {
+      *want = INFLATE;
+      return GAS_OK;
+    }
+    *want = HOLD;
+    *tau = p_pred > sp ? (sp - p_pred) / r : 0.0;
+    return GAS_OK;
+  }
+  if (p_pred < sp - band)
+    *want = INFLATE;
+  else if (p_pred > sp + band)
+    *want = EXHAUST;
+  return GAS_OK;
+}
+
+/* the gas one physics step with the volume extrapolated to its end; ctrl: the mean gauge
+ * pressures over the step (see Pneumatics.gas_step) */
+static int gas_step(const gas_params* P, gas_state* S, double* ctrl) {
+  double h = P->h;
+  double ts = (double)S->k * h;
+  double te = ts + h;
+  double vent_limit = P->p_atm + P->band;
+  for (int i = 0; i < NCH; i++) {
+    double sp = S->sp[i];
+    double p = S->p[i], m = S->m[i], vol = S->vol[i];
+    int state = S->valve[i];
+    if (!isnan(sp)) {
+      int requested = S->requested[i], want = 0;
+      double tau = 0.0;
+      if (sp <= vent_limit) {
+        want = requested != EXHAUST ? EXHAUST : 0;
+      } else if (requested == HOLD && state == HOLD && !S->npend[i] && sp - P->band <= p &&
+                 p <= sp + P->band) {
+        want = 0;
+      } else if (regulate(P, S, i, sp, p, m, vol, state, requested, ts, h, &want, &tau)) {
+        return GAS_OVERFLOW;
+      }
+      if (want) {
+        S->requested[i] = want;
+        if (push(S, i, ts + P->delay + tau, want)) return GAS_OVERFLOW;
+      }
+    }
+    int old = state;
+    double m_start = m;
+    double f_new = 1.0;
+    while (S->npend[i] && te >= S->pend_t[i][0] - 1e-12) {
+      double t_sw = S->pend_t[i][0];
+      state = S->pend_s[i][0];
+      int np = --S->npend[i];
+      memmove(S->pend_t[i], S->pend_t[i] + 1, np * sizeof(double));
+      memmove(S->pend_s[i], S->pend_s[i] + 1, np * sizeof(int));
+      double f = (te - t_sw) / h;
+      f_new = f < 0.0 ? 0.0 : f;
+      f_new = f_new > 1.0 ? 1.0 : f_new;
+    }
+    double v_end = 2.0 * vol - S->vol_prev[i];
+    if (old != state) {
+      m = flow_step(P, old, m, v_end, (1.0 - f_new) * h);
+      m = flow_step(P, state, m, v_end, f_new * h);
+    } else {
+      m = flow_step(P, state, m, v_end, h);
+    }
+    S->m[i] = m;
+    S->p_prev[i] = p;
+    double nk = P->n * stiffening(P, p, vol);
+    double v_gas = vol + P->c_wall * (p - P->p_atm);
+    double p_end = p * (1.0 + nk * ((m - m_start) / m_start - (v_end - vol) / v_gas));
+    ctrl[i] = 0.5 * (p + p_end) - P->p_atm;
+    S->valve[i] = state;
+    if (!isfinite(ctrl[i])) return GAS_NONFINITE;
+  }
+  S->k++;
+  return GAS_OK;
+}
+
+/* volumes and pressures at the body's tendon lengths after the step */
+static void follow_volume(const gas_params* P, gas_state* S, const double* lengths) {
+  for (int i = 0; i < NCH; i++) {
+    double vol = P->area[i] * (P->length + lengths[i] - P->ten0[i]) + P->dead;
+    S->vol_prev[i] = S->vol[i];
+    S->vol[i] = vol;
+    S->p[i] = pressure(P, S->m[i], vol);
+  }
+}
+
+
+/* nstep physics steps with the gas between them; quat_out (nstep x 4) or NULL receives the
+ * sensor quaternion after each step. Returns GAS_OK, an error, or GAS_WARNING + the index of
+ * the MuJoCo warning whose counter rose (the step it rose in is *done). */
+int gas_run(const mjModel* m, mjData* d, const gas_params* P, gas_state* S, int nstep,
+            double* quat_out, int quat_adr, int* done) {
+  int warn0[mjNWARNING];
+  double lengths[NCH], ctrl[NCH];
+  for (int w = 0; w < mjNWARNING; w++) warn0[w] = d->warning[w].number;
+  for (int j = 0; j < nstep; j++) {
+    *done = j;
+    int err = gas_step(P, S, ctrl);
+    if (err) return err;
+    for (int i = 0; i < NCH; i++) d->ctrl[P->act_id[i]] = ctrl[i];
+    mj_step(m, d);
+    for (int w = 0; w < mjNWARNING; w++)
+      if (d->warning[w].number != warn0[w]) return GAS_WARNING + w;
+    for (int v = 0; v < m->nv; v++)
+      if (!isfinite(d->qvel[v])) return GAS_NONFINITE;
+    for (int i = 0; i < NCH; i++) lengths[i] = d->ten_length[P->ten_id[i]];
+    follow_volume(P, S, lengths);
+    if (quat_out) memcpy(quat_out + 4 * j, d->sensordata + quat_adr, 4 * sizeof(double));
+  }
+  *done = nstep;
+  return GAS_OK;
+}
+
+/* the gas alone for nstep steps at fixed tendon lengths (tests of the gas model) */
+int gas_steps(const gas_params* P, gas_state* S, const double* lengths, int nstep) {
+  double ctrl[NCH];
+  for (int j = 0; j < nstep; j++) {
+    int err = gas_step(P, S, ctrl);
+    if (err) return err;
+    follow_volume(P, S, lengths);
+  }
+  return GAS_OK;
+}
