@@ -111,13 +111,39 @@ from controllers.base import (
 from controllers.impedance import DiscreteImpedance, ImpedanceSpec
 
 
+# Defaults of each variant for the fields left at None (see the module docstring).
+VARIANTS: dict[str, dict[str, float | bool]] = {
+    "paper": {
+        "gain_ratio": 0.8,
+        "dhat_filter_s": 0.0,
+        "dhat_nyquist_zero": False,
+        "switching_average": False,
+        "reference_model": False,
+        "tracking_pole": 0.5,
+        "command_deadband_pa": 0.0,
+        "sensor_noise_std_rad": 0.0,
+    },
+    "robust": {
+        "gain_ratio": 0.0,
+        "dhat_filter_s": 0.02,
+        "dhat_nyquist_zero": True,
+        "switching_average": True,
+        "reference_model": False,
+        "tracking_pole": 0.5,
+        "command_deadband_pa": 2000.0,
+        "sensor_noise_std_rad": 0.0,
+    },
+}
+
+
 @dataclass(frozen=True)
 class SmcParams:
     """Tuning-free parameters of the SMC (G and delta follow from the model, see module doc)."""
 
     p_max_pa: float = DEFAULT_P_MAX_PA  # supply limit; command clipped to [-p_max, p_max] [Pa]
     allow_negative: bool = True  # negative commands (opposite chamber) possible [-]
-    gain_ratio: float = 0.8  # a = G / delta, in [0, 1) [-]; see the module docstring
+    variant: str = "robust"  # "robust" (default design) or "paper" (eqs. 3, 11-13, 15 exactly)
+    gain_ratio: float | None = None  # a = G / delta, in [0, 1) [-]; None: the variant's
     disturbance_step_bound_rad: float | None = None  # D >= |d(k)-d(k-1)| [rad]; None: 2 r
     switching_gain: float | None = None  # explicit G [units of s, SI] (experiments only)
     boundary_width: float | None = None  # explicit delta [units of s, SI] (experiments only)
@@ -125,10 +151,27 @@ class SmcParams:
     require_minimum_phase: bool = True  # refuse B(z) zeros with |z| >= 1 [-]
     input_delay: int | None = None  # periods from a command to the model input it sets [-];
     # None: model.meta["command_to_input_delay"] if given, else 0 (the paper's assumption)
+    dhat_filter_s: float | None = None  # time constant of the d_hat low-pass [s]; 0: none
+    dhat_nyquist_zero: bool | None = None  # average d_hat over two samples (zero at z = -1)
+    switching_average: bool | None = None  # u_sw from (s(k-1) + s(k-2)) / 2 instead of s(k-1)
+    reference_model: bool | None = None  # track the eq. 7 free response from the release
+    tracking_pole: float | None = None  # double pole of the deviation from it [-], in [0, 1)
+    command_deadband_pa: float | None = None  # |u| below this gives u = 0 (valves rest) [Pa]
+    sensor_noise_std_rad: float | None = None  # noise the boundary layer must contain [rad]
 
     def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise ParameterError(f"variant = {self.variant!r}; allowed: {', '.join(VARIANTS)}")
+        defaults = VARIANTS[self.variant]
+        for name, value in defaults.items():
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, value)
         check_range("p_max_pa", self.p_max_pa, 0.0, math.inf, "Pa", lo_open=True)
         check_range("gain_ratio", self.gain_ratio, 0.0, 1.0, hi_open=True)
+        check_range("dhat_filter_s", self.dhat_filter_s, 0.0, 10.0, "s")
+        check_range("tracking_pole", self.tracking_pole, 0.0, 1.0, hi_open=True)
+        check_range("command_deadband_pa", self.command_deadband_pa, 0.0, math.inf, "Pa")
+        check_range("sensor_noise_std_rad", self.sensor_noise_std_rad, 0.0, 0.5, "rad")
         if self.disturbance_step_bound_rad is not None:
             check_range(
                 "disturbance_step_bound_rad", self.disturbance_step_bound_rad, 0.0, math.inf, "rad"
@@ -239,6 +282,10 @@ class SmcController:
         a = params.gain_ratio
         band = self._c3 * d_bound
         delta = band / (1.0 - a) if params.boundary_width is None else params.boundary_width * ys
+        c_norm = math.sqrt(self._c1**2 + self._c2**2 + self._c3**2)
+        noise_s = 3.0 * float(params.sensor_noise_std_rad) * ys * c_norm  # 3 sigma of s(k-1)
+        if params.boundary_width is None and noise_s > delta:
+            delta = noise_s
         G = a * delta if params.switching_gain is None else params.switching_gain * ys
         self._delta, self._G = delta, G
         self._inv_delta = 1.0 / delta if delta > 0.0 else 0.0
@@ -257,6 +304,16 @@ class SmcController:
         else:
             delay = params.input_delay
         self.input_delay = int(delay)
+        tau = float(params.dhat_filter_s)
+        self._lam = self.dt / (tau + self.dt)  # first-order low-pass weight of d_hat [-]
+        self._avg2 = bool(params.dhat_nyquist_zero)
+        self._savg = bool(params.switching_average)
+        self._refmodel = bool(params.reference_model)
+        self._a1, self._a2 = -self._c2 / self._c3, -self._c1 / self._c3  # eq. 7 recurrence
+        q = float(params.tracking_pole)
+        # deviation from the reference model: e(k+1) = 2 q e(k) - q^2 e(k-1) = -(k1 e(k-1) + k2 e(k))
+        self._k1, self._k2 = q * q, -2.0 * q
+        self._db = float(params.command_deadband_pa)
         self._ready = False
         self._sig = (0.0, 0.0, -self._uoff, 0.0, 0.0, 0.0, 0.0)
 
@@ -290,6 +347,9 @@ class SmcController:
         self._first = True
         self._ready = True
         self._sig = (0.0, 0.0, v0, 0.0, u0, u0, y0 - self._yr)
+        self._dprev = self._df = None  # previous raw d_hat, filtered d_hat (set at step 1)
+        self._s_prev = 0.0  # s(k-2)
+        self._r = self._r_prev = None  # reference-model deviation r(k), r(k-1)
 
     def step(
         self, theta_rad: float, theta_ref_next_rad: float, u_applied_prev: float | None = None
@@ -309,12 +369,35 @@ class SmcController:
         yh.pop()
         yh.insert(0, y)
         past = vh[delay:] if delay else vh  # v(k-1), ..., v(k-m)
-        d_hat = y - sum(map(mul, self._A0, yh)) - sum(map(mul, self._B, past))  # (3)
+        d_raw = y - sum(map(mul, self._A0, yh)) - sum(map(mul, self._B, past))  # (3)
+        if self._df is None:
+            self._dprev = self._df = d_raw
+        d_hat = 0.5 * (d_raw + self._dprev) if self._avg2 else d_raw
+        self._dprev = d_raw
+        if self._lam < 1.0:
+            d_hat = self._df = self._df + self._lam * (d_hat - self._df)
         yr_next = theta_ref_next_rad * ys - yoff
         if self._ref_pending:  # reference before the first step = the first one given
             self._ref_pending = False
             self._yr = yr_next
             self._e1 = self._e2 = self._y0 - yr_next
+        if self._refmodel:
+            if self._r is None:  # the reference model starts at rest at the release angle
+                self._r = self._r_prev = self._y0 - self._yr
+                self._yr = self._y0
+                self._e1 = self._e2 = 0.0
+            # eq. 7 free response r(k+1..k+1+delay) of the deviation: the trajectory to track
+            rs, r, r_prev = [], self._r, self._r_prev
+            for _ in range(delay + 1):
+                r, r_prev = self._a1 * r + self._a2 * r_prev, r
+                rs.append(yr_next + r)
+            yr_t = rs[-1]  # target at k+1+delay
+            yr_d = rs[-2] if delay >= 1 else None  # at k+delay
+            yr_d1 = rs[-3] if delay >= 2 else None  # at k+delay-1
+            self._r_prev, self._r = self._r, self._a1 * self._r + self._a2 * self._r_prev
+            yr_next = rs[0]
+        else:
+            yr_t = yr_d = yr_d1 = yr_next
         e = y - self._yr
         e1 = self._e1
         c1, c2, c3 = self._c1, self._c2, self._c3
@@ -331,27 +414,39 @@ class SmcController:
                 ahead = sum(map(mul, self._A, yp)) + sum(map(mul, self._B, vh[delay - i :]))
                 yp.insert(0, ahead + d_hat)
                 yp.pop()
-            e_d = yp[0] - yr_next
-            e_d1 = (yp[1] - yr_next) if delay > 1 else e
+            e_d = yp[0] - yr_d
+            e_d1 = (yp[1] - yr_d1) if delay > 1 else e
             v_eq = (
-                -(sum(map(mul, self._A, yp)) + sum(map(mul, self._Bt, vh)) + d_hat - yr_next)
+                -(sum(map(mul, self._A, yp)) + sum(map(mul, self._Bt, vh)) + d_hat - yr_t)
                 * self._inv_b0
-                - (c1 * e_d1 + c2 * e_d) * self._inv_c3b0
+                - (
+                    (self._k1 * e_d1 + self._k2 * e_d) * self._inv_b0
+                    if self._refmodel
+                    else (c1 * e_d1 + c2 * e_d) * self._inv_c3b0
+                )
             )
         else:
             v_eq = (
                 -(sum(map(mul, self._A, yh)) + sum(map(mul, self._Bt, vh)) + d_hat - yr_next)
                 * self._inv_b0
-                - (c1 * e1 + c2 * e) * self._inv_c3b0
+                - (
+                    (self._k1 * e1 + self._k2 * e) * self._inv_b0
+                    if self._refmodel
+                    else (c1 * e1 + c2 * e) * self._inv_c3b0
+                )
             )  # (11)
+        s_sw = 0.5 * (s + self._s_prev) if self._savg else s
+        self._s_prev = s
         if self._inv_delta:
-            r = s * self._inv_delta
+            r = s_sw * self._inv_delta
             sat = 1.0 if r > 1.0 else -1.0 if r < -1.0 else r  # (15)
         else:
-            sat = 1.0 if s > 0.0 else -1.0 if s < 0.0 else 0.0
+            sat = 1.0 if s_sw > 0.0 else -1.0 if s_sw < 0.0 else 0.0
         v_sw = -self._g_c3b0 * sat  # (12)
         u_cmd = (v_eq + v_sw + uoff) / us  # (13) [Pa]
         u = self._lo if u_cmd < self._lo else self._hi if u_cmd > self._hi else u_cmd
+        if -self._db < u < self._db:
+            u = 0.0  # small commands vent both chambers: the valves rest
         vh.pop()
         vh.insert(0, u * us - uoff)  # the APPLIED input enters the regressors
         self._e2 = e1
