@@ -79,14 +79,40 @@ class UltimateGain(NamedTuple):
     tu_s: float  # ultimate period [s]
 
 
-def analyse_oscillation(
-    y: np.ndarray, dt: float, discard_fraction: float = 0.25, noise_floor: float = 1e-9
-) -> Oscillation:
-    """Amplitude ratio per period and period [s] of the oscillation in ``y`` (after the transient).
+def noise_std_estimate(y: np.ndarray) -> float:
+    """Robust std of white noise on ``y`` from its second differences (unit of y).
 
-    Non-finite samples count as growing (ratio inf). Swings (peak to peak) from the first one
-    below ``noise_floor`` times the range of the discarded transient on are ignored (round-off
-    wiggles of a settled loop); fewer than three remaining swings count as decaying (ratio 0).
+    r(k) = y(k) - (y(k-1) + y(k+1)) / 2 has variance 1.5 sigma^2 for white noise and is small for
+    a signal sampled well above its frequency; the median absolute deviation ignores outliers.
+    """
+    y = np.asarray(y, dtype=float)
+    if y.size < 5:
+        return 0.0
+    r = y[1:-1] - 0.5 * (y[:-2] + y[2:])
+    mad = float(np.median(np.abs(r - np.median(r))))
+    return 1.4826 * mad / math.sqrt(1.5)
+
+
+def analyse_oscillation(
+    y: np.ndarray,
+    dt: float,
+    discard_fraction: float = 0.25,
+    noise_floor: float = 1e-9,
+    min_cycles: int = 4,
+    period_cv_max: float = 0.2,
+    noise_sigmas: float = 3.0,
+) -> Oscillation:
+    """Amplitude ratio per period and period [s] of a SUSTAINED-looking oscillation in ``y``.
+
+    After the transient (``discard_fraction``), cycles are counted by a Schmitt trigger on y minus
+    its median with the threshold h = max(``noise_sigmas`` x the noise std (second differences,
+    ``noise_std_estimate``), ``noise_floor`` x the range of the record): noise smaller than h
+    cannot make a crossing, so only swings larger than 2 h count. A record is an oscillation
+    only if it has at least ``min_cycles`` full cycles (upward crossing to upward crossing) whose
+    periods agree (coefficient of variation <= ``period_cv_max``); otherwise it counts as
+    decaying (ratio 0, period NaN) - pure noise, a loop that settled, or one swing. The ratio per
+    period is exp(slope x period) of a least-squares line through ln(peak-to-peak of each
+    cycle). Non-finite samples count as growing (ratio inf).
     """
     dt = check_dt(dt)
     y_all = np.asarray(y, dtype=float).ravel()
@@ -94,39 +120,31 @@ def analyse_oscillation(
         return Oscillation(math.inf, math.nan)
     start = int(len(y_all) * discard_fraction)
     y = y_all[start:]
-    head = y_all[:start] if start >= 2 else y_all
-    scale = float(np.ptp(head)) or float(np.ptp(y_all))  # size of the excitation
-    dy = np.diff(y)
-    # extrema: sign changes of the increment (plateaus ignored)
-    sgn = np.sign(dy)
-    nz = np.nonzero(sgn)[0]
-    if nz.size < 2:
+    if y.size < 8:
         return Oscillation(0.0, math.nan)
-    s = sgn[nz]
-    turns = nz[1:][s[1:] != s[:-1]]  # index into dy where the slope sign flips -> extremum y[idx]
-    if turns.size < 4:
+    scale = float(np.ptp(y_all))
+    h = max(noise_sigmas * noise_std_estimate(y), noise_floor * max(scale, np.finfo(float).tiny))
+    c = y - float(np.median(y))
+    ups: list[int] = []
+    state = 0  # -1 below -h, +1 above +h
+    for k, v in enumerate(c):
+        if v > h and state <= 0:
+            if state < 0:
+                ups.append(k)
+            state = 1
+        elif v < -h and state >= 0:
+            state = -1
+    if len(ups) < min_cycles + 1:
         return Oscillation(0.0, math.nan)
-    ext = y[turns]
-    p2p = np.abs(np.diff(ext))
-    t_mid = 0.5 * (turns[1:] + turns[:-1]) * dt
-    # round-off wiggles of a settled loop are no oscillation: stop at the first swing below
-    # a floor relative to the range of the transient
-    small = np.nonzero(p2p <= noise_floor * max(scale, np.finfo(float).tiny))[0]
-    if small.size:
-        p2p, t_mid = p2p[: small[0]], t_mid[: small[0]]
-    if p2p.size < 3:
+    idx = np.asarray(ups)
+    periods = np.diff(idx) * dt
+    if float(np.std(periods)) > period_cv_max * float(np.mean(periods)):
         return Oscillation(0.0, math.nan)
+    p2p = np.array([np.ptp(y[a:b]) for a, b in itertools.pairwise(ups)])
+    t_mid = 0.5 * (idx[1:] + idx[:-1]) * dt
+    period = float(np.mean(periods))
     slope = np.polyfit(t_mid, np.log(p2p), 1)[0]  # d ln(amplitude) / dt [1/s]
-    # period from upward crossings of the mean, linearly interpolated
-    yc = y - float(np.mean(y))
-    up = np.nonzero((yc[:-1] < 0.0) & (yc[1:] >= 0.0))[0]
-    if up.size >= 2:
-        t_up = (up + (-yc[up]) / (yc[up + 1] - yc[up])) * dt
-        period = float((t_up[-1] - t_up[0]) / (up.size - 1))
-    else:
-        period = math.nan
-    per = period if math.isfinite(period) else 2.0 * float(np.mean(np.diff(turns))) * dt
-    return Oscillation(float(math.exp(slope * per)), period)
+    return Oscillation(float(math.exp(slope * period)), period)
 
 
 def find_ultimate_gain(
@@ -186,7 +204,9 @@ def find_ultimate_gain(
             lo = k
         if hi is None:
             raise UltimateGainError(
-                f"gains_to_try up to {gains[-1]!r} all decay; allowed: a list reaching instability"
+                f"no sustained oscillation found: gains_to_try up to {gains[-1]!r} all decay or"
+                " show no consistent cycles above the noise; allowed: a loop that oscillates"
+                " (ZN refused rather than tuned on noise)"
             )
         if lo is None:
             if sustained(probe(hi)):
