@@ -105,9 +105,10 @@ def analyse_oscillation(
     """Amplitude ratio per period and period [s] of a SUSTAINED-looking oscillation in ``y``.
 
     After the transient (``discard_fraction``), cycles are counted by a Schmitt trigger on y minus
-    its median with the threshold h = max(``noise_sigmas`` x the noise std (second differences,
-    ``noise_std_estimate``), ``noise_floor`` x the range of the record): noise smaller than h
-    cannot make a crossing, so only swings larger than 2 h count. A record is an oscillation
+    its median with the threshold h = max(min(``noise_sigmas`` x the noise std (second
+    differences, ``noise_std_estimate``), half the robust half-range (5-95 percentiles)),
+    ``noise_floor`` x the range of the record): noise smaller than h cannot make a crossing, so
+    only swings larger than 2 h count. A record is an oscillation
     only if it has at least ``min_cycles`` full cycles (upward crossing to upward crossing) whose
     periods agree (coefficient of variation <= ``period_cv_max``); otherwise it counts as
     decaying (ratio 0, period NaN) - pure noise, a loop that settled, or one swing. The ratio per
@@ -123,7 +124,14 @@ def analyse_oscillation(
     if y.size < 8:
         return Oscillation(0.0, math.nan)
     scale = float(np.ptp(y_all))
-    h = max(noise_sigmas * noise_std_estimate(y), noise_floor * max(scale, np.finfo(float).tiny))
+    # a fast oscillation (a few samples per period) inflates the noise estimate: never let the
+    # threshold exceed half of the record's robust half-range, and let the period test reject
+    # noise instead
+    half_range = 0.5 * float(np.percentile(y, 95) - np.percentile(y, 5))
+    h = max(
+        min(noise_sigmas * noise_std_estimate(y), 0.5 * half_range),
+        noise_floor * max(scale, np.finfo(float).tiny),
+    )
     c = y - float(np.median(y))
     ups: list[int] = []
     state = 0  # -1 below -h, +1 above +h
@@ -248,6 +256,8 @@ def find_ultimate_gain(
             lo = mid
     ku = 0.5 * (lo + hi)
     o = probe(ku)
+    if not math.isfinite(o.period_s):  # the midpoint sits on the border: take the bracket's top
+        ku, o = hi, probe(hi)
     if not math.isfinite(o.period_s):
         raise UltimateGainError(f"period at ku = {ku!r} not measurable; allowed: an oscillation")
     return UltimateGain(ku, o.period_s)
