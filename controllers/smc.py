@@ -110,7 +110,6 @@ from controllers.base import (
 )
 from controllers.impedance import DiscreteImpedance, ImpedanceSpec
 
-
 # Defaults of each variant for the fields left at None (see the module docstring).
 VARIANTS: dict[str, dict[str, float | bool]] = {
     "paper": {
@@ -311,7 +310,7 @@ class SmcController:
         self._refmodel = bool(params.reference_model)
         self._a1, self._a2 = -self._c2 / self._c3, -self._c1 / self._c3  # eq. 7 recurrence
         q = float(params.tracking_pole)
-        # deviation from the reference model: e(k+1) = 2 q e(k) - q^2 e(k-1) = -(k1 e(k-1) + k2 e(k))
+        # deviation from the reference model: e(k+1) = 2 q e(k) - q^2 e(k-1)
         self._k1, self._k2 = q * q, -2.0 * q
         self._db = float(params.command_deadband_pa)
         self._ready = False
@@ -416,24 +415,20 @@ class SmcController:
                 yp.pop()
             e_d = yp[0] - yr_d
             e_d1 = (yp[1] - yr_d1) if delay > 1 else e
-            v_eq = (
-                -(sum(map(mul, self._A, yp)) + sum(map(mul, self._Bt, vh)) + d_hat - yr_t)
-                * self._inv_b0
-                - (
-                    (self._k1 * e_d1 + self._k2 * e_d) * self._inv_b0
-                    if self._refmodel
-                    else (c1 * e_d1 + c2 * e_d) * self._inv_c3b0
-                )
+            v_eq = -(
+                sum(map(mul, self._A, yp)) + sum(map(mul, self._Bt, vh)) + d_hat - yr_t
+            ) * self._inv_b0 - (
+                (self._k1 * e_d1 + self._k2 * e_d) * self._inv_b0
+                if self._refmodel
+                else (c1 * e_d1 + c2 * e_d) * self._inv_c3b0
             )
         else:
-            v_eq = (
-                -(sum(map(mul, self._A, yh)) + sum(map(mul, self._Bt, vh)) + d_hat - yr_next)
-                * self._inv_b0
-                - (
-                    (self._k1 * e1 + self._k2 * e) * self._inv_b0
-                    if self._refmodel
-                    else (c1 * e1 + c2 * e) * self._inv_c3b0
-                )
+            v_eq = -(
+                sum(map(mul, self._A, yh)) + sum(map(mul, self._Bt, vh)) + d_hat - yr_next
+            ) * self._inv_b0 - (
+                (self._k1 * e1 + self._k2 * e) * self._inv_b0
+                if self._refmodel
+                else (c1 * e1 + c2 * e) * self._inv_c3b0
             )  # (11)
         s_sw = 0.5 * (s + self._s_prev) if self._savg else s
         self._s_prev = s

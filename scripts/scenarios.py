@@ -1,5 +1,5 @@
-"""The robustness scenario table of issue 10: SMC b = 20 / 25, ZN PID and open loop, designed once on
-the nominal twin and run on perturbed twins.
+"""The robustness scenario table of issue 10: SMC b = 20 / 25, ZN PID and open loop, designed
+once on the nominal twin and run on perturbed twins.
 
 Every controller is designed on the NOMINAL twin (the SMC's ARX model identified there, the ZN
 gains found there, the command limit from its supply); each scenario changes only the plant it
@@ -173,7 +173,9 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     lines = [head, "|" + "---|" * 9]
     for r in rows:
         o = opens.get(r["scenario"])
-        verdict = "-" if r["controller"] == "open" or o is None else ("yes" if beats(r, o) else "NO")
+        verdict = (
+            "-" if r["controller"] == "open" or o is None else ("yes" if beats(r, o) else "NO")
+        )
         trk = "" if math.isnan(r["tracking_rms_deg"]) else f"{r['tracking_rms_deg']:.2f}"
         lines.append(
             f"| {r['scenario']} | {r['controller']} | {r['overshoot_deg']:.2f} |"
@@ -204,8 +206,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--coupling-step-s", type=float, default=0.001, help="[s] (default 0.001)")
     ap.add_argument("--pneumatic-step-s", type=float, default=0.001, help="[s] (default 0.001)")
     ap.add_argument("--duration-s", type=float, default=2.0, help="run after release [s]")
-    ap.add_argument("--smc", action="append", default=[], metavar="KEY=VALUE",
-                    help="SmcParams field for both SMC runs (repeatable), e.g. variant=paper")  # fmt: skip
+    ap.add_argument(
+        "--smc",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="SmcParams field for both SMC runs (repeatable), e.g. variant=paper",
+    )
     ap.add_argument("--model", metavar="ARX.json", help="SMC model (default: identified)")
     ap.add_argument("--only", nargs="+", metavar="SCENARIO", help="subset of the scenarios")
     ap.add_argument("--controllers", nargs="+", default=["open", "smc_b20", "smc_b25", "pid_zn"])
@@ -278,10 +285,15 @@ def main(argv: list[str] | None = None) -> int:
         mine = [r for r in rows if r["controller"] == label and r["scenario"] in opens]
         n_beat = sum(beats(r, opens[r["scenario"]]) for r in mine)
         n_quiet = sum(no_limit_cycle(r) for r in mine)
-        print(f"{label}: beats open loop on {n_beat}/{len(mine)}, last second within 0.5 deg"
-              f" on {n_quiet}/{len(mine)}")  # fmt: skip
-    print(f"({time.perf_counter() - t0:.0f} s; coupling step {args.coupling_step_s} s,"
-          f" pneumatic step {args.pneumatic_step_s} s, SMC extra {smc_extra})", file=sys.stderr)  # fmt: skip
+        print(
+            f"{label}: beats open loop on {n_beat}/{len(mine)}, last second within 0.5 deg"
+            f" on {n_quiet}/{len(mine)}"
+        )
+    print(
+        f"({time.perf_counter() - t0:.0f} s; coupling step {args.coupling_step_s} s,"
+        f" pneumatic step {args.pneumatic_step_s} s, SMC extra {smc_extra})",
+        file=sys.stderr,
+    )
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"smc_extra": smc_extra, "rows": rows}, fh, indent=1)

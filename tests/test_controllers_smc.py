@@ -84,7 +84,9 @@ def model(A, B, **kw) -> ArxModel:
 def test_constant_disturbance_follows_impedance_exactly(order: str) -> None:
     A, B = plant_coeffs(order)
     ctl = SmcController(
-        model(A, B), ImpedanceSpec(M_, B_, K_), SmcParams(variant="paper", p_max_pa=NO_CLIP, gain_ratio=0.0)
+        model(A, B),
+        ImpedanceSpec(M_, B_, K_),
+        SmcParams(variant="paper", p_max_pa=NO_CLIP, gain_ratio=0.0),
     )
     assert ctl.switching_gain == 0.0
     N = 100
@@ -132,7 +134,12 @@ def test_input_delay_comes_from_the_model_file() -> None:
     A, B = plant_coeffs("3,3")
     m = ArxModel(A=A, B=B, dt=DT, residual_bound=1e-4, meta={"command_to_input_delay": 1})
     assert SmcController(m, ImpedanceSpec(M_, B_, K_)).input_delay == 1
-    assert SmcController(m, ImpedanceSpec(M_, B_, K_), SmcParams(variant="paper", input_delay=0)).input_delay == 0
+    assert (
+        SmcController(
+            m, ImpedanceSpec(M_, B_, K_), SmcParams(variant="paper", input_delay=0)
+        ).input_delay
+        == 0
+    )
     with pytest.raises(ParameterError, match=r"input_delay = 7 periods; allowed: an integer 0..5"):
         SmcParams(variant="paper", input_delay=7)
 
@@ -141,7 +148,9 @@ def test_first_steps_match_independent_recurrence() -> None:
     """Tracking error = the target impedance driven by s(0) = c3 d (an independent recurrence)."""
     A, B = plant_coeffs("3,3")
     ctl = SmcController(
-        model(A, B), ImpedanceSpec(M_, B_, K_), SmcParams(variant="paper", p_max_pa=NO_CLIP, gain_ratio=0.0)
+        model(A, B),
+        ImpedanceSpec(M_, B_, K_),
+        SmcParams(variant="paper", p_max_pa=NO_CLIP, gain_ratio=0.0),
     )
     d, theta0, N = 0.01, 0.3, 60
     th, *_ = run(ctl, A, B, theta0, lambda k: 0.0, np.full(N, d))
@@ -154,7 +163,9 @@ def test_first_steps_match_independent_recurrence() -> None:
 
 def test_units_and_offsets_give_the_same_commands() -> None:
     A, B = plant_coeffs("3,3")
-    si = SmcController(model(A, B), ImpedanceSpec(M_, B_, K_), SmcParams(variant="paper", p_max_pa=NO_CLIP))
+    si = SmcController(
+        model(A, B), ImpedanceSpec(M_, B_, K_), SmcParams(variant="paper", p_max_pa=NO_CLIP)
+    )
     deg_kpa = ArxModel(
         A=A,
         B=B * R2D * 1e3,
@@ -165,7 +176,9 @@ def test_units_and_offsets_give_the_same_commands() -> None:
         u_unit="kPa",
         residual_bound=1e-4 * R2D,
     )
-    other = SmcController(deg_kpa, ImpedanceSpec(M_, B_, K_), SmcParams(variant="paper", p_max_pa=NO_CLIP))
+    other = SmcController(
+        deg_kpa, ImpedanceSpec(M_, B_, K_), SmcParams(variant="paper", p_max_pa=NO_CLIP)
+    )
     assert other.boundary_width == pytest.approx(si.boundary_width, rel=1e-12)
     N = 80
     dist = 1e-4 * np.sin(np.arange(N) * 0.3)
@@ -181,7 +194,9 @@ def test_units_and_offsets_give_the_same_commands() -> None:
 def test_rule_values() -> None:
     A, B = plant_coeffs("3,3")
     imp = ImpedanceSpec(M_, B_, K_)
-    c = SmcController(model(A, B, residual_bound=2e-4), imp, SmcParams(variant="paper", gain_ratio=0.25))
+    c = SmcController(
+        model(A, B, residual_bound=2e-4), imp, SmcParams(variant="paper", gain_ratio=0.25)
+    )
     W = C3 * 2 * 2e-4
     assert c.boundary_width == pytest.approx(W / 0.75, rel=1e-12)
     assert c.switching_gain == pytest.approx(0.25 * W / 0.75, rel=1e-12)
@@ -189,7 +204,11 @@ def test_rule_values() -> None:
     half = SmcParams(variant="paper", gain_ratio=0.5)
     c = SmcController(model(A, B, residual_bound=None, noise_std=1e-4), imp, half)
     assert c.boundary_width == pytest.approx(C3 * 6e-4 / 0.5, rel=1e-12)
-    c = SmcController(model(A, B), imp, SmcParams(variant="paper", disturbance_step_bound_rad=3e-5, gain_ratio=0.5))
+    c = SmcController(
+        model(A, B),
+        imp,
+        SmcParams(variant="paper", disturbance_step_bound_rad=3e-5, gain_ratio=0.5),
+    )
     assert c.disturbance_band == pytest.approx(C3 * 3e-5, rel=1e-12)
     assert c.u_sw_max_pa == pytest.approx(0.5 * 3e-5 / 0.5 / B[0], rel=1e-12)
 
@@ -215,7 +234,9 @@ def test_bounded_disturbance_s_stays_in_boundary_layer(kind: str) -> None:
     else:
         d = 0.5 * rho * DT * (-1.0) ** k  # worst case: d_tilde alternates +-rho Ts
     assert np.max(np.abs(np.diff(np.concatenate(([0.0], d))))) <= rho * DT * (1 + 1e-12)
-    p = SmcParams(variant="paper", p_max_pa=NO_CLIP, disturbance_step_bound_rad=rho * DT, gain_ratio=0.5)
+    p = SmcParams(
+        variant="paper", p_max_pa=NO_CLIP, disturbance_step_bound_rad=rho * DT, gain_ratio=0.5
+    )
     ctl = SmcController(model(A, B), ImpedanceSpec(M_, B_, K_), p)
     delta, G = ctl.boundary_width, ctl.switching_gain
     assert delta == pytest.approx(C3 * rho * DT / 0.5, rel=1e-12) and G < delta
@@ -239,8 +260,12 @@ def test_gain_above_boundary_width_chatters() -> None:
     W = C3 * rho * DT
     delta = 2 * W
     G = 2 * delta  # deliberately bad: G > delta
-    p = SmcParams(variant="paper", 
-        p_max_pa=NO_CLIP, disturbance_step_bound_rad=rho * DT, switching_gain=G, gain_ratio=0.5
+    p = SmcParams(
+        variant="paper",
+        p_max_pa=NO_CLIP,
+        disturbance_step_bound_rad=rho * DT,
+        switching_gain=G,
+        gain_ratio=0.5,
     )
     ctl = SmcController(model(A, B), ImpedanceSpec(M_, B_, K_), p)
     assert ctl.boundary_width == pytest.approx(delta) and ctl.switching_gain == pytest.approx(G)
@@ -289,12 +314,16 @@ def test_clipped_input_enters_disturbance_estimate(allow_negative: bool) -> None
 def test_reported_applied_input_is_used() -> None:
     """A plant applying only 70 % of the command: with u_applied_prev, d_hat = d(k-1) exactly."""
     A, B = plant_coeffs("3,3")
-    ctl = SmcController(model(A, B), ImpedanceSpec(M_, B_, K_), SmcParams(variant="paper", p_max_pa=NO_CLIP))
+    ctl = SmcController(
+        model(A, B), ImpedanceSpec(M_, B_, K_), SmcParams(variant="paper", p_max_pa=NO_CLIP)
+    )
     N = 50
     d = np.full(N, 2e-3)
     _, _, sig, *_ = run(ctl, A, B, 0.3, lambda k: 0.0, d, u_scale=0.7, feed_applied=True)
     np.testing.assert_allclose([x["d_hat"] for x in sig[1:]], d[:-1], rtol=1e-6)
-    ctl2 = SmcController(model(A, B), ImpedanceSpec(M_, B_, K_), SmcParams(variant="paper", p_max_pa=NO_CLIP))
+    ctl2 = SmcController(
+        model(A, B), ImpedanceSpec(M_, B_, K_), SmcParams(variant="paper", p_max_pa=NO_CLIP)
+    )
     _, _, sig2, *_ = run(ctl2, A, B, 0.3, lambda k: 0.0, d, u_scale=0.7)
     assert np.max(np.abs([x["d_hat"] - 2e-3 for x in sig2[1:]])) > 1e-3  # without: biased
 
@@ -366,7 +395,9 @@ def test_reset_and_applied_input_checks() -> None:
     ctl.reset(0.1)
     with pytest.raises(MeasurementError, match="u_applied_prev = nan"):
         ctl.step(0.1, 0.0, u_applied_prev=math.nan)
-    ctl2 = SmcController(model(A, B), ImpedanceSpec(M_, B_, K_), SmcParams(variant="paper", theta_limit_rad=0.2))
+    ctl2 = SmcController(
+        model(A, B), ImpedanceSpec(M_, B_, K_), SmcParams(variant="paper", theta_limit_rad=0.2)
+    )
     ctl2.reset(0.1)
     with pytest.raises(MeasurementError, match=r"\|theta_rad\| <= 0\.2 rad"):
         ctl2.step(0.25, 0.0)
