@@ -62,13 +62,38 @@ input v(k-1+D)) and places y(k+D+1) on the surface s(k+D) = 0: eq. (11) shifted 
 the reference held at theta_ref(k+1). Inside the layer s(k+D) = -a s(k-1) + (prediction errors),
 poles of modulus a^(1/(D+1)): stable for a < 1, but closer to the unit circle as D grows.
 
-Gain ratio: a = 0.8 by default. On the twin (D = 1, r = 2.6 deg max one-step residual) the RMS
-distance to the eq. (7) free response falls from 2.3 deg (a = 0) through 1.64 (a = 0.5) to
-1.45 deg (a = 0.8) and the layer is lost at a = 0.9 (chatter); 0.8 keeps a margin below that.
-The price is robustness: on a robot 20 % softer than its model the large G saturates the
-command and the loop chatters (residual vibration 37 deg vs 24 deg open loop), while a = 0.3
-still cuts it to 7.7 deg (tracking the nominal model within 1.9 deg RMS instead of 1.45). Choose
-a small a when the plant may drift from its identified model (wear, another robot).
+Variants (``SmcParams.variant``). ``"paper"``: the law above exactly, a = 0.8 (the old default:
+closest tracking of the twin it was identified on, 1.35-1.45 deg RMS with the 5 ms chunked
+coupling, but a limit cycle at fine coupling and on E -20 %, damping -30 %, bluetooth).
+``"robust"`` (default) keeps eqs. 3, 11 and changes what the closed loop (14) showed fragile:
+
+1. G = 0 (a = 0). Inside the layer s(k) = -a s(k-1) + c3 d~(k): with a plant the model does not
+   describe, the effective factor on s(k-1) is a times an unknown gain and phase, and any a > 0
+   limit-cycles on some perturbed twin. With a = 0, s(k) = c3 d~(k) with no memory: |s| is
+   bounded by the disturbance change alone, whatever its history; no reaching dynamics to lose.
+2. d_hat = (d(k-1) + d(k-2)) / 2 (``dhat_nyquist_zero``). The model's input is the pressure
+   MEASURED at each sample, while the body responds to the pressure during the period; a fast
+   pressure change leaves a residual that alternates in sign. Fed back one-to-one (eq. 3) it
+   drives a +-17 kPa command alternating every period at rest. The mean has a zero at z = -1.
+3. First-order low-pass of d_hat, tau = 20 ms (``dhat_filter_s``; weight Ts / (tau + Ts)): the
+   Q filter of a disturbance observer. A model gain error eps enters the input through
+   eps Q(z) instead of eps: the loop through d_hat is a contraction while |eps Q| < 1 at every
+   frequency, and |Q| <= 1 with |Q(-1)| = 0 here.
+4. Command deadband, 2 kPa (``command_deadband_pa``): |u| below it gives u = 0. Zero is the
+   robot's own rest (both chambers vented, the spring returns it to 0), so no offset follows;
+   it ends the regulator re-opening valves around a few hundred pascals (no valve chatter).
+   2 kPa is about 2 deg of static bend, below the 0.5 deg criterion only after the body's own
+   decay, which the open-loop robot provides.
+
+Price: s(k) = c3 d~ with the filtered d_hat follows the disturbance with a lag, so the eq. 7
+free response is tracked within 1.9 deg RMS over the first second (b = 25, nominal twin, fine
+coupling) instead of 1.5; the error is the first 0.2 s, where venting cannot follow the target's
+initial acceleration, and every design that beat 1.5 deg (a >= 0.5) limit-cycled on a perturbed
+twin (docs/control.md: the table of what was tried). Options not on by default:
+``switching_average`` (u_sw from (s(k-1) + s(k-2)) / 2: poles z^2 + (a/2) z + a/2),
+``reference_model`` with ``tracking_pole`` (track the eq. 7 free response from the release
+with a faster deviation decay), ``sensor_noise_std_rad`` (delta >= 3 sigma of s from sensor
+noise, sigma_s = sigma sqrt(c1^2 + c2^2 + c3^2)).
 
 Refused models (``ModelError``): delay > 0; B_0 = 0 or |B_0| <= 3 B_std[0] when B_std is known;
 zeros of B(z) on or outside the unit circle (u_eq inverts B, so the input would diverge) unless
@@ -86,15 +111,12 @@ Imports numpy (construction only) and the standard library.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from operator import mul
 
 import numpy as np
 
 from controllers.arx_model import ArxModel
 from controllers.base import (
-    DEFAULT_P_MAX_PA,
-    DEFAULT_THETA_LIMIT_RAD,
     U_UNITS,
     Y_UNITS,
     ModelError,
@@ -109,83 +131,7 @@ from controllers.base import (
     command_limits,
 )
 from controllers.impedance import DiscreteImpedance, ImpedanceSpec
-
-# Defaults of each variant for the fields left at None (see the module docstring).
-VARIANTS: dict[str, dict[str, float | bool]] = {
-    "paper": {
-        "gain_ratio": 0.8,
-        "dhat_filter_s": 0.0,
-        "dhat_nyquist_zero": False,
-        "switching_average": False,
-        "reference_model": False,
-        "tracking_pole": 0.5,
-        "command_deadband_pa": 0.0,
-        "sensor_noise_std_rad": 0.0,
-    },
-    "robust": {
-        "gain_ratio": 0.0,
-        "dhat_filter_s": 0.02,
-        "dhat_nyquist_zero": True,
-        "switching_average": True,
-        "reference_model": False,
-        "tracking_pole": 0.5,
-        "command_deadband_pa": 2000.0,
-        "sensor_noise_std_rad": 0.0,
-    },
-}
-
-
-@dataclass(frozen=True)
-class SmcParams:
-    """Tuning-free parameters of the SMC (G and delta follow from the model, see module doc)."""
-
-    p_max_pa: float = DEFAULT_P_MAX_PA  # supply limit; command clipped to [-p_max, p_max] [Pa]
-    allow_negative: bool = True  # negative commands (opposite chamber) possible [-]
-    variant: str = "robust"  # "robust" (default design) or "paper" (eqs. 3, 11-13, 15 exactly)
-    gain_ratio: float | None = None  # a = G / delta, in [0, 1) [-]; None: the variant's
-    disturbance_step_bound_rad: float | None = None  # D >= |d(k)-d(k-1)| [rad]; None: 2 r
-    switching_gain: float | None = None  # explicit G [units of s, SI] (experiments only)
-    boundary_width: float | None = None  # explicit delta [units of s, SI] (experiments only)
-    theta_limit_rad: float = DEFAULT_THETA_LIMIT_RAD  # plausible |theta|, |theta_ref| [rad]
-    require_minimum_phase: bool = True  # refuse B(z) zeros with |z| >= 1 [-]
-    input_delay: int | None = None  # periods from a command to the model input it sets [-];
-    # None: model.meta["command_to_input_delay"] if given, else 0 (the paper's assumption)
-    dhat_filter_s: float | None = None  # time constant of the d_hat low-pass [s]; 0: none
-    dhat_nyquist_zero: bool | None = None  # average d_hat over two samples (zero at z = -1)
-    switching_average: bool | None = None  # u_sw from (s(k-1) + s(k-2)) / 2 instead of s(k-1)
-    reference_model: bool | None = None  # track the eq. 7 free response from the release
-    tracking_pole: float | None = None  # double pole of the deviation from it [-], in [0, 1)
-    command_deadband_pa: float | None = None  # |u| below this gives u = 0 (valves rest) [Pa]
-    sensor_noise_std_rad: float | None = None  # noise the boundary layer must contain [rad]
-
-    def __post_init__(self) -> None:
-        if self.variant not in VARIANTS:
-            raise ParameterError(f"variant = {self.variant!r}; allowed: {', '.join(VARIANTS)}")
-        defaults = VARIANTS[self.variant]
-        for name, value in defaults.items():
-            if getattr(self, name) is None:
-                object.__setattr__(self, name, value)
-        check_range("p_max_pa", self.p_max_pa, 0.0, math.inf, "Pa", lo_open=True)
-        check_range("gain_ratio", self.gain_ratio, 0.0, 1.0, hi_open=True)
-        check_range("dhat_filter_s", self.dhat_filter_s, 0.0, 10.0, "s")
-        check_range("tracking_pole", self.tracking_pole, 0.0, 1.0, hi_open=True)
-        check_range("command_deadband_pa", self.command_deadband_pa, 0.0, math.inf, "Pa")
-        check_range("sensor_noise_std_rad", self.sensor_noise_std_rad, 0.0, 0.5, "rad")
-        if self.disturbance_step_bound_rad is not None:
-            check_range(
-                "disturbance_step_bound_rad", self.disturbance_step_bound_rad, 0.0, math.inf, "rad"
-            )
-        if self.switching_gain is not None:
-            check_range("switching_gain", self.switching_gain, 0.0, math.inf)
-        if self.boundary_width is not None:
-            check_range("boundary_width", self.boundary_width, 0.0, math.inf)
-        check_range("theta_limit_rad", self.theta_limit_rad, 0.0, math.pi, "rad", lo_open=True)
-        if self.input_delay is not None and (
-            int(self.input_delay) != self.input_delay or not 0 <= self.input_delay <= 5
-        ):
-            raise ParameterError(
-                f"input_delay = {self.input_delay!r} periods; allowed: an integer 0..5"
-            )
+from controllers.smc_params import VARIANTS, SmcParams  # noqa: F401 (re-exported)
 
 
 def _check_model(model: ArxModel, require_minimum_phase: bool) -> None:

@@ -216,6 +216,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", metavar="ARX.json", help="SMC model (default: identified)")
     ap.add_argument("--only", nargs="+", metavar="SCENARIO", help="subset of the scenarios")
     ap.add_argument("--controllers", nargs="+", default=["open", "smc_b20", "smc_b25", "pid_zn"])
+    ap.add_argument(
+        "--zn-design",
+        default="nominal",
+        metavar="SCENARIO",
+        help="twin the ZN experiment runs on (default: nominal)",
+    )
+    ap.add_argument(
+        "--pid-epsilon",
+        type=float,
+        default=0.0,
+        metavar="RAD_S",
+        help="deadband of the ZN PID on |sigma| [rad/s] (eq. 17's epsilon)",
+    )
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
     args = ap.parse_args(argv)
@@ -257,11 +270,17 @@ def main(argv: list[str] | None = None) -> int:
     if "pid_zn" in args.controllers:
         print("Ziegler-Nichols on the nominal twin", file=sys.stderr)
         try:
-            zn = ziegler_nichols_on_twin(nominal)
+            zn = ziegler_nichols_on_twin(scenario_config(nominal, SCENARIOS[args.zn_design]))
             gain, k1, k2 = zn.sigma_form()
             ctrl["pid_zn"] = (
                 "pid",
-                {"k1": k1, "k2": k2, "gain_pa_per_rad_s": gain, "p_max_pa": p_max},
+                {
+                    "k1": k1,
+                    "k2": k2,
+                    "gain_pa_per_rad_s": gain,
+                    "p_max_pa": p_max,
+                    "epsilon_rad_s": args.pid_epsilon,
+                },
             )
         except ControllerError as exc:
             print(f"ZN refused: {exc}", file=sys.stderr)
