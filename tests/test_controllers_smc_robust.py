@@ -1,0 +1,102 @@
+"""The robust SMC variant (the default) on an exact ARX plant simulated here (eq. 2).
+
+Recurrences it must enforce: with no disturbance the eq. 7 impedance exactly; with a constant
+disturbance d the surface residual s(k) = c3 (d - d_hat(k)), where d_hat is the two-sample mean
+of the one-step residuals d(k-1), d(k-2) passed through the first-order low-pass of weight
+lambda = Ts / (tau + Ts) - so s decays as (1 - lambda)^k. Robustness: with the input gain of
+the plant off by -30 % / +30 % or an unmodelled input lag of a quarter or half a period the closed loop is still a
+linear time-invariant loop whose only excitation is the initial error, so "bounded and settles"
+is the statement that its poles are inside the unit circle; checked on the response.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controllers.arx_model import ArxModel
+from controllers.impedance import ImpedanceSpec
+from controllers.smc import SmcController, SmcParams
+
+DT = 0.02
+M_, B_, K_ = 1.0, 25.0, 500.0
+C1, C2, C3 = M_ / DT**2, -2 * M_ / DT**2 - B_ / DT, M_ / DT**2 + B_ / DT + K_  # eq. 7 by hand
+DEN = np.polymul([1.0, -2 * 0.95 * math.cos(0.25), 0.95**2], [1.0, -0.6])
+A = -DEN[1:]
+B = np.array([2e-7, 1e-7, 0.5e-7])
+TAU = 0.02
+LAM = DT / (TAU + DT)
+
+
+def closed_loop(params, n, theta0=0.3, d=0.0, gain=1.0, lag=0.0):
+    """theta(0..n) with the plant y(k+1) = A y + gain B w(k - j) + d, where the plant's input
+    w(k) = (1 - lag) u(k) + lag u(k-1) lags the command by ``lag`` periods (a valve delay)."""
+    model = ArxModel(A=A, B=B, dt=DT, residual_bound=1e-4)
+    ctl = SmcController(model, ImpedanceSpec(M_, B_, K_), params)
+    u0 = theta0 * (1.0 - A.sum()) / (gain * B.sum())
+    ctl.reset(theta0, u0, theta_ref_rad=0.0)
+    y = [theta0] * 3
+    u = [u0] * 4
+    th, s = [theta0], []
+    for _ in range(n):
+        cmd = ctl.step(y[0], 0.0)
+        s.append(ctl.signals()["s"])
+        u = [cmd, *u[:-1]]
+        w = (1.0 - lag) * np.asarray(u[:3]) + lag * np.asarray(u[1:])
+        y_next = float(np.dot(A, y)) + gain * float(np.dot(B, w)) + d
+        y = [y_next, *y[:-1]]
+        th.append(y_next)
+    return np.array(th), np.array(s)
+
+
+def exact(**kw) -> SmcParams:
+    return SmcParams(p_max_pa=1e12, command_deadband_pa=0.0, **kw)
+
+
+def test_defaults_are_the_robust_variant() -> None:
+    p = SmcParams()
+    assert (p.variant, p.gain_ratio, p.dhat_filter_s) == ("robust", 0.0, TAU)
+    assert p.dhat_nyquist_zero and p.command_deadband_pa == 2000.0
+    assert SmcParams(variant="paper").gain_ratio == 0.8
+
+
+def test_no_disturbance_follows_eq7_exactly() -> None:
+    th, _ = closed_loop(exact(), 80)
+    e = np.concatenate(([th[0]], th))  # e(-1) = e(0): released at rest
+    res = C1 * e[:-2] + C2 * e[1:-1] + C3 * e[2:]
+    np.testing.assert_allclose(res, 0.0, atol=1e-9 * C3 * 0.3)
+
+
+def test_constant_disturbance_residual_is_the_filtered_estimate_error() -> None:
+    d, n = 1e-3, 60
+    th, _ = closed_loop(exact(), n, d=d)
+    e = np.concatenate(([th[0]], th))
+    res = C1 * e[:-2] + C2 * e[1:-1] + C3 * e[2:]  # s(k), k = 0..n-1
+    # d_raw(0) = 0 (onset), d_raw(k >= 1) = d; mean with the previous; low-pass from f(0) = 0
+    raw = np.full(n, d)
+    raw[0] = 0.0
+    mean = 0.5 * (raw + np.concatenate(([raw[0]], raw[:-1])))
+    f = np.zeros(n)
+    for k in range(1, n):
+        f[k] = f[k - 1] + LAM * (mean[k] - f[k - 1])
+    np.testing.assert_allclose(res, C3 * (d - f), rtol=1e-7, atol=1e-9 * C3 * d)
+    assert abs(res[-1]) < 1e-6 * C3 * d  # decays as (1 - lambda)^k
+
+
+@pytest.mark.parametrize(("gain", "lag"), [(0.7, 0.0), (1.3, 0.0), (1.0, 0.25), (1.0, 0.5)])
+def test_mismatched_plant_stays_bounded_and_settles(gain: float, lag: float) -> None:
+    th, _ = closed_loop(SmcParams(p_max_pa=1e12), 300, gain=gain, lag=lag)
+    assert np.all(np.isfinite(th))
+    assert np.max(np.abs(th)) <= 1.5 * 0.3
+    assert np.max(np.abs(th[-50:])) < 1e-3 * 0.3
+
+
+@pytest.mark.parametrize(("gain", "lag"), [(1.6, 0.0), (1.0, 0.5)])
+def test_the_paper_variant_has_the_smaller_margin(gain: float, lag: float) -> None:
+    """Where the robust default settles, the paper's a = 0.8 layer grows without bound."""
+    th, _ = closed_loop(SmcParams(p_max_pa=1e12), 300, gain=gain, lag=lag)
+    assert np.max(np.abs(th[-50:])) < 1e-3 * 0.3
+    with pytest.raises(ValueError, match="theta_rad"):  # diverges past the plausible 90 deg
+        closed_loop(SmcParams(variant="paper", p_max_pa=1e12), 300, gain=gain, lag=lag)
