@@ -4,9 +4,10 @@ Recurrences it must enforce: with no disturbance the eq. 7 impedance exactly; wi
 disturbance d the surface residual s(k) = c3 (d - d_hat(k)), where d_hat is the two-sample mean
 of the one-step residuals d(k-1), d(k-2) passed through the first-order low-pass of weight
 lambda = Ts / (tau + Ts) - so s decays as (1 - lambda)^k. Robustness: with the input gain of
-the plant off by -30 % / +30 % or an unmodelled input lag of a quarter or half a period the closed loop is still a
-linear time-invariant loop whose only excitation is the initial error, so "bounded and settles"
-is the statement that its poles are inside the unit circle; checked on the response.
+the plant off by -30 % / +30 % or an unmodelled input lag of a quarter or half a period, the
+closed loop (no clipping, no deadband) is still linear time-invariant with the initial error as
+its only excitation, so "bounded and settles" is the statement that its poles are inside the
+unit circle; checked on the response.
 """
 
 from __future__ import annotations
