@@ -10,14 +10,15 @@ k2 = 1/(Ti Td) [1/s^2].
 
 ``find_ultimate_gain(run_p_loop, dt, ...)`` finds Ku and Tu experimentally: ``run_p_loop(K)``
 runs the closed loop with the proportional gain K and returns the output time series sampled
-every ``dt`` [s]. For each run the extrema after a transient (``discard_fraction``) give the
-peak-to-peak amplitudes; a least-squares line through their logarithms gives the amplitude
-ratio per period (< 1 decaying, > 1 growing). A scan of ``gains_to_try`` (or a doubling search
-from ``k_start``) brackets the change from decaying to growing; bisection then narrows the
-bracket on the first ratio > 1 - ``ratio_tol`` to the relative width ``gain_rtol`` (with a
-saturating actuator every gain above Ku gives a sustained limit cycle, so "does not decay" is the
-criterion, not "grows"). Tu is the mean spacing
-of the upward mean crossings (linearly interpolated) at Ku.
+every ``dt`` [s]. ``analyse_oscillation`` decides whether a run oscillates at all and how its
+amplitude changes per period: cycles are counted by a Schmitt trigger whose threshold sits
+above the measurement noise (estimated from the record itself) and above a small fraction of
+the excitation, and they must be several with consistent periods - so a noisy sensor cannot pass
+for an oscillation and a settled loop's wiggle cannot either. A scan of ``gains_to_try`` (or a
+doubling search from ``k_start``) brackets the change from decaying to not decaying; bisection
+narrows it to ``gain_rtol``. When no gain oscillates, ``UltimateGainError`` says so instead of
+returning a gain (ZN refused rather than tuned on noise). Tu is the mean period of the cycles at
+Ku.
 Imports numpy and the standard library only.
 """
 
@@ -101,18 +102,22 @@ def analyse_oscillation(
     min_cycles: int = 4,
     period_cv_max: float = 0.2,
     noise_sigmas: float = 3.0,
+    min_amplitude_fraction: float = 0.02,
 ) -> Oscillation:
     """Amplitude ratio per period and period [s] of a SUSTAINED-looking oscillation in ``y``.
 
-    After the transient (``discard_fraction``), cycles are counted by a Schmitt trigger on y minus
-    its median with the threshold h = max(min(``noise_sigmas`` x the noise std (second
-    differences, ``noise_std_estimate``), half the robust half-range (5-95 percentiles)),
-    ``noise_floor`` x the range of the record): noise smaller than h cannot make a crossing, so
-    only swings larger than 2 h count. A record is an oscillation
-    only if it has at least ``min_cycles`` full cycles (upward crossing to upward crossing) whose
-    periods agree (coefficient of variation <= ``period_cv_max``); otherwise it counts as
-    decaying (ratio 0, period NaN) - pure noise, a loop that settled, or one swing. The ratio per
-    period is exp(slope x period) of a least-squares line through ln(peak-to-peak of each
+    After the transient (``discard_fraction``) cycles are counted by a Schmitt trigger on y
+    minus the centre of its 5-95 percentile range, with the threshold h = the largest of
+    min(``noise_sigmas`` x the noise std (``noise_std_estimate``), a quarter of the 5-95
+    range), ``noise_floor`` x the record's range and half of ``min_amplitude_fraction`` x the
+    record's range. Noise below h cannot make a crossing; a wiggle below 2 h (a regulator band
+    toggling at the sample rate after a large swing) is no oscillation of the loop. The cap on
+    the noise term keeps a fast oscillation (a few samples per period inflates the estimate)
+    detectable; the period test then rejects noise. A record is an oscillation only with at
+    least ``min_cycles`` full cycles (upward crossing to upward crossing) whose periods agree
+    (standard deviation <= ``period_cv_max`` x their mean, or one sample); otherwise it counts
+    as decaying (ratio 0, period NaN): pure noise, a settled loop, a single swing. The ratio
+    per period is exp(slope x period) of a least-squares line through ln(peak-to-peak of each
     cycle). Non-finite samples count as growing (ratio inf).
     """
     dt = check_dt(dt)
@@ -127,12 +132,13 @@ def analyse_oscillation(
     # a fast oscillation (a few samples per period) inflates the noise estimate: never let the
     # threshold exceed half of the record's robust half-range, and let the period test reject
     # noise instead
-    half_range = 0.5 * float(np.percentile(y, 95) - np.percentile(y, 5))
+    lo5, hi95 = np.percentile(y, [5.0, 95.0])
     h = max(
-        min(noise_sigmas * noise_std_estimate(y), 0.5 * half_range),
+        min(noise_sigmas * noise_std_estimate(y), 0.25 * float(hi95 - lo5)),
         noise_floor * max(scale, np.finfo(float).tiny),
     )
-    c = y - float(np.median(y))
+    h = max(h, 0.5 * min_amplitude_fraction * scale)  # a wiggle is no instability of the loop
+    c = y - 0.5 * float(lo5 + hi95)  # centre of the swing (a median fails on a lopsided wave)
     ups: list[int] = []
     state = 0  # -1 below -h, +1 above +h
     for k, v in enumerate(c):
@@ -146,7 +152,8 @@ def analyse_oscillation(
         return Oscillation(0.0, math.nan)
     idx = np.asarray(ups)
     periods = np.diff(idx) * dt
-    if float(np.std(periods)) > period_cv_max * float(np.mean(periods)):
+    # sampled crossings jitter by a sample: a few-samples-per-period mode keeps one-sample slack
+    if float(np.std(periods)) > max(period_cv_max * float(np.mean(periods)), dt):
         return Oscillation(0.0, math.nan)
     p2p = np.array([np.ptp(y[a:b]) for a, b in itertools.pairwise(ups)])
     t_mid = 0.5 * (idx[1:] + idx[:-1]) * dt

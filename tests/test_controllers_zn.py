@@ -75,7 +75,7 @@ def test_coarse_grid_without_refinement_is_refused() -> None:
 
 def test_analyse_oscillation_on_synthetic_signals() -> None:
     t = np.arange(4000) * DT
-    for ratio in (0.9, 1.0, 1.1):
+    for ratio in (0.99, 1.0, 1.01):  # stays above 2 % of the excitation over the record
         period = 0.37
         y = 2.0 + ratio ** (t / period) * np.sin(2 * math.pi * t / period + 0.3)
         o = analyse_oscillation(y, DT)
@@ -83,6 +83,11 @@ def test_analyse_oscillation_on_synthetic_signals() -> None:
         # the mean of a growing or decaying window is off-centre, which biases the crossings
         assert o.period_s == pytest.approx(period, rel=2e-3 if ratio == 1.0 else 1e-2)
     assert analyse_oscillation(np.exp(-t), DT).ratio_per_period == 0.0
+    # a sustained wiggle of 1 % of the excitation after a large transient is no oscillation
+    wiggle = np.where(
+        t < 5.0, 40.0 * np.exp(-t) * np.cos(17 * t), 0.2 * (-1.0) ** np.arange(t.size)
+    )
+    assert analyse_oscillation(wiggle, DT).ratio_per_period == 0.0
     assert analyse_oscillation(np.full(10, np.inf), DT).ratio_per_period == math.inf
 
 
