@@ -253,6 +253,7 @@ class SmcController:
         self._lam = self.dt / (tau + self.dt)  # first-order low-pass weight of d_hat [-]
         self._avg2 = bool(params.dhat_nyquist_zero)
         self._savg = bool(params.switching_average)
+        self._gdecay = float(params.gain_decay)
         self._refmodel = bool(params.reference_model)
         self._a1, self._a2 = -self._c2 / self._c3, -self._c1 / self._c3  # eq. 7 recurrence
         q = float(params.tracking_pole)
@@ -294,6 +295,7 @@ class SmcController:
         self._sig = (0.0, 0.0, v0, 0.0, u0, u0, y0 - self._yr)
         self._dprev = self._df = None  # previous raw d_hat, filtered d_hat (set at step 1)
         self._s_prev = 0.0  # s(k-2)
+        self._gfac = 1.0  # adaptive factor on G (gain_decay per crossing of the surface)
         self._r = self._r_prev = None  # reference-model deviation r(k), r(k-1)
 
     def step(
@@ -376,6 +378,8 @@ class SmcController:
                 if self._refmodel
                 else (c1 * e1 + c2 * e) * self._inv_c3b0
             )  # (11)
+        if s * self._s_prev < 0.0:  # the surface was crossed: the reaching phase is over
+            self._gfac *= self._gdecay
         s_sw = 0.5 * (s + self._s_prev) if self._savg else s
         self._s_prev = s
         if self._inv_delta:
@@ -383,7 +387,7 @@ class SmcController:
             sat = 1.0 if r > 1.0 else -1.0 if r < -1.0 else r  # (15)
         else:
             sat = 1.0 if s_sw > 0.0 else -1.0 if s_sw < 0.0 else 0.0
-        v_sw = -self._g_c3b0 * sat  # (12)
+        v_sw = -self._g_c3b0 * self._gfac * sat  # (12)
         u_cmd = (v_eq + v_sw + uoff) / us  # (13) [Pa]
         u = self._lo if u_cmd < self._lo else self._hi if u_cmd > self._hi else u_cmd
         if -self._db < u < self._db:

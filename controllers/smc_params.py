@@ -18,16 +18,18 @@ VARIANTS: dict[str, dict[str, float | bool]] = {
         "dhat_filter_s": 0.0,
         "dhat_nyquist_zero": False,
         "switching_average": False,
+        "gain_decay": 1.0,
         "reference_model": False,
         "tracking_pole": 0.5,
         "command_deadband_pa": 0.0,
         "sensor_noise_std_rad": 0.0,
     },
     "robust": {
-        "gain_ratio": 0.0,
+        "gain_ratio": 0.8,
         "dhat_filter_s": 0.02,
         "dhat_nyquist_zero": True,
-        "switching_average": True,
+        "switching_average": False,
+        "gain_decay": 0.5,
         "reference_model": False,
         "tracking_pole": 0.5,
         "command_deadband_pa": 2000.0,
@@ -54,6 +56,7 @@ class SmcParams:
     dhat_filter_s: float | None = None  # time constant of the d_hat low-pass [s]; 0: none
     dhat_nyquist_zero: bool | None = None  # average d_hat over two samples (zero at z = -1)
     switching_average: bool | None = None  # u_sw from (s(k-1) + s(k-2)) / 2 instead of s(k-1)
+    gain_decay: float | None = None  # G is multiplied by this at each sign change of s [-]
     reference_model: bool | None = None  # track the eq. 7 free response from the release
     tracking_pole: float | None = None  # double pole of the deviation from it [-], in [0, 1)
     command_deadband_pa: float | None = None  # |u| below this gives u = 0 (valves rest) [Pa]
@@ -70,6 +73,7 @@ class SmcParams:
         check_range("gain_ratio", self.gain_ratio, 0.0, 1.0, hi_open=True)
         check_range("dhat_filter_s", self.dhat_filter_s, 0.0, 10.0, "s")
         check_range("tracking_pole", self.tracking_pole, 0.0, 1.0, hi_open=True)
+        check_range("gain_decay", self.gain_decay, 0.0, 1.0)
         check_range("command_deadband_pa", self.command_deadband_pa, 0.0, math.inf, "Pa")
         check_range("sensor_noise_std_rad", self.sensor_noise_std_rad, 0.0, 0.5, "rad")
         if self.disturbance_step_bound_rad is not None:

@@ -1,10 +1,12 @@
 """The robust SMC variant (the default) on an exact ARX plant simulated here (eq. 2).
 
 Recurrences it must enforce: with no disturbance the eq. 7 impedance exactly; with a constant
-disturbance d the surface residual s(k) = c3 (d - d_hat(k)), where d_hat is the two-sample mean
-of the one-step residuals d(k-1), d(k-2) passed through the first-order low-pass of weight
-lambda = Ts / (tau + Ts) - so s decays as (1 - lambda)^k. Robustness: with the input gain of
-the plant off by -30 % / +30 % or an unmodelled input lag of a quarter or half a period, the
+disturbance d and G = 0 the surface residual s(k) = c3 (d - d_hat(k)), where d_hat is the
+two-sample mean of the one-step residuals d(k-1), d(k-2) passed through the first-order low-pass
+of weight lambda = Ts / (tau + Ts) - so s decays as (1 - lambda)^k; with the default G the same
+minus G g(k) sat(s(k-1) / delta), g halving at each crossing of the surface.
+
+Robustness: with the input gain of the plant off by -30 % / +30 % or an unmodelled input lag of a quarter or half a period, the
 closed loop (no clipping, no deadband) is still linear time-invariant with the initial error as
 its only excitation, so "bounded and settles" is the statement that its poles are inside the
 unit circle; checked on the response.
@@ -58,9 +60,11 @@ def exact(**kw) -> SmcParams:
 
 def test_defaults_are_the_robust_variant() -> None:
     p = SmcParams()
-    assert (p.variant, p.gain_ratio, p.dhat_filter_s) == ("robust", 0.0, TAU)
+    assert (p.variant, p.gain_ratio, p.gain_decay, p.dhat_filter_s) == ("robust", 0.8, 0.5, TAU)
     assert p.dhat_nyquist_zero and p.command_deadband_pa == 2000.0
-    assert SmcParams(variant="paper").gain_ratio == 0.8
+    q = SmcParams(variant="paper")
+    assert (q.gain_ratio, q.gain_decay, q.dhat_filter_s, q.command_deadband_pa) == (0.8, 1, 0, 0)
+    assert not q.dhat_nyquist_zero
 
 
 def test_no_disturbance_follows_eq7_exactly() -> None:
@@ -70,20 +74,45 @@ def test_no_disturbance_follows_eq7_exactly() -> None:
     np.testing.assert_allclose(res, 0.0, atol=1e-9 * C3 * 0.3)
 
 
-def test_constant_disturbance_residual_is_the_filtered_estimate_error() -> None:
-    d, n = 1e-3, 60
-    th, _ = closed_loop(exact(), n, d=d)
-    e = np.concatenate(([th[0]], th))
-    res = C1 * e[:-2] + C2 * e[1:-1] + C3 * e[2:]  # s(k), k = 0..n-1
-    # d_raw(0) = 0 (onset), d_raw(k >= 1) = d; mean with the previous; low-pass from f(0) = 0
+def filtered_estimate(d: float, n: int) -> np.ndarray:
+    """d_hat(k): d_raw(0) = 0 (onset), d_raw(k >= 1) = d; two-sample mean; low-pass, f(0) = 0."""
     raw = np.full(n, d)
     raw[0] = 0.0
     mean = 0.5 * (raw + np.concatenate(([raw[0]], raw[:-1])))
     f = np.zeros(n)
     for k in range(1, n):
         f[k] = f[k - 1] + LAM * (mean[k] - f[k - 1])
+    return f
+
+
+def test_constant_disturbance_residual_is_the_filtered_estimate_error() -> None:
+    d, n = 1e-3, 60
+    th, _ = closed_loop(exact(gain_ratio=0.0), n, d=d)
+    e = np.concatenate(([th[0]], th))
+    res = C1 * e[:-2] + C2 * e[1:-1] + C3 * e[2:]  # s(k), k = 0..n-1
+    f = filtered_estimate(d, n)
     np.testing.assert_allclose(res, C3 * (d - f), rtol=1e-7, atol=1e-9 * C3 * d)
     assert abs(res[-1]) < 1e-6 * C3 * d  # decays as (1 - lambda)^k
+
+
+def test_adaptive_switching_gain_halves_at_each_crossing_of_the_surface() -> None:
+    """s(k) = c3 (d - d_hat(k)) - G g(k) sat(s(k-1) / delta), g(k) = 0.5^(crossings so far),
+    with the rule delta = c3 D / (1 - a), G = a delta, D = 2 residual_bound (a = 0.8)."""
+    d, n = 5e-4, 80
+    th, _ = closed_loop(exact(), n, d=d)
+    e = np.concatenate(([th[0]], th))
+    res = C1 * e[:-2] + C2 * e[1:-1] + C3 * e[2:]
+    delta = C3 * 2e-4 / (1.0 - 0.8)
+    G = 0.8 * delta
+    f = filtered_estimate(d, n)
+    g, expected = 1.0, [C3 * (d - f[0])]  # step 0: s(-1) taken as 0
+    for k in range(1, n):
+        if k >= 2 and res[k - 1] * res[k - 2] < 0.0:
+            g *= 0.5
+        sat = min(1.0, max(-1.0, res[k - 1] / delta))
+        expected.append(C3 * (d - f[k]) - G * g * sat)
+    np.testing.assert_allclose(res, expected, rtol=1e-7, atol=1e-9 * C3 * d)
+    assert np.any(np.diff(np.sign(res[1:])) != 0)  # the surface was crossed: the decay acted
 
 
 @pytest.mark.parametrize(("gain", "lag"), [(0.7, 0.0), (1.3, 0.0), (1.0, 0.25), (1.0, 0.5)])
