@@ -6,10 +6,12 @@ two-sample mean of the one-step residuals d(k-1), d(k-2) passed through the firs
 of weight lambda = Ts / (tau + Ts) - so s decays as (1 - lambda)^k; with the default G the same
 minus G g(k) sat(s(k-1) / delta), g halving at each crossing of the surface.
 
-Robustness: with the input gain of the plant off by -30 % / +30 % or an unmodelled input lag of a quarter or half a period, the
-closed loop (no clipping, no deadband) is still linear time-invariant with the initial error as
-its only excitation, so "bounded and settles" is the statement that its poles are inside the
-unit circle; checked on the response.
+Robustness: with the plant's input gain off by -30 % / +30 % or an unmodelled input lag of a
+quarter or half a period. Without clipping and deadband, and once the switching gain has halved
+away at the crossings of the surface, the loop is linear time-invariant with no excitation but
+its state, so "bounded and settles" is the statement that its poles are inside the unit circle;
+checked on the response, and contrasted with the paper variant, which diverges at gain x1.6 or
+half a period of lag.
 """
 
 from __future__ import annotations
