@@ -67,29 +67,36 @@ closest tracking of the twin it was identified on, 1.35-1.45 deg RMS with the 5 
 coupling, but a limit cycle at fine coupling and on E -20 %, damping -30 %, bluetooth).
 ``"robust"`` (default) keeps eqs. 3, 11 and changes what the closed loop (14) showed fragile:
 
-1. G = 0 (a = 0). Inside the layer s(k) = -a s(k-1) + c3 d~(k): with a plant the model does not
-   describe, the effective factor on s(k-1) is a times an unknown gain and phase, and any a > 0
-   limit-cycles on some perturbed twin. With a = 0, s(k) = c3 d~(k) with no memory: |s| is
-   bounded by the disturbance change alone, whatever its history; no reaching dynamics to lose.
+1. Adaptive switching gain (``gain_decay`` = 0.5): G starts at the rule's a delta (a = 0.8)
+   and is halved each time s(k-1) changes sign. Inside the layer s(k) = -a g(k) s(k-1)
+   + c3 d~(k) with g(k) = 0.5^(crossings so far). While reaching (s of one sign: the release
+   transient, the model's largest prediction errors) the full gain pulls s toward the surface
+   (s -> c3 d~ / (1 + a) for a slowly varying d~); each crossing shows that the layer's
+   alternating pole -a g is being excited, and halving it makes the factor decay
+   geometrically, so the loop ends as G = 0: s(k) = c3 d~(k), bounded by the disturbance change
+   alone, with no memory for a mismatched plant to destabilise. A constant a > 0 limit-cycles on
+   some perturbed twin (a = 0.3: damping -30 %, valve delay x2; a = 0.8: even the nominal twin
+   at fine coupling); a = 0 throughout tracks the eq. 7 response within 1.9 deg RMS only.
 2. d_hat = (d(k-1) + d(k-2)) / 2 (``dhat_nyquist_zero``). The model's input is the pressure
    MEASURED at each sample, while the body responds to the pressure during the period; a fast
    pressure change leaves a residual that alternates in sign. Fed back one-to-one (eq. 3) it
    drives a +-17 kPa command alternating every period at rest. The mean has a zero at z = -1.
 3. First-order low-pass of d_hat, tau = 20 ms (``dhat_filter_s``; weight Ts / (tau + Ts)): the
-   Q filter of a disturbance observer. A model gain error eps enters the input through
-   eps Q(z) instead of eps: the loop through d_hat is a contraction while |eps Q| < 1 at every
-   frequency, and |Q| <= 1 with |Q(-1)| = 0 here.
+   Q filter of a disturbance observer. A model gain error eps is fed back through eps Q(z)
+   instead of eps (a small-gain argument: the d_hat loop stays stable while |eps Q| < 1 at
+   every frequency; |Q| <= 1, Q(-1) = 0 here). On an exact ARX plant the default settles with
+   the input gain x0.5..x1.6 and half a period of unmodelled lag, the paper's only x0.5..x1.3
+   and a quarter period (tests/test_controllers_smc_robust.py).
 4. Command deadband, 2 kPa (``command_deadband_pa``): |u| below it gives u = 0. Zero is the
    robot's own rest (both chambers vented, the spring returns it to 0), so no offset follows;
    it ends the regulator re-opening valves around a few hundred pascals (no valve chatter).
-   2 kPa is about 2 deg of static bend, below the 0.5 deg criterion only after the body's own
-   decay, which the open-loop robot provides.
+   2 kPa would hold about 2 deg of static bend, but commands that small occur only near rest,
+   where venting lets the body's own spring and damping finish the return.
 
-Price: s(k) = c3 d~ with the filtered d_hat follows the disturbance with a lag, so the eq. 7
-free response is tracked within 1.9 deg RMS over the first second (b = 25, nominal twin, fine
-coupling) instead of 1.5; the error is the first 0.2 s, where venting cannot follow the target's
-initial acceleration, and every design that beat 1.5 deg (a >= 0.5) limit-cycled on a perturbed
-twin (docs/control.md: the table of what was tried). Options not on by default:
+Result (scripts/scenarios.py, fine coupling, designed on the nominal twin): b = 25 beats open
+loop on all 12 scenarios and tracks the eq. 7 free response within 1.34 deg RMS on the nominal
+twin; b = 20 on 11 (E -20 %: residual 13.6 deg vs the 12.0 half of open loop). Everything
+tried, with numbers: docs/control.md. Options not on by default:
 ``switching_average`` (u_sw from (s(k-1) + s(k-2)) / 2: poles z^2 + (a/2) z + a/2),
 ``reference_model`` with ``tracking_pole`` (track the eq. 7 free response from the release
 with a faster deviation decay), ``sensor_noise_std_rad`` (delta >= 3 sigma of s from sensor

@@ -63,11 +63,23 @@ class ZnGains:
         return PidParams(dt=dt, k1=k1, k2=k2, gain_pa_per_rad_s=gain, **overrides)  # type: ignore[arg-type]
 
 
-def zn_gains(ku: float, tu_s: float) -> ZnGains:
-    """Classic ZN PID: Kp = 0.6 Ku, Ti = Tu/2, Td = Tu/8 (Ku [Pa/rad], Tu [s])."""
+# Ziegler-Nichols family of closed-loop rules: (Kp / Ku, Ti / Tu, Td / Tu)
+ZN_RULES: dict[str, tuple[float, float, float]] = {
+    "classic": (0.6, 0.5, 0.125),  # Ziegler and Nichols 1942: quarter-amplitude decay
+    "some-overshoot": (0.33, 0.5, 1.0 / 3.0),  # the "some overshoot" variant
+    "no-overshoot": (0.2, 0.5, 1.0 / 3.0),  # the "no overshoot" variant
+}
+
+
+def zn_gains(ku: float, tu_s: float, rule: str = "classic") -> ZnGains:
+    """ZN PID from Ku [Pa/rad] and Tu [s]: classic Kp = 0.6 Ku, Ti = Tu/2, Td = Tu/8, or another
+    rule of ``ZN_RULES`` (same experiment, milder gains)."""
     ku = check_range("ku", ku, 0.0, math.inf, "Pa/rad", lo_open=True)
     tu = check_range("tu_s", tu_s, 0.0, math.inf, "s", lo_open=True)
-    return ZnGains(kp=0.6 * ku, ti_s=tu / 2.0, td_s=tu / 8.0)
+    if rule not in ZN_RULES:
+        raise ParameterError(f"rule = {rule!r}; allowed: {', '.join(ZN_RULES)}")
+    kp, ti, td = ZN_RULES[rule]
+    return ZnGains(kp=kp * ku, ti_s=ti * tu, td_s=td * tu)
 
 
 class Oscillation(NamedTuple):

@@ -229,6 +229,7 @@ def main(argv: list[str] | None = None) -> int:
         metavar="RAD_S",
         help="deadband of the ZN PID on |sigma| [rad/s] (eq. 17's epsilon)",
     )
+    ap.add_argument("--zn-rule", default="some-overshoot", help="ZN rule (controllers.ZN_RULES)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
     args = ap.parse_args(argv)
@@ -237,7 +238,6 @@ def main(argv: list[str] | None = None) -> int:
     from controllers.base import ControllerError
     from twin.identify_twin import identify_default_model
     from twin.physics.config import TwinConfig
-    from twin.tuning import ziegler_nichols_on_twin
 
     t0 = time.perf_counter()
     nominal = TwinConfig().with_overrides(
@@ -270,7 +270,12 @@ def main(argv: list[str] | None = None) -> int:
     if "pid_zn" in args.controllers:
         print("Ziegler-Nichols on the nominal twin", file=sys.stderr)
         try:
-            zn = ziegler_nichols_on_twin(scenario_config(nominal, SCENARIOS[args.zn_design]))
+            from controllers.ziegler_nichols import zn_gains
+            from twin.tuning import ultimate_gain_on_twin
+
+            ult = ultimate_gain_on_twin(scenario_config(nominal, SCENARIOS[args.zn_design]))
+            print(f"ZN: ku = {ult.ku:.4g} Pa/rad, tu = {ult.tu_s:.4g} s", file=sys.stderr)
+            zn = zn_gains(ult.ku, ult.tu_s, args.zn_rule)
             gain, k1, k2 = zn.sigma_form()
             ctrl["pid_zn"] = (
                 "pid",

@@ -4,8 +4,9 @@ The ultimate gain Ku [Pa/rad] and period Tu [s] come from a proportional loop on
 plant: the chamber is held at the actuation pressure, released, and from then on the signed
 command u = -K theta [Pa] (clipped to the supply, negative values inflating the opposite chamber)
 drives the same pressure setpoints as every controller. ``find_ultimate_gain`` brackets and
-bisects the smallest K whose oscillation no longer decays; the classic ZN rule then gives the
-PID (``controllers.ziegler_nichols.zn_gains``). Results are cached per configuration in the
+bisects the smallest K whose oscillation no longer decays (a run of pure sensor noise is no
+oscillation: ``UltimateGainError`` when none is found); the ZN "some overshoot" rule then gives
+the PID (``controllers.ziegler_nichols.zn_gains``). Results are cached per configuration in the
 process (one search is a few dozen 2 s runs).
 """
 
@@ -20,6 +21,11 @@ from twin.experiment import DeactuationSpec, run_deactuation
 from twin.physics.config import TwinConfig
 
 _CACHE: dict[tuple[TwinConfig, float], tuple[UltimateGain, ZnGains]] = {}
+# The sigma-form PID brakes only once de/dt exceeds |e| / Td: the classic Td = Tu / 8 brakes too
+# late to beat open loop on the twin (residual 13 deg vs 17 on the bluetooth twin), the ZN
+# "some overshoot" rule (Kp = 0.33 Ku, Ti = Tu / 2, Td = Tu / 3) from the same experiment does
+# (5.1 deg; docs/control.md).
+ZN_RULE = "some-overshoot"
 P_LOOP_DURATION_S = 3.0  # long enough for about ten periods of the body's swing [s]
 GAINS_TO_TRY_PA_PER_RAD = tuple(1e3 * 2.0**k for k in range(0, 12))  # 1 kPa/rad .. 2 MPa/rad
 
@@ -85,5 +91,5 @@ def _tune(cfg: TwinConfig, duration_s: float) -> tuple[UltimateGain, ZnGains]:
             ratio_tol=0.02,
             max_runs=40,
         )
-        _CACHE[key] = (ult, zn_gains(ult.ku, ult.tu_s))
+        _CACHE[key] = (ult, zn_gains(ult.ku, ult.tu_s, ZN_RULE))
     return _CACHE[key]
