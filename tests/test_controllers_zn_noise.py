@@ -84,3 +84,19 @@ def test_noise_alone_is_no_oscillation_but_a_noisy_sine_is() -> None:
     o = analyse_oscillation(np.sin(2 * math.pi * t / period) + noise, DT)
     assert o.ratio_per_period == pytest.approx(1.0, abs=0.03)
     assert o.period_s == pytest.approx(period, rel=0.02)
+
+
+def test_zn_rule_table() -> None:
+    """Published ZN variants (Kp/Ku, Ti/Tu, Td/Tu): 0.6, 1/2, 1/8; 0.33, 1/2, 1/3; 0.2, 1/2, 1/3."""
+    from controllers.base import ParameterError
+    from controllers.ziegler_nichols import zn_gains
+
+    for rule, (kp, ti, td) in {
+        "classic": (600.0, 0.2, 0.05),
+        "some-overshoot": (330.0, 0.2, 0.4 / 3.0),
+        "no-overshoot": (200.0, 0.2, 0.4 / 3.0),
+    }.items():
+        g = zn_gains(1000.0, 0.4, rule)
+        assert (g.kp, g.ti_s, g.td_s) == pytest.approx((kp, ti, td), rel=1e-12)
+    with pytest.raises(ParameterError, match="rule = 'pessen'"):
+        zn_gains(1000.0, 0.4, "pessen")
