@@ -60,7 +60,8 @@ def test_ziegler_nichols_on_twin_gives_a_usable_pid():
     ult = ultimate_gain_on_twin(cfg)
     assert 0.05 < ult.tu_s < 1.0 and ult.ku > 0
     zn = ziegler_nichols_on_twin(cfg)
-    assert zn.kp == pytest.approx(0.6 * ult.ku)
+    # the ZN "some overshoot" rule (twin.tuning.ZN_RULE): Kp = 0.33 Ku, Ti = Tu / 2, Td = Tu / 3
+    assert (zn.kp, zn.ti_s, zn.td_s) == pytest.approx((0.33 * ult.ku, ult.tu_s / 2, ult.tu_s / 3))
     ctrl = build_controller("pid", {}, cfg)  # gains from ZN
     ctrl.reset(0.1)
     assert math.isfinite(ctrl.step(0.1, 0.0))

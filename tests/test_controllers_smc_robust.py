@@ -132,3 +132,14 @@ def test_the_paper_variant_has_the_smaller_margin(gain: float, lag: float) -> No
     assert np.max(np.abs(th[-50:])) < 1e-3 * 0.3
     with pytest.raises(ValueError, match="theta_rad"):  # diverges past the plausible 90 deg
         closed_loop(SmcParams(variant="paper", p_max_pa=1e12), 300, gain=gain, lag=lag)
+
+
+def test_registry_builds_either_variant_by_key() -> None:
+    from controllers.registry import build_controller
+
+    model = ArxModel(A=A, B=B, dt=DT, residual_bound=1e-4)
+    imp = {"m": M_, "b": B_, "k_bar": K_}
+    paper = build_controller("smc", dt=DT, model=model, variant="paper", **imp)
+    robust = build_controller("smc", dt=DT, model=model, **imp)
+    assert paper.params.variant == "paper" and paper.params.gain_decay == 1.0
+    assert robust.params.variant == "robust" and robust.params.gain_decay == 0.5
