@@ -112,9 +112,10 @@ def test_increasing_b_lowers_the_overshoot(sweeps):
 def test_increasing_m_lengthens_settling(sweeps):
     ts = [sweeps[f"smc_m{m:g}"]["settling_time_s"] for m in (1, 2, 4)]
     ts_1deg = [sweeps[f"smc_m{m:g}"]["settling_time_1deg_s"] for m in (1, 2, 4)]
-    # m = 2 and 4 stay outside the 2 % band (0.76 deg) up to the end of the 2 s record
-    assert ts[0] < ts[1] <= ts[2]
-    assert ts_1deg[0] < ts_1deg[1] < ts_1deg[2]
+    # every m settles now (robust SMC default); the 2 % band orders them, the coarser 1 deg band
+    # only separates m = 1 from the heavier targets (m = 4 re-enters it slightly before m = 2)
+    assert ts[0] < ts[1] <= ts[2] < 1.0
+    assert ts_1deg[0] < min(ts_1deg[1], ts_1deg[2])
 
 
 def test_increasing_m_raises_overshoot_and_iae(sweeps):
