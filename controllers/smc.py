@@ -62,13 +62,45 @@ input v(k-1+D)) and places y(k+D+1) on the surface s(k+D) = 0: eq. (11) shifted 
 the reference held at theta_ref(k+1). Inside the layer s(k+D) = -a s(k-1) + (prediction errors),
 poles of modulus a^(1/(D+1)): stable for a < 1, but closer to the unit circle as D grows.
 
-Gain ratio: a = 0.8 by default. On the twin (D = 1, r = 2.6 deg max one-step residual) the RMS
-distance to the eq. (7) free response falls from 2.3 deg (a = 0) through 1.64 (a = 0.5) to
-1.45 deg (a = 0.8) and the layer is lost at a = 0.9 (chatter); 0.8 keeps a margin below that.
-The price is robustness: on a robot 20 % softer than its model the large G saturates the
-command and the loop chatters (residual vibration 37 deg vs 24 deg open loop), while a = 0.3
-still cuts it to 7.7 deg (tracking the nominal model within 1.9 deg RMS instead of 1.45). Choose
-a small a when the plant may drift from its identified model (wear, another robot).
+Variants (``SmcParams.variant``). ``"paper"``: the law above exactly, a = 0.8 (the old default:
+closest tracking of the twin it was identified on, 1.35-1.45 deg RMS with the 5 ms chunked
+coupling, but a limit cycle at fine coupling and on E -20 %, damping -30 %, bluetooth).
+``"robust"`` (default) keeps eqs. 3, 11 and changes what the closed loop (14) showed fragile:
+
+1. Adaptive switching gain (``gain_decay`` = 0.5): G starts at the rule's a delta (a = 0.8)
+   and is halved each time s(k-1) changes sign. Inside the layer s(k) = -a g(k) s(k-1)
+   + c3 d~(k) with g(k) = 0.5^(crossings so far). While reaching (s of one sign: the release
+   transient, the model's largest prediction errors) the full gain pulls s toward the surface
+   (s -> c3 d~ / (1 + a) for a slowly varying d~); each crossing shows that the layer's
+   alternating pole -a g is being excited, and halving it makes the factor decay
+   geometrically, so the loop ends as G = 0: s(k) = c3 d~(k), bounded by the disturbance change
+   alone, with no memory for a mismatched plant to destabilise. A constant a > 0 limit-cycles on
+   some perturbed twin (a = 0.3: damping -30 %, valve delay x2; a = 0.8: even the nominal twin
+   at fine coupling); a = 0 throughout tracks the eq. 7 response within 1.9 deg RMS only.
+2. d_hat = (d(k-1) + d(k-2)) / 2 (``dhat_nyquist_zero``). The model's input is the pressure
+   MEASURED at each sample, while the body responds to the pressure during the period; a fast
+   pressure change leaves a residual that alternates in sign. Fed back one-to-one (eq. 3) it
+   drives a +-17 kPa command alternating every period at rest. The mean has a zero at z = -1.
+3. First-order low-pass of d_hat, tau = 20 ms (``dhat_filter_s``; weight Ts / (tau + Ts)): the
+   Q filter of a disturbance observer. A model gain error eps is fed back through eps Q(z)
+   instead of eps (a small-gain argument: the d_hat loop stays stable while |eps Q| < 1 at
+   every frequency; |Q| <= 1, Q(-1) = 0 here). On an exact ARX plant the default settles with
+   the input gain x0.5..x1.6 and half a period of unmodelled lag, the paper's only x0.5..x1.3
+   and a quarter period (tests/test_controllers_smc_robust.py).
+4. Command deadband, 2 kPa (``command_deadband_pa``): |u| below it gives u = 0. Zero is the
+   robot's own rest (both chambers vented, the spring returns it to 0), so no offset follows;
+   it ends the regulator re-opening valves around a few hundred pascals (no valve chatter).
+   2 kPa would hold about 2 deg of static bend, but commands that small occur only near rest,
+   where venting lets the body's own spring and damping finish the return.
+
+Result (scripts/scenarios.py, fine coupling, designed on the nominal twin): b = 25 beats open
+loop on all 12 scenarios and tracks the eq. 7 free response within 1.34 deg RMS on the nominal
+twin; b = 20 on 11 (E -20 %: residual 13.6 deg vs the 12.0 half of open loop). Everything
+tried, with numbers: docs/control.md. Options not on by default:
+``switching_average`` (u_sw from (s(k-1) + s(k-2)) / 2: poles z^2 + (a/2) z + a/2),
+``reference_model`` with ``tracking_pole`` (track the eq. 7 free response from the release
+with a faster deviation decay), ``sensor_noise_std_rad`` (delta >= 3 sigma of s from sensor
+noise, sigma_s = sigma sqrt(c1^2 + c2^2 + c3^2)).
 
 Refused models (``ModelError``): delay > 0; B_0 = 0 or |B_0| <= 3 B_std[0] when B_std is known;
 zeros of B(z) on or outside the unit circle (u_eq inverts B, so the input would diverge) unless
@@ -86,15 +118,12 @@ Imports numpy (construction only) and the standard library.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from operator import mul
 
 import numpy as np
 
 from controllers.arx_model import ArxModel
 from controllers.base import (
-    DEFAULT_P_MAX_PA,
-    DEFAULT_THETA_LIMIT_RAD,
     U_UNITS,
     Y_UNITS,
     ModelError,
@@ -109,41 +138,7 @@ from controllers.base import (
     command_limits,
 )
 from controllers.impedance import DiscreteImpedance, ImpedanceSpec
-
-
-@dataclass(frozen=True)
-class SmcParams:
-    """Tuning-free parameters of the SMC (G and delta follow from the model, see module doc)."""
-
-    p_max_pa: float = DEFAULT_P_MAX_PA  # supply limit; command clipped to [-p_max, p_max] [Pa]
-    allow_negative: bool = True  # negative commands (opposite chamber) possible [-]
-    gain_ratio: float = 0.8  # a = G / delta, in [0, 1) [-]; see the module docstring
-    disturbance_step_bound_rad: float | None = None  # D >= |d(k)-d(k-1)| [rad]; None: 2 r
-    switching_gain: float | None = None  # explicit G [units of s, SI] (experiments only)
-    boundary_width: float | None = None  # explicit delta [units of s, SI] (experiments only)
-    theta_limit_rad: float = DEFAULT_THETA_LIMIT_RAD  # plausible |theta|, |theta_ref| [rad]
-    require_minimum_phase: bool = True  # refuse B(z) zeros with |z| >= 1 [-]
-    input_delay: int | None = None  # periods from a command to the model input it sets [-];
-    # None: model.meta["command_to_input_delay"] if given, else 0 (the paper's assumption)
-
-    def __post_init__(self) -> None:
-        check_range("p_max_pa", self.p_max_pa, 0.0, math.inf, "Pa", lo_open=True)
-        check_range("gain_ratio", self.gain_ratio, 0.0, 1.0, hi_open=True)
-        if self.disturbance_step_bound_rad is not None:
-            check_range(
-                "disturbance_step_bound_rad", self.disturbance_step_bound_rad, 0.0, math.inf, "rad"
-            )
-        if self.switching_gain is not None:
-            check_range("switching_gain", self.switching_gain, 0.0, math.inf)
-        if self.boundary_width is not None:
-            check_range("boundary_width", self.boundary_width, 0.0, math.inf)
-        check_range("theta_limit_rad", self.theta_limit_rad, 0.0, math.pi, "rad", lo_open=True)
-        if self.input_delay is not None and (
-            int(self.input_delay) != self.input_delay or not 0 <= self.input_delay <= 5
-        ):
-            raise ParameterError(
-                f"input_delay = {self.input_delay!r} periods; allowed: an integer 0..5"
-            )
+from controllers.smc_params import VARIANTS, SmcParams  # noqa: F401 (re-exported)
 
 
 def _check_model(model: ArxModel, require_minimum_phase: bool) -> None:
@@ -241,6 +236,10 @@ class SmcController:
         a = params.gain_ratio
         band = self._c3 * d_bound
         delta = band / (1.0 - a) if params.boundary_width is None else params.boundary_width * ys
+        c_norm = math.sqrt(self._c1**2 + self._c2**2 + self._c3**2)
+        noise_s = 3.0 * float(params.sensor_noise_std_rad) * ys * c_norm  # 3 sigma of s(k-1)
+        if params.boundary_width is None and noise_s > delta:
+            delta = noise_s
         G = a * delta if params.switching_gain is None else params.switching_gain * ys
         self._delta, self._G = delta, G
         self._inv_delta = 1.0 / delta if delta > 0.0 else 0.0
@@ -259,6 +258,17 @@ class SmcController:
         else:
             delay = params.input_delay
         self.input_delay = int(delay)
+        tau = float(params.dhat_filter_s)
+        self._lam = self.dt / (tau + self.dt)  # first-order low-pass weight of d_hat [-]
+        self._avg2 = bool(params.dhat_nyquist_zero)
+        self._savg = bool(params.switching_average)
+        self._gdecay = float(params.gain_decay)
+        self._refmodel = bool(params.reference_model)
+        self._a1, self._a2 = -self._c2 / self._c3, -self._c1 / self._c3  # eq. 7 recurrence
+        q = float(params.tracking_pole)
+        # deviation from the reference model: e(k+1) = 2 q e(k) - q^2 e(k-1)
+        self._k1, self._k2 = q * q, -2.0 * q
+        self._db = float(params.command_deadband_pa)
         self._ready = False
         self._sig = (0.0, 0.0, -self._uoff, 0.0, 0.0, 0.0, 0.0)
 
@@ -292,6 +302,10 @@ class SmcController:
         self._first = True
         self._ready = True
         self._sig = (0.0, 0.0, v0, 0.0, u0, u0, y0 - self._yr)
+        self._dprev = self._df = None  # previous raw d_hat, filtered d_hat (set at step 1)
+        self._s_prev = 0.0  # s(k-2)
+        self._gfac = 1.0  # adaptive factor on G (gain_decay per crossing of the surface)
+        self._r = self._r_prev = None  # reference-model deviation r(k), r(k-1)
 
     def step(
         self, theta_rad: float, theta_ref_next_rad: float, u_applied_prev: float | None = None
@@ -311,12 +325,35 @@ class SmcController:
         yh.pop()
         yh.insert(0, y)
         past = vh[delay:] if delay else vh  # v(k-1), ..., v(k-m)
-        d_hat = y - sum(map(mul, self._A0, yh)) - sum(map(mul, self._B, past))  # (3)
+        d_raw = y - sum(map(mul, self._A0, yh)) - sum(map(mul, self._B, past))  # (3)
+        if self._df is None:
+            self._dprev = self._df = d_raw
+        d_hat = 0.5 * (d_raw + self._dprev) if self._avg2 else d_raw
+        self._dprev = d_raw
+        if self._lam < 1.0:
+            d_hat = self._df = self._df + self._lam * (d_hat - self._df)
         yr_next = theta_ref_next_rad * ys - yoff
         if self._ref_pending:  # reference before the first step = the first one given
             self._ref_pending = False
             self._yr = yr_next
             self._e1 = self._e2 = self._y0 - yr_next
+        if self._refmodel:
+            if self._r is None:  # the reference model starts at rest at the release angle
+                self._r = self._r_prev = self._y0 - self._yr
+                self._yr = self._y0
+                self._e1 = self._e2 = 0.0
+            # eq. 7 free response r(k+1..k+1+delay) of the deviation: the trajectory to track
+            rs, r, r_prev = [], self._r, self._r_prev
+            for _ in range(delay + 1):
+                r, r_prev = self._a1 * r + self._a2 * r_prev, r
+                rs.append(yr_next + r)
+            yr_t = rs[-1]  # target at k+1+delay
+            yr_d = rs[-2] if delay >= 1 else None  # at k+delay
+            yr_d1 = rs[-3] if delay >= 2 else None  # at k+delay-1
+            self._r_prev, self._r = self._r, self._a1 * self._r + self._a2 * self._r_prev
+            yr_next = rs[0]
+        else:
+            yr_t = yr_d = yr_d1 = yr_next
         e = y - self._yr
         e1 = self._e1
         c1, c2, c3 = self._c1, self._c2, self._c3
@@ -333,27 +370,37 @@ class SmcController:
                 ahead = sum(map(mul, self._A, yp)) + sum(map(mul, self._B, vh[delay - i :]))
                 yp.insert(0, ahead + d_hat)
                 yp.pop()
-            e_d = yp[0] - yr_next
-            e_d1 = (yp[1] - yr_next) if delay > 1 else e
-            v_eq = (
-                -(sum(map(mul, self._A, yp)) + sum(map(mul, self._Bt, vh)) + d_hat - yr_next)
-                * self._inv_b0
-                - (c1 * e_d1 + c2 * e_d) * self._inv_c3b0
+            e_d = yp[0] - yr_d
+            e_d1 = (yp[1] - yr_d1) if delay > 1 else e
+            v_eq = -(
+                sum(map(mul, self._A, yp)) + sum(map(mul, self._Bt, vh)) + d_hat - yr_t
+            ) * self._inv_b0 - (
+                (self._k1 * e_d1 + self._k2 * e_d) * self._inv_b0
+                if self._refmodel
+                else (c1 * e_d1 + c2 * e_d) * self._inv_c3b0
             )
         else:
-            v_eq = (
-                -(sum(map(mul, self._A, yh)) + sum(map(mul, self._Bt, vh)) + d_hat - yr_next)
-                * self._inv_b0
-                - (c1 * e1 + c2 * e) * self._inv_c3b0
+            v_eq = -(
+                sum(map(mul, self._A, yh)) + sum(map(mul, self._Bt, vh)) + d_hat - yr_next
+            ) * self._inv_b0 - (
+                (self._k1 * e1 + self._k2 * e) * self._inv_b0
+                if self._refmodel
+                else (c1 * e1 + c2 * e) * self._inv_c3b0
             )  # (11)
+        if s * self._s_prev < 0.0:  # the surface was crossed: the reaching phase is over
+            self._gfac *= self._gdecay
+        s_sw = 0.5 * (s + self._s_prev) if self._savg else s
+        self._s_prev = s
         if self._inv_delta:
-            r = s * self._inv_delta
+            r = s_sw * self._inv_delta
             sat = 1.0 if r > 1.0 else -1.0 if r < -1.0 else r  # (15)
         else:
-            sat = 1.0 if s > 0.0 else -1.0 if s < 0.0 else 0.0
-        v_sw = -self._g_c3b0 * sat  # (12)
+            sat = 1.0 if s_sw > 0.0 else -1.0 if s_sw < 0.0 else 0.0
+        v_sw = -self._g_c3b0 * self._gfac * sat  # (12)
         u_cmd = (v_eq + v_sw + uoff) / us  # (13) [Pa]
         u = self._lo if u_cmd < self._lo else self._hi if u_cmd > self._hi else u_cmd
+        if -self._db < u < self._db:
+            u = 0.0  # small commands vent both chambers: the valves rest
         vh.pop()
         vh.insert(0, u * us - uoff)  # the APPLIED input enters the regressors
         self._e2 = e1

@@ -10,14 +10,15 @@ k2 = 1/(Ti Td) [1/s^2].
 
 ``find_ultimate_gain(run_p_loop, dt, ...)`` finds Ku and Tu experimentally: ``run_p_loop(K)``
 runs the closed loop with the proportional gain K and returns the output time series sampled
-every ``dt`` [s]. For each run the extrema after a transient (``discard_fraction``) give the
-peak-to-peak amplitudes; a least-squares line through their logarithms gives the amplitude
-ratio per period (< 1 decaying, > 1 growing). A scan of ``gains_to_try`` (or a doubling search
-from ``k_start``) brackets the change from decaying to growing; bisection then narrows the
-bracket on the first ratio > 1 - ``ratio_tol`` to the relative width ``gain_rtol`` (with a
-saturating actuator every gain above Ku gives a sustained limit cycle, so "does not decay" is the
-criterion, not "grows"). Tu is the mean spacing
-of the upward mean crossings (linearly interpolated) at Ku.
+every ``dt`` [s]. ``analyse_oscillation`` decides whether a run oscillates at all and how its
+amplitude changes per period: cycles are counted by a Schmitt trigger whose threshold sits
+above the measurement noise (estimated from the record itself) and above a small fraction of
+the excitation, and they must be several with consistent periods - so a noisy sensor cannot pass
+for an oscillation and a settled loop's wiggle cannot either. A scan of ``gains_to_try`` (or a
+doubling search from ``k_start``) brackets the change from decaying to not decaying; bisection
+narrows it to ``gain_rtol``. When no gain oscillates, ``UltimateGainError`` says so instead of
+returning a gain (ZN refused rather than tuned on noise). Tu is the mean period of the cycles at
+Ku.
 Imports numpy and the standard library only.
 """
 
@@ -62,11 +63,23 @@ class ZnGains:
         return PidParams(dt=dt, k1=k1, k2=k2, gain_pa_per_rad_s=gain, **overrides)  # type: ignore[arg-type]
 
 
-def zn_gains(ku: float, tu_s: float) -> ZnGains:
-    """Classic ZN PID: Kp = 0.6 Ku, Ti = Tu/2, Td = Tu/8 (Ku [Pa/rad], Tu [s])."""
+# Ziegler-Nichols family of closed-loop rules: (Kp / Ku, Ti / Tu, Td / Tu)
+ZN_RULES: dict[str, tuple[float, float, float]] = {
+    "classic": (0.6, 0.5, 0.125),  # Ziegler and Nichols 1942: quarter-amplitude decay
+    "some-overshoot": (0.33, 0.5, 1.0 / 3.0),  # the "some overshoot" variant
+    "no-overshoot": (0.2, 0.5, 1.0 / 3.0),  # the "no overshoot" variant
+}
+
+
+def zn_gains(ku: float, tu_s: float, rule: str = "classic") -> ZnGains:
+    """ZN PID from Ku [Pa/rad] and Tu [s]: classic Kp = 0.6 Ku, Ti = Tu/2, Td = Tu/8, or another
+    rule of ``ZN_RULES`` (same experiment, milder gains)."""
     ku = check_range("ku", ku, 0.0, math.inf, "Pa/rad", lo_open=True)
     tu = check_range("tu_s", tu_s, 0.0, math.inf, "s", lo_open=True)
-    return ZnGains(kp=0.6 * ku, ti_s=tu / 2.0, td_s=tu / 8.0)
+    if rule not in ZN_RULES:
+        raise ParameterError(f"rule = {rule!r}; allowed: {', '.join(ZN_RULES)}")
+    kp, ti, td = ZN_RULES[rule]
+    return ZnGains(kp=kp * ku, ti_s=ti * tu, td_s=td * tu)
 
 
 class Oscillation(NamedTuple):
@@ -79,14 +92,45 @@ class UltimateGain(NamedTuple):
     tu_s: float  # ultimate period [s]
 
 
-def analyse_oscillation(
-    y: np.ndarray, dt: float, discard_fraction: float = 0.25, noise_floor: float = 1e-9
-) -> Oscillation:
-    """Amplitude ratio per period and period [s] of the oscillation in ``y`` (after the transient).
+def noise_std_estimate(y: np.ndarray) -> float:
+    """Robust std of white noise on ``y`` from its second differences (unit of y).
 
-    Non-finite samples count as growing (ratio inf). Swings (peak to peak) from the first one
-    below ``noise_floor`` times the range of the discarded transient on are ignored (round-off
-    wiggles of a settled loop); fewer than three remaining swings count as decaying (ratio 0).
+    r(k) = y(k) - (y(k-1) + y(k+1)) / 2 has variance 1.5 sigma^2 for white noise and is small for
+    a signal sampled well above its frequency; the median absolute deviation ignores outliers.
+    """
+    y = np.asarray(y, dtype=float)
+    if y.size < 5:
+        return 0.0
+    r = y[1:-1] - 0.5 * (y[:-2] + y[2:])
+    mad = float(np.median(np.abs(r - np.median(r))))
+    return 1.4826 * mad / math.sqrt(1.5)
+
+
+def analyse_oscillation(
+    y: np.ndarray,
+    dt: float,
+    discard_fraction: float = 0.25,
+    noise_floor: float = 1e-9,
+    min_cycles: int = 4,
+    period_cv_max: float = 0.2,
+    noise_sigmas: float = 3.0,
+    min_amplitude_fraction: float = 0.02,
+) -> Oscillation:
+    """Amplitude ratio per period and period [s] of a SUSTAINED-looking oscillation in ``y``.
+
+    After the transient (``discard_fraction``) cycles are counted by a Schmitt trigger on y
+    minus the centre of its 5-95 percentile range, with the threshold h = the largest of
+    min(``noise_sigmas`` x the noise std (``noise_std_estimate``), a quarter of the 5-95
+    range), ``noise_floor`` x the record's range and half of ``min_amplitude_fraction`` x the
+    record's range. Noise below h cannot make a crossing; a wiggle below 2 h (a regulator band
+    toggling at the sample rate after a large swing) is no oscillation of the loop. The cap on
+    the noise term keeps a fast oscillation (a few samples per period inflates the estimate)
+    detectable; the period test then rejects noise. A record is an oscillation only with at
+    least ``min_cycles`` full cycles (upward crossing to upward crossing) whose periods agree
+    (standard deviation <= ``period_cv_max`` x their mean, or one sample); otherwise it counts
+    as decaying (ratio 0, period NaN): pure noise, a settled loop, a single swing. The ratio
+    per period is exp(slope x period) of a least-squares line through ln(peak-to-peak of each
+    cycle). Non-finite samples count as growing (ratio inf).
     """
     dt = check_dt(dt)
     y_all = np.asarray(y, dtype=float).ravel()
@@ -94,39 +138,40 @@ def analyse_oscillation(
         return Oscillation(math.inf, math.nan)
     start = int(len(y_all) * discard_fraction)
     y = y_all[start:]
-    head = y_all[:start] if start >= 2 else y_all
-    scale = float(np.ptp(head)) or float(np.ptp(y_all))  # size of the excitation
-    dy = np.diff(y)
-    # extrema: sign changes of the increment (plateaus ignored)
-    sgn = np.sign(dy)
-    nz = np.nonzero(sgn)[0]
-    if nz.size < 2:
+    if y.size < 8:
         return Oscillation(0.0, math.nan)
-    s = sgn[nz]
-    turns = nz[1:][s[1:] != s[:-1]]  # index into dy where the slope sign flips -> extremum y[idx]
-    if turns.size < 4:
+    scale = float(np.ptp(y_all))
+    # a fast oscillation (a few samples per period) inflates the noise estimate: never let the
+    # threshold exceed half of the record's robust half-range, and let the period test reject
+    # noise instead
+    lo5, hi95 = np.percentile(y, [5.0, 95.0])
+    h = max(
+        min(noise_sigmas * noise_std_estimate(y), 0.25 * float(hi95 - lo5)),
+        noise_floor * max(scale, np.finfo(float).tiny),
+    )
+    h = max(h, 0.5 * min_amplitude_fraction * scale)  # a wiggle is no instability of the loop
+    c = y - 0.5 * float(lo5 + hi95)  # centre of the swing (a median fails on a lopsided wave)
+    ups: list[int] = []
+    state = 0  # -1 below -h, +1 above +h
+    for k, v in enumerate(c):
+        if v > h and state <= 0:
+            if state < 0:
+                ups.append(k)
+            state = 1
+        elif v < -h and state >= 0:
+            state = -1
+    if len(ups) < min_cycles + 1:
         return Oscillation(0.0, math.nan)
-    ext = y[turns]
-    p2p = np.abs(np.diff(ext))
-    t_mid = 0.5 * (turns[1:] + turns[:-1]) * dt
-    # round-off wiggles of a settled loop are no oscillation: stop at the first swing below
-    # a floor relative to the range of the transient
-    small = np.nonzero(p2p <= noise_floor * max(scale, np.finfo(float).tiny))[0]
-    if small.size:
-        p2p, t_mid = p2p[: small[0]], t_mid[: small[0]]
-    if p2p.size < 3:
+    idx = np.asarray(ups)
+    periods = np.diff(idx) * dt
+    # sampled crossings jitter by a sample: a few-samples-per-period mode keeps one-sample slack
+    if float(np.std(periods)) > max(period_cv_max * float(np.mean(periods)), dt):
         return Oscillation(0.0, math.nan)
+    p2p = np.array([np.ptp(y[a:b]) for a, b in itertools.pairwise(ups)])
+    t_mid = 0.5 * (idx[1:] + idx[:-1]) * dt
+    period = float(np.mean(periods))
     slope = np.polyfit(t_mid, np.log(p2p), 1)[0]  # d ln(amplitude) / dt [1/s]
-    # period from upward crossings of the mean, linearly interpolated
-    yc = y - float(np.mean(y))
-    up = np.nonzero((yc[:-1] < 0.0) & (yc[1:] >= 0.0))[0]
-    if up.size >= 2:
-        t_up = (up + (-yc[up]) / (yc[up + 1] - yc[up])) * dt
-        period = float((t_up[-1] - t_up[0]) / (up.size - 1))
-    else:
-        period = math.nan
-    per = period if math.isfinite(period) else 2.0 * float(np.mean(np.diff(turns))) * dt
-    return Oscillation(float(math.exp(slope * per)), period)
+    return Oscillation(float(math.exp(slope * period)), period)
 
 
 def find_ultimate_gain(
@@ -186,7 +231,9 @@ def find_ultimate_gain(
             lo = k
         if hi is None:
             raise UltimateGainError(
-                f"gains_to_try up to {gains[-1]!r} all decay; allowed: a list reaching instability"
+                f"no sustained oscillation found: gains_to_try up to {gains[-1]!r} all decay or"
+                " show no consistent cycles above the noise; allowed: a loop that oscillates"
+                " (ZN refused rather than tuned on noise)"
             )
         if lo is None:
             if sustained(probe(hi)):
@@ -228,6 +275,8 @@ def find_ultimate_gain(
             lo = mid
     ku = 0.5 * (lo + hi)
     o = probe(ku)
+    if not math.isfinite(o.period_s):  # the midpoint sits on the border: take the bracket's top
+        ku, o = hi, probe(hi)
     if not math.isfinite(o.period_s):
         raise UltimateGainError(f"period at ku = {ku!r} not measurable; allowed: an oscillation")
     return UltimateGain(ku, o.period_s)

@@ -58,7 +58,8 @@ def test_ziegler_nichols_on_twin_gives_a_usable_pid():
     design = ControllerDesign(cfg)
     ult, zn = design.ziegler_nichols()
     assert 0.05 < ult.tu_s < 1.0 and ult.ku > 0
-    assert zn.kp == pytest.approx(0.6 * ult.ku)
+    # the ZN "some overshoot" rule (tuning.ZN_RULE): Kp = 0.33 Ku, Ti = Tu / 2, Td = Tu / 3
+    assert (zn.kp, zn.ti_s, zn.td_s) == pytest.approx((0.33 * ult.ku, ult.tu_s / 2, ult.tu_s / 3))
     ctrl = design.controller("pid", {})  # gains from ZN
     ctrl.reset(0.1)
     assert math.isfinite(ctrl.step(0.1, 0.0))

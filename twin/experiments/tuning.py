@@ -4,8 +4,9 @@ The ultimate gain Ku [Pa/rad] and period Tu [s] come from a proportional loop on
 plant: the chamber is held at the actuation pressure, released, and from then on the signed
 command u = -K theta [Pa] (clipped to the supply, negative values inflating the opposite chamber)
 drives the same pressure setpoints as every controller. ``find_ultimate_gain`` brackets and
-bisects the smallest K whose oscillation no longer decays; the classic ZN rule then gives the
-PID (``controllers.ziegler_nichols.zn_gains``). Nothing is cached here: one search is a few
+bisects the smallest K whose oscillation no longer decays (a run of pure sensor noise is no
+oscillation: ``UltimateGainError`` when none is found); the ZN "some overshoot" rule then gives
+the PID (``controllers.ziegler_nichols.zn_gains``). Nothing is cached here: one search is a few
 dozen 3 s runs, so callers keep the result (``twin.experiments.design.ControllerDesign`` does).
 """
 
@@ -19,6 +20,11 @@ from controllers.ziegler_nichols import UltimateGain, ZnGains, find_ultimate_gai
 from twin.experiments.episode import DeactuationSpec, run_deactuation
 from twin.physics.config import TwinConfig
 
+# The sigma-form PID brakes only once de/dt exceeds |e| / Td: the classic Td = Tu / 8 brakes too
+# late to beat open loop on the twin (residual 13 deg vs 17 on the bluetooth twin), the ZN
+# "some overshoot" rule (Kp = 0.33 Ku, Ti = Tu / 2, Td = Tu / 3) from the same experiment does
+# (5.1 deg; docs/control.md).
+ZN_RULE = "some-overshoot"
 P_LOOP_DURATION_S = 3.0  # long enough for about ten periods of the body's swing [s]
 GAINS_TO_TRY_PA_PER_RAD = tuple(1e3 * 2.0**k for k in range(0, 12))  # 1 kPa/rad .. 2 MPa/rad
 
@@ -68,7 +74,7 @@ def p_loop_response(
 def tune_on_twin(
     cfg: TwinConfig, duration_s: float = P_LOOP_DURATION_S
 ) -> tuple[UltimateGain, ZnGains]:
-    """Ku [Pa/rad] and Tu [s] of the P-loop on the twin, and the classic ZN PID gains from them."""
+    """Ku [Pa/rad] and Tu [s] of the P-loop on the twin, and the ZN PID gains (``ZN_RULE``)."""
     ult = find_ultimate_gain(
         lambda k: p_loop_response(cfg, k, duration_s),
         cfg.sim.control_period_s,
@@ -77,7 +83,7 @@ def tune_on_twin(
         ratio_tol=0.02,
         max_runs=40,
     )
-    return ult, zn_gains(ult.ku, ult.tu_s)
+    return ult, zn_gains(ult.ku, ult.tu_s, ZN_RULE)
 
 
 def ultimate_gain_on_twin(cfg: TwinConfig, duration_s: float = P_LOOP_DURATION_S) -> UltimateGain:
@@ -86,5 +92,5 @@ def ultimate_gain_on_twin(cfg: TwinConfig, duration_s: float = P_LOOP_DURATION_S
 
 
 def ziegler_nichols_on_twin(cfg: TwinConfig, duration_s: float = P_LOOP_DURATION_S) -> ZnGains:
-    """Classic ZN PID gains (Kp [Pa/rad], Ti [s], Td [s]) found by experiment on the twin."""
+    """ZN PID gains (Kp [Pa/rad], Ti [s], Td [s]) found by experiment on the twin."""
     return tune_on_twin(cfg, duration_s)[1]
