@@ -31,7 +31,7 @@ def test_vectors_are_current() -> None:
 def test_firmware_core_compiles_and_matches_vectors(tmp_path: Path) -> None:
     exe = tmp_path / "test_rig_core"
     sources = sorted(str(p) for p in (FIRMWARE / "tests").glob("*.cpp"))
-    sources += sorted(str(p) for p in (FIRMWARE / "softtwin_rig").glob("*.cpp"))
+    sources += sorted(str(p) for p in (FIRMWARE / "softtwin_rig").glob("*.c*"))  # .c as C++
     cmd = ["g++", "-std=c++17", "-Wall", "-Wextra", "-Werror", "-O1",
            f"-I{FIRMWARE / 'softtwin_rig'}", *sources, "-o", str(exe)]  # fmt: skip
     build = subprocess.run(cmd, capture_output=True, text=True)
@@ -49,7 +49,7 @@ def test_sketch_compiles_against_mock_arduino(tmp_path: Path) -> None:
     src.write_text(
         '#include "Arduino.h"\n' + ino.read_text() + "\nint main() { setup(); loop(); }\n"
     )
-    sources = [str(src), *sorted(str(p) for p in (FIRMWARE / "softtwin_rig").glob("*.cpp"))]
+    sources = [str(src), *sorted(str(p) for p in (FIRMWARE / "softtwin_rig").glob("*.c*"))]
     cmd = ["g++", "-std=c++17", "-Wall", "-Werror", f"-I{FIRMWARE / 'tests' / 'mock'}",
            f"-I{FIRMWARE / 'softtwin_rig'}", *sources, "-o", str(tmp_path / "sketch")]  # fmt: skip
     build = subprocess.run(cmd, capture_output=True, text=True)

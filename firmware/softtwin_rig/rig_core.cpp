@@ -110,6 +110,7 @@ Core::Core(const Config& cfg, uint32_t now_us, WriteFn write, void* ctx)
     setpoints_[i] = 0;
     pressures_[i] = 0;
   }
+  memset(image_, 0, sizeof(image_));
 }
 
 // ---- inputs ------------------------------------------------------------------------------------
@@ -201,12 +202,14 @@ void Core::poll(uint32_t now) {
       trip(kFaultAngleLimit, now);
     } else if (pressure_over()) {
       trip(kFaultPressureLimit, now);
-    } else if (mode_ == 1) {
+    } else if (mode_ != 0) {
       regulate();
     }
   }
   if (due(now, next_tx_us_)) {
+    if (mode_ == 2 && state_ == kArmed) control_step(now);
     send_telemetry(now);
+    if (mode_ == 2) send_ctrl_status();
     next_tx_us_ += cfg_.telemetry_period_us;
     if (due(now, next_tx_us_)) next_tx_us_ = now + cfg_.telemetry_period_us;
   }
@@ -282,15 +285,19 @@ void Core::ack(uint8_t type, uint16_t seq) {
 }
 
 void Core::send_caps() {
-  uint8_t b[19] = {kProtocolVersion, cfg_.fw_major,      cfg_.fw_minor,     cfg_.fw_patch,
-                   kChambers,        cfg_.chambers_fitted, cfg_.pressure_fitted};
+  uint8_t b[23] = {cfg_.protocol_version, cfg_.fw_major,      cfg_.fw_minor,     cfg_.fw_patch,
+                   kChambers,             cfg_.chambers_fitted, cfg_.pressure_fitted};
   put16(b + 7, cfg_.telemetry_period_us);
   put16(b + 9, cfg_.watchdog_ms);
   put16(b + 11, cfg_.link_timeout_ms);
   put16(b + 13, static_cast<uint16_t>(cfg_.angle_limit_cdeg));
   put16(b + 15, static_cast<uint16_t>(cfg_.max_pressure_dapa));
   put16(b + 17, static_cast<uint16_t>(cfg_.pressure_band_dapa));
-  send(kCaps, b, sizeof(b));
+  b[19] = kCapSmc | kCapPid;
+  b[20] = kCtrlImageMax;
+  b[21] = ST_MAX_ORDER;
+  b[22] = ST_MAX_DELAY;
+  send(kCaps, b, cfg_.protocol_version >= 2 ? 23 : 19);
 }
 
 void Core::send_telemetry(uint32_t now) {
@@ -302,7 +309,7 @@ void Core::send_telemetry(uint32_t now) {
   }
   put32(b, now);
   b[4] = state_;
-  put16(b + 5, static_cast<uint16_t>(faults_ | (link_ok(now) ? 0 : kFaultSensorLink)));
+  put16(b + 5, static_cast<uint16_t>(faults_ | (link_ok(now) ? 0u : static_cast<unsigned>(kFaultSensorLink))));
   put16(b + 7, static_cast<uint16_t>(angle_cdeg_));
   put16(b + 9, static_cast<uint16_t>(direction_cdeg_));
   put16(b + 11, age);
@@ -319,6 +326,10 @@ void Core::send_telemetry(uint32_t now) {
 
 void Core::handle(uint8_t type, uint16_t seq, const uint8_t* body, size_t len, uint32_t now) {
   last_host_seq_ = seq;
+  if (cfg_.protocol_version >= 2 && type >= kCtrlParams && type <= kCtrlRef) {
+    if (handle_ctrl(type, seq, body, len, now)) last_cmd_us_ = now;
+    return;
+  }
   size_t want;
   switch (type) {
     case kHello: want = 1; break;

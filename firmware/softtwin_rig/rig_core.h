@@ -1,13 +1,16 @@
 // softtwin rig firmware core: protocol v1 and safety state machine (docs/rig-protocol.md).
 // Plain C++ (no Arduino headers, no heap, no STL) so that it builds for the Mega and on the host.
-// Mirrored line for line by twin/rig/safety.py; integer arithmetic only.
+// Mirrored line for line by twin/rig/safety.py (protocol v1 part); integer arithmetic only there.
+// Protocol v2 adds the on-board controller (rig_onboard.cpp, controller.c; docs sec. 8).
 #pragma once
 #include <stddef.h>
 #include <stdint.h>
 
+#include "controller.h"
+
 namespace rig {
 
-constexpr uint8_t kProtocolVersion = 1;
+constexpr uint8_t kProtocolVersion = 2;  // newest; Config::protocol_version 1 = v1 exactly
 constexpr uint8_t kChambers = 6;
 constexpr size_t kMaxPayload = 64;
 constexpr size_t kMaxEncoded = kMaxPayload + kMaxPayload / 254 + 1;
@@ -18,14 +21,19 @@ constexpr uint16_t kAgeNone = 0xFFFF;
 enum Valve : uint8_t { kInflate = 1, kHold = 2, kExhaust = 3 };
 enum MsgType : uint8_t {
   kHello = 0x01, kPing = 0x02, kArm = 0x03, kDisarm = 0x04, kSetValves = 0x05,
-  kSetPressures = 0x06, kExhaustAll = 0x07,
-  kCaps = 0x81, kPong = 0x82, kAck = 0x83, kTelemetry = 0x84, kError = 0x8F,
+  kSetPressures = 0x06, kExhaustAll = 0x07, kCtrlParams = 0x08, kCtrlStart = 0x09,
+  kCtrlRef = 0x0A,
+  kCaps = 0x81, kPong = 0x82, kAck = 0x83, kTelemetry = 0x84, kCtrlStatus = 0x85, kError = 0x8F,
 };
 enum ErrorCode : uint8_t {
   kErrUnknownType = 1, kErrBadLength = 2, kErrBadValue = 3, kErrNotArmed = 4,
   kErrFaultLatched = 5, kErrNoPressureSensor = 6, kErrSetpointRange = 7,
-  kErrSensorLinkDown = 8, kErrLimitActive = 9,
+  kErrSensorLinkDown = 8, kErrLimitActive = 9, kErrCtrlActive = 10, kErrCtrlParams = 11,
+  kErrCtrlNotRunning = 12,
 };
+enum Capability : uint8_t { kCapSmc = 0x01, kCapPid = 0x02 };
+enum CtrlFlag : uint8_t { kCtrlOpposite = 0x01, kCtrlFeedPressure = 0x02 };
+constexpr uint8_t kCtrlImageMax = 120;  // bytes: the larger of st_smc_params, st_pid_params
 enum Fault : uint16_t {
   kFaultWatchdog = 0x01, kFaultPressureLimit = 0x02, kFaultAngleLimit = 0x04,
   kFaultSensorLink = 0x08,
@@ -34,6 +42,7 @@ enum State : uint8_t { kDisarmed = 0, kArmed = 1, kFaulted = 2 };
 
 // Board configuration; sent verbatim in CAPS.
 struct Config {
+  uint8_t protocol_version = kProtocolVersion;  // 1: v1 exactly (no controller messages)
   uint8_t fw_major = 0, fw_minor = 1, fw_patch = 0;
   uint8_t chambers_fitted = 0x3F;   // bit i: chamber i has a valve
   uint8_t pressure_fitted = 0x00;   // bit i: chamber i has a pressure sensor
@@ -46,6 +55,7 @@ struct Config {
 };
 
 typedef void (*WriteFn)(const uint8_t* data, size_t len, void* ctx);
+typedef uint32_t (*ClockFn)();  // free-running microseconds, to time the controller step
 
 // Parses "ORI,<angle>,<direction>*HH" (no '$', no newline); returns false if malformed.
 bool parse_sensor_line(const char* line, size_t len, int16_t* angle_cdeg, int16_t* dir_cdeg);
@@ -58,6 +68,7 @@ class Core {
   void on_sensor_byte(uint8_t b, uint32_t now_us);
   void set_pressure_dapa(uint8_t chamber, int32_t value);
   void poll(uint32_t now_us);  // safety checks, regulator, telemetry when due; call often
+  void set_clock(ClockFn clock) { clock_ = clock; }  // optional: CTRL_STATUS step_us
 
   uint8_t valve(uint8_t chamber) const { return valves_[chamber]; }
   State state() const { return state_; }
@@ -81,13 +92,20 @@ class Core {
   void send_caps();
   void send_telemetry(uint32_t now);
   uint8_t not_armed_code() const { return state_ == kFaulted ? kErrFaultLatched : kErrNotArmed; }
+  // rig_onboard.cpp (protocol v2)
+  bool handle_ctrl(uint8_t type, uint16_t seq, const uint8_t* body, size_t len, uint32_t now);
+  bool start_ctrl(uint16_t seq, const uint8_t* body, uint32_t now);
+  void control_step(uint32_t now);
+  void send_ctrl_status();
+  float signed_angle_rad() const;
+  float signed_pressure_pa() const;
 
   Config cfg_;
   WriteFn write_;
   void* ctx_;
   State state_ = kDisarmed;
   uint16_t faults_ = 0;
-  uint8_t mode_ = 0;  // 0 valves, 1 pressure
+  uint8_t mode_ = 0;  // 0 valves, 1 pressure, 2 on-board controller
   uint8_t valves_[kChambers];
   int16_t setpoints_[kChambers];
   int16_t pressures_[kChambers];
@@ -108,6 +126,20 @@ class Core {
   char line_[kSensorLineMax + 1];
   size_t line_len_ = 0;
   bool in_line_ = false;
+  // on-board controller (protocol v2)
+  ClockFn clock_ = nullptr;
+  uint8_t image_[kCtrlImageMax];
+  uint8_t ctrl_kind_ = 0, ctrl_chamber_ = 0, ctrl_flags_ = 0;
+  union {
+    st_smc smc;
+    st_pid pid;
+  } ctrl_;
+  float ref_next_ = 0.0f;
+  float theta_ = 0.0f;
+  float p_prev_ = 0.0f;
+  bool have_p_prev_ = false;
+  uint32_t ctrl_steps_ = 0;
+  uint16_t step_us_ = 0;
 };
 
 }  // namespace rig

@@ -1,4 +1,4 @@
-// softtwin rig firmware for the Arduino Mega 2560 (protocol v1, docs/rig-protocol.md).
+// softtwin rig firmware for the Arduino Mega 2560 (protocol v2, docs/rig-protocol.md).
 //
 // Host: USB Serial at 115200 baud, COBS frames. Orientation sensor: HC-05 on Serial1 at 38400
 // baud, ASCII lines "$ORI,<angle_deg>,<direction_deg>*HH\r\n" (HH = XOR of the characters between
@@ -33,6 +33,7 @@ void host_write(const uint8_t* data, size_t len, void*) {
 }
 
 rig::Core* core = nullptr;
+uint32_t clock_us() { return static_cast<uint32_t>(micros()); }
 uint8_t applied[rig::kChambers];
 
 void drive_valve(uint8_t i, uint8_t state) {
@@ -62,6 +63,7 @@ void setup() {
   Serial.begin(115200);
   Serial1.begin(38400);
   static rig::Core instance(make_config(), micros(), host_write, nullptr);
+  instance.set_clock(clock_us);
   core = &instance;
 }
 

@@ -117,7 +117,28 @@ void collect(const uint8_t* data, size_t len, void* ctx) {
   out->insert(out->end(), data, data + len);
 }
 
-void test_scenario(const std::string& dir) {
+// True when the frames in `hex_frames` (00-delimited COBS) include a CAPS (0x81) frame.
+bool has_caps(const std::string& hex_frames) {
+  std::vector<uint8_t> raw = unhex(hex_frames), chunk, payload(80);
+  raw.push_back(0);
+  for (uint8_t b : raw) {
+    if (b != 0) {
+      chunk.push_back(b);
+      continue;
+    }
+    if (!chunk.empty()) {
+      int n = cobs_decode(chunk.data(), chunk.size(), payload.data(), payload.size());
+      if (n > 0 && payload[0] == 0x81) return true;
+    }
+    chunk.clear();
+  }
+  return false;
+}
+
+// scenario.txt comes from the v1 Python mirror (twin/rig/safety.py). Replayed with
+// protocol_version 1 every byte must match; with 2 (the default) every byte except the CAPS
+// frames (v2 CAPS is 23 bytes): the v1 messages keep their meaning in v2.
+void test_scenario(const std::string& dir, uint8_t version) {
   std::vector<std::string> lines = lines_of(dir + "/scenario.txt");
   std::istringstream head(lines.at(0));
   std::string kind;
@@ -138,6 +159,7 @@ void test_scenario(const std::string& dir) {
   cfg.angle_limit_cdeg = static_cast<int16_t>(v[8]);
   cfg.max_pressure_dapa = static_cast<int16_t>(v[9]);
   cfg.pressure_band_dapa = static_cast<int16_t>(v[10]);
+  cfg.protocol_version = version;
   std::vector<uint8_t> out;
   rig::Core core(cfg, static_cast<uint32_t>(t0), collect, &out);
   for (size_t k = 1; k < lines.size(); ++k) {
@@ -161,8 +183,13 @@ void test_scenario(const std::string& dir) {
     }
     std::string got_valves;
     for (uint8_t i = 0; i < rig::kChambers; ++i) got_valves += static_cast<char>('0' + core.valve(i));
-    const std::string where = "scenario line " + std::to_string(k + 3) + " (" + what + ")";
-    expect(hex(out) == want, where + ": output " + hex(out) + " want " + want);
+    const std::string where = "scenario v" + std::to_string(version) + " line " +
+                              std::to_string(k + 3) + " (" + what + ")";
+    if (version == 1 || !has_caps(want)) {
+      expect(hex(out) == want, where + ": output " + hex(out) + " want " + want);
+    } else {
+      expect(has_caps(hex(out)), where + ": CAPS expected, got " + hex(out));
+    }
     expect(core.state() == state && core.faults() == faults && got_valves == valves,
            where + ": state/faults/valves " + std::to_string(core.state()) + " " +
                std::to_string(core.faults()) + " " + got_valves);
@@ -180,7 +207,8 @@ int main(int argc, char** argv) {
   expect(crc16_ccitt_false(reinterpret_cast<const uint8_t*>(check), 9) == 0x29B1, "check value");
   test_codec(argv[1]);
   test_sensor(argv[1]);
-  test_scenario(argv[1]);
+  test_scenario(argv[1], 1);
+  test_scenario(argv[1], 2);
   std::printf("%d checks, %d failures\n", checks, failures);
   return failures == 0 ? 0 : 1;
 }

@@ -1,0 +1,214 @@
+/* softtwin on-board controllers: SMC (controllers/smc.py) and PID with deadband
+ * (controllers/pid.py) in float32. Each statement mirrors the Python one it is named after;
+ * sums run from index 0 upward as Python's sum(map(mul, ...)) does. */
+#include "controller.h"
+
+#include <string.h>
+
+typedef char st_smc_size_check[sizeof(st_smc_params) == 120 ? 1 : -1];
+typedef char st_pid_size_check[sizeof(st_pid_params) == 36 ? 1 : -1];
+
+unsigned st_smc_params_size(void) { return (unsigned)sizeof(st_smc_params); }
+unsigned st_pid_params_size(void) { return (unsigned)sizeof(st_pid_params); }
+
+static int st_finite(float x) { return x == x && x - x == 0.0f; }
+
+static int all_finite(const float* x, unsigned n) {
+  unsigned i;
+  for (i = 0; i < n; ++i) {
+    if (!st_finite(x[i])) return 0;
+  }
+  return 1;
+}
+
+static float clipf(float x, float lo, float hi) { return x < lo ? lo : x > hi ? hi : x; }
+
+static int angle_ok(float x, float limit) { return -limit <= x && x <= limit; }
+
+/* Shared header checks: dt > 0, u_lo <= u_hi, 0 < theta_limit <= pi. */
+static int check_header(float dt, float lo, float hi, float limit) {
+  if (!(dt > 0.0f) || !(lo <= hi) || !(limit > 0.0f && limit <= 3.14159274f)) return 1;
+  return 0;
+}
+
+/* ---- SMC ----------------------------------------------------------------------------------- */
+int st_smc_init(st_smc* c, const st_smc_params* p) {
+  if (!all_finite(&p->dt, (unsigned)(sizeof(st_smc_params) / sizeof(float) - 1))) return 1;
+  if (check_header(p->dt, p->u_lo, p->u_hi, p->theta_limit)) return 2;
+  if (!(p->y_scale > 0.0f) || !(p->u_scale > 0.0f)) return 3;
+  if (p->n < 1 || p->n > ST_MAX_ORDER || p->m < 1 || p->m > ST_MAX_ORDER) return 4;
+  if (p->input_delay > ST_MAX_DELAY || (p->input_delay > 1 && p->n < 2)) return 5;
+  if (p->B[0] == 0.0f || !(p->c3 > 0.0f)) return 6;
+  if (!(p->G >= 0.0f) || !(p->delta >= 0.0f)) return 7;
+  memset(c, 0, sizeof(*c));
+  c->p = *p;
+  c->inv_b0 = 1.0f / p->B[0];
+  c->inv_c3b0 = 1.0f / (p->c3 * p->B[0]);
+  c->inv_delta = p->delta > 0.0f ? 1.0f / p->delta : 0.0f;
+  c->g_c3b0 = p->G * c->inv_c3b0;
+  return 0;
+}
+
+void st_smc_reset(st_smc* c, float theta0_rad, float u0_pa, int has_ref, float theta_ref_rad) {
+  const st_smc_params* p = &c->p;
+  const float y0 = theta0_rad * p->y_scale - p->y_offset;
+  const float v0 = u0_pa * p->u_scale - p->u_offset;
+  unsigned i;
+  c->y0 = y0;
+  for (i = 0; i < (unsigned)p->n + 1u; ++i) c->yh[i] = y0;
+  for (i = 0; i < (unsigned)p->m + p->input_delay; ++i) c->vh[i] = v0;
+  c->ref_pending = !has_ref;
+  c->yr = has_ref ? theta_ref_rad * p->y_scale - p->y_offset : 0.0f;
+  c->e1 = c->e2 = y0 - c->yr;
+  c->first = 1;
+  c->s = c->d_hat = c->v_sw = 0.0f;
+  c->v_eq = v0;
+  c->u_cmd = c->u = u0_pa;
+}
+
+/* sum_{i<len} a[i] * x[i], from i = 0 */
+static float dot(const float* a, const float* x, unsigned len) {
+  float acc = 0.0f;
+  unsigned i;
+  for (i = 0; i < len; ++i) acc += a[i] * x[i];
+  return acc;
+}
+
+int st_smc_step(st_smc* c, float theta_rad, float theta_ref_next_rad, int has_applied,
+                float u_applied_pa, float* u_pa) {
+  const st_smc_params* p = &c->p;
+  const unsigned n = p->n, m = p->m, D = p->input_delay;
+  const float ys = p->y_scale, us = p->u_scale, yoff = p->y_offset, uoff = p->u_offset;
+  const float c1 = p->c1, c2 = p->c2, c3 = p->c3;
+  float y, d_hat, yr_next, e, e1, s, v_eq, sat, v_sw, u_cmd, u;
+  if (!angle_ok(theta_rad, p->theta_limit)) return ST_BAD_THETA;
+  if (!angle_ok(theta_ref_next_rad, p->theta_limit)) return ST_BAD_REF;
+  if (has_applied) {
+    if (!st_finite(u_applied_pa)) return ST_BAD_APPLIED;
+    c->vh[0] = u_applied_pa * us - uoff; /* the newest realised input, v(k-1+D) */
+  }
+  y = theta_rad * ys - yoff;
+  memmove(c->yh + 1, c->yh, n * sizeof(float)); /* yh.pop(); yh.insert(0, y) */
+  c->yh[0] = y;
+  /* (3): d_hat = y - sum A_i y(k-1-i) - sum B_j v(k-1-j); past = vh[D:] */
+  d_hat = y - (0.0f + dot(p->A, c->yh + 1, n)) - dot(p->B, c->vh + D, m);
+  yr_next = theta_ref_next_rad * ys - yoff;
+  if (c->ref_pending) {
+    c->ref_pending = 0;
+    c->yr = yr_next;
+    c->e1 = c->e2 = c->y0 - yr_next;
+  }
+  e = y - c->yr;
+  e1 = c->e1;
+  if (c->first) {
+    c->first = 0;
+    s = 0.0f;
+  } else {
+    s = c1 * c->e2 + c2 * e1 + c3 * e; /* s(k-1) */
+  }
+  if (D) {
+    /* predict y(k+1..k+D) with d_hat held, then place y(k+D+1) on s(k+D) = 0 */
+    float yp[ST_MAX_ORDER];
+    float e_d, e_d1;
+    unsigned k;
+    memcpy(yp, c->yh, n * sizeof(float)); /* yh[:-1] */
+    for (k = 1; k <= D; ++k) {
+      const float ahead = dot(p->A, yp, n) + dot(p->B, c->vh + (D - k), m);
+      memmove(yp + 1, yp, (n - 1) * sizeof(float));
+      yp[0] = ahead + d_hat;
+    }
+    e_d = yp[0] - yr_next;
+    e_d1 = D > 1 ? yp[1] - yr_next : e;
+    v_eq = -(dot(p->A, yp, n) + dot(p->B + 1, c->vh, m - 1) + d_hat - yr_next) * c->inv_b0 -
+           (c1 * e_d1 + c2 * e_d) * c->inv_c3b0;
+  } else {
+    v_eq = -(dot(p->A, c->yh, n) + dot(p->B + 1, c->vh, m - 1) + d_hat - yr_next) * c->inv_b0 -
+           (c1 * e1 + c2 * e) * c->inv_c3b0; /* (11) */
+  }
+  if (c->inv_delta != 0.0f) {
+    const float r = s * c->inv_delta;
+    sat = r > 1.0f ? 1.0f : r < -1.0f ? -1.0f : r; /* (15) */
+  } else {
+    sat = s > 0.0f ? 1.0f : s < 0.0f ? -1.0f : 0.0f;
+  }
+  v_sw = -c->g_c3b0 * sat;             /* (12) */
+  u_cmd = (v_eq + v_sw + uoff) / us;   /* (13) [Pa] */
+  u = clipf(u_cmd, p->u_lo, p->u_hi);
+  memmove(c->vh + 1, c->vh, (m + D - 1) * sizeof(float)); /* vh.pop(); vh.insert(0, ...) */
+  c->vh[0] = u * us - uoff; /* the APPLIED input enters the regressors */
+  c->e2 = e1;
+  c->e1 = e;
+  c->yr = yr_next;
+  c->s = s;
+  c->d_hat = d_hat;
+  c->v_eq = v_eq;
+  c->v_sw = v_sw;
+  c->u_cmd = u_cmd;
+  c->u = u;
+  *u_pa = u;
+  return ST_OK;
+}
+
+/* ---- PID with deadband --------------------------------------------------------------------- */
+int st_pid_init(st_pid* c, const st_pid_params* p) {
+  if (!all_finite(&p->dt, 8)) return 1;
+  if (check_header(p->dt, p->u_lo, p->u_hi, p->theta_limit)) return 2;
+  if (!(p->k1 >= 0.0f) || !(p->k2 >= 0.0f) || !(p->gain >= 0.0f) || !(p->epsilon >= 0.0f)) {
+    return 3;
+  }
+  if (p->brake_only > 1 || p->anti_windup > 1) return 4;
+  memset(c, 0, sizeof(*c));
+  c->p = *p;
+  c->inv_dt = 1.0f / p->dt;
+  c->lo_eff = p->brake_only ? (p->u_lo > 0.0f ? p->u_lo : 0.0f) : p->u_lo;
+  return 0;
+}
+
+void st_pid_reset(st_pid* c, float theta0_rad, int has_ref, float theta_ref_rad) {
+  c->theta0 = theta0_rad;
+  c->ref_pending = !has_ref;
+  c->ref = has_ref ? theta_ref_rad : 0.0f;
+  c->e_prev = c->ref - theta0_rad;
+  c->integral = 0.0f;
+  c->sigma = c->u_raw = c->u = 0.0f;
+}
+
+int st_pid_step(st_pid* c, float theta_rad, float theta_ref_next_rad, float* u_pa) {
+  const st_pid_params* p = &c->p;
+  float e, pd, integral, sigma, u_raw, u;
+  if (!angle_ok(theta_rad, p->theta_limit)) return ST_BAD_THETA;
+  if (!angle_ok(theta_ref_next_rad, p->theta_limit)) return ST_BAD_REF;
+  if (c->ref_pending) {
+    c->ref_pending = 0;
+    c->ref = theta_ref_next_rad;
+    c->e_prev = theta_ref_next_rad - c->theta0;
+  }
+  e = c->ref - theta_rad;
+  pd = (e - c->e_prev) * c->inv_dt + p->k1 * e;
+  integral = c->integral + e * p->dt;
+  sigma = pd + p->k2 * integral;
+  if (p->anti_windup) {
+    const float push = p->gain * p->k2 * e; /* sign of the integration's effect on u */
+    u_raw = p->gain * sigma;
+    if ((u_raw > p->u_hi && push > 0.0f) || (u_raw < c->lo_eff && push < 0.0f)) {
+      integral = c->integral;
+      sigma = pd + p->k2 * integral;
+    }
+  }
+  u_raw = p->gain * sigma;
+  if (sigma <= p->epsilon && sigma >= -p->epsilon) {
+    u = 0.0f; /* deadband */
+  } else if (sigma < 0.0f && p->brake_only) {
+    u = 0.0f;
+  } else {
+    u = clipf(u_raw, p->u_lo, p->u_hi);
+  }
+  c->integral = integral;
+  c->e_prev = e;
+  c->ref = theta_ref_next_rad;
+  c->sigma = sigma;
+  c->u_raw = u_raw;
+  c->u = u;
+  *u_pa = u;
+  return ST_OK;
+}

@@ -1,0 +1,88 @@
+/* softtwin on-board controllers in plain C, float32 (AVR: float == double == IEEE single).
+ *
+ * Ports of controllers/smc.py (SmcController.reset/step) and controllers/pid.py
+ * (PidController.reset/step) operation for operation, in the same order, so that the host
+ * build (gcc, SSE float, -ffp-contract=off) and the AVR build round alike. The parameter
+ * structs are the byte image the host uploads with CTRL_PARAMS (docs/rig-protocol.md, sec. 8):
+ * little-endian IEEE-754 float32 first, then the u8 fields; no padding on either target.
+ * No heap, no libm (the board computes the signed angle with cosf in rig_onboard.cpp).
+ */
+#ifndef SOFTTWIN_CONTROLLER_H
+#define SOFTTWIN_CONTROLLER_H
+
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define ST_MAX_ORDER 8 /* max ARX orders n (A) and m (B) */
+#define ST_MAX_DELAY 5 /* max input delay D [periods], as SmcParams.input_delay */
+
+enum { ST_KIND_SMC = 1, ST_KIND_PID = 2 };
+enum { ST_OK = 0, ST_BAD_THETA = 1, ST_BAD_REF = 2, ST_BAD_APPLIED = 3 };
+
+/* SMC parameters (120 bytes). Model units: y = theta * y_scale - y_offset, v = u * u_scale -
+ * u_offset (y_scale: model y unit per rad, u_scale: model u unit per Pa). c1..c3: the
+ * discretised target impedance (eq. 7) from m, b, k_bar and dt. G, delta: switching gain and
+ * boundary width in model units of s (SmcController._G, _delta). */
+typedef struct {
+  float dt;          /* control period [s]; must equal the board's telemetry period */
+  float u_lo, u_hi;  /* command limits [Pa] */
+  float theta_limit; /* plausible |theta|, |theta_ref| [rad] */
+  float y_scale, u_scale, y_offset, u_offset;
+  float c1, c2, c3;
+  float G, delta;
+  float A[ST_MAX_ORDER]; /* A_0..A_{n-1}; unused entries 0 */
+  float B[ST_MAX_ORDER]; /* B_0..B_{m-1}; unused entries 0 */
+  uint8_t n, m, input_delay, reserved;
+} st_smc_params;
+
+/* PID with deadband parameters (36 bytes), controllers/pid.py PidParams. */
+typedef struct {
+  float dt;          /* Ts [s] */
+  float u_lo, u_hi;  /* command limits [Pa] */
+  float theta_limit; /* [rad] */
+  float k1, k2;      /* [1/s], [1/s^2] */
+  float gain;        /* [Pa / (rad/s)] */
+  float epsilon;     /* deadband on |sigma| [rad/s] */
+  uint8_t brake_only, anti_windup, reserved[2];
+} st_pid_params;
+
+typedef struct {
+  st_smc_params p;
+  float inv_b0, inv_c3b0, inv_delta, g_c3b0;
+  float yh[ST_MAX_ORDER + 1];                /* y(k), ..., y(k-n) */
+  float vh[ST_MAX_ORDER + ST_MAX_DELAY];     /* v(k+D-1), ..., v(k-m) */
+  float y0, yr, e1, e2;
+  uint8_t first, ref_pending;
+  /* signals of the last step (model units, as SmcController._sig) */
+  float s, d_hat, v_eq, v_sw, u_cmd, u;
+} st_smc;
+
+typedef struct {
+  st_pid_params p;
+  float inv_dt, lo_eff, theta0, ref, e_prev, integral;
+  uint8_t ref_pending;
+  float sigma, u_raw, u; /* signals of the last step */
+} st_pid;
+
+/* Validate and take the parameters; 0 on success, else the 1-based index of the first bad
+ * field group (see controller.c). */
+int st_smc_init(st_smc* c, const st_smc_params* p);
+void st_smc_reset(st_smc* c, float theta0_rad, float u0_pa, int has_ref, float theta_ref_rad);
+/* u(k) [Pa] into *u_pa; has_applied/u_applied_pa: SmcController.step's u_applied_prev. */
+int st_smc_step(st_smc* c, float theta_rad, float theta_ref_next_rad, int has_applied,
+                float u_applied_pa, float* u_pa);
+
+int st_pid_init(st_pid* c, const st_pid_params* p);
+void st_pid_reset(st_pid* c, float theta0_rad, int has_ref, float theta_ref_rad);
+int st_pid_step(st_pid* c, float theta_rad, float theta_ref_next_rad, float* u_pa);
+
+unsigned st_smc_params_size(void);
+unsigned st_pid_params_size(void);
+
+#ifdef __cplusplus
+}
+#endif
+#endif
