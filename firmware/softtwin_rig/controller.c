@@ -1,6 +1,22 @@
 /* softtwin on-board controllers: SMC (controllers/smc.py) and PID with deadband
- * (controllers/pid.py) in float32. Each statement mirrors the Python one it is named after;
- * sums run from index 0 upward as Python's sum(map(mul, ...)) does. */
+ * (controllers/pid.py) in float32. The PID mirrors the Python statement by statement.
+ *
+ * The SMC computes the same law, in the same steps (disturbance estimate from the applied
+ * input, prediction over the input delay, sliding value, u_eq + u_sw, clipping, regressor
+ * update), but centred on the newest output y(k): the command inverts the one-step gain B_0,
+ * so an absolute rounding of eps |y| in the regressor sums becomes eps |y| / B_0 in the
+ * command - for a plant whose full-range step moves y by a few percent per period that is
+ * ~2e-5 of the command range in float32. Written with y(k-i) - y(k) (exact for nearby samples),
+ * e(k) - e(k-1) and the stiffness k_bar = c1 + c2 + c3, each term is of the size of the motion
+ * over a period; the history is kept in rad and differenced before the scaling to model units,
+ * so y_offset (which cancels from the law) adds no rounding either.
+ * The identities used (S1 = 1 - sum A):
+ *   d_hat = y - sum A_i y(k-1-i) - sum B_j v(k-1-j) = dc + y S1,
+ *           dc = -sum A_i (y(k-1-i) - y) - sum B_j v(k-1-j)
+ *   sum A_i y(k-i) + sum B_j v + d_hat - y_ref(k+1) = q + E,  q = sum A_i (y(k-i) - y) + sum
+ *           B_j v + dc,  E = y - y_ref(k+1)
+ *   c1 e(k-2) + c2 e(k-1) + c3 e(k) = c1 (e(k-2) - e(k-1)) + k_bar e(k-1) + c3 (e(k) - e(k-1))
+ * Sums run from index 0 upward. */
 #include "controller.h"
 
 #include <string.h>
@@ -10,6 +26,8 @@ typedef char st_pid_size_check[sizeof(st_pid_params) == 36 ? 1 : -1];
 
 unsigned st_smc_params_size(void) { return (unsigned)sizeof(st_smc_params); }
 unsigned st_pid_params_size(void) { return (unsigned)sizeof(st_pid_params); }
+unsigned st_smc_state_size(void) { return (unsigned)sizeof(st_smc); }
+unsigned st_pid_state_size(void) { return (unsigned)sizeof(st_pid); }
 
 static int st_finite(float x) { return x == x && x - x == 0.0f; }
 
@@ -46,20 +64,26 @@ int st_smc_init(st_smc* c, const st_smc_params* p) {
   c->inv_c3b0 = 1.0f / (p->c3 * p->B[0]);
   c->inv_delta = p->delta > 0.0f ? 1.0f / p->delta : 0.0f;
   c->g_c3b0 = p->G * c->inv_c3b0;
+  c->k_bar = p->c1 + p->c2 + p->c3;
+  {
+    float sum_a = 0.0f;
+    unsigned i;
+    for (i = 0; i < p->n; ++i) sum_a += p->A[i];
+    c->one_minus_sum_a = 1.0f - sum_a;
+  }
   return 0;
 }
 
 void st_smc_reset(st_smc* c, float theta0_rad, float u0_pa, int has_ref, float theta_ref_rad) {
   const st_smc_params* p = &c->p;
-  const float y0 = theta0_rad * p->y_scale - p->y_offset;
   const float v0 = u0_pa * p->u_scale - p->u_offset;
   unsigned i;
-  c->y0 = y0;
-  for (i = 0; i < (unsigned)p->n + 1u; ++i) c->yh[i] = y0;
+  c->theta0 = theta0_rad;
+  for (i = 0; i < (unsigned)p->n + 1u; ++i) c->th[i] = theta0_rad;
   for (i = 0; i < (unsigned)p->m + p->input_delay; ++i) c->vh[i] = v0;
   c->ref_pending = !has_ref;
-  c->yr = has_ref ? theta_ref_rad * p->y_scale - p->y_offset : 0.0f;
-  c->e1 = c->e2 = y0 - c->yr;
+  c->ref = has_ref ? theta_ref_rad : 0.0f;
+  c->e1 = c->e2 = (theta0_rad - c->ref) * p->y_scale;
   c->first = 1;
   c->s = c->d_hat = c->v_sw = 0.0f;
   c->v_eq = v0;
@@ -79,68 +103,71 @@ int st_smc_step(st_smc* c, float theta_rad, float theta_ref_next_rad, int has_ap
   const st_smc_params* p = &c->p;
   const unsigned n = p->n, m = p->m, D = p->input_delay;
   const float ys = p->y_scale, us = p->u_scale, yoff = p->y_offset, uoff = p->u_offset;
-  const float c1 = p->c1, c2 = p->c2, c3 = p->c3;
-  float y, d_hat, yr_next, e, e1, s, v_eq, sat, v_sw, u_cmd, u;
+  const float c1 = p->c1, c2 = p->c2, c3 = p->c3, kb = c->k_bar;
+  float yc[ST_MAX_ORDER + 1];
+  float dc, e, e1, E, s, q, N, v_eq, sat, v_sw, u_cmd, u;
+  unsigned i;
   if (!angle_ok(theta_rad, p->theta_limit)) return ST_BAD_THETA;
   if (!angle_ok(theta_ref_next_rad, p->theta_limit)) return ST_BAD_REF;
   if (has_applied) {
     if (!st_finite(u_applied_pa)) return ST_BAD_APPLIED;
     c->vh[0] = u_applied_pa * us - uoff; /* the newest realised input, v(k-1+D) */
   }
-  y = theta_rad * ys - yoff;
-  memmove(c->yh + 1, c->yh, n * sizeof(float)); /* yh.pop(); yh.insert(0, y) */
-  c->yh[0] = y;
-  /* (3): d_hat = y - sum A_i y(k-1-i) - sum B_j v(k-1-j); past = vh[D:] */
-  d_hat = y - (0.0f + dot(p->A, c->yh + 1, n)) - dot(p->B, c->vh + D, m);
-  yr_next = theta_ref_next_rad * ys - yoff;
-  if (c->ref_pending) {
+  memmove(c->th + 1, c->th, n * sizeof(float)); /* yh.pop(); yh.insert(0, y) */
+  c->th[0] = theta_rad;
+  /* Centred on y(k): yc[i] = y(k-i) - y(k), the difference taken in rad (exact for nearby
+   * samples, Sterbenz) before the scaling, so the offset never enters: see the header. */
+  for (i = 0; i <= n; ++i) yc[i] = (c->th[i] - theta_rad) * ys;
+  /* (3) d_hat = y - sum A_i y(k-1-i) - sum B_j v(k-1-j) = dc + y (1 - sum A) */
+  dc = -dot(p->A, yc + 1, n) - dot(p->B, c->vh + D, m);
+  if (c->ref_pending) { /* reference before the first step = the first one given */
     c->ref_pending = 0;
-    c->yr = yr_next;
-    c->e1 = c->e2 = c->y0 - yr_next;
+    c->ref = theta_ref_next_rad;
+    c->e1 = c->e2 = (c->theta0 - theta_ref_next_rad) * ys;
   }
-  e = y - c->yr;
+  e = (theta_rad - c->ref) * ys; /* = y - y_ref(k): the offsets cancel */
   e1 = c->e1;
+  E = (theta_rad - theta_ref_next_rad) * ys; /* y - y_ref(k+1) */
   if (c->first) {
     c->first = 0;
     s = 0.0f;
   } else {
-    s = c1 * c->e2 + c2 * e1 + c3 * e; /* s(k-1) */
+    s = c1 * (c->e2 - e1) + kb * e1 + c3 * (e - e1); /* s(k-1) = c1 e2 + c2 e1 + c3 e */
   }
   if (D) {
-    /* predict y(k+1..k+D) with d_hat held, then place y(k+D+1) on s(k+D) = 0 */
+    /* predict y(k+1..k+D) with d_hat held (centred), then place y(k+D+1) on s(k+D) = 0 */
     float yp[ST_MAX_ORDER];
-    float e_d, e_d1;
     unsigned k;
-    memcpy(yp, c->yh, n * sizeof(float)); /* yh[:-1] */
+    memcpy(yp, yc, n * sizeof(float)); /* yh[:-1] */
     for (k = 1; k <= D; ++k) {
       const float ahead = dot(p->A, yp, n) + dot(p->B, c->vh + (D - k), m);
       memmove(yp + 1, yp, (n - 1) * sizeof(float));
-      yp[0] = ahead + d_hat;
+      yp[0] = ahead + dc;
     }
-    e_d = yp[0] - yr_next;
-    e_d1 = D > 1 ? yp[1] - yr_next : e;
-    v_eq = -(dot(p->A, yp, n) + dot(p->B + 1, c->vh, m - 1) + d_hat - yr_next) * c->inv_b0 -
-           (c1 * e_d1 + c2 * e_d) * c->inv_c3b0;
+    q = dot(p->A, yp, n) + dot(p->B + 1, c->vh, m - 1) + dc;
+    /* c3 (q + E) + c1 e_d1 + c2 e_d, e_d = yp0 + E, e_d1 = yp1 + E (D > 1) or e (D = 1) */
+    N = c3 * q + c2 * yp[0] + (D > 1 ? c1 * yp[1] : c1 * (e - E)) + kb * E;
   } else {
-    v_eq = -(dot(p->A, c->yh, n) + dot(p->B + 1, c->vh, m - 1) + d_hat - yr_next) * c->inv_b0 -
-           (c1 * e1 + c2 * e) * c->inv_c3b0; /* (11) */
+    q = dot(p->A, yc, n) + dot(p->B + 1, c->vh, m - 1) + dc;
+    N = c3 * q + c1 * (e1 - E) + c2 * (e - E) + kb * E; /* c3 (q + E) + c1 e1 + c2 e */
   }
+  v_eq = -N * c->inv_c3b0; /* (11): -(q + E) / B0 - (c1 e1 + c2 e) / (c3 B0) */
   if (c->inv_delta != 0.0f) {
     const float r = s * c->inv_delta;
     sat = r > 1.0f ? 1.0f : r < -1.0f ? -1.0f : r; /* (15) */
   } else {
     sat = s > 0.0f ? 1.0f : s < 0.0f ? -1.0f : 0.0f;
   }
-  v_sw = -c->g_c3b0 * sat;             /* (12) */
-  u_cmd = (v_eq + v_sw + uoff) / us;   /* (13) [Pa] */
+  v_sw = -c->g_c3b0 * sat;           /* (12) */
+  u_cmd = (v_eq + v_sw + uoff) / us; /* (13) [Pa] */
   u = clipf(u_cmd, p->u_lo, p->u_hi);
   memmove(c->vh + 1, c->vh, (m + D - 1) * sizeof(float)); /* vh.pop(); vh.insert(0, ...) */
   c->vh[0] = u * us - uoff; /* the APPLIED input enters the regressors */
   c->e2 = e1;
   c->e1 = e;
-  c->yr = yr_next;
+  c->ref = theta_ref_next_rad;
   c->s = s;
-  c->d_hat = d_hat;
+  c->d_hat = dc + (theta_rad * ys - yoff) * c->one_minus_sum_a;
   c->v_eq = v_eq;
   c->v_sw = v_sw;
   c->u_cmd = u_cmd;

@@ -1,8 +1,8 @@
 /* softtwin on-board controllers in plain C, float32 (AVR: float == double == IEEE single).
  *
  * Ports of controllers/smc.py (SmcController.reset/step) and controllers/pid.py
- * (PidController.reset/step) operation for operation, in the same order, so that the host
- * build (gcc, SSE float, -ffp-contract=off) and the AVR build round alike. The parameter
+ * (PidController.reset/step); the SMC is written in increments for float32 (controller.c).
+ * The host build (gcc, SSE float, -ffp-contract=off) and the AVR build round alike. The parameter
  * structs are the byte image the host uploads with CTRL_PARAMS (docs/rig-protocol.md, sec. 8):
  * little-endian IEEE-754 float32 first, then the u8 fields; no padding on either target.
  * No heap, no libm (the board computes the signed angle with cosf in rig_onboard.cpp).
@@ -51,10 +51,10 @@ typedef struct {
 
 typedef struct {
   st_smc_params p;
-  float inv_b0, inv_c3b0, inv_delta, g_c3b0;
-  float yh[ST_MAX_ORDER + 1];                /* y(k), ..., y(k-n) */
+  float inv_b0, inv_c3b0, inv_delta, g_c3b0, k_bar, one_minus_sum_a;
+  float th[ST_MAX_ORDER + 1];                /* theta(k), ..., theta(k-n) [rad] */
   float vh[ST_MAX_ORDER + ST_MAX_DELAY];     /* v(k+D-1), ..., v(k-m) */
-  float y0, yr, e1, e2;
+  float theta0, ref, e1, e2; /* [rad], theta_ref(k) [rad], e(k-1), e(k-2) [model units] */
   uint8_t first, ref_pending;
   /* signals of the last step (model units, as SmcController._sig) */
   float s, d_hat, v_eq, v_sw, u_cmd, u;
@@ -81,6 +81,8 @@ int st_pid_step(st_pid* c, float theta_rad, float theta_ref_next_rad, float* u_p
 
 unsigned st_smc_params_size(void);
 unsigned st_pid_params_size(void);
+unsigned st_smc_state_size(void); /* for hosts that allocate the state (ctypes tests) */
+unsigned st_pid_state_size(void);
 
 #ifdef __cplusplus
 }

@@ -12,6 +12,7 @@ import random
 import struct
 from pathlib import Path
 
+import onboard  # noqa: E402  (tests/vectors/onboard.py: the on-board controller reference)
 from twin.rig import codec
 from twin.rig.framing import cobs_encode, frame
 from twin.rig.safety import RigCore, format_sensor_line, parse_sensor_line
@@ -219,6 +220,7 @@ def render_all() -> dict[str, str]:
         "codec.txt": "\n".join(codec_lines()) + "\n",
         "sensor.txt": "\n".join(sensor_lines()) + "\n",
         "scenario.txt": "\n".join(scenario_lines()) + "\n",
+        "controller.txt": onboard.render(),
     }
 
 
