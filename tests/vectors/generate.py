@@ -12,7 +12,8 @@ import random
 import struct
 from pathlib import Path
 
-import onboard  # noqa: E402  (tests/vectors/onboard.py: the on-board controller reference)
+import onboard  # tests/vectors/onboard.py: the on-board controller reference
+
 from twin.rig import codec
 from twin.rig.framing import cobs_encode, frame
 from twin.rig.safety import RigCore, format_sensor_line, parse_sensor_line

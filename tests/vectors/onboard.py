@@ -128,8 +128,11 @@ def record_pid(c: PidController, seed: int) -> tuple[tuple, list]:
 def cases() -> list[tuple[str, str, bytes, tuple, list, list]]:
     """(name, kind, image, reset args, step inputs, Python commands) of every shared case."""
     out = []
-    specs = [("smc_3x3_si_d0", "3,3", "SI", 0, 0.8, 1), ("smc_3x3_degkpa_d1", "3,3", "deg/kPa", 1, 0.8, 2),
-             ("smc_2x4_si_d2", "2,4", "SI", 2, 0.5, 3)]  # fmt: skip
+    specs = [
+        ("smc_3x3_si_d0", "3,3", "SI", 0, 0.8, 1),
+        ("smc_3x3_degkpa_d1", "3,3", "deg/kPa", 1, 0.8, 2),
+        ("smc_2x4_si_d2", "2,4", "SI", 2, 0.5, 3),
+    ]
     for name, order, unit, delay, a, seed in specs:
         c, A, B = _smc(order, unit, delay, a)
         reset, steps = record_smc(c, A, B, seed)
@@ -154,7 +157,9 @@ def render() -> str:
         "# step <theta rad> <theta_ref_next rad> <u_applied_prev Pa | -> <u Python float64 Pa>",
     ]
     for name, kind, image, reset, steps, u in cases():
-        lines.append(f"case {name} {kind} {image.hex()} {reset[0]:.9g} {reset[1]:.9g} {reset[2]:.9g}")
+        th0, u0, ref0 = reset
+        lines.append(f"case {name} {kind} {image.hex()} {th0:.9g} {u0:.9g} {ref0:.9g}")
         for (t, r, ap), uk in zip(steps, u, strict=True):
-            lines.append(f"step {t:.9g} {r:.9g} {'-' if ap is None else format(ap, '.9g')} {uk:.10g}")
+            a = "-" if ap is None else format(ap, ".9g")
+            lines.append(f"step {t:.9g} {r:.9g} {a} {uk:.10g}")
     return "\n".join(lines) + "\n"
