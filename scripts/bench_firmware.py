@@ -1,0 +1,100 @@
+"""Firmware benchmarks on the real chip's instruction timing: the timing image
+(firmware/timing/timing_main.cpp) runs in simavr as an ATmega2560 at 16 MHz and counts CPU
+cycles with Timer1; rows in microseconds at 16 MHz, plus flash and RAM use of the sketch.
+
+    python scripts/bench_firmware.py        # prints the rows
+    scripts/bench.py: SECTIONS["firmware"] = "bench_firmware" (module run_benchmarks())
+
+Builds with firmware/build.sh when build/ is missing. Cycle counts are deterministic (simavr is
+cycle-accurate for the AVR core; the UART is not timed here, see the tx row).
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+BUILD = ROOT / "firmware" / "build"
+F_CPU = 16e6
+PERIOD_S = 0.02
+BAUD = 115200
+FLASH, RAM = 262144, 8192
+ANSI = re.compile(r"\x1b\[[0-9;]*m")
+
+
+def ensure_build() -> None:
+    """Run firmware/build.sh unless its outputs exist."""
+    if not (BUILD / "softtwin_timing.elf").exists() or not (BUILD / "softtwin_rig.elf").exists():
+        subprocess.run(["bash", str(ROOT / "firmware" / "build.sh")], check=True)
+
+
+def run_timing(timeout_s: float = 120.0) -> dict[str, list[int]]:
+    """Run the timing image in simavr: {name: [min, max, mean, n]} in cycles, plus
+    tx_bytes_per_period [bytes] and state [state, faults]."""
+    ensure_build()
+    simavr = shutil.which("simavr")
+    if simavr is None:
+        raise RuntimeError("simavr = not found; allowed: installed (firmware/build.sh does it)")
+    cmd = [simavr, "-m", "atmega2560", "-f", str(int(F_CPU)), str(BUILD / "softtwin_timing.elf")]
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
+    out: dict[str, list[int]] = {}
+    for raw in (run.stdout + run.stderr).splitlines():
+        line = ANSI.sub("", raw).strip().rstrip(".")
+        parts = line.split()
+        if len(parts) >= 2 and all(p.isdigit() for p in parts[1:]):
+            out[parts[0]] = [int(p) for p in parts[1:]]
+    if "done" not in (run.stdout + run.stderr) or "smc_step" not in out:
+        raise RuntimeError(f"simavr timing run incomplete: {run.stdout[-400:]}{run.stderr[-400:]}")
+    return out
+
+
+def sizes() -> tuple[int, int]:
+    """(flash, static RAM) bytes of build/softtwin_rig.elf from avr-size (text+data, data+bss)."""
+    ensure_build()
+    res = subprocess.run(["avr-size", "-B", str(BUILD / "softtwin_rig.elf")],
+                         capture_output=True, text=True, check=True)  # fmt: skip
+    text, data, bss = (int(v) for v in res.stdout.splitlines()[-1].split()[:3])
+    return text + data, data + bss
+
+
+def run_benchmarks() -> list[dict]:
+    t = run_timing()
+    us = lambda c: c / F_CPU * 1e6  # noqa: E731
+    rows = []
+    labels = {
+        "smc_step": "SMC step on board (n=2, m=2, input delay 1), float32",
+        "pid_step": "PID-with-deadband step on board, float32",
+        "poll_step": "poll() of a control tick: SMC step, regulator, TELEMETRY + CTRL_STATUS",
+        "period": "whole control period: CTRL_REF + sensor line parsed, pressures, tick poll()",
+        "poll_idle": "poll() between ticks (safety checks, regulator)",
+    }
+    for key, label in labels.items():
+        lo, hi, mean, n = t[key]
+        share = 100 * us(hi) * 1e-6 / PERIOD_S
+        note = f"{mean} cycles; min {us(lo):.0f} max {us(hi):.0f} us over {n}; max = {share:.1f} %"
+        rows.append({"name": f"{label} (mean)", "value": round(us(mean), 1), "unit": "us @16MHz",
+                     "note": note + " of the 20 ms period"})  # fmt: skip
+    tx = t["tx_bytes_per_period"][0]
+    rows.append({"name": "board -> host bytes per control period", "value": tx, "unit": "B",
+                 "note": f"{tx * 10 / BAUD * 1e3:.2f} ms of the UART at {BAUD} baud (8N1),"
+                         " sent by interrupt beside the loop"})  # fmt: skip
+    flash, ram = sizes()
+    rows.append({"name": "sketch flash (text + data)", "value": flash, "unit": "B",
+                 "note": f"{100 * flash / FLASH:.1f} % of 256 KiB (limit 75 %)"})  # fmt: skip
+    note = f"{100 * ram / RAM:.1f} % of 8 KiB (limit 75 %); stack not included"
+    rows.append({"name": "sketch static RAM (data + bss)", "value": ram, "unit": "B", "note": note})
+    return rows
+
+
+def main() -> int:
+    for r in run_benchmarks():
+        print(f"{r['name']}: {r['value']} {r['unit']}  ({r['note']})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
