@@ -34,18 +34,21 @@ def ensure_build() -> None:
 
 def run_timing(timeout_s: float = 120.0) -> dict[str, list[int]]:
     """Run the timing image in simavr: {name: [min, max, mean, n]} in cycles, plus
-    tx_bytes_per_period [bytes] and state [state, faults]."""
+    tx_bytes_per_period [bytes], state [state, faults] and u_bits (the 200 SMC commands of the
+    timed loop as float32 bit patterns)."""
     ensure_build()
     simavr = shutil.which("simavr")
     if simavr is None:
         raise RuntimeError("simavr = not found; allowed: installed (firmware/build.sh does it)")
     cmd = [simavr, "-m", "atmega2560", "-f", str(int(F_CPU)), str(BUILD / "softtwin_timing.elf")]
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
-    out: dict[str, list[int]] = {}
+    out: dict[str, list[int]] = {"u_bits": []}
     for raw in (run.stdout + run.stderr).splitlines():
         line = ANSI.sub("", raw).strip().rstrip(".")
         parts = line.split()
-        if len(parts) >= 2 and all(p.isdigit() for p in parts[1:]):
+        if len(parts) == 2 and parts[0] == "u":
+            out["u_bits"].append(int(parts[1], 16))  # SMC commands as float32 bits
+        elif len(parts) >= 2 and all(p.isdigit() for p in parts[1:]):
             out[parts[0]] = [int(p) for p in parts[1:]]
     if "done" not in (run.stdout + run.stderr) or "smc_step" not in out:
         raise RuntimeError(f"simavr timing run incomplete: {run.stdout[-400:]}{run.stderr[-400:]}")

@@ -6,9 +6,11 @@ cycle-accurate simulator, not wall-clock)."""
 from __future__ import annotations
 
 import shutil
+import struct
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,3 +39,51 @@ def test_timing_image_runs_the_controller_on_the_simulated_chip() -> None:
     assert t["pid_step"][1] < smc_hi
     assert t["poll_step"][0] > smc_lo  # the tick's poll contains the step
     assert t["period"][1] < 0.5 * 16e6 * 0.02  # the whole period uses under half of 20 ms
+
+
+def _host_commands(tmp_path: Path) -> np.ndarray:
+    """The timed loop of timing_main.cpp (SMC on a float32 ARX plant) with controller.c built
+    by the host gcc; every plant operation in numpy float32, in the C order."""
+    import ctypes
+    import subprocess
+
+    so = tmp_path / "libcontroller.so"
+    src = ROOT / "firmware" / "softtwin_rig" / "controller.c"
+    subprocess.run(["gcc", "-std=c11", "-O2", "-ffp-contract=off", "-shared", "-fPIC", str(src),
+                    "-o", str(so)], check=True)  # fmt: skip
+    lib = ctypes.CDLL(str(so))
+    f = np.float32
+    T, m, b, k = f(0.02), f(1.0), f(12.0), f(36.0)
+    c1, c2, c3 = m / (T * T), f(-2.0) * m / (T * T) - b / T, m / (T * T) + b / T + k
+    A, B = [f(1.6), f(-0.68)], [f(2.0e-6), f(1.0e-6)]
+    words = [T, -50000.0, 50000.0, 1.5707964, 1.0, 1.0, 0.0, 0.0, c1, c2, c3, 40.0, 50.0]
+    words += [*A, *[0.0] * 6, *B, *[0.0] * 6]
+    image = struct.pack("<29f4B", *[float(w) for w in words], 2, 2, 1, 0)
+    state = ctypes.create_string_buffer(lib.st_smc_state_size())
+    lib.st_smc_init.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+    lib.st_smc_reset.argtypes = [ctypes.c_void_p, *[ctypes.c_float] * 2, ctypes.c_int,
+                                 ctypes.c_float]  # fmt: skip
+    lib.st_smc_step.argtypes = [ctypes.c_void_p, ctypes.c_float, ctypes.c_float, ctypes.c_int,
+                                ctypes.c_float, ctypes.POINTER(ctypes.c_float)]  # fmt: skip
+    assert lib.st_smc_init(state, ctypes.create_string_buffer(image, 120)) == 0
+    lib.st_smc_reset(state, 0.5, 0.0, 1, 0.0)
+    y, v, out, u = [f(0.5), f(0.5)], [f(0.0), f(0.0)], [], ctypes.c_float()
+    for _ in range(200):
+        assert lib.st_smc_step(state, float(y[0]), 0.0, 1, float(v[0]), ctypes.byref(u)) == 0
+        out.append(u.value)
+        y_next = A[0] * y[0] + A[1] * y[1] + B[0] * v[0] + B[1] * v[1]
+        y, v = [y_next, y[0]], [f(u.value), v[0]]
+    return np.array(out, dtype=np.float32)
+
+
+def test_avr_float_commands_equal_the_host_build(tmp_path: Path) -> None:
+    """avr-libc's float32 against x86 SSE float32 on the same 200-step closed loop: the AVR's
+    commands are those of the host build that the Python agreement tests check."""
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc not installed")
+    avr = np.array(bench_firmware.run_timing()["u_bits"], dtype=np.uint32).view(np.float32)
+    host = _host_commands(tmp_path)
+    assert avr.shape == host.shape == (200,)
+    assert np.sum(np.abs(host) < 49_000) > 50  # not only clipped values
+    rel = np.abs(avr.astype(float) - host.astype(float)) / 100e3  # of the command range
+    assert rel.max() <= 1e-6, f"max rel diff {rel.max():.3g} at step {rel.argmax()}"

@@ -9,7 +9,9 @@
 //                        apart as bytes at 115200 baud),
 //   poll_idle          : a poll() between periods (safety checks and regulator only),
 // minus the cost of reading the counter, and prints "name min max mean n" lines on Serial
-// (UART0), then sleeps with interrupts off so that simavr stops.
+// (UART0), then sleeps with interrupts off so that simavr stops. It also prints the 200 SMC
+// commands as float bits ("u <hex>"), which tests/test_firmware_avr.py compares with the host
+// build of controller.c on the same float32 plant.
 #include <Arduino.h>
 #include <avr/interrupt.h>
 #include <avr/sleep.h>
@@ -167,11 +169,13 @@ void setup() {
   Stat s_smc;
   st_smc_init(&smc, &sp);
   float y[2] = {0.5f, 0.5f}, v[2] = {0.0f, 0.0f}, u = 0.0f;
+  static float smc_u[200];  // printed as float bits: tests compare them with the host build
   st_smc_reset(&smc, 0.5f, 0.0f, 1, 0.0f);
   for (uint16_t k = 0; k < 200; ++k) {
     const uint16_t t0 = cycles();
     st_smc_step(&smc, y[0], 0.0f, 1, v[0], &u);
     s_smc.add(since(t0));
+    smc_u[k] = u;
     const float ynext = sp.A[0] * y[0] + sp.A[1] * y[1] + sp.B[0] * v[0] + sp.B[1] * v[1];
     y[1] = y[0];
     y[0] = ynext;
@@ -251,6 +255,12 @@ void setup() {
     const uint16_t t2 = cycles();
     core.poll(now + 2000);
     s_idle.add(since(t2));
+  }
+  for (uint16_t k = 0; k < 200; ++k) {
+    uint32_t bits;
+    memcpy(&bits, &smc_u[k], 4);
+    Serial.print("u ");
+    Serial.println(bits, HEX);
   }
   report("smc_step", s_smc);
   report("pid_step", s_pid);
