@@ -111,6 +111,7 @@ Core::Core(const Config& cfg, uint32_t now_us, WriteFn write, void* ctx)
     pressures_[i] = 0;
   }
   memset(image_, 0, sizeof(image_));
+  memset(&ctrl_, 0, sizeof(ctrl_));
 }
 
 // ---- inputs ------------------------------------------------------------------------------------

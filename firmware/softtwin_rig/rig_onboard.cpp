@@ -84,8 +84,6 @@ bool Core::handle_ctrl(uint8_t type, uint16_t seq, const uint8_t* body, size_t l
     error(kErrBadLength, type, seq);
     return false;
   }
-  const float ref = getf(body);
-  const float limit = ctrl_kind_ == ST_KIND_PID ? ctrl_.pid.p.theta_limit : ctrl_.smc.p.theta_limit;
   if (state_ != kArmed) {
     error(not_armed_code(), type, seq);
     return false;
@@ -94,6 +92,8 @@ bool Core::handle_ctrl(uint8_t type, uint16_t seq, const uint8_t* body, size_t l
     error(kErrCtrlNotRunning, type, seq);
     return false;
   }
+  const float ref = getf(body);
+  const float limit = ctrl_kind_ == ST_KIND_PID ? ctrl_.pid.p.theta_limit : ctrl_.smc.p.theta_limit;
   if (!(ref >= -limit && ref <= limit)) {
     error(kErrBadValue, type, seq);
     return false;
