@@ -1,0 +1,241 @@
+/* softtwin on-board controllers: SMC (controllers/smc.py) and PID with deadband
+ * (controllers/pid.py) in float32. The PID mirrors the Python statement by statement.
+ *
+ * The SMC computes the same law, in the same steps (disturbance estimate from the applied
+ * input, prediction over the input delay, sliding value, u_eq + u_sw, clipping, regressor
+ * update), but centred on the newest output y(k): the command inverts the one-step gain B_0,
+ * so an absolute rounding of eps |y| in the regressor sums becomes eps |y| / B_0 in the
+ * command - for a plant whose full-range step moves y by a few percent per period that is
+ * ~2e-5 of the command range in float32. Written with y(k-i) - y(k) (exact for nearby samples),
+ * e(k) - e(k-1) and the stiffness k_bar = c1 + c2 + c3, each term is of the size of the motion
+ * over a period; the history is kept in rad and differenced before the scaling to model units,
+ * so y_offset (which cancels from the law) adds no rounding either.
+ * The identities used (S1 = 1 - sum A):
+ *   d_hat = y - sum A_i y(k-1-i) - sum B_j v(k-1-j) = dc + y S1,
+ *           dc = -sum A_i (y(k-1-i) - y) - sum B_j v(k-1-j)
+ *   sum A_i y(k-i) + sum B_j v + d_hat - y_ref(k+1) = q + E,  q = sum A_i (y(k-i) - y) + sum
+ *           B_j v + dc,  E = y - y_ref(k+1)
+ *   c1 e(k-2) + c2 e(k-1) + c3 e(k) = c1 (e(k-2) - e(k-1)) + k_bar e(k-1) + c3 (e(k) - e(k-1))
+ * Sums run from index 0 upward. */
+#include "controller.h"
+
+#include <string.h>
+
+typedef char st_smc_size_check[sizeof(st_smc_params) == 120 ? 1 : -1];
+typedef char st_pid_size_check[sizeof(st_pid_params) == 36 ? 1 : -1];
+
+unsigned st_smc_params_size(void) { return (unsigned)sizeof(st_smc_params); }
+unsigned st_pid_params_size(void) { return (unsigned)sizeof(st_pid_params); }
+unsigned st_smc_state_size(void) { return (unsigned)sizeof(st_smc); }
+unsigned st_pid_state_size(void) { return (unsigned)sizeof(st_pid); }
+
+static int st_finite(float x) { return x == x && x - x == 0.0f; }
+
+static int all_finite(const float* x, unsigned n) {
+  unsigned i;
+  for (i = 0; i < n; ++i) {
+    if (!st_finite(x[i])) return 0;
+  }
+  return 1;
+}
+
+static float clipf(float x, float lo, float hi) { return x < lo ? lo : x > hi ? hi : x; }
+
+static int angle_ok(float x, float limit) { return -limit <= x && x <= limit; }
+
+/* Shared header checks: dt > 0, u_lo <= u_hi, 0 < theta_limit <= pi. */
+static int check_header(float dt, float lo, float hi, float limit) {
+  if (!(dt > 0.0f) || !(lo <= hi) || !(limit > 0.0f && limit <= 3.14159274f)) return 1;
+  return 0;
+}
+
+/* ---- SMC ----------------------------------------------------------------------------------- */
+int st_smc_init(st_smc* c, const st_smc_params* p) {
+  if (!all_finite(&p->dt, (unsigned)(sizeof(st_smc_params) / sizeof(float) - 1))) return 1;
+  if (check_header(p->dt, p->u_lo, p->u_hi, p->theta_limit)) return 2;
+  if (!(p->y_scale > 0.0f) || !(p->u_scale > 0.0f)) return 3;
+  if (p->n < 1 || p->n > ST_MAX_ORDER || p->m < 1 || p->m > ST_MAX_ORDER) return 4;
+  if (p->input_delay > ST_MAX_DELAY || (p->input_delay > 1 && p->n < 2)) return 5;
+  if (p->B[0] == 0.0f || !(p->c3 > 0.0f)) return 6;
+  if (!(p->G >= 0.0f) || !(p->delta >= 0.0f)) return 7;
+  memset(c, 0, sizeof(*c));
+  c->p = *p;
+  c->inv_b0 = 1.0f / p->B[0];
+  c->inv_c3b0 = 1.0f / (p->c3 * p->B[0]);
+  c->inv_delta = p->delta > 0.0f ? 1.0f / p->delta : 0.0f;
+  c->g_c3b0 = p->G * c->inv_c3b0;
+  c->k_bar = p->c1 + p->c2 + p->c3;
+  {
+    float sum_a = 0.0f;
+    unsigned i;
+    for (i = 0; i < p->n; ++i) sum_a += p->A[i];
+    c->one_minus_sum_a = 1.0f - sum_a;
+  }
+  return 0;
+}
+
+void st_smc_reset(st_smc* c, float theta0_rad, float u0_pa, int has_ref, float theta_ref_rad) {
+  const st_smc_params* p = &c->p;
+  const float v0 = u0_pa * p->u_scale - p->u_offset;
+  unsigned i;
+  c->theta0 = theta0_rad;
+  for (i = 0; i < (unsigned)p->n + 1u; ++i) c->th[i] = theta0_rad;
+  for (i = 0; i < (unsigned)p->m + p->input_delay; ++i) c->vh[i] = v0;
+  c->ref_pending = !has_ref;
+  c->ref = has_ref ? theta_ref_rad : 0.0f;
+  c->e1 = c->e2 = (theta0_rad - c->ref) * p->y_scale;
+  c->first = 1;
+  c->s = c->d_hat = c->v_sw = 0.0f;
+  c->v_eq = v0;
+  c->u_cmd = c->u = u0_pa;
+}
+
+/* sum_{i<len} a[i] * x[i], from i = 0 */
+static float dot(const float* a, const float* x, unsigned len) {
+  float acc = 0.0f;
+  unsigned i;
+  for (i = 0; i < len; ++i) acc += a[i] * x[i];
+  return acc;
+}
+
+int st_smc_step(st_smc* c, float theta_rad, float theta_ref_next_rad, int has_applied,
+                float u_applied_pa, float* u_pa) {
+  const st_smc_params* p = &c->p;
+  const unsigned n = p->n, m = p->m, D = p->input_delay;
+  const float ys = p->y_scale, us = p->u_scale, yoff = p->y_offset, uoff = p->u_offset;
+  const float c1 = p->c1, c2 = p->c2, c3 = p->c3, kb = c->k_bar;
+  float yc[ST_MAX_ORDER + 1];
+  float dc, e, e1, E, s, q, N, v_eq, sat, v_sw, u_cmd, u;
+  unsigned i;
+  if (!angle_ok(theta_rad, p->theta_limit)) return ST_BAD_THETA;
+  if (!angle_ok(theta_ref_next_rad, p->theta_limit)) return ST_BAD_REF;
+  if (has_applied) {
+    if (!st_finite(u_applied_pa)) return ST_BAD_APPLIED;
+    c->vh[0] = u_applied_pa * us - uoff; /* the newest realised input, v(k-1+D) */
+  }
+  memmove(c->th + 1, c->th, n * sizeof(float)); /* yh.pop(); yh.insert(0, y) */
+  c->th[0] = theta_rad;
+  /* Centred on y(k): yc[i] = y(k-i) - y(k), the difference taken in rad (exact for nearby
+   * samples, Sterbenz) before the scaling, so the offset never enters: see the header. */
+  for (i = 0; i <= n; ++i) yc[i] = (c->th[i] - theta_rad) * ys;
+  /* (3) d_hat = y - sum A_i y(k-1-i) - sum B_j v(k-1-j) = dc + y (1 - sum A) */
+  dc = -dot(p->A, yc + 1, n) - dot(p->B, c->vh + D, m);
+  if (c->ref_pending) { /* reference before the first step = the first one given */
+    c->ref_pending = 0;
+    c->ref = theta_ref_next_rad;
+    c->e1 = c->e2 = (c->theta0 - theta_ref_next_rad) * ys;
+  }
+  e = (theta_rad - c->ref) * ys; /* = y - y_ref(k): the offsets cancel */
+  e1 = c->e1;
+  E = (theta_rad - theta_ref_next_rad) * ys; /* y - y_ref(k+1) */
+  if (c->first) {
+    c->first = 0;
+    s = 0.0f;
+  } else {
+    s = c1 * (c->e2 - e1) + kb * e1 + c3 * (e - e1); /* s(k-1) = c1 e2 + c2 e1 + c3 e */
+  }
+  if (D) {
+    /* predict y(k+1..k+D) with d_hat held (centred), then place y(k+D+1) on s(k+D) = 0 */
+    float yp[ST_MAX_ORDER];
+    unsigned k;
+    memcpy(yp, yc, n * sizeof(float)); /* yh[:-1] */
+    for (k = 1; k <= D; ++k) {
+      const float ahead = dot(p->A, yp, n) + dot(p->B, c->vh + (D - k), m);
+      memmove(yp + 1, yp, (n - 1) * sizeof(float));
+      yp[0] = ahead + dc;
+    }
+    q = dot(p->A, yp, n) + dot(p->B + 1, c->vh, m - 1) + dc;
+    /* c3 (q + E) + c1 e_d1 + c2 e_d, e_d = yp0 + E, e_d1 = yp1 + E (D > 1) or e (D = 1) */
+    N = c3 * q + c2 * yp[0] + (D > 1 ? c1 * yp[1] : c1 * (e - E)) + kb * E;
+  } else {
+    q = dot(p->A, yc, n) + dot(p->B + 1, c->vh, m - 1) + dc;
+    N = c3 * q + c1 * (e1 - E) + c2 * (e - E) + kb * E; /* c3 (q + E) + c1 e1 + c2 e */
+  }
+  v_eq = -N * c->inv_c3b0; /* (11): -(q + E) / B0 - (c1 e1 + c2 e) / (c3 B0) */
+  if (c->inv_delta != 0.0f) {
+    const float r = s * c->inv_delta;
+    sat = r > 1.0f ? 1.0f : r < -1.0f ? -1.0f : r; /* (15) */
+  } else {
+    sat = s > 0.0f ? 1.0f : s < 0.0f ? -1.0f : 0.0f;
+  }
+  v_sw = -c->g_c3b0 * sat;           /* (12) */
+  u_cmd = (v_eq + v_sw + uoff) / us; /* (13) [Pa] */
+  u = clipf(u_cmd, p->u_lo, p->u_hi);
+  memmove(c->vh + 1, c->vh, (m + D - 1) * sizeof(float)); /* vh.pop(); vh.insert(0, ...) */
+  c->vh[0] = u * us - uoff; /* the APPLIED input enters the regressors */
+  c->e2 = e1;
+  c->e1 = e;
+  c->ref = theta_ref_next_rad;
+  c->s = s;
+  c->d_hat = dc + (theta_rad * ys - yoff) * c->one_minus_sum_a;
+  c->v_eq = v_eq;
+  c->v_sw = v_sw;
+  c->u_cmd = u_cmd;
+  c->u = u;
+  *u_pa = u;
+  return ST_OK;
+}
+
+/* ---- PID with deadband --------------------------------------------------------------------- */
+int st_pid_init(st_pid* c, const st_pid_params* p) {
+  if (!all_finite(&p->dt, 8)) return 1;
+  if (check_header(p->dt, p->u_lo, p->u_hi, p->theta_limit)) return 2;
+  if (!(p->k1 >= 0.0f) || !(p->k2 >= 0.0f) || !(p->gain >= 0.0f) || !(p->epsilon >= 0.0f)) {
+    return 3;
+  }
+  if (p->brake_only > 1 || p->anti_windup > 1) return 4;
+  memset(c, 0, sizeof(*c));
+  c->p = *p;
+  c->inv_dt = 1.0f / p->dt;
+  c->lo_eff = p->brake_only ? (p->u_lo > 0.0f ? p->u_lo : 0.0f) : p->u_lo;
+  return 0;
+}
+
+void st_pid_reset(st_pid* c, float theta0_rad, int has_ref, float theta_ref_rad) {
+  c->theta0 = theta0_rad;
+  c->ref_pending = !has_ref;
+  c->ref = has_ref ? theta_ref_rad : 0.0f;
+  c->e_prev = c->ref - theta0_rad;
+  c->integral = 0.0f;
+  c->sigma = c->u_raw = c->u = 0.0f;
+}
+
+int st_pid_step(st_pid* c, float theta_rad, float theta_ref_next_rad, float* u_pa) {
+  const st_pid_params* p = &c->p;
+  float e, pd, integral, sigma, u_raw, u;
+  if (!angle_ok(theta_rad, p->theta_limit)) return ST_BAD_THETA;
+  if (!angle_ok(theta_ref_next_rad, p->theta_limit)) return ST_BAD_REF;
+  if (c->ref_pending) {
+    c->ref_pending = 0;
+    c->ref = theta_ref_next_rad;
+    c->e_prev = theta_ref_next_rad - c->theta0;
+  }
+  e = c->ref - theta_rad;
+  pd = (e - c->e_prev) * c->inv_dt + p->k1 * e;
+  integral = c->integral + e * p->dt;
+  sigma = pd + p->k2 * integral;
+  if (p->anti_windup) {
+    const float push = p->gain * p->k2 * e; /* sign of the integration's effect on u */
+    u_raw = p->gain * sigma;
+    if ((u_raw > p->u_hi && push > 0.0f) || (u_raw < c->lo_eff && push < 0.0f)) {
+      integral = c->integral;
+      sigma = pd + p->k2 * integral;
+    }
+  }
+  u_raw = p->gain * sigma;
+  if (sigma <= p->epsilon && sigma >= -p->epsilon) {
+    u = 0.0f; /* deadband */
+  } else if (sigma < 0.0f && p->brake_only) {
+    u = 0.0f;
+  } else {
+    u = clipf(u_raw, p->u_lo, p->u_hi);
+  }
+  c->integral = integral;
+  c->e_prev = e;
+  c->ref = theta_ref_next_rad;
+  c->sigma = sigma;
+  c->u_raw = u_raw;
+  c->u = u;
+  *u_pa = u;
+  return ST_OK;
+}
