@@ -1,0 +1,256 @@
+"""Bounded nonlinear least squares of twin replays against a log.
+
+Residual (fit part of the log only, samples 0..split-1):
+
+    r = [ (theta_twin - theta_log) / std(theta_log),  (p_twin - p_log) / std(p_log) per chamber ]
+
+The pressure channel (valves mode, when the log has pressures) is what separates the valve delay
+from the sensor latency: both shift the angle alike (the plant is time-invariant), only the
+valve delay shifts the pressure.
+
+``scipy.optimize.least_squares`` (trust-region reflective) in normalised coordinates (see
+``parameters``), with a Jacobian by forward differences whose columns run in parallel in a
+process pool, each worker building its own ``TwinPlant``. The latency column is exact and free
+(``replay.delayed``). Twin replays are cached by parameter vector, so a latency-only change and
+the point least_squares re-evaluates cost no run. Several starts, deterministic for a seed.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import time
+from collections.abc import Callable
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from twin.calibration.log import CalibrationLog
+from twin.calibration.parameters import LATENCY_KEY, ParamSpec, starts, with_values
+from twin.calibration.replay import ReplayInputs, ReplayOutput, delayed, replay, replay_config
+from twin.physics.config import TwinConfig
+
+Progress = Callable[[str], None]
+VERBOSE = 0  # scipy's least_squares verbosity (debugging)
+FD_STEP = 1e-3  # forward-difference step in normalised coordinates (0.1 % of a log parameter)
+
+_WORKER_INPUTS: ReplayInputs | None = None
+
+
+def _init_worker(inputs: ReplayInputs) -> None:
+    global _WORKER_INPUTS
+    _WORKER_INPUTS = inputs
+
+
+def _worker_replay(cfg: TwinConfig, n_periods: int) -> ReplayOutput:
+    assert _WORKER_INPUTS is not None
+    return replay(cfg, _WORKER_INPUTS, n_periods)
+
+
+@dataclass
+class Counters:
+    twin_runs: int = 0  # TwinPlant replays
+    periods: int = 0  # control periods simulated in them
+    residual_calls: int = 0
+    jacobian_calls: int = 0
+    seconds: float = 0.0
+
+
+class Replayer:
+    """Replays of one log for parameter vectors, cached, on a process pool of ``workers``."""
+
+    def __init__(
+        self, log: CalibrationLog, inputs: ReplayInputs, base: TwinConfig, workers: int = 2
+    ) -> None:
+        self.log, self.inputs = log, inputs
+        self.base = replay_config(base, log.dt)
+        self.workers = max(1, int(workers))
+        self.counters = Counters()
+        self._cache: dict[tuple, ReplayOutput] = {}
+        self._pool: Executor | None = None
+        if self.workers > 1:
+            # fork: workers start in milliseconds and need no __main__ guard in the caller
+            methods = multiprocessing.get_all_start_methods()
+            ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+            self._pool = ProcessPoolExecutor(
+                self.workers, mp_context=ctx, initializer=_init_worker, initargs=(inputs,)
+            )
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+    def __enter__(self) -> Replayer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def config(self, values: dict[str, float]) -> TwinConfig:
+        return with_values(self.base, values)
+
+    def run_many(self, points: list[dict[str, float]], n_periods: int) -> list[ReplayOutput]:
+        """Replays for ``points`` ({key: SI value}, latency excluded), in parallel, cached."""
+        keys = [(tuple(sorted(p.items())), n_periods) for p in points]
+        todo = {k: p for k, p in zip(keys, points, strict=True) if k not in self._cache}
+        if todo:
+            cfgs = {k: self.config(p) for k, p in todo.items()}
+            if self._pool is None or len(cfgs) == 1:
+                outs = [replay(c, self.inputs, n_periods) for c in cfgs.values()]
+            else:
+                futs = [self._pool.submit(_worker_replay, c, n_periods) for c in cfgs.values()]
+                outs = [f.result() for f in futs]
+            for k, out in zip(cfgs, outs, strict=True):
+                self._cache[k] = out
+            self.counters.twin_runs += len(cfgs)
+            self.counters.periods += len(cfgs) * n_periods
+        return [self._cache[k] for k in keys]
+
+
+@dataclass
+class FitResult:
+    z: np.ndarray  # normalised optimum
+    values: dict[str, float]  # SI optimum
+    cost: float  # 0.5 ||r||^2 at the optimum
+    residual: np.ndarray  # r at the optimum
+    jacobian: np.ndarray  # dr/dz at the optimum
+    channels: np.ndarray  # channel index of each residual row (0 = angle, 1.. = pressures)
+    channel_names: list[str]
+    starts: list[dict] = field(default_factory=list)  # per start: z0, cost, nfev, status
+
+
+class Objective:
+    """Residual and Jacobian in normalised coordinates on the fit part of the log."""
+
+    def __init__(
+        self,
+        replayer: Replayer,
+        specs: list[ParamSpec],
+        split: int,
+        use_pressure: bool = True,
+    ) -> None:
+        log = replayer.log
+        self.rp, self.specs, self.split = replayer, specs, int(split)
+        self.t = log.t[: self.split]
+        self.y = log.angle_rad[: self.split]
+        self.y_scale = float(np.std(self.y)) or 1.0
+        self.pressure_chambers: list[int] = []
+        if use_pressure and replayer.inputs.mode == "valves" and log.pressure_pa is not None:
+            p = log.pressure_pa[: self.split]
+            self.pressure_chambers = [
+                c for c in log.driven_chambers() if np.all(np.isfinite(p[:, c]))
+            ]
+        self.p = None if log.pressure_pa is None else log.pressure_pa[: self.split]
+        self.p_scale = {
+            c: float(np.std(self.p[:, c])) or 1.0 for c in self.pressure_chambers
+        }  # fmt: skip
+        self.i_lat = next((i for i, s in enumerate(specs) if s.key == LATENCY_KEY), None)
+        n = self.split
+        self.channels = np.repeat(np.arange(1 + len(self.pressure_chambers)), n)
+        self.channel_names = ["angle"] + [f"p{c}" for c in self.pressure_chambers]
+
+    def values(self, z: np.ndarray) -> dict[str, float]:
+        return {s.key: s.to_value(float(zi)) for s, zi in zip(self.specs, z, strict=True)}
+
+    def _twin_point(self, z: np.ndarray) -> dict[str, float]:
+        v = self.values(z)
+        v.pop(LATENCY_KEY, None)
+        return v
+
+    def _latency(self, z: np.ndarray) -> float:
+        return 0.0 if self.i_lat is None else self.specs[self.i_lat].to_value(float(z[self.i_lat]))
+
+    def _residual(self, out: ReplayOutput, latency: float) -> tuple[np.ndarray, np.ndarray]:
+        """(r, dr/dlatency) from one replay."""
+        y_hat, dy = delayed(self.t, out.angle_rad[: self.split], latency)
+        parts = [(y_hat - self.y) / self.y_scale]
+        dparts = [dy / self.y_scale]
+        for c in self.pressure_chambers:
+            parts.append((out.pressure_pa[: self.split, c] - self.p[:, c]) / self.p_scale[c])
+            dparts.append(np.zeros(self.split))
+        return np.concatenate(parts), np.concatenate(dparts)
+
+    def residual(self, z: np.ndarray) -> np.ndarray:
+        self.rp.counters.residual_calls += 1
+        (out,) = self.rp.run_many([self._twin_point(z)], self.split - 1)
+        return self._residual(out, self._latency(z))[0]
+
+    def jacobian(self, z: np.ndarray) -> np.ndarray:
+        """Forward differences (columns in parallel); the latency column analytically."""
+        self.rp.counters.jacobian_calls += 1
+        lo = np.array([s.z_bounds[0] for s in self.specs])
+        hi = np.array([s.z_bounds[1] for s in self.specs])
+        cols = [i for i in range(len(self.specs)) if i != self.i_lat]
+        steps = {i: (FD_STEP if z[i] + FD_STEP <= hi[i] else -FD_STEP) for i in cols}
+        points = [self._twin_point(z)]
+        for i in cols:
+            zi = z.copy()
+            zi[i] = min(max(z[i] + steps[i], lo[i]), hi[i])
+            points.append(self._twin_point(zi))
+        outs = self.rp.run_many(points, self.split - 1)
+        lat = self._latency(z)
+        r0, dr_lat = self._residual(outs[0], lat)
+        jac = np.empty((r0.size, len(self.specs)))
+        for j, i in enumerate(cols):
+            jac[:, i] = (self._residual(outs[j + 1], lat)[0] - r0) / steps[i]
+        if self.i_lat is not None:
+            jac[:, self.i_lat] = dr_lat * self.specs[self.i_lat].dvalue_dz(float(z[self.i_lat]))
+        return jac
+
+
+def fit(
+    objective: Objective,
+    n_starts: int = 3,
+    seed: int = 0,
+    max_nfev: int = 30,
+    progress: Progress | None = None,
+) -> FitResult:
+    """Least squares from ``n_starts`` start points; the lowest cost wins."""
+    specs = objective.specs
+    lo = np.array([s.z_bounds[0] for s in specs])
+    hi = np.array([s.z_bounds[1] for s in specs])
+    best = None
+    log_starts = []
+    t0 = time.perf_counter()
+    for k, z0 in enumerate(starts(specs, n_starts, seed)):
+        res = least_squares(
+            objective.residual,
+            z0,
+            jac=objective.jacobian,
+            bounds=(lo, hi),
+            method="trf",
+            x_scale=1.0,
+            ftol=1e-6,
+            xtol=1e-5,
+            gtol=1e-8,
+            max_nfev=max_nfev,
+            verbose=VERBOSE,
+        )
+        log_starts.append(
+            {"start": k, "z0": z0.tolist(), "cost": float(res.cost), "nfev": int(res.nfev),
+             "status": int(res.status), "message": str(res.message)}
+        )  # fmt: skip
+        if progress:
+            c = objective.rp.counters
+            progress(
+                f"start {k + 1}/{n_starts}: cost {res.cost:.4g} after {res.nfev} evaluations"
+                f" ({c.twin_runs} twin runs so far, {time.perf_counter() - t0:.1f} s)"
+            )
+        if best is None or res.cost < best.cost:
+            best = res
+    assert best is not None
+    # the Jacobian at the optimum (cached replays: the base point at least is reused)
+    jac = objective.jacobian(best.x)
+    objective.rp.counters.seconds += time.perf_counter() - t0
+    return FitResult(
+        z=best.x.copy(),
+        values=objective.values(best.x),
+        cost=float(best.cost),
+        residual=objective.residual(best.x),
+        jacobian=jac,
+        channels=objective.channels,
+        channel_names=objective.channel_names,
+        starts=log_starts,
+    )

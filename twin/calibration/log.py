@@ -1,0 +1,233 @@
+"""A softtwin run log (``RunRecord.write_csv`` format) read for calibration.
+
+Columns used: ``time_s``; the angle (``signed_angle_deg``, or ``angle_deg`` with ``direction_deg``
+projected on the bending plane of the header's chamber); the applied valve states
+``valve0..valve5`` (1 inflate, 2 hold, 3 exhaust) and/or the chamber gauge pressures
+``p0_kpa..p5_kpa``. The header comment gives the control period, chamber and release sample.
+Everything returned is SI (s, rad, Pa). Any problem raises :class:`CalibrationError` with one
+line naming the file, the column and the line.
+
+Sample k is taken at the start of control period k, before that period's command acts (the
+convention of every softtwin loop), so the valve state logged at sample k + 1 is the one
+commanded for period k.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from twin.ident.data import IdentificationError
+from twin.ident.logs import read_csv_columns
+from twin.plant import CHAMBER_SPACING_RAD, N_CHAMBERS
+
+VALVE_COLUMNS = tuple(f"valve{i}" for i in range(N_CHAMBERS))
+PRESSURE_COLUMNS = tuple(f"p{i}_kpa" for i in range(N_CHAMBERS))
+ANGLE_COLUMN = "signed_angle_deg"
+TIME_COLUMN = "time_s"
+# sampling jitter tolerated, as a fraction of the control period
+JITTER_TOL = 0.01
+MIN_CYCLES = 2  # at least one to fit on and one to validate on
+MIN_SAMPLES = 20
+
+
+class CalibrationError(ValueError):
+    """A log, parameter or option calibration cannot use (one-line message)."""
+
+
+@dataclass
+class CalibrationLog:
+    """One run, SI. ``valves``/``pressure_pa`` are None when the log lacks those columns."""
+
+    name: str  # file name (or "run record") used in messages
+    dt: float  # control period [s]
+    chamber: int  # chamber whose bending plane signs the angle
+    t: np.ndarray  # (N,) sample times [s]
+    angle_rad: np.ndarray  # (N,) signed bending angle [rad]
+    valves: np.ndarray | None  # (N, 6) applied valve states
+    pressure_pa: np.ndarray | None  # (N, 6) gauge pressures [Pa]
+    cycle_starts: np.ndarray  # sample indices where the chamber starts inflating
+    first_data_line: int = 2  # file line of sample 0
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+    def driven_chambers(self) -> list[int]:
+        """Chambers that are ever inflated (by valve state or pressure above 1 kPa)."""
+        out = set()
+        if self.valves is not None:
+            out |= {i for i in range(N_CHAMBERS) if np.any(self.valves[:, i] == 1)}
+        if self.pressure_pa is not None:
+            p = np.nan_to_num(self.pressure_pa)
+            out |= {i for i in range(N_CHAMBERS) if np.any(p[:, i] > 1e3)}
+        return sorted(out)
+
+    def split_index(self, fit_fraction: float = 0.7) -> int:
+        """First sample of the validation part: whole cycles when the log has them."""
+        n_cyc = self.cycle_starts.size
+        if n_cyc >= MIN_CYCLES:
+            n_fit = min(max(1, round(fit_fraction * n_cyc)), n_cyc - 1)
+            return int(self.cycle_starts[n_fit])
+        return max(2, min(len(self) - 2, round(fit_fraction * len(self))))
+
+
+def _where(name: str, line0: int | None, k: int) -> str:
+    return f"{name} line {line0 + k}" if line0 is not None else f"{name} sample {k}"
+
+
+def _explain_bad_cell(path: Path, exc: IdentificationError) -> CalibrationError:
+    """Name the column of a non-numeric cell that ``read_csv_columns`` reported by line only."""
+    m = re.search(r"line (\d+)", str(exc))
+    if m and "not a number" in str(exc):
+        line_no = int(m[1])
+        rows = list(csv.reader(path.read_text().splitlines()))
+        lines = path.read_text().splitlines()
+        header_idx = next(i for i, ln in enumerate(lines) if not ln.startswith("#"))
+        names = [c.strip() for c in rows[header_idx]]
+        cells = rows[line_no - 1]
+        for name, cell in zip(names, cells, strict=False):
+            try:
+                float(cell)
+            except ValueError:
+                return CalibrationError(
+                    f"{path.name} line {line_no}, column {name}: {cell!r} is not a number"
+                )
+    return CalibrationError(str(exc))
+
+
+def load_log(path: str | Path, angle_column: str | None = None) -> CalibrationLog:
+    """Read and check a run CSV; see the module docstring for the columns."""
+    path = Path(path)
+    try:
+        cols, header = read_csv_columns(path)
+    except IdentificationError as exc:
+        raise _explain_bad_cell(path, exc) from None
+    line0 = int(header.get("first_data_line", 2))
+    meta = {"file": str(path), "header": {k: v for k, v in header.items()}}
+    return from_columns(
+        cols, path.name, header.get("dt"), header.get("chamber", 0), line0, angle_column, meta
+    )
+
+
+def from_columns(
+    cols: dict[str, np.ndarray],
+    name: str,
+    dt_header: float | None,
+    chamber: int,
+    line0: int | None = None,
+    angle_column: str | None = None,
+    meta: dict[str, Any] | None = None,
+) -> CalibrationLog:
+    """Check CSV-unit columns (s, deg, kPa) and build a :class:`CalibrationLog`."""
+    if TIME_COLUMN not in cols:
+        raise CalibrationError(f"{name}: column {TIME_COLUMN} missing; columns: {', '.join(cols)}")
+    angle_column = angle_column or (ANGLE_COLUMN if ANGLE_COLUMN in cols else None)
+    if angle_column is None:
+        if "angle_deg" not in cols or "direction_deg" not in cols:
+            raise CalibrationError(
+                f"{name}: column {ANGLE_COLUMN} missing (nor angle_deg with direction_deg);"
+                f" columns: {', '.join(cols)}"
+            )
+    elif angle_column not in cols:
+        raise CalibrationError(f"{name}: column {angle_column} missing; columns: {', '.join(cols)}")
+    has_valves = all(c in cols for c in VALVE_COLUMNS)
+    has_p = all(c in cols for c in PRESSURE_COLUMNS)
+    if not (has_valves or has_p):
+        missing = [c for c in (*VALVE_COLUMNS, *PRESSURE_COLUMNS) if c not in cols]
+        raise CalibrationError(
+            f"{name}: no inputs to replay: column(s) {', '.join(missing[:3])}... missing (need"
+            " valve0..valve5 or p0_kpa..p5_kpa)"
+        )
+    needed = [TIME_COLUMN, *([angle_column] if angle_column else ["angle_deg", "direction_deg"])]
+    needed += list(VALVE_COLUMNS) if has_valves else []
+    for c in needed:
+        bad = ~np.isfinite(cols[c])
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise CalibrationError(f"{_where(name, line0, k)}, column {c}: value is not finite")
+    t = cols[TIME_COLUMN]
+    n = t.size
+    if n < MIN_SAMPLES:
+        raise CalibrationError(f"{name}: {n} samples; too short, need at least {MIN_SAMPLES}")
+    dts = np.diff(t)
+    if np.any(dts <= 0):
+        k = int(np.argmax(dts <= 0)) + 1
+        raise CalibrationError(
+            f"{_where(name, line0, k)}, column {TIME_COLUMN}: time not increasing"
+        )
+    ts = float(np.median(dts))
+    if dt_header is not None:
+        if not (dt_header > 0 and abs(dt_header - ts) <= JITTER_TOL * dt_header):
+            raise CalibrationError(
+                f"{name}: control period {dt_header:g} s in the header but the column"
+                f" {TIME_COLUMN} steps by {ts:g} s; allowed: equal within {JITTER_TOL:.0%}"
+            )
+        ts = float(dt_header)
+    jitter = np.abs(dts - ts)
+    if np.any(jitter > JITTER_TOL * ts):
+        k = int(np.argmax(jitter > JITTER_TOL * ts)) + 1
+        raise CalibrationError(
+            f"{_where(name, line0, k)}, column {TIME_COLUMN}: step {dts[k - 1]:g} s differs from"
+            f" the control period {ts:g} s by more than {JITTER_TOL:.0%} (non-uniform sampling)"
+        )
+    if not 0 <= int(chamber) < N_CHAMBERS:
+        raise CalibrationError(f"{name}: chamber {chamber} in the header; allowed: 0..5")
+    if angle_column:
+        angle = cols[angle_column] * (math.pi / 180.0 if angle_column.endswith("_deg") else 1.0)
+    else:
+        away = int(chamber) * CHAMBER_SPACING_RAD + math.pi
+        a, d = np.radians(cols["angle_deg"]), np.radians(cols["direction_deg"])
+        angle = a * np.cos(d - away)
+    valves = None
+    if has_valves:
+        valves = np.column_stack([cols[c] for c in VALVE_COLUMNS])
+        bad = ~np.isin(valves, (1, 2, 3))
+        if bad.any():
+            k, j = (int(x) for x in np.argwhere(bad)[0])
+            raise CalibrationError(
+                f"{_where(name, line0, k)}, column {VALVE_COLUMNS[j]}: {valves[k, j]:g};"
+                " allowed: 1 inflate, 2 hold, 3 exhaust"
+            )
+        valves = valves.astype(np.int8)
+    pressure = None
+    if has_p:
+        pressure = np.column_stack([cols[c] for c in PRESSURE_COLUMNS]) * 1e3
+        if not has_valves:
+            bad = ~np.isfinite(pressure)
+            if bad.any():
+                k, j = (int(x) for x in np.argwhere(bad)[0])
+                raise CalibrationError(
+                    f"{_where(name, line0, k)}, column {PRESSURE_COLUMNS[j]}: value is not finite"
+                )
+    starts = np.zeros(0, dtype=int)
+    if valves is not None:
+        inflating = valves[:, int(chamber)] == 1
+        starts = np.flatnonzero(inflating & ~np.concatenate(([False], inflating[:-1])))
+        if starts.size and starts.size < MIN_CYCLES:
+            raise CalibrationError(
+                f"{name}: {starts.size} inflate cycle(s) of chamber {chamber} in column"
+                f" valve{chamber}; too short, need at least {MIN_CYCLES} (fit and validation)"
+            )
+    return CalibrationLog(
+        name, ts, int(chamber), t - t[0], angle, valves, pressure, starts,
+        line0 if line0 is not None else 2, dict(meta or {}),
+    )  # fmt: skip
+
+
+def from_record(record: Any) -> CalibrationLog:
+    """A :class:`CalibrationLog` from a ``twin.runlog.RunRecord`` (SI attributes)."""
+    cols: dict[str, np.ndarray] = {
+        TIME_COLUMN: np.asarray(record.t_s, dtype=float),
+        ANGLE_COLUMN: np.degrees(np.asarray(record.signed_angle_rad, dtype=float)),
+    }
+    for i in range(N_CHAMBERS):
+        cols[VALVE_COLUMNS[i]] = np.asarray(record.valve_state, dtype=float)[:, i]
+        cols[PRESSURE_COLUMNS[i]] = np.asarray(record.pressure_pa, dtype=float)[:, i] * 1e-3
+    return from_columns(cols, "run record", float(record.dt), int(record.chamber), None)

@@ -1,0 +1,120 @@
+"""Replay a log's inputs through a ``TwinPlant`` built from a config.
+
+``valves`` mode commands, in period k, the valve states the log shows at sample k + 1 (the state
+applied once period k's command has acted; the valve delay is shorter than a period). ``pressures``
+mode commands the measured gauge pressures of sample k + 1 as setpoints of the twin's own
+regulator. The twin's angle comes back per period, aligned with the log's samples.
+
+The sensor's latency is applied here, not in the twin: the twin runs with ``latency_s = 0`` and
+its angle trace is delayed by a cubic spline through the per-period samples. The twin's own
+latency moves in whole coupling/physics steps, which would make the residual a staircase in the
+latency and its finite-difference derivative zero or infinite; the spline delay is continuous,
+its derivative is exact and it costs no twin run. Sensor noise and drops are switched off (the
+fit predicts the noise-free signal).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from twin.calibration.log import CalibrationError, CalibrationLog
+from twin.physics.config import ConfigError, TwinConfig
+from twin.plant import N_CHAMBERS, Command, InitialState
+
+MODES = ("valves", "pressures")
+SETTLE_S = 0.5  # settling before sample 0 (the log starts from rest)
+
+
+@dataclass(frozen=True)
+class ReplayInputs:
+    """What a worker needs to replay a log (picklable; no file handles)."""
+
+    mode: str
+    dt: float  # control period [s]
+    chamber: int
+    commands: np.ndarray  # (N - 1, 6) valve states or pressure setpoints [Pa gauge]
+    held_pa: tuple[float, ...]  # initial gauge pressures of the reset [Pa]
+
+
+@dataclass
+class ReplayOutput:
+    angle_rad: np.ndarray  # (n + 1,) signed angle at the samples, no latency [rad]
+    pressure_pa: np.ndarray  # (n + 1, 6) chamber gauge pressures [Pa]
+
+
+def replay_inputs(log: CalibrationLog, mode: str = "valves") -> ReplayInputs:
+    """The per-period commands of ``log`` in ``mode`` (``valves`` or ``pressures``)."""
+    if mode not in MODES:
+        raise CalibrationError(f"replay mode = {mode!r}; allowed: {', '.join(MODES)}")
+    if mode == "valves":
+        if log.valves is None:
+            raise CalibrationError(f"{log.name}: columns valve0..valve5 missing; replay pressures")
+        commands = log.valves[1:].astype(np.int8)
+    else:
+        if log.pressure_pa is None:
+            raise CalibrationError(f"{log.name}: columns p0_kpa..p5_kpa missing; replay valves")
+        p = log.pressure_pa
+        bad = ~np.isfinite(p)
+        if bad.any():
+            k, j = (int(x) for x in np.argwhere(bad)[0])
+            raise CalibrationError(
+                f"{log.name} line {log.first_data_line + k}, column p{j}_kpa: value is not finite"
+            )
+        commands = np.clip(p[1:], 0.0, None)
+    held = tuple(0.0 for _ in range(N_CHAMBERS))
+    if log.pressure_pa is not None and np.all(np.isfinite(log.pressure_pa[0])):
+        held = tuple(float(max(v, 0.0)) for v in log.pressure_pa[0])
+    return ReplayInputs(mode, log.dt, log.chamber, commands, held)
+
+
+def replay_config(cfg: TwinConfig, dt: float) -> TwinConfig:
+    """``cfg`` with the log's control period, no latency, no sensor noise or drops."""
+    try:
+        sensor = dataclasses.replace(cfg.sensor, latency_s=0.0, noise_std_rad=0.0)
+        sensor = dataclasses.replace(sensor, drop_probability=0.0)
+        sim = dataclasses.replace(cfg.sim, control_period_s=float(dt))
+        return dataclasses.replace(cfg, sensor=sensor, sim=sim)
+    except ConfigError as exc:
+        raise CalibrationError(f"the log's control period {dt:g} s: {exc}") from None
+
+
+def replay(cfg: TwinConfig, inputs: ReplayInputs, n_periods: int | None = None) -> ReplayOutput:
+    """Run ``n_periods`` (default: all) of ``inputs`` on a new ``TwinPlant(cfg)``.
+
+    ``cfg`` must already be a :func:`replay_config`. Returns the samples 0..n_periods.
+    """
+    from twin.physics.twin_plant import TwinPlant
+
+    n = inputs.commands.shape[0] if n_periods is None else int(n_periods)
+    plant = TwinPlant(cfg)
+    sup = cfg.pneumatics.supply_pressure_pa
+    held = tuple(min(p, sup) for p in inputs.held_pa)
+    angle = np.empty(n + 1)
+    pressure = np.empty((n + 1, N_CHAMBERS))
+    try:
+        m = plant.reset(InitialState(held, SETTLE_S))
+        ch = inputs.chamber
+        angle[0], pressure[0] = m.signed_angle_rad(ch), m.pressure_pa
+        valves = inputs.mode == "valves"
+        for k in range(n):
+            row = inputs.commands[k]
+            plant.write(Command.valves(row) if valves else Command.pressures(row))
+            plant.advance()
+            m = plant.read()
+            angle[k + 1], pressure[k + 1] = m.signed_angle_rad(ch), m.pressure_pa
+    finally:
+        plant.close()
+    return ReplayOutput(angle, pressure)
+
+
+def delayed(t: np.ndarray, y: np.ndarray, latency_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(y(t - latency), dy/dlatency) by a cubic spline through (t, y); y(t0) held before t0."""
+    spline = CubicSpline(t, y)
+    tq = t - latency_s
+    before = tq < t[0]
+    tq = np.where(before, t[0], tq)
+    return spline(tq), np.where(before, 0.0, -spline(tq, 1))

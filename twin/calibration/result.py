@@ -1,0 +1,98 @@
+"""The outcome of a calibration and its files: ``config.toml`` and ``calibration.json``.
+
+``config.toml`` is ``TwinConfig.to_toml()`` of the calibrated twin, which ``--config`` reads back.
+``to_json()`` is the ``--json`` dict (SI values)::
+
+    {"parameters": {"section.key": {"value": v, "std": s, "initial": v0, "determined": b}},
+     "fit_free_run_val_pct": x, "fit_nominal_val_pct": y, "config": "path", ...}
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from twin.calibration.identifiability import Identifiability
+from twin.physics.config import TwinConfig
+from twin.runlog import write_json
+
+
+def fit_percent(y: np.ndarray, y_hat: np.ndarray) -> float:
+    """100 (1 - ||y - y_hat|| / ||y - mean y||) [%]."""
+    den = float(np.linalg.norm(y - np.mean(y)))
+    return float("nan") if den == 0 else 100.0 * (1.0 - float(np.linalg.norm(y - y_hat)) / den)
+
+
+@dataclass
+class CalibrationResult:
+    config: TwinConfig  # calibrated twin (latency snapped to what the config accepts)
+    initial_config: TwinConfig
+    values: dict[str, float]  # fitted SI values (latency unsnapped)
+    initial: dict[str, float]
+    identifiability: Identifiability
+    fit_free_run_val_pct: float
+    fit_nominal_val_pct: float
+    fit_free_run_est_pct: float
+    split_index: int  # first validation sample
+    t: np.ndarray  # (N,) log times [s]
+    measured_rad: np.ndarray  # (N,) log angle
+    calibrated_rad: np.ndarray  # (N,) calibrated twin, free run
+    nominal_rad: np.ndarray  # (N,) initial twin, free run
+    counters: dict[str, Any]
+    mode: str
+    log_name: str
+    latency_written_s: float | None = None
+    starts: list[dict] = field(default_factory=list)
+    config_path: Path | None = None
+
+    @property
+    def warnings(self) -> list[str]:
+        return self.identifiability.warnings
+
+    def parameters(self) -> dict[str, dict[str, Any]]:
+        ident = self.identifiability
+        out = {}
+        for i, key in enumerate(ident.keys):
+            s = float(ident.std[i])
+            out[key] = {
+                "value": self.values[key],
+                "std": s if math.isfinite(s) else None,
+                "initial": self.initial[key],
+                "determined": bool(ident.determined[i]),
+            }
+        return out
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "parameters": self.parameters(),
+            "fit_free_run_val_pct": self.fit_free_run_val_pct,
+            "fit_nominal_val_pct": self.fit_nominal_val_pct,
+            "config": None if self.config_path is None else str(self.config_path),
+        }
+
+    def to_full_dict(self) -> dict[str, Any]:
+        """``calibration.json``: the --json dict plus correlations, counters and starts."""
+        return {
+            **self.to_json(),
+            "fit_free_run_est_pct": self.fit_free_run_est_pct,
+            "log": self.log_name,
+            "mode": self.mode,
+            "split_sample": self.split_index,
+            "latency_written_s": self.latency_written_s,
+            "identifiability": self.identifiability.to_dict(),
+            "counters": self.counters,
+            "starts": self.starts,
+        }
+
+    def write(self, folder: str | Path) -> dict[str, Path]:
+        """Write ``config.toml`` and ``calibration.json`` into ``folder``."""
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        self.config_path = folder / "config.toml"
+        self.config_path.write_text(self.config.to_toml())
+        js = write_json(folder / "calibration.json", self.to_full_dict())
+        return {"config": self.config_path, "calibration": js}

@@ -1,0 +1,53 @@
+"""Logs made by the twin itself, for tests and the benchmark: the paper's inflate-hold-deflate
+cycles (``twin.ident.excitation.cycle_schedule``) played on a ``TwinPlant`` and recorded in the
+run CSV format, with the config's own sensor noise and latency."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from twin.ident.excitation import cycle_schedule
+from twin.physics.config import TwinConfig
+from twin.physics.twin_plant import TwinPlant
+from twin.plant import InitialState
+from twin.runlog import RunRecord
+
+
+def cycle_record(
+    cfg: TwinConfig, cycles: int, *, inflate_s: float = 0.4, hold_s: float = 0.6,
+    exhaust_s: float = 1.0, settle_s: float = 0.5,
+) -> RunRecord:  # fmt: skip
+    """``cycles`` inflate/hold/exhaust cycles of ``cfg.experiment.chamber``; sample k is read at
+    the start of period k, before that period's command acts."""
+    dt, ch = cfg.sim.control_period_s, cfg.experiment.chamber
+    sched = cycle_schedule(cycles, dt, ch, inflate_s, hold_s, exhaust_s)
+    plant = TwinPlant(cfg)
+    ms = [plant.reset(InitialState(settle_s=settle_s))]
+    for k in range(len(sched)):
+        plant.write(sched.command(k))
+        plant.advance()
+        ms.append(plant.read())
+    plant.close()
+    n = len(ms)
+    return RunRecord(
+        dt=dt,
+        chamber=ch,
+        t_s=np.array([m.t_s for m in ms]),
+        angle_rad=np.array([m.angle_rad for m in ms]),
+        direction_rad=np.array([m.direction_rad for m in ms]),
+        signed_angle_rad=np.array([m.signed_angle_rad(ch) for m in ms]),
+        reference_rad=np.zeros(n),
+        command_pa=np.zeros(n),
+        pressure_pa=np.array([m.pressure_pa for m in ms]),
+        valve_state=np.array([m.valve_state for m in ms]),
+        fresh=np.array([m.fresh for m in ms]),
+        sample_age_s=np.array([m.sample_age_s for m in ms]),
+        meta={"plant": "twin", "schedule": sched.to_dict()},
+    )
+
+
+def write_cycle_log(cfg: TwinConfig, cycles: int, path: str | Path, **kwargs) -> Path:
+    """:func:`cycle_record` written as a run CSV at ``path``."""
+    return cycle_record(cfg, cycles, **kwargs).write_csv(path)
