@@ -1,4 +1,4 @@
-"""``calibrate``: log -> replay -> fit -> identifiability -> result (what ``twin calibrate`` wraps)."""
+"""``calibrate``: log -> replay -> fit -> identifiability -> result; ``twin calibrate`` wraps it."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from twin.calibration.fit import Objective, Progress, Replayer, fit
 from twin.calibration.identifiability import analyse
 from twin.calibration.log import CalibrationError, CalibrationLog, load_log
 from twin.calibration.parameters import LATENCY_KEY, make_specs, parse_keys, with_latency
-from twin.calibration.replay import delayed, replay_inputs
+from twin.calibration.replay import replay_inputs
 from twin.calibration.result import CalibrationResult, fit_percent
 from twin.physics.config import TwinConfig
 
@@ -29,11 +29,18 @@ def calibrate(
     fit_fraction: float = 0.7,
     use_pressure: bool = True,
     max_nfev: int = 30,
+    solver: str = "scipy",
     progress: Progress | None = None,
 ) -> CalibrationResult:
     """Fit ``params`` (``"section.key,..."``; default ``parameters.DEFAULT_KEYS``) of ``base``
     so that the twin's angle, replaying the log's inputs (``mode`` ``valves`` or ``pressures``),
-    matches the log on its first ``fit_fraction`` of the cycles; validate on the rest."""
+    matches the log on its first ``fit_fraction`` of the cycles; validate on the rest.
+
+    ``n_starts`` local solves (the first from ``base``, the others drawn for ``seed``) of at most
+    ``max_nfev`` residual evaluations each; Jacobian columns on ``workers`` processes;
+    ``use_pressure`` adds the driven chambers' pressures to the residual (valves mode).
+    ``progress`` receives one-line messages. Raises :class:`CalibrationError`.
+    """
     if not isinstance(log, CalibrationLog):
         log = load_log(log)
     if not 0.1 <= fit_fraction <= 0.9:
@@ -52,7 +59,7 @@ def calibrate(
     t0 = time.perf_counter()
     with Replayer(log, inputs, base, workers) as rp:
         objective = Objective(rp, specs, split, use_pressure)
-        fr = fit(objective, n_starts, seed, max_nfev, progress)
+        fr = fit(objective, n_starts, seed, max_nfev, progress, solver)
         ident = analyse(specs, fr.z, fr.residual, fr.jacobian, fr.channels, fr.channel_names)
         for w in ident.warnings:
             say(f"warning: {w}")
@@ -64,8 +71,8 @@ def calibrate(
         counters = dataclasses.asdict(rp.counters)
     counters["seconds"] = time.perf_counter() - t0
     lat_fit = fr.values.get(LATENCY_KEY, base.sensor.latency_s)
-    y_cal = delayed(log.t, cal.angle_rad, lat_fit)[0]
-    y_nom = delayed(log.t, nom.angle_rad, base.sensor.latency_s)[0]
+    y_cal = cal.angle_at(log.t, lat_fit)[0]
+    y_nom = nom.angle_at(log.t, base.sensor.latency_s)[0]
     y = log.angle_rad
     val, est = slice(split, None), slice(0, split)
     cfg = objective.rp.config(twin_values)

@@ -11,7 +11,7 @@ valve delay shifts the pressure.
 ``scipy.optimize.least_squares`` (trust-region reflective) in normalised coordinates (see
 ``parameters``), with a Jacobian by forward differences whose columns run in parallel in a
 process pool, each worker building its own ``TwinPlant``. The latency column is exact and free
-(``replay.delayed``). Twin replays are cached by parameter vector, so a latency-only change and
+(``ReplayOutput.angle_at``). Twin replays are cached by parameter vector, so a latency-only change and
 the point least_squares re-evaluates cost no run. Several starts, deterministic for a seed.
 """
 
@@ -26,9 +26,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from twin.calibration.log import CalibrationLog
+from twin.calibration.log import CalibrationError, CalibrationLog
 from twin.calibration.parameters import LATENCY_KEY, ParamSpec, starts, with_values
-from twin.calibration.replay import ReplayInputs, ReplayOutput, delayed, replay, replay_config
+from twin.calibration.replay import ReplayInputs, ReplayOutput, replay, replay_config
 from twin.physics.config import TwinConfig
 
 Progress = Callable[[str], None]
@@ -164,7 +164,7 @@ class Objective:
 
     def _residual(self, out: ReplayOutput, latency: float) -> tuple[np.ndarray, np.ndarray]:
         """(r, dr/dlatency) from one replay."""
-        y_hat, dy = delayed(self.t, out.angle_rad[: self.split], latency)
+        y_hat, dy = out.angle_at(self.t, latency)
         parts = [(y_hat - self.y) / self.y_scale]
         dparts = [dy / self.y_scale]
         for c in self.pressure_chambers:
@@ -200,55 +200,85 @@ class Objective:
         return jac
 
 
+SOLVERS = ("scipy", "mujoco")
+
+
+def _solve(objective: Objective, z0, lo, hi, max_nfev: int, solver: str) -> dict:
+    """One local solve from ``z0``: {"x", "cost", "nfev", "status", "message"}."""
+    if solver == "mujoco":
+        from mujoco import minimize
+
+        def residual(z: np.ndarray) -> np.ndarray:  # (p, k) -> (m, k)
+            cols = [objective.residual(z[:, j]) for j in range(z.shape[1])]
+            return np.stack(cols, axis=1)
+
+        x, trace = minimize.least_squares(
+            z0, residual, bounds=(lo, hi),
+            jacobian=lambda z, _r: objective.jacobian(z[:, 0]),
+            xtol=1e-5, max_iter=max_nfev, verbose=minimize.Verbosity.SILENT,
+        )  # fmt: skip
+        cost = 0.5 * float(np.sum(objective.residual(x) ** 2))
+        return {"x": np.asarray(x).ravel(), "cost": cost, "nfev": len(trace), "status": 0,
+                "message": "mujoco.minimize.least_squares"}  # fmt: skip
+    res = least_squares(
+        objective.residual,
+        z0,
+        jac=objective.jacobian,
+        bounds=(lo, hi),
+        method="trf",
+        x_scale=1.0,
+        ftol=1e-6,
+        xtol=1e-5,
+        gtol=1e-8,
+        max_nfev=max_nfev,
+        verbose=VERBOSE,
+    )
+    return {"x": res.x, "cost": float(res.cost), "nfev": int(res.nfev),
+            "status": int(res.status), "message": str(res.message)}  # fmt: skip
+
+
 def fit(
     objective: Objective,
     n_starts: int = 3,
     seed: int = 0,
     max_nfev: int = 30,
     progress: Progress | None = None,
+    solver: str = "scipy",
 ) -> FitResult:
-    """Least squares from ``n_starts`` start points; the lowest cost wins."""
+    """Least squares from ``n_starts`` start points; the lowest cost wins. ``solver``: scipy's
+    ``least_squares`` (trust-region reflective) or ``mujoco.minimize.least_squares`` (for the
+    comparison in docs/calibration.md), both with :meth:`Objective.jacobian`."""
+    if solver not in SOLVERS:
+        raise CalibrationError(f"solver = {solver!r}; allowed: {', '.join(SOLVERS)}")
     specs = objective.specs
     lo = np.array([s.z_bounds[0] for s in specs])
     hi = np.array([s.z_bounds[1] for s in specs])
-    best = None
+    best: dict | None = None
     log_starts = []
     t0 = time.perf_counter()
     for k, z0 in enumerate(starts(specs, n_starts, seed)):
-        res = least_squares(
-            objective.residual,
-            z0,
-            jac=objective.jacobian,
-            bounds=(lo, hi),
-            method="trf",
-            x_scale=1.0,
-            ftol=1e-6,
-            xtol=1e-5,
-            gtol=1e-8,
-            max_nfev=max_nfev,
-            verbose=VERBOSE,
-        )
+        res = _solve(objective, z0, lo, hi, max_nfev, solver)
         log_starts.append(
-            {"start": k, "z0": z0.tolist(), "cost": float(res.cost), "nfev": int(res.nfev),
-             "status": int(res.status), "message": str(res.message)}
-        )  # fmt: skip
+            {"start": k, "z0": z0.tolist(), **{a: b for a, b in res.items() if a != "x"}}
+        )
         if progress:
             c = objective.rp.counters
             progress(
-                f"start {k + 1}/{n_starts}: cost {res.cost:.4g} after {res.nfev} evaluations"
+                f"start {k + 1}/{n_starts}: cost {res['cost']:.4g} after {res['nfev']} evaluations"
                 f" ({c.twin_runs} twin runs so far, {time.perf_counter() - t0:.1f} s)"
             )
-        if best is None or res.cost < best.cost:
+        if best is None or res["cost"] < best["cost"]:
             best = res
     assert best is not None
+    x = np.asarray(best["x"], dtype=float)
     # the Jacobian at the optimum (cached replays: the base point at least is reused)
-    jac = objective.jacobian(best.x)
+    jac = objective.jacobian(x)
     objective.rp.counters.seconds += time.perf_counter() - t0
     return FitResult(
-        z=best.x.copy(),
-        values=objective.values(best.x),
-        cost=float(best.cost),
-        residual=objective.residual(best.x),
+        z=x.copy(),
+        values=objective.values(x),
+        cost=float(best["cost"]),
+        residual=objective.residual(x),
         jacobian=jac,
         channels=objective.channels,
         channel_names=objective.channel_names,

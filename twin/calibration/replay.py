@@ -6,11 +6,12 @@ mode commands the measured gauge pressures of sample k + 1 as setpoints of the t
 regulator. The twin's angle comes back per period, aligned with the log's samples.
 
 The sensor's latency is applied here, not in the twin: the twin runs with ``latency_s = 0`` and
-its angle trace is delayed by a cubic spline through the per-period samples. The twin's own
-latency moves in whole coupling/physics steps, which would make the residual a staircase in the
-latency and its finite-difference derivative zero or infinite; the spline delay is continuous,
-its derivative is exact and it costs no twin run. Sensor noise and drops are switched off (the
-fit predicts the noise-free signal).
+its angle trace is delayed by a cubic spline. The twin's own latency moves in whole
+coupling/physics steps, which would make the residual a staircase in the latency and its
+finite-difference derivative zero or infinite; the spline delay is continuous, its derivative is
+exact and it costs no twin run. So that the spline is accurate near the kinks of valve switches,
+the twin is read ``SUBSTEPS`` times per log period (the same commands held; the physics is
+unchanged). Sensor noise and drops are switched off (the fit predicts the noise-free signal).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from twin.plant import N_CHAMBERS, Command, InitialState
 
 MODES = ("valves", "pressures")
 SETTLE_S = 0.5  # settling before sample 0 (the log starts from rest)
+SUBSTEPS = (4, 2, 1)  # twin readings per log period, the first the config accepts
 
 
 @dataclass(frozen=True)
@@ -42,8 +44,20 @@ class ReplayInputs:
 
 @dataclass
 class ReplayOutput:
-    angle_rad: np.ndarray  # (n + 1,) signed angle at the samples, no latency [rad]
-    pressure_pa: np.ndarray  # (n + 1, 6) chamber gauge pressures [Pa]
+    fine_angle_rad: np.ndarray  # (n * substeps + 1,) signed angle, no latency [rad]
+    pressure_pa: np.ndarray  # (n + 1, 6) chamber gauge pressures at the log's samples [Pa]
+    fine_dt: float  # spacing of fine_angle_rad [s]
+    substeps: int
+
+    @property
+    def angle_rad(self) -> np.ndarray:
+        """(n + 1,) the angle at the log's samples, no latency [rad]."""
+        return self.fine_angle_rad[:: self.substeps]
+
+    def angle_at(self, t: np.ndarray, latency_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(angle(t - latency), d angle / d latency) at times ``t`` [s] after sample 0."""
+        grid = np.arange(self.fine_angle_rad.size) * self.fine_dt
+        return delayed(grid, self.fine_angle_rad, latency_s, t)
 
 
 def replay_inputs(log: CalibrationLog, mode: str = "valves") -> ReplayInputs:
@@ -72,28 +86,32 @@ def replay_inputs(log: CalibrationLog, mode: str = "valves") -> ReplayInputs:
 
 
 def replay_config(cfg: TwinConfig, dt: float) -> TwinConfig:
-    """``cfg`` with the log's control period, no latency, no sensor noise or drops."""
-    try:
-        sensor = dataclasses.replace(cfg.sensor, latency_s=0.0, noise_std_rad=0.0)
-        sensor = dataclasses.replace(sensor, drop_probability=0.0)
-        sim = dataclasses.replace(cfg.sim, control_period_s=float(dt))
-        return dataclasses.replace(cfg, sensor=sensor, sim=sim)
-    except ConfigError as exc:
-        raise CalibrationError(f"the log's control period {dt:g} s: {exc}") from None
+    """``cfg`` read ``SUBSTEPS`` times per log period ``dt`` [s], without latency, noise or drops."""
+    sensor = dataclasses.replace(cfg.sensor, latency_s=0.0, noise_std_rad=0.0)
+    sensor = dataclasses.replace(sensor, drop_probability=0.0)
+    err = None
+    for m in SUBSTEPS:
+        try:
+            sim = dataclasses.replace(cfg.sim, control_period_s=float(dt) / m)
+            return dataclasses.replace(cfg, sensor=sensor, sim=sim)
+        except ConfigError as exc:
+            err = exc
+    raise CalibrationError(f"the log's control period {dt:g} s: {err}") from None
 
 
 def replay(cfg: TwinConfig, inputs: ReplayInputs, n_periods: int | None = None) -> ReplayOutput:
-    """Run ``n_periods`` (default: all) of ``inputs`` on a new ``TwinPlant(cfg)``.
+    """Run ``n_periods`` log periods (default: all) of ``inputs`` on a new ``TwinPlant(cfg)``.
 
     ``cfg`` must already be a :func:`replay_config`. Returns the samples 0..n_periods.
     """
     from twin.physics.twin_plant import TwinPlant
 
     n = inputs.commands.shape[0] if n_periods is None else int(n_periods)
+    sub = round(inputs.dt / cfg.sim.control_period_s)
     plant = TwinPlant(cfg)
     sup = cfg.pneumatics.supply_pressure_pa
     held = tuple(min(p, sup) for p in inputs.held_pa)
-    angle = np.empty(n + 1)
+    angle = np.empty(n * sub + 1)
     pressure = np.empty((n + 1, N_CHAMBERS))
     try:
         m = plant.reset(InitialState(held, SETTLE_S))
@@ -102,19 +120,25 @@ def replay(cfg: TwinConfig, inputs: ReplayInputs, n_periods: int | None = None) 
         valves = inputs.mode == "valves"
         for k in range(n):
             row = inputs.commands[k]
-            plant.write(Command.valves(row) if valves else Command.pressures(row))
-            plant.advance()
-            m = plant.read()
-            angle[k + 1], pressure[k + 1] = m.signed_angle_rad(ch), m.pressure_pa
+            command = Command.valves(row) if valves else Command.pressures(row)
+            for j in range(sub):
+                plant.write(command)
+                plant.advance()
+                angle[k * sub + j + 1] = plant.read().signed_angle_rad(ch)
+            pressure[k + 1] = plant.read().pressure_pa
     finally:
         plant.close()
-    return ReplayOutput(angle, pressure)
+    return ReplayOutput(angle, pressure, inputs.dt / sub, sub)
 
 
-def delayed(t: np.ndarray, y: np.ndarray, latency_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """(y(t - latency), dy/dlatency) by a cubic spline through (t, y); y(t0) held before t0."""
-    spline = CubicSpline(t, y)
+def delayed(
+    grid: np.ndarray, y: np.ndarray, latency_s: float, t: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(y(t - latency), dy/dlatency) by a cubic spline through (grid, y), y held before grid[0];
+    ``t`` defaults to ``grid``."""
+    t = grid if t is None else t
+    spline = CubicSpline(grid, y)
     tq = t - latency_s
-    before = tq < t[0]
-    tq = np.where(before, t[0], tq)
+    before = tq < grid[0]
+    tq = np.where(before, grid[0], tq)
     return spline(tq), np.where(before, 0.0, -spline(tq, 1))

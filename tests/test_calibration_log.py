@@ -1,0 +1,142 @@
+"""Calibration log reading: a twin-made log loads; bad logs give one-line errors naming the
+column and the line."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from twin.calibration import CalibrationError, load_log
+from twin.calibration.replay import replay_inputs
+from twin.calibration.synthetic import cycle_record
+from twin.physics.config import TwinConfig
+
+SHORT = {"inflate_s": 0.1, "hold_s": 0.1, "exhaust_s": 0.2}  # 20 periods per cycle
+
+
+@pytest.fixture(scope="module")
+def good_csv(tmp_path_factory) -> str:
+    path = tmp_path_factory.mktemp("log") / "run.csv"
+    cycle_record(TwinConfig(), 3, **SHORT).write_csv(path)
+    return str(path)
+
+
+def _lines(path: str) -> list[str]:
+    """The file's lines; lines[i] is file line i + 1."""
+    with open(path) as fh:
+        return fh.read().splitlines()
+
+
+def _write(tmp_path, lines: list[str]) -> str:
+    p = tmp_path / "bad.csv"
+    p.write_text("\n".join(lines) + "\n")
+    return str(p)
+
+
+def test_good_log_loads_in_si(good_csv):
+    log = load_log(good_csv)
+    assert log.dt == pytest.approx(0.02, rel=1e-12)
+    assert len(log) == 3 * 20 + 1
+    assert log.cycle_starts.tolist() == [1, 21, 41]  # valve state applied from sample 1 on
+    assert log.driven_chambers() == [0]
+    # CSV holds degrees and kPa; the log holds radians and pascals
+    cols = _lines(good_csv)[1].split(",")
+    row = _lines(good_csv)[12].split(",")
+    k = 10
+    assert log.angle_rad[k] == pytest.approx(
+        math.radians(float(row[cols.index("signed_angle_deg")]))
+    )
+    assert log.pressure_pa[k, 0] == pytest.approx(1e3 * float(row[cols.index("p0_kpa")]))
+    # replay: the command of period k is the valve state the log shows at sample k + 1
+    inputs = replay_inputs(log, "valves")
+    np.testing.assert_array_equal(inputs.commands, log.valves[1:])
+    assert log.split_index(0.7) == 41  # 2 of 3 cycles fit, the third validates
+
+
+def test_missing_column(good_csv, tmp_path):
+    lines = _lines(good_csv)
+    cols = lines[1].split(",")
+    j = cols.index("signed_angle_deg")
+    j2 = cols.index("angle_deg")
+    drop = [c for i, c in enumerate(cols) if i not in (j, j2)]
+    out = [lines[0], ",".join(drop)]
+    for ln in lines[2:]:
+        cells = ln.split(",")
+        out.append(",".join(c for i, c in enumerate(cells) if i not in (j, j2)))
+    with pytest.raises(CalibrationError, match=r"bad\.csv: column signed_angle_deg missing"):
+        load_log(_write(tmp_path, out))
+
+
+def test_wrong_period_in_header(good_csv, tmp_path):
+    lines = _lines(good_csv)
+    lines[0] = lines[0].replace("control period 0.02 s", "control period 0.01 s")
+    with pytest.raises(CalibrationError, match=r"control period 0\.01 s in the header.* 0\.02 s"):
+        load_log(_write(tmp_path, lines))
+
+
+def test_non_uniform_time_names_line(good_csv, tmp_path):
+    lines = _lines(good_csv)
+    cells = lines[7].split(",")
+    cells[0] = str(float(cells[0]) + 0.005)
+    lines[7] = ",".join(cells)
+    with pytest.raises(CalibrationError, match=r"bad\.csv line 8, column time_s"):
+        load_log(_write(tmp_path, lines))
+
+
+def test_non_numeric_cell_names_column_and_line(good_csv, tmp_path):
+    lines = _lines(good_csv)
+    cols = lines[1].split(",")
+    cells = lines[9].split(",")
+    cells[cols.index("p0_kpa")] = "abc"
+    lines[9] = ",".join(cells)
+    with pytest.raises(CalibrationError, match=r"bad\.csv line 10, column p0_kpa: 'abc'"):
+        load_log(_write(tmp_path, lines))
+
+
+def test_invalid_valve_state(good_csv, tmp_path):
+    lines = _lines(good_csv)
+    cols = lines[1].split(",")
+    cells = lines[5].split(",")
+    cells[cols.index("valve3")] = "4"
+    lines[5] = ",".join(cells)
+    with pytest.raises(CalibrationError, match=r"line 6, column valve3: 4; allowed: 1 inflate"):
+        load_log(_write(tmp_path, lines))
+
+
+def test_nan_angle(good_csv, tmp_path):
+    lines = _lines(good_csv)
+    cols = lines[1].split(",")
+    cells = lines[11].split(",")
+    cells[cols.index("signed_angle_deg")] = "nan"
+    lines[11] = ",".join(cells)
+    with pytest.raises(CalibrationError, match=r"line 12, column signed_angle_deg: .*not finite"):
+        load_log(_write(tmp_path, lines))
+
+
+def test_too_short(good_csv, tmp_path):
+    lines = _lines(good_csv)
+    # one cycle only: nothing left to validate on
+    with pytest.raises(CalibrationError, match=r"1 inflate cycle\(s\).*too short"):
+        load_log(_write(tmp_path, lines[: 2 + 21]))
+    with pytest.raises(CalibrationError, match=r"10 samples; too short"):
+        load_log(_write(tmp_path, lines[: 2 + 10]))
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(CalibrationError, match="does not exist"):
+        load_log(tmp_path / "nope.csv")
+
+
+def test_pressure_replay_needs_finite_pressures(good_csv, tmp_path):
+    lines = _lines(good_csv)
+    cols = lines[1].split(",")
+    cells = lines[14].split(",")
+    cells[cols.index("p2_kpa")] = "nan"
+    lines[14] = ",".join(cells)
+    log = load_log(_write(tmp_path, lines))  # valves replay does not need them
+    with pytest.raises(CalibrationError, match=r"line 15, column p2_kpa"):
+        replay_inputs(log, "pressures")
+    with pytest.raises(CalibrationError, match=r"replay mode = 'x'"):
+        replay_inputs(log, "x")
