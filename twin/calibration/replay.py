@@ -86,7 +86,7 @@ def replay_inputs(log: CalibrationLog, mode: str = "valves") -> ReplayInputs:
 
 
 def replay_config(cfg: TwinConfig, dt: float) -> TwinConfig:
-    """``cfg`` read ``SUBSTEPS`` times per log period ``dt`` [s], without latency, noise or drops."""
+    """``cfg`` read ``SUBSTEPS`` times per log period ``dt`` [s]; no latency, noise or drops."""
     sensor = dataclasses.replace(cfg.sensor, latency_s=0.0, noise_std_rad=0.0)
     sensor = dataclasses.replace(sensor, drop_probability=0.0)
     err = None
