@@ -12,7 +12,8 @@ valve delay shifts the pressure.
 ``parameters``), with a Jacobian by forward differences whose columns run in parallel in a
 process pool, each worker building its own ``TwinPlant``. The latency column is exact and free
 (``ReplayOutput.angle_at``). Twin replays are cached by parameter vector, so a latency-only
-change and the point least_squares re-evaluates cost no run. Several starts, deterministic for a seed.
+change and the point least_squares re-evaluates cost no run. Several starts, deterministic
+for a seed.
 """
 
 from __future__ import annotations
