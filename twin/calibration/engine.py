@@ -81,7 +81,8 @@ def calibrate(
     sensor = dataclasses.replace(
         cfg.sensor, noise_std_rad=bs.noise_std_rad, drop_probability=bs.drop_probability
     )
-    cfg = dataclasses.replace(cfg, sensor=sensor, name=f"{base.name}-calibrated")
+    sim = dataclasses.replace(cfg.sim, control_period_s=log.dt)  # the replay read it finer
+    cfg = dataclasses.replace(cfg, sensor=sensor, sim=sim, name=f"{base.name}-calibrated")
     cfg, lat_written = with_latency(cfg, lat_fit)
     say(
         f"validation free-run fit {fit_percent(y[val], y_cal[val]):.1f} % (nominal"

@@ -52,13 +52,17 @@ class Identifiability:
         }
 
 
-def _pinv_sym(h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(pseudo-inverse of symmetric PSD h, mask of null-space-touching parameters)."""
+def _pinv_sym(h: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """(pseudo-inverse of symmetric PSD h, mask of parameters touching its null space, the
+    null-space directions)."""
     lam, v = np.linalg.eigh(h)
     keep = lam > RCOND * max(float(lam.max()), 1e-300)
     inv = (v[:, keep] / lam[keep]) @ v[:, keep].T
-    null = np.any(np.abs(v[:, ~keep]) > 1e-6, axis=1) if (~keep).any() else np.zeros(len(h), bool)
-    return inv, null
+    dirs = [v[:, i] for i in np.flatnonzero(~keep)]
+    null = np.zeros(len(h), bool)
+    for d in dirs:
+        null |= np.abs(d) > 1e-6
+    return inv, null, dirs
 
 
 def analyse(
@@ -72,7 +76,7 @@ def analyse(
     """Stds, correlations and warnings at the optimum ``z`` (normalised coordinates)."""
     n, p = jacobian.shape
     h = jacobian.T @ jacobian
-    h_inv, null = _pinv_sym(h)
+    h_inv, null, null_dirs = _pinv_sym(h)
     meat = np.zeros((p, p))
     channel_std = {}
     for c, name in enumerate(channel_names):
@@ -97,10 +101,15 @@ def analyse(
     keys = [s.key for s in specs]
     determined = [True] * p
     warnings = []
+    for d in null_dirs:
+        names = [keys[i] for i in np.flatnonzero(np.abs(d) > 0.1)]
+        warnings.append(
+            f"{' and '.join(names)}: J^T J is singular along a combination of them; only the"
+            " rest is determined"
+        )
     for i in range(p):
         if null[i]:
             determined[i] = False
-            warnings.append(f"{keys[i]}: the data do not constrain it (J^T J singular)")
         elif std[i] > abs(values[i]):
             determined[i] = False
             warnings.append(

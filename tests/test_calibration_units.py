@@ -1,0 +1,133 @@
+"""Calibration building blocks against closed forms: the spline delay, the covariance of a linear
+least-squares problem, parameter bounds from the config's ranges, latency snapping."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from twin.calibration import CalibrationError
+from twin.calibration.identifiability import analyse
+from twin.calibration.parameters import (
+    ParamSpec,
+    make_specs,
+    parse_keys,
+    starts,
+    with_latency,
+)
+from twin.calibration.replay import delayed
+from twin.physics.config import TwinConfig, load_config
+
+
+def test_spline_delay_matches_a_delayed_sine():
+    w = 2 * math.pi * 3.4  # about the body's first mode
+    grid = np.arange(0, 2.0, 0.005)
+    y = np.sin(w * grid)
+    t = np.arange(0.1, 1.9, 0.02)
+    lat = 0.0123  # off the grid
+    got, d = delayed(grid, y, lat, t)
+    # cubic interpolation error ~ h^4 w^4 / 384 = 2e-5 at h = 5 ms
+    np.testing.assert_allclose(got, np.sin(w * (t - lat)), atol=5e-5)
+    np.testing.assert_allclose(d, -w * np.cos(w * (t - lat)), atol=5e-3 * w)
+    # before the first sample the signal is held
+    got0, d0 = delayed(grid, y, 0.05, np.array([0.01]))
+    assert got0[0] == pytest.approx(y[0]) and d0[0] == 0.0
+
+
+def _lin_spec(key: str) -> ParamSpec:
+    return ParamSpec(key, *key.split("."), "-", 1.0, False, 1.0, -10.0, 10.0)
+
+
+def test_covariance_of_linear_least_squares():
+    """r = J z - y with white noise: cov = s^2 (J^T J)^-1, s^2 = ||r||^2 / (n - p)."""
+    rng = np.random.default_rng(1)
+    n = 400
+    jac = np.column_stack([np.ones(n), np.linspace(0, 1, n)])
+    y = jac @ np.array([0.3, -0.2]) + 0.05 * rng.standard_normal(n)
+    z, *_ = np.linalg.lstsq(jac, y, rcond=None)
+    r = jac @ z - y
+    specs = [_lin_spec("body.a"), _lin_spec("body.b")]
+    out = analyse(specs, z, r, jac, np.zeros(n, int), ["angle"])
+    s2 = r @ r / (n - 2)
+    cov = s2 * np.linalg.inv(jac.T @ jac)
+    np.testing.assert_allclose(out.std, np.sqrt(np.diag(cov)), rtol=1e-10)
+    corr = cov[0, 1] / math.sqrt(cov[0, 0] * cov[1, 1])
+    assert out.correlation[0, 1] == pytest.approx(corr, rel=1e-10)
+    assert out.warnings == [] and out.determined == [True, True]
+
+
+def test_two_channels_reduce_to_one_when_equal():
+    rng = np.random.default_rng(2)
+    n = 200
+    jac = rng.standard_normal((2 * n, 2))
+    r = 0.1 * rng.standard_normal(2 * n)
+    specs = [_lin_spec("body.a"), _lin_spec("body.b")]
+    z = np.zeros(2)
+    one = analyse(specs, z, r, jac, np.zeros(2 * n, int), ["angle"])
+    # same noise level in both channels: the sandwich equals s^2 (J^T J)^-1 up to s_c vs s
+    two = analyse(specs, z, r, jac, np.repeat([0, 1], n), ["angle", "p0"])
+    np.testing.assert_allclose(two.std, one.std, rtol=0.1)
+
+
+def test_collinear_parameters_warn_and_are_not_determined():
+    n = 100
+    x = np.linspace(0, 1, n)
+    jac = np.column_stack([x, 2 * x + 1e-9 * np.sin(7 * x), np.ones(n)])
+    r = 0.01 * np.sin(13 * x)
+    specs = [_lin_spec("body.a"), _lin_spec("body.b"), _lin_spec("body.c")]
+    out = analyse(specs, np.zeros(3), r, jac, np.zeros(n, int), ["angle"])
+    assert out.determined[:2] == [False, False]
+    assert any("body.a" in w and "body.b" in w for w in out.warnings)
+
+
+def test_std_larger_than_value_is_not_determined():
+    n = 50
+    jac = np.ones((n, 1)) * 1e-3
+    r = np.ones(n) * 0.1
+    spec = [ParamSpec("body.a", "body", "a", "-", 0.01, False, 0.01, -1.0, 1.0)]
+    out = analyse(spec, np.zeros(1), r, jac, np.zeros(n, int), ["angle"])
+    assert out.determined == [False]
+    assert "exceeds |value|" in out.warnings[0]
+
+
+def test_bounds_come_from_the_config_ranges():
+    cfg = TwinConfig()
+    keys = parse_keys("body.poisson_ratio,sensor.latency_s,youngs_modulus_pa", "valves")
+    assert keys[-1] == "body.youngs_modulus_pa"
+    nu, lat, e = make_specs(cfg, keys, 0.02)
+    assert nu.log and nu.upper < 0.5  # lt = 0.5 in the config
+    assert not lat.log and lat.lower == 0.0 and lat.upper <= 1.0  # ge 0, le 1 s
+    assert lat.scale == pytest.approx(0.005)  # a zero time scales with a quarter period
+    assert e.lower == pytest.approx(69e3 / 100) and e.upper == pytest.approx(69e3 * 100)
+    for s in (nu, lat, e):
+        assert s.to_value(s.to_z(s.lower * 0.5 + s.upper * 0.5)) == pytest.approx(
+            s.lower * 0.5 + s.upper * 0.5
+        )
+
+
+def test_bad_parameter_names():
+    with pytest.raises(CalibrationError, match="parameter 'body.nope'"):
+        parse_keys("body.nope", "valves")
+    with pytest.raises(CalibrationError, match="body.n_segments = 5 is not a continuous number"):
+        make_specs(TwinConfig(), ["body.n_segments"], 0.02)
+    with pytest.raises(CalibrationError, match="given twice"):
+        parse_keys("body.plate_mass_kg,plate_mass_kg", "valves")
+
+
+def test_starts_are_deterministic_for_a_seed():
+    specs = make_specs(TwinConfig(), parse_keys(None, "valves"), 0.02)
+    a, b, c = starts(specs, 4, 7), starts(specs, 4, 7), starts(specs, 4, 8)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a[1:], c[1:])
+    lo = np.array([s.z_bounds[0] for s in specs])
+    assert np.all(a > lo)  # strictly inside: the latency starts off its bound 0
+
+
+def test_latency_is_written_where_the_config_accepts_it(tmp_path):
+    cfg, lat = with_latency(TwinConfig(), 0.0163)
+    assert abs(lat - 0.0163) <= 0.0025  # within half of the coarsest step the config names
+    path = tmp_path / "c.toml"
+    path.write_text(cfg.to_toml())
+    assert load_config(path).sensor.latency_s == pytest.approx(lat, rel=1e-12)
