@@ -108,9 +108,9 @@ def test_bounds_come_from_the_config_ranges():
 
 
 def test_bad_parameter_names():
-    with pytest.raises(CalibrationError, match="parameter 'body.nope'"):
+    with pytest.raises(CalibrationError, match=r"parameter 'body\.nope'"):
         parse_keys("body.nope", "valves")
-    with pytest.raises(CalibrationError, match="body.n_segments = 5 is not a continuous number"):
+    with pytest.raises(CalibrationError, match=r"body\.n_segments = 5 is not a continuous number"):
         make_specs(TwinConfig(), ["body.n_segments"], 0.02)
     with pytest.raises(CalibrationError, match="given twice"):
         parse_keys("body.plate_mass_kg,plate_mass_kg", "valves")
