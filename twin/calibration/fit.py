@@ -134,6 +134,7 @@ class Objective:
     ) -> None:
         log = replayer.log
         self.rp, self.specs, self.split = replayer, specs, int(split)
+        self.progress: Progress | None = None
         self.t = log.t[: self.split]
         self.y = log.angle_rad[: self.split]
         self.y_scale = float(np.std(self.y)) or 1.0
@@ -198,6 +199,12 @@ class Objective:
             jac[:, i] = (self._residual(outs[j + 1], lat)[0] - r0) / steps[i]
         if self.i_lat is not None:
             jac[:, self.i_lat] = dr_lat * self.specs[self.i_lat].dvalue_dz(float(z[self.i_lat]))
+        if self.progress:
+            c = self.rp.counters
+            self.progress(
+                f"  Jacobian {c.jacobian_calls}: cost {0.5 * float(r0 @ r0):.5g},"
+                f" {c.twin_runs} twin runs"
+            )
         return jac
 
 
@@ -254,6 +261,7 @@ def fit(
     specs = objective.specs
     lo = np.array([s.z_bounds[0] for s in specs])
     hi = np.array([s.z_bounds[1] for s in specs])
+    objective.progress = progress
     best: dict | None = None
     log_starts = []
     t0 = time.perf_counter()
