@@ -123,4 +123,10 @@ def analyse(
                     f"{keys[i]} and {keys[j]} correlate {corr[i, j]:+.3f} (|corr| >"
                     f" {CORR_LIMIT}); only a combination is determined"
                 )
+    if not all(determined) and any(determined):
+        # measured: a pair traded along its valley pulled a coupled parameter 4 std off
+        warnings.append(
+            "the stds of the other parameters are linearised with the undetermined ones free;"
+            " for trustworthy values refit without them (fixed at a known value)"
+        )
     return Identifiability(keys, values, std, cov, corr, channel_std, determined, warnings)
