@@ -127,7 +127,7 @@ def test_default_parameters_with_the_honest_warning(tmp_path):
         "pneumatics.valve_delay_s": 0.008,
     }
     path = write_cycle_log(_true_config(true), 6, tmp_path / "rig.csv")
-    res = calibrate(path, TwinConfig(), None, n_starts=2, seed=1)
+    res = calibrate(path, TwinConfig(), None, n_starts=1)
     params = res.parameters()
     assert set(params) == set(true)
     assert any("exhaust_conductance" in w and "valve_delay" in w for w in res.warnings), (
