@@ -140,3 +140,15 @@ def test_default_parameters_with_the_honest_warning(tmp_path):
         assert p["determined"] and abs(p["value"] - true[key]) < 3 * p["std"], (key, p)
         assert p["std"] < 0.01 * true[key]
     assert res.fit_free_run_val_pct >= 90.0
+
+
+def test_parallel_jacobian_and_seeded_starts_are_deterministic(log_path):
+    """Two starts for one seed, Jacobian columns on 2 processes or in this one: the same numbers
+    (each replay is deterministic, so the pool may not change them)."""
+    keys = ["body.youngs_modulus_pa", "body.damping_beta_s"]
+    kw = {"n_starts": 2, "seed": 5, "max_nfev": 4}
+    par = calibrate(log_path, TwinConfig(), keys, workers=2, **kw)
+    ser = calibrate(log_path, TwinConfig(), keys, workers=1, **kw)
+    assert par.values == ser.values
+    assert [s["z0"] for s in par.starts] == [s["z0"] for s in ser.starts]
+    assert par.starts[0]["z0"] != par.starts[1]["z0"]

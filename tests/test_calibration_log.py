@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from twin.calibration import CalibrationError, load_log
+from twin.calibration import CalibrationError, from_record, load_log
 from twin.calibration.replay import replay_inputs
 from twin.calibration.synthetic import cycle_record
 from twin.physics.config import TwinConfig
@@ -140,3 +140,12 @@ def test_pressure_replay_needs_finite_pressures(good_csv, tmp_path):
         replay_inputs(log, "pressures")
     with pytest.raises(CalibrationError, match=r"replay mode = 'x'"):
         replay_inputs(log, "x")
+
+
+def test_record_and_its_csv_give_the_same_log(good_csv):
+    rec = cycle_record(TwinConfig(), 3, **SHORT)
+    a, b = from_record(rec), load_log(good_csv)
+    np.testing.assert_allclose(a.angle_rad, b.angle_rad, rtol=1e-8, atol=1e-12)  # 9 digits in CSV
+    np.testing.assert_allclose(a.pressure_pa, b.pressure_pa, rtol=1e-8, atol=1e-9)
+    np.testing.assert_array_equal(a.valves, b.valves)
+    assert a.dt == b.dt and a.cycle_starts.tolist() == b.cycle_starts.tolist()
