@@ -16,7 +16,10 @@ def emulator(tmp_path):
     # depend on the scheduler of a loaded CI machine (the watchdog has its own tests); output to
     # a file, not a pipe nobody reads, so a chatty emulator can never block on a full pipe
     out = tmp_path / "emulator.out"
-    argv = [sys.executable, "-m", "twin.cli", "emulate", "--watchdog-ms", "1000"]
+    # --regulator twin: this test compares the rig path with the twin run, so the same (twin)
+    # regulator holds the chamber; the board's band regulator is checked in test_rig_pty
+    argv = [sys.executable, "-m", "twin.cli", "emulate", "--watchdog-ms", "1000", "--regulator",
+            "twin"]  # fmt: skip
     with out.open("w") as fh:
         proc = subprocess.Popen(argv, stdout=fh, stderr=subprocess.STDOUT, text=True)
     try:

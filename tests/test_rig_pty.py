@@ -28,7 +28,8 @@ from twin.runlog import PRESSURE_COLUMNS, SCALAR_COLUMNS, VALVE_COLUMNS, RunReco
 
 
 def test_handshake_and_ping() -> None:
-    with Emulator("--pressure-sensors", "0x03", "--angle-limit-deg", "30") as emu:
+    args = ("--pressure-sensors", "0x03", "--angle-limit-deg", "30", "--watchdog-ms", "100")
+    with Emulator(*args) as emu:
         drv = connect(emu.path)
         try:
             info = drv.info
@@ -96,21 +97,26 @@ def test_not_permitted_and_busy_are_one_line_errors(tmp_path: Path) -> None:
 
 
 def test_watchdog_exhausts_and_latches(tmp_path: Path) -> None:
+    """The trip is judged on the board's clock (the emulator's event log), not on when this
+    process happened to wake up: robust on a loaded machine, still exact about the deadline."""
     log = tmp_path / "events.jsonl"
-    with Emulator(event_log=log) as emu:
+    with Emulator("--watchdog-ms", "100", event_log=log) as emu:
         drv = connect(emu.path)
         try:
             wait_for(lambda: (s := drv.latest()) and s.sample_count > 0, 1.0)
-            drv.arm()
-            for _ in range(10):
+            drv.arm(tries=3)
+            for _ in range(3):
                 drv.set_valves([1, 2, 2, 2, 2, 2])
                 time.sleep(0.02)
-            last = time.perf_counter()
-            drv.set_valves([1, 2, 2, 2, 2, 2])
-            s = wait_for(lambda: (x := drv.latest()) and x.state == codec.RigState.FAULT and x, 0.5)
-            dt = s.received_s - last
-            assert s.faults & codec.Fault.WATCHDOG and s.valves == (3,) * 6
-            assert 0.100 <= dt <= 0.115, f"watchdog exhausted after {dt * 1e3:.1f} ms"
+            s = wait_for(lambda: (x := drv.latest()) and x.state == codec.RigState.FAULT and x, 2.0)
+            assert s and s.faults & codec.Fault.WATCHDOG and s.valves == (3,) * 6
+            ev = wait_for(lambda: [e for e in emu.events() if e.get("faults")], 2.0)
+            trip = ev[0]
+            last = max((e for e in emu.events() if e.get("rx") and e["us"] <= trip["us"]),
+                       key=lambda e: e["us"])  # fmt: skip
+            dt_ms = (trip["us"] - last["us"]) * 1e-3
+            slack_ms = 2.0 + trip["loop_gap_max_us"] * 1e-3  # poll period + the worst stall
+            assert 100.0 < dt_ms <= 100.0 + slack_ms, (dt_ms, slack_ms)
             drv.set_valves([1, 1, 1, 1, 1, 1])
             time.sleep(0.05)
             with pytest.raises(RigError, match="fault latched"):
@@ -118,7 +124,7 @@ def test_watchdog_exhausts_and_latches(tmp_path: Path) -> None:
             assert drv.latest().valves == (3,) * 6
             drv.arm()  # re-arming clears the latch
             drv.set_valves([1, 3, 3, 3, 3, 3])
-            assert wait_for(lambda: drv.latest().valves[0] == 1, 0.2)
+            assert wait_for(lambda: drv.latest().valves[0] == 1, 0.5)
         finally:
             drv.close()
 
@@ -310,9 +316,11 @@ def test_signal_to_host_flushes_log_marks_aborted_and_exhausts(tmp_path: Path, s
         assert status["summary"]["lost_frames"] <= 1
         rx = [e["rx"] for e in emu.events() if "rx" in e]
         last_valves = max(i for i, name in enumerate(rx) if name == "SET_VALVES")
-        assert "EXHAUST_ALL" in rx[last_valves:], (
-            f"no EXHAUST_ALL after the last command: {rx[-5:]}"
+        tail = rx[last_valves:]
+        assert "EXHAUST_ALL" in tail and "DISARM" in tail[tail.index("EXHAUST_ALL") :], (
+            f"no EXHAUST_ALL then DISARM after the last command: {rx[-5:]}"
         )
+        assert status["summary"]["end_sequence"]["disarm"] == "confirmed"
         assert time.time() - t_sig < 5
 
 

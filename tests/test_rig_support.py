@@ -19,6 +19,7 @@ from twin.plant import CHAMBER_SPACING_RAD, Command, InitialState, Measurement
 ROOT = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent
 FAKE = "test_rig_support:FirstOrderPlant"
+RELAXED_WATCHDOG_MS = 2000
 
 
 class FirstOrderPlant:
@@ -80,6 +81,10 @@ class Emulator:
 
     def __init__(self, *args: str, plant: str = FAKE, event_log: Path | None = None) -> None:
         cmd = [sys.executable, "-m", "twin.rig.emulator", "--plant", plant, *args]
+        if "--watchdog-ms" not in args:
+            # Tests not about the watchdog must not depend on a 100 ms deadline on a loaded CI
+            # machine; the watchdog tests pass --watchdog-ms themselves.
+            cmd += ["--watchdog-ms", str(RELAXED_WATCHDOG_MS)]
         if event_log is not None:
             cmd += ["--event-log", str(event_log)]
         self.event_log = event_log

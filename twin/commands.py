@@ -86,8 +86,14 @@ def build_controller(
 
 
 # ---- plants ---------------------------------------------------------------------------------
-def open_plant(args: argparse.Namespace, cfg: TwinConfig, folder: Path, chamber: int = 0):
+def open_plant(
+    args: argparse.Namespace, cfg: TwinConfig, folder: Path, chamber: int = 0,
+    release_index: int = 0,
+):  # fmt: skip
     """(plant, session context, name): the twin, or the rig at ``args.rig``.
+
+    ``release_index``: the row of the release, written in ``rig_stream.csv``'s header as in
+    ``timeseries.csv``'s.
 
     On the rig every sample is appended to ``folder/rig_stream.csv`` as it arrives and the
     session guarantees exhaust-all, a closed port and a finished log (completed, or aborted with
@@ -99,7 +105,9 @@ def open_plant(args: argparse.Namespace, cfg: TwinConfig, folder: Path, chamber:
         from twin.rig.cli import open_rig_plant
         from twin.rig.session import rig_session
 
-        plant = open_rig_plant(args.rig, log_dir=folder, chamber=chamber)
+        plant = open_rig_plant(
+            args.rig, log_dir=folder, chamber=chamber, release_index=release_index
+        )
         session = rig_session(plant)
         if getattr(args, "serve", False) or getattr(args, "live", False):
             view = LiveView(plant, folder, chamber, serve=getattr(args, "serve", False))
@@ -213,7 +221,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     )
     spec = DeactuationSpec.from_config(cfg.experiment, opposite_chamber=not args.no_opposite)
     folder = new_run_dir("simulate", args.out)
-    plant, session, plant_name = open_plant(args, cfg, folder, spec.chamber)
+    n_pre = round(spec.pre_release_s / cfg.sim.control_period_s)  # run_deactuation's release row
+    plant, session, plant_name = open_plant(args, cfg, folder, spec.chamber, n_pre)
     with session:
         run = run_deactuation(
             plant, ctrl, spec, record_bodies=not args.rig,

@@ -151,10 +151,12 @@ def run_jobs_on_rig(
         sub = folder / job.label
         sub.mkdir(parents=True, exist_ok=True)
         ctrl = build_controller(job.kind, job.params, job.cfg, job.model)
-        plant, session, name = open_plant(args, job.cfg, sub, job.cfg.experiment.chamber)
+        spec = DeactuationSpec.from_config(job.cfg.experiment)
+        n_pre = round(spec.pre_release_s / job.cfg.sim.control_period_s)  # the release row
+        plant, session, name = open_plant(args, job.cfg, sub, spec.chamber, n_pre)
         with session:
             out[job.label] = run_deactuation(
-                plant, ctrl, DeactuationSpec.from_config(job.cfg.experiment),
+                plant, ctrl, spec,
                 meta={"plant": name, "controller": job.kind, "controller_params": job.params,
                       "label": job.label},
             )  # fmt: skip

@@ -59,6 +59,18 @@ def add_emulate_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--angle-limit-deg", type=float, default=d.angle_limit_cdeg / 100)
     g.add_argument("--max-pressure-kpa", type=float, default=d.max_pressure_dapa / 100)
     g.add_argument("--pressure-band-kpa", type=float, default=d.pressure_band_dapa / 100)
+    g.add_argument(
+        "--regulator",
+        choices=("firmware", "twin"),
+        default="firmware",
+        help="who realises SET_PRESSURES: the board's band regulator (firmware, default) or the"
+        " twin's predicting regulator (twin)",
+    )
+    g.add_argument(
+        "--no-realtime",
+        action="store_true",
+        help="do not ask for SCHED_FIFO / nice, locked memory and a frozen GC",
+    )
     g.add_argument("--watchdog-ms", type=int, default=d.watchdog_ms)
     g.add_argument("--link-timeout-ms", type=int, default=d.link_timeout_ms)
     g.add_argument(
@@ -119,6 +131,8 @@ def emulator_config(args: argparse.Namespace) -> EmulatorConfig:
         duration_s=args.duration_s,
         seed=args.seed,
         event_log=args.event_log,
+        regulator=args.regulator,
+        realtime=not args.no_realtime,
     )
 
 
@@ -126,7 +140,9 @@ def run_emulate(args: argparse.Namespace, plant_factory: Callable[[], Plant] | N
     """``twin emulate``: print the pty path on stdout, serve until Ctrl-C; returns exit code."""
     try:
         cfg = emulator_config(args)
-        factory = plant_factory or resolve_plant_factory(args.plant, args.plant_config)
+        factory = plant_factory or resolve_plant_factory(
+            args.plant, args.plant_config, args.regulator
+        )
         return emulate(factory, cfg)
     except RigError as exc:
         print(f"twin emulate: {exc}", file=sys.stderr)
@@ -136,7 +152,11 @@ def run_emulate(args: argparse.Namespace, plant_factory: Callable[[], Plant] | N
 
 
 def open_rig_plant(
-    port: str, log_dir: str | Path | None = None, chamber: int = 0, **options: Any
+    port: str,
+    log_dir: str | Path | None = None,
+    chamber: int = 0,
+    release_index: int = 0,
+    **options: Any,
 ) -> Any:
     """``twin simulate --rig PORT``: a connected, handshaken :class:`RigPlant`.
 
@@ -152,7 +172,8 @@ def open_rig_plant(
     plant = RigPlant(port, **options)
     if log_dir is not None:
         plant.log = StreamingCsvLog(
-            log_dir, dt_s=plant.control_period_s, chamber=chamber, csv_name="rig_stream.csv",
+            log_dir, dt_s=plant.control_period_s, chamber=chamber, release_index=release_index,
+            csv_name="rig_stream.csv",
             status_name="rig_status.json", meta={"plant": f"rig {port}", **_info(plant)},
         )  # fmt: skip
     return plant

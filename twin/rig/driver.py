@@ -103,6 +103,7 @@ class RigDriver:
         self._pongs: dict[int, float] = {}
         self._caps: codec.Caps | None = None
         self._caps_seq = 0
+        self._lost_at_caps = 0
         self._bad_baseline = 0
         self._lost: str | None = None
         self._board_last_us: int | None = None
@@ -132,6 +133,7 @@ class RigDriver:
             elif isinstance(msg, codec.Caps):
                 self._caps = msg
                 self._caps_seq = seq
+                self._lost_at_caps = self.lost_frames  # boot chatter before CAPS is not lost
             elif isinstance(msg, codec.Pong):
                 self._pongs[msg.token] = now
             elif isinstance(msg, codec.Ack):
@@ -177,33 +179,54 @@ class RigDriver:
             mtype = f"0x{e.offending_type:02X}"
         return f"rig at {self.port} refused {mtype}: {what} (error {name})"
 
-    def send(self, msg: codec.Message) -> int:
-        """Send ``msg``; returns its sequence number."""
-        self.check_link()
+    def send(self, msg: codec.Message, *, check: bool = True) -> int:
+        """Send ``msg``; returns its sequence number. ``check``: raise a queued refusal first."""
+        if check:
+            self.check_link()
+        elif self._lost:
+            raise RigError(self._lost)
         with self._cond:
             seq = self._tx_seq
             self._tx_seq = (self._tx_seq + 1) & 0xFFFF
         self._link.write(codec.encode_frame(msg, seq))
         return seq
 
-    def request(self, msg: codec.Message, timeout_s: float | None = None) -> codec.Message:
-        """Send ``msg`` and wait for its ACK; raises :class:`RigError` on ERROR or timeout."""
-        seq = self.send(msg)
-        deadline = time.perf_counter() + (timeout_s or self.ack_timeout_s)
+    def request(
+        self, msg: codec.Message, timeout_s: float | None = None, *, tries: int = 1,
+        check: bool = True,
+    ) -> codec.Message:  # fmt: skip
+        """Send ``msg`` and wait for its ACK, resending up to ``tries`` times in all when no
+        reply comes (a frame or its reply corrupted or lost on the wire): only for idempotent
+        messages (ARM before the first command, DISARM, EXHAUST_ALL, HELLO, PING). Raises
+        :class:`RigError` on ERROR, a lost link, or no reply to any try. ``check = False``:
+        queued refusals of earlier commands are not raised (the end-of-run sequence)."""
+        wait = timeout_s or self.ack_timeout_s
+        for _ in range(max(1, tries)):
+            seq = self.send(msg, check=check)
+            deadline = time.perf_counter() + wait
+            with self._cond:
+                while seq not in self._replies:
+                    left = deadline - time.perf_counter()
+                    if self._lost or left <= 0:
+                        break
+                    self._cond.wait(left)
+                reply = self._replies.pop(seq, None)
+            if self._lost:
+                raise RigError(self._lost)
+            if check:
+                self.check_link()
+            if isinstance(reply, codec.Error):
+                raise RigError(self._error_text(reply))
+            if reply is not None:
+                return reply
+        raise RigError(f"rig at {self.port}: no reply to {msg.TYPE.name} within {wait:.2f} s"
+                       f" ({max(1, tries)} tries)")  # fmt: skip
+
+    def drain_refusals(self) -> list[str]:
+        """Forget queued refusals of earlier commands; returns their texts (for the log)."""
         with self._cond:
-            while seq not in self._replies:
-                left = deadline - time.perf_counter()
-                if self._lost or left <= 0:
-                    break
-                self._cond.wait(left)
-            reply = self._replies.pop(seq, None)
-        self.check_link()
-        if reply is None:
-            raise RigError(f"rig at {self.port}: no reply to {msg.TYPE.name} within "
-                           f"{timeout_s or self.ack_timeout_s:.2f} s")  # fmt: skip
-        if isinstance(reply, codec.Error):
-            raise RigError(self._error_text(reply))
-        return reply
+            errs, self._async_errors = self._async_errors, []
+        return [self._error_text(e) for e in errs]
 
     # ---- public API ----------------------------------------------------------------------------
     def handshake(self, timeout_s: float = 4.0, retry_s: float = 0.1) -> RigInfo:
@@ -235,8 +258,9 @@ class RigDriver:
                     " (wrong port, wrong baud rate or firmware not flashed?)"
                 )
         with self._cond:
-            self._rx_seq = self._caps_seq
-            self.lost_frames = 0
+            # count from CAPS on; frames after it (telemetry may follow at once) stay counted
+            self.lost_frames -= self._lost_at_caps
+            self._lost_at_caps = 0
             self._bad_baseline = self._link.deframer.stats.bad_frames + self.codec_bad
         if caps.protocol_version != codec.PROTOCOL_VERSION:
             raise RigError(
@@ -259,14 +283,42 @@ class RigDriver:
         )
         return self.info
 
-    def arm(self) -> None:
-        self.request(codec.Arm())
+    def arm(self, tries: int = 1) -> None:
+        """ARM; a resend of an ARM the board already applied is harmless before the first
+        command (the firmware re-arms: all exhausted, latches cleared, ACK again)."""
+        self.request(codec.Arm(), tries=tries)
 
-    def disarm(self) -> None:
-        self.request(codec.Disarm())
+    def disarm(self, tries: int = 1, check: bool = True) -> None:
+        self.request(codec.Disarm(), tries=tries, check=check)
 
-    def exhaust_all(self) -> None:
-        self.request(codec.ExhaustAll())
+    def exhaust_all(self, tries: int = 1, check: bool = True) -> None:
+        self.request(codec.ExhaustAll(), tries=tries, check=check)
+
+    def end_run(self, tries: int = 5) -> dict[str, object]:
+        """The end of every run: EXHAUST_ALL then DISARM, each confirmed by its ACK.
+
+        Refusals still queued from the run (e.g. FAULT_LATCHED after a stall) are drained and
+        reported, not raised; each message is resent up to ``tries`` times. Returns what
+        happened; raises :class:`RigError` (one line) if either was not confirmed.
+        """
+        done: dict[str, object] = {"refusals_drained": self.drain_refusals()}
+        errors = []
+        for name, fn in (("exhaust_all", self.exhaust_all), ("disarm", self.disarm)):
+            try:
+                fn(tries=tries, check=False)
+                done[name] = "confirmed"
+            except RigError as exc:
+                done[name] = str(exc)
+                errors.append(str(exc))
+                if self._lost:
+                    break
+        done["refusals_drained"] = [*done["refusals_drained"], *self.drain_refusals()]  # type: ignore[misc]
+        if errors:
+            raise RigError(
+                f"{errors[0]}: end of run not confirmed; the board's watchdog exhausts all"
+                " valves when commands stop"
+            )
+        return done
 
     def set_valves(self, states: list[int] | tuple[int, ...] | np.ndarray) -> int:
         """Valve state per chamber (1 inflate, 2 hold, 3 exhaust); returns the frame's seq."""

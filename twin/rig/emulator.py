@@ -17,9 +17,11 @@ import importlib
 import json
 import math
 import os
+import queue
 import random
 import select
 import sys
+import threading
 import time
 import tty
 from collections import deque
@@ -30,6 +32,7 @@ from typing import IO
 from twin.plant import Command, InitialState, Plant
 from twin.rig import RigError, codec
 from twin.rig.framing import Deframer
+from twin.rig.realtime import enter_realtime
 from twin.rig.safety import MODE_PRESSURE, U32, RigCore, RigState, format_sensor_line
 
 POLL_S = 0.002  # the core's poll granularity (the Mega's loop() runs far faster)
@@ -52,6 +55,8 @@ class EmulatorConfig:
     duration_s: float | None = None  # exit after this long [s]
     seed: int = 0
     event_log: str | None = None  # JSON lines: host commands received, trips
+    regulator: str = "firmware"  # firmware: the board's band regulator; twin: the twin's own
+    realtime: bool = True  # SCHED_FIFO / nice, locked memory, frozen GC if the OS permits
 
 
 def open_pty() -> tuple[int, int, str]:
@@ -78,6 +83,13 @@ class VirtualRig:
         self._last_arrival = 0.0
         self._watch = Deframer()
         self._events: IO[str] | None = open(cfg.event_log, "a") if cfg.event_log else None
+        self._event_q: queue.Queue[str | None] = queue.Queue(maxsize=8192)
+        self._event_thread: threading.Thread | None = None
+        if self._events is not None:
+            self._event_thread = threading.Thread(target=self._write_events, daemon=True)
+            self._event_thread.start()
+        self.max_loop_gap_s = 0.0
+        self._m = None  # the plant's latest measurement
         self._last_state = (self.core.state, self.core.faults)
         self.stats = {"steps": 0, "overruns": 0, "tx_dropped": 0, "tx_blocked": 0}
 
@@ -85,10 +97,28 @@ class VirtualRig:
         return int((time.perf_counter() - self.boot) * 1e6) & U32
 
     def _event(self, **kv: object) -> None:
+        """Queue one JSON line (``t``: seconds since boot, ``us``: the core's clock)."""
         if self._events:
             kv["t"] = round(time.perf_counter() - self.boot, 6)
-            self._events.write(json.dumps(kv) + "\n")
-            self._events.flush()
+            kv.setdefault("us", self._now_us())
+            self._event_q.put(json.dumps(kv))
+
+    def _write_events(self) -> None:
+        assert self._events is not None
+        while (line := self._event_q.get()) is not None:
+            self._events.write(line + "\n")
+            if self._event_q.empty():
+                self._events.flush()
+
+    def close(self) -> None:
+        """Finish the event log (the writer thread drains its queue first)."""
+        if self._event_thread is not None:
+            self._event_q.put(None)
+            self._event_thread.join(5)
+            self._event_thread = None
+        if self._events is not None:
+            self._events.close()
+            self._events = None
 
     def _emit(self, data: bytes) -> None:
         c = self.cfg
@@ -108,16 +138,20 @@ class VirtualRig:
 
     def _flush_out(self, now: float) -> None:
         while self._out and self._out[0][0] <= now:
-            _, data = self._out.popleft()
+            at, data = self._out.popleft()
             try:
-                os.write(self.master, data)
+                n = os.write(self.master, data)
+                if n < len(data):  # a partial write: the rest goes out next, not lost
+                    self._out.appendleft((at, data[n:]))
+                    return
             except BlockingIOError:
                 self.stats["tx_blocked"] += 1  # nobody reading: a USB CDC port drops too
             except OSError:
                 self.stats["tx_blocked"] += 1
 
     def _on_host(self, data: bytes) -> None:
-        self.core.on_host_bytes(data, self._now_us())
+        now_us = self._now_us()
+        self.core.on_host_bytes(data, now_us)
         if self._events:
             for p in self._watch.feed(data):
                 try:
@@ -125,15 +159,28 @@ class VirtualRig:
                     name = codec.MsgType(mtype).name
                 except (codec.CodecError, ValueError):
                     continue
-                self._event(rx=name, seq=seq)
+                self._event(rx=name, seq=seq, us=now_us, payload=p.hex())
+
+    def _read_host(self) -> None:
+        """Take every byte the host has sent so far (the port is non-blocking)."""
+        while True:
+            try:
+                data = os.read(self.master, 4096)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # EIO: no host has the port open
+                return
+            if not data:
+                return
+            self._on_host(data)
 
     def _step_physics(self, now: float) -> None:
         core = self.core
-        delegate = getattr(self.plant, "regulates_pressure", False)
+        delegate = self.cfg.regulator == "twin" and getattr(self.plant, "regulates_pressure", False)
         if delegate and core.state == RigState.ARMED and core.mode == MODE_PRESSURE:
-            # The board regulates on every loop pass (kHz) from fresh pressure readings; stepping
-            # the physics every 20 ms cannot show that, so the twin's own valve-level regulator
-            # (1 ms, same hold-band logic) stands in for it and reports the valve states.
+            # --regulator twin: the twin's own valve-level regulator (1 ms, predicting) stands in
+            # for the board's band regulator and reports the valve states. The default
+            # (firmware) keeps the core's regulator, run on every poll as the board does.
             fitted = self.cfg.caps.pressure_fitted
             sp = [
                 core.setpoints[i] * 10.0 if fitted >> i & 1 else 0.0
@@ -150,9 +197,15 @@ class VirtualRig:
         for i, p in enumerate(m.pressure_pa):
             if fitted >> i & 1:
                 self.core.set_pressure_dapa(i, 0 if math.isnan(p) else round(p / 10.0))
+        self._m = m
+
+    def _sensor_sample(self, now: float) -> None:
+        """One orientation sample of the latest physics state onto the Bluetooth link."""
+        m = self._m
         c = self.cfg
         elapsed = now - self.boot
-        if c.sensor_stop_after_s is not None and elapsed >= c.sensor_stop_after_s:
+        stopped = c.sensor_stop_after_s is not None and elapsed >= c.sensor_stop_after_s
+        if m is None or stopped:
             return
         if c.sensor_drop and self.rng.random() < c.sensor_drop:
             return
@@ -183,57 +236,75 @@ class VirtualRig:
 
     def run(self) -> int:
         ts = self.cfg.caps.telemetry_period_us * 1e-6
+        # physics at the plant's own period (--regulator firmware with the twin: 5 ms, so the
+        # board's band regulator sees pressures as they change); orientation samples every ts
+        dt_phys = float(getattr(self.plant, "control_period_s", ts) or ts)
         if self.cfg.boot_delay_s > 0:
             self._boot()
         self.plant.reset(InitialState(settle_s=0.0))
-        next_step = self.boot
+        self._m = None
+        next_step = next_sample = self.boot
         end = None if self.cfg.duration_s is None else self.boot + self.cfg.duration_s
         cut = self.cfg.disconnect_after_s
         cut_at = None if cut is None else self.boot + cut
+        last_pass = time.perf_counter()
         while True:
             now = time.perf_counter()
+            self.max_loop_gap_s = max(self.max_loop_gap_s, now - last_pass)
+            last_pass = now
             if cut_at is not None and now >= cut_at:
                 self._event(disconnect=True)
                 return 0
             if end is not None and now >= end:
                 return 0
-            wake = min(next_step, now + POLL_S)
+            wake = min(next_step, next_sample, now + POLL_S)
             if self._sensor:
                 wake = min(wake, self._sensor[0][0])
             if self._out:
                 wake = min(wake, self._out[0][0])
             r, _, _ = select.select([self.master], [], [], max(0.0, wake - now))
             if r:
-                try:
-                    data = os.read(self.master, 4096)
-                except BlockingIOError:
-                    data = b""
-                except OSError:  # EIO: no host has the port open
-                    data = b""
-                    time.sleep(POLL_S)
-                if data:
-                    self._on_host(data)
+                self._read_host()
             now = time.perf_counter()
             if now >= next_step:
                 self._step_physics(now)
                 self.stats["steps"] += 1
-                next_step += ts
-                if now - next_step > ts:  # fell behind: skip slots, never burst
-                    missed = int((now - next_step) / ts)
+                next_step += dt_phys
+                if now - next_step > dt_phys:  # fell behind: skip slots, never burst
+                    missed = int((now - next_step) / dt_phys)
                     self.stats["overruns"] += missed
-                    next_step += missed * ts
+                    next_step += missed * dt_phys
+            if now >= next_sample:
+                self._sensor_sample(now)
+                next_sample += ts
+                if now - next_sample > ts:
+                    next_sample += int((now - next_sample) / ts) * ts
             while self._sensor and self._sensor[0][0] <= now:
                 self.core.on_sensor_bytes(heapq.heappop(self._sensor)[2], self._now_us())
+            # Whatever the host sent while this process was busy (physics) or descheduled is on
+            # the wire already: the board would have read it. Read it before the watchdog judges.
+            self._read_host()
             self.core.poll(self._now_us())
             state = (self.core.state, self.core.faults)
             if state != self._last_state:
                 self._last_state = state
-                self._event(state=int(state[0]), faults=int(state[1]), valves=self.core.valves)
+                self._event(state=int(state[0]), faults=int(state[1]), valves=self.core.valves,
+                            loop_gap_max_us=round(self.max_loop_gap_s * 1e6))  # fmt: skip
             self._flush_out(time.perf_counter())
 
 
-def resolve_plant_factory(spec: str, config: str | None = None) -> Callable[[], Plant]:
-    """``twin`` (the MuJoCo twin, ``twin.physics.twin_plant.TwinPlant``) or ``module:callable``."""
+def resolve_plant_factory(
+    spec: str, config: str | None = None, regulator: str = "firmware"
+) -> Callable[[], Plant]:
+    """``twin`` (the MuJoCo twin, ``twin.physics.twin_plant.TwinPlant``) or ``module:callable``.
+
+    ``regulator = "firmware"``: the twin steps (and couples gas and body) every gas step (1 ms)
+    so the emulated board's band regulator acts at close to its own rate on changing pressures
+    (with the twin's 5 ms valve dead time it then limit-cycles around the setpoint, as a band
+    regulator on the board would).
+    """
+    if regulator not in ("firmware", "twin"):
+        raise RigError(f"--regulator = {regulator!r}; allowed: firmware, twin")
     if spec == "twin":
         try:
             sim = importlib.import_module("twin.physics.twin_plant")
@@ -243,11 +314,18 @@ def resolve_plant_factory(spec: str, config: str | None = None) -> Callable[[], 
                 f"--plant twin: twin.physics.twin_plant.TwinPlant is not available ({exc});"
                 " allowed: twin or MODULE:CALLABLE"
             ) from exc
-        if config is None:
-            return cls
-        from twin.physics.config import load_config
+        from twin.physics.config import TwinConfig, load_config
 
-        return lambda: cls(load_config(config))
+        def make() -> Plant:
+            cfg = load_config(config) if config is not None else TwinConfig()
+            if regulator == "firmware":  # the board regulates at kHz: step at the gas step
+                step = cfg.pneumatics.pneumatic_step_s
+                cfg = cfg.with_overrides(
+                    {"sim.control_period_s": step, "pneumatics.coupling_step_s": step}
+                )
+            return cls(cfg)
+
+        return make
     mod, sep, attr = spec.partition(":")
     if not sep:
         raise RigError(f"--plant = {spec!r}; allowed: twin or MODULE:CALLABLE")
@@ -272,9 +350,13 @@ def emulate(
         else:
             announce(path)
         rig = VirtualRig(plant, cfg, master)
+        grant = enter_realtime("twin emulate", enabled=cfg.realtime)
+        print(grant.line, file=sys.stderr, flush=True)
         try:
             return rig.run()
         finally:
+            grant.release()
+            rig.close()
             try:
                 plant.close()
             except Exception:  # the port is going away anyway

@@ -10,8 +10,11 @@ which feeds the board's watchdog.
 from __future__ import annotations
 
 import math
+import signal
 import sys
+import threading
 import time
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -20,6 +23,7 @@ from twin.plant import Command, CommandMode, InitialState, Measurement, PlantErr
 from twin.rig import RigError
 from twin.rig.codec import Fault, RigState, describe_faults
 from twin.rig.driver import RigDriver, RigInfo, RigSample, connect
+from twin.rig.realtime import RealtimeGrant, enter_realtime
 from twin.rig.session import StreamingCsvLog, abort_reason
 
 SPIN_S = 0.0008  # final stretch before a deadline is busy-waited: sleep() wakes up late
@@ -31,8 +35,14 @@ class RigPlant:
     """Plant over a serial port (real board or ``twin emulate``); SI units throughout.
 
     max_missing: consecutive periods without a fresh sensor sample before ``PlantError``.
-    max_lost_frames / max_bad_frames: limits on telemetry lost (sequence gaps) or corrupt.
+    max_lost_frames / max_bad_frames: telemetry frames lost (sequence gaps) or corrupt allowed
+    within any ``error_window_s`` (a rate, not a lifetime count: a long run on a slightly noisy
+    cable is not aborted for errors that were spread over minutes).
     inflate_time_s: in ``reset`` without pressure sensors, inflation time before holding [s].
+    arm_tries / end_tries: ARM, and EXHAUST_ALL / DISARM at the end, are resent up to this
+    many times when no reply comes (all three are idempotent).
+    realtime: ask for SCHED_FIFO / nice, locked memory and a frozen GC before ARM (one line on
+    stderr says what was granted).
     log: if given, every measurement returned by ``reset``/``read`` is appended as it is taken,
     and ``close()`` marks the run completed, or aborted with the reason when it is called while
     an exception propagates (e.g. from a ``finally``).
@@ -48,9 +58,13 @@ class RigPlant:
         baudrate: int = 115200,
         handshake_timeout_s: float = 4.0,
         max_missing: int = 10,
-        max_lost_frames: int = 50,
-        max_bad_frames: int = 50,
+        max_lost_frames: int = 25,
+        max_bad_frames: int = 25,
+        error_window_s: float = 2.0,
         inflate_time_s: float = 0.5,
+        arm_tries: int = 3,
+        end_tries: int = 5,
+        realtime: bool = True,
         driver: RigDriver | None = None,
         log: StreamingCsvLog | None = None,
     ) -> None:
@@ -58,12 +72,22 @@ class RigPlant:
             raise ValueError(f"control_period_s = {control_period_s}; allowed: 0.005..1.0 s")
         if max_missing < 1:
             raise ValueError(f"max_missing = {max_missing}; allowed: >= 1")
+        if not control_period_s <= error_window_s <= 600.0:
+            raise ValueError(f"error_window_s = {error_window_s}; allowed: control period..600 s")
+        for name, v in (("max_lost_frames", max_lost_frames), ("max_bad_frames", max_bad_frames),
+                        ("arm_tries", arm_tries), ("end_tries", end_tries)):  # fmt: skip
+            if v < 1:
+                raise ValueError(f"{name} = {v}; allowed: >= 1")
         self.port = port
         self.control_period_s = control_period_s
         self.max_missing = max_missing
         self.max_lost_frames = max_lost_frames
         self.max_bad_frames = max_bad_frames
+        self.error_window_s = error_window_s
         self.inflate_time_s = inflate_time_s
+        self.arm_tries = arm_tries
+        self.end_tries = end_tries
+        self.realtime = realtime
         self.log = log
         self.driver = driver or connect(port, baudrate, handshake_timeout_s)
         self.info: RigInfo = self.driver.info  # type: ignore[assignment]
@@ -75,9 +99,15 @@ class RigPlant:
         self._board_t0 = 0.0
         self._last_count: int | None = None
         self._last_seq: int | None = None
+        self._frame_tick = 0.0  # host time of the tick that took the newest telemetry frame
         self._missing_run = 0
         self._meas: Measurement | None = None
         self._lateness: list[float] = []
+        self._errors: deque[tuple[float, int, int]] = deque([(time.perf_counter(), 0, 0)])
+        self._last_tx: float | None = None
+        self._gaps: list[float] = []
+        self._rt: RealtimeGrant | None = None
+        self.end_sequence: dict[str, Any] | None = None
         self.overruns = 0
         self.skipped_slots = 0
         self.stale_samples = 0
@@ -89,9 +119,15 @@ class RigPlant:
         """Arm, inflate toward ``initial.held_pressure_pa``, hold ``settle_s``; t = 0 here."""
         held = np.asarray(initial.held_pressure_pa, dtype=float)
         self._armed = False
-        self.driver.exhaust_all()
+        if self._rt is None:  # everything slow happens before ARM: GC, page locking
+            tid = getattr(getattr(self.driver, "_link", None), "_thread", None)
+            tids = [tid.native_id] if tid is not None and tid.native_id else []
+            self._rt = enter_realtime(f"rig host {self.port}", tids, self.realtime)
+            print(self._rt.line, file=sys.stderr, flush=True)
+        self.driver.exhaust_all(tries=self.arm_tries)
         self._arm_with_retry()
         self._armed = True
+        self._last_tx = None
         self._align()
         targets = held > 0
         sensors = np.array([bool(self.info.pressure_fitted >> i & 1) for i in range(6)])
@@ -140,26 +176,41 @@ class RigPlant:
         return self._meas
 
     def close(self) -> None:
-        """Exhaust all (best effort), disarm and close the port; safe to call twice."""
+        """End the run: EXHAUST_ALL and DISARM, each confirmed (resent up to ``end_tries``),
+        close the port, finish the log; safe to call twice. Ctrl-C / SIGTERM arriving meanwhile
+        wait until this is done. Raises :class:`RigError` if the end was not confirmed and no
+        other exception is propagating (that one is then kept, the failure is in the log)."""
         if self._closed:
             return
         self._closed = True
+        exc = sys.exc_info()[1]  # set when close() runs in a finally during an exception
+        failure: RigError | None = None
+        masked = threading.current_thread() is threading.main_thread()
+        if masked:
+            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
         try:
-            self.driver.exhaust_all()
-        except Exception:  # best effort: the link may be gone; the board's watchdog remains
-            pass
-        try:
-            self.driver.disarm()
-        except Exception:
-            pass
-        self.driver.close()
-        if self.log is not None:
-            exc = sys.exc_info()[1]  # set when close() runs in a finally during an exception
-            summary = self.summary()
-            if exc is not None:
-                self.log.abort(abort_reason(exc), summary=summary)
-            else:
-                self.log.complete(summary=summary)
+            try:
+                self.end_sequence = self.driver.end_run(self.end_tries)
+            except RigError as e:
+                failure = e
+                self.end_sequence = {"error": str(e)}
+            self._armed = False
+            self.driver.close()
+            if self._rt is not None:
+                self._rt.release()
+            if self.log is not None:
+                summary = self.summary()
+                if exc is not None:
+                    self.log.abort(abort_reason(exc), summary=summary)
+                elif failure is not None:
+                    self.log.abort(abort_reason(failure), summary=summary)
+                else:
+                    self.log.complete(summary=summary)
+        finally:
+            if masked:
+                signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
+        if failure is not None and exc is None:
+            raise failure
 
     # ---- extras -------------------------------------------------------------------------------
     def summary(self) -> dict[str, Any]:
@@ -176,6 +227,12 @@ class RigPlant:
             "lateness_median_s": float(np.median(lat)),
             "lateness_p99_s": float(np.percentile(lat, 99)),
             "lateness_max_s": float(lat.max()),
+            "max_command_gap_s": float(max(self._gaps)) if self._gaps else 0.0,
+            "command_gap_p99_s": float(np.percentile(self._gaps, 99)) if self._gaps else 0.0,
+            "error_window_s": self.error_window_s,
+            "log_queue_high_water": getattr(self.log, "queue_high_water", None),
+            "realtime": self._rt.as_dict() if self._rt else None,
+            "end_sequence": self.end_sequence,
         }
 
     # ---- internals ----------------------------------------------------------------------------
@@ -183,7 +240,7 @@ class RigPlant:
         deadline = time.perf_counter() + timeout_s
         while True:
             try:
-                self.driver.arm()
+                self.driver.arm(tries=self.arm_tries)
                 return
             except RigError as exc:
                 if "SENSOR_LINK_DOWN" not in str(exc) or time.perf_counter() > deadline:
@@ -204,14 +261,31 @@ class RigPlant:
 
     def _send(self) -> None:
         c = self._command
+        now = time.perf_counter()
+        if self._armed and self._last_tx is not None:
+            self._gaps.append(now - self._last_tx)
+        self._last_tx = now
         try:
-            if c.mode is CommandMode.PRESSURE:
+            if c.mode is CommandMode.PRESSURE and self.info.pressure_fitted == 0:
+                self.driver.set_valves(self._valves_without_sensors(c))
+            elif c.mode is CommandMode.PRESSURE:
                 self.driver.set_pressures([float(v) for v in c.values])
             else:
                 self.driver.set_valves([int(v) for v in c.values])
         except RigError:
             self._raise_if_board_fault()
             raise
+
+    def _valves_without_sensors(self, c: Command) -> list[int]:
+        """A rig without pressure sensors cannot regulate: setpoint 0 is exhaust, as the board's
+        regulator would do; a non-zero setpoint cannot be honoured (one-line error)."""
+        for i, v in enumerate(c.values):
+            if float(v) > 0.0:
+                raise PlantError(
+                    f"rig at {self.port}: pressure setpoint {float(v):g} Pa for chamber {i}, but"
+                    " the rig has no pressure sensors; allowed: 0 (valve commands otherwise)"
+                )
+        return [int(ValveState.EXHAUST)] * len(c.values)
 
     def _raise_if_board_fault(self) -> None:
         """A command refused because a fault latched: say which fault, not only the refusal."""
@@ -247,13 +321,7 @@ class RigPlant:
             self._raise_if_board_fault()
             raise
         s = self.driver.latest()
-        drv = self.driver
-        if drv.lost_frames > self.max_lost_frames:
-            raise PlantError(f"rig at {self.port}: {drv.lost_frames} telemetry frames lost;"
-                             f" allowed: {self.max_lost_frames}")  # fmt: skip
-        if drv.bad_frames > self.max_bad_frames:
-            raise PlantError(f"rig at {self.port}: {drv.bad_frames} corrupt frames received;"
-                             f" allowed: {self.max_bad_frames}")  # fmt: skip
+        self._check_error_rate()
         if s is not None and self._armed:
             if s.state == RigState.FAULT or s.faults & LATCHED:
                 raise PlantError(
@@ -264,8 +332,10 @@ class RigPlant:
                 raise PlantError(f"rig at {self.port}: board is no longer armed (state {s.state})")
         new_frame = s is not None and s.seq != self._last_seq
         fresh = new_frame and s.sample_count != self._last_count
+        tick = time.perf_counter()
         if new_frame:
             self._pll(s)
+            self._frame_tick = tick
         if s is not None:
             self._last_seq = s.seq
             self._last_count = s.sample_count
@@ -282,7 +352,24 @@ class RigPlant:
                 )
         else:
             self._missing_run = 0
-        self._meas = self._measure(s, fresh)
+        self._meas = self._measure(s, fresh, 0.0 if new_frame else tick - self._frame_tick)
+
+    def _check_error_rate(self) -> None:
+        """Lost / corrupt frames within the last ``error_window_s``, against their limits."""
+        drv, now = self.driver, time.perf_counter()
+        win = self._errors
+        win.append((now, drv.lost_frames, drv.bad_frames))
+        while len(win) > 2 and win[1][0] <= now - self.error_window_s:
+            win.popleft()
+        _, lost0, bad0 = win[0]
+        lost, bad = drv.lost_frames - lost0, drv.bad_frames - bad0
+        w = self.error_window_s
+        if lost > self.max_lost_frames:
+            raise PlantError(f"rig at {self.port}: {lost} telemetry frames lost within {w:g} s;"
+                             f" allowed: {self.max_lost_frames} (max_lost_frames)")  # fmt: skip
+        if bad > self.max_bad_frames:
+            raise PlantError(f"rig at {self.port}: {bad} corrupt frames received within {w:g} s;"
+                             f" allowed: {self.max_bad_frames} (max_bad_frames)")  # fmt: skip
 
     def _pll(self, s: RigSample) -> None:
         ts = self.control_period_s
@@ -291,20 +378,24 @@ class RigPlant:
         err = (err + 0.5 * ts) % ts - 0.5 * ts
         self._t0 -= PLL_GAIN * err
 
-    def _measure(self, s: RigSample | None, fresh: bool) -> Measurement:
+    def _measure(self, s: RigSample | None, fresh: bool, held_s: float = 0.0) -> Measurement:
+        """``held_s`` > 0: no new telemetry this period; the row repeats the last frame's values
+        but not its time: board time and sample age advance by the host time since then."""
         if s is None:
             return Measurement(0.0, 0.0, 0.0, np.full(6, np.nan), np.full(6, 3, np.int8), False)
+        age = 0.0 if math.isnan(s.sample_age_s) else s.sample_age_s
         return Measurement(
-            t_s=s.board_time_s - self._board_t0,
+            t_s=s.board_time_s + held_s - self._board_t0,
             angle_rad=s.angle_rad,
             direction_rad=s.direction_rad,
             pressure_pa=s.pressure_pa.copy(),
             valve_state=np.array(s.valves, dtype=np.int8),
             fresh=fresh,
-            sample_age_s=0.0 if math.isnan(s.sample_age_s) else s.sample_age_s,
+            sample_age_s=age + held_s,
             faults=s.faults,
             extras={
                 "board_time_s": s.board_time_s,
+                "held_s": held_s,
                 "seq": s.seq,
                 "state": s.state,
                 "rx_bad_frames": s.rx_bad_frames,

@@ -1,9 +1,9 @@
 """Crash-safe rig runs: a CSV log written as it goes, and a session that always ends safe.
 
-``StreamingCsvLog`` writes the columns of ``twin.runlog.RunRecord.write_csv`` one row per sample,
-flushing every row and fsyncing every few; ``status.json`` says running / completed / aborted
-(with the reason). ``rig_session`` guarantees on Ctrl-C, SIGTERM or any exception: exhaust all
-sent, port closed, log flushed, run marked aborted.
+``StreamingCsvLog`` writes the columns of ``twin.runlog.RunRecord.write_csv`` one row per
+sample from a writer thread (fsync off the control loop); ``status.json`` says running /
+completed / aborted (with the reason). ``rig_session`` guarantees on Ctrl-C, SIGTERM or any
+exception: EXHAUST_ALL and DISARM confirmed, port closed, log flushed, run marked aborted.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import datetime as dt
 import json
 import math
 import os
+import queue
 import signal
 import threading
 from collections.abc import Callable, Iterator, Sequence
@@ -34,7 +35,13 @@ class SessionAborted(RuntimeError):
 
 
 class StreamingCsvLog:
-    """Append-as-you-go CSV in ``run_dir`` with the columns of ``RunRecord.write_csv``."""
+    """Append-as-you-go CSV in ``run_dir`` with the columns of ``RunRecord.write_csv``.
+
+    ``append`` only queues the sample: a writer thread formats, writes, flushes and fsyncs, so
+    a slow disk never stalls the control loop. The queue is bounded (``queue_size``); when it is
+    full ``append`` waits rather than drop a row. ``complete``/``abort`` drain the queue, fsync
+    and write the status file.
+    """
 
     def __init__(
         self,
@@ -47,6 +54,7 @@ class StreamingCsvLog:
         csv_name: str = "timeseries.csv",
         status_name: str = "status.json",
         fsync_every: int = 5,
+        queue_size: int = 4096,
         meta: dict[str, Any] | None = None,
     ) -> None:
         self.dir = Path(run_dir)
@@ -54,9 +62,11 @@ class StreamingCsvLog:
         self.path = self.dir / csv_name
         self.status_path = self.dir / status_name
         self.chamber = chamber
+        self.release_index = release_index
         self.extra = sorted(extra_columns)
         self.fsync_every = max(1, fsync_every)
         self.rows = 0
+        self.queue_high_water = 0
         self.meta = dict(meta or {})
         self._status: dict[str, Any] = {}
         self._fh = self.path.open("w", newline="")
@@ -68,6 +78,10 @@ class StreamingCsvLog:
         )
         self._sync()
         self._write_status("running", None, started_utc=_utc())
+        self._q: queue.Queue[tuple | None] = queue.Queue(maxsize=max(1, queue_size))
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._writer, name="rig-log-writer", daemon=True)
+        self._thread.start()
 
     def append(
         self,
@@ -77,7 +91,17 @@ class StreamingCsvLog:
         command_pa: float = 0.0,
         signals: dict[str, float] | None = None,
     ) -> None:
-        """One sample (SI in, file units out); flushed now, fsynced every ``fsync_every``."""
+        """Queue one sample (SI in, file units out); written and flushed by the writer thread."""
+        if self._error is not None:
+            raise OSError(f"run log {self.path}: writing failed ({self._error})")
+        if self._thread is None:
+            raise ValueError(f"run log {self.path}: append after the run ended")
+        self._q.put((m, reference_rad, command_pa, dict(signals) if signals else None))
+        self.rows += 1
+        self.queue_high_water = max(self.queue_high_water, self._q.qsize())
+
+    def _row(self, m: Measurement, reference_rad: float, command_pa: float,
+             signals: dict[str, float] | None) -> list[Any]:  # fmt: skip
         si = {
             "t_s": m.t_s,
             "angle_rad": m.angle_rad,
@@ -93,11 +117,31 @@ class StreamingCsvLog:
         row += [int(v) for v in m.valve_state]
         sig = signals or {}
         row += [_fmt(float(sig.get(e, math.nan))) for e in self.extra]
-        self._w.writerow(row)
-        self.rows += 1
-        self._fh.flush()
-        if self.rows % self.fsync_every == 0:
-            os.fsync(self._fh.fileno())
+        return row
+
+    def _writer(self) -> None:
+        written = 0
+        while True:
+            item = self._q.get()
+            if item is None:
+                return
+            if self._error is not None:
+                continue  # keep draining so append() never blocks on a dead writer
+            try:
+                self._w.writerow(self._row(*item))
+                written += 1
+                if self._q.empty() or written % self.fsync_every == 0:
+                    self._fh.flush()
+                if written % self.fsync_every == 0:
+                    os.fsync(self._fh.fileno())
+            except (OSError, ValueError) as exc:
+                self._error = exc
+
+    def _stop_writer(self) -> None:
+        if self._thread is not None:
+            self._q.put(None)
+            self._thread.join()
+            self._thread = None
 
     def complete(self, **info: Any) -> None:
         self._finish("completed", None, info)
@@ -107,6 +151,7 @@ class StreamingCsvLog:
         self._finish("aborted", reason, info)
 
     def close(self) -> None:
+        self._stop_writer()
         if not self._fh.closed:
             self._sync()
             self._fh.close()
@@ -115,6 +160,10 @@ class StreamingCsvLog:
         if self._status.get("status") in ("completed", "aborted"):
             return
         self.close()
+        if self._error is not None and status == "completed":
+            status, reason = "aborted", f"log writing failed: {self._error}"
+        info.setdefault("release_index", self.release_index)
+        info.setdefault("log_queue_high_water", self.queue_high_water)
         self._write_status(status, reason, ended_utc=_utc(), **info)
 
     def _sync(self) -> None:
@@ -170,14 +219,18 @@ def rig_session(plant: Plant, log: StreamingCsvLog | None = None) -> Iterator[St
     try:
         yield log
     except BaseException as exc:
+        _safe_close(plant)  # the end sequence first: its outcome goes into the summary
         summary = getattr(plant, "summary", None)
         log.abort(_reason(exc), summary=_try(summary))
-        _safe_close(plant)
         raise
     else:
+        try:
+            plant.close()
+        except Exception as exc:  # the end sequence was not confirmed: say so, and fail
+            log.abort(_reason(exc), summary=_try(getattr(plant, "summary", None)))
+            raise
         summary = getattr(plant, "summary", None)
         log.complete(summary=_try(summary))
-        _safe_close(plant)
     finally:
         if old is not None:
             signal.signal(signal.SIGTERM, old)
