@@ -250,7 +250,7 @@ class RigPlant:
     def _align(self) -> None:
         s = self.driver.wait_telemetry(self.driver.telemetry_count, 4 * self.control_period_s)
         ref = s.received_s if s else time.perf_counter()
-        self._t0 = ref + 0.5 * self.control_period_s
+        self._t0 = ref - 0.5 * self.control_period_s  # first deadline: half a period after it
         self._k = 0
 
     def _run_for(self, seconds: float) -> None:
