@@ -6,11 +6,14 @@ wheel and runs as a subprocess. Servers and viewers bind 127.0.0.1 only.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
+import threading
 import urllib.parse
 from pathlib import Path
 
@@ -82,12 +85,41 @@ def view(target: Path, serve: bool = False) -> int:
         return subprocess.call([str(exe), str(rrd), "--bind", "127.0.0.1"])
     proc, url = _start_web_viewer(str(rrd))
     print(f"web viewer: {url}  (Ctrl-C to stop)", flush=True)
+    with _sigterm_as_interrupt():
+        try:
+            return proc.wait()
+        except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (turned into it above)
+            return 0
+        finally:
+            end_child(proc)
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM raises KeyboardInterrupt here (main thread), so a ``finally`` ends the child."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def on_term(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, on_term)
     try:
-        return proc.wait()
-    except KeyboardInterrupt:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def end_child(proc: subprocess.Popen, timeout_s: float = 10.0) -> None:
+    """Terminate ``proc`` and reap it; kill it if it does not end within ``timeout_s``."""
+    if proc.poll() is None:
         proc.terminate()
-        proc.wait(timeout=10)
-        return 0
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=timeout_s)
 
 
 VULKAN_ICD_DIRS = ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d", "/usr/local/share/vulkan/icd.d")
