@@ -2,12 +2,14 @@
 
     python tests/rig_fault_proxy.py EMULATOR_PTY CLEAN_LOG [--flip P] [--drop P] [--garbage P]
         [--stall-every-s S --stall-ms MS] [--cut-after-s S] [--max-s S] [--seed N]
+        [--eat-board TYPE:N ...]
 
 Prints the host-side pty path. Bytes from the host are appended to CLEAN_LOG as received, before
 any damage, so a test can check that every frame the board accepted is one the host sent.
 Damage is per byte in both directions (bit flip, drop), garbage bursts per chunk, stalls (no
 forwarding either way, bytes pile up in the kernel as on a USB hiccup) and a cut (both ends closed,
-the proxy exits). Ends itself after --max-s.
+the proxy exits). ``--eat-board 0x83:2`` removes the 2nd ACK the board sends (a reply lost on the
+wire, deterministically). Ends itself after --max-s.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import time
 import tty
 
 from twin.rig.emulator import open_pty
+from twin.rig.framing import CobsError, cobs_decode
 
 
 def damage(data: bytes, rng: random.Random, a: argparse.Namespace) -> bytes:
@@ -48,7 +51,11 @@ def main() -> int:
     ap.add_argument("--cut-after-s", type=float, default=None)
     ap.add_argument("--max-s", type=float, default=60.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--eat-board", action="append", default=[], metavar="TYPE:N")
     a = ap.parse_args()
+    eat = {(int(t, 0), int(n)) for t, n in (x.split(":") for x in a.eat_board)}
+    seen: dict[int, int] = {}
+    pending = bytearray()
     rng = random.Random(a.seed)
     emu = os.open(a.emulator, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
     tty.setraw(emu)
@@ -89,6 +96,9 @@ def main() -> int:
                     data = os.read(emu, 4096)
                 except OSError:
                     data = b""
+                if data and eat:
+                    pending += data
+                    data = _eat(pending, eat, seen)
                 if data:
                     _write(master, damage(data, rng, a) if host_seen is not None else data)
     finally:
@@ -98,6 +108,24 @@ def main() -> int:
                 os.close(fd)
             except OSError:
                 pass
+
+
+def _eat(pending: bytearray, eat: set[tuple[int, int]], seen: dict[int, int]) -> bytes:
+    """Complete frames from ``pending`` (consumed), minus the N-th frame of each eaten type."""
+    out = bytearray()
+    while (end := pending.find(0)) >= 0:
+        chunk = bytes(pending[: end + 1])
+        del pending[: end + 1]
+        try:
+            mtype = cobs_decode(chunk[:-1])[0] if len(chunk) > 1 else None
+        except (CobsError, IndexError):
+            mtype = None
+        if mtype is not None:
+            seen[mtype] = seen.get(mtype, 0) + 1
+            if (mtype, seen[mtype]) in eat:
+                continue
+        out += chunk
+    return bytes(out)
 
 
 def _write(fd: int, data: bytes) -> None:

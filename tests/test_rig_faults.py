@@ -105,3 +105,38 @@ def test_faulty_link_never_accepts_a_corrupt_command_and_ends_safe(tmp_path: Pat
         assert status["summary"]["bad_frames"] > 50  # more than the old lifetime limit
     if name == "stall":
         assert status["status"] == "aborted" and "watchdog" in status["reason"].lower()
+
+
+def test_lost_replies_to_arm_exhaust_and_disarm_are_retried(tmp_path: Path) -> None:
+    """The proxy removes the ACK of the ARM, of the final EXHAUST_ALL and of the DISARM (ACKs
+    2, 4 and 6 the board sends: the reset's EXHAUST_ALL is the first). Each is resent; the board
+    applies ARM twice, which is harmless before the first command (re-arm: all exhausted)."""
+    events, clean, run = tmp_path / "events.jsonl", tmp_path / "host.bin", tmp_path / "run"
+    with Emulator(event_log=events) as emu:
+        proxy = subprocess.Popen(
+            [sys.executable, str(TESTS / "rig_fault_proxy.py"), emu.path, str(clean),
+             "--max-s", "30", "--eat-board", "0x83:2", "--eat-board", "0x83:4",
+             "--eat-board", "0x83:6"],
+            stdout=subprocess.PIPE, text=True, env=env(), cwd=ROOT,
+        )  # fmt: skip
+        try:
+            port = proxy.stdout.readline().strip()
+            host = subprocess.run([sys.executable, "-c", HOST, port, str(run), "50"],
+                                  capture_output=True, text=True, env=env(), cwd=ROOT,
+                                  timeout=40)  # fmt: skip
+            time.sleep(0.1)
+        finally:
+            proxy.kill()
+            proxy.wait(5)
+            proxy.stdout.close()
+        ev = emu.events()
+    status = json.loads((run / "status.json").read_text())
+    assert status["status"] == "completed", (status["reason"], host.stderr)
+    rx = [e["rx"] for e in ev if "rx" in e]
+    assert rx.count("ARM") == 2 and rx.count("DISARM") == 2 and rx.count("EXHAUST_ALL") == 3
+    first_cmd = rx.index("SET_VALVES")
+    assert rx[:first_cmd].count("ARM") == 2  # both ARMs before the first command
+    end = status["summary"]["end_sequence"]
+    assert end["exhaust_all"] == end["disarm"] == "confirmed"
+    last = [e for e in ev if "state" in e][-1]
+    assert last["state"] == 0 and last["valves"] == [3] * 6
