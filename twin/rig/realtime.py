@@ -72,6 +72,13 @@ def _schedule(tids: list[int], grant: RealtimeGrant) -> None:
         grant.notes.append(f"nice not permitted: {getattr(exc, 'strerror', exc)}")
 
 
+def _process_threads() -> list[int]:
+    try:
+        return [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return []
+
+
 def _lock_memory(grant: RealtimeGrant) -> None:
     """mlockall only with CAP_IPC_LOCK (root) or no RLIMIT_MEMLOCK: otherwise MCL_FUTURE could
     make later allocations fail, which is worse than a page fault."""
@@ -94,12 +101,15 @@ def _lock_memory(grant: RealtimeGrant) -> None:
 
 def enter_realtime(who: str, thread_ids: list[int] | None = None,
                    enabled: bool = True) -> RealtimeGrant:  # fmt: skip
-    """Best-effort real-time set-up for the calling thread and ``thread_ids`` (native ids)."""
+    """Best-effort real-time set-up for all threads of the process (and ``thread_ids``)."""
     grant = RealtimeGrant(who)
     if not enabled:
         grant.notes.append("not requested")
         return grant
-    _schedule([0, *(thread_ids or [])], grant)
+    # every thread of the process, not only the loop's: a normal-priority thread preempted while
+    # it holds the GIL (the log writer, say) would stall the real-time loop (priority inversion).
+    # Threads started later inherit the policy of the thread that starts them.
+    _schedule(sorted({0, *(thread_ids or []), *_process_threads()}), grant)
     _lock_memory(grant)
     gc.collect()
     gc.freeze()
