@@ -168,7 +168,8 @@ class VirtualRig:
                 data = os.read(self.master, 4096)
             except (BlockingIOError, InterruptedError):
                 return
-            except OSError:  # EIO: no host has the port open
+            except OSError:  # EIO: no host has the port open; do not spin on it
+                time.sleep(POLL_S)
                 return
             if not data:
                 return
