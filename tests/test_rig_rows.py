@@ -107,3 +107,23 @@ def test_virtual_rig_regulates_with_the_boards_band_regulator() -> None:
     assert {s.valves[0] for s in armed} >= {1, 3}
     assert max(s.pressure_pa[0] for s in armed) > 20e3 + 10 * band
     assert not math.isnan(armed[-1].pressure_pa[0])
+
+
+def test_frame_error_rate_over_its_window_ends_the_run() -> None:
+    """~40 corrupt frames per second (garbage before 80 % of the frames): more than 25 within
+    2 s ends the run with a one-line reason naming the window (the >50-in-15-s run that still
+    completes is in test_rig_faults)."""
+    with Emulator("--garbage", "0.8", "--seed", "2") as emu:
+        plant = RigPlant(emu.path, max_missing=50)
+        try:
+            with pytest.raises(PlantError) as ei:
+                plant.reset(InitialState(settle_s=0.1))
+                for _ in range(250):
+                    plant.write(Command.valves([2] * 6))
+                    plant.advance()
+        finally:
+            plant.close()
+    msg = str(ei.value)
+    assert "\n" not in msg and emu.path in msg
+    assert "corrupt frames received within 2 s; allowed: 25 (max_bad_frames)" in msg
+    assert plant.end_sequence["exhaust_all"] == plant.end_sequence["disarm"] == "confirmed"
