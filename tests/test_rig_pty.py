@@ -274,7 +274,10 @@ def test_disconnect_mid_run_names_port_and_keeps_log(tmp_path: Path) -> None:
 
 HOST_SCRIPT = textwrap.dedent(
     """
-    import sys
+    import signal, sys
+    # SIGINT may be inherited as ignored (a job started in the background, some CI runners):
+    # then Python installs no KeyboardInterrupt handler and the signal would do nothing
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     from twin.plant import Command
     from twin.rig.plant import RigPlant
     from twin.rig.session import run_rig_session
