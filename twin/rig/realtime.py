@@ -31,6 +31,7 @@ class RealtimeGrant:
     gc_frozen: bool = False
     notes: list[str] = field(default_factory=list)
     _gc_was_enabled: bool = True
+    _restore: list[tuple[int, int, int]] = field(default_factory=list)  # (tid, policy, prio)
 
     @property
     def line(self) -> str:
@@ -44,7 +45,14 @@ class RealtimeGrant:
                 "gc_frozen": self.gc_frozen, "notes": list(self.notes)}  # fmt: skip
 
     def release(self) -> None:
-        """Re-enable the garbage collector (scheduling stays: the process is about to end)."""
+        """Back to normal scheduling (design work after a run must not run real-time) and
+        re-enable the garbage collector."""
+        for tid, policy, prio in self._restore:
+            try:
+                os.sched_setscheduler(tid, policy, os.sched_param(prio))
+            except OSError:  # the thread has ended
+                pass
+        self._restore.clear()
         if self.gc_frozen:
             gc.unfreeze()
             if self._gc_was_enabled:
@@ -56,7 +64,9 @@ def _schedule(tids: list[int], grant: RealtimeGrant) -> None:
     if hasattr(os, "sched_setscheduler"):
         try:
             for tid in tids:
+                old = (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
                 os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))
+                grant._restore.append((tid, *old))
             grant.scheduling = f"SCHED_FIFO priority {FIFO_PRIORITY}"
             return
         except (OSError, AttributeError) as exc:

@@ -219,18 +219,18 @@ def rig_session(plant: Plant, log: StreamingCsvLog | None = None) -> Iterator[St
     try:
         yield log
     except BaseException as exc:
-        _safe_close(plant)  # the end sequence first: its outcome goes into the summary
-        summary = getattr(plant, "summary", None)
-        log.abort(_reason(exc), summary=_try(summary))
+        try:
+            _safe_close(plant)  # the end sequence first: its outcome goes into the summary
+        finally:  # even if a signal deferred during the end sequence lands now
+            log.abort(_reason(exc), summary=_try(getattr(plant, "summary", None)))
         raise
     else:
         try:
             plant.close()
-        except Exception as exc:  # the end sequence was not confirmed: say so, and fail
+        except BaseException as exc:  # the end not confirmed, or a signal: say so, and fail
             log.abort(_reason(exc), summary=_try(getattr(plant, "summary", None)))
             raise
-        summary = getattr(plant, "summary", None)
-        log.complete(summary=_try(summary))
+        log.complete(summary=_try(getattr(plant, "summary", None)))
     finally:
         if old is not None:
             signal.signal(signal.SIGTERM, old)
