@@ -68,6 +68,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--disk", default=None, metavar="DIR")
     ap.add_argument("--seconds", type=float, default=60.0)
     a = ap.parse_args(argv)
+
+    def stop(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    # SIGTERM and SIGINT both end the load (SIGINT is ignored in background jobs of a shell)
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
     with machine_load(a.cpu, a.disk, a.seconds + 5) as pids:
         print(" ".join(map(str, pids)), flush=True)
         with contextlib.suppress(KeyboardInterrupt):
