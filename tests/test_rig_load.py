@@ -1,8 +1,12 @@
 """The host loop keeps the board's 100 ms watchdog fed while the machine is loaded.
 
 Three CPU-bound processes and a disk writer that fsyncs run beside a host and an emulator, each in
-its own process (started here, ended by PID in a ``finally``). The emulator keeps the firmware's
-100 ms watchdog: a host starved by its own process (fsync, GC, imports in the loop) trips it.
+its own process (started here, ended by PID in a ``finally``). What is checked is the host's own
+worst gap between commands, against the firmware's 100 ms watchdog: a host starved by its own
+process (fsync, GC, a thread holding the GIL at normal priority) exceeds it. The emulator gets a
+relaxed watchdog so that a hiccup of the emulator's process (or of the VM) cannot end the run
+before the host has measured itself; `scripts/rig_load.py` runs the same against `twin emulate`
+with its 100 ms watchdog.
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ def test_host_loop_survives_cpu_and_fsync_load(tmp_path: Path) -> None:
     results = []
     with machine_load(cpu=3, disk_dir=tmp_path / "disk", max_s=120):
         for i in range(runs):
-            with Emulator("--watchdog-ms", "100") as emu:
+            with Emulator() as emu:
                 run = tmp_path / f"run{i}"
                 proc = subprocess.run(
                     [sys.executable, "-c", HOST, emu.path, str(run), str(periods)],
@@ -49,9 +53,9 @@ def test_host_loop_survives_cpu_and_fsync_load(tmp_path: Path) -> None:
     for proc, status, granted in results:
         if not granted:
             pytest.skip(f"no real-time priority granted on this machine: {proc.stderr.strip()}")
-        assert status["status"] == "completed", (status["reason"], proc.stderr)
-        assert status["rows"] == periods  # one row per step, logged before the step
         s = status["summary"]
-        # what the watchdog enforced, reported by the host itself (the numbers go to the report)
-        assert 0 < s["max_command_gap_s"] < 0.1
+        assert status["status"] == "completed", (status["reason"], s)
+        assert status["rows"] == periods  # one row per step, logged before the step
+        # the board's watchdog deadline, measured by the host itself
+        assert 0 < s["max_command_gap_s"] < 0.1, s
         assert s["end_sequence"]["exhaust_all"] == s["end_sequence"]["disarm"] == "confirmed"
