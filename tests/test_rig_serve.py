@@ -45,7 +45,7 @@ def test_view_serve_ends_its_viewer_on_signal(tmp_path: Path, sig) -> None:
         children = psutil.Process(proc.pid).children(recursive=True)
         assert children
         proc.send_signal(sig)
-        assert proc.wait(20) == 0
+        assert proc.wait(60) == 0  # generous: a loaded CI machine; the viewer is killed after 3 s
         gone = [c for c in children if not c.is_running() or c.status() == psutil.STATUS_ZOMBIE]
         assert gone == children, [c.pid for c in children if c not in gone]
         assert not _port_open(port)

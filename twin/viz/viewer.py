@@ -111,7 +111,7 @@ def _sigterm_as_interrupt():
         signal.signal(signal.SIGTERM, old)
 
 
-def end_child(proc: subprocess.Popen, timeout_s: float = 10.0) -> None:
+def end_child(proc: subprocess.Popen, timeout_s: float = 3.0) -> None:
     """Terminate ``proc`` and reap it; kill it if it does not end within ``timeout_s``."""
     if proc.poll() is None:
         proc.terminate()
