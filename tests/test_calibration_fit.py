@@ -89,7 +89,7 @@ def test_written_config_reproduces_the_log(result, log_path, tmp_path):
         got = getattr(getattr(cfg, section), name)
         if key == "sensor.latency_s":
             assert got == pytest.approx(result.latency_written_s, rel=1e-12)
-            assert abs(got - result.values[key]) <= 0.0025
+            assert abs(got - result.values[key]) <= 0.0005 + 1e-12  # half a 1 ms physics step
         else:
             assert got == pytest.approx(result.values[key], rel=1e-12)
     js = json.loads(files["calibration"].read_text())

@@ -127,7 +127,8 @@ def test_starts_are_deterministic_for_a_seed():
 
 def test_latency_is_written_where_the_config_accepts_it(tmp_path):
     cfg, lat = with_latency(TwinConfig(), 0.0163)
-    assert abs(lat - 0.0163) <= 0.0025  # within half of the coarsest step the config names
+    # the twin realises latencies in whole 1 ms physics steps: the nearest one
+    assert lat == pytest.approx(0.016, abs=1e-12)
     path = tmp_path / "c.toml"
     path.write_text(cfg.to_toml())
     assert load_config(path).sensor.latency_s == pytest.approx(lat, rel=1e-12)

@@ -147,13 +147,11 @@ def with_values(cfg: TwinConfig, values: dict[str, float]) -> TwinConfig:
 def with_latency(cfg: TwinConfig, latency_s: float) -> tuple[TwinConfig, float]:
     """``cfg`` with ``sensor.latency_s`` set to the nearest value the config accepts.
 
-    The twin realises a latency in whole steps of its sensor history; the config refuses other
-    values, so the fitted latency is snapped to the finest grid it accepts (the physics step,
-    else any step the config names). Returns (config, latency written [s]).
+    The twin realises a latency in whole physics steps (its sensor history); the config refuses
+    other values, so the fitted latency is snapped to the nearest multiple of
+    ``sim.physics_dt_s``. Returns (config, latency written [s]).
     """
-    steps = [cfg.sim.physics_dt_s]
-    steps += [v for k, v in dataclasses.asdict(cfg.pneumatics).items() if k.endswith("step_s")]
-    for step in [0.0, *sorted(steps)]:
+    for step in (0.0, cfg.sim.physics_dt_s):
         lat = latency_s if step == 0.0 else round(latency_s / step) * step
         try:
             sensor = dataclasses.replace(cfg.sensor, latency_s=float(lat))

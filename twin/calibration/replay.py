@@ -7,7 +7,7 @@ regulator. The twin's angle comes back per period, aligned with the log's sample
 
 The sensor's latency is applied here, not in the twin: the twin runs with ``latency_s = 0`` and
 its angle trace is delayed by a cubic spline. The twin's own latency moves in whole
-coupling/physics steps, which would make the residual a staircase in the latency and its
+physics steps (1 ms), which would make the residual a staircase in the latency and its
 finite-difference derivative zero or infinite; the spline delay is continuous, its derivative is
 exact and it costs no twin run. So that the spline is accurate near the kinks of valve switches,
 the twin is read ``SUBSTEPS`` times per log period (the same commands held; the physics is
