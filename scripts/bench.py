@@ -318,6 +318,7 @@ SECTIONS: dict[str, Callable[[], list[dict]] | str] = {
     "rig": "twin.rig.bench",
     "compare": bench_compare,
     "viz": "twin.viz.bench",
+    "calibration": "twin.calibration.bench",
 }
 
 

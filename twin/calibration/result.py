@@ -4,7 +4,8 @@
 ``to_json()`` is the ``--json`` dict (SI values)::
 
     {"parameters": {"section.key": {"value": v, "std": s, "initial": v0, "determined": b}},
-     "fit_free_run_val_pct": x, "fit_nominal_val_pct": y, "config": "path", ...}
+     "fit_free_run_val_pct": x, "fit_nominal_val_pct": y, "config": "path",
+     "undetermined": [keys], "warnings": [lines]}
 """
 
 from __future__ import annotations
@@ -54,13 +55,17 @@ class CalibrationResult:
         return self.identifiability.warnings
 
     def parameters(self) -> dict[str, dict[str, Any]]:
+        """``{key: {"value", "std", "initial", "determined"}}`` (SI). A parameter the data do not
+        determine gets ``std`` None: its value is only one point of a combination that fits (the
+        linearised std stays in ``calibration.json`` under ``identifiability``)."""
         ident = self.identifiability
         out = {}
         for i, key in enumerate(ident.keys):
             s = float(ident.std[i])
+            known = bool(ident.determined[i]) and math.isfinite(s)
             out[key] = {
                 "value": self.values[key],
-                "std": s if math.isfinite(s) else None,
+                "std": s if known else None,
                 "initial": self.initial[key],
                 "determined": bool(ident.determined[i]),
             }
@@ -72,6 +77,8 @@ class CalibrationResult:
             "fit_free_run_val_pct": self.fit_free_run_val_pct,
             "fit_nominal_val_pct": self.fit_nominal_val_pct,
             "config": None if self.config_path is None else str(self.config_path),
+            "undetermined": [k for k, p in self.parameters().items() if not p["determined"]],
+            "warnings": list(self.warnings),
         }
 
     def to_full_dict(self) -> dict[str, Any]:

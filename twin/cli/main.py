@@ -51,7 +51,7 @@ def _user_error_types() -> tuple[type[BaseException], ...]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from twin.cli import commands, compare, identify, rig, trajectory
+    from twin.cli import calibrate, commands, compare, identify, rig, trajectory
 
     parser = argparse.ArgumentParser(
         prog="twin", description="softtwin: digital twin of a pneumatic six-chamber soft robot"
@@ -65,6 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     trajectory.register(sub)
     rig.register_emulate(sub)
     commands.register_view(sub)
+    calibrate.register(sub)
     return parser
 
 

@@ -1,0 +1,168 @@
+"""``twin calibrate``: fit the twin's physical parameters to a run log (sim-to-real).
+
+``--data LOG.csv`` calibrates on a recorded softtwin log (rig or twin); ``--rig PORT`` first plays
+the paper's inflate-hold-deflate experiment on the rig (the code path of ``twin identify --rig``:
+``open_plant`` and ``play_schedule``) and calibrates on the log it recorded. The engine is
+``twin.calibration.calibrate``; this module only parses, prints and writes the run folder:
+
+- ``config.toml``: the calibrated twin (``twin simulate --config`` reads it back);
+- ``calibration.json``: values, stds, correlations, warnings, counters;
+- ``calibration.png``: measured vs calibrated vs nominal twin on the held-out cycles + the table;
+- ``calibration.rrd``: the three angle traces (``twin view`` opens it);
+- with ``--rig``: ``timeseries.csv`` (the recorded log) and the rig's stream and status files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+from typing import Any
+
+from twin.cli.config import add_config_arguments, config_from_args
+from twin.cli.output import print_json, progress, say
+from twin.cli.runfolder import new_run_dir
+
+RIG_LOG = "timeseries.csv"
+
+
+def _error(text: str) -> Exception:
+    from twin.cli.main import UserError
+
+    return UserError(text)
+
+
+def _positive_int(name: str, value: int, lo: int = 1, hi: int = 64) -> int:
+    if not lo <= value <= hi:
+        raise _error(f"{name} = {value}; allowed: {lo}..{hi}")
+    return value
+
+
+def record_on_rig(args: argparse.Namespace, cfg: Any, folder: Path) -> Path:
+    """Play ``args.cycles`` paper cycles on the rig at ``args.rig`` (exactly as ``twin identify
+    --rig``); write the record as ``folder/timeseries.csv`` and return that path."""
+    from twin.cli.commands import open_plant
+    from twin.cli.identify import build_schedule
+    from twin.experiments.identification import play_schedule
+
+    chamber = cfg.experiment.chamber
+    sched_args = argparse.Namespace(excitation="cycle", cycles=args.cycles, chamber=chamber,
+                                    dt=cfg.sim.control_period_s)  # fmt: skip
+    schedule = build_schedule(sched_args)
+    if not args.json:
+        progress(
+            f"recording {args.cycles} inflate-hold-deflate cycles of chamber {chamber} on the rig"
+            f" {args.rig} ({len(schedule) * schedule.dt:.0f} s)"
+        )
+    plant, session, _ = open_plant(args, cfg, folder, chamber)
+    with session:  # streamed to rig_stream.csv; exhaust-all and a closed port whatever happens
+        record = play_schedule(plant, schedule)
+    record.meta["plant"] = f"rig {args.rig}"
+    return record.write_csv(folder / RIG_LOG)
+
+
+def _table(js: dict[str, Any]) -> str:
+    lines = [f"{'parameter (SI)':<42} {'initial':>11} {'value':>11} {'std':>10}  determined"]
+    for key, p in js["parameters"].items():
+        std = "-" if p["std"] is None else f"{p['std']:.3g}"
+        flag = "yes" if p["determined"] else "NO (only a combination / std > value)"
+        lines.append(f"{key:<42} {p['initial']:>11.4g} {p['value']:>11.4g} {std:>10}  {flag}")
+    lines.append(
+        f"validation (held-out cycles), free run: calibrated {js['fit_free_run_val_pct']:.1f} %,"
+        f" nominal {js['fit_nominal_val_pct']:.1f} %"
+    )
+    return "\n".join(lines)
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    """``twin calibrate``: see the module docstring. Exit 0, or 2 with one line for bad input."""
+    from twin.calibration import CalibrationError, calibrate, load_log
+
+    base = config_from_args(args)
+    _positive_int("--starts", args.starts, 1, 20)
+    _positive_int("--workers", args.workers, 1, 64)
+    _positive_int("--cycles", args.cycles, 2, 100)
+    if not 0.1 <= args.fit_fraction <= 0.9:
+        raise _error(f"--fit-fraction = {args.fit_fraction}; allowed: 0.1 to 0.9")
+    try:
+        if args.data:
+            log = load_log(args.data)  # check the log before any folder is made
+            folder = new_run_dir("calibrate", args.out)
+        else:
+            folder = new_run_dir("calibrate", args.out)
+            log = load_log(record_on_rig(args, base, folder))
+        mode = args.replay or ("valves" if log.valves is not None else "pressures")
+        quiet = bool(args.json)
+        result = calibrate(
+            log, base, args.params, mode=mode, n_starts=args.starts, seed=args.seed,
+            workers=args.workers, fit_fraction=args.fit_fraction, max_nfev=args.max_nfev,
+            progress=None if quiet else progress,
+        )  # fmt: skip
+    except CalibrationError as exc:
+        raise _error(str(exc)) from None
+    result.write(folder)
+    from twin.figures.calibration import write_calibration_figure
+
+    files = {"config": folder / "config.toml", "calibration": folder / "calibration.json",
+             "figure": write_calibration_figure(folder / "calibration.png", result)}  # fmt: skip
+    if not args.no_rrd:
+        from twin.viz.calibration import record_calibration
+
+        files["recording"] = record_calibration(folder / "calibration.rrd", result)
+    js = result.to_json()
+    js["log"] = str(args.data) if args.data else str(folder / RIG_LOG)
+    js["mode"] = mode
+    js["twin_runs"] = result.counters["twin_runs"]
+    js["seconds"] = round(float(result.counters["seconds"]), 2)
+    if args.json:
+        print_json(js)
+        return 0
+    for w in result.warnings:
+        say(args, f"warning: {w}")
+    say(args, _table(js))
+    lat = result.latency_written_s
+    if lat is not None and not math.isclose(lat, result.values["sensor.latency_s"]):
+        say(args, f"sensor.latency_s written as {lat:g} s (whole physics steps) in config.toml")
+    say(args, f"{result.counters['twin_runs']} twin runs, {js['seconds']:.1f} s")
+    say(args, "wrote " + ", ".join(str(p) for p in files.values()))
+    say(args, f"next: twin simulate --config {files['config']}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "calibrate",
+        help="sim-to-real: fit the twin's physical parameters to a rig log (or record one)",
+        conflict_handler="resolve",  # --seed is the starts' seed here, not the sensor's
+    )
+    add_config_arguments(p)  # the starting point (--preset/--config/flags)
+    src = p.add_argument_group("data").add_mutually_exclusive_group(required=True)
+    src.add_argument("--data", metavar="LOG.csv", help="a softtwin run log (rig or twin)")
+    src.add_argument(
+        "--rig", metavar="PORT", help="record the paper's cycles on the rig at PORT first"
+    )
+    g = p.add_argument_group("calibration")
+    g.add_argument(
+        "--params",
+        default=None,
+        metavar="KEYS",
+        help="section.key,... to fit (default: E, damping, plate mass, inflate and exhaust"
+        " conductances, valve delay, sensor latency; with --replay pressures the body and latency)",
+    )
+    g.add_argument(
+        "--replay",
+        choices=("valves", "pressures"),
+        default=None,
+        help="inputs replayed: the logged valve states or the measured pressures (default"
+        " valves when the log has valve columns)",
+    )
+    g.add_argument("--starts", type=int, default=3, help="local solves (default 3)")
+    g.add_argument("--seed", type=int, default=0, help="seed of the extra start points")
+    g.add_argument("--workers", type=int, default=2, help="processes for the Jacobian (2)")
+    g.add_argument("--max-nfev", type=int, default=30, help="evaluations per start (30)")
+    g.add_argument("--fit-fraction", type=float, default=0.7, help="cycles fitted (0.7)")
+    g.add_argument("--cycles", type=int, default=10, help="cycles recorded with --rig (10)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
+    p.add_argument("--out", metavar="DIR", help="run folder (default: runs/calibrate-<UTC time>)")
+    p.add_argument("--no-rrd", action="store_true", help="do not write calibration.rrd")
+    p.set_defaults(handler=cmd_calibrate)
