@@ -76,12 +76,24 @@ def test_wrong_period_in_header(good_csv, tmp_path):
         load_log(_write(tmp_path, lines))
 
 
-def test_non_uniform_time_names_line(good_csv, tmp_path):
+def test_sample_times_are_kept_and_bad_times_name_the_line(good_csv, tmp_path):
     lines = _lines(good_csv)
-    cells = lines[7].split(",")
-    cells[0] = str(float(cells[0]) + 0.005)
+    cells = lines[7].split(",")  # sample 5
+    cells[0] = str(float(cells[0]) + 0.005)  # a rig board's jitter: kept, the replay uses it
     lines[7] = ",".join(cells)
-    with pytest.raises(CalibrationError, match=r"bad\.csv line 8, column time_s"):
+    log = load_log(_write(tmp_path, lines))
+    assert log.t[5] == pytest.approx(0.105, abs=1e-9)
+    assert replay_inputs(log, "valves").times[5] == pytest.approx(0.105, abs=1e-9)
+    cells[0] = str(float(cells[0]) - 0.03)  # before sample 4
+    lines[7] = ",".join(cells)
+    with pytest.raises(CalibrationError, match=r"bad\.csv line 8, column time_s: time not incr"):
+        load_log(_write(tmp_path, lines))
+    cells[0] = str(float(cells[0]) + 0.03)
+    lines[7] = ",".join(cells)
+    for i in range(7, len(lines)):  # a 3 s pause before sample 5
+        c = lines[i].split(",")
+        lines[i] = ",".join([str(float(c[0]) + 3.0), *c[1:]])
+    with pytest.raises(CalibrationError, match=r"line 8, column time_s: no sample for 3"):
         load_log(_write(tmp_path, lines))
 
 
@@ -149,3 +161,22 @@ def test_record_and_its_csv_give_the_same_log(good_csv):
     np.testing.assert_allclose(a.pressure_pa, b.pressure_pa, rtol=1e-8, atol=1e-9)
     np.testing.assert_array_equal(a.valves, b.valves)
     assert a.dt == b.dt and a.cycle_starts.tolist() == b.cycle_starts.tolist()
+
+
+def test_stale_rig_samples_are_left_out(good_csv, tmp_path):
+    """A rig repeats its last reading (time included) with fresh = 0 when none arrived: the row
+    keeps its valve state, its measurement is not used, its time goes on the period grid."""
+    lines = _lines(good_csv)
+    cols = lines[1].split(",")
+    held = lines[10].split(",")  # sample 8
+    for i in (11, 12, 13):  # samples 9..11 stale copies of sample 8, valves kept
+        cells = lines[i].split(",")
+        for c in ("time_s", "angle_deg", "signed_angle_deg", "p0_kpa"):
+            cells[cols.index(c)] = held[cols.index(c)]
+        cells[cols.index("fresh")] = "0"
+        lines[i] = ",".join(cells)
+    log = load_log(_write(tmp_path, lines))
+    assert log.n_stale == 3
+    assert log.valid[9:12].tolist() == [False] * 3 and log.valid[8] and log.valid[12]
+    np.testing.assert_allclose(log.t[9:12], [0.18, 0.20, 0.22], atol=1e-9)
+    assert replay_inputs(log, "valves").times is None  # the period grid: nothing to carry

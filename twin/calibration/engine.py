@@ -55,6 +55,7 @@ def calibrate(
         f"{log.name}: {len(log)} samples at {log.dt:g} s, {log.cycle_starts.size} cycles;"
         f" fit on samples 0..{split - 1}, validate on {split}..{len(log) - 1};"
         f" {len(specs)} parameters, {n_starts} start(s), {workers} worker(s)"
+        + (f"; {log.n_stale} stale sample(s) left out" if log.n_stale else "")
     )
     t0 = time.perf_counter()
     with Replayer(log, inputs, base, workers) as rp:
@@ -74,7 +75,8 @@ def calibrate(
     y_cal = cal.angle_at(log.t, lat_fit)[0]
     y_nom = nom.angle_at(log.t, base.sensor.latency_s)[0]
     y = log.angle_rad
-    val, est = slice(split, None), slice(0, split)
+    k = np.arange(len(log))
+    val, est = log.valid & (k >= split), log.valid & (k < split)  # stale samples left out
     cfg = objective.rp.config(twin_values)
     # the sensor's noise and drops were off for the replay only
     bs = base.sensor

@@ -135,21 +135,23 @@ class Objective:
         log = replayer.log
         self.rp, self.specs, self.split = replayer, specs, int(split)
         self.progress: Progress | None = None
-        self.t = log.t[: self.split]
-        self.y = log.angle_rad[: self.split]
+        # stale samples (the rig repeated an old reading) carry no information: left out
+        self.rows = np.flatnonzero(log.valid[: self.split])
+        self.t = log.t[self.rows]
+        self.y = log.angle_rad[self.rows]
         self.y_scale = float(np.std(self.y)) or 1.0
         self.pressure_chambers: list[int] = []
         if use_pressure and replayer.inputs.mode == "valves" and log.pressure_pa is not None:
-            p = log.pressure_pa[: self.split]
+            p = log.pressure_pa[self.rows]
             self.pressure_chambers = [
                 c for c in log.driven_chambers() if np.all(np.isfinite(p[:, c]))
             ]
-        self.p = None if log.pressure_pa is None else log.pressure_pa[: self.split]
+        self.p = None if log.pressure_pa is None else log.pressure_pa[self.rows]
         self.p_scale = {
             c: float(np.std(self.p[:, c])) or 1.0 for c in self.pressure_chambers
         }  # fmt: skip
         self.i_lat = next((i for i, s in enumerate(specs) if s.key == LATENCY_KEY), None)
-        n = self.split
+        n = self.rows.size
         self.channels = np.repeat(np.arange(1 + len(self.pressure_chambers)), n)
         self.channel_names = ["angle"] + [f"p{c}" for c in self.pressure_chambers]
 
@@ -170,8 +172,8 @@ class Objective:
         parts = [(y_hat - self.y) / self.y_scale]
         dparts = [dy / self.y_scale]
         for c in self.pressure_chambers:
-            parts.append((out.pressure_pa[: self.split, c] - self.p[:, c]) / self.p_scale[c])
-            dparts.append(np.zeros(self.split))
+            parts.append((out.pressure_pa[self.rows, c] - self.p[:, c]) / self.p_scale[c])
+            dparts.append(np.zeros(self.rows.size))
         return np.concatenate(parts), np.concatenate(dparts)
 
     def residual(self, z: np.ndarray) -> np.ndarray:

@@ -31,8 +31,9 @@ VALVE_COLUMNS = tuple(f"valve{i}" for i in range(N_CHAMBERS))
 PRESSURE_COLUMNS = tuple(f"p{i}_kpa" for i in range(N_CHAMBERS))
 ANGLE_COLUMN = "signed_angle_deg"
 TIME_COLUMN = "time_s"
-# sampling jitter tolerated, as a fraction of the control period
+# the header's control period and the median time step must agree to this fraction
 JITTER_TOL = 0.01
+MAX_GAP_S = 1.0  # longest time without a fresh sample [s]
 MIN_CYCLES = 2  # at least one to fit on and one to validate on
 MIN_SAMPLES = 20
 
@@ -54,7 +55,17 @@ class CalibrationLog:
     pressure_pa: np.ndarray | None  # (N, 6) gauge pressures [Pa]
     cycle_starts: np.ndarray  # sample indices where the chamber starts inflating
     first_data_line: int = 2  # file line of sample 0
+    valid: np.ndarray | None = None  # (N,) False where the sample is stale (``fresh`` = 0)
     meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.valid is None:
+            self.valid = np.ones(self.t.size, dtype=bool)
+
+    @property
+    def n_stale(self) -> int:
+        """Samples the rig repeated from an older reading (``fresh`` = 0 in the log)."""
+        return int(self.t.size - np.count_nonzero(self.valid))
 
     def __len__(self) -> int:
         return int(self.t.size)
@@ -145,23 +156,36 @@ def from_columns(
             f"{name}: no inputs to replay: column(s) {', '.join(missing[:3])}... missing (need"
             " valve0..valve5 or p0_kpa..p5_kpa)"
         )
+    n = cols[TIME_COLUMN].size
+    # a rig repeats its last reading when no new one arrived (fresh = 0): such rows still carry
+    # the commanded valve states but no measurement, so only fresh rows are checked and fitted
+    valid = np.ones(n, dtype=bool)
+    if "fresh" in cols:
+        valid = np.nan_to_num(cols["fresh"], nan=1.0) != 0
+        valid[0] = True  # the reset's sample
+    rows = np.flatnonzero(valid)
     needed = [TIME_COLUMN, *([angle_column] if angle_column else ["angle_deg", "direction_deg"])]
-    needed += list(VALVE_COLUMNS) if has_valves else []
     for c in needed:
+        bad = ~np.isfinite(cols[c][rows])
+        if bad.any():
+            k = int(rows[np.argmax(bad)])
+            raise CalibrationError(f"{_where(name, line0, k)}, column {c}: value is not finite")
+    for c in VALVE_COLUMNS if has_valves else ():
         bad = ~np.isfinite(cols[c])
         if bad.any():
             k = int(np.argmax(bad))
             raise CalibrationError(f"{_where(name, line0, k)}, column {c}: value is not finite")
-    t = cols[TIME_COLUMN]
-    n = t.size
     if n < MIN_SAMPLES:
         raise CalibrationError(f"{name}: {n} samples; too short, need at least {MIN_SAMPLES}")
-    dts = np.diff(t)
-    if np.any(dts <= 0):
-        k = int(np.argmax(dts <= 0)) + 1
+    t_raw = cols[TIME_COLUMN]
+    gaps = np.diff(rows)  # periods between consecutive fresh rows
+    dts_all = np.diff(t_raw[rows])
+    if np.any(dts_all <= 0):
+        k = int(rows[np.argmax(dts_all <= 0) + 1])
         raise CalibrationError(
             f"{_where(name, line0, k)}, column {TIME_COLUMN}: time not increasing"
         )
+    dts = dts_all / gaps
     ts = float(np.median(dts))
     if dt_header is not None:
         if not (dt_header > 0 and abs(dt_header - ts) <= JITTER_TOL * dt_header):
@@ -170,13 +194,18 @@ def from_columns(
                 f" {TIME_COLUMN} steps by {ts:g} s; allowed: equal within {JITTER_TOL:.0%}"
             )
         ts = float(dt_header)
-    jitter = np.abs(dts - ts)
-    if np.any(jitter > JITTER_TOL * ts):
-        k = int(np.argmax(jitter > JITTER_TOL * ts)) + 1
+    # a rig's samples carry the board's clock: they jitter and, when the host loop overruns,
+    # drift from k * dt; the replay runs on that clock, so only gaps (no sample for longer
+    # than MAX_GAP_S) are refused
+    gap = np.flatnonzero(dts_all > MAX_GAP_S)
+    if gap.size:
+        i = int(gap[0])
         raise CalibrationError(
-            f"{_where(name, line0, k)}, column {TIME_COLUMN}: step {dts[k - 1]:g} s differs from"
-            f" the control period {ts:g} s by more than {JITTER_TOL:.0%} (non-uniform sampling)"
+            f"{_where(name, line0, int(rows[i + 1]))}, column {TIME_COLUMN}: no sample for"
+            f" {dts_all[i]:g} s; allowed: at most {MAX_GAP_S:g} s (a paused or cut log)"
         )
+    # stale rows repeat an old time: placed between their fresh neighbours
+    t = np.interp(np.arange(n), rows, t_raw[rows])
     if not 0 <= int(chamber) < N_CHAMBERS:
         raise CalibrationError(f"{name}: chamber {chamber} in the header; allowed: 0..5")
     if angle_column:
@@ -217,7 +246,7 @@ def from_columns(
             )
     return CalibrationLog(
         name, ts, int(chamber), t - t[0], angle, valves, pressure, starts,
-        line0 if line0 is not None else 2, dict(meta or {}),
+        line0 if line0 is not None else 2, valid, dict(meta or {}),
     )  # fmt: skip
 
 
@@ -227,6 +256,7 @@ def from_record(record: Any) -> CalibrationLog:
         TIME_COLUMN: np.asarray(record.t_s, dtype=float),
         ANGLE_COLUMN: np.degrees(np.asarray(record.signed_angle_rad, dtype=float)),
     }
+    cols["fresh"] = np.asarray(record.fresh, dtype=float)
     for i in range(N_CHAMBERS):
         cols[VALVE_COLUMNS[i]] = np.asarray(record.valve_state, dtype=float)[:, i]
         cols[PRESSURE_COLUMNS[i]] = np.asarray(record.pressure_pa, dtype=float)[:, i] * 1e-3

@@ -40,19 +40,19 @@ class ReplayInputs:
     chamber: int
     commands: np.ndarray  # (N - 1, 6) valve states or pressure setpoints [Pa gauge]
     held_pa: tuple[float, ...]  # initial gauge pressures of the reset [Pa]
+    times: np.ndarray | None = None  # (N,) sample times [s] from 0 (None: k * dt)
+
+    def sample_times(self) -> np.ndarray:
+        n = self.commands.shape[0] + 1
+        return np.arange(n) * self.dt if self.times is None else self.times
 
 
 @dataclass
 class ReplayOutput:
-    fine_angle_rad: np.ndarray  # (n * substeps + 1,) signed angle, no latency [rad]
+    fine_angle_rad: np.ndarray  # (m + 1,) signed angle on the fine grid, no latency [rad]
     pressure_pa: np.ndarray  # (n + 1, 6) chamber gauge pressures at the log's samples [Pa]
     fine_dt: float  # spacing of fine_angle_rad [s]
-    substeps: int
-
-    @property
-    def angle_rad(self) -> np.ndarray:
-        """(n + 1,) the angle at the log's samples, no latency [rad]."""
-        return self.fine_angle_rad[:: self.substeps]
+    substeps: int  # fine steps per control period
 
     def angle_at(self, t: np.ndarray, latency_s: float) -> tuple[np.ndarray, np.ndarray]:
         """(angle(t - latency), d angle / d latency) at times ``t`` [s] after sample 0."""
@@ -82,7 +82,19 @@ def replay_inputs(log: CalibrationLog, mode: str = "valves") -> ReplayInputs:
     held = tuple(0.0 for _ in range(N_CHAMBERS))
     if log.pressure_pa is not None and np.all(np.isfinite(log.pressure_pa[0])):
         held = tuple(float(max(v, 0.0)) for v in log.pressure_pa[0])
-    return ReplayInputs(mode, log.dt, log.chamber, commands, held)
+    uniform = np.allclose(log.t, np.arange(len(log)) * log.dt, rtol=0, atol=1e-9)
+    return ReplayInputs(mode, log.dt, log.chamber, commands, held, None if uniform else log.t)
+
+
+def fine_commands(times: np.ndarray, n_fine: int, fine_dt: float) -> np.ndarray:
+    """Index of the log period whose command acts during each of ``n_fine`` fine steps.
+
+    Period k's command acts from sample k's time to sample k + 1's (on a rig the samples' board
+    times, which jitter and drift from k * dt when the host loop overruns); a fine step takes
+    the command of the period its midpoint falls in."""
+    mid = (np.arange(n_fine) + 0.5) * fine_dt
+    k = np.searchsorted(times, mid, side="right") - 1
+    return np.clip(k, 0, times.size - 2)
 
 
 def replay_config(cfg: TwinConfig, dt: float) -> TwinConfig:
@@ -102,33 +114,40 @@ def replay_config(cfg: TwinConfig, dt: float) -> TwinConfig:
 def replay(cfg: TwinConfig, inputs: ReplayInputs, n_periods: int | None = None) -> ReplayOutput:
     """Run ``n_periods`` log periods (default: all) of ``inputs`` on a new ``TwinPlant(cfg)``.
 
-    ``cfg`` must already be a :func:`replay_config`. Returns the samples 0..n_periods.
+    ``cfg`` must already be a :func:`replay_config`. The twin runs on a fine grid of
+    ``SUBSTEPS`` steps per period until sample ``n_periods``'s time, each step commanded by
+    :func:`fine_commands`; pressures are interpolated at the samples' times.
     """
     from twin.physics.twin_plant import TwinPlant
 
     n = inputs.commands.shape[0] if n_periods is None else int(n_periods)
     sub = round(inputs.dt / cfg.sim.control_period_s)
+    fine_dt = inputs.dt / sub
+    times = inputs.sample_times()
+    n_fine = max(1, int(np.ceil(times[n] / fine_dt - 1e-6)))
+    which = fine_commands(times[: n + 2] if n + 2 <= times.size else times, n_fine, fine_dt)
     plant = TwinPlant(cfg)
     sup = cfg.pneumatics.supply_pressure_pa
     held = tuple(min(p, sup) for p in inputs.held_pa)
-    angle = np.empty(n * sub + 1)
-    pressure = np.empty((n + 1, N_CHAMBERS))
+    angle = np.empty(n_fine + 1)
+    fine_p = np.empty((n_fine + 1, N_CHAMBERS))
     try:
         m = plant.reset(InitialState(held, SETTLE_S))
         ch = inputs.chamber
-        angle[0], pressure[0] = m.signed_angle_rad(ch), m.pressure_pa
+        angle[0], fine_p[0] = m.signed_angle_rad(ch), m.pressure_pa
         valves = inputs.mode == "valves"
-        for k in range(n):
-            row = inputs.commands[k]
-            command = Command.valves(row) if valves else Command.pressures(row)
-            for j in range(sub):
-                plant.write(command)
-                plant.advance()
-                angle[k * sub + j + 1] = plant.read().signed_angle_rad(ch)
-            pressure[k + 1] = plant.read().pressure_pa
+        for j in range(n_fine):
+            row = inputs.commands[which[j]]
+            plant.write(Command.valves(row) if valves else Command.pressures(row))
+            plant.advance()
+            m = plant.read()
+            angle[j + 1], fine_p[j + 1] = m.signed_angle_rad(ch), m.pressure_pa
     finally:
         plant.close()
-    return ReplayOutput(angle, pressure, inputs.dt / sub, sub)
+    grid = np.arange(n_fine + 1) * fine_dt
+    tq = times[: n + 1]
+    pressure = np.column_stack([np.interp(tq, grid, fine_p[:, c]) for c in range(N_CHAMBERS)])
+    return ReplayOutput(angle, pressure, fine_dt, sub)
 
 
 def delayed(

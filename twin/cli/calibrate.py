@@ -117,9 +117,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     if args.json:
         print_json(js)
         return 0
-    for w in result.warnings:
-        say(args, f"warning: {w}")
-    say(args, _table(js))
+    say(args, _table(js))  # the warnings went out with the progress lines
     lat = result.latency_written_s
     if lat is not None and not math.isclose(lat, result.values["sensor.latency_s"]):
         say(args, f"sensor.latency_s written as {lat:g} s (whole physics steps) in config.toml")
