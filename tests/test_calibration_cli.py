@@ -91,7 +91,7 @@ def test_written_config_reproduces_the_log_through_the_cli(calibrated, true_log,
         section, name = key.split(".")
         assert getattr(getattr(cfg, section), name) == pytest.approx(js["parameters"][key]["value"])
     # twin simulate reads it back: the config it ran with is the calibrated one
-    rc, sim_out, err = _twin(["simulate", "--config", str(out / "config.toml"), "--json",
+    rc, _, err = _twin(["simulate", "--config", str(out / "config.toml"), "--json",
                               "--no-rrd", "--out", str(tmp_path / "sim")], capsys)  # fmt: skip
     assert rc == 0, err
     assert load_config(tmp_path / "sim" / "config.toml") == cfg

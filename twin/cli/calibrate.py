@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -26,10 +27,12 @@ from twin.cli.runfolder import new_run_dir
 RIG_LOG = "timeseries.csv"
 
 
-def _error(text: str) -> Exception:
-    from twin.cli.main import UserError
+class _BadInput(Exception):
+    """One-line message for ``twin calibrate: error: ...`` and exit code 2."""
 
-    return UserError(text)
+
+def _error(text: str) -> Exception:
+    return _BadInput(text)
 
 
 def _positive_int(name: str, value: int, lo: int = 1, hi: int = 64) -> int:
@@ -75,7 +78,18 @@ def _table(js: dict[str, Any]) -> str:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    """``twin calibrate``: see the module docstring. Exit 0, or 2 with one line for bad input."""
+    """``twin calibrate``: see the module docstring. Exit 0, or 2 with one line for bad input
+    (config, rig and file errors go to ``twin.cli.main``'s handler, which prints the same)."""
+    from twin.calibration import CalibrationError
+
+    try:
+        return _calibrate(args)
+    except (_BadInput, CalibrationError) as exc:
+        print(f"twin calibrate: error: {str(exc).splitlines()[0]}", file=sys.stderr)
+        return 2
+
+
+def _calibrate(args: argparse.Namespace) -> int:
     from twin.calibration import CalibrationError, calibrate, load_log
 
     base = config_from_args(args)

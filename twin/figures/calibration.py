@@ -43,10 +43,16 @@ def write_calibration_figure(path: str | Path, result: CalibrationResult) -> Pat
     val = slice(result.split_index, None)
     t = np.asarray(result.t)[val]
     ax.plot(t, result.measured_rad[val] / DEG, color="k", lw=1.0, label="measured (log)")
-    ax.plot(t, result.calibrated_rad[val] / DEG, color="C0", lw=1.6,
-            label=f"calibrated twin, free run: fit {result.fit_free_run_val_pct:.1f} %")
+    cal, nom = result.fit_free_run_val_pct, result.fit_nominal_val_pct
+    ax.plot(
+        t,
+        result.calibrated_rad[val] / DEG,
+        color="C0",
+        lw=1.6,
+        label=f"calibrated twin, free run: fit {cal:.1f} %",
+    )
     ax.plot(t, result.nominal_rad[val] / DEG, color="C3", lw=1.0, ls="--",
-            label=f"nominal twin (start), free run: fit {result.fit_nominal_val_pct:.1f} %")  # fmt: skip
+            label=f"nominal twin (start), free run: fit {nom:.1f} %")  # fmt: skip
     ax.set_xlabel("time [s]")
     ax.set_ylabel("bending angle [deg]")
     ax.set_title(f"Calibration on {result.log_name} ({result.mode} replay): held-out cycles")
@@ -60,7 +66,7 @@ def write_calibration_figure(path: str | Path, result: CalibrationResult) -> Pat
     table.auto_set_font_size(False)
     table.set_fontsize(9)
     table.scale(1.0, 1.3)
-    for (r, c), cell in table.get_celld().items():
+    for (r, _c), cell in table.get_celld().items():
         if r > 0 and rows[r - 1][4] == "NO":
             cell.set_facecolor("#fde2e2")
     if result.warnings:
