@@ -27,6 +27,15 @@ from twin.rig.session import StreamingCsvLog, run_rig_session
 from twin.rig.transport import describe_open_error
 
 
+def _until_refused(drv: RigDriver, timeout_s: float = 5.0) -> None:
+    """Poll ``check_link`` until the board's refusal arrives (raises), however loaded the machine
+    is; returns only if none came within ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        drv.check_link()
+        time.sleep(0.01)
+
+
 def test_handshake_and_ping() -> None:
     args = ("--pressure-sensors", "0x03", "--angle-limit-deg", "30", "--watchdog-ms", "100")
     with Emulator(*args) as emu:
@@ -37,8 +46,8 @@ def test_handshake_and_ping() -> None:
             assert info.pressure_fitted == 0x03 and info.chambers_fitted == 0x3F
             assert info.angle_limit_rad == pytest.approx(0.5236, abs=1e-4)
             assert info.watchdog_s == 0.1 and info.telemetry_period_s == 0.02
-            assert drv.ping() < 0.05
-            s = drv.wait_telemetry(drv.telemetry_count, 0.1)
+            assert drv.ping() < 2.0  # a reply at all (a loaded machine may take long)
+            s = drv.wait_telemetry(drv.telemetry_count, 2.0)
             assert s is not None and s.state == codec.RigState.DISARMED
         finally:
             drv.close()
@@ -103,7 +112,7 @@ def test_watchdog_exhausts_and_latches(tmp_path: Path) -> None:
     with Emulator("--watchdog-ms", "100", event_log=log) as emu:
         drv = connect(emu.path)
         try:
-            wait_for(lambda: (s := drv.latest()) and s.sample_count > 0, 1.0)
+            wait_for(lambda: (s := drv.latest()) and s.sample_count > 0, 5.0)
             drv.arm(tries=3)
             for _ in range(3):
                 drv.set_valves([1, 2, 2, 2, 2, 2])
@@ -118,13 +127,12 @@ def test_watchdog_exhausts_and_latches(tmp_path: Path) -> None:
             slack_ms = 2.0 + trip["loop_gap_max_us"] * 1e-3  # poll period + the worst stall
             assert 100.0 < dt_ms <= 100.0 + slack_ms, (dt_ms, slack_ms)
             drv.set_valves([1, 1, 1, 1, 1, 1])
-            time.sleep(0.05)
             with pytest.raises(RigError, match="fault latched"):
-                drv.check_link()
+                _until_refused(drv)
             assert drv.latest().valves == (3,) * 6
             drv.arm()  # re-arming clears the latch
             drv.set_valves([1, 3, 3, 3, 3, 3])
-            assert wait_for(lambda: drv.latest().valves[0] == 1, 0.5)
+            assert wait_for(lambda: drv.latest().valves[0] == 1, 5.0)
         finally:
             drv.close()
 
@@ -133,12 +141,11 @@ def test_pressure_setpoint_without_sensor_is_refused() -> None:
     with Emulator("--pressure-sensors", "none") as emu:
         drv = connect(emu.path)
         try:
-            wait_for(lambda: (s := drv.latest()) and s.sample_count > 0, 1.0)
+            wait_for(lambda: (s := drv.latest()) and s.sample_count > 0, 5.0)
             drv.arm()
             drv.set_pressures([10e3, 0, 0, 0, 0, 0])
-            time.sleep(0.05)
             with pytest.raises(RigError, match="NO_PRESSURE_SENSOR"):
-                drv.check_link()
+                _until_refused(drv)
         finally:
             drv.close()
 

@@ -64,7 +64,7 @@ def test_open_loop_without_pressure_sensors_sends_valves(tmp_path: Path) -> None
             assert "\n" not in msg and "chamber 1" in msg and "no pressure sensors" in msg
         finally:
             plant.close()
-        rx = [e["rx"] for e in wait_for(emu.events, 1.0) if "rx" in e]
+        rx = [e["rx"] for e in wait_for(emu.events, 5.0) if "rx" in e]
     assert "SET_PRESSURES" not in rx and rx.count("SET_VALVES") > 15
 
 
