@@ -90,6 +90,30 @@ class ArxModel:
         den = 1.0 - float(np.sum(self.A))
         return float(np.sum(self.B)) / den if den != 0 else math.inf
 
+    def polynomials(self) -> tuple[np.ndarray, np.ndarray]:
+        """MATLAB idpoly's (A, B) in powers of q^-1: A(q) y = B(q) v with
+        A = [1, -A_0, ..., -A_{n-1}] and B = [0 x nk, B_0, ..., B_{m-1}] (nk = delay + 1)."""
+        a = np.concatenate(([1.0], -self.A))
+        b = np.concatenate((np.zeros(int(self.delay) + 1), self.B))
+        return a, b
+
+    def to_control(self) -> Any:
+        """The model as a python-control discrete transfer function from v [u_unit] to
+        y [y_unit] with ``dt`` [s] (needs the optional extra ``softtwin[control]``)."""
+        import importlib
+
+        try:  # optional, looked up at call time: controllers/ itself needs numpy only
+            control = importlib.import_module("control")
+        except ImportError as exc:  # pragma: no cover - depends on the install
+            raise ArxModelError(
+                "to_control needs python-control; install softtwin[control]"
+            ) from exc
+        a, b = self.polynomials()
+        size = max(a.size, b.size)  # multiply both by z^(size-1): descending powers of z
+        num = np.concatenate((b, np.zeros(size - b.size)))
+        den = np.concatenate((a, np.zeros(size - a.size)))
+        return control.tf(np.trim_zeros(num, "f"), den, self.dt)
+
     # ---- file format -------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         n, m, nk = self.matlab_orders

@@ -139,7 +139,7 @@ def run_job(job: Job) -> dict[str, Any]:
         "controller": job.label,
         "overshoot_deg": mt["overshoot_deg"],
         "residual_deg": mt["residual_vibration_deg"],
-        "settling_s": mt["settling_time_s"],
+        "settling_s": math.inf if mt["settling_time_s"] is None else mt["settling_time_s"],
         "last_s_max_abs_deg": float(np.max(np.abs(last)) / DEG),
         "switches_per_s_last_s": switches / (n_last * dt),
         "tracking_rms_deg": math.nan,

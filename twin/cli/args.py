@@ -13,6 +13,7 @@ def add_output_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p.add_argument("--out", metavar="DIR", help="run folder (default: runs/<command>-<UTC time>)")
     p.add_argument("--no-rrd", action="store_true", help="do not write the Rerun recording")
+    p.add_argument("--overwrite", action="store_true", help="allow --out to be a non-empty folder")
 
 
 def add_controller_arguments(p: argparse.ArgumentParser) -> None:

@@ -19,18 +19,20 @@ from typing import Any
 import numpy as np
 
 from controllers.arx_model import ArxModel, ArxModelError
-from twin.cli.config import add_config_arguments, config_from_args
+from twin.cli.config import add_config_arguments, chamber_index, config_from_args
 from twin.cli.runfolder import new_run_dir
 from twin.experiments.identification import play_schedule
 from twin.experiments.runlog import write_json
 from twin.ident.data import IdentData, IdentificationError, from_arrays, split
 from twin.ident.excitation import KINDS, Schedule, make_schedule
 from twin.ident.fit import METHODS
-from twin.ident.logs import DEFAULT_OUTPUT_COLUMN, from_record, load_log
+from twin.ident.logs import DEFAULT_OUTPUT_COLUMN, TIME_COLUMN, from_record, load_log
 from twin.ident.report import format_table, identification_dict, jsonable, selected_model
 from twin.ident.select import grid_search, parse_range
 
 MODEL_FILE = "arx_model.json"
+FIGURE_FILE = "identify.png"
+MAX_ORDER = 50
 REPORT_FILE = "identification.json"
 DEFAULT_OUT = "runs/identify"
 
@@ -54,6 +56,8 @@ DEFAULTS: dict[str, Any] = {
     "output_column": DEFAULT_OUTPUT_COLUMN,
     "resample": False,
     "validation_fraction": 0.3,
+    "columns": None,
+    "export": None,
     "json": False,
     "out": DEFAULT_OUT,
 }
@@ -89,7 +93,13 @@ def add_identify_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
     e = parser.add_argument_group("excitation (when no --data)")
     add(e, "--excitation", choices=KINDS, default="cycle")
     add(e, "--cycles", type=int, default=10, help="inflate-hold-deflate cycles (2 s each)")
-    add(e, "--chamber", type=int, default=None, help="chamber 0..5 (default 0 / the log's)")
+    add(
+        e,
+        "--chamber",
+        type=chamber_index,
+        default=None,
+        help="chamber 0..5 (default 0 / the log's)",
+    )
     add(e, "--dt", type=float, default=DEFAULTS["dt"], help="control period [s]")
     add(e, "--p-max-kpa", type=float, default=DEFAULTS["p_max_kpa"], help="PRBS/steps max [kPa]")
     add(e, "--duration", type=float, default=None, help="PRBS/steps length [s] (cycles x 2 s)")
@@ -99,10 +109,23 @@ def add_identify_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
     add(d, "--input-column", default=None, help="default p{chamber}_kpa")
     add(d, "--output-column", default=DEFAULT_OUTPUT_COLUMN)
     add(d, "--resample", action="store_true", help="interpolate jittered logs to Ts")
+    add(
+        d,
+        "--columns",
+        metavar="time=T,input=U,output=Y",
+        help="column names of a log from another tool (units from their suffix: _s, _kpa, _pa,"
+        " _deg, _rad; none = SI); overrides --input-column/--output-column",
+    )
     add(d, "--validation-fraction", type=float, default=0.3, help="held-out share (cycles)")
     o = parser.add_argument_group("output")
     add(o, "--json", action="store_true", help="print the report as JSON")
     add(o, "--out", default=DEFAULT_OUT, metavar="DIR", help="where the files go")
+    add(
+        o,
+        "--export",
+        metavar="MODEL.mat",
+        help="also write the model in MATLAB's idpoly convention (A, B, nk, Ts) to this file",
+    )
     return parser
 
 
@@ -115,7 +138,19 @@ def _opts(args: argparse.Namespace) -> argparse.Namespace:
 
 def build_schedule(args: argparse.Namespace) -> Schedule:
     """The excitation schedule the options describe."""
+    from twin.physics.config import MAX_SAMPLES
+
     chamber = 0 if args.chamber is None else int(args.chamber)
+    if not (math.isfinite(args.dt) and 0 < args.dt <= 1.0):
+        raise IdentificationError(f"--dt = {args.dt!r} s; allowed: 0 < dt <= 1")
+    length = args.duration if args.duration is not None else 2.0 * args.cycles
+    if args.cycles >= 1 and not (math.isfinite(length) and 0 < length / args.dt <= MAX_SAMPLES):
+        raise IdentificationError(
+            f"excitation length {length!r} s (--cycles x 2 s or --duration); allowed: > 0 and"
+            f" at most {MAX_SAMPLES:.0e} samples ({MAX_SAMPLES * args.dt:g} s)"
+        )
+    if not (math.isfinite(args.p_max_kpa) and 0 < args.p_max_kpa <= 1e3):
+        raise IdentificationError(f"--p-max-kpa = {args.p_max_kpa!r}; allowed: 0 < p <= 1000")
     if args.excitation == "cycle":
         return make_schedule("cycle", cycles=args.cycles, dt=args.dt, chamber=chamber)
     duration = args.duration if args.duration is not None else 2.0 * args.cycles
@@ -131,9 +166,43 @@ def build_schedule(args: argparse.Namespace) -> Schedule:
 
 
 def _grid(args: argparse.Namespace) -> tuple[list[int], list[int]]:
+    """The (n, m) grid of the options, checked (one-line errors before any experiment runs)."""
     n_values = [int(args.order)] if args.order is not None else parse_range(args.orders)
     m_values = parse_range(args.nb) if args.nb is not None else n_values
+    for flag, values in (("--order/--orders", n_values), ("--nb", m_values)):
+        if not values or min(values) < 1 or max(values) > MAX_ORDER:
+            raise IdentificationError(f"{flag} = {values}; allowed: integers 1..{MAX_ORDER}")
+    if not 0 <= int(args.delay) <= MAX_ORDER:
+        raise IdentificationError(f"--delay = {args.delay}; allowed: 0..{MAX_ORDER} samples")
     return n_values, m_values
+
+
+def parse_columns(args: argparse.Namespace) -> str:
+    """Apply ``--columns time=..,input=..,output=..`` to ``args``; returns the time column."""
+    if not args.columns:
+        return TIME_COLUMN
+    roles: dict[str, str] = {}
+    for part in str(args.columns).split(","):
+        key, sep, name = part.partition("=")
+        key, name = key.strip(), name.strip()
+        if not sep or key not in ("time", "input", "output") or not name or key in roles:
+            raise IdentificationError(
+                f"--columns {args.columns!r}; allowed: time=NAME,input=NAME,output=NAME"
+                " (each role once)"
+            )
+        roles[key] = name
+    if "input" in roles:
+        args.input_column = roles["input"]
+    if "output" in roles:
+        args.output_column = roles["output"]
+    return roles.get("time", TIME_COLUMN)
+
+
+def input_delay_of(column: str) -> int:
+    """``command_to_input_delay`` of a model whose input is ``column``: a model of the MEASURED
+    chamber pressure (``p{c}_kpa``) tells the SMC that a setpoint sent now is what the next sample
+    measures (1); any other input is taken as the command itself (0)."""
+    return 1 if column.startswith("p") and column.endswith("_kpa") else 0
 
 
 def collected_data(result: Collected, schedule: Schedule, args: argparse.Namespace) -> IdentData:
@@ -166,6 +235,7 @@ def run_identify(
     args = _opts(args)
     try:
         n_values, m_values = _grid(args)
+        time_column = parse_columns(args)
         if args.data:
             data = load_log(
                 args.data,
@@ -174,6 +244,7 @@ def run_identify(
                 args.chamber,
                 args.resample,
                 (max(n_values), max(m_values), args.delay),
+                time_column=time_column,
             )
             schedule_info = None
         else:
@@ -193,7 +264,10 @@ def run_identify(
             "offset": args.offset,
         }
         model = selected_model(sel, est, val, provenance)
+        delay = input_delay_of(str(data.source.get("input_column", "")))
+        model = replace(model, meta={**model.meta, "command_to_input_delay": delay})
         report = identification_dict(sel, est, val, provenance, model)
+        report["command_to_input_delay"] = delay
     except (IdentificationError, ArxModelError) as exc:
         print(f"identify: error: {exc}", file=sys.stderr)
         return 2
@@ -202,6 +276,11 @@ def run_identify(
         out.mkdir(parents=True, exist_ok=True)
         model_path = model.save(out / MODEL_FILE)
         report_path = write_json(out / REPORT_FILE, report)
+        figure = _figure(out / FIGURE_FILE, model, val if len(val) else est, data.source)
+        if args.export:
+            from twin.ident.export import export_mat
+
+            export_mat(model, args.export)
     except OSError as exc:
         print(f"identify: error: cannot write to {args.out!r}: {exc.strerror}", file=sys.stderr)
         return 2
@@ -209,11 +288,29 @@ def run_identify(
         print(json.dumps(jsonable(report), indent=2))
     else:
         print(format_table(sel, model.y_unit, model.u_unit))
-        print(f"wrote {model_path} and {report_path}")
+        print(
+            f"command_to_input_delay = {delay} sample(s) (input column"
+            f" {data.source.get('input_column')}: {'measured pressure' if delay else 'command'})"
+        )
+        print(f"wrote {model_path}, {report_path} and {figure}")
+    for w in model.meta["identification"].get("warnings", []):
+        print(f"identify: warning: {w}", file=sys.stderr)
     if not model.is_stable():
         print("identify: warning: the selected model is unstable", file=sys.stderr)
         return 1
     return 0
+
+
+def _figure(path: Path, model: ArxModel, val: IdentData, source: dict[str, Any]) -> Path:
+    from twin.figures.identification import identify_png
+    from twin.ident.diagnostics import model_diagnostics
+
+    where = source.get("file") or "the twin"
+    title = (
+        f"ARX n={model.n} m={model.m} nk={model.delay + 1}, chamber {source.get('chamber')},"
+        f" input {source.get('input_column')}, output {source.get('output_column')} ({where})"
+    )
+    return identify_png(path, model_diagnostics(model, val), title)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -229,8 +326,16 @@ def cmd_identify(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     if getattr(args, "dt", None) in (None, 0.02):
         args.dt = cfg.sim.control_period_s
-    if args.chamber is None:
-        args.chamber = cfg.experiment.chamber
+    if args.chamber is None and not args.data:
+        args.chamber = cfg.experiment.chamber  # a log names its chamber in its header
+    opts = _opts(args)
+    n_values, m_values = _grid(opts)  # orders, columns and the log checked before any folder
+    time_column = parse_columns(args)
+    if args.data:
+        load_log(args.data, args.output_column, args.input_column, args.chamber, args.resample,
+                 (max(n_values), max(m_values), opts.delay), time_column=time_column)  # fmt: skip
+    else:
+        build_schedule(opts)
     folder = new_run_dir("identify", args.out)
     args.out = str(folder)
     if getattr(args, "rig", None) and not args.data:
@@ -252,21 +357,9 @@ def cmd_identify(args: argparse.Namespace) -> int:
 
     rc = run_identify(args, None if args.data else collect)
     if rc in (0, 1):
-        _mark_input_delay(folder / "arx_model.json", args.input_column)
         if not getattr(args, "no_rrd", False):
             record_identification(folder, args)
     return rc
-
-
-def _mark_input_delay(model_path, input_column: str | None) -> None:
-    """A model of the MEASURED chamber pressure (the default input column ``p{c}_kpa``) tells the
-    SMC that a setpoint sent now is what the next sample measures (``input_delay`` = 1)."""
-    column = input_column or "p_kpa"
-    if not (column.startswith("p") and column.endswith("_kpa")):
-        return
-    model = ArxModel.load(model_path)
-    meta = {**model.meta, "command_to_input_delay": 1}
-    replace(model, meta=meta).save(model_path)
 
 
 def record_identification(folder, args: argparse.Namespace) -> None:
@@ -276,7 +369,8 @@ def record_identification(folder, args: argparse.Namespace) -> None:
 
     folder = Path(folder)
     log = Path(args.data) if args.data else folder / "timeseries.csv"
-    data = load_log(log, args.output_column, args.input_column, args.chamber, args.resample)
+    data = load_log(log, args.output_column, args.input_column, args.chamber, args.resample,
+                    time_column=parse_columns(args))  # fmt: skip
     model = ArxModel.load(folder / "arx_model.json")
     y_sim = simulate(model, data.u, data.y)
     deg = 180.0 / math.pi
@@ -305,7 +399,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--out", metavar="DIR", default=None, help="run folder (default: runs/identify-<UTC time>)"
     )
-    p.add_argument("--chamber", type=int, default=None, help="chamber 0..5 (default: the config's)")
+    p.add_argument(
+        "--chamber",
+        type=chamber_index,
+        default=None,
+        help="chamber 0..5 (default: the log's header with --data, else the config's)",
+    )
+    p.add_argument("--overwrite", action="store_true", help="allow --out to be a non-empty folder")
     add_identify_arguments(p)
     p.set_defaults(handler=cmd_identify)
 

@@ -1,7 +1,9 @@
 """The ``twin`` command: simulate, model, identify, compare, sweep, trajectory, emulate, view.
 
-Bad input (a config value out of range, a missing file, a model the controller refuses, a rig
-fault) ends with one line on stderr naming what is wrong and exit code 2, never a traceback.
+One rule for every subcommand, enforced here rather than in each: bad input (a config value out
+of range, a missing or unreadable file, a bad choice, a model the controller refuses, a rig fault)
+ends with one line on stderr naming the input, its value and what is allowed, exit code 2, never a
+traceback; a run folder the command made is removed if it holds nothing, else marked failed.
 """
 
 from __future__ import annotations
@@ -19,6 +21,14 @@ class UserError(Exception):
     """A problem with what the user asked for (one-line message, exit code 2)."""
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (no 30-line usage before them)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        first = message.splitlines()[0] if message else "bad arguments"
+        self.exit(2, f"{self.prog}: error: {first} (see {self.prog} --help)\n")
+
+
 def _user_error_types() -> tuple[type[BaseException], ...]:
     from controllers.arx_model import ArxModelError
     from controllers.base import ControllerError
@@ -31,8 +41,6 @@ def _user_error_types() -> tuple[type[BaseException], ...]:
         ControllerError,
         ArxModelError,
         PlantError,
-        FileNotFoundError,
-        PermissionError,
     ]
     try:
         from twin.ident import IdentificationError
@@ -50,14 +58,22 @@ def _user_error_types() -> tuple[type[BaseException], ...]:
     return tuple(types)
 
 
+def os_error_message(exc: OSError) -> str:
+    """``OSError`` as one line naming the file: 'Is a directory: runs/x', 'Read-only ...: /x'."""
+    what = exc.strerror or type(exc).__name__
+    if exc.filename:
+        return f"{what}: {exc.filename}"
+    return what if not str(exc) else str(exc).splitlines()[0]
+
+
 def build_parser() -> argparse.ArgumentParser:
     from twin.cli import commands, compare, identify, rig, trajectory
 
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="twin", description="softtwin: digital twin of a pneumatic six-chamber soft robot"
     )
     parser.add_argument("--version", action="version", version=f"softtwin {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineParser)
     commands.register_simulate(sub)
     commands.register_model(sub)
     identify.register(sub)
@@ -65,27 +81,51 @@ def build_parser() -> argparse.ArgumentParser:
     trajectory.register(sub)
     rig.register_emulate(sub)
     commands.register_view(sub)
+    for name, p in sub.choices.items():  # a description per subcommand: its one-line help
+        if not p.description:
+            helps = {a.dest: a.help for a in sub._choices_actions}
+            p.description = helps.get(name)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from twin.cli import runfolder
+
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, or a one-line argument error
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     if not getattr(args, "handler", None):
         parser.print_help()
         return 2
     errors = _user_error_types()
+    runfolder.begin(args.command, overwrite=bool(getattr(args, "overwrite", False)))
+    msg = ""
+    rc = 2
     try:
-        return int(args.handler(args) or 0)
+        rc = int(args.handler(args) or 0)
+        return rc
     except errors as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        if isinstance(exc, FileNotFoundError | PermissionError) and exc.filename:
-            msg = f"{exc.strerror}: {exc.filename}"
-        print(f"twin {args.command}: error: {msg}", file=sys.stderr)
-        return 2
+    except OSError as exc:  # a directory as a file, a read-only --out, a vanished port, ...
+        msg = os_error_message(exc)
+    except UnicodeDecodeError as exc:
+        msg = f"not a text file ({exc.reason} at byte {exc.start})"
+    except MemoryError:
+        msg = "out of memory; allowed: a shorter run (fewer samples)"
+    except ValueError as exc:  # an input nobody foresaw: still one line, never a traceback
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     except KeyboardInterrupt:
+        runfolder.finish(False, "interrupted")
         print(f"twin {args.command}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if not msg:
+            runfolder.finish(rc in (0, 1), f"exit code {rc}")
+    runfolder.finish(False, msg)
+    print(f"twin {args.command}: error: {msg}", file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -7,7 +7,7 @@ from typing import Any
 
 from twin.cli.args import add_config_arguments, add_output_arguments
 from twin.cli.commands import controller_design, open_plant
-from twin.cli.config import config_from_args
+from twin.cli.config import chamber_index, config_from_args
 from twin.cli.output import print_json, say
 from twin.cli.runfolder import new_run_dir
 from twin.experiments.metrics import METRIC_NAMES
@@ -73,7 +73,7 @@ def cmd_trajectory(args: argparse.Namespace) -> int:
             for r in rows:
                 print(
                     f"  chamber {r['chamber']}: swing {r['swing_deg']:6.2f} deg, overshoot"
-                    f" {r['overshoot_deg']:6.2f} deg, settling {r['settling_time_s']:.2f} s,"
+                    f" {r['overshoot_deg']:6.2f} deg, settling {_settling(r['settling_time_s'])},"
                     f" IAE {r['iae_deg_s']:.3f} deg s"
                 )
         print(
@@ -83,13 +83,17 @@ def cmd_trajectory(args: argparse.Namespace) -> int:
     return 0
 
 
+def _settling(value: float | None) -> str:
+    return "never (still moving at the end)" if value is None else f"{value:.2f} s"
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("trajectory", help="figure 9: three chambers actuated and released in turn")
     add_config_arguments(p)
     add_output_arguments(p)
     p.add_argument(
         "--chambers",
-        type=int,
+        type=chamber_index,
         nargs="+",
         default=[0, 2, 4],
         help="chambers actuated in turn (default 0 2 4)",

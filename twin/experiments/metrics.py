@@ -9,9 +9,10 @@ names say (deg, s, deg s).
 - ``overshoot_deg``: how far the angle goes past the reference on the far side (0 if never);
 - ``residual_vibration_deg``: peak-to-peak angle after the first crossing of the reference
   (0 if it never crosses);
+- ``settled``: whether |e| is inside 2% of |release angle| at the end of the record;
 - ``settling_time_s``: the last time after release that |e| exceeds 2% of |release angle|
-  (0 if it never does; the duration of the record if it still does at the end);
-- ``settling_time_1deg_s``: the same for a fixed +-1 deg band;
+  (0 if it never does; ``None`` if the run never settles: still outside at the end);
+- ``settling_time_1deg_s``: the same for a fixed +-1 deg band (``None`` if never inside);
 - ``iae_deg_s``: integral of |e| after release (trapezoidal);
 - ``share_below_zero``: share of samples after release on the far side of the reference;
 - ``histogram_counts``: counts of e in [-10, 10] deg with 1 deg bins (the paper's figure 8).
@@ -20,6 +21,7 @@ names say (deg, s, deg s).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -37,10 +39,12 @@ METRIC_NAMES = (
 HISTOGRAM_EDGES_DEG = np.arange(-10.0, 10.0 + 0.5, 1.0)
 
 
-def _last_exceed_time(t: np.ndarray, e: np.ndarray, band: float) -> float:
+def _last_exceed_time(t: np.ndarray, e: np.ndarray, band: float) -> float | None:
     outside = np.flatnonzero(np.abs(e) > band)
     if outside.size == 0:
         return 0.0
+    if outside[-1] == e.size - 1:
+        return None  # still outside at the end: it never settled within the record
     return float(t[outside[-1]] - t[0])
 
 
@@ -49,7 +53,7 @@ def deactuation_metrics(
     angle_rad: np.ndarray,
     release_index: int = 0,
     reference_rad: np.ndarray | float = 0.0,
-) -> dict[str, float | list[int]]:
+) -> dict[str, Any]:
     """Metrics of the response from ``release_index`` on (see the module docstring)."""
     t = np.asarray(t_s, dtype=float)
     y = np.asarray(angle_rad, dtype=float)
@@ -71,12 +75,14 @@ def deactuation_metrics(
         after = es[crossed[0] :]
         residual = float(after.max() - after.min())
     counts, _ = np.histogram(es, bins=HISTOGRAM_EDGES_DEG)
+    settling = _last_exceed_time(t, es, 0.02 * abs(e0) * RAD2DEG)
     return {
         "release_angle_deg": float(e0 * RAD2DEG),
         "swing_deg": float(es.max() - es.min()),
         "overshoot_deg": overshoot,
         "residual_vibration_deg": residual,
-        "settling_time_s": _last_exceed_time(t, es, 0.02 * abs(e0) * RAD2DEG),
+        "settled": settling is not None,
+        "settling_time_s": settling,
         "settling_time_1deg_s": _last_exceed_time(t, es, 1.0),
         "iae_deg_s": float(np.trapezoid(np.abs(es), t)),
         "share_below_zero": float(np.mean(es < 0)),
@@ -84,12 +90,16 @@ def deactuation_metrics(
     }
 
 
-def format_metrics_table(rows: dict[str, dict[str, float | list[int]]]) -> str:
+def _cell(value: object) -> str:
+    return "never" if value is None else f"{float(value):.3f}"  # type: ignore[arg-type]
+
+
+def format_metrics_table(rows: dict[str, dict[str, Any]]) -> str:
     """A plain-text table: one row per run, one column per metric."""
     heads = ["run", *METRIC_NAMES]
     table = [heads]
     for name, mt in rows.items():
-        table.append([name] + [f"{float(mt[k]):.3f}" for k in METRIC_NAMES])  # type: ignore[arg-type]
+        table.append([name] + [_cell(mt[k]) for k in METRIC_NAMES])
     widths = [max(len(r[i]) for r in table) for i in range(len(heads))]
     lines = [
         "  ".join(

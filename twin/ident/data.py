@@ -95,6 +95,8 @@ def _check_finite(x: np.ndarray, name: str) -> None:
 
 
 Offset = str | float | tuple[float, float] | None
+# "At rest": the output moves less than this share of its whole range before the input moves.
+REST_TOLERANCE = 0.05
 
 
 def operating_point(
@@ -118,7 +120,17 @@ def operating_point(
         moved = np.abs(u - u[0]) > tol
         first = int(np.argmax(moved)) if moved.any() else u.size
         k = max(1, min(first, max_rest, u.size))
-        return float(np.mean(data.y[:k])), float(np.mean(u[:k]))
+        y0 = data.y[:k]
+        # the input's effect shows one sample later: up to sample `first` the output must be still
+        still = data.y[: min(first, max_rest) + 1]
+        moved_y = float(np.ptp(still))
+        if moved_y > REST_TOLERANCE * max(float(np.ptp(data.y)), 1e-300):
+            raise IdentificationError(
+                f"offset 'initial': the log does not start at rest (the output moves by"
+                f" {moved_y:.3g} before the input's first change at sample {first});"
+                " allowed: a log that starts at rest, or an explicit --offset mean or none"
+            )
+        return float(np.mean(y0)), float(np.mean(u[:k]))
     raise IdentificationError(
         f"offset = {offset!r}; allowed: 'initial', 'mean', 'none' or a (y_offset, u_offset) pair"
     )

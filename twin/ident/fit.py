@@ -140,6 +140,10 @@ def _instruments(
     return z, kind
 
 
+def _stable(theta: np.ndarray, n: int, delay: int) -> bool:
+    return ArxModel(A=theta[:n], B=theta[n:], dt=1.0, delay=delay).is_stable()
+
+
 @single_blas_thread()
 def fit_arx(
     data: IdentData,
@@ -172,12 +176,17 @@ def fit_arx(
     theta_s, cov_s, sigma2, cond = _ls(aug)
     info: dict[str, Any] = {}
     if method == "iv":
+        ls = (theta_s, cov_s, sigma2)
         kinds = []
         for _ in range(max(1, int(iv_iterations))):
             z, kind = _instruments(theta_s / scale, yd, vd, n, m, delay, t0)
             theta_s, cov_s, sigma2 = _iv_step(phi_s, target, z)
             kinds.append(kind)
         info["instruments"] = kinds
+        if not _stable(theta_s / scale, n, delay) and _stable(ls[0] / scale, n, delay):
+            # IV on weak excitation can leave the unit circle where LS did not: keep LS, say so
+            theta_s, cov_s, sigma2 = ls
+            info["warning"] = f"IV model (n={n}, m={m}) unstable; the LS estimate is kept"
     residuals = target - phi_s @ theta_s
     theta = theta_s / scale
     cov = cov_s / np.outer(scale, scale)

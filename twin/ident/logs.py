@@ -45,10 +45,16 @@ def read_csv_columns(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str,
     """All columns of a run CSV in the file's units, and the header comment's fields."""
     path = Path(path)
     if not path.is_file():
-        raise IdentificationError(f"log file {str(path)!r} does not exist")
+        what = "is a directory" if path.is_dir() else "does not exist"
+        raise IdentificationError(f"log file {str(path)!r} {what}; allowed: a run CSV")
     header: dict[str, Any] = {}
-    with path.open(newline="") as fh:
-        lines = fh.read().splitlines()
+    try:
+        with path.open(newline="") as fh:
+            lines = fh.read().splitlines()
+    except UnicodeDecodeError:
+        raise IdentificationError(
+            f"log file {str(path)!r} is not text (binary?); allowed: a run CSV"
+        ) from None
     body_start = 0
     while body_start < len(lines) and lines[body_start].startswith("#"):
         m = _HEADER.search(lines[body_start])
@@ -106,8 +112,11 @@ def load_log(
     resample: bool = False,
     orders: tuple[int, int, int] | None = None,
     jitter_tol: float = DEFAULT_JITTER_TOL,
+    time_column: str = TIME_COLUMN,
 ) -> IdentData:
     """Load a run CSV for identification; returns SI data (t [s], u [Pa], y [rad]).
+
+    ``time_column`` names the time column of a log from another tool (unit from its suffix).
 
     ``input_column`` defaults to ``p{chamber}_kpa`` with ``chamber`` from the file's header comment
     (0 without one). ``orders`` (n, m, delay), if given, checks that there are enough samples.
@@ -116,6 +125,13 @@ def load_log(
     cols, header = read_csv_columns(path)
     scale = {c: si_scale(c) for c in cols}
     cols = {c: v * scale[c] for c, v in cols.items()}
+    if time_column != TIME_COLUMN:
+        if time_column not in cols:
+            raise IdentificationError(
+                f"time column {time_column} not in {Path(path).name}; columns there:"
+                f" {', '.join(cols)}"
+            )
+        cols[TIME_COLUMN] = cols[time_column]
     line0 = int(header.get("first_data_line", 2))
     ch = header.get("chamber", 0) if chamber is None else chamber
     return _build(

@@ -146,13 +146,18 @@ def identification_dict(
                 "rule": selection.rule,
                 "score": selection.score_key,
                 "index": selection.index,
-                "warnings": selection.warnings,
+                "warnings": [*selection.warnings, *_fit_warnings(selection.best)],
             },
             "selected": selection.best_row,
             "candidates": selection.candidates,
             "model": model.to_dict(),
         }
     )
+
+
+def _fit_warnings(fit: Any) -> list[str]:
+    w = fit.info.get("warning")
+    return [w] if w else []
 
 
 def selected_model(
@@ -170,7 +175,7 @@ def selected_model(
                 "created_utc": _now(),
                 "report": _summary(selection.best_row),
                 "selection_rule": selection.rule,
-                "warnings": selection.warnings,
+                "warnings": [*selection.warnings, *_fit_warnings(fit)],
                 "candidates": len(selection.candidates),
                 "estimation": _data_summary(est),
                 "validation": _data_summary(val),

@@ -444,6 +444,9 @@ class ExperimentConfig:
 # the step 20% below the limit measured with zero damping (scripts/stability_limit.py).
 _STABLE_OMEGA_H = {"implicitfast": 2.0, "implicit": 2.0, "Euler": 2.0, "RK4": 2.0 * math.sqrt(2)}
 STABILITY_MARGIN = 0.8
+# Longest run a command accepts [control samples]: 5.5 h at 20 ms, far beyond any experiment,
+# checked up front so a typo in a duration fails in one line rather than in the allocator.
+MAX_SAMPLES = 1_000_000
 
 
 def stable_step_limit_s(body: BodyConfig, integrator: str) -> float:
@@ -509,6 +512,21 @@ class TwinConfig:
                     f"{name} = {value:g} s is not an integer multiple of {of_name} = {of:g} s;"
                     " allowed: an integer multiple"
                 )
+
+        ex = self.experiment
+        if ex.actuation_pressure_pa > self.pneumatics.supply_pressure_pa:
+            raise ConfigError(
+                f"experiment.actuation_pressure_pa = {ex.actuation_pressure_pa:g} Pa; allowed:"
+                f" <= pneumatics.supply_pressure_pa = {self.pneumatics.supply_pressure_pa:g} Pa"
+            )
+        run_s = ex.settle_s + ex.pre_release_s + ex.duration_s
+        if run_s / sim.control_period_s > MAX_SAMPLES:
+            raise ConfigError(
+                f"experiment settle_s + pre_release_s + duration_s = {run_s:g} s is"
+                f" {run_s / sim.control_period_s:.3g} samples; allowed: at most {MAX_SAMPLES:.0e}"
+                f" samples ({MAX_SAMPLES * sim.control_period_s:g} s at Ts ="
+                f" {sim.control_period_s:g} s)"
+            )
 
     @property
     def steps_per_control(self) -> int:
