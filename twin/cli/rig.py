@@ -130,7 +130,7 @@ def run_emulate(args: argparse.Namespace, plant_factory: Callable[[], Plant] | N
         factory = plant_factory or resolve_plant_factory(args.plant, args.plant_config)
         return emulate(factory, cfg)
     except RigError as exc:
-        print(f"twin emulate: {exc}", file=sys.stderr)
+        print(f"twin emulate: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 0
