@@ -78,7 +78,7 @@ def _hostile(tmp: Path) -> st.SearchStrategy[str]:
                 "none",
                 "all",
             ]
-        ),  # fmt: skip
+        ),
         st.floats(allow_nan=True, allow_infinity=True).map(repr),
         st.integers(min_value=-(10**12), max_value=10**12).map(str),
         st.text(max_size=12).filter(lambda s: "\x00" not in s),
@@ -109,7 +109,7 @@ def test_fuzz_every_option(command, tmp_path, capsys):
     )
     def run(picks, data):
         argv = [command]
-        for a in positional:  # hostile positional values only: a valid one would open a viewer
+        for _ in positional:  # hostile positional values only: a valid one would open a viewer
             argv.append(data.draw(st.sampled_from(["", str(tmp_path / "none.rrd"), "x"])))
         for flag, action in picks:
             argv.append(flag)
