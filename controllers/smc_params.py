@@ -80,10 +80,18 @@ class SmcParams:
             check_range(
                 "disturbance_step_bound_rad", self.disturbance_step_bound_rad, 0.0, math.inf, "rad"
             )
+        # explicit gains: both positive and G < delta (the reaching law contracts inside the
+        # layer); delta = 0 alone would quietly switch the boundary layer off
         if self.switching_gain is not None:
-            check_range("switching_gain", self.switching_gain, 0.0, math.inf)
+            check_range("switching_gain", self.switching_gain, 0.0, math.inf, lo_open=True)
         if self.boundary_width is not None:
-            check_range("boundary_width", self.boundary_width, 0.0, math.inf)
+            check_range("boundary_width", self.boundary_width, 0.0, math.inf, lo_open=True)
+        if self.switching_gain is not None and self.boundary_width is not None:
+            if not self.switching_gain < self.boundary_width:
+                raise ParameterError(
+                    f"switching_gain = {self.switching_gain!r}; allowed: < boundary_width ="
+                    f" {self.boundary_width!r} (G < delta)"
+                )
         check_range("theta_limit_rad", self.theta_limit_rad, 0.0, math.pi, "rad", lo_open=True)
         if self.input_delay is not None and (
             int(self.input_delay) != self.input_delay or not 0 <= self.input_delay <= 5
