@@ -10,6 +10,7 @@ from typing import Any
 
 from twin.cli.args import add_config_arguments, add_controller_arguments, add_output_arguments
 from twin.cli.config import config_from_args
+from twin.cli.main import UserError
 from twin.cli.output import print_json, say
 from twin.experiments.design import ControllerDesign
 from twin.experiments.jobs import PID_GAIN_PA_PER_RAD_S
@@ -85,6 +86,15 @@ def _closing_view(session, view):
         try:
             with session:
                 yield
+            if view.url:  # --serve: the viewer stays up with the whole run until Ctrl-C
+                import time
+
+                print(f"run done; still serving {view.url} (Ctrl-C to stop)", file=sys.stderr)
+                try:
+                    while True:
+                        time.sleep(0.5)
+                except KeyboardInterrupt:
+                    pass
         finally:
             view.recorder.close()
 
@@ -99,11 +109,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from twin.physics.body import body_names, geometry_meta
 
     cfg = config_from_args(args)
-    ctrl = controller_design(args, cfg).controller(
+    design = controller_design(args, cfg)
+    ctrl = design.controller(
         args.controller, controller_params(args), allow_negative=not args.no_opposite
     )
     spec = DeactuationSpec.from_config(cfg.experiment, opposite_chamber=not args.no_opposite)
     folder = new_run_dir("simulate", args.out)
+    controller_info = write_controller(folder, args.controller, ctrl, design)
     plant, session, plant_name = open_plant(args, cfg, folder, spec.chamber)
     with session:
         run = run_deactuation(
@@ -122,6 +134,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         "controller": args.controller,
         "metrics": metrics,
         "run_folder": str(folder),
+        "controller_design": controller_info,
         "wall_time_s": run.meta["wall_time_s"],
         "simulated_time_s": float(run.t_s[-1] - run.t_s[0]),
     }
@@ -135,6 +148,23 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             f"{'' if args.no_rrd else ', run.rrd'})"
         )
     return 0
+
+
+def write_controller(folder: Path, kind: str, ctrl: Any, design: ControllerDesign) -> dict:
+    """What repeats the controller: its parameters (SI), the ZN gains if tuned, and the SMC's
+    ARX model as ``smc_model.json`` (``--model`` reads it back)."""
+    import dataclasses
+
+    params = getattr(ctrl, "params", None)
+    info: dict[str, Any] = {"kind": kind}
+    if dataclasses.is_dataclass(params):
+        info["params"] = dataclasses.asdict(params)
+    if design.tuning is not None:
+        info["ziegler_nichols"] = design.zn_summary()
+    if kind == "smc" and design.model is not None:
+        design.model.save(folder / "smc_model.json")
+        info["model_file"] = "smc_model.json"
+    return info
 
 
 def _attach_impedance_reference(run, args: argparse.Namespace) -> None:
@@ -192,9 +222,20 @@ def register_model(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
+    import os
+
     from twin import viz
 
-    return viz.view(Path(args.target), serve=args.serve)
+    target = Path(args.target)
+    if not (target.is_dir() or target.is_file()):
+        raise FileNotFoundError(2, "no such run folder or .rrd file", str(target))
+    if not args.serve and sys.platform.startswith("linux"):
+        if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise UserError(
+                "no display (DISPLAY and WAYLAND_DISPLAY are unset); allowed: a desktop session,"
+                f" or twin view --serve {args.target} for a web viewer"
+            )
+    return viz.view(target, serve=args.serve)
 
 
 def register_view(sub: argparse._SubParsersAction) -> None:
@@ -203,6 +244,6 @@ def register_view(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--serve",
         action="store_true",
-        help="serve a web viewer on 127.0.0.1 instead of opening a window",
+        help="serve a web viewer on 127.0.0.1 until Ctrl-C instead of opening a window",
     )
     p.set_defaults(handler=cmd_view)

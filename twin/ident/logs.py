@@ -72,12 +72,14 @@ def read_csv_columns(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str,
             raise IdentificationError(
                 f"{path.name} line {body_start + 2 + i}: {len(r)} fields, header has {len(names)}"
             )
-        try:
-            values[i] = [float(x) for x in r]
-        except ValueError:
-            raise IdentificationError(
-                f"{path.name} line {body_start + 2 + i}: a field is not a number"
-            ) from None
+        for j, x in enumerate(r):
+            try:
+                values[i, j] = float(x)
+            except ValueError:
+                raise IdentificationError(
+                    f"{path.name} line {body_start + 2 + i}, column {names[j]}: {x!r} is not a"
+                    " number"
+                ) from None
     header["first_data_line"] = body_start + 2
     return {n: values[:, j] for j, n in enumerate(names)}, header
 
