@@ -37,7 +37,7 @@ def identify_png(path: Path, d: dict[str, Any], title: str) -> Path:
     acf = d["residual_acf"]
     band = d["residual_band"]
     lags = np.arange(1, acf.size + 1)
-    ax_r.axhspan(-band, band, color="tab:blue", alpha=0.15, label=f"99% band (+-{band:.3f})")
+    ax_r.axhspan(-band, band, color="tab:blue", alpha=0.15, label=f"99% band (±{band:.3f})")
     ax_r.vlines(lags, 0.0, acf, color="k", lw=1.2)
     ax_r.plot(lags, acf, "o", color="k", ms=4, label="autocorrelation")
     ax_r.axhline(0.0, color="k", lw=0.5)

@@ -2,10 +2,26 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
+
+import numpy as np
 
 from twin.experiments.runlog import RunRecord
 from twin.plant import plate_normals
+
+
+def _chamber_marks(top, run: RunRecord, tip: np.ndarray) -> None:
+    """Where each chamber sits (azimuth 60 deg * i) on the top view, outside the path."""
+    az = run.meta.get("geometry", {}).get("chamber_azimuth_rad") or [
+        i * math.pi / 3 for i in range(6)
+    ]
+    r = 1.15 * max(float(np.max(np.abs(tip[:, :2]))), 1.0)
+    for i, a in enumerate(az):
+        x, y = r * math.cos(a), r * math.sin(a)
+        top.plot([0, x], [0, y], color="0.8", lw=0.6, zorder=0)
+        top.text(x, y, f"ch {i}", fontsize=8, color="0.3", ha="center", va="center",
+                 bbox={"boxstyle": "round", "fc": "white", "ec": "0.7", "lw": 0.5})  # fmt: skip
 
 
 def tip_path_png(path: Path, runs: dict[str, RunRecord]) -> Path:
@@ -28,11 +44,14 @@ def tip_path_png(path: Path, runs: dict[str, RunRecord]) -> Path:
         ax = fig.add_subplot(2, n, i + 1, projection="3d")
         ax.plot(tip[:, 0], tip[:, 1], tip[:, 2], lw=0.7, color="C0")
         top = fig.add_subplot(2, n, n + i + 1)
-        for i0, i1 in zip(releases, ends, strict=True):
+        for ph, i0, i1 in zip(run.meta["phases"], releases, ends, strict=True):
             seg = tip[i0:i1]
             ax.plot(seg[:, 0], seg[:, 1], seg[:, 2], lw=1.2, color="C3")
             top.plot(seg[:, 0], seg[:, 1], lw=1.0, color="C3")
-            top.scatter(*seg[0, :2], s=12, color="k")
+            top.scatter(*seg[0, :2], s=14, color="k", zorder=3)
+            top.annotate(f"release of chamber {ph['chamber']}", seg[0, :2], fontsize=7,
+                         xytext=(4, 4), textcoords="offset points")  # fmt: skip
+        _chamber_marks(top, run, tip)
         ax.set_xlabel("x [mm]")
         ax.set_ylabel("y [mm]")
         ax.set_zlabel("z [mm]")
@@ -42,7 +61,7 @@ def tip_path_png(path: Path, runs: dict[str, RunRecord]) -> Path:
         top.set_ylabel("y [mm]")
         over = ", ".join(f"{ph['metrics']['overshoot_deg']:.1f}" for ph in run.meta["phases"])
         ax.set_title(f"{name}\ntip path; red: after each release", fontsize=9)
-        top.set_title(f"top view of the releases; overshoot [deg]: {over}", fontsize=9)
+        top.set_title(f"top view (ch i: chamber i's side); overshoot [deg]: {over}", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
