@@ -42,7 +42,7 @@ def test_trajectory_writes_png_metrics_and_both_runs(tmp_path):
     summary = json.loads(proc.stdout)
     folder = tmp_path / "traj"
     assert (folder / "trajectory.png").stat().st_size > 10_000
-    assert set(summary["runs"]) == {"open loop", "SMC m=1 b=25 k=500"}
+    assert set(summary["runs"]) == {"open loop", "SMC m=1, b=25, k=500"}
     for rows in summary["runs"].values():
         assert [r["chamber"] for r in rows] == [0, 3]
         for r in rows:

@@ -11,7 +11,7 @@ from typing import Any
 from twin.cli.args import add_config_arguments, add_controller_arguments, add_output_arguments
 from twin.cli.config import config_from_args
 from twin.cli.main import UserError
-from twin.cli.output import print_json, say
+from twin.cli.output import print_json, say, track_plant
 from twin.experiments.design import ControllerDesign
 from twin.experiments.jobs import PID_GAIN_PA_PER_RAD_S
 from twin.physics.config import TwinConfig
@@ -117,6 +117,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     folder = new_run_dir("simulate", args.out)
     controller_info = write_controller(folder, args.controller, ctrl, design)
     plant, session, plant_name = open_plant(args, cfg, folder, spec.chamber)
+    periods = round((spec.pre_release_s + spec.duration_s) / cfg.sim.control_period_s)
+    plant = track_plant(plant, periods, f"simulate {args.controller}", args)
     with session:
         run = run_deactuation(
             plant, ctrl, spec, record_bodies=not args.rig,

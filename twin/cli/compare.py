@@ -10,7 +10,7 @@ from typing import Any
 
 from twin.cli.args import add_config_arguments, add_output_arguments
 from twin.cli.config import config_from_args
-from twin.cli.output import print_json
+from twin.cli.output import job_progress, print_json
 from twin.cli.output import progress as _progress
 from twin.cli.runfolder import new_run_dir
 from twin.experiments.design import ControllerDesign
@@ -140,7 +140,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         args.out = str(new_run_dir("compare", args.out))
         runs = run_jobs_on_rig(jobs, args, Path(args.out), _progress)
     else:
-        runs = run_all(jobs, _progress)
+        runs = run_all(jobs, job_progress(len(jobs), "compare", args))
     info = {
         "command": "compare",
         "plant": f"rig {args.rig}" if args.rig else "twin",
@@ -175,7 +175,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         model, _ = design(nominal, True, False, _progress)
     base = {"m": args.m, "b": args.b, "k_bar": args.k}
     _progress(f"running {len(values)} deactuations, {args.param} = {args.values}")
-    runs = run_all(sweep_jobs(nominal, plant_cfg, args.param, values, model, base), _progress)
+    jobs = sweep_jobs(nominal, plant_cfg, args.param, values, model, base)
+    runs = run_all(jobs, job_progress(len(jobs), "sweep", args))
     info = {
         "command": "sweep",
         "param": args.param,

@@ -345,8 +345,10 @@ def cmd_identify(args: argparse.Namespace) -> int:
 
     def collect(schedule):
         from twin.cli.commands import open_plant
+        from twin.cli.output import track_plant
 
         plant, session, _ = open_plant(args, cfg, folder, schedule.chamber)
+        plant = track_plant(plant, len(schedule), "identify: excitation", args)
         with session:  # on the rig: samples streamed to rig_stream.csv, exhaust-all at the end
             record = play_schedule(plant, schedule)
         if not getattr(args, "rig", None):

@@ -81,11 +81,27 @@ def build_parser() -> argparse.ArgumentParser:
     trajectory.register(sub)
     rig.register_emulate(sub)
     commands.register_view(sub)
+    helps = {a.dest: a.help for a in sub._choices_actions}
     for name, p in sub.choices.items():  # a description per subcommand: its one-line help
         if not p.description:
-            helps = {a.dest: a.help for a in sub._choices_actions}
             p.description = helps.get(name)
+        _document_defaults(p)
     return parser
+
+
+def _document_defaults(p: argparse.ArgumentParser) -> None:
+    """Append '(default: X)' to every option's help that does not name its default."""
+    for a in p._actions:
+        if not a.help or a.help == argparse.SUPPRESS or "default" in a.help:
+            continue
+        if (
+            a.default is None
+            or a.default is False
+            or a.default == argparse.SUPPRESS
+            or a.nargs == 0
+        ):
+            continue
+        a.help += " (default: %(default)s)"
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -47,3 +47,48 @@ def progress_bar(
         yield from items
         return
     yield from tqdm(items, total=total, desc=desc, file=sys.stderr, leave=False, dynamic_ncols=True)
+
+
+class _TrackedPlant:
+    """A plant whose ``advance`` also moves a progress bar (everything else passes through)."""
+
+    def __init__(self, plant: Any, bar: Any) -> None:
+        self._plant = plant
+        self._bar = bar
+
+    def advance(self, *a: Any, **kw: Any) -> Any:
+        out = self._plant.advance(*a, **kw)
+        self._bar.update(1)
+        return out
+
+    def close(self) -> None:
+        self._bar.close()
+        self._plant.close()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._plant, name)
+
+
+def track_plant(plant: Any, total: int | None, desc: str, args: Any = None) -> Any:
+    """``plant`` with a progress bar of its control periods (``total`` expected) on stderr when
+    ``bars_enabled(args)``; the plant itself otherwise."""
+    if not bars_enabled(args):
+        return plant
+    bar = tqdm(total=total, desc=desc, unit="Ts", file=sys.stderr, leave=False, dynamic_ncols=True)
+    return _TrackedPlant(plant, bar)
+
+
+def job_progress(total: int, desc: str, args: Any = None):
+    """A ``progress(text)`` callback for job runners: a bar of finished jobs on a terminal, the
+    plain progress lines otherwise."""
+    if not bars_enabled(args):
+        return progress
+    bar = tqdm(total=total, desc=desc, unit="run", file=sys.stderr, dynamic_ncols=True)
+
+    def step(text: str) -> None:
+        bar.set_postfix_str(text.strip(), refresh=False)
+        bar.update(1)
+        if bar.n >= total:
+            bar.close()
+
+    return step

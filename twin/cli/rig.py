@@ -47,8 +47,18 @@ def add_emulate_arguments(parser: argparse.ArgumentParser) -> None:
     d = codec.Caps()
     g = parser.add_argument_group("virtual rig")
     g.add_argument("--plant", default="twin", help="twin (MuJoCo twin) or MODULE:CALLABLE")
-    g.add_argument("--plant-config", default=None, help="config passed to the plant factory")
-    g.add_argument("--chambers-fitted", type=_mask, default=d.chambers_fitted, metavar="MASK")
+    g.add_argument(
+        "--plant-config",
+        default=None,
+        help="config passed to the plant factory (default: none, the paper preset)",
+    )
+    g.add_argument(
+        "--chambers-fitted",
+        type=_mask,
+        default=d.chambers_fitted,
+        metavar="MASK",
+        help="chambers with a valve fitted: none, all or a bit mask",
+    )
     g.add_argument(
         "--pressure-sensors",
         type=_mask,
@@ -57,11 +67,36 @@ def add_emulate_arguments(parser: argparse.ArgumentParser) -> None:
         help="chambers with a pressure sensor: none, all or a bit mask (default all: the"
         " controllers command pressures)",
     )
-    g.add_argument("--angle-limit-deg", type=float, default=d.angle_limit_cdeg / 100)
-    g.add_argument("--max-pressure-kpa", type=float, default=d.max_pressure_dapa / 100)
-    g.add_argument("--pressure-band-kpa", type=float, default=d.pressure_band_dapa / 100)
-    g.add_argument("--watchdog-ms", type=int, default=d.watchdog_ms)
-    g.add_argument("--link-timeout-ms", type=int, default=d.link_timeout_ms)
+    g.add_argument(
+        "--angle-limit-deg",
+        type=float,
+        default=d.angle_limit_cdeg / 100,
+        help="firmware trip: exhaust all above this bending angle [deg]",
+    )
+    g.add_argument(
+        "--max-pressure-kpa",
+        type=float,
+        default=d.max_pressure_dapa / 100,
+        help="firmware trip: exhaust a chamber above this gauge pressure [kPa]",
+    )
+    g.add_argument(
+        "--pressure-band-kpa",
+        type=float,
+        default=d.pressure_band_dapa / 100,
+        help="half-width of the on-board pressure regulator's hold band [kPa]",
+    )
+    g.add_argument(
+        "--watchdog-ms",
+        type=int,
+        default=d.watchdog_ms,
+        help="exhaust all this long after the last valid command [ms]",
+    )
+    g.add_argument(
+        "--link-timeout-ms",
+        type=int,
+        default=d.link_timeout_ms,
+        help="sensor link declared lost after this long without a sample [ms]",
+    )
     g.add_argument(
         "--protocol-version",
         type=int,
@@ -69,22 +104,50 @@ def add_emulate_arguments(parser: argparse.ArgumentParser) -> None:
         help="version to announce (to test a host against an old/new firmware)",
     )
     f = parser.add_argument_group("sensor link and fault injection")
-    f.add_argument("--sensor-latency-ms", type=float, default=0.0)
-    f.add_argument("--sensor-jitter-ms", type=float, default=0.0)
-    f.add_argument("--sensor-drop", type=_prob, default=0.0, metavar="P")
-    f.add_argument("--sensor-stop-after-s", type=float, default=None)
-    f.add_argument("--garbage", type=_prob, default=0.0, metavar="P")
-    f.add_argument("--drop-frames", type=_prob, default=0.0, metavar="P")
-    f.add_argument("--split-frames", type=_prob, default=0.0, metavar="P")
-    f.add_argument("--disconnect-after-s", type=float, default=None)
+    f.add_argument(
+        "--sensor-latency-ms", type=float, default=0.0, help="age of each angle sample [ms]"
+    )
+    f.add_argument(
+        "--sensor-jitter-ms", type=float, default=0.0, help="random extra sample age [ms]"
+    )
+    f.add_argument(
+        "--sensor-drop", type=_prob, default=0.0, metavar="P", help="probability a sample is lost"
+    )
+    f.add_argument(
+        "--sensor-stop-after-s",
+        type=float,
+        default=None,
+        help="the sensor goes silent after this long [s] (default: never)",
+    )
+    f.add_argument(
+        "--garbage", type=_prob, default=0.0, metavar="P", help="probability of a garbage byte"
+    )
+    f.add_argument(
+        "--drop-frames", type=_prob, default=0.0, metavar="P", help="probability a frame is lost"
+    )
+    f.add_argument(
+        "--split-frames",
+        type=_prob,
+        default=0.0,
+        metavar="P",
+        help="probability a frame is written in two pieces",
+    )
+    f.add_argument(
+        "--disconnect-after-s",
+        type=float,
+        default=None,
+        help="drop the link after this long [s] (default: never)",
+    )
     f.add_argument(
         "--boot-delay-s",
         type=float,
         default=0.0,
         help="act like a Mega's bootloader for this long after start",
     )
-    f.add_argument("--duration-s", type=float, default=None)
-    f.add_argument("--seed", type=int, default=0)
+    f.add_argument(
+        "--duration-s", type=float, default=None, help="stop after this long [s] (default: Ctrl-C)"
+    )
+    f.add_argument("--seed", type=int, default=0, help="seed of the fault injection")
     f.add_argument("--event-log", default=None, help="append JSON lines of commands and trips")
 
 

@@ -8,7 +8,7 @@ from typing import Any
 from twin.cli.args import add_config_arguments, add_output_arguments
 from twin.cli.commands import controller_design, open_plant
 from twin.cli.config import chamber_index, config_from_args
-from twin.cli.output import print_json, say
+from twin.cli.output import print_json, say, track_plant
 from twin.cli.runfolder import new_run_dir
 from twin.experiments.metrics import METRIC_NAMES
 from twin.experiments.runlog import RunRecord, write_json
@@ -24,7 +24,7 @@ def cmd_trajectory(args: argparse.Namespace) -> int:
         chambers=tuple(args.chambers), actuation_pressure_pa=cfg.experiment.actuation_pressure_pa
     )
     controllers: dict[str, Any] = {"open loop": ("open", {})}
-    controllers[f"SMC m={args.m:g} b={args.b:g} k={args.k:g}"] = (
+    controllers[f"SMC m={args.m:g}, b={args.b:g}, k={args.k:g}"] = (
         "smc",
         {"m": args.m, "b": args.b, "k_bar": args.k},
     )
@@ -41,6 +41,7 @@ def cmd_trajectory(args: argparse.Namespace) -> int:
         sub = folder / f"run_{len(runs)}"
         sub.mkdir(exist_ok=True)
         plant, session, _ = open_plant(args, cfg, sub, spec.chambers[0])
+        plant = track_plant(plant, None, f"trajectory: {label}", args)
         with session:
             runs[label] = run_trajectory(plant, make, spec, name=label)
         if not args.rig:

@@ -62,6 +62,14 @@ def tip_path_png(path: Path, runs: dict[str, RunRecord]) -> Path:
         over = ", ".join(f"{ph['metrics']['overshoot_deg']:.1f}" for ph in run.meta["phases"])
         ax.set_title(f"{name}\ntip path; red: after each release", fontsize=9)
         top.set_title(f"top view (ch i: chamber i's side); overshoot [deg]: {over}", fontsize=9)
+    first = next(iter(runs.values()))
+    seq = [ph["chamber"] for ph in first.meta["phases"]]
+    k = max(int(first.meta["phases"][0]["release_index"]) - 1, 0)
+    p_kpa = float(first.pressure_pa[k, seq[0]]) / 1e3
+    fig.suptitle(
+        f"figure 9: chambers {', '.join(map(str, seq))} held at {p_kpa:.0f} kPa and released in"
+        " turn; inflating chamber i bends the body away from its side"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
