@@ -42,11 +42,20 @@ def controller_params(args: argparse.Namespace) -> dict[str, Any]:
     return {}
 
 
+def load_model(path: str) -> Any:
+    """The ARX model file ``--model`` names (one-line ArxModelError if it cannot be read)."""
+    from controllers.arx_model import ArxModel, ArxModelError
+
+    try:
+        return ArxModel.load(path)
+    except (OSError, UnicodeDecodeError) as exc:
+        what = "is not a text file" if isinstance(exc, UnicodeDecodeError) else exc.strerror
+        raise ArxModelError(f"--model {path!r}: {what}; allowed: an arx_model.json") from None
+
+
 def controller_design(args: argparse.Namespace, cfg: TwinConfig) -> ControllerDesign:
     """The design of ``--controller`` on the twin ``cfg``: ``--model`` if given, else identified."""
-    from controllers.arx_model import ArxModel
-
-    model = ArxModel.load(args.model) if getattr(args, "model", None) else None
+    model = load_model(args.model) if getattr(args, "model", None) else None
     return ControllerDesign(cfg, model=model, progress=lambda s: say(args, s))
 
 

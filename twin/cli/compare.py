@@ -234,6 +234,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--values",
         required=True,
         nargs="+",
+        type=float,
         metavar="V",
         help="values of the parameter (initial: actuation pressures in kPa)",
     )

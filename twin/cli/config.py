@@ -158,7 +158,11 @@ def config_from_args(args: argparse.Namespace) -> TwinConfig:
     """The config the flags describe (raises ConfigError with a one-line message)."""
     cfg = preset(args.preset)
     if args.config:
-        cfg = load_config(args.config, base=cfg)
+        try:
+            cfg = load_config(args.config, base=cfg)
+        except (OSError, UnicodeDecodeError) as exc:
+            what = "is not a text file" if isinstance(exc, UnicodeDecodeError) else exc.strerror
+            raise ConfigError(f"--config {args.config!r}: {what}; allowed: a TOML file") from None
     overrides: dict[str, Any] = {}
     given: dict[str, str] = {}  # config key -> the flag that set it
     for item in args.set:
