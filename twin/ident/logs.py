@@ -198,13 +198,14 @@ def _build(
             f"column(s) {', '.join(missing)} not in {where}; columns there: {', '.join(cols)}"
         )
     for c in wanted:
-        bad = np.isnan(cols[c])
+        bad = ~np.isfinite(cols[c])
+        kind = "NaN" if np.all(np.isnan(cols[c][bad])) else "NaN or infinite"
         if bad.any():
             k = int(np.argmax(bad))
             at = f"sample {k}" + ("" if line0 is None else f", file line {line0 + k}")
             hint = "; choose another input column" if c == in_col else ""
             raise IdentificationError(
-                f"column {c} in {where} has {int(bad.sum())} NaN values (first at {at}){hint}"
+                f"column {c} in {where} has {int(bad.sum())} {kind} values (first at {at}){hint}"
             )
     t, u, y = cols[TIME_COLUMN], cols[in_col], cols[output_column]
     if t.size < 2:
