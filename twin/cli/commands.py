@@ -10,7 +10,7 @@ from typing import Any
 
 from twin.cli.args import add_config_arguments, add_controller_arguments, add_output_arguments
 from twin.cli.config import config_from_args
-from twin.cli.main import UserError
+from twin.cli.errors import UserError
 from twin.cli.output import print_json, say, track_plant
 from twin.experiments.design import ControllerDesign
 from twin.experiments.jobs import PID_GAIN_PA_PER_RAD_S

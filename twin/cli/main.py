@@ -13,12 +13,9 @@ import sys
 from collections.abc import Callable, Sequence
 
 from twin import __version__
+from twin.cli.errors import UserError
 
 Handler = Callable[[argparse.Namespace], int]
-
-
-class UserError(Exception):
-    """A problem with what the user asked for (one-line message, exit code 2)."""
 
 
 class OneLineParser(argparse.ArgumentParser):
