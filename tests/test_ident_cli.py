@@ -119,10 +119,10 @@ def test_data_file_run(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["--data", "missing.csv"], "identify: error: log file 'missing.csv' does not exist"),
-        (["--orders", "6-1"], "identify: error: order range '6-1'"),
-        (["--validation-fraction", "0"], "identify: error: validation fraction = 0.0"),
-        (["--cycles", "0"], "identify: error: cycles = 0"),
+        (["--data", "missing.csv"], "twin identify: error: log file 'missing.csv' does not exist"),
+        (["--orders", "6-1"], "twin identify: error: order range '6-1'"),
+        (["--validation-fraction", "0"], "twin identify: error: validation fraction = 0.0"),
+        (["--cycles", "0"], "twin identify: error: cycles = 0"),
     ],
 )
 def test_bad_input_exit_2_one_line(tmp_path, capsys, argv, message):

@@ -172,6 +172,9 @@ def _grid(args: argparse.Namespace) -> tuple[list[int], list[int]]:
     for flag, values in (("--order/--orders", n_values), ("--nb", m_values)):
         if not values or min(values) < 1 or max(values) > MAX_ORDER:
             raise IdentificationError(f"{flag} = {values}; allowed: integers 1..{MAX_ORDER}")
+    vf = args.validation_fraction
+    if not (math.isfinite(vf) and 0.0 < vf < 1.0):
+        raise IdentificationError(f"validation fraction = {vf!r}; allowed: 0 < fraction < 1")
     if not 0 <= int(args.delay) <= MAX_ORDER:
         raise IdentificationError(f"--delay = {args.delay}; allowed: 0..{MAX_ORDER} samples")
     return n_values, m_values
@@ -269,7 +272,7 @@ def run_identify(
         report = identification_dict(sel, est, val, provenance, model)
         report["command_to_input_delay"] = delay
     except (IdentificationError, ArxModelError) as exc:
-        print(f"identify: error: {exc}", file=sys.stderr)
+        print(f"twin identify: error: {exc}", file=sys.stderr)
         return 2
     try:
         out = Path(args.out)
@@ -282,7 +285,9 @@ def run_identify(
 
             export_mat(model, args.export)
     except OSError as exc:
-        print(f"identify: error: cannot write to {args.out!r}: {exc.strerror}", file=sys.stderr)
+        print(
+            f"twin identify: error: cannot write to {args.out!r}: {exc.strerror}", file=sys.stderr
+        )
         return 2
     if args.json:
         print(json.dumps(jsonable(report), indent=2))
@@ -294,9 +299,9 @@ def run_identify(
         )
         print(f"wrote {model_path}, {report_path} and {figure}")
     for w in model.meta["identification"].get("warnings", []):
-        print(f"identify: warning: {w}", file=sys.stderr)
+        print(f"twin identify: warning: {w}", file=sys.stderr)
     if not model.is_stable():
-        print("identify: warning: the selected model is unstable", file=sys.stderr)
+        print("twin identify: warning: the selected model is unstable", file=sys.stderr)
         return 1
     return 0
 

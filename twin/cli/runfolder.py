@@ -37,7 +37,8 @@ class _Session:
     def __init__(self) -> None:
         self.command = ""
         self.overwrite = False
-        self.created: list[tuple[Path, bool]] = []  # (folder, it existed before)
+        # (folder, it existed before, the highest parent this command created)
+        self.created: list[tuple[Path, bool, Path]] = []
 
 
 _SESSION = _Session()
@@ -61,7 +62,7 @@ def _has_results(folder: Path) -> bool:
 
 def finish(ok: bool, reason: str = "") -> None:
     """End the command: mark its folders completed, or failed (removed if they hold nothing)."""
-    for folder, existed in _SESSION.created:
+    for folder, existed, top in _SESSION.created:
         if not folder.is_dir():
             continue
         try:
@@ -69,11 +70,19 @@ def finish(ok: bool, reason: str = "") -> None:
                 _write_status(folder, "completed")
             elif not existed and not _has_results(folder):
                 shutil.rmtree(folder, ignore_errors=True)
+                _remove_empty_parents(folder, top)
             else:
                 _write_status(folder, "failed", reason=reason)
         except OSError:  # a read-only folder: the error already went to the user
             pass
     _SESSION.created = []
+
+
+def _remove_empty_parents(folder: Path, top: Path) -> None:
+    p = folder.parent
+    while p != top.parent and p.is_dir() and not any(p.iterdir()):
+        p.rmdir()
+        p = p.parent
 
 
 def new_run_dir(command: str, out: str | Path | None = None, base: str | Path = "runs") -> Path:
@@ -96,9 +105,12 @@ def new_run_dir(command: str, out: str | Path | None = None, base: str | Path = 
         raise RunFolderError(
             f"{flag} is not empty; allowed: a new or empty folder, or add --overwrite"
         )
+    top = path
+    while not top.parent.exists():
+        top = top.parent
     try:
         path.mkdir(parents=True, exist_ok=True)
-        _SESSION.created.append((path, existed))
+        _SESSION.created.append((path, existed, top))
         _write_status(path, "running")
     except OSError as exc:
         raise RunFolderError(f"{flag} cannot be written ({exc.strerror})") from None
