@@ -74,7 +74,9 @@ def track_plant(plant: Any, total: int | None, desc: str, args: Any = None) -> A
     ``bars_enabled(args)``; the plant itself otherwise."""
     if not bars_enabled(args):
         return plant
-    bar = tqdm(total=total, desc=desc, unit="Ts", file=sys.stderr, leave=False, dynamic_ncols=True)
+    bar = tqdm(
+        total=total, desc=desc, unit="period", file=sys.stderr, leave=False, dynamic_ncols=True
+    )
     return _TrackedPlant(plant, bar)
 
 

@@ -187,6 +187,7 @@ class BodyConfig:
         "s",
         "stiffness-proportional (material) damping: joint damping = beta * EI / l",
         ge=0,
+        le=1.0,
         source="calibrated to the paper's figure 1 (settling time)",
     )
     damping_quadratic: float = _f(
@@ -194,6 +195,7 @@ class BodyConfig:
         "-",
         "quadratic damping per joint as a fraction of beta*k*|omega| (1/(rad/s))",
         ge=0,
+        le=10,
         source="calibrated (second damping term; 0 = not needed)",
     )
     shear: bool = _f(

@@ -11,9 +11,10 @@ import numpy as np
 
 from twin.physics.beam import BeamSpec, euler_bernoulli_tip_mass_f1_hz, natural_frequencies_hz
 from twin.physics.body import BodyProperties, build_mjcf
-from twin.physics.config import TwinConfig
+from twin.physics.config import ConfigError, TwinConfig
 from twin.physics.elastica import ElasticaSpec, tip_angle_rad
 from twin.physics.sensor import tilt_from_quat
+from twin.plant import PlantError
 
 
 def beam_spec(
@@ -88,7 +89,10 @@ def static_tilt_rad(
     d.ctrl[chamber] = pressure_pa
     mujoco.mj_step(m, d, nstep=round(4.0 / m.opt.timestep))
     if not np.abs(d.qacc).max() < 1e-5:
-        raise RuntimeError(f"static solve did not settle: max |qacc| {np.abs(d.qacc).max():.3g}")
+        raise PlantError(
+            f"static solve did not settle (max |qacc| {np.abs(d.qacc).max():.3g}); allowed: a body"
+            " that comes to rest (check damping and stiffness)"
+        )
     adr = m.sensor("imu_quat").adr[0]
     return tilt_from_quat(d.sensordata[adr : adr + 4])
 
@@ -133,6 +137,11 @@ def model_report(cfg: TwinConfig) -> dict[str, Any]:
     ref_grav = natural_frequencies_hz(beam_spec(cfg, gravity=True), count=1)
     mj = mujoco_frequencies_hz(cfg, gravity=False)
     mj_g = mujoco_frequencies_hz(cfg, gravity=True, count=1)
+    if not mj:
+        raise ConfigError(
+            "the linearised MuJoCo model has no bending mode with these body parameters;"
+            " allowed: a config whose body oscillates (check stiffness, masses and damping)"
+        )
     bend = static_bend_per_kpa_deg(cfg)
     bend_ref = math.degrees(p.bend_per_pa_rad) * 1e3
     p_act = cfg.experiment.actuation_pressure_pa
