@@ -51,4 +51,4 @@ def test_trajectory_writes_png_metrics_and_both_runs(tmp_path):
     for open_row, smc_row in zip(*summary["runs"].values(), strict=True):
         assert smc_row["overshoot_deg"] < 0.5 * open_row["overshoot_deg"], (open_row, smc_row)
     ents = read(folder / "run.rrd")
-    assert {"/world/open_loop/tip_trace", "/world/SMC_m_1_b_25_k_500/tip_trace"} <= set(ents)
+    assert {"/world/open_loop/tip_trace", "/world/SMC_m_1__b_25__k_500/tip_trace"} <= set(ents)
