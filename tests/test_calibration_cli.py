@@ -205,9 +205,12 @@ def emulator(tmp_path):
 @pytest.mark.slow
 def test_calibrate_on_the_virtual_rig(emulator, tmp_path):
     """Records the paper's cycles on the virtual rig (the default twin behind a pty), then
-    calibrates from a start 15 % and 40 % off: E and the damping of the default twin come back."""
+    calibrates from a start 15 % and 40 % off: E and the damping of the default twin come back.
+    The valve delay is fitted too: it absorbs when, within its period, the board applied each
+    command (the virtual board, like a real one, acts on a command the moment it arrives)."""
     argv = ["calibrate", "--rig", emulator, "--cycles", "3", "--params",
-            "body.youngs_modulus_pa,body.damping_beta_s", "--starts", "1", "--json",
+            "body.youngs_modulus_pa,body.damping_beta_s,pneumatics.valve_delay_s", "--starts", "1",
+            "--json",
             "--no-rrd", "--out", "cal", "--preset", "paper", "--youngs-modulus-pa", "58650",
             "--damping-beta-s", "0.0308"]  # fmt: skip
     proc = subprocess.run([sys.executable, "-m", "twin.cli", *argv], capture_output=True,

@@ -45,13 +45,13 @@ def record_on_rig(args: argparse.Namespace, cfg: Any, folder: Path) -> Path:
     """Play ``args.cycles`` paper cycles on the rig at ``args.rig`` (exactly as ``twin identify
     --rig``); write the record as ``folder/timeseries.csv`` and return that path."""
     from twin.cli.commands import open_plant
-    from twin.cli.identify import build_schedule
+    from twin.cli.identify import build_schedule, with_defaults
     from twin.experiments.identification import play_schedule
 
     chamber = cfg.experiment.chamber
     sched_args = argparse.Namespace(excitation="cycle", cycles=args.cycles, chamber=chamber,
                                     dt=cfg.sim.control_period_s)  # fmt: skip
-    schedule = build_schedule(sched_args)
+    schedule = build_schedule(with_defaults(sched_args))
     if not args.json:
         progress(
             f"recording {args.cycles} inflate-hold-deflate cycles of chamber {chamber} on the rig"

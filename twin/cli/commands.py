@@ -10,7 +10,8 @@ from typing import Any
 
 from twin.cli.args import add_config_arguments, add_controller_arguments, add_output_arguments
 from twin.cli.config import config_from_args
-from twin.cli.output import print_json, say
+from twin.cli.errors import UserError
+from twin.cli.output import print_json, say, track_plant
 from twin.experiments.design import ControllerDesign
 from twin.experiments.jobs import PID_GAIN_PA_PER_RAD_S
 from twin.physics.config import TwinConfig
@@ -41,11 +42,20 @@ def controller_params(args: argparse.Namespace) -> dict[str, Any]:
     return {}
 
 
+def load_model(path: str) -> Any:
+    """The ARX model file ``--model`` names (one-line ArxModelError if it cannot be read)."""
+    from controllers.arx_model import ArxModel, ArxModelError
+
+    try:
+        return ArxModel.load(path)
+    except (OSError, UnicodeDecodeError) as exc:
+        what = "is not a text file" if isinstance(exc, UnicodeDecodeError) else exc.strerror
+        raise ArxModelError(f"--model {path!r}: {what}; allowed: an arx_model.json") from None
+
+
 def controller_design(args: argparse.Namespace, cfg: TwinConfig) -> ControllerDesign:
     """The design of ``--controller`` on the twin ``cfg``: ``--model`` if given, else identified."""
-    from controllers.arx_model import ArxModel
-
-    model = ArxModel.load(args.model) if getattr(args, "model", None) else None
+    model = load_model(args.model) if getattr(args, "model", None) else None
     return ControllerDesign(cfg, model=model, progress=lambda s: say(args, s))
 
 
@@ -93,6 +103,15 @@ def _closing_view(session, view):
         try:
             with session:
                 yield
+            if view.url:  # --serve: the viewer stays up with the whole run until Ctrl-C
+                import time
+
+                print(f"run done; still serving {view.url} (Ctrl-C to stop)", file=sys.stderr)
+                try:
+                    while True:
+                        time.sleep(0.5)
+                except KeyboardInterrupt:
+                    pass
         finally:
             view.recorder.close()
 
@@ -107,13 +126,17 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from twin.physics.body import body_names, geometry_meta
 
     cfg = config_from_args(args)
-    ctrl = controller_design(args, cfg).controller(
+    design = controller_design(args, cfg)
+    ctrl = design.controller(
         args.controller, controller_params(args), allow_negative=not args.no_opposite
     )
     spec = DeactuationSpec.from_config(cfg.experiment, opposite_chamber=not args.no_opposite)
     folder = new_run_dir("simulate", args.out)
+    controller_info = write_controller(folder, args.controller, ctrl, design)
     n_pre = round(spec.pre_release_s / cfg.sim.control_period_s)  # run_deactuation's release row
     plant, session, plant_name = open_plant(args, cfg, folder, spec.chamber, n_pre)
+    periods = round((spec.pre_release_s + spec.duration_s) / cfg.sim.control_period_s)
+    plant = track_plant(plant, periods, f"simulate {args.controller}", args)
     with session:
         run = run_deactuation(
             plant, ctrl, spec, record_bodies=not args.rig,
@@ -131,6 +154,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         "controller": args.controller,
         "metrics": metrics,
         "run_folder": str(folder),
+        "controller_design": controller_info,
         "wall_time_s": run.meta["wall_time_s"],
         "simulated_time_s": float(run.t_s[-1] - run.t_s[0]),
     }
@@ -144,6 +168,23 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             f"{'' if args.no_rrd else ', run.rrd'})"
         )
     return 0
+
+
+def write_controller(folder: Path, kind: str, ctrl: Any, design: ControllerDesign) -> dict:
+    """What repeats the controller: its parameters (SI), the ZN gains if tuned, and the SMC's
+    ARX model as ``smc_model.json`` (``--model`` reads it back)."""
+    import dataclasses
+
+    params = getattr(ctrl, "params", None)
+    info: dict[str, Any] = {"kind": kind}
+    if dataclasses.is_dataclass(params):
+        info["params"] = dataclasses.asdict(params)
+    if design.tuning is not None:
+        info["ziegler_nichols"] = design.zn_summary()
+    if kind == "smc" and design.model is not None:
+        design.model.save(folder / "smc_model.json")
+        info["model_file"] = "smc_model.json"
+    return info
 
 
 def _attach_impedance_reference(run, args: argparse.Namespace) -> None:
@@ -201,9 +242,20 @@ def register_model(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
+    import os
+
     from twin import viz
 
-    return viz.view(Path(args.target), serve=args.serve)
+    target = Path(args.target)
+    if not (target.is_dir() or target.is_file()):
+        raise FileNotFoundError(2, "no such run folder or .rrd file", str(target))
+    if not args.serve and sys.platform.startswith("linux"):
+        if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise UserError(
+                "no display (DISPLAY and WAYLAND_DISPLAY are unset); allowed: a desktop session,"
+                f" or twin view --serve {args.target} for a web viewer"
+            )
+    return viz.view(target, serve=args.serve)
 
 
 def register_view(sub: argparse._SubParsersAction) -> None:
@@ -212,6 +264,6 @@ def register_view(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--serve",
         action="store_true",
-        help="serve a web viewer on 127.0.0.1 instead of opening a window",
+        help="serve a web viewer on 127.0.0.1 until Ctrl-C instead of opening a window",
     )
     p.set_defaults(handler=cmd_view)
