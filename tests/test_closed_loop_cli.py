@@ -43,13 +43,15 @@ def test_compare_cli_writes_the_table_folder_and_figure(tmp_path):
     assert "done: pid_zn" in proc.stderr
 
 
-def test_perturbation_parser_names_the_allowed_values():
+def test_perturbation_parser_keeps_the_old_short_names():
     from twin.experiments.jobs import parse_perturbation, perturbed
 
-    assert parse_perturbation("youngs_modulus=-20%") == ("youngs_modulus", pytest.approx(-0.2))
-    cfg = perturbed(TwinConfig(), [("plate_mass", 0.5)])
+    (p,) = parse_perturbation("youngs_modulus=-20%")
+    assert (p.key, p.relative) == ("body.youngs_modulus_pa", True)
+    assert p.value == pytest.approx(-0.2, rel=1e-12)
+    cfg = perturbed(TwinConfig(), [parse_perturbation("plate_mass=+50%")])
     assert cfg.body.plate_mass_kg == pytest.approx(1.5 * TwinConfig().body.plate_mass_kg)
-    with pytest.raises(ConfigError, match="allowed: NAME"):
+    with pytest.raises(ConfigError, match="stiffness"):
         parse_perturbation("stiffness=-20%")
 
 

@@ -10,6 +10,7 @@ from typing import Any
 
 from twin.cli.args import add_config_arguments, add_controller_arguments, add_output_arguments
 from twin.cli.config import config_from_args
+from twin.cli.control_args import add_perturb_argument, add_smc_argument
 from twin.cli.output import print_json, say
 from twin.experiments.design import ControllerDesign
 from twin.experiments.jobs import PID_GAIN_PA_PER_RAD_S
@@ -25,6 +26,8 @@ def controller_params(args: argparse.Namespace) -> dict[str, Any]:
         p_smc: dict[str, Any] = {"m": args.m, "b": args.b, "k_bar": args.k}
         if getattr(args, "gain_ratio", None) is not None:
             p_smc["gain_ratio"] = args.gain_ratio
+        if getattr(args, "smc", "robust") != "robust":
+            p_smc["variant"] = args.smc
         return p_smc
     if args.controller == "pid":
         p: dict[str, Any] = {"epsilon_rad_s": args.deadband * DEG}
@@ -93,15 +96,18 @@ def _closing_view(session, view):
 
 # ---- simulate ------------------------------------------------------------------------------
 def cmd_simulate(args: argparse.Namespace) -> int:
+    from twin.cli.control_args import perturbations
     from twin.cli.runfolder import new_run_dir, write_run
     from twin.experiments.episode import DeactuationSpec, run_deactuation
     from twin.experiments.metrics import deactuation_metrics, format_metrics_table
+    from twin.experiments.perturb import perturbed
     from twin.physics.body import body_names, geometry_meta
 
-    cfg = config_from_args(args)
-    ctrl = controller_design(args, cfg).controller(
+    design_cfg = config_from_args(args)
+    ctrl = controller_design(args, design_cfg).controller(
         args.controller, controller_params(args), allow_negative=not args.no_opposite
     )
+    cfg = perturbed(design_cfg, perturbations(args))  # the plant (--perturb: not the design)
     spec = DeactuationSpec.from_config(cfg.experiment, opposite_chamber=not args.no_opposite)
     folder = new_run_dir("simulate", args.out)
     plant, session, plant_name = open_plant(args, cfg, folder, spec.chamber)
@@ -149,6 +155,8 @@ def register_simulate(sub: argparse._SubParsersAction) -> None:
     add_config_arguments(p)
     add_controller_arguments(p)
     add_output_arguments(p)
+    add_perturb_argument(p)
+    add_smc_argument(p)
     p.add_argument(
         "--rig", metavar="PORT", help="run on the serial rig at PORT instead of the twin"
     )

@@ -10,24 +10,29 @@ from typing import Any
 
 from twin.cli.args import add_config_arguments, add_output_arguments
 from twin.cli.config import config_from_args
+from twin.cli.control_args import (
+    add_perturb_argument,
+    add_smc_argument,
+    perturbations,
+    smc_variant,
+)
 from twin.cli.output import print_json
 from twin.cli.output import progress as _progress
 from twin.cli.runfolder import new_run_dir
 from twin.experiments.design import ControllerDesign
 from twin.experiments.episode import DeactuationSpec, run_deactuation
 from twin.experiments.jobs import (
-    PERTURBABLE,
     PID_GAIN_PA_PER_RAD_S,
     RunJob,
     check_finite,
     compare_jobs,
     design,
     metrics_of,
-    parse_perturbation,
     perturbed,
     run_all,
     sweep_jobs,
 )
+from twin.experiments.perturb import describe_all
 from twin.experiments.runlog import RunRecord
 from twin.figures.deactuation import write_figure
 from twin.physics.config import ConfigError, TwinConfig
@@ -117,7 +122,7 @@ def _finish(args, kind: str, runs, cfg_plant, info, title) -> int:
 def cmd_compare(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     nominal = config_from_args(args)
-    perturbs = [parse_perturbation(p) for p in (args.perturb or [])]
+    perturbs = perturbations(args)
     plant_cfg = perturbed(nominal, perturbs)
     if args.model:
         from controllers.arx_model import ArxModel
@@ -134,7 +139,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     _progress(
         "running 6 deactuations" + (f" on the perturbed twin {args.perturb}" if perturbs else "")
     )
-    extra = {"gain_ratio": args.gain_ratio} if args.gain_ratio is not None else None
+    extra = smc_variant(args)
+    if args.gain_ratio is not None:
+        extra["gain_ratio"] = args.gain_ratio
     jobs = compare_jobs(nominal, plant_cfg, model, zn, smc_extra=extra)
     if args.rig:
         args.out = str(new_run_dir("compare", args.out))
@@ -144,7 +151,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     info = {
         "command": "compare",
         "plant": f"rig {args.rig}" if args.rig else "twin",
-        "perturb": {n: r for n, r in perturbs},
+        "perturb": describe_all(perturbs),
+        "smc": args.smc,
         "zn": zn,
         "pid_gain_pa_per_rad_s": PID_GAIN_PA_PER_RAD_S,
         "smc_model": {"A": model.A.tolist(), "B": model.B.tolist()},
@@ -159,7 +167,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_sweep(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     nominal = config_from_args(args)
-    plant_cfg = perturbed(nominal, [parse_perturbation(p) for p in (args.perturb or [])])
+    plant_cfg = perturbed(nominal, perturbations(args))
     values = [float(v) for v in args.values]
     if not values or not all(math.isfinite(v) and v >= 0 for v in values):
         raise ConfigError(f"--values {args.values}; allowed: one or more finite numbers >= 0")
@@ -173,7 +181,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         model = None
     else:
         model, _ = design(nominal, True, False, _progress)
-    base = {"m": args.m, "b": args.b, "k_bar": args.k}
+    base = {"m": args.m, "b": args.b, "k_bar": args.k, **smc_variant(args)}
     _progress(f"running {len(values)} deactuations, {args.param} = {args.values}")
     runs = run_all(sweep_jobs(nominal, plant_cfg, args.param, values, model, base), _progress)
     info = {
@@ -181,6 +189,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         "param": args.param,
         "values": values,
         "base": base,
+        "perturb": describe_all(perturbations(args)),
         "wall_time_s": time.perf_counter() - t0,
     }
     title = f"deactuation: figure 7, {args.param} varied"
@@ -193,13 +202,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_config_arguments(p)
     add_output_arguments(p)
-    p.add_argument(
-        "--perturb",
-        action="append",
-        metavar="NAME=+-X%",
-        help="run on a perturbed twin (controllers designed on the nominal one):"
-        f" {', '.join(PERTURBABLE)}; repeatable",
-    )
+    add_perturb_argument(p)
+    add_smc_argument(p)
     p.add_argument("--rig", metavar="PORT", help="run the same controllers on the rig at PORT")
     p.add_argument(
         "--gain-ratio",
@@ -239,10 +243,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--m", type=float, default=1.0, help="impedance m of the other runs (1)")
     s.add_argument("--b", type=float, default=20.0, help="impedance b [1/s] (20)")
     s.add_argument("--k", type=float, default=500.0, help="impedance k_bar [1/s^2] (500)")
-    s.add_argument(
-        "--perturb",
-        action="append",
-        metavar="NAME=+-X%",
-        help="run on a perturbed twin (SMC model from the nominal one)",
-    )
+    add_perturb_argument(s)
+    add_smc_argument(s)
     s.set_defaults(handler=cmd_sweep)

@@ -51,7 +51,7 @@ def _user_error_types() -> tuple[type[BaseException], ...]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from twin.cli import commands, compare, identify, rig, trajectory
+    from twin.cli import commands, compare, identify, rig, robustness, trajectory
 
     parser = argparse.ArgumentParser(
         prog="twin", description="softtwin: digital twin of a pneumatic six-chamber soft robot"
@@ -62,6 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     commands.register_model(sub)
     identify.register(sub)
     compare.register(sub)
+    robustness.register(sub)
     trajectory.register(sub)
     rig.register_emulate(sub)
     commands.register_view(sub)

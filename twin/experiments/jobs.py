@@ -19,48 +19,28 @@ import numpy as np
 from twin.experiments.design import ControllerDesign
 from twin.experiments.episode import DeactuationSpec, impedance_reference, run_deactuation
 from twin.experiments.metrics import deactuation_metrics
+from twin.experiments.perturb import ALIASES, Perturbation, parse_perturbation  # noqa: F401
+from twin.experiments.perturb import perturbed as _perturbed
 from twin.experiments.runlog import RunRecord
-from twin.physics.config import ConfigError, TwinConfig
+from twin.physics.config import TwinConfig
 
 DEG = math.pi / 180.0
 # PID output gain of the paper's runs (eq. 17 gives none): 1.2 kPa per rad/s puts the overshoot of
 # both of the paper's (k1, k2) pairs near SMC b = 20's, as in figure 8d.
 PID_GAIN_PA_PER_RAD_S = 1200.0
 PAPER_SMC = {"m": 1.0, "k_bar": 500.0}
-PERTURBABLE = {
-    "youngs_modulus": ("body", "youngs_modulus_pa"),
-    "damping": ("body", "damping_beta_s"),
-    "plate_mass": ("body", "plate_mass_kg"),
-}
+PERTURBABLE = ALIASES  # the short names of --perturb (any config key works too)
 MAX_WORKERS = 2
 
 
 # ---- configurations -----------------------------------------------------------------------
-def parse_perturbation(text: str) -> tuple[str, float]:
-    """``name=+-X%`` -> (name, relative change); names from ``PERTURBABLE``."""
-    name, sep, value = text.partition("=")
-    name = name.strip().replace("-", "_")
-    if not sep or name not in PERTURBABLE or not value.strip().endswith("%"):
-        raise ConfigError(
-            f"--perturb {text!r}; allowed: NAME=+-X% with NAME one of {', '.join(PERTURBABLE)}"
-        )
-    try:
-        rel = float(value.strip()[:-1]) / 100.0
-    except ValueError:
-        raise ConfigError(f"--perturb {text!r}; allowed: a number before %, e.g. -20%") from None
-    if not -1.0 < rel < 10.0 or not math.isfinite(rel):
-        raise ConfigError(f"--perturb {text!r} = {rel * 100:g}%; allowed: > -100% and < 1000%")
-    return name, rel
-
-
-def perturbed(cfg: TwinConfig, perturbations: list[tuple[str, float]]) -> TwinConfig:
-    """``cfg`` with each named parameter scaled by (1 + relative change)."""
-    for name, rel in perturbations:
-        section, field = PERTURBABLE[name]
-        sec = getattr(cfg, section)
-        sec = dataclasses.replace(sec, **{field: getattr(sec, field) * (1.0 + rel)})
-        cfg = dataclasses.replace(cfg, **{section: sec})
-    return cfg
+def perturbed(cfg: TwinConfig, perturbations: list) -> TwinConfig:
+    """``cfg`` with ``perturbations`` applied (``Perturbation`` items or lists of them, as
+    ``parse_perturbation`` returns)."""
+    flat: list[Perturbation] = []
+    for p in perturbations:
+        flat.extend(p if isinstance(p, list | tuple) else [p])
+    return _perturbed(cfg, flat)
 
 
 def with_actuation(cfg: TwinConfig, pressure_pa: float) -> TwinConfig:

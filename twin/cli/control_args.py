@@ -1,0 +1,39 @@
+"""Options shared by simulate, compare, sweep and robustness: ``--perturb`` and ``--smc``."""
+
+from __future__ import annotations
+
+import argparse
+
+from controllers.smc_params import VARIANTS
+from twin.experiments.perturb import ALIASES, Perturbation, parse_all
+
+PERTURB_HELP = (
+    "run on a perturbed plant, the controllers designed on the nominal twin:"
+    " SECTION.KEY=+-X%% (relative) or SECTION.KEY=VALUE (absolute, SI) for any config key,"
+    f" or an alias ({', '.join(ALIASES)}); repeatable, combined in order"
+)
+
+
+def add_perturb_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--perturb", action="append", default=[], metavar="KEY=+-X%", help=PERTURB_HELP)
+
+
+def add_smc_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--smc",
+        choices=tuple(VARIANTS),
+        default="robust",
+        help="SMC law: robust (default design, docs/control.md) or paper (eqs. 3, 8, 11-13, 15"
+        " exactly, G/delta = 0.8)",
+    )
+
+
+def perturbations(args: argparse.Namespace) -> list[Perturbation]:
+    """The parsed ``--perturb`` options (ConfigError: one line)."""
+    return parse_all(getattr(args, "perturb", None))
+
+
+def smc_variant(args: argparse.Namespace) -> dict[str, str]:
+    """``{"variant": ...}`` for the SMC parameters, empty for the default."""
+    v = getattr(args, "smc", "robust")
+    return {} if v == "robust" else {"variant": v}

@@ -1,0 +1,262 @@
+"""Monte Carlo robustness study: controllers designed once on the nominal twin, run on N twins.
+
+Each draw i samples EVERY parameter below independently and uniformly within its range, from a
+generator seeded by (seed, i) alone, so a draw does not depend on the number of workers or on
+the order the draws run in. The ranges are issue 10's scenario table, as intervals:
+
+==========================  ======================================  =====================
+parameter                   config key(s)                           range (x nominal)
+==========================  ======================================  =====================
+Young's modulus             body.youngs_modulus_pa                  0.8 .. 1.2
+Rayleigh damping            body.damping_beta_s                     0.7 .. 1.3
+plate mass                  body.plate_mass_kg                      0.5 .. 1.5
+inflate conductance         pneumatics.inflate_conductance_m3_s_pa  0.7 .. 1.3
+exhaust conductance         pneumatics.exhaust_conductance_m3_s_pa  0.7 .. 1.3 (own draw)
+supply pressure             pneumatics.supply_pressure_pa           0.9 .. 1.0
+valve delay                 pneumatics.valve_delay_s                1.0 .. 2.0
+sensor (``sensor="mixed"``) the bluetooth preset's sensor           with probability 1/2
+==========================  ======================================  =====================
+
+``sensor``: "ideal" (the config's sensor in every draw), "bluetooth" (the paper's HC-05 link in
+every draw) or "mixed". The sensor's own noise and drops are seeded by the config, identical
+for every controller of a draw. Metrics are on the TRUE plate angle (the twin's body, not the
+sensor): overshoot, residual vibration, 2 % settling (``twin.experiments.metrics``), the
+largest |angle| and the valve switches per second over the last second. A controller "beats
+open loop" on a metric when it is lower than open loop's on the same draw (overshoot, settling)
+or at most half of it (residual vibration); on a draw when it beats it on all three.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+import numpy as np
+
+from twin.experiments.design import ControllerDesign
+from twin.experiments.episode import DeactuationSpec, run_deactuation
+from twin.experiments.metrics import deactuation_metrics
+from twin.physics.config import ConfigError, TwinConfig, preset
+
+RANGES: dict[str, tuple[tuple[str, ...], float, float]] = {
+    "youngs_modulus": (("body.youngs_modulus_pa",), 0.8, 1.2),
+    "damping": (("body.damping_beta_s",), 0.7, 1.3),
+    "plate_mass": (("body.plate_mass_kg",), 0.5, 1.5),
+    "inflate_conductance": (("pneumatics.inflate_conductance_m3_s_pa",), 0.7, 1.3),
+    "exhaust_conductance": (("pneumatics.exhaust_conductance_m3_s_pa",), 0.7, 1.3),
+    "supply": (("pneumatics.supply_pressure_pa",), 0.9, 1.0),
+    "valve_delay": (("pneumatics.valve_delay_s",), 1.0, 2.0),
+}
+SENSORS = ("ideal", "bluetooth", "mixed")
+METRICS = ("overshoot_deg", "residual_deg", "settling_s")
+DEG = math.pi / 180.0
+
+
+def draw_config(nominal: TwinConfig, seed: int, index: int, sensor: str = "ideal"):
+    """(plant config, {parameter: factor, "bluetooth": 0/1}) of draw ``index`` for ``seed``."""
+    if sensor not in SENSORS:
+        raise ConfigError(f"sensor = {sensor!r}; allowed: {', '.join(SENSORS)}")
+    rng = np.random.default_rng([int(seed), int(index)])
+    factors = {name: float(rng.uniform(lo, hi)) for name, (_, lo, hi) in RANGES.items()}
+    bt = sensor == "bluetooth" or (sensor == "mixed" and bool(rng.random() < 0.5))
+    overrides: dict[str, Any] = {}
+    for name, (keys, _, _) in RANGES.items():
+        for key in keys:
+            section, field = key.split(".")
+            overrides[key] = getattr(getattr(nominal, section), field) * factors[name]
+    cfg = nominal.with_overrides(overrides)
+    if bt:
+        cfg = dataclasses.replace(cfg, sensor=preset("bluetooth").sensor)
+    return cfg, {**factors, "bluetooth": int(bt)}
+
+
+class TrueAngleRecorder:
+    """A Plant wrapper that logs the TRUE signed plate angle [rad] after every reset/advance."""
+
+    def __init__(self, plant, chamber: int) -> None:
+        self.plant, self.chamber = plant, chamber
+        self.control_period_s = plant.control_period_s
+        self.true_rad: list[float] = []
+
+    def _true(self) -> None:
+        from twin.physics.sensor import tilt_from_quat
+        from twin.plant import CHAMBER_SPACING_RAD
+
+        p = self.plant
+        angle, direction = tilt_from_quat(p.data.sensordata[p._quat_adr : p._quat_adr + 4])
+        away = self.chamber * CHAMBER_SPACING_RAD + math.pi
+        self.true_rad.append(angle * math.cos(direction - away))
+
+    def reset(self, initial):
+        m = self.plant.reset(initial)
+        self.true_rad = []
+        self._true()
+        return m
+
+    def write(self, command) -> None:
+        self.plant.write(command)
+
+    def advance(self) -> None:
+        self.plant.advance()
+        self._true()
+
+    def read(self):
+        return self.plant.read()
+
+
+def true_angle_run(cfg: TwinConfig, controller) -> tuple[Any, np.ndarray]:
+    """(RunRecord, true signed angle [rad] per sample) of the default deactuation on ``cfg``."""
+    from twin.physics.twin_plant import TwinPlant
+
+    spec = DeactuationSpec.from_config(cfg.experiment)
+    plant = TrueAngleRecorder(TwinPlant(cfg), spec.chamber)
+    try:
+        run = run_deactuation(plant, controller, spec)
+    finally:
+        plant.plant.close()
+    return run, np.asarray(plant.true_rad)
+
+
+def true_metrics(run, true: np.ndarray) -> dict[str, float]:
+    """Overshoot, residual, settling of the true angle, and the last second's max |angle| and
+    valve switches per second."""
+    k0, dt = run.release_index, run.dt
+    mt = deactuation_metrics(run.t_s, true, k0)
+    n_last = round(1.0 / dt)
+    switches = int(np.count_nonzero(np.diff(run.valve_state[-n_last - 1 :].astype(int), axis=0)))
+    return {
+        "overshoot_deg": float(mt["overshoot_deg"]),
+        "residual_deg": float(mt["residual_vibration_deg"]),
+        "settling_s": float(mt["settling_time_s"]),
+        "last_s_max_abs_deg": float(np.max(np.abs(true[-n_last:])) / DEG),
+        "switches_per_s_last_s": switches / (n_last * dt),
+    }
+
+
+@dataclasses.dataclass(frozen=True)
+class DrawJob:
+    """Draw ``index``: every controller of ``controllers`` (label -> (kind, SI params))."""
+
+    index: int
+    seed: int
+    sensor: str
+    nominal: TwinConfig  # the base of the plant draws (may itself be --perturb'ed)
+    controllers: dict[str, tuple[str, dict[str, Any]]]
+    design_cfg: TwinConfig  # the nominal twin the controllers were designed on
+    model: Any = None
+
+
+def run_draw(job: DrawJob) -> dict[str, Any]:
+    """Worker: one plant draw, every controller on it. Returns factors, rows and true angles."""
+    cfg, factors = draw_config(job.nominal, job.seed, job.index, job.sensor)
+    design = ControllerDesign(job.design_cfg, model=job.model)
+    rows, traces, t = [], {}, None
+    for label, (kind, params) in job.controllers.items():
+        ctrl = design.controller(kind, params)
+        run, true = true_angle_run(cfg, ctrl)
+        rows.append({"draw": job.index, "controller": label, **true_metrics(run, true)})
+        k0 = run.release_index
+        traces[label] = (true[k0:] / DEG).astype(np.float32)
+        t = run.t_s[k0:] - run.t_s[k0]
+    return {"draw": job.index, "factors": factors, "rows": rows, "traces": traces, "t_s": t}
+
+
+def run_draws(jobs: list[DrawJob], workers: int = 2, on_done=None) -> list[dict[str, Any]]:
+    """Every draw on ``workers`` processes; results in draw order (``on_done()`` per draw)."""
+    if workers <= 1 or len(jobs) <= 1:
+        out = []
+        for j in jobs:
+            out.append(run_draw(j))
+            if on_done:
+                on_done()
+        return out
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(run_draw, j) for j in jobs]
+        out = []
+        for f in futures:
+            out.append(f.result())
+            if on_done:
+                on_done()
+        return out
+
+
+def beats(row: dict[str, float], open_row: dict[str, float]) -> dict[str, bool]:
+    """Per metric: does ``row`` beat open loop (overshoot, settling lower; residual <= half)?"""
+    return {
+        "overshoot_deg": row["overshoot_deg"] < open_row["overshoot_deg"],
+        "residual_deg": row["residual_deg"] <= 0.5 * open_row["residual_deg"],
+        "settling_s": row["settling_s"] < open_row["settling_s"],
+    }
+
+
+def summarize(results: list[dict[str, Any]], labels: list[str]) -> dict[str, dict[str, Any]]:
+    """Per controller: share of draws beating open loop per metric and on all three, median and
+    worst (largest) of each metric, worst last-second |angle|, draws within 0.5 deg there."""
+    opens = {r["draw"]: row for r in results for row in r["rows"] if row["controller"] == "open"}
+    out: dict[str, dict[str, Any]] = {}
+    for label in labels:
+        rows = [row for r in results for row in r["rows"] if row["controller"] == label]
+        s: dict[str, Any] = {"draws": len(rows)}
+        if label != "open":
+            verdicts = [beats(row, opens[row["draw"]]) for row in rows]
+            for m in METRICS:
+                s[f"beats_{m}"] = sum(v[m] for v in verdicts) / len(rows)
+            s["beats_all"] = sum(all(v.values()) for v in verdicts) / len(rows)
+            s["failed_draws"] = [
+                row["draw"] for row, v in zip(rows, verdicts, strict=True) if not all(v.values())
+            ]
+        for m in (*METRICS, "last_s_max_abs_deg", "switches_per_s_last_s"):
+            vals = np.array([row[m] for row in rows])
+            s[f"median_{m}"] = float(np.median(vals))
+            s[f"worst_{m}"] = float(np.max(vals))
+        s["quiet_last_s"] = sum(row["last_s_max_abs_deg"] <= 0.5 for row in rows) / len(rows)
+        out[label] = s
+    return out
+
+
+def study_controllers(
+    p_max_pa: float, zn: dict[str, float] | None, smc_extra: dict[str, Any] | None = None
+) -> dict[str, tuple[str, dict[str, Any]]]:
+    """Open loop, SMC b = 20 and b = 25 (m = 1, k_bar = 500) and the ZN PID (if ``zn``)."""
+    smc = {"m": 1.0, "k_bar": 500.0, "p_max_pa": p_max_pa, **(smc_extra or {})}
+    out: dict[str, tuple[str, dict[str, Any]]] = {
+        "open": ("open", {}),
+        "smc_b20": ("smc", {**smc, "b": 20.0}),
+        "smc_b25": ("smc", {**smc, "b": 25.0}),
+    }
+    if zn is not None:
+        pid = {k: zn[k] for k in ("k1", "k2", "gain_pa_per_rad_s")}
+        out["pid_zn"] = ("pid", {**pid, "p_max_pa": p_max_pa})
+    return out
+
+
+def run_study(
+    design_cfg: TwinConfig,
+    plant_base: TwinConfig,
+    controllers: dict[str, tuple[str, dict[str, Any]]],
+    model,
+    draws: int = 50,
+    seed: int = 0,
+    sensor: str = "ideal",
+    workers: int = 2,
+    on_done=None,
+) -> dict[str, Any]:
+    """The study: ``draws`` plant draws around ``plant_base``, the controllers designed on
+    ``design_cfg``. Returns {"summary", "rows", "draws" (factors), "traces", "t_s"}."""
+    if int(draws) != draws or draws < 1:
+        raise ConfigError(f"draws = {draws!r}; allowed: an integer >= 1")
+    jobs = [
+        DrawJob(i, seed, sensor, plant_base, controllers, design_cfg, model) for i in range(draws)
+    ]
+    results = run_draws(jobs, workers, on_done)
+    return {
+        "summary": summarize(results, list(controllers)),
+        "rows": [
+            row | {"bluetooth": r["factors"]["bluetooth"]} for r in results for row in r["rows"]
+        ],
+        "draws": [{"draw": r["draw"], **r["factors"]} for r in results],
+        "traces": {r["draw"]: r["traces"] for r in results},
+        "t_s": results[0]["t_s"],
+    }
