@@ -32,75 +32,11 @@ import numpy as np
 
 DEG = math.pi / 180.0
 
-# name -> list of (config key, relative change) or a preset name (sensor link)
-SCENARIOS: dict[str, Any] = {
-    "nominal": [],
-    "E -20%": [("body.youngs_modulus_pa", -0.2)],
-    "E +20%": [("body.youngs_modulus_pa", 0.2)],
-    "damping -30%": [("body.damping_beta_s", -0.3)],
-    "damping +30%": [("body.damping_beta_s", 0.3)],
-    "plate mass -50%": [("body.plate_mass_kg", -0.5)],
-    "plate mass +50%": [("body.plate_mass_kg", 0.5)],
-    "conductances -30%": [
-        ("pneumatics.inflate_conductance_m3_s_pa", -0.3),
-        ("pneumatics.exhaust_conductance_m3_s_pa", -0.3),
-    ],
-    "conductances +30%": [
-        ("pneumatics.inflate_conductance_m3_s_pa", 0.3),
-        ("pneumatics.exhaust_conductance_m3_s_pa", 0.3),
-    ],
-    "supply -10%": [("pneumatics.supply_pressure_pa", -0.1)],
-    "valve delay x2": [("pneumatics.valve_delay_s", 1.0)],
-    "bluetooth": "bluetooth",
-}
-
-
-def scenario_config(nominal, spec):
-    """The plant config of one scenario: ``nominal`` with keys scaled, or a preset's sensor."""
-    from twin.physics.config import preset
-
-    if isinstance(spec, str):
-        return dataclasses.replace(nominal, sensor=preset(spec).sensor)
-    overrides = {}
-    for key, rel in spec:
-        section, name = key.split(".")
-        overrides[key] = getattr(getattr(nominal, section), name) * (1.0 + rel)
-    return nominal.with_overrides(overrides) if overrides else nominal
-
-
-class TrueAngleRecorder:
-    """A Plant wrapper that logs the TRUE signed plate angle [rad] at every ``read``."""
-
-    def __init__(self, plant, chamber: int) -> None:
-        self.plant, self.chamber = plant, chamber
-        self.control_period_s = plant.control_period_s
-        self.true_rad: list[float] = []
-
-    def _true(self) -> None:
-        from twin.physics.sensor import tilt_from_quat
-        from twin.plant import CHAMBER_SPACING_RAD
-
-        p = self.plant
-        q = p.data.sensordata[p._quat_adr : p._quat_adr + 4]
-        angle, direction = tilt_from_quat(q)
-        away = self.chamber * CHAMBER_SPACING_RAD + math.pi
-        self.true_rad.append(angle * math.cos(direction - away))
-
-    def reset(self, initial):
-        m = self.plant.reset(initial)
-        self.true_rad = []
-        self._true()
-        return m
-
-    def write(self, command) -> None:
-        self.plant.write(command)
-
-    def advance(self) -> None:
-        self.plant.advance()
-        self._true()
-
-    def read(self):
-        return self.plant.read()
+from twin.experiments.robustness import (  # noqa: E402
+    SCENARIOS,
+    TrueAngleRecorder,
+    scenario_config,
+)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -49,6 +49,40 @@ RANGES: dict[str, tuple[tuple[str, ...], float, float]] = {
     "supply": (("pneumatics.supply_pressure_pa",), 0.9, 1.0),
     "valve_delay": (("pneumatics.valve_delay_s",), 1.0, 2.0),
 }
+# issue 10's scenario table: name -> [(config key, relative change)] or a preset (its sensor)
+SCENARIOS: dict[str, Any] = {
+    "nominal": [],
+    "E -20%": [("body.youngs_modulus_pa", -0.2)],
+    "E +20%": [("body.youngs_modulus_pa", 0.2)],
+    "damping -30%": [("body.damping_beta_s", -0.3)],
+    "damping +30%": [("body.damping_beta_s", 0.3)],
+    "plate mass -50%": [("body.plate_mass_kg", -0.5)],
+    "plate mass +50%": [("body.plate_mass_kg", 0.5)],
+    "conductances -30%": [
+        ("pneumatics.inflate_conductance_m3_s_pa", -0.3),
+        ("pneumatics.exhaust_conductance_m3_s_pa", -0.3),
+    ],
+    "conductances +30%": [
+        ("pneumatics.inflate_conductance_m3_s_pa", 0.3),
+        ("pneumatics.exhaust_conductance_m3_s_pa", 0.3),
+    ],
+    "supply -10%": [("pneumatics.supply_pressure_pa", -0.1)],
+    "valve delay x2": [("pneumatics.valve_delay_s", 1.0)],
+    "bluetooth": "bluetooth",
+}
+
+
+def scenario_config(nominal: TwinConfig, spec: Any) -> TwinConfig:
+    """The plant of one scenario: ``nominal`` with keys scaled, or with a preset's sensor."""
+    if isinstance(spec, str):
+        return dataclasses.replace(nominal, sensor=preset(spec).sensor)
+    overrides = {}
+    for key, rel in spec:
+        section, name = key.split(".")
+        overrides[key] = getattr(getattr(nominal, section), name) * (1.0 + rel)
+    return nominal.with_overrides(overrides) if overrides else nominal
+
+
 SENSORS = ("ideal", "bluetooth", "mixed")
 METRICS = ("overshoot_deg", "residual_deg", "settling_s")
 DEG = math.pi / 180.0
