@@ -40,7 +40,7 @@ def test_same_seed_same_json_for_one_or_two_workers(two_runs):
 
 
 def test_files_exist_and_the_recording_reads_back(two_runs):
-    info, folder = two_runs[2]
+    _info, folder = two_runs[2]
     for name in ("robustness.csv", "robustness.json", "robustness.png", "robustness.rrd"):
         assert (folder / name).stat().st_size > 0, name
     with open(folder / "robustness.csv") as fh:
