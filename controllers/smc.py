@@ -67,9 +67,20 @@ closest tracking of the twin it was identified on, 1.35-1.45 deg RMS with the 5 
 coupling, but a limit cycle at fine coupling and on E -20 %, damping -30 %, bluetooth).
 ``"robust"`` (default) keeps eqs. 3, 11 and changes what the closed loop (14) showed fragile:
 
-1. Adaptive switching gain (``gain_decay`` = 0.5): G starts at the rule's a delta (a = 0.8)
-   and is halved each time s(k-1) changes sign. Inside the layer s(k) = -a g(k) s(k-1)
-   + c3 d~(k) with g(k) = 0.5^(crossings so far). While reaching (s of one sign: the release
+0. Reference model (``reference_model=True``, ``tracking_pole`` q = 0.7). The surface (8) on the
+   error restarts the eq. 7 response from the robot's state at every step: on a plant that loses
+   energy faster than the target (m = 4: each swing of the twin ends short of the target's) the
+   loop settles early, against figure 7's trend. Instead the target is the eq. 7 free response
+   r(k) from the release at rest (r(k+1) = -(c1 r(k-1) + c2 r(k)) / c3), and the deviation
+   e = y - r is placed on e(k+1) = 2 q e(k) - q^2 e(k-1): a double pole at q, through the same
+   u_eq (11) with (c1, c2, c3) replaced by (q^2, -2 q, 1). With no disturbance the loop follows
+   r(k) exactly (tests/test_controllers_smc_robust.py); q = 0.7 is the fastest decay that
+   keeps the last second within 0.5 deg on all 12 scenarios (q = 0.6: bluetooth 0.57 deg);
+   q = 0.8 is more robust (Monte Carlo) but tracks r only within 2.0 deg RMS.
+1. Adaptive switching gain (``gain_decay`` = 0.7): G starts at the rule's a delta (a = 0.8)
+   and is multiplied by 0.7 each time s(k-1) changes sign. Inside the layer s(k) = -a g(k) s(k-1)
+   + c3 d~(k) with g(k) = 0.7^(crossings so far) (0.5 misses E -20 % at b = 20 by 1.3 deg of
+   residual, 0.9 as well; 0.7 passes all 12 scenarios). While reaching (s of one sign: the release
    transient, the model's largest prediction errors) the full gain pulls s toward the surface
    (s -> c3 d~ / (1 + a) for a slowly varying d~); each crossing shows that the layer's
    alternating pole -a g is being excited, and halving it makes the factor decay
@@ -93,13 +104,13 @@ coupling, but a limit cycle at fine coupling and on E -20 %, damping -30 %, blue
    2 kPa would hold about 2 deg of static bend, but commands that small occur only near rest,
    where venting lets the body's own spring and damping finish the return.
 
-Result (scripts/scenarios.py, fine coupling, designed on the nominal twin): b = 25 beats open
-loop on all 12 scenarios and tracks the eq. 7 free response within 1.34 deg RMS on the nominal
-twin; b = 20 on 11 (E -20 %: residual 13.6 deg vs the 12.0 half of open loop). Everything
-tried, with numbers: docs/control.md. Options not on by default:
+Result (scripts/scenarios.py, converged twin, designed on the nominal twin): b = 20 and b = 25
+beat open loop on all 12 scenarios, the true angle within 0.5 deg in the last second; nominal
+b = 25 tracks the eq. 7 free response within 1.34 deg RMS (b = 20: 1.58); Monte Carlo
+(``twin robustness``) b = 25 beats open loop on 49 of 50 draws. Everything tried, with numbers:
+docs/control.md. Options not on by default:
 ``switching_average`` (u_sw from (s(k-1) + s(k-2)) / 2: poles z^2 + (a/2) z + a/2),
-``reference_model`` with ``tracking_pole`` (track the eq. 7 free response from the release
-with a faster deviation decay), ``sensor_noise_std_rad`` (delta >= 3 sigma of s from sensor
+``sensor_noise_std_rad`` (delta >= 3 sigma of s from sensor
 noise, sigma_s = sigma sqrt(c1^2 + c2^2 + c3^2)).
 
 Refused models (``ModelError``): delay > 0; B_0 = 0 or |B_0| <= 3 B_std[0] when B_std is known;

@@ -5,7 +5,7 @@
 
 Sections: body (bare mj_step of the body model, old vs new), twin (real-time factor beside bare
 mj_step), gas (the plant alone: compiled vs Python gas, worst case and open loop), ident,
-controllers, rig, viz.
+controllers, rig, compare, robustness (`twin robustness`, 50 draws), viz.
 Timings are medians over repeats on this machine, measured in one run; ratios compare numbers
 from the same run. Nothing here is asserted in tests.
 """
@@ -274,6 +274,31 @@ def bench_compare() -> list[dict]:
     ]
 
 
+def bench_robustness() -> list[dict]:
+    """Wall time of ``twin robustness`` (50 draws x 4 controllers, 2 workers, cold process),
+    with the design (ARX + ZN on the nominal twin) and the draws split from its own report."""
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        proc = subprocess.run(
+            [sys.executable, "-m", "twin.cli", "robustness", "--no-rrd", "--out", tmp],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
+        wall = time.perf_counter() - t0
+    line = [x for x in proc.stderr.splitlines() if x.startswith("(design")][-1]
+    words = line.split()  # "(design 2.1 s, draws 11.3 s on 2 workers)"
+    design_s, draws_s = float(words[1]), float(words[4])
+    return [
+        {"name": "twin robustness (50 draws x 4 controllers, 2 workers)", "value": wall,
+         "unit": "s", "note": "cold process, --no-rrd, PNG written; target < 60 s"},
+        {"name": "  of which design (ARX identification + ZN on the nominal twin)",
+         "value": design_s, "unit": "s", "note": "from the command's own report"},
+        {"name": "  of which the 200 deactuations", "value": draws_s, "unit": "s",
+         "note": "from the command's own report"},
+    ]  # fmt: skip
+
+
 def bench_body(repeats: int = 9, nstep: int = 5000) -> list[dict]:
     """Bare ``mj_step`` of the body model: hinge pairs with fixed tendons vs the previous ball
     joints with spatial tendons, 5 and 10 segments, interleaved repeats in one run."""
@@ -317,6 +342,7 @@ SECTIONS: dict[str, Callable[[], list[dict]] | str] = {
     "controllers": "controllers.bench",
     "rig": "twin.rig.bench",
     "compare": bench_compare,
+    "robustness": bench_robustness,
     "viz": "twin.viz.bench",
 }
 
