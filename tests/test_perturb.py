@@ -71,3 +71,26 @@ def test_cli_bad_perturbation_is_one_line_and_exit_2(tmp_path) -> None:
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "body.stiffness" in lines[0] and "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("command", ["simulate", "compare", "sweep", "robustness"])
+def test_smc_flag_selects_the_paper_law(command: str) -> None:
+    from twin.cli.control_args import smc_variant
+    from twin.cli.main import build_parser
+
+    extra = ["--param", "b", "--values", "20"] if command == "sweep" else []
+    args = build_parser().parse_args(
+        [command, *extra, "--smc", "paper", "--perturb", "damping=-30%"]
+    )
+    assert smc_variant(args) == {"variant": "paper"}
+    assert args.perturb == ["damping=-30%"]
+    default = build_parser().parse_args([command, *extra])
+    assert smc_variant(default) == {} and default.perturb == []
+
+
+def test_simulate_smc_paper_builds_the_paper_controller() -> None:
+    from twin.cli.commands import controller_params
+    from twin.cli.main import build_parser
+
+    args = build_parser().parse_args(["simulate", "--controller", "smc", "--smc", "paper"])
+    assert controller_params(args)["variant"] == "paper"
