@@ -26,7 +26,7 @@ VARIANTS: dict[str, dict[str, float | bool]] = {
     },
     "robust": {
         "gain_ratio": 0.8,
-        "dhat_filter_s": 0.02,
+        "dhat_filter_s": 0.025,
         "dhat_nyquist_zero": True,
         "switching_average": False,
         "gain_decay": 0.7,

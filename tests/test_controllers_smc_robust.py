@@ -31,7 +31,7 @@ C1, C2, C3 = M_ / DT**2, -2 * M_ / DT**2 - B_ / DT, M_ / DT**2 + B_ / DT + K_  #
 DEN = np.polymul([1.0, -2 * 0.95 * math.cos(0.25), 0.95**2], [1.0, -0.6])
 A = -DEN[1:]
 B = np.array([2e-7, 1e-7, 0.5e-7])
-TAU = 0.02
+TAU = 0.025
 LAM = DT / (TAU + DT)
 
 
