@@ -92,7 +92,7 @@ coupling, but a limit cycle at fine coupling and on E -20 %, damping -30 %, blue
    MEASURED at each sample, while the body responds to the pressure during the period; a fast
    pressure change leaves a residual that alternates in sign. Fed back one-to-one (eq. 3) it
    drives a +-17 kPa command alternating every period at rest. The mean has a zero at z = -1.
-3. First-order low-pass of d_hat, tau = 20 ms (``dhat_filter_s``; weight Ts / (tau + Ts)): the
+3. First-order low-pass of d_hat, tau = 25 ms (``dhat_filter_s``; weight Ts / (tau + Ts)): the
    Q filter of a disturbance observer. A model gain error eps is fed back through eps Q(z)
    instead of eps (a small-gain argument: the d_hat loop stays stable while |eps Q| < 1 at
    every frequency; |Q| <= 1, Q(-1) = 0 here). On an exact ARX plant the default settles with
@@ -106,7 +106,7 @@ coupling, but a limit cycle at fine coupling and on E -20 %, damping -30 %, blue
 
 Result (scripts/scenarios.py, converged twin, designed on the nominal twin): b = 20 and b = 25
 beat open loop on all 12 scenarios, the true angle within 0.5 deg in the last second; nominal
-b = 25 tracks the eq. 7 free response within 1.34 deg RMS (b = 20: 1.58); Monte Carlo
+b = 25 tracks the eq. 7 free response within 1.27 deg RMS (b = 20: 1.53); Monte Carlo
 (``twin robustness``) b = 25 beats open loop on 49 of 50 draws. Everything tried, with numbers:
 docs/control.md. Options not on by default:
 ``switching_average`` (u_sw from (s(k-1) + s(k-2)) / 2: poles z^2 + (a/2) z + a/2),

@@ -68,9 +68,9 @@ def test_every_run_is_finite(fig8):
 
 @pytest.mark.parametrize(("b", "bound_deg"), [(20.0, 1.65), (25.0, 1.5)])
 def test_smc_follows_the_impedance_model(fig8, b, bound_deg):
-    # issue 10: b = 25 within 1.5 deg RMS over the first second. b = 20 measures 1.58 with the
+    # issue 10: b = 25 within 1.5 deg RMS over the first second. b = 20 measures 1.53 with the
     # reference-model default (1.44 with the former design, which missed E -20 % and m = 4):
-    # the tracking pole 0.7 trades 0.14 deg of nominal tracking for robustness (docs/control.md)
+    # the tracking pole 0.7 trades 0.1 deg of nominal tracking for robustness (docs/control.md)
     assert _impedance_rms_deg(fig8[0][f"smc_b{b:g}"], b) <= bound_deg
 
 
@@ -105,7 +105,7 @@ def test_paper_pid_overshoot_is_comparable_to_smc_b20(fig8, name):
     mt = fig8[1]
     assert 2.0 <= mt[name]["overshoot_deg"] <= 6.0  # paper: about 4 deg
     # the PID gain was chosen to put its overshoot near SMC b = 20's (figure 8d); the robust
-    # default now overshoots 2.65 deg at b = 20 (3.8 before), the PIDs 4.9: within 2.5 deg
+    # default now overshoots 2.8 deg at b = 20 (3.8 before), the PIDs 4.9: within 2.5 deg
     assert abs(mt[name]["overshoot_deg"] - mt["smc_b20"]["overshoot_deg"]) <= 2.5
 
 

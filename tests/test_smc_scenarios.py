@@ -89,5 +89,5 @@ def test_larger_k_bar_larger_amplitude_up_to_the_sampling_limit(sweeps):
     assert swing[0] < swing[1] < swing[2]
     # k_bar = 1000: the target's period 2 pi / sqrt(1000) = 0.20 s is 10 control periods and
     # the pressure lags the command by one of them: the amplitude saturates (40.9 deg measured
-    # vs 41.6 at 750, docs/control.md); it stays above k_bar = 500's
+    # vs 41.2 at 750, docs/control.md); it stays above k_bar = 500's
     assert swing[3] > swing[1]
