@@ -64,7 +64,7 @@ def os_error_message(exc: OSError) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from twin.cli import calibrate, commands, compare, identify, rig, trajectory
+    from twin.cli import calibrate, commands, compare, identify, rig, robustness, trajectory
 
     parser = OneLineParser(
         prog="twin", description="softtwin: digital twin of a pneumatic six-chamber soft robot"
@@ -75,6 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
     commands.register_model(sub)
     identify.register(sub)
     compare.register(sub)
+    robustness.register(sub)
     trajectory.register(sub)
     rig.register_emulate(sub)
     commands.register_view(sub)
