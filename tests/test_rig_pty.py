@@ -33,7 +33,9 @@ def test_handshake_and_ping() -> None:
         drv = connect(emu.path)
         try:
             info = drv.info
-            assert info.protocol_version == 1 and info.n_chambers == 6
+            assert info.protocol_version == 2 and info.n_chambers == 6
+            assert info.runs_on_board(codec.KIND_SMC) and info.runs_on_board(codec.KIND_PID)
+            assert info.ctrl_image_max == 120
             assert info.pressure_fitted == 0x03 and info.chambers_fitted == 0x3F
             assert info.angle_limit_rad == pytest.approx(0.5236, abs=1e-4)
             assert info.watchdog_s == 0.1 and info.telemetry_period_s == 0.02
@@ -46,12 +48,14 @@ def test_handshake_and_ping() -> None:
 
 def test_handshake_retries_through_board_boot() -> None:
     """A Mega resets when the port opens; its bootloader ignores the host for ~1-2 s."""
-    with Emulator("--boot-delay-s", "1.5") as emu:
+    with Emulator("--boot-delay-s", "1.5", "--protocol-version", "1") as emu:
         t0 = time.perf_counter()
         drv = connect(emu.path, handshake_timeout_s=4.0)
         try:
             assert 1.0 < time.perf_counter() - t0 < 3.0
-            assert drv.info.protocol_version == 1
+            # a v1 board (19-byte CAPS) is accepted, without the controller on board
+            assert drv.info.protocol_version == 1 and drv.info.capabilities == 0
+            assert not drv.info.runs_on_board(codec.KIND_SMC)
         finally:
             drv.close()
     with Emulator("--boot-delay-s", "3") as emu, pytest.raises(RigError) as ei:

@@ -44,6 +44,9 @@ def codec_lines() -> list[str]:
         codec.Caps(), codec.Pong(1), codec.Ack(3, 7), codec.Error(4, 5, 9),
         codec.Telemetry(123456, 1, 0, 1234, -9000, 12, 77, (1, 2, 3, 3, 3, 3),
                         (1500, -32768, 0, 0, 0, 0), 99, 2, 1),
+        codec.caps_v2(), codec.CtrlParams(56, bytes(range(56))),
+        codec.CtrlStart(1, 3, 3, 0, 120, 0xBEEF, 2000.0, -0.125), codec.CtrlRef(0.25),
+        codec.CtrlStatus(7, 0.5, -0.25, 12345.5, 40000.0, 1e-3, -2e-4, 752),
     ]  # fmt: skip
     for i, m in enumerate(msgs):
         seq = (i * 4099) & 0xFFFF

@@ -1,7 +1,7 @@
 """Reference for the on-board controllers (firmware/softtwin_rig/controller.c, protocol v2).
 
-``smc_image`` / ``pid_image`` pack a Python controller into the parameter image the host uploads
-with CTRL_PARAMS (docs/rig-protocol.md sec. 8; layout = ``st_smc_params`` / ``st_pid_params``).
+``smc_image`` / ``pid_image`` (``twin.rig.onboard``) pack a Python controller into the image
+the host uploads with CTRL_PARAMS (protocol doc sec. 8; ``st_smc_params``, ``st_pid_params``).
 ``render()`` writes ``controller.txt``: fixed angle (and applied-pressure) sequences and the
 commands the Python controllers (float64) give for them, replayed by
 ``tests/test_firmware_controller.py`` against the C build (float32). The sequences come from
@@ -22,14 +22,12 @@ import struct
 import numpy as np
 
 from controllers.arx_model import ArxModel
-from controllers.base import U_UNITS, Y_UNITS, command_limits
+from controllers.base import U_UNITS, Y_UNITS
 from controllers.impedance import ImpedanceSpec
 from controllers.pid import PidController, PidParams
 from controllers.smc import SmcController, SmcParams
+from twin.rig.onboard import pid_image, smc_image
 
-MAX_ORDER = 8
-SMC_SIZE, PID_SIZE = 120, 36
-KIND = {"smc": 1, "pid": 2}
 DT = 0.02
 N_STEPS = 1000
 
@@ -37,31 +35,6 @@ N_STEPS = 1000
 def f32(x: float) -> float:
     """``x`` rounded to the nearest float32 (as a Python float)."""
     return struct.unpack("<f", struct.pack("<f", x))[0]
-
-
-def smc_image(c: SmcController) -> bytes:
-    """The 120-byte ``st_smc_params`` image of an SmcController (model units, float32)."""
-    m = c.model
-    ys, us = Y_UNITS[m.y_unit], U_UNITS[m.u_unit]
-    lo, hi = command_limits(float(c.params.p_max_pa), bool(c.params.allow_negative))
-    imp = c.impedance
-    a = [float(v) for v in m.A] + [0.0] * (MAX_ORDER - m.n)
-    b = [float(v) for v in m.B] + [0.0] * (MAX_ORDER - m.m)
-    head = [c.dt, lo, hi, c.params.theta_limit_rad, ys, us, m.y_offset, m.u_offset]
-    head += [imp.c1, imp.c2, imp.c3, c.switching_gain * ys, c.boundary_width * ys]
-    out = struct.pack("<29f4B", *head, *a, *b, m.n, m.m, c.input_delay, 0)
-    assert len(out) == SMC_SIZE
-    return out
-
-
-def pid_image(c: PidController) -> bytes:
-    """The 36-byte ``st_pid_params`` image of a PidController."""
-    p = c.params
-    lo, hi = command_limits(float(p.p_max_pa), bool(p.allow_negative))
-    vals = [p.dt, lo, hi, p.theta_limit_rad, p.k1, p.k2, p.gain_pa_per_rad_s, p.epsilon_rad_s]
-    out = struct.pack("<8f4B", *vals, int(p.brake_only), int(p.anti_windup), 0, 0)
-    assert len(out) == PID_SIZE
-    return out
 
 
 def _smc(order: str, unit: str, delay: int, a_ratio: float) -> tuple[SmcController, list, list]:

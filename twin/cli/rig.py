@@ -108,7 +108,8 @@ def _int16(name: str, value: float, scale: float) -> int:
 
 
 def emulator_config(args: argparse.Namespace) -> EmulatorConfig:
-    caps = codec.Caps(
+    make = codec.caps_v2 if args.protocol_version >= 2 else codec.Caps
+    caps = make(
         protocol_version=args.protocol_version,
         chambers_fitted=args.chambers_fitted,
         pressure_fitted=args.pressure_sensors,

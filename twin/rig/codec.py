@@ -1,4 +1,4 @@
-"""Protocol v1 messages <-> payload bytes: type (u8), sequence number (u16), body, CRC-16.
+"""Protocol v2 (and v1) messages <-> payload bytes: type (u8), sequence number (u16), body, CRC-16.
 
 All integers little-endian. CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF) over type+seq+body,
 appended little-endian. Units on the wire are integers (docs/rig-protocol.md); these dataclasses
@@ -15,7 +15,11 @@ from typing import ClassVar
 
 from twin.rig.framing import frame
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2  # the newest this host speaks; it also talks to v1 boards
+PROTOCOL_VERSIONS = (1, 2)
+CAP_SMC, CAP_PID = 0x01, 0x02  # CAPS v2 capability bits: controller on board
+CTRL_OPPOSITE, CTRL_FEED_PRESSURE = 0x01, 0x02  # CTRL_START flags
+KIND_SMC, KIND_PID = 1, 2
 N_CHAMBERS = 6
 PRESSURE_ABSENT = -32768  # int16 marker: chamber has no pressure sensor
 AGE_NONE = 0xFFFF  # sample_age_ms when no sensor sample was ever received
@@ -34,10 +38,14 @@ class MsgType(enum.IntEnum):
     SET_VALVES = 0x05
     SET_PRESSURES = 0x06
     EXHAUST_ALL = 0x07
+    CTRL_PARAMS = 0x08
+    CTRL_START = 0x09
+    CTRL_REF = 0x0A
     CAPS = 0x81
     PONG = 0x82
     ACK = 0x83
     TELEMETRY = 0x84
+    CTRL_STATUS = 0x85
     ERROR = 0x8F
 
 
@@ -51,6 +59,9 @@ class ErrorCode(enum.IntEnum):
     SETPOINT_OUT_OF_RANGE = 7
     SENSOR_LINK_DOWN = 8
     LIMIT_ACTIVE = 9
+    CTRL_ACTIVE = 10
+    CTRL_PARAMS_INVALID = 11
+    CTRL_NOT_RUNNING = 12
 
 
 ERROR_TEXT = {
@@ -63,6 +74,9 @@ ERROR_TEXT = {
     ErrorCode.SETPOINT_OUT_OF_RANGE: "pressure setpoint outside 0..max_pressure",
     ErrorCode.SENSOR_LINK_DOWN: "orientation sensor link down; arming refused",
     ErrorCode.LIMIT_ACTIVE: "angle or pressure above its limit; arming refused",
+    ErrorCode.CTRL_ACTIVE: "parameter upload while the on-board controller runs",
+    ErrorCode.CTRL_PARAMS_INVALID: "controller parameter image refused (length, CRC or value)",
+    ErrorCode.CTRL_NOT_RUNNING: "reference sent while the on-board controller does not run",
 }
 
 
@@ -93,7 +107,7 @@ class RigState(enum.IntEnum):
 
 
 class CodecError(ValueError):
-    """A payload that is not a valid v1 message (CRC, length, type)."""
+    """A payload that is not a valid message (CRC, length, type)."""
 
 
 @dataclass(frozen=True)
@@ -179,11 +193,16 @@ class SetPressures(Message):
         return cls(struct.unpack(cls.FMT, body))
 
 
+CAPS_V1_FMT = "<BBBBBBBHHHhhh"
+
+
 @dataclass(frozen=True)
 class Caps(Message):
+    """CAPS; v1 is 19 bytes, v2 adds the on-board controller's four bytes (23)."""
+
     TYPE = MsgType.CAPS
-    FMT = "<BBBBBBBHHHhhh"
-    protocol_version: int = PROTOCOL_VERSION
+    FMT = CAPS_V1_FMT + "BBBB"
+    protocol_version: int = 1  # the default describes a v1 board; see ``caps_v2``
     fw_major: int = 0
     fw_minor: int = 1
     fw_patch: int = 0
@@ -196,6 +215,32 @@ class Caps(Message):
     angle_limit_cdeg: int = 7000  # the paper's bends reach ~40 deg, inflation overshoots to ~55
     max_pressure_dapa: int = 6000
     pressure_band_dapa: int = 50
+    capabilities: int = 0  # v2: CAP_SMC | CAP_PID
+    ctrl_image_max: int = 0  # v2: bytes of parameter image the board holds
+    ctrl_max_order: int = 0  # v2: largest ARX order n, m
+    ctrl_max_delay: int = 0  # v2: largest input delay [periods]
+
+    def body(self) -> bytes:
+        v = self._fields()
+        if self.protocol_version < 2:
+            return struct.pack(CAPS_V1_FMT, *v[:13])
+        return struct.pack(self.FMT, *v)
+
+    @classmethod
+    def from_body(cls, body: bytes) -> Message:
+        n1, n2 = struct.calcsize(CAPS_V1_FMT), struct.calcsize(cls.FMT)
+        if len(body) == n1:
+            return cls(*struct.unpack(CAPS_V1_FMT, body))
+        if len(body) == n2:
+            return cls(*struct.unpack(cls.FMT, body))
+        raise CodecError(f"CAPS body length = {len(body)}; allowed: {n1} (v1) or {n2} (v2)")
+
+
+def caps_v2(**kw: int) -> Caps:
+    """CAPS of a v2 board with the controller on board (as firmware rig_core.h sends it)."""
+    base = {"protocol_version": 2, "capabilities": CAP_SMC | CAP_PID,
+            "ctrl_image_max": 120, "ctrl_max_order": 8, "ctrl_max_delay": 5}  # fmt: skip
+    return Caps(**{**base, **kw})
 
 
 @dataclass(frozen=True)
@@ -268,11 +313,66 @@ class Telemetry(Message):
         return cls(*v[:7], tuple(v[7:13]), tuple(v[13:19]), *v[19:])
 
 
+@dataclass(frozen=True)
+class CtrlParams(Message):
+    """Bytes of the controller parameter image at ``offset`` (1..58 bytes)."""
+
+    TYPE = MsgType.CTRL_PARAMS
+    offset: int = 0
+    data: bytes = b""
+
+    def body(self) -> bytes:
+        return bytes([self.offset]) + bytes(self.data)
+
+    @classmethod
+    def from_body(cls, body: bytes) -> Message:
+        if not 2 <= len(body) <= 59:
+            raise CodecError(f"CTRL_PARAMS body length = {len(body)}; allowed: 2..59")
+        return cls(body[0], bytes(body[1:]))
+
+
+@dataclass(frozen=True)
+class CtrlStart(Message):
+    TYPE = MsgType.CTRL_START
+    FMT = "<BBBBHHff"
+    kind: int = KIND_SMC
+    chamber: int = 0  # released chamber 0..5
+    flags: int = 0  # CTRL_OPPOSITE | CTRL_FEED_PRESSURE
+    reserved: int = 0
+    image_len: int = 0
+    image_crc: int = 0
+    u0_pa: float = 0.0  # input held before the start [Pa]
+    theta_ref_rad: float = 0.0  # reference at and before the first step [rad]
+
+
+@dataclass(frozen=True)
+class CtrlRef(Message):
+    TYPE = MsgType.CTRL_REF
+    FMT = "<f"
+    theta_ref_rad: float = 0.0  # theta_ref(k+1) [rad]
+
+
+@dataclass(frozen=True)
+class CtrlStatus(Message):
+    """The on-board controller's step, sent after each TELEMETRY while it runs (SI floats)."""
+
+    TYPE = MsgType.CTRL_STATUS
+    FMT = "<I6fH"
+    steps: int = 0  # steps since CTRL_START (1 at the first)
+    theta_rad: float = 0.0  # measured angle the step used [rad]
+    theta_ref_rad: float = 0.0  # theta_ref(k+1) it used [rad]
+    u_cmd_pa: float = 0.0  # SMC: before clipping; PID: gain x sigma [Pa]
+    u_pa: float = 0.0  # the command [Pa]
+    s: float = 0.0  # SMC: s(k-1) [rad-based]; PID: sigma [rad/s]
+    aux: float = 0.0  # SMC: d_hat [rad]; PID: integral [rad s]
+    step_us: int = 0  # duration of the step on the board [us]
+
+
 MESSAGES: dict[int, type[Message]] = {
     m.TYPE: m
     for m in (
         Hello, Ping, Arm, Disarm, SetValves, SetPressures, ExhaustAll,
-        Caps, Pong, Ack, Telemetry, Error,
+        Caps, Pong, Ack, Telemetry, Error, CtrlParams, CtrlStart, CtrlRef, CtrlStatus,
     )
 }  # fmt: skip
 

@@ -36,10 +36,17 @@ class RigInfo:
     angle_limit_rad: float
     max_pressure_pa: float
     pressure_band_pa: float
+    capabilities: int = 0  # v2: codec.CAP_SMC | codec.CAP_PID (0 on a v1 board)
+    ctrl_image_max: int = 0  # v2: parameter image bytes the board holds
 
     @property
     def has_pressure_sensors(self) -> bool:
         return self.pressure_fitted != 0
+
+    def runs_on_board(self, kind: int) -> bool:
+        """True when the board can run controller ``kind`` (codec.KIND_SMC / KIND_PID)."""
+        bit = codec.CAP_SMC if kind == codec.KIND_SMC else codec.CAP_PID
+        return self.protocol_version >= 2 and bool(self.capabilities & bit)
 
 
 @dataclass(frozen=True)
@@ -85,7 +92,7 @@ def sample_from_telemetry(
 
 
 class RigDriver:
-    """Talks protocol v1 to one board; thread-safe for one controlling thread + the reader."""
+    """Talks protocol v1 or v2 to one board; thread-safe for one controlling thread + the reader."""
 
     def __init__(self, port: str, baudrate: int = 115200, ack_timeout_s: float = 0.3) -> None:
         self.port = port
@@ -94,6 +101,8 @@ class RigDriver:
         self.lost_frames = 0  # gaps in the board's sequence numbers
         self.codec_bad = 0  # payloads with a bad CRC, type or length
         self.telemetry_count = 0
+        self.status_count = 0  # CTRL_STATUS frames (v2, controller on board)
+        self._status: tuple[int, codec.CtrlStatus] | None = None  # (telemetry_count, status)
         self._cond = threading.Condition()
         self._tx_seq = 0
         self._rx_seq: int | None = None
@@ -130,6 +139,9 @@ class RigDriver:
                 self._board_last_us = msg.board_time_us
                 self._latest = sample_from_telemetry(msg, seq, now, self._board_us * 1e-6)
                 self.telemetry_count += 1
+            elif isinstance(msg, codec.CtrlStatus):
+                self._status = (self.telemetry_count, msg)
+                self.status_count += 1
             elif isinstance(msg, codec.Caps):
                 self._caps = msg
                 self._caps_seq = seq
@@ -140,7 +152,8 @@ class RigDriver:
                 self._replies[msg.acked_seq] = msg
             elif isinstance(msg, codec.Error):
                 self._replies[msg.offending_seq] = msg
-                if msg.offending_type in (MsgType.SET_VALVES, MsgType.SET_PRESSURES):
+                if msg.offending_type in (MsgType.SET_VALVES, MsgType.SET_PRESSURES,
+                                          MsgType.CTRL_REF):  # fmt: skip
                     self._async_errors.append(msg)
             self._cond.notify_all()
 
@@ -262,10 +275,11 @@ class RigDriver:
             self.lost_frames -= self._lost_at_caps
             self._lost_at_caps = 0
             self._bad_baseline = self._link.deframer.stats.bad_frames + self.codec_bad
-        if caps.protocol_version != codec.PROTOCOL_VERSION:
+        if caps.protocol_version not in codec.PROTOCOL_VERSIONS:
             raise RigError(
                 f"rig at {self.port} speaks protocol version {caps.protocol_version}; this host"
-                f" speaks version {codec.PROTOCOL_VERSION} (update the firmware or the host)"
+                f" speaks versions {', '.join(map(str, codec.PROTOCOL_VERSIONS))} (update the"
+                " firmware or the host)"
             )
         self.info = RigInfo(
             port=self.port,
@@ -280,6 +294,8 @@ class RigDriver:
             angle_limit_rad=caps.angle_limit_cdeg * CDEG2RAD,
             max_pressure_pa=caps.max_pressure_dapa * DAPA2PA,
             pressure_band_pa=caps.pressure_band_dapa * DAPA2PA,
+            capabilities=caps.capabilities if caps.protocol_version >= 2 else 0,
+            ctrl_image_max=caps.ctrl_image_max if caps.protocol_version >= 2 else 0,
         )
         return self.info
 
@@ -349,6 +365,11 @@ class RigDriver:
         if t1 is None:
             raise RigError(f"rig at {self.port}: no PONG within {timeout_s:.2f} s")
         return t1 - t0
+
+    def latest_status(self) -> tuple[int, codec.CtrlStatus] | None:
+        """(telemetry frames counted when it came, the newest CTRL_STATUS) or None."""
+        with self._cond:
+            return self._status
 
     def latest(self) -> RigSample | None:
         with self._cond:

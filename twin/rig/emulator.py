@@ -1,10 +1,11 @@
-"""The virtual rig: a pseudo-terminal that answers protocol v1 as the firmware does.
+"""The virtual rig: a pseudo-terminal that answers protocol v2 (or v1) as the firmware does.
 
 Behind the port: ``twin.rig.safety.RigCore`` (the firmware's state machine, mirrored) and any
 ``twin.plant.Plant`` as the robot, stepped one control period per 20 ms of wall time. The
 orientation sensor's samples reach the core as the Bluetooth sensor lines the board parses, with
 optional latency, jitter and drops. Fault injection on the host link: garbage, dropped and split
-frames, disconnect after N seconds.
+frames, disconnect after N seconds. With protocol v2 the on-board controller runs as on the board:
+the firmware's own controller.c, built for this host (``twin.rig.onboard.CController``).
 
     twin emulate --plant twin            # prints the device path, then serves
 """
@@ -32,7 +33,7 @@ from twin.plant import Command, InitialState, Plant
 from twin.rig import RigError, codec
 from twin.rig.framing import Deframer
 from twin.rig.realtime import enter_realtime
-from twin.rig.safety import MODE_PRESSURE, U32, RigCore, RigState, format_sensor_line
+from twin.rig.safety import MODE_VALVES, U32, RigCore, RigState, format_sensor_line
 
 POLL_S = 0.002  # the core's poll granularity (the Mega's loop() runs far faster)
 
@@ -41,7 +42,7 @@ POLL_S = 0.002  # the core's poll granularity (the Mega's loop() runs far faster
 class EmulatorConfig:
     """Board configuration and fault injection; probabilities per sample or frame."""
 
-    caps: codec.Caps = field(default_factory=codec.Caps)
+    caps: codec.Caps = field(default_factory=codec.caps_v2)  # a v2 board, controller on board
     sensor_latency_s: float = 0.0  # Bluetooth transit [s]
     sensor_jitter_s: float = 0.0  # extra uniform 0..jitter [s]
     sensor_drop: float = 0.0  # probability a sample never arrives
@@ -177,7 +178,7 @@ class VirtualRig:
     def _step_physics(self, now: float) -> None:
         core = self.core
         delegate = self.cfg.regulator == "twin" and self.plant.regulates_pressure
-        if delegate and core.state == RigState.ARMED and core.mode == MODE_PRESSURE:
+        if delegate and core.state == RigState.ARMED and core.mode != MODE_VALVES:
             # --regulator twin: the twin's own valve-level regulator (1 ms, predicting) stands in
             # for the board's band regulator and reports the valve states. The default
             # (firmware) keeps the core's regulator, run on every poll as the board does.
@@ -191,7 +192,7 @@ class VirtualRig:
             self.plant.write(Command.valves(list(core.valves)))
         self.plant.advance()
         m = self.plant.read()
-        if delegate and core.state == RigState.ARMED and core.mode == MODE_PRESSURE:
+        if delegate and core.state == RigState.ARMED and core.mode != MODE_VALVES:
             core.valves = [int(v) for v in m.valve_state]
         fitted = self.cfg.caps.pressure_fitted
         for i, p in enumerate(m.pressure_pa):

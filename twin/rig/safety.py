@@ -1,5 +1,8 @@
 """The firmware's protocol and safety state machine, mirrored in Python for the virtual rig.
 
+Protocol v2's controller on the board (CTRL_* messages, the step at each tick): in
+``twin.rig.safety_onboard``, used when the board's CAPS says version 2.
+
 Line for line the logic of ``firmware/softtwin_rig/rig_core.cpp``; integer arithmetic only, so the
 emulator and the board emit the same bytes for the same inputs (checked by the scenario vectors in
 ``tests/vectors/scenario.txt``). Times are board microseconds as unsigned 32-bit (wrapping).
@@ -15,7 +18,7 @@ from twin.rig.framing import Deframer
 
 U32 = 0xFFFFFFFF
 INFLATE, HOLD, EXHAUST = 1, 2, 3
-MODE_VALVES, MODE_PRESSURE = 0, 1
+MODE_VALVES, MODE_PRESSURE, MODE_CTRL = 0, 1, 2
 SENSOR_LINE_MAX = 40
 HOST_BODY_LEN = {
     MsgType.HELLO: 1,
@@ -110,6 +113,11 @@ class RigCore:
         self.tx_seq = 0
         self.next_tx_us = (now_us + cfg.telemetry_period_us) & U32
         self._line: list[str] | None = None
+        self.onboard = None
+        if cfg.protocol_version >= 2:
+            from twin.rig.safety_onboard import OnBoard
+
+            self.onboard = OnBoard(self)
 
     # ---- inputs -------------------------------------------------------------------------------
     def on_host_bytes(self, data: bytes, now_us: int) -> None:
@@ -169,10 +177,15 @@ class RigCore:
                 self._trip(Fault.ANGLE_LIMIT, now)
             elif self._pressure_over():
                 self._trip(Fault.PRESSURE_LIMIT, now)
-            elif self.mode == MODE_PRESSURE:
+            elif self.mode != MODE_VALVES:  # pressures, or the on-board controller's
                 self._regulate()
         if _due(now, self.next_tx_us):
+            running = self.onboard is not None and self.mode == MODE_CTRL
+            if running and self.state == RigState.ARMED:
+                self.onboard.step(now)  # type: ignore[union-attr]
             self._send_telemetry(now)
+            if self.onboard is not None and self.mode == MODE_CTRL:
+                self._send(self.onboard.status())
             self.next_tx_us = (self.next_tx_us + self.cfg.telemetry_period_us) & U32
             if _due(now, self.next_tx_us):
                 self.next_tx_us = (now + self.cfg.telemetry_period_us) & U32
@@ -263,6 +276,10 @@ class RigCore:
 
     def _handle(self, mtype: int, seq: int, body: bytes, now: int) -> None:
         self.last_host_seq = seq
+        if self.onboard is not None and MsgType.CTRL_PARAMS <= mtype <= MsgType.CTRL_REF:
+            if self.onboard.handle(mtype, seq, body, now):
+                self.last_cmd_us = now
+            return None
         if mtype not in HOST_BODY_LEN:
             return self._error(ErrorCode.UNKNOWN_TYPE, mtype, seq)
         if len(body) != HOST_BODY_LEN[MsgType(mtype)]:
