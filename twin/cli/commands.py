@@ -25,6 +25,8 @@ def controller_params(args: argparse.Namespace) -> dict[str, Any]:
         p_smc: dict[str, Any] = {"m": args.m, "b": args.b, "k_bar": args.k}
         if getattr(args, "gain_ratio", None) is not None:
             p_smc["gain_ratio"] = args.gain_ratio
+        if getattr(args, "smc_variant", None):
+            p_smc["variant"] = args.smc_variant
         return p_smc
     if args.controller == "pid":
         p: dict[str, Any] = {"epsilon_rad_s": args.deadband * DEG}
@@ -107,18 +109,26 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from twin.physics.body import body_names, geometry_meta
 
     cfg = config_from_args(args)
+    check_on_board_args(args)
     ctrl = controller_design(args, cfg).controller(
         args.controller, controller_params(args), allow_negative=not args.no_opposite
     )
+    check_on_board_controller(args, ctrl)
     spec = DeactuationSpec.from_config(cfg.experiment, opposite_chamber=not args.no_opposite)
     folder = new_run_dir("simulate", args.out)
     n_pre = round(spec.pre_release_s / cfg.sim.control_period_s)  # run_deactuation's release row
     plant, session, plant_name = open_plant(args, cfg, folder, spec.chamber, n_pre)
     with session:
+        if getattr(args, "on_board", False):
+            from twin.rig.onboard_run import on_board
+
+            ctrl = on_board(ctrl, plant, spec.chamber, spec.opposite_chamber,
+                            spec.feed_applied_pressure)  # fmt: skip
         run = run_deactuation(
             plant, ctrl, spec, record_bodies=not args.rig,
             meta={"plant": plant_name, "controller": args.controller,
-                  "controller_params": controller_params(args)},
+                  "controller_params": controller_params(args),
+                  "on_board": bool(getattr(args, "on_board", False))},
         )  # fmt: skip
     if not args.rig:
         plant.close()
@@ -146,6 +156,41 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def check_on_board_args(args: argparse.Namespace) -> None:
+    """``--on-board`` needs ``--rig`` (one-line error, exit 2)."""
+    if getattr(args, "on_board", False) and not getattr(args, "rig", None):
+        from twin.rig import RigError
+
+        raise RigError("--on-board needs --rig PORT (the controller runs on the board)")
+
+
+def check_on_board_controller(args: argparse.Namespace, ctrl: Any) -> None:
+    """``--on-board`` with a controller the firmware has no port of: one-line error."""
+    if getattr(args, "on_board", False):
+        from twin.rig import RigError
+        from twin.rig.onboard import not_on_board_reason
+
+        why = not_on_board_reason(ctrl)
+        if why is not None:
+            raise RigError(f"--on-board: {why}")
+
+
+def add_on_board_arguments(p: argparse.ArgumentParser) -> None:
+    """``--on-board`` and ``--smc-variant`` of simulate / compare with ``--rig``."""
+    p.add_argument(
+        "--on-board",
+        action="store_true",
+        help="with --rig: the board runs the controller (protocol v2); the host designs it,"
+        " uploads it, sends the reference, supervises and logs",
+    )
+    p.add_argument(
+        "--smc-variant",
+        choices=("robust", "paper"),
+        default=None,
+        help="SMC design variant (default robust; the on-board port runs paper)",
+    )
+
+
 def _attach_impedance_reference(run, args: argparse.Namespace) -> None:
     if args.controller == "smc":
         from twin.experiments.episode import impedance_reference
@@ -171,6 +216,7 @@ def register_simulate(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="rig runs: serve a live web viewer on 127.0.0.1 (prints its URL)",
     )
+    add_on_board_arguments(p)
     p.set_defaults(handler=cmd_simulate)
 
 

@@ -42,22 +42,31 @@ def run_jobs_on_rig(
 
     Each run streams its samples to ``folder/<label>/rig_stream.csv`` as they arrive; a fault or
     Ctrl-C ends that run with all valves exhausted and the log marked aborted (and stops here).
+    ``--on-board``: the SMC and PID runs execute on the board (open loop has no controller).
     """
-    from twin.cli.commands import open_plant
+    from twin.cli.commands import check_on_board_controller, open_plant
 
     out: dict[str, RunRecord] = {}
     for job in jobs:
         sub = folder / job.label
         sub.mkdir(parents=True, exist_ok=True)
         ctrl = ControllerDesign(job.cfg, model=job.model).controller(job.kind, job.params)
+        board = bool(getattr(args, "on_board", False)) and job.kind != "open"
+        if board:
+            check_on_board_controller(args, ctrl)
         spec = DeactuationSpec.from_config(job.cfg.experiment)
         n_pre = round(spec.pre_release_s / job.cfg.sim.control_period_s)  # the release row
         plant, session, name = open_plant(args, job.cfg, sub, spec.chamber, n_pre)
         with session:
+            if board:
+                from twin.rig.onboard_run import on_board
+
+                ctrl = on_board(ctrl, plant, spec.chamber, spec.opposite_chamber,
+                                spec.feed_applied_pressure)  # fmt: skip
             out[job.label] = run_deactuation(
                 plant, ctrl, spec,
                 meta={"plant": name, "controller": job.kind, "controller_params": job.params,
-                      "label": job.label},
+                      "label": job.label, "on_board": board},
             )  # fmt: skip
         if progress:
             progress(f"  done on the rig: {job.label}")
@@ -117,8 +126,11 @@ def _finish(args, kind: str, runs, cfg_plant, info, title) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    from twin.cli.commands import check_on_board_args
+
     t0 = time.perf_counter()
     nominal = config_from_args(args)
+    check_on_board_args(args)
     perturbs = [parse_perturbation(p) for p in (args.perturb or [])]
     plant_cfg = perturbed(nominal, perturbs)
     if args.model:
@@ -136,8 +148,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     _progress(
         "running 6 deactuations" + (f" on the perturbed twin {args.perturb}" if perturbs else "")
     )
-    extra = {"gain_ratio": args.gain_ratio} if args.gain_ratio is not None else None
-    jobs = compare_jobs(nominal, plant_cfg, model, zn, smc_extra=extra)
+    extra: dict[str, Any] = {} if args.gain_ratio is None else {"gain_ratio": args.gain_ratio}
+    if getattr(args, "smc_variant", None):
+        extra["variant"] = args.smc_variant
+    jobs = compare_jobs(nominal, plant_cfg, model, zn, smc_extra=extra or None)
     if args.rig:
         args.out = str(new_run_dir("compare", args.out))
         runs = run_jobs_on_rig(jobs, args, Path(args.out), _progress)
@@ -203,6 +217,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         f" {', '.join(PERTURBABLE)}; repeatable",
     )
     p.add_argument("--rig", metavar="PORT", help="run the same controllers on the rig at PORT")
+    from twin.cli.commands import add_on_board_arguments
+
+    add_on_board_arguments(p)
     p.add_argument(
         "--gain-ratio",
         type=float,

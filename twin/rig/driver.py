@@ -102,7 +102,7 @@ class RigDriver:
         self.codec_bad = 0  # payloads with a bad CRC, type or length
         self.telemetry_count = 0
         self.status_count = 0  # CTRL_STATUS frames (v2, controller on board)
-        self._status: tuple[int, codec.CtrlStatus] | None = None  # (telemetry_count, status)
+        self._status: tuple[int, codec.CtrlStatus] | None = None  # (board seq, newest status)
         self._cond = threading.Condition()
         self._tx_seq = 0
         self._rx_seq: int | None = None
@@ -140,7 +140,7 @@ class RigDriver:
                 self._latest = sample_from_telemetry(msg, seq, now, self._board_us * 1e-6)
                 self.telemetry_count += 1
             elif isinstance(msg, codec.CtrlStatus):
-                self._status = (self.telemetry_count, msg)
+                self._status = (seq, msg)
                 self.status_count += 1
             elif isinstance(msg, codec.Caps):
                 self._caps = msg
@@ -367,7 +367,7 @@ class RigDriver:
         return t1 - t0
 
     def latest_status(self) -> tuple[int, codec.CtrlStatus] | None:
-        """(telemetry frames counted when it came, the newest CTRL_STATUS) or None."""
+        """(its board sequence number, the newest CTRL_STATUS) or None."""
         with self._cond:
             return self._status
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from twin.plant import Command, CommandMode, InitialState, Measurement, PlantError, ValveState
 from twin.rig import RigError
-from twin.rig.codec import Fault, RigState, describe_faults
+from twin.rig.codec import CtrlRef, CtrlStart, Fault, RigState, describe_faults
 from twin.rig.driver import RigDriver, RigInfo, RigSample, connect
 from twin.rig.realtime import RealtimeGrant, enter_realtime
 from twin.rig.session import StreamingCsvLog, abort_reason
@@ -122,6 +122,7 @@ class RigPlant:
         self.stale_samples = 0
         self.missing_telemetry = 0
         self._closed = False
+        self.onboard_ref: float | None = None  # set: the board's controller runs (CTRL_REF)
 
     # ---- Plant interface ----------------------------------------------------------------------
     def reset(self, initial: InitialState) -> Measurement:
@@ -164,7 +165,11 @@ class RigPlant:
         return self._meas
 
     def write(self, command: Command) -> None:
-        """Send ``command`` now; it is repeated every period until the next ``write``."""
+        """Send ``command`` now; it is repeated every period until the next ``write``. While
+        the on-board controller runs, a pressure command sends CTRL_REF instead (the board
+        computes the setpoints); a valve command stops it (the host takes over)."""
+        if self.onboard_ref is not None and command.mode is not CommandMode.PRESSURE:
+            self.onboard_ref = None
         self._command = command
         self._send()
         self._wrote = True
@@ -178,6 +183,12 @@ class RigPlant:
         self._take_sample()
         if self.log is not None:
             self.log.append(self._meas)  # type: ignore[arg-type]
+
+    def start_on_board(self, start: CtrlStart) -> None:
+        """CTRL_START (ACKed) after the image was uploaded; from now on CTRL_REF each period."""
+        self.driver.request(start)
+        self.onboard_ref = float(start.theta_ref_rad)
+        self._last_tx = time.perf_counter()
 
     def read(self) -> Measurement:
         if self._meas is None:
@@ -275,7 +286,9 @@ class RigPlant:
             self._gaps.append(now - self._last_tx)
         self._last_tx = now
         try:
-            if c.mode is CommandMode.PRESSURE and self.info.pressure_fitted == 0:
+            if self.onboard_ref is not None:
+                self.driver.send(CtrlRef(self.onboard_ref))
+            elif c.mode is CommandMode.PRESSURE and self.info.pressure_fitted == 0:
                 self.driver.set_valves(self._valves_without_sensors(c))
             elif c.mode is CommandMode.PRESSURE:
                 self.driver.set_pressures([float(v) for v in c.values])

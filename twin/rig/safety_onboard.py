@@ -33,9 +33,9 @@ def f32(x: float) -> float:
     return struct.unpack("<f", struct.pack("<f", x))[0]
 
 
-CDEG2RAD = f32(3.14159265358979 / 18000.0)
-SPACING = f32(3.14159265358979 / 3.0)
 PI = f32(3.14159265358979)
+CDEG2RAD = f32(PI / 18000.0)  # as the firmware's float constants: pi in float32, then divided
+SPACING = f32(PI / 3.0)
 TENTH = f32(0.1)
 
 

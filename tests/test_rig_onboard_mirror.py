@@ -1,0 +1,167 @@
+"""The virtual rig's on-board controller (twin.rig.safety_onboard + the firmware's controller.c
+through ctypes) against the firmware's C++ core (host build, tests/driver/core_driver.cpp): the
+same events - handshake, upload, start, a closed loop of 150 periods on a plant driven by the
+board's own commands, refusals, a watchdog trip, a PID run - must give the same bytes out.
+
+The plant's response and every host frame come from the Python side, so both cores see
+identical inputs; any difference in a CAPS, ACK, ERROR, TELEMETRY or CTRL_STATUS byte (the
+float32 signed angle, the command, s, d_hat, the setpoints' rounding, the regulator's valves)
+fails the test.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from twin.rig import codec
+from twin.rig.onboard import controller_image
+from twin.rig.safety import RigCore, format_sensor_line
+
+ROOT = Path(__file__).resolve().parents[1]
+FW = ROOT / "firmware"
+sys.path.insert(0, str(ROOT / "tests" / "vectors"))
+import onboard  # noqa: E402
+
+pytestmark = pytest.mark.skipif(shutil.which("g++") is None, reason="g++ not installed")
+T0, PERIOD = 1_000_000, 20_000
+
+
+@pytest.fixture(scope="module")
+def driver_exe(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    exe = tmp_path_factory.mktemp("mirror") / "core_driver"
+    src = [FW / "tests" / "driver" / "core_driver.cpp", *sorted((FW / "softtwin_rig").glob("*.c*"))]
+    cmd = ["g++", "-std=c++17", "-O1", f"-I{FW / 'softtwin_rig'}", *map(str, src), "-o", str(exe)]
+    build = subprocess.run(cmd, capture_output=True, text=True)
+    assert build.returncode == 0, build.stderr
+    return exe
+
+
+class Pair:
+    """The C++ core and the Python core fed the same events; outputs compared at each."""
+
+    def __init__(self, exe: Path, fitted: int = 0x09) -> None:
+        self.cpp = subprocess.Popen([str(exe)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                    text=True)  # fmt: skip
+        assert self._cpp(f"cfg {fitted} 7000 6000 {T0}") == "ok"
+        self.out = bytearray()
+        self.py = RigCore(codec.caps_v2(pressure_fitted=fitted), T0, self.out.extend)
+        self.seq = 0
+        self.events = 0
+
+    def _cpp(self, line: str) -> str:
+        assert self.cpp.stdin is not None and self.cpp.stdout is not None
+        self.cpp.stdin.write(line + "\n")
+        self.cpp.stdin.flush()
+        return self.cpp.stdout.readline().strip()
+
+    def _both(self, line: str, apply: object) -> bytes:
+        self.out.clear()
+        apply()  # type: ignore[operator]
+        want = self._cpp(line).split()
+        got = self.out.hex() or "-"
+        valves = "".join(str(v) for v in self.py.valves)
+        assert [got, str(int(self.py.state)), str(self.py.faults), valves] == want, line
+        self.events += 1
+        return bytes(self.out)
+
+    def host(self, t: int, msg: codec.Message) -> bytes:
+        data = codec.encode_frame(msg, self.seq)
+        self.seq += 1
+        return self._both(f"host {t} {data.hex()}", lambda: self.py.on_host_bytes(data, t))
+
+    def sensor(self, t: int, angle_deg: float, direction_deg: float) -> None:
+        line = format_sensor_line(angle_deg, direction_deg)
+        text = line.decode().strip()
+        self._both(f"sensor {t} {text}", lambda: self.py.on_sensor_bytes(line, t))
+
+    def pressure(self, t: int, ch: int, dapa: int) -> None:
+        self._both(f"pressure {t} {ch} {dapa}", lambda: self.py.set_pressure_dapa(ch, dapa))
+
+    def poll(self, t: int) -> list[codec.Message]:
+        raw = self._both(f"poll {t}", lambda: self.py.poll(t))
+        from twin.rig.framing import Deframer
+
+        return [codec.decode(p)[1] for p in Deframer().feed(raw)]
+
+    def close(self) -> None:
+        assert self.cpp.stdin is not None
+        self.cpp.stdin.close()
+        self.cpp.wait(timeout=10)
+
+
+def upload_and_start(b: Pair, t: int, ctrl: object, u0: float, flags: int) -> None:
+    kind, image = controller_image(ctrl)
+    for off in range(0, len(image), 56):
+        b.host(t, codec.CtrlParams(off, image[off : off + 56]))
+    b.host(t, codec.CtrlStart(kind, 0, flags, 0, len(image), codec.crc16(image), u0, 0.0))
+
+
+def test_virtual_rig_matches_the_firmware_core_byte_for_byte(driver_exe: Path) -> None:
+    b = Pair(driver_exe)
+    t = T0 + 500
+    b.host(t, codec.Hello())
+    b.host(t, codec.CtrlRef(0.0))  # not armed
+    b.sensor(t + 100, 20.0, 180.0)
+    b.host(t + 200, codec.Arm())
+    b.host(t + 300, codec.CtrlRef(0.0))  # CTRL_NOT_RUNNING
+    py, _, _ = onboard._smc("3,3", "SI", 1, 0.8)
+    kind, image = controller_image(py)
+    b.host(t + 400, codec.CtrlStart(kind, 0, 3, 0, 120, codec.crc16(image), 0.0, 0.0))  # CRC
+    b.host(t + 500, codec.SetPressures((1500, 0, 0, 0, 0, 0)))
+    upload_and_start(b, t + 600, py, 15000.0, codec.CTRL_OPPOSITE | codec.CTRL_FEED_PRESSURE)
+    b.host(t + 700, codec.CtrlParams(0, b"\x00"))  # CTRL_ACTIVE
+    theta, w, p0, p3, steps = math.radians(20.0), 0.0, 1500, 0, 0
+    for k in range(1, 151):
+        tk = T0 + k * PERIOD
+        ang, direction = abs(math.degrees(theta)), (180.0 if theta >= 0 else 0.0) + 0.37 * k
+        b.sensor(tk - 3000, ang, (direction + 180.0) % 360.0 - 180.0)
+        b.pressure(tk - 2500, 0, p0)
+        b.pressure(tk - 2400, 3, p3)
+        b.host(tk - 2000, codec.CtrlRef(0.05 * math.sin(0.1 * k)))
+        for f in b.poll(tk):
+            if isinstance(f, codec.CtrlStatus):
+                steps = f.steps
+                u = f.u_pa
+                p0 += round(0.6 * ((u / 10 if u > 0 else 0) - p0))
+                p3 += round(0.6 * ((-u / 10 if u < 0 else 0) - p3))
+        acc = -80.0 * theta - 4.0 * w + 2e-5 * (p0 - p3) * 10.0
+        w += 0.02 * acc
+        theta += 0.02 * w
+        b.poll(tk + 5000)  # a poll between ticks: the regulator only
+    assert steps == 150 and b.py.state == codec.RigState.ARMED
+    for k in range(151, 160):  # the host falls silent: the watchdog trips, the controller stops
+        b.sensor(T0 + k * PERIOD - 3000, 1.0, 180.0)
+        b.poll(T0 + k * PERIOD)
+    assert b.py.state == codec.RigState.FAULT and b.py.faults & codec.Fault.WATCHDOG
+    b.close()
+    assert b.events > 900
+
+
+def test_virtual_rig_pid_matches_the_firmware_core(driver_exe: Path) -> None:
+    b = Pair(driver_exe, fitted=0x3F)
+    b.sensor(T0 + 100, 30.0, 175.0)
+    b.host(T0 + 200, codec.Arm())
+    pid = onboard.PidController(onboard.PidParams(dt=0.02, k1=3.0, k2=4.0, gain_pa_per_rad_s=2e4,
+                                epsilon_rad_s=0.05, p_max_pa=40e3))  # fmt: skip
+    upload_and_start(b, T0 + 300, pid, 0.0, codec.CTRL_OPPOSITE)
+    theta = math.radians(30.0)
+    for k in range(1, 101):
+        tk = T0 + k * PERIOD
+        theta *= 0.97
+        b.sensor(tk - 3000, math.degrees(theta), 175.0)
+        b.host(tk - 2000, codec.CtrlRef(0.0))
+        frames = b.poll(tk)
+        assert [type(f).__name__ for f in frames] == ["Telemetry", "CtrlStatus"]
+    b.sensor(T0 + 101 * PERIOD - 3000, 75.0, 175.0)  # beyond the angle limit: trips
+    b.host(T0 + 101 * PERIOD - 2000, codec.CtrlRef(0.0))
+    b.poll(T0 + 101 * PERIOD)
+    assert b.py.state == codec.RigState.FAULT and b.py.faults & codec.Fault.ANGLE_LIMIT
+    assert struct.calcsize(codec.CtrlStatus.FMT) == 30
+    b.close()
