@@ -124,12 +124,16 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
             ctrl = on_board(ctrl, plant, spec.chamber, spec.opposite_chamber,
                             spec.feed_applied_pressure)  # fmt: skip
-        run = run_deactuation(
-            plant, ctrl, spec, record_bodies=not args.rig,
-            meta={"plant": plant_name, "controller": args.controller,
-                  "controller_params": controller_params(args),
-                  "on_board": bool(getattr(args, "on_board", False))},
-        )  # fmt: skip
+        try:
+            run = run_deactuation(
+                plant, ctrl, spec, record_bodies=not args.rig,
+                meta={"plant": plant_name, "controller": args.controller,
+                      "controller_params": controller_params(args),
+                      "on_board": bool(getattr(args, "on_board", False))},
+            )  # fmt: skip
+        finally:
+            if hasattr(ctrl, "close"):
+                ctrl.close()
     if not args.rig:
         plant.close()
         run.body_names = body_names(cfg)

@@ -63,11 +63,15 @@ def run_jobs_on_rig(
 
                 ctrl = on_board(ctrl, plant, spec.chamber, spec.opposite_chamber,
                                 spec.feed_applied_pressure)  # fmt: skip
-            out[job.label] = run_deactuation(
-                plant, ctrl, spec,
-                meta={"plant": name, "controller": job.kind, "controller_params": job.params,
-                      "label": job.label, "on_board": board},
-            )  # fmt: skip
+            try:
+                out[job.label] = run_deactuation(
+                    plant, ctrl, spec,
+                    meta={"plant": name, "controller": job.kind, "controller_params": job.params,
+                          "label": job.label, "on_board": board},
+                )  # fmt: skip
+            finally:
+                if board:
+                    ctrl.close()
         if progress:
             progress(f"  done on the rig: {job.label}")
     return out

@@ -103,6 +103,7 @@ class RigDriver:
         self.telemetry_count = 0
         self.status_count = 0  # CTRL_STATUS frames (v2, controller on board)
         self._status: tuple[int, codec.CtrlStatus] | None = None  # (board seq, newest status)
+        self._statuses: list[tuple[int, codec.CtrlStatus, np.ndarray | None]] = []
         self._cond = threading.Condition()
         self._tx_seq = 0
         self._rx_seq: int | None = None
@@ -142,6 +143,9 @@ class RigDriver:
             elif isinstance(msg, codec.CtrlStatus):
                 self._status = (seq, msg)
                 self.status_count += 1
+                t = self._latest  # the TELEMETRY frame of the same tick precedes it
+                same = t is not None and t.seq == (seq - 1) & 0xFFFF
+                self._statuses.append((seq, msg, t.pressure_pa if same else None))
             elif isinstance(msg, codec.Caps):
                 self._caps = msg
                 self._caps_seq = seq
@@ -370,6 +374,12 @@ class RigDriver:
         """(its board sequence number, the newest CTRL_STATUS) or None."""
         with self._cond:
             return self._status
+
+    def drain_statuses(self) -> list[tuple[int, codec.CtrlStatus, np.ndarray | None]]:
+        """Every CTRL_STATUS since the last call: (seq, status, pressures [Pa] of its tick)."""
+        with self._cond:
+            out, self._statuses = self._statuses, []
+        return out
 
     def latest(self) -> RigSample | None:
         with self._cond:

@@ -16,14 +16,17 @@ of every rig run:
 
 The first sample after the release precedes the board's first step: its row holds u0 (the board
 keeps the last setpoints until its first step) and NaN signals. A status that does not arrive
-(lost frame) repeats the last command and counts in ``missing_status``.
+(lost frame) repeats the last command and counts in ``missing_status``. Every CTRL_STATUS
+received, also those of periods whose row repeats a held sample, goes to ``board_status.csv``
+in the run folder (with the signed pressure of the same tick), the board's complete step log.
 """
 
 from __future__ import annotations
 
+import csv
 import math
 import time
-from typing import Any
+from typing import IO, Any
 
 from twin.rig import RigError, codec
 from twin.rig.onboard import IMAGE_CHUNK, controller_image
@@ -73,6 +76,9 @@ class OnBoardController:
         self.steps = 0
         self._u = 0.0
         self._sig = self._nan_signals()
+        self._fh: IO[str] | None = None
+        self._csv: Any = None
+        self.opposite = bool(opposite)
         drv = self.plant.driver
         for off in range(0, len(self.image), IMAGE_CHUNK):
             drv.request(codec.CtrlParams(off, self.image[off : off + IMAGE_CHUNK]))
@@ -91,7 +97,13 @@ class OnBoardController:
         crc = codec.crc16(self.image)
         start = codec.CtrlStart(self.kind, self.chamber, self.flags, 0, len(self.image), crc,
                                 float(u0_pa), ref)  # fmt: skip
+        self.plant.driver.drain_statuses()
         self.plant.start_on_board(start)
+        log = getattr(self.plant, "log", None)
+        if log is not None and self._fh is None:
+            self._fh = (log.dir / "board_status.csv").open("w", newline="")
+            self._csv = csv.writer(self._fh)
+            self._csv.writerow(STATUS_COLUMNS)
         self._u = float(u0_pa)
         self._sig = self._nan_signals()
         self.steps = 0
@@ -103,6 +115,7 @@ class OnBoardController:
         board with the next CTRL_REF."""
         self.plant.onboard_ref = float(theta_ref_next_rad)
         m = self.plant.read()
+        self._log_statuses()
         seq = m.extras.get("seq") if m.extras else None
         status = self._status_after(seq)
         if status is None:
@@ -138,6 +151,31 @@ class OnBoardController:
 
     def signals(self) -> dict[str, float]:
         return dict(self._sig)
+
+    def _log_statuses(self) -> None:
+        got = self.plant.driver.drain_statuses()
+        if self._csv is None or self._fh is None:
+            return
+        c = self.chamber
+        for seq, st, p in got:
+            if p is None:
+                ps = NAN
+            else:
+                ps = float(p[c]) - (float(p[(c + 3) % 6]) if self.opposite else 0.0)
+            vals = (st.theta_rad, st.theta_ref_rad, st.u_cmd_pa, st.u_pa, st.s, st.aux, ps)
+            self._csv.writerow([seq, st.steps, *(f"{v:.9g}" for v in vals), st.step_us])
+        self._fh.flush()
+
+    def close(self) -> None:
+        """Finish ``board_status.csv`` (the statuses still queued included)."""
+        if self._fh is not None:
+            self._log_statuses()
+            self._fh.close()
+            self._fh = self._csv = None
+
+
+STATUS_COLUMNS = ["seq", "steps", "theta_rad", "theta_ref_rad", "u_cmd_pa", "u_pa", "s", "aux",
+                  "p_signed_pa", "step_us"]  # fmt: skip
 
 
 def on_board(ctrl: Any, plant: Any, chamber: int, opposite: bool, feed: bool = True) -> Any:

@@ -1,0 +1,179 @@
+"""``twin simulate --rig <pty> --on-board`` against ``twin emulate`` in a separate process: the
+controller runs on the (virtual) board, whose commands come from the firmware's controller.c.
+
+Checks: the commands in the run's CSV equal what the Python controller (float64, designed the
+same way on the host) gives for the angles the board used and the pressures it measured (1e-5 of
+the command range); the refusals (no --rig, a v1 board, a controller without an on-board port)
+are one line with exit 2; sensor-link loss and the watchdog (the host stalls) still end an
+on-board run with all valves exhausted.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_rig_support import Emulator, env
+
+from controllers.arx_model import ArxModel
+from controllers.pid import PidController, PidParams
+from twin.experiments.design import ControllerDesign
+from twin.experiments.episode import DeactuationSpec, run_deactuation
+from twin.physics.config import TwinConfig
+from twin.plant import PlantError
+from twin.rig.onboard_run import on_board
+from twin.rig.plant import RigPlant
+
+RTOL = 1e-5  # of the command range u_hi - u_lo
+DEG = math.pi / 180
+
+
+def f32(x: float) -> float:
+    return struct.unpack("<f", struct.pack("<f", x))[0]
+
+
+def twin(*argv: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "twin.cli", *argv], capture_output=True,
+                          text=True, cwd=cwd, env=env(), timeout=180)  # fmt: skip
+
+
+def rows(folder: Path) -> tuple[int, list[dict[str, float]]]:
+    with (folder / "timeseries.csv").open() as fh:
+        head = fh.readline()
+        release = int(head.rsplit("release sample", 1)[1])
+        return release, [{k: float(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+
+
+@pytest.fixture
+def model_file(tmp_path: Path) -> Path:
+    # first-order model of test_rig_support.FirstOrderPlant's tilt (0.5 deg/kPa, tau 0.15 s)
+    a = math.exp(-0.02 / 0.15)
+    m = ArxModel(A=[a], B=[(1 - a) * math.radians(0.5) / 1e3], dt=0.02, residual_bound=2e-4)
+    return m.save(tmp_path / "arx.json")
+
+
+def board_steps(folder: Path) -> list[dict[str, float]]:
+    with (folder / "board_status.csv").open() as fh:
+        return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+
+
+def replay(ctrl, folder: Path, feed: bool) -> float:
+    """Largest |u_board - u_python| / range over every step the board reported, the Python
+    controller fed the angle the board used and the pressure it measured at the previous tick;
+    also checks that each row of timeseries.csv logs the board's command of its step."""
+    release, rs = rows(folder)
+    steps = board_steps(folder)
+    u0 = rs[release]["command_kpa"] * 1e3
+    ctrl.reset(f32(rs[release]["signed_angle_deg"] * DEG), u0, theta_ref_rad=0.0)
+    lo, hi = -ctrl.params.p_max_pa, ctrl.params.p_max_pa
+    worst, p_prev = 0.0, None
+    for k, st in enumerate(steps, start=1):
+        assert st["steps"] == k  # every step reported, none lost on the pty
+        th = st["theta_rad"]
+        u = ctrl.step(th, 0.0, u_applied_prev=p_prev) if feed else ctrl.step(th, 0.0)
+        worst = max(worst, abs(u - st["u_pa"]) / (hi - lo))
+        p_prev = st["p_signed_pa"]
+    assert len(steps) >= 100
+    by_step = {int(st["steps"]): st for st in steps}
+    logged = [r for r in rs[release + 1 :] if not math.isnan(r["board_steps"])]
+    assert len(logged) >= 90  # rows whose sample is the one the board's step used
+    for r in logged:
+        st = by_step[int(r["board_steps"])]
+        assert r["command_kpa"] * 1e3 == pytest.approx(st["u_pa"], rel=1e-8, abs=1e-6)
+        assert st["theta_rad"] == pytest.approx(r["signed_angle_deg"] * DEG, abs=1e-6)
+    return worst
+
+
+def test_on_board_smc_and_pid_commands_match_python(tmp_path: Path, model_file: Path) -> None:
+    with Emulator("--pressure-sensors", "all") as emu:
+        smc = twin("simulate", "--rig", emu.path, "--on-board", "--controller", "smc",
+                   "--smc-variant", "paper", "--model", str(model_file), "--no-rrd", "--json",
+                   "--out", "smc", cwd=tmp_path)  # fmt: skip
+        assert smc.returncode == 0, smc.stderr
+        pid = twin("simulate", "--rig", emu.path, "--on-board", "--controller", "pid",
+                   "--k1", "3", "--k2", "4", "--pid-gain", "0.05", "--no-rrd", "--json",
+                   "--out", "pid", cwd=tmp_path)  # fmt: skip
+        assert pid.returncode == 0, pid.stderr
+    design = ControllerDesign(TwinConfig(), model=ArxModel.load(model_file))
+    ctrl = design.controller("smc", {"m": 1.0, "b": 20.0, "k_bar": 500.0, "variant": "paper"})
+    u = np.array([st["u_pa"] for st in board_steps(tmp_path / "smc")])
+    assert np.ptp(u) > 5e3 and (u < 0).any()  # the commands vary: a real test of the arithmetic
+    worst_smc = replay(ctrl, tmp_path / "smc", feed=True)
+    p = {"k1": 3.0, "k2": 4.0, "gain_pa_per_rad_s": 0.05e3 / DEG, "epsilon_rad_s": 0.0}
+    worst_pid = replay(ControllerDesign(TwinConfig()).controller("pid", p), tmp_path / "pid", False)
+    print(f"on-board vs Python: SMC {worst_smc:.3g}, PID {worst_pid:.3g} of the command range")
+    assert worst_smc <= RTOL and worst_pid <= RTOL
+    status = (tmp_path / "smc" / "rig_status.json").read_text()
+    assert '"exhaust_all": "confirmed"' in status and '"disarm": "confirmed"' in status
+
+
+@pytest.mark.parametrize(
+    ("emu_args", "argv", "why"),
+    [
+        ((), ["--controller", "pid", "--k1", "3", "--k2", "4"], "needs --rig"),
+        (("--protocol-version", "1"), ["--controller", "pid", "--k1", "3", "--k2", "4"],
+         "cannot run the PID on board"),
+        ((), ["--controller", "open"], "no on-board port"),
+    ],
+)  # fmt: skip
+def test_on_board_refusals_are_one_line(tmp_path: Path, emu_args, argv, why) -> None:
+    with Emulator(*emu_args) as emu:
+        rig = ["--rig", emu.path] if emu_args or argv[1] == "open" else []
+        r = twin("simulate", *rig, "--on-board", *argv, "--no-rrd", "--out", "x", cwd=tmp_path)
+    assert r.returncode == 2 and why in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) <= 2 and "Traceback" not in r.stderr
+
+
+class Stalling:
+    """A PID whose host loop stalls for ``stall_s`` at step ``at`` (no CTRL_REF meanwhile)."""
+
+    def __init__(self, inner, at: int, stall_s: float) -> None:
+        self.inner, self.at, self.stall_s, self.k = inner, at, stall_s, 0
+
+    def __getattr__(self, name: str):
+        return getattr(self.inner, name)
+
+    def step(self, *a, **kw):
+        self.k += 1
+        if self.k == self.at:
+            time.sleep(self.stall_s)
+        return self.inner.step(*a, **kw)
+
+
+def run_on_board(emu: Emulator, stall: tuple[int, float] | None = None) -> str:
+    """A PID deactuation on board (in this process); returns the one-line error it ended with."""
+    pid = PidController(PidParams(dt=0.02, k1=3.0, k2=4.0, gain_pa_per_rad_s=3e3 / DEG,
+                                  p_max_pa=60e3))  # fmt: skip
+    plant = RigPlant(emu.path, max_missing=100)
+    spec = DeactuationSpec(chamber=0, actuation_pressure_pa=30e3, settle_s=0.3, duration_s=6.0)
+    try:
+        board = ctrl = on_board(pid, plant, 0, True)
+        if stall is not None:
+            ctrl = Stalling(ctrl, *stall)
+        with pytest.raises(PlantError) as ei:
+            run_deactuation(plant, ctrl, spec)
+        assert board.steps >= 15  # it ended while the board ran the controller
+        s = plant.driver.latest()
+        assert s is not None and s.valves == (3,) * 6  # the board exhausted all valves
+        return str(ei.value)
+    finally:
+        plant.close()
+
+
+def test_sensor_link_loss_ends_an_on_board_run() -> None:
+    with Emulator("--sensor-stop-after-s", "2.5", "--pressure-sensors", "all") as emu:
+        err = run_on_board(emu)
+    assert "orientation sensor link lost" in err and "\n" not in err
+
+
+def test_watchdog_trips_when_the_host_stalls_in_on_board_mode() -> None:
+    with Emulator("--watchdog-ms", "100", "--pressure-sensors", "all") as emu:
+        err = run_on_board(emu, stall=(20, 0.5))
+    assert "watchdog" in err and "\n" not in err
