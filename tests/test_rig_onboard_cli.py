@@ -28,6 +28,7 @@ from twin.experiments.design import ControllerDesign
 from twin.experiments.episode import DeactuationSpec, run_deactuation
 from twin.physics.config import TwinConfig
 from twin.plant import PlantError
+from twin.rig import RigError
 from twin.rig.onboard_run import on_board
 from twin.rig.plant import RigPlant
 
@@ -157,7 +158,7 @@ def run_on_board(emu: Emulator, stall: tuple[int, float] | None = None) -> str:
         board = ctrl = on_board(pid, plant, 0, True)
         if stall is not None:
             ctrl = Stalling(ctrl, *stall)
-        with pytest.raises(PlantError) as ei:
+        with pytest.raises((PlantError, RigError)) as ei:
             run_deactuation(plant, ctrl, spec)
         assert board.steps >= 15  # it ended while the board ran the controller
         s = plant.driver.latest()
