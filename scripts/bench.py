@@ -318,6 +318,7 @@ SECTIONS: dict[str, Callable[[], list[dict]] | str] = {
     "rig": "twin.rig.bench",
     "compare": bench_compare,
     "viz": "twin.viz.bench",
+    "firmware": "bench_firmware",  # scripts/bench_firmware.py: simavr cycle counts, AVR sizes
 }
 
 

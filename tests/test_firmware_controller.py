@@ -103,7 +103,7 @@ def read_cases() -> list[tuple[str, str, bytes, tuple, list, np.ndarray]]:
 
 def test_vectors_cover_clipping_switching_and_every_kind() -> None:
     cases = read_cases()
-    assert {c[1] for c in cases} == {"smc", "pid"} and len(cases) == 5
+    assert {c[1] for c in cases} == {"smc", "pid"} and len(cases) == 7
     for name, kind, image, _, steps, u in cases:
         assert len(steps) == 1000, name
         span = command_range(kind, image)
@@ -111,7 +111,7 @@ def test_vectors_cover_clipping_switching_and_every_kind() -> None:
         assert inside.sum() > 100, f"{name}: the sequence must exercise the unclipped law"
 
 
-@pytest.mark.parametrize("index", range(5))
+@pytest.mark.parametrize("index", range(7))
 def test_recorded_sequences_match_python(lib: ctypes.CDLL, index: int) -> None:
     name, kind, image, reset, steps, u_py = read_cases()[index]
     c = CController(lib, kind, image)
@@ -149,11 +149,13 @@ def arx_closed_loop(drive, shadow, A, B, theta0: float, u0: float, delay: int, n
 
 
 @pytest.mark.parametrize(
-    ("order", "unit", "delay", "a"),
-    [("3,3", "SI", 0, 0.8), ("3,3", "deg/kPa", 1, 0.8), ("2,4", "SI", 2, 0.5)],
-)
-def test_smc_closed_loop_on_exact_arx_plant(lib, order, unit, delay, a) -> None:
-    py, A, B = onboard._smc(order, unit, delay, a)
+    ("order", "unit", "delay", "a", "variant"),
+    [("3,3", "SI", 0, 0.8, "paper"), ("3,3", "deg/kPa", 1, 0.8, "paper"),
+     ("2,4", "SI", 2, 0.5, "paper"), ("3,3", "SI", 0, 0.8, "robust"),
+     ("3,3", "deg/kPa", 1, 0.8, "robust"), ("2,4", "SI", 2, 0.5, "robust")],
+)  # fmt: skip
+def test_smc_closed_loop_on_exact_arx_plant(lib, order, unit, delay, a, variant) -> None:
+    py, A, B = onboard._smc(order, unit, delay, a, variant)
     image = onboard.smc_image(py)
     c = CController(lib, "smc", image)
     theta0 = onboard.f32(0.4)
@@ -189,7 +191,7 @@ def test_bad_parameters_are_refused(lib: ctypes.CDLL) -> None:
     image = bytearray(onboard.smc_image(py))
     image[21 * 4 : 22 * 4] = bytes(4)  # B_0 = 0 (word 21): u_eq divides by it
     state = ctypes.create_string_buffer(lib.st_smc_state_size())
-    assert lib.st_smc_init(state, ctypes.create_string_buffer(bytes(image), 120)) != 0
+    assert lib.st_smc_init(state, ctypes.create_string_buffer(bytes(image), 132)) != 0
     image = bytearray(onboard.smc_image(py))
-    image[116] = 9  # n = 9 > ST_MAX_ORDER
-    assert lib.st_smc_init(state, ctypes.create_string_buffer(bytes(image), 120)) != 0
+    image[128] = 9  # n = 9 > ST_MAX_ORDER
+    assert lib.st_smc_init(state, ctypes.create_string_buffer(bytes(image), 132)) != 0

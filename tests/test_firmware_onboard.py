@@ -123,7 +123,7 @@ def test_caps_v2_announces_the_controller(driver_exe: Path) -> None:
     b = Board(driver_exe)
     (mtype, _, body), *_ = b.send(T0, HELLO, b"\x02")
     assert mtype == CAPS and len(body) == 23
-    assert body[0] == 2 and body[19:23] == bytes([0x03, 120, 8, 5])
+    assert body[0] == 2 and body[19:23] == bytes([0x03, 132, 8, 5])
     b.close()
 
 
@@ -225,7 +225,7 @@ def test_refusals(driver_exe: Path) -> None:
     assert err(b.send(t, CTRL_REF, struct.pack("<f", 0.0))) == 4
     assert b.send(t, ARM)[0][0] == ACK
     assert err(b.send(t, CTRL_REF, struct.pack("<f", 0.0))) == 12  # CTRL_NOT_RUNNING
-    assert err(b.send(t, CTRL_PARAMS, bytes([100]) + bytes(21))) == 3  # past 120 bytes
+    assert err(b.send(t, CTRL_PARAMS, bytes([100]) + bytes(33))) == 3  # past 132 bytes
     bad = bytearray(start_body(1, image))
     bad[6] ^= 1  # CRC of the image
     assert err(b.send(t, CTRL_START, bytes(bad))) == 11  # CTRL_PARAMS_INVALID

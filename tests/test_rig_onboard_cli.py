@@ -102,6 +102,10 @@ def test_on_board_smc_and_pid_commands_match_python(tmp_path: Path, model_file: 
                    "--k1", "3", "--k2", "4", "--pid-gain", "0.05", "--no-rrd", "--json",
                    "--out", "pid", cwd=tmp_path)  # fmt: skip
         assert pid.returncode == 0, pid.stderr
+        robust = twin("simulate", "--rig", emu.path, "--on-board", "--controller", "smc",
+                      "--model", str(model_file), "--no-rrd", "--json", "--out", "robust",
+                      cwd=tmp_path)  # fmt: skip
+        assert robust.returncode == 0, robust.stderr
     design = ControllerDesign(TwinConfig(), model=ArxModel.load(model_file))
     ctrl = design.controller("smc", {"m": 1.0, "b": 20.0, "k_bar": 500.0, "variant": "paper"})
     u = np.array([st["u_pa"] for st in board_steps(tmp_path / "smc")])
@@ -109,8 +113,15 @@ def test_on_board_smc_and_pid_commands_match_python(tmp_path: Path, model_file: 
     worst_smc = replay(ctrl, tmp_path / "smc", feed=True)
     p = {"k1": 3.0, "k2": 4.0, "gain_pa_per_rad_s": 0.05e3 / DEG, "epsilon_rad_s": 0.0}
     worst_pid = replay(ControllerDesign(TwinConfig()).controller("pid", p), tmp_path / "pid", False)
-    print(f"on-board vs Python: SMC {worst_smc:.3g}, PID {worst_pid:.3g} of the command range")
-    assert worst_smc <= RTOL and worst_pid <= RTOL
+    # the robust default. Its crossing test s(k-1) s(k-2) < 0 turns on a rounding residue when s
+    # is 0 to rounding (angles 4, 3, 2 x 0.01 deg in a row give s = 0 for m, b, k = 1, 20, 500);
+    # that happens near rest, where the 2 kPa deadband zeroes the command in both anyway
+    rob = ControllerDesign(TwinConfig(), model=ArxModel.load(model_file))
+    worst_rob = replay(rob.controller("smc", {"m": 1.0, "b": 20.0, "k_bar": 500.0}),
+                       tmp_path / "robust", feed=True)  # fmt: skip
+    print(f"on-board vs Python: SMC paper {worst_smc:.3g}, robust {worst_rob:.3g},"
+          f" PID {worst_pid:.3g} of the command range")  # fmt: skip
+    assert worst_smc <= RTOL and worst_pid <= RTOL and worst_rob <= RTOL
     status = (tmp_path / "smc" / "rig_status.json").read_text()
     assert '"exhaust_all": "confirmed"' in status and '"disarm": "confirmed"' in status
 

@@ -103,7 +103,8 @@ def upload_and_start(b: Pair, t: int, ctrl: object, u0: float, flags: int) -> No
     b.host(t, codec.CtrlStart(kind, 0, flags, 0, len(image), codec.crc16(image), u0, 0.0))
 
 
-def test_virtual_rig_matches_the_firmware_core_byte_for_byte(driver_exe: Path) -> None:
+@pytest.mark.parametrize("variant", ["paper", "robust"])
+def test_virtual_rig_matches_the_firmware_core_byte_for_byte(driver_exe: Path, variant) -> None:
     b = Pair(driver_exe)
     t = T0 + 500
     b.host(t, codec.Hello())
@@ -111,9 +112,9 @@ def test_virtual_rig_matches_the_firmware_core_byte_for_byte(driver_exe: Path) -
     b.sensor(t + 100, 20.0, 180.0)
     b.host(t + 200, codec.Arm())
     b.host(t + 300, codec.CtrlRef(0.0))  # CTRL_NOT_RUNNING
-    py, _, _ = onboard._smc("3,3", "SI", 1, 0.8)
+    py, _, _ = onboard._smc("3,3", "SI", 1, 0.8, variant)
     kind, image = controller_image(py)
-    b.host(t + 400, codec.CtrlStart(kind, 0, 3, 0, 120, codec.crc16(image), 0.0, 0.0))  # CRC
+    b.host(t + 400, codec.CtrlStart(kind, 0, 3, 0, len(image), codec.crc16(image), 0.0, 0.0))  # CRC
     b.host(t + 500, codec.SetPressures((1500, 0, 0, 0, 0, 0)))
     upload_and_start(b, t + 600, py, 15000.0, codec.CTRL_OPPOSITE | codec.CTRL_FEED_PRESSURE)
     b.host(t + 700, codec.CtrlParams(0, b"\x00"))  # CTRL_ACTIVE

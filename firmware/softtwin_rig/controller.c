@@ -16,12 +16,14 @@
  *   sum A_i y(k-i) + sum B_j v + d_hat - y_ref(k+1) = q + E,  q = sum A_i (y(k-i) - y) + sum
  *           B_j v + dc,  E = y - y_ref(k+1)
  *   c1 e(k-2) + c2 e(k-1) + c3 e(k) = c1 (e(k-2) - e(k-1)) + k_bar e(k-1) + c3 (e(k) - e(k-1))
- * Sums run from index 0 upward. */
+ * Sums run from index 0 upward.
+ * The robust variant (params.variant = 1) adds the two-sample mean and the low-pass of d_hat,
+ * the adaptive switching gain and the command deadband of controllers/smc.py, in that order. */
 #include "controller.h"
 
 #include <string.h>
 
-typedef char st_smc_size_check[sizeof(st_smc_params) == 120 ? 1 : -1];
+typedef char st_smc_size_check[sizeof(st_smc_params) == 132 ? 1 : -1];
 typedef char st_pid_size_check[sizeof(st_pid_params) == 36 ? 1 : -1];
 
 unsigned st_smc_params_size(void) { return (unsigned)sizeof(st_smc_params); }
@@ -58,6 +60,12 @@ int st_smc_init(st_smc* c, const st_smc_params* p) {
   if (p->input_delay > ST_MAX_DELAY || (p->input_delay > 1 && p->n < 2)) return 5;
   if (p->B[0] == 0.0f || !(p->c3 > 0.0f)) return 6;
   if (!(p->G >= 0.0f) || !(p->delta >= 0.0f)) return 7;
+  if (p->variant > ST_SMC_ROBUST) return 9;
+  if (p->variant == ST_SMC_ROBUST &&
+      (!(p->dhat_weight > 0.0f && p->dhat_weight <= 1.0f) ||
+       !(p->gain_decay >= 0.0f && p->gain_decay <= 1.0f) || !(p->deadband_pa >= 0.0f))) {
+    return 10;
+  }
   memset(c, 0, sizeof(*c));
   c->p = *p;
   c->inv_b0 = 1.0f / p->B[0];
@@ -88,6 +96,9 @@ void st_smc_reset(st_smc* c, float theta0_rad, float u0_pa, int has_ref, float t
   c->s = c->d_hat = c->v_sw = 0.0f;
   c->v_eq = v0;
   c->u_cmd = c->u = u0_pa;
+  c->dc_prev = c->g = c->s_prev = 0.0f;
+  c->gfac = 1.0f;
+  c->have_d = 0;
 }
 
 /* sum_{i<len} a[i] * x[i], from i = 0 */
@@ -105,7 +116,8 @@ int st_smc_step(st_smc* c, float theta_rad, float theta_ref_next_rad, int has_ap
   const float ys = p->y_scale, us = p->u_scale, yoff = p->y_offset, uoff = p->u_offset;
   const float c1 = p->c1, c2 = p->c2, c3 = p->c3, kb = c->k_bar;
   float yc[ST_MAX_ORDER + 1];
-  float dc, e, e1, E, s, q, N, v_eq, sat, v_sw, u_cmd, u;
+  const int robust = p->variant == ST_SMC_ROBUST;
+  float dc, e, e1, E, s, q, N, v_eq, sat, v_sw, u_cmd, u, gf = 1.0f;
   unsigned i;
   if (!angle_ok(theta_rad, p->theta_limit)) return ST_BAD_THETA;
   if (!angle_ok(theta_ref_next_rad, p->theta_limit)) return ST_BAD_REF;
@@ -120,6 +132,25 @@ int st_smc_step(st_smc* c, float theta_rad, float theta_ref_next_rad, int has_ap
   for (i = 0; i <= n; ++i) yc[i] = (c->th[i] - theta_rad) * ys;
   /* (3) d_hat = y - sum A_i y(k-1-i) - sum B_j v(k-1-j) = dc + y (1 - sum A) */
   dc = -dot(p->A, yc + 1, n) - dot(p->B, c->vh + D, m);
+  if (robust) {
+    /* d_hat = (d(k-1) + d(k-2)) / 2, low-passed; kept centred on y(k) like dc: a value
+     * centred on y(k-1) is re-centred by adding S1 (y(k-1) - y(k)) = S1 yc[1] */
+    if (!c->have_d) { /* first step: mean and filter start at the raw value */
+      c->have_d = 1;
+      c->g = dc;
+    } else {
+      const float s1dy = c->one_minus_sum_a * yc[1];
+      const float avg = 0.5f * (dc + (c->dc_prev + s1dy));
+      if (p->dhat_weight < 1.0f) {
+        const float gp = c->g + s1dy;
+        c->g = gp + p->dhat_weight * (avg - gp);
+      } else {
+        c->g = avg;
+      }
+    }
+    c->dc_prev = dc;
+    dc = c->g; /* the estimate the law uses, centred */
+  }
   if (c->ref_pending) { /* reference before the first step = the first one given */
     c->ref_pending = 0;
     c->ref = theta_ref_next_rad;
@@ -158,9 +189,15 @@ int st_smc_step(st_smc* c, float theta_rad, float theta_ref_next_rad, int has_ap
   } else {
     sat = s > 0.0f ? 1.0f : s < 0.0f ? -1.0f : 0.0f;
   }
-  v_sw = -c->g_c3b0 * sat;           /* (12) */
+  if (robust) { /* adaptive gain: each crossing of the surface multiplies G by gain_decay */
+    if (s * c->s_prev < 0.0f) c->gfac *= p->gain_decay;
+    c->s_prev = s;
+    gf = c->gfac;
+  }
+  v_sw = -c->g_c3b0 * gf * sat;      /* (12) */
   u_cmd = (v_eq + v_sw + uoff) / us; /* (13) [Pa] */
   u = clipf(u_cmd, p->u_lo, p->u_hi);
+  if (robust && u > -p->deadband_pa && u < p->deadband_pa) u = 0.0f; /* valves rest */
   memmove(c->vh + 1, c->vh, (m + D - 1) * sizeof(float)); /* vh.pop(); vh.insert(0, ...) */
   c->vh[0] = u * us - uoff; /* the APPLIED input enters the regressors */
   c->e2 = e1;

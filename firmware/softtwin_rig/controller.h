@@ -20,9 +20,10 @@ extern "C" {
 #define ST_MAX_DELAY 5 /* max input delay D [periods], as SmcParams.input_delay */
 
 enum { ST_KIND_SMC = 1, ST_KIND_PID = 2 };
+enum { ST_SMC_PAPER = 0, ST_SMC_ROBUST = 1 };
 enum { ST_OK = 0, ST_BAD_THETA = 1, ST_BAD_REF = 2, ST_BAD_APPLIED = 3 };
 
-/* SMC parameters (120 bytes). Model units: y = theta * y_scale - y_offset, v = u * u_scale -
+/* SMC parameters (132 bytes). Model units: y = theta * y_scale - y_offset, v = u * u_scale -
  * u_offset (y_scale: model y unit per rad, u_scale: model u unit per Pa). c1..c3: the
  * discretised target impedance (eq. 7) from m, b, k_bar and dt. G, delta: switching gain and
  * boundary width in model units of s (SmcController._G, _delta). */
@@ -35,7 +36,11 @@ typedef struct {
   float G, delta;
   float A[ST_MAX_ORDER]; /* A_0..A_{n-1}; unused entries 0 */
   float B[ST_MAX_ORDER]; /* B_0..B_{m-1}; unused entries 0 */
-  uint8_t n, m, input_delay, reserved;
+  /* variant 1 (robust, controllers/smc.py): d_hat = two-sample mean of eq. 3, low-passed with
+   * weight dhat_weight = Ts / (tau + Ts) (1: none); G times gain_decay at each sign change of
+   * s; |u| < deadband_pa gives u = 0. Ignored by variant 0 (the paper's law). */
+  float dhat_weight, gain_decay, deadband_pa;
+  uint8_t n, m, input_delay, variant; /* variant: ST_SMC_PAPER or ST_SMC_ROBUST */
 } st_smc_params;
 
 /* PID with deadband parameters (36 bytes), controllers/pid.py PidParams. */
@@ -58,6 +63,9 @@ typedef struct {
   uint8_t first, ref_pending;
   /* signals of the last step (model units, as SmcController._sig) */
   float s, d_hat, v_eq, v_sw, u_cmd, u;
+  /* robust variant: centred previous raw d_hat, centred filtered d_hat, s(k-2), gain factor */
+  float dc_prev, g, s_prev, gfac;
+  uint8_t have_d;
 } st_smc;
 
 typedef struct {

@@ -33,7 +33,7 @@ enum ErrorCode : uint8_t {
 };
 enum Capability : uint8_t { kCapSmc = 0x01, kCapPid = 0x02 };
 enum CtrlFlag : uint8_t { kCtrlOpposite = 0x01, kCtrlFeedPressure = 0x02 };
-constexpr uint8_t kCtrlImageMax = 120;  // bytes: the larger of st_smc_params, st_pid_params
+constexpr uint8_t kCtrlImageMax = 132;  // bytes: the larger of st_smc_params, st_pid_params
 enum Fault : uint16_t {
   kFaultWatchdog = 0x01, kFaultPressureLimit = 0x02, kFaultAngleLimit = 0x04,
   kFaultSensorLink = 0x08,

@@ -256,6 +256,28 @@ void setup() {
     core.poll(now + 2000);
     s_idle.add(since(t2));
   }
+  // the robust variant (d_hat mean + low-pass, adaptive gain, deadband) on the same loop
+  st_smc_params rp = sp;
+  rp.variant = ST_SMC_ROBUST;
+  rp.dhat_weight = 0.5f;  // Ts / (tau + Ts), tau = 20 ms
+  rp.gain_decay = 0.5f;
+  rp.deadband_pa = 2000.0f;
+  Stat s_robust;
+  st_smc_init(&smc, &rp);
+  st_smc_reset(&smc, 0.5f, 0.0f, 1, 0.0f);
+  {
+    float yr[2] = {0.5f, 0.5f}, vr[2] = {0.0f, 0.0f};
+    for (uint16_t k = 0; k < 200; ++k) {
+      const uint16_t t0 = cycles();
+      st_smc_step(&smc, yr[0], 0.0f, 1, vr[0], &u);
+      s_robust.add(since(t0));
+      const float ynext = rp.A[0] * yr[0] + rp.A[1] * yr[1] + rp.B[0] * vr[0] + rp.B[1] * vr[1];
+      yr[1] = yr[0];
+      yr[0] = ynext;
+      vr[1] = vr[0];
+      vr[0] = u;
+    }
+  }
   for (uint16_t k = 0; k < 200; ++k) {
     uint32_t bits;
     memcpy(&bits, &smc_u[k], 4);
@@ -263,6 +285,7 @@ void setup() {
     Serial.println(bits, HEX);
   }
   report("smc_step", s_smc);
+  report("smc_robust_step", s_robust);
   report("pid_step", s_pid);
   report("period", s_period);
   report("poll_step", s_poll);

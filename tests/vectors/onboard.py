@@ -37,7 +37,9 @@ def f32(x: float) -> float:
     return struct.unpack("<f", struct.pack("<f", x))[0]
 
 
-def _smc(order: str, unit: str, delay: int, a_ratio: float) -> tuple[SmcController, list, list]:
+def _smc(
+    order: str, unit: str, delay: int, a_ratio: float, variant: str = "paper"
+) -> tuple[SmcController, list, list]:
     """An SmcController on a stable minimum-phase model; returns it and the SI plant A, B."""
     if order == "3,3":
         den = np.polymul([1.0, -2 * 0.95 * math.cos(0.25), 0.95**2], [1.0, -0.6])
@@ -50,25 +52,30 @@ def _smc(order: str, unit: str, delay: int, a_ratio: float) -> tuple[SmcControll
                          y_unit="deg", u_unit="kPa", residual_bound=2e-4 * ys)  # fmt: skip
     else:
         model = ArxModel(A=A, B=B, dt=DT, residual_bound=2e-4)
-    # the on-board port is of the paper variant (eqs. 3, 11-13, 15)
-    params = SmcParams(p_max_pa=40e3, gain_ratio=a_ratio, input_delay=delay, variant="paper")
+    # paper: eqs. 3, 11-13, 15; robust: + d_hat mean and low-pass, adaptive gain, deadband
+    params = SmcParams(p_max_pa=40e3, gain_ratio=a_ratio, input_delay=delay, variant=variant)
     return SmcController(model, ImpedanceSpec(1.0, 20.0, 500.0), params), A, B
 
 
-def record_smc(c: SmcController, A: list, B: list, seed: int) -> tuple[tuple, list]:
+def record_smc(
+    c: SmcController, A: list, B: list, seed: int, bias: float = 0.0
+) -> tuple[tuple, list]:
     """Closed loop on a 20 % softer plant with a first-order pressure lag, a sinusoidal
     disturbance and sensor noise; returns the reset arguments and the step inputs
-    (theta, theta_ref_next, u_applied_prev or None), all float32-exact."""
+    (theta, theta_ref_next, u_applied_prev or None), all float32-exact. ``bias`` [rad] offsets
+    the reference off the sensor's 0.01 deg grid: with the reference on it an angle can equal it
+    and s be exactly 0, where the robust variant's test for a crossing, s(k-1) s(k-2) < 0, turns
+    on the sign of a rounding residue (float64 and float32 then differ by a whole gain step)."""
     rng = random.Random(seed)
     theta0 = f32(0.45)
     u0 = f32(theta0 * (1.0 - sum(A)) / sum(B))
-    ref0 = 0.0
+    ref0 = f32(bias)
     c.reset(theta0, u0, theta_ref_rad=ref0)
     y, v, p = [theta0] * len(A), [u0] * len(B), u0
     steps = []
     for k in range(N_STEPS):
         theta = f32(round((y[0] + rng.gauss(0.0, 2e-4)) / (math.pi / 18000)) * math.pi / 18000)
-        ref = f32(0.1 * math.sin(2 * math.pi * 0.5 * k * DT)) if k > 500 else 0.0
+        ref = f32(bias + (0.1 * math.sin(2 * math.pi * 0.5 * k * DT) if k > 500 else 0.0))
         applied = f32(p) if c.input_delay else (f32(v[0]) if k else None)
         steps.append((theta, ref, applied))
         u = c.step(theta, ref, u_applied_prev=applied)
@@ -106,10 +113,12 @@ def cases() -> list[tuple[str, str, bytes, tuple, list, list]]:
         ("smc_3x3_si_d0", "3,3", "SI", 0, 0.8, 1),
         ("smc_3x3_degkpa_d1", "3,3", "deg/kPa", 1, 0.8, 2),
         ("smc_2x4_si_d2", "2,4", "SI", 2, 0.5, 3),
+        ("smc_robust_3x3_degkpa_d1", "3,3", "deg/kPa", 1, 0.8, 6),
+        ("smc_robust_2x4_si_d0", "2,4", "SI", 0, 0.8, 7),
     ]
     for name, order, unit, delay, a, seed in specs:
-        c, A, B = _smc(order, unit, delay, a)
-        reset, steps = record_smc(c, A, B, seed)
+        c, A, B = _smc(order, unit, delay, a, "robust" if "robust" in name else "paper")
+        reset, steps = record_smc(c, A, B, seed, 0.0123 if "robust" in name else 0.0)
         c.reset(*reset[:2], theta_ref_rad=reset[2])  # replay: the commands for these inputs
         u = [c.step(t, r, u_applied_prev=ap) for t, r, ap in steps]
         out.append((name, "smc", smc_image(c), reset, steps, u))

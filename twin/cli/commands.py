@@ -191,7 +191,7 @@ def add_on_board_arguments(p: argparse.ArgumentParser) -> None:
         "--smc-variant",
         choices=("robust", "paper"),
         default=None,
-        help="SMC design variant (default robust; the on-board port runs paper)",
+        help="SMC design variant: robust (default) or paper (eqs. 3, 11-13, 15 exactly)",
     )
 
 

@@ -239,7 +239,7 @@ class Caps(Message):
 def caps_v2(**kw: int) -> Caps:
     """CAPS of a v2 board with the controller on board (as firmware rig_core.h sends it)."""
     base = {"protocol_version": 2, "capabilities": CAP_SMC | CAP_PID,
-            "ctrl_image_max": 120, "ctrl_max_order": 8, "ctrl_max_delay": 5}  # fmt: skip
+            "ctrl_image_max": 132, "ctrl_max_order": 8, "ctrl_max_delay": 5}  # fmt: skip
     return Caps(**{**base, **kw})
 
 

@@ -1,9 +1,11 @@
 """The controller on the board (protocol v2): parameter images and the firmware's C controller.
 
-``controller_image(ctrl)`` packs a Python controller (``SmcController`` of the paper variant,
-``PidController``) into the byte image the board takes with CTRL_PARAMS: the C structs
-``st_smc_params`` (120 B) / ``st_pid_params`` (36 B) of ``firmware/softtwin_rig/controller.h``,
-little-endian float32 fields first, then u8 fields (docs/rig-protocol.md sec. 8).
+``controller_image(ctrl)`` packs a Python controller (``SmcController`` of the paper or the
+robust variant, ``PidController``) into the byte image the board takes with CTRL_PARAMS: the C
+structs ``st_smc_params`` (132 B) / ``st_pid_params`` (36 B) of
+``firmware/softtwin_rig/controller.h``, little-endian float32 fields first, then u8 fields
+(docs/rig-protocol.md sec. 8). The image's ``variant`` byte selects the robust variant's steps
+(two-sample d_hat mean, its low-pass, adaptive switching gain, command deadband).
 
 ``CController`` runs ``firmware/softtwin_rig/controller.c`` itself, compiled for this host with
 the system C compiler (float really 32-bit: ``-ffp-contract=off``, SSE on x86) and called through
@@ -31,7 +33,8 @@ from twin.rig.codec import KIND_PID, KIND_SMC
 
 MAX_ORDER = 8
 MAX_DELAY = 5
-SMC_SIZE, PID_SIZE = 120, 36
+SMC_SIZE, PID_SIZE = 132, 36
+SMC_PAPER, SMC_ROBUST = 0, 1  # st_smc_params.variant
 IMAGE_CHUNK = 56  # image bytes per CTRL_PARAMS frame
 SOURCE = Path(__file__).resolve().parents[2] / "firmware" / "softtwin_rig" / "controller.c"
 
@@ -43,21 +46,26 @@ def not_on_board_reason(ctrl: object) -> str | None:
     if not isinstance(ctrl, SmcController):
         return f"controller {type(ctrl).__name__} has no on-board port (allowed: smc, pid)"
     p = ctrl.params
-    if p.variant != "paper":
-        return (
-            f"SMC variant = {p.variant!r}; the on-board port runs variant 'paper' only"
-            " (use an SMC with variant='paper')"
-        )
-    if p.reference_model or p.switching_average or p.sensor_noise_std_rad:
+    if p.reference_model or p.switching_average:
         return "SMC options reference_model / switching_average have no on-board port"
+    if _robust(ctrl) and not p.dhat_nyquist_zero:
+        return "SMC with gain decay, d_hat filter or deadband but no two-sample d_hat mean"
     m = ctrl.model
     if m.n > MAX_ORDER or m.m > MAX_ORDER or ctrl.input_delay > MAX_DELAY:
         return f"ARX orders {m.n}, {m.m} / delay {ctrl.input_delay}; allowed: <= 8, 8 / 5"
     return None
 
 
+def _robust(c: SmcController) -> bool:
+    """True when any step of the robust variant is active (else the paper's law exactly)."""
+    p = c.params
+    return bool(
+        p.dhat_nyquist_zero or p.dhat_filter_s or p.gain_decay != 1.0 or p.command_deadband_pa
+    )
+
+
 def smc_image(c: SmcController) -> bytes:
-    """The 120-byte ``st_smc_params`` image of an SmcController (model units, float32)."""
+    """The 132-byte ``st_smc_params`` image of an SmcController (model units, float32)."""
     m = c.model
     ys, us = Y_UNITS[m.y_unit], U_UNITS[m.u_unit]
     lo, hi = command_limits(float(c.params.p_max_pa), bool(c.params.allow_negative))
@@ -66,7 +74,10 @@ def smc_image(c: SmcController) -> bytes:
     b = [float(v) for v in m.B] + [0.0] * (MAX_ORDER - m.m)
     head = [c.dt, lo, hi, c.params.theta_limit_rad, ys, us, m.y_offset, m.u_offset]
     head += [imp.c1, imp.c2, imp.c3, c.switching_gain * ys, c.boundary_width * ys]
-    return struct.pack("<29f4B", *head, *a, *b, m.n, m.m, c.input_delay, 0)
+    robust = _robust(c)
+    extra = [c._lam, c._gdecay, c._db] if robust else [1.0, 1.0, 0.0]
+    variant = SMC_ROBUST if robust else SMC_PAPER
+    return struct.pack("<32f4B", *head, *a, *b, *extra, m.n, m.m, c.input_delay, variant)
 
 
 def pid_image(c: PidController) -> bytes:
@@ -131,7 +142,7 @@ def load_library() -> ctypes.CDLL:
 
 
 # offsets in st_smc / st_pid (controller.h) of the last step's signals, in floats after params
-_SMC_SIG = 120 + 4 * 6 + 4 * (MAX_ORDER + 1) + 4 * (MAX_ORDER + MAX_DELAY) + 4 * 4 + 4
+_SMC_SIG = 132 + 4 * 6 + 4 * (MAX_ORDER + 1) + 4 * (MAX_ORDER + MAX_DELAY) + 4 * 4 + 4
 _PID_SIG = 36 + 4 * 6 + 4
 
 

@@ -21,7 +21,7 @@ from twin.rig.codec import MsgType as T
 if TYPE_CHECKING:
     from twin.rig.safety import RigCore
 
-IMAGE_MAX = 120
+IMAGE_MAX = 132
 MODE_CTRL = 2
 _LIBM = ctypes.CDLL(ctypes.util.find_library("m") or None)
 _LIBM.cosf.argtypes = [ctypes.c_float]
@@ -113,7 +113,7 @@ class OnBoard:
             or not math.isfinite(m.u0_pa) or not math.isfinite(m.theta_ref_rad)
         ):  # fmt: skip
             return self._no(ErrorCode.BAD_VALUE, t, seq)
-        want = 120 if m.kind == KIND_SMC else 36
+        want = 132 if m.kind == KIND_SMC else 36
         image = bytes(self.image[:want])
         if m.image_len != want or codec.crc16(image) != m.image_crc:
             return self._no(ErrorCode.CTRL_PARAMS_INVALID, t, seq)
@@ -160,7 +160,7 @@ class OnBoard:
         feed = bool(self.flags & CTRL_FEED_PRESSURE)
         p_now = self.signed_pressure_pa() if feed else 0.0
         if self.kind == KIND_SMC:
-            delayed = ctrl.image.raw[118] != 0  # input_delay
+            delayed = ctrl.image.raw[130] != 0  # input_delay
             has = feed and (delayed or self.have_p_prev)
             status, u = ctrl.step(theta, self.ref_next, (p_now if delayed else self.p_prev)
                                   if has else None)  # fmt: skip
