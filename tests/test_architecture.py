@@ -30,7 +30,8 @@ ALLOWED: dict[str, set[str]] = {
     "controllers": set(),
     "twin.physics": {"twin.plant"},
     "twin.ident": {"twin.plant", "controllers", "twin.experiments.runlog"},
-    "twin.rig": {"twin.plant", "twin.physics", "twin.experiments.runlog"},
+    # controllers: the on-board image is packed from a controller object (twin.rig.onboard)
+    "twin.rig": {"twin.plant", "twin.physics", "twin.experiments.runlog", "controllers"},
     "twin.experiments": {"twin.plant", "twin.physics", "twin.ident", "controllers"},
     "twin.calibration": {"twin.plant", "twin.physics", "twin.ident", "twin.experiments"},
     "twin.figures": {"twin.plant", "twin.physics", "twin.experiments", "twin.calibration"},
