@@ -138,10 +138,27 @@ def emulator_config(args: argparse.Namespace) -> EmulatorConfig:
     )
 
 
+def _with_controller_check(cfg: EmulatorConfig) -> EmulatorConfig:
+    """A v2 virtual board announces the controller on board only if it can run the firmware's
+    controller.c here (a C compiler and the source tree); else capabilities 0 and one line."""
+    import dataclasses
+
+    if cfg.caps.protocol_version < 2 or not cfg.caps.capabilities:
+        return cfg
+    from twin.rig.onboard import load_library
+
+    try:
+        load_library()
+    except RigError as exc:
+        print(f"twin emulate: no controller on board ({exc})", file=sys.stderr)
+        return dataclasses.replace(cfg, caps=dataclasses.replace(cfg.caps, capabilities=0))
+    return cfg
+
+
 def run_emulate(args: argparse.Namespace, plant_factory: Callable[[], Plant] | None = None) -> int:
     """``twin emulate``: print the pty path on stdout, serve until Ctrl-C; returns exit code."""
     try:
-        cfg = emulator_config(args)
+        cfg = _with_controller_check(emulator_config(args))
         factory = plant_factory or resolve_plant_factory(
             args.plant, args.plant_config, args.regulator
         )
