@@ -345,6 +345,7 @@ SECTIONS: dict[str, Callable[[], list[dict]] | str] = {
     "robustness": bench_robustness,
     "viz": "twin.viz.bench",
     "calibration": "twin.calibration.bench",
+    "firmware": "bench_firmware",  # scripts/bench_firmware.py: simavr cycle counts, AVR sizes
 }
 
 

@@ -1,7 +1,7 @@
 """Reference for the on-board controllers (firmware/softtwin_rig/controller.c, protocol v2).
 
-``smc_image`` / ``pid_image`` pack a Python controller into the parameter image the host uploads
-with CTRL_PARAMS (docs/rig-protocol.md sec. 8; layout = ``st_smc_params`` / ``st_pid_params``).
+``smc_image`` / ``pid_image`` (``twin.rig.onboard``) pack a Python controller into the image
+the host uploads with CTRL_PARAMS (protocol doc sec. 8; ``st_smc_params``, ``st_pid_params``).
 ``render()`` writes ``controller.txt``: fixed angle (and applied-pressure) sequences and the
 commands the Python controllers (float64) give for them, replayed by
 ``tests/test_firmware_controller.py`` against the C build (float32). The sequences come from
@@ -22,14 +22,12 @@ import struct
 import numpy as np
 
 from controllers.arx_model import ArxModel
-from controllers.base import U_UNITS, Y_UNITS, command_limits
+from controllers.base import U_UNITS, Y_UNITS
 from controllers.impedance import ImpedanceSpec
 from controllers.pid import PidController, PidParams
 from controllers.smc import SmcController, SmcParams
+from twin.rig.onboard import pid_image, smc_image
 
-MAX_ORDER = 8
-SMC_SIZE, PID_SIZE = 120, 36
-KIND = {"smc": 1, "pid": 2}
 DT = 0.02
 N_STEPS = 1000
 
@@ -39,32 +37,9 @@ def f32(x: float) -> float:
     return struct.unpack("<f", struct.pack("<f", x))[0]
 
 
-def smc_image(c: SmcController) -> bytes:
-    """The 120-byte ``st_smc_params`` image of an SmcController (model units, float32)."""
-    m = c.model
-    ys, us = Y_UNITS[m.y_unit], U_UNITS[m.u_unit]
-    lo, hi = command_limits(float(c.params.p_max_pa), bool(c.params.allow_negative))
-    imp = c.impedance
-    a = [float(v) for v in m.A] + [0.0] * (MAX_ORDER - m.n)
-    b = [float(v) for v in m.B] + [0.0] * (MAX_ORDER - m.m)
-    head = [c.dt, lo, hi, c.params.theta_limit_rad, ys, us, m.y_offset, m.u_offset]
-    head += [imp.c1, imp.c2, imp.c3, c.switching_gain * ys, c.boundary_width * ys]
-    out = struct.pack("<29f4B", *head, *a, *b, m.n, m.m, c.input_delay, 0)
-    assert len(out) == SMC_SIZE
-    return out
-
-
-def pid_image(c: PidController) -> bytes:
-    """The 36-byte ``st_pid_params`` image of a PidController."""
-    p = c.params
-    lo, hi = command_limits(float(p.p_max_pa), bool(p.allow_negative))
-    vals = [p.dt, lo, hi, p.theta_limit_rad, p.k1, p.k2, p.gain_pa_per_rad_s, p.epsilon_rad_s]
-    out = struct.pack("<8f4B", *vals, int(p.brake_only), int(p.anti_windup), 0, 0)
-    assert len(out) == PID_SIZE
-    return out
-
-
-def _smc(order: str, unit: str, delay: int, a_ratio: float) -> tuple[SmcController, list, list]:
+def _smc(
+    order: str, unit: str, delay: int, a_ratio: float, variant: str = "paper"
+) -> tuple[SmcController, list, list]:
     """An SmcController on a stable minimum-phase model; returns it and the SI plant A, B."""
     if order == "3,3":
         den = np.polymul([1.0, -2 * 0.95 * math.cos(0.25), 0.95**2], [1.0, -0.6])
@@ -77,25 +52,33 @@ def _smc(order: str, unit: str, delay: int, a_ratio: float) -> tuple[SmcControll
                          y_unit="deg", u_unit="kPa", residual_bound=2e-4 * ys)  # fmt: skip
     else:
         model = ArxModel(A=A, B=B, dt=DT, residual_bound=2e-4)
-    # the on-board port is of the paper variant (eqs. 3, 11-13, 15)
-    params = SmcParams(p_max_pa=40e3, gain_ratio=a_ratio, input_delay=delay, variant="paper")
+    # paper: eqs. 3, 11-13, 15; robust: + d_hat mean and low-pass, adaptive gain, deadband (the
+    # robust default's reference model has no on-board port yet: left out here)
+    extra = {"reference_model": False} if variant == "robust" else {}
+    params = SmcParams(p_max_pa=40e3, gain_ratio=a_ratio, input_delay=delay, variant=variant,
+                       **extra)  # fmt: skip
     return SmcController(model, ImpedanceSpec(1.0, 20.0, 500.0), params), A, B
 
 
-def record_smc(c: SmcController, A: list, B: list, seed: int) -> tuple[tuple, list]:
+def record_smc(
+    c: SmcController, A: list, B: list, seed: int, bias: float = 0.0
+) -> tuple[tuple, list]:
     """Closed loop on a 20 % softer plant with a first-order pressure lag, a sinusoidal
     disturbance and sensor noise; returns the reset arguments and the step inputs
-    (theta, theta_ref_next, u_applied_prev or None), all float32-exact."""
+    (theta, theta_ref_next, u_applied_prev or None), all float32-exact. ``bias`` [rad] offsets
+    the reference off the sensor's 0.01 deg grid: with the reference on it an angle can equal it
+    and s be exactly 0, where the robust variant's test for a crossing, s(k-1) s(k-2) < 0, turns
+    on the sign of a rounding residue (float64 and float32 then differ by a whole gain step)."""
     rng = random.Random(seed)
     theta0 = f32(0.45)
     u0 = f32(theta0 * (1.0 - sum(A)) / sum(B))
-    ref0 = 0.0
+    ref0 = f32(bias)
     c.reset(theta0, u0, theta_ref_rad=ref0)
     y, v, p = [theta0] * len(A), [u0] * len(B), u0
     steps = []
     for k in range(N_STEPS):
         theta = f32(round((y[0] + rng.gauss(0.0, 2e-4)) / (math.pi / 18000)) * math.pi / 18000)
-        ref = f32(0.1 * math.sin(2 * math.pi * 0.5 * k * DT)) if k > 500 else 0.0
+        ref = f32(bias + (0.1 * math.sin(2 * math.pi * 0.5 * k * DT) if k > 500 else 0.0))
         applied = f32(p) if c.input_delay else (f32(v[0]) if k else None)
         steps.append((theta, ref, applied))
         u = c.step(theta, ref, u_applied_prev=applied)
@@ -133,10 +116,12 @@ def cases() -> list[tuple[str, str, bytes, tuple, list, list]]:
         ("smc_3x3_si_d0", "3,3", "SI", 0, 0.8, 1),
         ("smc_3x3_degkpa_d1", "3,3", "deg/kPa", 1, 0.8, 2),
         ("smc_2x4_si_d2", "2,4", "SI", 2, 0.5, 3),
+        ("smc_robust_3x3_degkpa_d1", "3,3", "deg/kPa", 1, 0.8, 6),
+        ("smc_robust_2x4_si_d0", "2,4", "SI", 0, 0.8, 7),
     ]
     for name, order, unit, delay, a, seed in specs:
-        c, A, B = _smc(order, unit, delay, a)
-        reset, steps = record_smc(c, A, B, seed)
+        c, A, B = _smc(order, unit, delay, a, "robust" if "robust" in name else "paper")
+        reset, steps = record_smc(c, A, B, seed, 0.0123 if "robust" in name else 0.0)
         c.reset(*reset[:2], theta_ref_rad=reset[2])  # replay: the commands for these inputs
         u = [c.step(t, r, u_applied_prev=ap) for t, r, ap in steps]
         out.append((name, "smc", smc_image(c), reset, steps, u))

@@ -131,10 +131,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from twin.physics.body import body_names, geometry_meta
 
     design_cfg = config_from_args(args)
+    check_on_board_args(args)
     design = controller_design(args, design_cfg)
     ctrl = design.controller(
         args.controller, controller_params(args), allow_negative=not args.no_opposite
     )
+    check_on_board_controller(args, ctrl)
     cfg = perturbed(design_cfg, perturbations(args))  # the plant (--perturb: not the design)
     spec = DeactuationSpec.from_config(cfg.experiment, opposite_chamber=not args.no_opposite)
     folder = new_run_dir("simulate", args.out)
@@ -144,11 +146,21 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     periods = round((spec.pre_release_s + spec.duration_s) / cfg.sim.control_period_s)
     plant = track_plant(plant, periods, f"simulate {args.controller}", args)
     with session:
-        run = run_deactuation(
-            plant, ctrl, spec, record_bodies=not args.rig,
-            meta={"plant": plant_name, "controller": args.controller,
-                  "controller_params": controller_params(args)},
-        )  # fmt: skip
+        if getattr(args, "on_board", False):
+            from twin.rig.onboard_run import on_board
+
+            ctrl = on_board(ctrl, plant, spec.chamber, spec.opposite_chamber,
+                            spec.feed_applied_pressure)  # fmt: skip
+        try:
+            run = run_deactuation(
+                plant, ctrl, spec, record_bodies=not args.rig,
+                meta={"plant": plant_name, "controller": args.controller,
+                      "controller_params": controller_params(args),
+                      "on_board": bool(getattr(args, "on_board", False))},
+            )  # fmt: skip
+        finally:
+            if hasattr(ctrl, "close"):
+                ctrl.close()
     if not args.rig:
         plant.close()
         run.body_names = body_names(cfg)
@@ -193,6 +205,35 @@ def write_controller(folder: Path, kind: str, ctrl: Any, design: ControllerDesig
     return info
 
 
+def check_on_board_args(args: argparse.Namespace) -> None:
+    """``--on-board`` needs ``--rig`` (one-line error, exit 2)."""
+    if getattr(args, "on_board", False) and not getattr(args, "rig", None):
+        from twin.rig import RigError
+
+        raise RigError("--on-board needs --rig PORT (the controller runs on the board)")
+
+
+def check_on_board_controller(args: argparse.Namespace, ctrl: Any) -> None:
+    """``--on-board`` with a controller the firmware has no port of: one-line error."""
+    if getattr(args, "on_board", False):
+        from twin.rig import RigError
+        from twin.rig.onboard import not_on_board_reason
+
+        why = not_on_board_reason(ctrl)
+        if why is not None:
+            raise RigError(f"--on-board: {why}")
+
+
+def add_on_board_arguments(p: argparse.ArgumentParser) -> None:
+    """``--on-board`` of simulate / compare with ``--rig`` (the variant: ``--smc``)."""
+    p.add_argument(
+        "--on-board",
+        action="store_true",
+        help="with --rig: the board runs the controller (protocol v2); the host designs it,"
+        " uploads it, sends the reference, supervises and logs",
+    )
+
+
 def _attach_impedance_reference(run, args: argparse.Namespace) -> None:
     if args.controller == "smc":
         from twin.experiments.episode import impedance_reference
@@ -220,6 +261,7 @@ def register_simulate(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="rig runs: serve a live web viewer on 127.0.0.1 (prints its URL)",
     )
+    add_on_board_arguments(p)
     p.set_defaults(handler=cmd_simulate)
 
 

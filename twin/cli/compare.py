@@ -47,23 +47,36 @@ def run_jobs_on_rig(
 
     Each run streams its samples to ``folder/<label>/rig_stream.csv`` as they arrive; a fault or
     Ctrl-C ends that run with all valves exhausted and the log marked aborted (and stops here).
+    ``--on-board``: the SMC and PID runs execute on the board (open loop has no controller).
     """
-    from twin.cli.commands import open_plant
+    from twin.cli.commands import check_on_board_controller, open_plant
 
     out: dict[str, RunRecord] = {}
     for job in jobs:
         sub = folder / job.label
         sub.mkdir(parents=True, exist_ok=True)
         ctrl = ControllerDesign(job.cfg, model=job.model).controller(job.kind, job.params)
+        board = bool(getattr(args, "on_board", False)) and job.kind != "open"
+        if board:
+            check_on_board_controller(args, ctrl)
         spec = DeactuationSpec.from_config(job.cfg.experiment)
         n_pre = round(spec.pre_release_s / job.cfg.sim.control_period_s)  # the release row
         plant, session, name = open_plant(args, job.cfg, sub, spec.chamber, n_pre)
         with session:
-            out[job.label] = run_deactuation(
-                plant, ctrl, spec,
-                meta={"plant": name, "controller": job.kind, "controller_params": job.params,
-                      "label": job.label},
-            )  # fmt: skip
+            if board:
+                from twin.rig.onboard_run import on_board
+
+                ctrl = on_board(ctrl, plant, spec.chamber, spec.opposite_chamber,
+                                spec.feed_applied_pressure)  # fmt: skip
+            try:
+                out[job.label] = run_deactuation(
+                    plant, ctrl, spec,
+                    meta={"plant": name, "controller": job.kind, "controller_params": job.params,
+                          "label": job.label, "on_board": board},
+                )  # fmt: skip
+            finally:
+                if board:
+                    ctrl.close()
         if progress:
             progress(f"  done on the rig: {job.label}")
     return out
@@ -122,8 +135,11 @@ def _finish(args, kind: str, runs, cfg_plant, info, title) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    from twin.cli.commands import check_on_board_args
+
     t0 = time.perf_counter()
     nominal = config_from_args(args)
+    check_on_board_args(args)
     perturbs = perturbations(args)
     plant_cfg = perturbed(nominal, perturbs)
     if args.model:
@@ -208,6 +224,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_perturb_argument(p)
     add_smc_argument(p)
     p.add_argument("--rig", metavar="PORT", help="run the same controllers on the rig at PORT")
+    from twin.cli.commands import add_on_board_arguments
+
+    add_on_board_arguments(p)
     p.add_argument(
         "--gain-ratio",
         type=float,
