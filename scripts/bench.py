@@ -146,7 +146,7 @@ def _ctypes_per_step_rtf(commands, repeats: int) -> float:
     pn, m, d = plant.pneumatics, plant.model, plant.data
     ten, act, n = plant._ten_ids, plant._act_ids, plant.cfg.steps_per_control
     buf = np.zeros(6)
-    ptr = buf.ctypes.data_as(ctypes.c_void_p)
+    ptr, ctx = buf.ctypes.data_as(ctypes.c_void_p), pn.ctx_address
     walls = []
     for _ in range(repeats):
         plant.reset(InitialState(settle_s=0.0))
@@ -157,8 +157,9 @@ def _ctypes_per_step_rtf(commands, repeats: int) -> float:
                 d.ctrl[act] = pn.p_abs - pn.p_atm
                 mujoco.mj_step(m, d)
                 buf[:] = d.ten_length[ten]
-                pn.lib.gas_steps(pn._pp, pn._sp, ptr, 1)
+                pn.lib.gas_steps(ctx, ptr, 1)
             plant._k += 1
+            plant._history.clear()
             plant._snapshot()
             plant._last = plant._measure()
         walls.append(time.perf_counter() - t0)

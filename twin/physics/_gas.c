@@ -1,11 +1,14 @@
 /* Copyright 2026 the softtwin authors. Licensed under the Apache License, Version 2.0.
  *
  * Chamber gas, valve delay and pressure regulator of the twin, and the loop that runs a whole
- * control period: before each mj_step the gas advances one physics step (volume extrapolated)
- * and the mean gauge pressures over the step become the actuator controls (force = gauge
- * pressure * area), after it the chamber volumes come from the tendon lengths. The algorithm is twin/physics/pneumatics.py operation for
- * operation (same order of floating-point operations, no contraction), so both agree to rounding;
- * read the physics there. Built at first use by twin/physics/gas_native.py. */
+ * control period: the queued command, then before each mj_step the gas advances one physics
+ * step (volume extrapolated) and the mean gauge pressures over the step become the actuator
+ * controls (force = gauge pressure * area), after it the chamber volumes come from the tendon
+ * lengths; at the end the period's outputs (pressures, valves, the sensor sample of the
+ * latency ring, its tilt) so that Python makes one call per period. The algorithm is
+ * twin/physics/pneumatics.py operation for operation (same order of floating-point operations,
+ * no contraction), so both agree to rounding; read the physics there. Built at first use by
+ * twin/physics/gas_native.py. */
 #include <math.h>
 #include <string.h>
 
@@ -19,6 +22,7 @@
 
 static const double RHO0 = 1.185, T_REF = 293.15, LAMINAR_RATIO = 0.999;
 static const double PREDICTION_STEP_S = 0.0025;
+static const double PI = 3.141592653589793; /* the double nearest pi, as Python's math.pi */
 
 typedef struct {
   double p[NCH], p_prev[NCH], m[NCH], vol[NCH], vol_prev[NCH], sp[NCH]; /* sp NaN: valve mode */
@@ -284,16 +288,80 @@ static void follow_volume(const gas_params* P, gas_state* S, const double* lengt
 }
 
 
-/* nstep physics steps with the gas between them; quat_out (nstep x 4) or NULL receives the
- * sensor quaternion after each step. Returns GAS_OK, an error, or GAS_WARNING + the index of
- * the MuJoCo warning whose counter rose (the step it rose in is *done). */
-int gas_run(const mjModel* m, mjData* d, const gas_params* P, gas_state* S, int nstep,
-            double* quat_out, int quat_adr, int* done) {
+/* the period context: what one ctypes call needs, set up once by gas_native.py */
+typedef struct {
+  const mjModel* m;
+  mjData* d;
+  const gas_params* P;
+  gas_state* S;
+  double* ring; /* ring_len x 4 sensor quaternions, slot k % ring_len: after physics step k */
+  int nstep, ring_len, latency, quat_adr, gyro_adr, accel_adr;
+  int cmd_mode; /* a queued command: 0 none, 1 valve states, 2 gauge pressure setpoints */
+  int done;     /* physics steps completed by the last gas_period */
+  double cmd[NCH];
+  /* after gas_period: gauge pressures [6], sampled quaternion [4], gyro [3], accel [3],
+   * sampled tilt angle, its direction, the physics step the sample was taken after, time */
+  double out[20];
+  signed char valve_out[NCH];
+} gas_ctx;
+
+/* the queued command (see Pneumatics.command_valves / command_pressures) */
+int gas_apply(gas_ctx* c) {
+  const gas_params* P = c->P;
+  gas_state* S = c->S;
+  int mode = c->cmd_mode;
+  c->cmd_mode = 0;
+  if (mode == 1) {
+    double t_sw = (double)S->k * P->h + P->delay;
+    for (int i = 0; i < NCH; i++) {
+      S->sp[i] = NAN;
+      int state = (int)c->cmd[i];
+      if (state != S->requested[i]) {
+        if (S->npend[i] >= CAP) return GAS_OVERFLOW;
+        S->requested[i] = state;
+        push(S, i, t_sw, state);
+      }
+    }
+  } else if (mode == 2) {
+    double sup = P->p_sup - P->p_atm;
+    for (int i = 0; i < NCH; i++) {
+      double v = c->cmd[i];
+      v = v < 0.0 ? 0.0 : v;
+      v = v > sup ? sup : v;
+      S->sp[i] = P->p_atm + v;
+    }
+  }
+  return GAS_OK;
+}
+
+/* tilt of the plate normal (see sensor.tilt_from_quat) */
+static void tilt(const double* q, double* angle, double* direction) {
+  double w = q[0], x = q[1], y = q[2], z = q[3];
+  double nx = 2.0 * (x * z + w * y);
+  double ny = 2.0 * (y * z - w * x);
+  double nz = 1.0 - 2.0 * (x * x + y * y);
+  double a = atan2(hypot(nx, ny), nz);
+  double dir = a > 0.0 ? atan2(ny, nx) : 0.0;
+  if (dir >= PI) dir -= 2.0 * PI;
+  *angle = a;
+  *direction = dir;
+}
+
+/* one control period: the queued command, nstep physics steps with the gas between them,
+ * then the outputs. Returns GAS_OK, an error, or GAS_WARNING + the index of the MuJoCo warning
+ * whose counter rose (the step it rose in is c->done). */
+int gas_period(gas_ctx* c) {
+  const mjModel* m = c->m;
+  mjData* d = c->d;
+  const gas_params* P = c->P;
+  gas_state* S = c->S;
   int warn0[mjNWARNING];
   double lengths[NCH], ctrl[NCH];
+  c->done = 0;
+  if (c->cmd_mode && gas_apply(c)) return GAS_OVERFLOW;
   for (int w = 0; w < mjNWARNING; w++) warn0[w] = d->warning[w].number;
-  for (int j = 0; j < nstep; j++) {
-    *done = j;
+  for (int j = 0; j < c->nstep; j++) {
+    c->done = j;
     int err = gas_step(P, S, ctrl);
     if (err) return err;
     for (int i = 0; i < NCH; i++) d->ctrl[P->act_id[i]] = ctrl[i];
@@ -304,15 +372,31 @@ int gas_run(const mjModel* m, mjData* d, const gas_params* P, gas_state* S, int 
       if (!isfinite(d->qvel[v])) return GAS_NONFINITE;
     for (int i = 0; i < NCH; i++) lengths[i] = d->ten_length[P->ten_id[i]];
     follow_volume(P, S, lengths);
-    if (quat_out) memcpy(quat_out + 4 * j, d->sensordata + quat_adr, 4 * sizeof(double));
+    memcpy(c->ring + 4 * (S->k % c->ring_len), d->sensordata + c->quat_adr, 4 * sizeof(double));
   }
-  *done = nstep;
+  c->done = c->nstep;
+  double* o = c->out;
+  for (int i = 0; i < NCH; i++) {
+    o[i] = S->p[i] - P->p_atm;
+    c->valve_out[i] = (signed char)S->valve[i];
+  }
+  long long taken = S->k - c->latency;
+  if (taken < 0) taken = 0;
+  memcpy(o + 6, c->ring + 4 * (taken % c->ring_len), 4 * sizeof(double));
+  memcpy(o + 10, d->sensordata + c->gyro_adr, 3 * sizeof(double));
+  memcpy(o + 13, d->sensordata + c->accel_adr, 3 * sizeof(double));
+  tilt(o + 6, o + 16, o + 17);
+  o[18] = (double)taken;
+  o[19] = d->time;
   return GAS_OK;
 }
 
 /* the gas alone for nstep steps at fixed tendon lengths (tests of the gas model) */
-int gas_steps(const gas_params* P, gas_state* S, const double* lengths, int nstep) {
+int gas_steps(gas_ctx* c, const double* lengths, int nstep) {
+  const gas_params* P = c->P;
+  gas_state* S = c->S;
   double ctrl[NCH];
+  if (c->cmd_mode && gas_apply(c)) return GAS_OVERFLOW;
   for (int j = 0; j < nstep; j++) {
     int err = gas_step(P, S, ctrl);
     if (err) return err;

@@ -31,6 +31,8 @@ _SRC = Path(__file__).with_name("_gas.c")
 _FLAGS = ["-O2", "-ffp-contract=off", "-fno-fast-math", "-shared", "-fPIC"]
 _EXHAUST = int(ValveState.EXHAUST)
 GAS_WARNING = 100
+OUT_LEN = 20  # gas_ctx.out: see _gas.c
+CMD_VALVES, CMD_PRESSURES = 1, 2
 _lib: ctypes.CDLL | None = None
 _tried = False
 
@@ -80,6 +82,38 @@ class GasParams(ctypes.Structure):
             "c_wall",
         )
     ] + [("area", _D6), ("ten0", _D6), ("ten_id", _I6), ("act_id", _I6)]
+
+
+class GasCtx(ctypes.Structure):
+    """Mirror of ``gas_ctx`` in _gas.c (one control period's inputs and outputs)."""
+
+    _fields_ = (
+        [
+            ("m", ctypes.c_void_p),
+            ("d", ctypes.c_void_p),
+            ("P", ctypes.c_void_p),
+            ("S", ctypes.c_void_p),
+            ("ring", ctypes.c_void_p),
+        ]
+        + [
+            (name, ctypes.c_int)
+            for name in (
+                "nstep",
+                "ring_len",
+                "latency",
+                "quat_adr",
+                "gyro_adr",
+                "accel_adr",
+                "cmd_mode",
+                "done",
+            )
+        ]
+        + [
+            ("cmd", _D6),
+            ("out", ctypes.c_double * OUT_LEN),
+            ("valve_out", ctypes.c_byte * N_CHAMBERS),
+        ]
+    )
 
 
 def _mujoco_dir() -> Path:
@@ -133,30 +167,21 @@ def load() -> ctypes.CDLL | None:
             "softtwin: compiled gas model unavailable (%s); using the slower Python one", exc
         )
         return None
-    lib.gas_run.restype = ctypes.c_int
-    lib.gas_run.argtypes = [
-        ctypes.c_void_p,
-        ctypes.c_void_p,
-        ctypes.POINTER(GasParams),
-        ctypes.POINTER(GasState),
-        ctypes.c_int,
-        ctypes.c_void_p,
-        ctypes.c_int,
-        ctypes.POINTER(ctypes.c_int),
-    ]
+    for name in ("gas_period", "gas_apply"):
+        fn = getattr(lib, name)
+        fn.restype, fn.argtypes = ctypes.c_int, [ctypes.c_void_p]
     lib.gas_steps.restype = ctypes.c_int
-    lib.gas_steps.argtypes = [
-        ctypes.POINTER(GasParams),
-        ctypes.POINTER(GasState),
-        ctypes.c_void_p,
-        ctypes.c_int,
-    ]
+    lib.gas_steps.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
     _lib = lib
     return lib
 
 
 class NativePneumatics:
-    """``pneumatics.Pneumatics`` with its state in the C struct (same interface)."""
+    """``pneumatics.Pneumatics`` with its state in the C struct (same interface).
+
+    ``attach`` binds it to a model and data for ``gas_period``; ``queue`` leaves a command for
+    the next period's call (one ctypes call per period), ``command_*`` apply at once.
+    """
 
     def __init__(
         self,
@@ -178,17 +203,41 @@ class NativePneumatics:
         P.dead, P.length = cfg.dead_volume_m3, float(length_m)
         P.area[:] = [float(a) for a in areas_m2]
         P.ten_id[:], P.act_id[:] = list(ten_ids), list(act_ids)
-        self.P, self.S = P, GasState()
-        self._pp, self._sp = ctypes.byref(P), ctypes.byref(self.S)
+        self.P, self.S, self.ctx = P, GasState(), GasCtx()
+        C = self.ctx
+        C.P, C.S = ctypes.addressof(P), ctypes.addressof(self.S)
+        self.ring = np.zeros((1, 4))
+        C.ring, C.ring_len, C.latency = self.ring.ctypes.data, 1, 0
+        self.ctx_address = ctypes.addressof(C)
         S = self.S
         self.p_abs = np.ctypeslib.as_array(S.p)
         self.mass = np.ctypeslib.as_array(S.m)
         self.volume = np.ctypeslib.as_array(S.vol)
         self._setpoint = np.ctypeslib.as_array(S.sp)
         self.valve = np.ctypeslib.as_array(S.valve)
-        self._requested = np.ctypeslib.as_array(S.requested)
+        self._requested_view = np.ctypeslib.as_array(S.requested)
         self._npend = np.ctypeslib.as_array(S.npend)
-        self._done = ctypes.c_int(0)
+        self.cmd = np.ctypeslib.as_array(C.cmd)
+        self.out = np.ctypeslib.as_array(C.out)
+        self.valve_out = np.ctypeslib.as_array(C.valve_out)
+
+    def attach(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        nstep: int,
+        latency_steps: int,
+        sensor_adr: tuple[int, int, int],
+    ) -> None:
+        """Run ``nstep`` physics steps per ``gas_period`` on ``model``/``data`` (kept alive
+        by the caller), sampling the quaternion ``latency_steps`` old; ``sensor_adr``: the
+        sensordata addresses of the quaternion, gyro and accelerometer."""
+        C = self.ctx
+        self._model, self._data = model, data
+        C.m, C.d, C.nstep = model._address, data._address, int(nstep)
+        self.ring = np.zeros((latency_steps + 1, 4))
+        C.ring, C.ring_len, C.latency = self.ring.ctypes.data, latency_steps + 1, latency_steps
+        C.quat_adr, C.gyro_adr, C.accel_adr = (int(a) for a in sensor_adr)
 
     @property
     def ten0(self) -> list[float]:
@@ -199,10 +248,18 @@ class NativePneumatics:
         return self.S.k * self.P.h
 
     @property
+    def _requested(self) -> np.ndarray:
+        """The valve states last requested (by the user or the regulator), queue applied."""
+        self._flush()
+        return self._requested_view
+
+    @property
     def setpoint_abs(self) -> list[float | None]:
+        self._flush()
         return [None if np.isnan(s) else float(s) for s in self._setpoint]
 
     def pending(self, i: int) -> list[tuple[float, int]]:
+        self._flush()
         S = self.S
         return [(S.pend_t[i][j], S.pend_s[i][j]) for j in range(S.npend[i])]
 
@@ -215,6 +272,7 @@ class NativePneumatics:
 
     def reset(self, gauge_pa, lengths_m, ten0_m, valves, h: float) -> None:
         """As ``Pneumatics.reset``."""
+        self.ctx.cmd_mode = 0
         self.P.ten0[:] = [float(x) for x in ten0_m]
         self.P.h = float(h)
         vols = self.volumes_from_lengths(lengths_m)
@@ -231,38 +289,34 @@ class NativePneumatics:
     def gauge(self) -> np.ndarray:
         return self.p_abs - self.p_atm
 
+    def queue(self, mode: int, values) -> None:
+        """Leave a command (``CMD_VALVES`` states or ``CMD_PRESSURES`` gauge setpoints [Pa])
+        for the start of the next ``gas_period``; a command already queued is applied first."""
+        if self.ctx.cmd_mode:
+            self._flush()
+        self.cmd[:] = values
+        self.ctx.cmd_mode = mode
+
+    def _flush(self) -> None:
+        if self.ctx.cmd_mode and self.lib.gas_apply(self.ctx_address):
+            raise OverflowError(f"over {PENDING_CAPACITY} valve switches in flight")
+
     def command_valves(self, states) -> None:
-        S, t_sw = self.S, self.t + self.cfg.valve_delay_s
-        for i in range(N_CHAMBERS):
-            S.sp[i] = math_nan
-            state = int(states[i])
-            if state != S.requested[i]:
-                n = S.npend[i]
-                if n >= PENDING_CAPACITY:
-                    raise OverflowError(f"chamber {i}: valve switch queue overflow")
-                S.requested[i] = state
-                S.pend_t[i][n], S.pend_s[i][n] = t_sw, state
-                S.npend[i] = n + 1
+        self.queue(CMD_VALVES, states)
+        self._flush()
 
     def command_pressures(self, setpoints_gauge_pa) -> None:
-        sup = self.cfg.supply_pressure_pa
-        self._setpoint[:] = self.p_atm + np.clip(np.asarray(setpoints_gauge_pa, float), 0.0, sup)
-
-    def run(self, model: mujoco.MjModel, data: mujoco.MjData, nstep: int, quat_out, adr) -> int:
-        """Run ``nstep`` physics steps in C; returns the C status (0 ok)."""
-        ptr = None if quat_out is None else quat_out.ctypes.data
-        return self.lib.gas_run(
-            model._address, data._address, self._pp, self._sp, nstep, ptr, adr, self._done
-        )
+        self.queue(CMD_PRESSURES, setpoints_gauge_pa)
+        self._flush()
 
     @property
     def steps_done(self) -> int:
-        return self._done.value
+        return self.ctx.done
 
     def steps(self, lengths_m, nstep: int) -> int:
         """The gas alone, ``nstep`` steps at fixed tendon lengths [m] (tests)."""
         buf = np.ascontiguousarray(lengths_m, dtype=float)
-        return self.lib.gas_steps(self._pp, self._sp, buf.ctypes.data, nstep)
+        return self.lib.gas_steps(self.ctx_address, buf.ctypes.data, nstep)
 
 
 math_nan = float("nan")

@@ -47,8 +47,14 @@ class SensorLink:
         self, t_taken: float, t_read: float, q_wxyz: np.ndarray
     ) -> tuple[float, float, bool, float]:
         """(angle, direction, fresh, age [s]) of a sample taken at t_taken, read at t_read."""
-        cfg = self.cfg
         angle, direction = tilt_from_quat(q_wxyz)
+        return self.sample_tilt(t_taken, t_read, angle, direction)
+
+    def sample_tilt(
+        self, t_taken: float, t_read: float, angle: float, direction: float
+    ) -> tuple[float, float, bool, float]:
+        """``sample`` from the true tilt (angle, direction) [rad] of the plate."""
+        cfg = self.cfg
         if cfg.noise_std_rad > 0 or cfg.bias_rad != 0:
             angle = abs(
                 angle + cfg.bias_rad + cfg.noise_std_rad * float(self.rng.standard_normal())

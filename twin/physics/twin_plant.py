@@ -75,6 +75,7 @@ class TwinPlant:
             self.pneumatics = Pneumatics(pc, list(areas), length)
         self.native = lib is not None
         self.sensor = SensorLink(self.cfg.sensor)
+        self._sample_tilt = self.sensor.sample_tilt
         self._nominal_damping = self.model.dof_damping.copy()
         jnt = self.model.dof_jntid
         self._dof_stiffness = self.model.jnt_stiffness[jnt].copy()
@@ -83,8 +84,14 @@ class TwinPlant:
         self._gyro_adr = self.model.sensor("imu_gyro").adr[0]
         self._accel_adr = self.model.sensor("imu_accel").adr[0]
         self._latency_steps = round(self.cfg.sensor.latency_s / self._dt)
-        self._quat_buf = np.zeros((self._nstep, 4)) if self._latency_steps > 0 else None
         self._history: deque[tuple[float, np.ndarray]] = deque(maxlen=self._latency_steps + 1)
+        if self.native:
+            pn = self.pneumatics
+            adr = (self._quat_adr, self._gyro_adr, self._accel_adr)
+            pn.attach(self.model, self.data, self._nstep, self._latency_steps, adr)
+            # what each period touches, bound once (one ctypes call per period)
+            self._period, self._ctx = lib.gas_period, pn.ctx_address
+            self._out, self._valve_out, self._queue = pn.out, pn.valve_out, pn.queue
         self._k = 0  # control periods since reset
         self._last: Measurement | None = None
 
@@ -122,37 +129,44 @@ class TwinPlant:
         self.sensor.reset()
         self._history.clear()
         self._snapshot()
+        if self.native:
+            self.pneumatics.ring[0] = self._history[0][1]
         self._k = 0
         self._last = self._measure()
         return self._last
 
     def write(self, command: Command) -> None:
-        if command.mode is CommandMode.VALVES:
+        valves = command.mode is CommandMode.VALVES
+        if self.native:  # applied at the start of the next period, in C
+            self._queue(
+                gas_native.CMD_VALVES if valves else gas_native.CMD_PRESSURES, command.values
+            )
+        elif valves:
             self.pneumatics.command_valves(command.values.tolist())
         else:
             self.pneumatics.command_pressures(command.values)
 
     def advance(self) -> None:
         """One control period: the physics steps with the gas advancing between them."""
+        if self.native:
+            rc = self._period(self._ctx)
+            if rc:
+                self._fail(
+                    rc, self._k * self.control_period_s + self.pneumatics.steps_done * self._dt
+                )
+            self._k += 1
+            self._last = self._measure_native()
+            return
         m, d, pn, n = self.model, self.data, self.pneumatics, self._nstep
         track = self._latency_steps > 0
-        t0 = self._k * self.control_period_s
-        if self.native:
-            rc = pn.run(m, d, n, self._quat_buf, int(self._quat_adr))
-            if rc:
-                self._fail(rc, t0 + pn.steps_done * self._dt)
+        ctrl, act, ten = d.ctrl, self._act_ids, self._ten_ids
+        for _ in range(n):
+            ctrl[act] = pn.gas_step()
+            mujoco.mj_step(m, d)
+            pn.follow_volume(d.ten_length[ten].tolist())
             if track:
-                for j in range(n):
-                    self._history.append((t0 + (j + 1) * self._dt, self._quat_buf[j].copy()))
-        else:
-            ctrl, act, ten = d.ctrl, self._act_ids, self._ten_ids
-            for _ in range(n):
-                ctrl[act] = pn.gas_step()
-                mujoco.mj_step(m, d)
-                pn.follow_volume(d.ten_length[ten].tolist())
-                if track:
-                    self._snapshot()
-            self._check(t0 + n * self._dt, 0)
+                self._snapshot()
+        self._check(self._k * self.control_period_s + n * self._dt, 0)
         self._k += 1
         if not track:
             self._snapshot()
@@ -224,6 +238,30 @@ class TwinPlant:
     def _snapshot(self) -> None:
         s = self.data.sensordata
         self._history.append((self.data.time, s[self._quat_adr : self._quat_adr + 4].copy()))
+
+    def _measure_native(self) -> Measurement:
+        """The measurement from the outputs ``gas_period`` left (layout: ``gas_ctx`` in _gas.c)."""
+        o = self._out.copy()  # the measurement's own arrays are views of this copy
+        angle, direction, taken, time = o[16:20].tolist()
+        if self._latency_steps == 0:
+            t_taken = time
+        elif taken == 0:
+            t_taken = 0.0  # the snapshot at reset
+        else:
+            kp, j = divmod(int(taken) - 1, self._nstep)
+            t_taken = kp * self.control_period_s + (j + 1) * self._dt
+        t_read = self._k * self.control_period_s
+        angle, direction, fresh, age = self._sample_tilt(t_taken, t_read, angle, direction)
+        return Measurement(
+            t_s=t_read,
+            angle_rad=angle,
+            direction_rad=direction,
+            pressure_pa=o[0:6],
+            valve_state=self._valve_out.copy(),
+            fresh=fresh,
+            sample_age_s=max(age, 0.0),
+            extras={"quat_wxyz": o[6:10], "gyro_rad_s": o[10:13], "accel_m_s2": o[13:16]},
+        )
 
     def _measure(self) -> Measurement:
         t_read = self._k * self.control_period_s
