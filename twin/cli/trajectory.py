@@ -55,7 +55,11 @@ def cmd_trajectory(args: argparse.Namespace) -> int:
     for i, (label, run) in enumerate(runs.items()):
         run.write_csv(folder / f"timeseries_{i}.csv")
         summary["runs"][label] = [
-            {"chamber": ph["chamber"], **{n: ph["metrics"][n] for n in METRIC_NAMES}}
+            {
+                "chamber": ph["chamber"],
+                **{n: ph["metrics"][n] for n in METRIC_NAMES},
+                **ph["off_plane"],
+            }
             for ph in run.meta["phases"]
         ]
     (folder / "config.toml").write_text(cfg.to_toml())
@@ -74,7 +78,8 @@ def cmd_trajectory(args: argparse.Namespace) -> int:
                 print(
                     f"  chamber {r['chamber']}: swing {r['swing_deg']:6.2f} deg, overshoot"
                     f" {r['overshoot_deg']:6.2f} deg, settling {r['settling_time_s']:.2f} s,"
-                    f" IAE {r['iae_deg_s']:.3f} deg s"
+                    f" IAE {r['iae_deg_s']:.3f} deg s, off-plane {r['off_plane_deg']:+.2f} deg"
+                    f" / {r['off_plane_mm']:+.2f} mm"
                 )
         print(
             f"run folder: {folder}  (trajectory.png, metrics.json, timeseries_*.csv"

@@ -6,10 +6,17 @@ projected on the plane of the chamber being released, positive commands re-infla
 negative ones inflate the opposite chamber. The whole sequence runs once with plain exhaust and
 once with impedance control, on the twin or the rig (``twin trajectory``); the 3D tip path and
 per-deactuation metrics go to the recording and a PNG (``twin.figures.trajectory``).
+
+Each release also reports its off-plane amplitude: the largest tilt out of the released chamber's
+bending plane (``off_plane_deg``, the angle's component across the plane) and, on the twin, the
+largest excursion of the plate centre across that plane (``off_plane_mm``). The symmetric twin
+stays in the plane up to the Cardan pair's residual; manufacturing deviations
+(``body.chamber_area_deviation`` etc.) make the off-plane vibration of the paper's figure 9.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,7 +25,7 @@ import numpy as np
 from twin.experiments.episode import Commands, Controlled, Segment, run_episode
 from twin.experiments.metrics import deactuation_metrics
 from twin.experiments.runlog import RunRecord
-from twin.plant import N_CHAMBERS, Command, InitialState, Plant
+from twin.plant import CHAMBER_SPACING_RAD, N_CHAMBERS, Command, InitialState, Plant
 
 
 @dataclass(frozen=True)
@@ -62,6 +69,26 @@ def run_trajectory(plant: Plant, make_controller, spec: TrajectorySpec, *, name:
     for c, i0 in zip(spec.chambers, ep.starts[1::2], strict=True):
         i1 = min(i0 + n_rel, rec.k - 1)
         metrics = deactuation_metrics(rec.t[i0 : i1 + 1], rec.signed[i0 : i1 + 1])
-        phases.append({"chamber": c, "release_index": i0, "end_index": i1, "metrics": metrics})
+        tip = None if rec.pos is None else rec.pos[i0 : i1 + 1, -1, :]
+        off = off_plane(c, rec.angle[i0 : i1 + 1], rec.direction[i0 : i1 + 1], tip)
+        phases.append({"chamber": c, "release_index": i0, "end_index": i1, "metrics": metrics,
+                       "off_plane": off})  # fmt: skip
     return rec.record(ts, spec.chambers[0], phases[0]["release_index"], events=ep.events,
                       meta={"name": name, "phases": phases})  # fmt: skip
+
+
+def off_plane(chamber: int, angle_rad, direction_rad, tip_pos_m=None) -> dict[str, float]:
+    """Largest departure from ``chamber``'s bending plane over the samples: ``off_plane_deg``
+    the tilt component across the plane (signed, the sample of largest magnitude; positive
+    toward +90 deg from the plane's azimuth), ``off_plane_mm`` the same for the plate centre's
+    horizontal position (NaN without body positions)."""
+    away = chamber * CHAMBER_SPACING_RAD + math.pi
+    across = np.asarray(angle_rad) * np.sin(np.asarray(direction_rad) - away)
+    k = int(np.argmax(np.abs(across)))
+    out = {"off_plane_deg": math.degrees(float(across[k])), "off_plane_mm": math.nan}
+    if tip_pos_m is not None:
+        tip = np.asarray(tip_pos_m)
+        side = -tip[:, 0] * math.sin(away) + tip[:, 1] * math.cos(away)
+        k = int(np.argmax(np.abs(side)))
+        out["off_plane_mm"] = float(side[k]) * 1e3
+    return out

@@ -28,11 +28,20 @@ def tip_path_png(path: Path, runs: dict[str, RunRecord]) -> Path:
         ax = fig.add_subplot(2, n, i + 1, projection="3d")
         ax.plot(tip[:, 0], tip[:, 1], tip[:, 2], lw=0.7, color="C0")
         top = fig.add_subplot(2, n, n + i + 1)
-        for i0, i1 in zip(releases, ends, strict=True):
+        for ph, i0, i1 in zip(run.meta["phases"], releases, ends, strict=True):
             seg = tip[i0:i1]
             ax.plot(seg[:, 0], seg[:, 1], seg[:, 2], lw=1.2, color="C3")
             top.plot(seg[:, 0], seg[:, 1], lw=1.0, color="C3")
             top.scatter(*seg[0, :2], s=12, color="k")
+            off = ph.get("off_plane")
+            if off:  # the largest excursion across the released chamber's bending plane
+                mm = off["off_plane_mm"]
+                text = f"ch {ph['chamber']}: {off['off_plane_deg']:+.2f} deg"
+                text += "" if mm != mm else f" / {mm:+.1f} mm"
+                right = seg[0, 0] > 0  # keep the label inside the axes
+                top.annotate(text, seg[0, :2], fontsize=7, xytext=(-4 if right else 4, 4),
+                             textcoords="offset points",
+                             ha="right" if right else "left")  # fmt: skip
         ax.set_xlabel("x [mm]")
         ax.set_ylabel("y [mm]")
         ax.set_zlabel("z [mm]")
@@ -42,7 +51,7 @@ def tip_path_png(path: Path, runs: dict[str, RunRecord]) -> Path:
         top.set_ylabel("y [mm]")
         over = ", ".join(f"{ph['metrics']['overshoot_deg']:.1f}" for ph in run.meta["phases"])
         ax.set_title(f"{name}\ntip path; red: after each release", fontsize=9)
-        top.set_title(f"top view of the releases; overshoot [deg]: {over}", fontsize=9)
+        top.set_title(f"top view; off-plane max per release; overshoot [deg]: {over}", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
