@@ -1,7 +1,7 @@
 """softtwin benchmarks: prints a table and writes docs/benchmarks.md.
 
     python scripts/bench.py            # everything
-    python scripts/bench.py twin ident # some sections
+    python scripts/bench.py twin ident # some sections (their rows replaced in the file)
 
 Sections: body (bare mj_step of the body model, old vs new), twin (real-time factor beside bare
 mj_step), gas (the plant alone: compiled vs Python gas, worst case and open loop), ident,
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import importlib
 import math
+import os
 import platform
 import statistics
 import subprocess
@@ -270,7 +271,7 @@ def bench_compare() -> list[dict]:
             "name": "twin compare (6 runs, ARX + ZN design, 2 workers)",
             "value": wall,
             "unit": "s",
-            "note": "cold process, --no-rrd; target < 10 s",
+            "note": f"cold process, --no-rrd; target < 5 s; load average {os.getloadavg()[0]:.1f}",
         }
     ]
 
@@ -364,11 +365,39 @@ def main(argv: list[str]) -> int:
         )
     text = "\n".join(lines) + "\n"
     print(text)
-    if not argv:
-        (ROOT / "docs").mkdir(exist_ok=True)
-        (ROOT / "docs" / "benchmarks.md").write_text(text)
-        print(f"wrote {ROOT / 'docs' / 'benchmarks.md'}", file=sys.stderr)
+    out = ROOT / "docs" / "benchmarks.md"
+    if argv and out.exists():
+        text = _merge_sections(out.read_text(), lines, chosen)
+    out.parent.mkdir(exist_ok=True)
+    out.write_text(text)
+    print(f"wrote {out}" + (f" (sections {', '.join(chosen)})" if argv else ""), file=sys.stderr)
     return 0
+
+
+def _merge_sections(old: str, new_lines: list[str], chosen: list[str]) -> str:
+    """``old`` benchmarks.md with the rows of the ``chosen`` sections replaced by the new ones
+    (in place of the first old row of that section, or at the end); other rows kept."""
+    header = [ln for ln in new_lines if not ln.startswith("| ") or ln.startswith("| section")]
+    fresh: dict[str, list[str]] = {s: [] for s in chosen}
+    for ln in new_lines:
+        cell = ln.split("|")[1].strip() if ln.startswith("| ") else ""
+        if cell in fresh:
+            fresh[cell].append(ln)
+    rows, placed = [], set()
+    for ln in old.splitlines():
+        if not ln.startswith("| ") or ln.startswith("| section"):
+            continue
+        cell = ln.split("|")[1].strip()
+        if cell in fresh:
+            if cell not in placed:
+                rows += fresh[cell]
+                placed.add(cell)
+            continue
+        rows.append(ln)
+    for s in chosen:
+        if s not in placed:
+            rows += fresh[s]
+    return "\n".join(header + rows) + "\n"
 
 
 if __name__ == "__main__":
