@@ -49,8 +49,16 @@ def tip_path_png(path: Path, runs: dict[str, RunRecord]) -> Path:
             ax.plot(seg[:, 0], seg[:, 1], seg[:, 2], lw=1.2, color="C3")
             top.plot(seg[:, 0], seg[:, 1], lw=1.0, color="C3")
             top.scatter(*seg[0, :2], s=14, color="k", zorder=3)
-            top.annotate(f"release of chamber {ph['chamber']}", seg[0, :2], fontsize=7,
-                         xytext=(4, 4), textcoords="offset points")  # fmt: skip
+            off = ph.get("off_plane")
+            text = f"release of chamber {ph['chamber']}"
+            if off:  # the largest excursion across the released chamber's bending plane
+                mm = off["off_plane_mm"]
+                text = f"ch {ph['chamber']}: off-plane {off['off_plane_deg']:+.2f} deg"
+                text += "" if mm != mm else f" / {mm:+.1f} mm"
+            right = seg[0, 0] > 0  # keep the label inside the axes
+            top.annotate(text, seg[0, :2], fontsize=7, xytext=(-4 if right else 4, 4),
+                         textcoords="offset points",
+                         ha="right" if right else "left")  # fmt: skip
         _chamber_marks(top, run, tip)
         ax.set_xlabel("x [mm]")
         ax.set_ylabel("y [mm]")
@@ -61,7 +69,8 @@ def tip_path_png(path: Path, runs: dict[str, RunRecord]) -> Path:
         top.set_ylabel("y [mm]")
         over = ", ".join(f"{ph['metrics']['overshoot_deg']:.1f}" for ph in run.meta["phases"])
         ax.set_title(f"{name}\ntip path; red: after each release", fontsize=9)
-        top.set_title(f"top view (ch i: chamber i's side); overshoot [deg]: {over}", fontsize=9)
+        top.set_title(f"top view (ch i: chamber i's side), off-plane max per release\n"
+                      f"overshoot [deg]: {over}", fontsize=8)  # fmt: skip
     first = next(iter(runs.values()))
     seq = [ph["chamber"] for ph in first.meta["phases"]]
     k = max(int(first.meta["phases"][0]["release_index"]) - 1, 0)
