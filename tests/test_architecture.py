@@ -18,10 +18,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 MAX_LINES = 450
 # Files over the cap, with the reason; each one is a debt, not a precedent.
-OVER_CAP = {
-    # the typed config: its contents belong to the physics rewrite running in parallel
-    "twin/physics/config.py",
-}
+OVER_CAP: dict[str, str] = {}
 
 # Layer of a module -> the first-party layers it may import (besides itself).
 ALLOWED: dict[str, set[str]] = {
@@ -235,7 +232,7 @@ def test_no_source_file_over_the_line_cap():
         for p in files
         if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_LINES
     }
-    assert set(over) == OVER_CAP, f"over {MAX_LINES} lines: {over}"
+    assert set(over) == set(OVER_CAP), f"over {MAX_LINES} lines: {over}"
 
 
 def test_capabilities_are_declared_and_match_what_the_code_does():
