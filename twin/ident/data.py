@@ -121,8 +121,10 @@ def operating_point(
         first = int(np.argmax(moved)) if moved.any() else u.size
         k = max(1, min(first, max_rest, u.size))
         y0 = data.y[:k]
-        # the input's effect shows one sample later: up to sample `first` the output must be still
-        still = data.y[: min(first, max_rest) + 1]
+        # before the input first moves the output must be still; the sample at which the input
+        # moved is not judged: a measured input (a chamber pressure) already carries part of the
+        # step taken during the period before it, and so may the output
+        still = data.y[: min(first, max_rest)]
         moved_y = float(np.ptp(still))
         if moved_y > REST_TOLERANCE * max(float(np.ptp(data.y)), 1e-300):
             raise IdentificationError(
