@@ -123,19 +123,9 @@ def markdown(rows: list[dict[str, Any]]) -> str:
 
 
 def _value(text: str) -> Any:
-    low = text.lower()
-    if low in ("true", "false"):
-        return low == "true"
-    if low == "none":
-        return None
-    try:
-        return int(text)
-    except ValueError:
-        pass
-    try:
-        return float(text)
-    except ValueError:
-        return text
+    from twin.cli.config import parse_value
+
+    return None if text.lower() == "none" else parse_value(text)
 
 
 def main(argv: list[str] | None = None) -> int:

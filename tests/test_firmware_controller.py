@@ -42,14 +42,9 @@ def lib(tmp_path_factory: pytest.TempPathFactory) -> ctypes.CDLL:
     cmd = ["gcc", *flags, "-shared", "-fPIC", str(SRC), "-o", str(out)]
     build = subprocess.run(cmd, capture_output=True, text=True)
     assert build.returncode == 0, build.stderr
-    so = ctypes.CDLL(str(out))
-    f, i, p = ctypes.c_float, ctypes.c_int, ctypes.c_void_p
-    so.st_smc_init.argtypes = so.st_pid_init.argtypes = [p, p]
-    so.st_smc_reset.argtypes = [p, f, f, i, f]
-    so.st_smc_step.argtypes = [p, f, f, i, f, ctypes.POINTER(f)]
-    so.st_pid_reset.argtypes = [p, f, i, f]
-    so.st_pid_step.argtypes = [p, f, f, ctypes.POINTER(f)]
-    return so
+    from twin.rig.onboard import declare_controller_api
+
+    return declare_controller_api(ctypes.CDLL(str(out)))
 
 
 class CController:

@@ -169,7 +169,7 @@ def config_from_args(args: argparse.Namespace) -> TwinConfig:
         if "=" not in item:
             raise ConfigError(f"--set {item!r}; allowed: KEY=VALUE, e.g. body.length_m=0.12")
         key, text = item.split("=", 1)
-        overrides[key.strip()] = _parse_value(text.strip())
+        overrides[key.strip()] = parse_value(text.strip())
     for dest, value in sorted(vars(args).items()):
         if value is None or not dest.startswith(("cfg__", "cfgx__")):
             continue
@@ -192,7 +192,8 @@ def config_from_args(args: argparse.Namespace) -> TwinConfig:
     return cfg.with_overrides(overrides) if overrides else cfg
 
 
-def _parse_value(text: str) -> Any:
+def parse_value(text: str) -> Any:
+    """A ``--set``/TOML-like scalar from text: bool, int, float, else the (unquoted) string."""
     low = text.lower()
     if low in ("true", "false"):
         return low == "true"

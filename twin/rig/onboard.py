@@ -130,14 +130,18 @@ def load_library() -> ctypes.CDLL:
         if build.returncode != 0:
             raise RigError(f"on-board controller mirror: {cc} failed: {build.stderr.strip()[:200]}")
         os.replace(tmp, out)
-    so = ctypes.CDLL(str(out))
+    _LIB = declare_controller_api(ctypes.CDLL(str(out)))
+    return _LIB
+
+
+def declare_controller_api(so: ctypes.CDLL) -> ctypes.CDLL:
+    """``so`` (a host build of ``controller.c``) with the C signatures of its entry points."""
     f, i, p = ctypes.c_float, ctypes.c_int, ctypes.c_void_p
     so.st_smc_init.argtypes = so.st_pid_init.argtypes = [p, p]
     so.st_smc_reset.argtypes = [p, f, f, i, f]
     so.st_smc_step.argtypes = [p, f, f, i, f, ctypes.POINTER(f)]
     so.st_pid_reset.argtypes = [p, f, i, f]
     so.st_pid_step.argtypes = [p, f, f, ctypes.POINTER(f)]
-    _LIB = so
     return so
 
 
