@@ -96,7 +96,7 @@ def view(target: Path, serve: bool = False) -> int:
 
 @contextlib.contextmanager
 def _sigterm_as_interrupt():
-    """SIGTERM raises KeyboardInterrupt here (main thread), so a ``finally`` ends the child."""
+    """SIGTERM and SIGINT raise KeyboardInterrupt here (main thread): ``finally`` ends the child."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -104,11 +104,14 @@ def _sigterm_as_interrupt():
     def on_term(signum: int, frame: object) -> None:
         raise KeyboardInterrupt
 
-    old = signal.signal(signal.SIGTERM, on_term)
+    # SIGINT too: a process started from a background job inherits SIGINT ignored, and Python
+    # then installs no KeyboardInterrupt handler of its own
+    old = {sig: signal.signal(sig, on_term) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 def end_child(proc: subprocess.Popen, timeout_s: float = 3.0) -> None:
