@@ -14,11 +14,11 @@ import json
 import math
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from test_rig_support import Emulator
 
 from twin.calibration import fit_percent, load_log
 from twin.cli.main import main
@@ -179,27 +179,11 @@ def test_bad_logs_exit_2_with_one_line(true_log, tmp_path, capsys):
 
 
 @pytest.fixture
-def emulator(tmp_path):
+def emulator():
     """``twin emulate`` in its own process with a generous watchdog (a loaded CI machine must
     not trip it: the watchdog has its own tests)."""
-    out = tmp_path / "emulator.out"
-    argv = [sys.executable, "-m", "twin.cli", "emulate", "--watchdog-ms", "3000",
-            "--link-timeout-ms", "10000"]  # fmt: skip
-    with out.open("w") as fh:
-        proc = subprocess.Popen(argv, stdout=fh, stderr=subprocess.STDOUT, text=True)
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and proc.poll() is None:
-            lines = out.read_text().splitlines()
-            if lines and lines[0].startswith("/dev/"):
-                break
-            time.sleep(0.05)
-        lines = out.read_text().splitlines()
-        assert lines and lines[0].startswith("/dev/"), out.read_text()
-        yield lines[0].split()[-1]
-    finally:
-        proc.terminate()
-        proc.wait(10)
+    with Emulator("--watchdog-ms", "3000", "--link-timeout-ms", "10000", plant=None) as emu:
+        yield emu.path
 
 
 @pytest.mark.slow

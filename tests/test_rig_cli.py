@@ -5,36 +5,17 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import time
 
 import pytest
+from test_rig_support import Emulator
 
 
 @pytest.fixture
-def emulator(tmp_path):
-    # a longer watchdog than the firmware's 100 ms: this test is about the CLI path and must not
-    # depend on the scheduler of a loaded CI machine (the watchdog has its own tests); output to
-    # a file, not a pipe nobody reads, so a chatty emulator can never block on a full pipe
-    out = tmp_path / "emulator.out"
+def emulator():
     # --regulator twin: this test compares the rig path with the twin run, so the same (twin)
     # regulator holds the chamber; the board's band regulator is checked in test_rig_pty
-    argv = [sys.executable, "-m", "twin.cli", "emulate", "--watchdog-ms", "1000", "--regulator",
-            "twin"]  # fmt: skip
-    with out.open("w") as fh:
-        proc = subprocess.Popen(argv, stdout=fh, stderr=subprocess.STDOUT, text=True)
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and proc.poll() is None:
-            lines = out.read_text().splitlines()
-            if lines and lines[0].startswith("/dev/"):
-                break
-            time.sleep(0.05)
-        lines = out.read_text().splitlines()
-        assert lines and lines[0].startswith("/dev/"), out.read_text()
-        yield lines[0].split()[-1]
-    finally:
-        proc.terminate()
-        proc.wait(10)
+    with Emulator("--watchdog-ms", "1000", "--regulator", "twin", plant=None) as emu:
+        yield emu.path
 
 
 def _twin(*argv, cwd):

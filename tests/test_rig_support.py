@@ -9,6 +9,7 @@ import math
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -80,10 +81,22 @@ def env() -> dict[str, str]:
 
 
 class Emulator:
-    """``python -m twin.cli emulate --plant FAKE ...`` in a child process; ``.path`` is the pty."""
+    """``python -m twin.cli emulate --plant PLANT ...`` in a child process; ``.path`` is the pty.
 
-    def __init__(self, *args: str, plant: str = FAKE, event_log: Path | None = None) -> None:
-        cmd = [sys.executable, "-m", "twin.cli", "emulate", "--plant", plant, *args]
+    ``plant=None`` puts the MuJoCo twin behind the board. The child's output goes to a file, not
+    a pipe nobody reads, so a chatty emulator can never block on a full pipe.
+    """
+
+    def __init__(
+        self,
+        *args: str,
+        plant: str | None = FAKE,
+        event_log: Path | None = None,
+        startup_timeout_s: float = 60.0,
+    ) -> None:
+        cmd = [sys.executable, "-m", "twin.cli", "emulate", *args]
+        if plant is not None:
+            cmd += ["--plant", plant]
         if "--watchdog-ms" not in args:
             # Tests not about the watchdog must not depend on a 100 ms deadline on a loaded CI
             # machine; the watchdog tests pass --watchdog-ms themselves.
@@ -91,14 +104,25 @@ class Emulator:
         if event_log is not None:
             cmd += ["--event-log", str(event_log)]
         self.event_log = event_log
+        self._out = tempfile.NamedTemporaryFile("w+", prefix="emulator-", suffix=".out")
         self.proc = subprocess.Popen(
-            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env(), text=True
+            cmd, stdout=self._out, stderr=subprocess.STDOUT, env=env(), text=True
         )
-        line = self.proc.stdout.readline().strip()
-        if not line.startswith("/dev/"):
-            err = self.proc.stderr.read() if self.proc.poll() is not None else ""
-            raise RuntimeError(f"emulator did not print a device path: {line!r} {err}")
-        self.path = line
+        first = wait_for(self._first_line, startup_timeout_s, step_s=0.02)
+        if not first.startswith("/dev/"):
+            self.stop()
+            raise RuntimeError(f"emulator did not print a device path: {self.output()!r}")
+        self.path = first.split()[-1]
+
+    def _first_line(self) -> str:
+        lines = self.output().splitlines()
+        if lines and (lines[0].startswith("/dev/") or self.proc.poll() is not None):
+            return lines[0]
+        return "" if self.proc.poll() is None else "(exited)"
+
+    def output(self) -> str:
+        """Everything the emulator wrote so far (stdout and stderr)."""
+        return Path(self._out.name).read_text()
 
     def events(self) -> list[dict]:
         import json
@@ -120,9 +144,7 @@ class Emulator:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(3)
-        for s in (self.proc.stdout, self.proc.stderr):
-            if s:
-                s.close()
+        self._out.close()
 
     def __enter__(self) -> Emulator:
         return self
