@@ -97,33 +97,22 @@ def test_sample_times_are_kept_and_bad_times_name_the_line(good_csv, tmp_path):
         load_log(_write(tmp_path, lines))
 
 
-def test_non_numeric_cell_names_column_and_line(good_csv, tmp_path):
+@pytest.mark.parametrize(
+    ("line", "column", "value", "match"),
+    [
+        (10, "p0_kpa", "abc", r"bad\.csv line 10, column p0_kpa: 'abc'"),
+        (6, "valve3", "4", r"line 6, column valve3: 4; allowed: 1 inflate"),
+        (12, "signed_angle_deg", "nan", r"line 12, column signed_angle_deg: .*not finite"),
+    ],
+    ids=["non-numeric", "invalid-valve-state", "nan-angle"],
+)
+def test_bad_cell_names_line_and_column(good_csv, tmp_path, line, column, value, match):
     lines = _lines(good_csv)
     cols = lines[1].split(",")
-    cells = lines[9].split(",")
-    cells[cols.index("p0_kpa")] = "abc"
-    lines[9] = ",".join(cells)
-    with pytest.raises(CalibrationError, match=r"bad\.csv line 10, column p0_kpa: 'abc'"):
-        load_log(_write(tmp_path, lines))
-
-
-def test_invalid_valve_state(good_csv, tmp_path):
-    lines = _lines(good_csv)
-    cols = lines[1].split(",")
-    cells = lines[5].split(",")
-    cells[cols.index("valve3")] = "4"
-    lines[5] = ",".join(cells)
-    with pytest.raises(CalibrationError, match=r"line 6, column valve3: 4; allowed: 1 inflate"):
-        load_log(_write(tmp_path, lines))
-
-
-def test_nan_angle(good_csv, tmp_path):
-    lines = _lines(good_csv)
-    cols = lines[1].split(",")
-    cells = lines[11].split(",")
-    cells[cols.index("signed_angle_deg")] = "nan"
-    lines[11] = ",".join(cells)
-    with pytest.raises(CalibrationError, match=r"line 12, column signed_angle_deg: .*not finite"):
+    cells = lines[line - 1].split(",")
+    cells[cols.index(column)] = value
+    lines[line - 1] = ",".join(cells)
+    with pytest.raises(CalibrationError, match=match):
         load_log(_write(tmp_path, lines))
 
 
