@@ -25,7 +25,7 @@ VARIANTS: dict[str, dict[str, float | bool]] = {
         "sensor_noise_std_rad": 0.0,
     },
     "robust": {
-        "gain_ratio": 0.8,
+        "gain_ratio": 0.3,
         "dhat_filter_s": 0.025,
         "dhat_nyquist_zero": True,
         "switching_average": False,

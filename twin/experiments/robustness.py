@@ -155,15 +155,20 @@ def true_angle_run(cfg: TwinConfig, controller) -> tuple[Any, np.ndarray]:
 
 def true_metrics(run, true: np.ndarray) -> dict[str, float]:
     """Overshoot, residual, settling of the true angle, and the last second's max |angle| and
-    valve switches per second."""
+    valve switches per second. A run that never settles gets the length of the run after the
+    release as its settling time (it cannot beat a run that settles)."""
     k0, dt = run.release_index, run.dt
     mt = deactuation_metrics(run.t_s, true, k0)
+    settling = mt["settling_time_s"]
+    if settling is None:
+        settling = float(run.t_s[-1] - run.t_s[k0]) + dt
     n_last = round(1.0 / dt)
     switches = int(np.count_nonzero(np.diff(run.valve_state[-n_last - 1 :].astype(int), axis=0)))
     return {
         "overshoot_deg": float(mt["overshoot_deg"]),
         "residual_deg": float(mt["residual_vibration_deg"]),
-        "settling_s": float(mt["settling_time_s"]),
+        "settling_s": float(settling),
+        "settled": bool(mt["settled"]),
         "last_s_max_abs_deg": float(np.max(np.abs(true[-n_last:])) / DEG),
         "switches_per_s_last_s": switches / (n_last * dt),
     }
