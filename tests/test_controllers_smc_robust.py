@@ -65,7 +65,7 @@ def exact(**kw) -> SmcParams:
 
 def test_defaults_are_the_robust_variant() -> None:
     p = SmcParams()
-    assert (p.variant, p.gain_ratio, p.gain_decay, p.dhat_filter_s) == ("robust", 0.8, 0.7, TAU)
+    assert (p.variant, p.gain_ratio, p.gain_decay, p.dhat_filter_s) == ("robust", 0.3, 0.7, TAU)
     assert p.dhat_nyquist_zero and p.command_deadband_pa == 2000.0
     assert p.reference_model and p.tracking_pole == 0.7
     q = SmcParams(variant="paper")
@@ -113,9 +113,9 @@ def test_constant_disturbance_residual_is_the_filtered_estimate_error() -> None:
 
 def test_adaptive_switching_gain_halves_at_each_crossing_of_the_surface() -> None:
     """s(k) = c3 (d - d_hat(k)) - G g(k) sat(s(k-1) / delta), g(k) = 0.5^(crossings so far),
-    with the rule delta = c3 D / (1 - a), G = a delta, D = 2 residual_bound (a = 0.8)."""
+    with the rule delta = c3 D / (1 - a), G = a delta, D = 2 residual_bound (a = 0.8 given)."""
     d, n = 5e-4, 80
-    th, _ = closed_loop(exact(), n, d=d)
+    th, _ = closed_loop(exact(gain_ratio=0.8), n, d=d)
     e = np.concatenate(([th[0]], th))
     res = C1 * e[:-2] + C2 * e[1:-1] + C3 * e[2:]
     delta = C3 * 2e-4 / (1.0 - 0.8)
