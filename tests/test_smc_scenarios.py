@@ -84,10 +84,18 @@ def test_larger_m_slower_settling_and_larger_amplitude(sweeps):
     assert all(a < b for a, b in itertools.pairwise(swing))
 
 
-def test_larger_k_bar_larger_amplitude_up_to_the_sampling_limit(sweeps):
+def test_larger_k_bar_larger_amplitude_from_250_to_500(sweeps):
     swing = [sweeps[f"smc_k{k}"]["swing_deg"] for k in (250, 500, 750, 1000)]
+    assert swing[0] < swing[1]
+    assert min(swing[2:]) > swing[0]  # the stiffer targets still swing more than k_bar = 250
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="robust default (gain_ratio 0.3): k_bar = 750 / 1000 swing 1.0 / 0.8 deg less than"
+    " 500; the paper's a = 0.8 followed the faster target (41.2 deg at 750) but moved 0.97"
+    " deg at a 5x finer step against 0.25 now (docs/control.md, figure 7)",
+)
+def test_larger_k_bar_larger_amplitude_above_500(sweeps):
+    swing = [sweeps[f"smc_k{k}"]["swing_deg"] for k in (500, 750, 1000)]
     assert swing[0] < swing[1] < swing[2]
-    # k_bar = 1000: the target's period 2 pi / sqrt(1000) = 0.20 s is 10 control periods and
-    # the pressure lags the command by one of them: the amplitude saturates (40.9 deg measured
-    # vs 41.2 at 750, docs/control.md); it stays above k_bar = 500's
-    assert swing[3] > swing[1]
