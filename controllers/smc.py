@@ -62,7 +62,7 @@ input v(k-1+D)) and places y(k+D+1) on the surface s(k+D) = 0: eq. (11) shifted 
 the reference held at theta_ref(k+1). Inside the layer s(k+D) = -a s(k-1) + (prediction errors),
 poles of modulus a^(1/(D+1)): stable for a < 1, but closer to the unit circle as D grows.
 
-Variants (``SmcParams.variant``). ``"paper"``: the law above exactly, a = 0.8 (the old default:
+Variants (``SmcParams.variant``). ``"paper"``: the law above exactly, a = 0.8 (the first default:
 closest tracking of the twin it was identified on, 1.35-1.45 deg RMS with the 5 ms chunked
 coupling, but a limit cycle at fine coupling and on E -20 %, damping -30 %, bluetooth).
 ``"robust"`` (default) keeps eqs. 3, 11 and changes what the closed loop (14) showed fragile:
@@ -77,17 +77,18 @@ coupling, but a limit cycle at fine coupling and on E -20 %, damping -30 %, blue
    r(k) exactly (tests/test_controllers_smc_robust.py); q = 0.7 is the fastest decay that
    keeps the last second within 0.5 deg on all 12 scenarios (q = 0.6: bluetooth 0.57 deg);
    q = 0.8 is more robust (Monte Carlo) but tracks r only within 2.0 deg RMS.
-1. Adaptive switching gain (``gain_decay`` = 0.7): G starts at the rule's a delta (a = 0.8)
-   and is multiplied by 0.7 each time s(k-1) changes sign. Inside the layer s(k) = -a g(k) s(k-1)
-   + c3 d~(k) with g(k) = 0.7^(crossings so far) (0.5 misses E -20 % at b = 20 by 1.3 deg of
-   residual, 0.9 as well; 0.7 passes all 12 scenarios). While reaching (s of one sign: the release
-   transient, the model's largest prediction errors) the full gain pulls s toward the surface
-   (s -> c3 d~ / (1 + a) for a slowly varying d~); each crossing shows that the layer's
-   alternating pole -a g is being excited, and halving it makes the factor decay
-   geometrically, so the loop ends as G = 0: s(k) = c3 d~(k), bounded by the disturbance change
-   alone, with no memory for a mismatched plant to destabilise. A constant a > 0 limit-cycles on
-   some perturbed twin (a = 0.3: damping -30 %, valve delay x2; a = 0.8: even the nominal twin
-   at fine coupling); a = 0 throughout tracks the eq. 7 response within 1.9 deg RMS only.
+1. Small, adaptive switching gain (``gain_ratio`` a = 0.3, ``gain_decay`` = 0.7). On the twin
+   s stays inside the layer (|s| / delta <= 0.22 in twin compare; 0.06 with a = 0.8), so
+   u_sw = -a g(k) s(k-1) / (c3 B_0) is linear and the layer law is s(k) = -a g(k) s(k-1) +
+   c3 d~(k). The plant's true input gain is kappa B_0, kappa != 1 (E -20 %: kappa ~ 1.25; the
+   1 ms twin's one-period B_0 is 8 % above the 0.2 ms twin's, 12 % above the converged), so the
+   pole is -a kappa g: a = 0.8 puts it at -1.0 for kappa = 1.25 and the loop alternates every
+   period until the decay removes it, which amplifies any O(dt) plant difference (twin compare
+   at a 5x finer step moved 0.97 deg). a = 0.3 keeps |a kappa| <= 0.5 for kappa <= 1.67
+   (0.25 deg). g(k) = 0.7^(sign changes of s(k-1) so far): with sensor noise s keeps crossing
+   and the gain fades (constant a = 0.3 limit-cycles on the bluetooth twin, 19 valve
+   switches/s). Cost: nominal b = 25 follows eq. 7 within 1.81 deg RMS (a = 0.8: 1.27), and for
+   k_bar >= 750 the twin swings less than at 500 (a = 0.8 followed the faster target).
 2. d_hat = (d(k-1) + d(k-2)) / 2 (``dhat_nyquist_zero``). The model's input is the pressure
    MEASURED at each sample, while the body responds to the pressure during the period; a fast
    pressure change leaves a residual that alternates in sign. Fed back one-to-one (eq. 3) it
@@ -106,8 +107,8 @@ coupling, but a limit cycle at fine coupling and on E -20 %, damping -30 %, blue
 
 Result (scripts/scenarios.py, converged twin, designed on the nominal twin): b = 20 and b = 25
 beat open loop on all 12 scenarios, the true angle within 0.5 deg in the last second; nominal
-b = 25 tracks the eq. 7 free response within 1.27 deg RMS (b = 20: 1.53); Monte Carlo
-(``twin robustness``) b = 25 beats open loop on 49 of 50 draws. Everything tried, with numbers:
+b = 25 tracks the eq. 7 free response within 1.81 deg RMS (b = 20: 1.83); Monte Carlo
+(``twin robustness``) b = 25 beats open loop on 50 of 50 draws, b = 20 on 48. Everything tried:
 docs/control.md. Options not on by default:
 ``switching_average`` (u_sw from (s(k-1) + s(k-2)) / 2: poles z^2 + (a/2) z + a/2),
 ``sensor_noise_std_rad`` (delta >= 3 sigma of s from sensor
