@@ -54,8 +54,8 @@ def add_controller_arguments(p: argparse.ArgumentParser) -> None:
         type=float,
         default=None,
         metavar="A",
-        help="SMC switching gain ratio G/delta in [0, 1) (default 0.8: closest tracking of the"
-        " nominal twin; 0.3 stays robust when the robot differs from its model)",
+        help="SMC switching gain ratio G/delta in [0, 1) (default: 0.3 robust, 0.8 paper; 0.8"
+        " tracks the nominal twin closer, 0.3 stays robust when the robot differs from its model)",
     )
     g.add_argument(
         "--no-opposite",

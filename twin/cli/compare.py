@@ -232,8 +232,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=float,
         default=None,
         metavar="A",
-        help="SMC switching gain ratio G/delta in [0, 1) (default 0.8: closest tracking"
-        " of the nominal twin; 0.3 stays robust on a perturbed one)",
+        help="SMC switching gain ratio G/delta in [0, 1) (default: 0.3 robust, 0.8 paper;"
+        " 0.8 tracks the nominal twin closer, 0.3 stays robust on a perturbed one)",
     )
     p.add_argument(
         "--model",
