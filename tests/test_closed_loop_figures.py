@@ -66,12 +66,21 @@ def test_every_run_is_finite(fig8):
         assert np.all(np.isfinite(r.signed_angle_rad)) and np.all(np.isfinite(r.pressure_pa)), name
 
 
-@pytest.mark.parametrize(("b", "bound_deg"), [(20.0, 1.65), (25.0, 1.5)])
+@pytest.mark.parametrize(("b", "bound_deg"), [(20.0, 1.95), (25.0, 1.9)])
 def test_smc_follows_the_impedance_model(fig8, b, bound_deg):
-    # issue 10: b = 25 within 1.5 deg RMS over the first second. b = 20 measures 1.53 with the
-    # reference-model default (1.44 with the former design, which missed E -20 % and m = 4):
-    # the tracking pole 0.7 trades 0.1 deg of nominal tracking for robustness (docs/control.md)
+    # measured 1.83 / 1.81 deg RMS over the first second with the robust default (gain ratio
+    # 0.3); the margin is for the machine, the floor the issue asked for is the xfail below
     assert _impedance_rms_deg(fig8[0][f"smc_b{b:g}"], b) <= bound_deg
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 10's 1.5 deg floor: the robust default (gain ratio 0.3) tracks within 1.81 deg;"
+    " a = 0.8 tracked within 1.27 but moved 0.97 deg at a 5x finer step and lost a Monte Carlo"
+    " draw (docs/control.md, 'The gain ratio')",
+)
+def test_smc_b25_follows_the_impedance_model_within_the_issue_floor(fig8):
+    assert _impedance_rms_deg(fig8[0]["smc_b25"], 25.0) <= 1.5
 
 
 @pytest.mark.parametrize("b", [20.0, 25.0])
@@ -105,8 +114,9 @@ def test_paper_pid_overshoot_is_comparable_to_smc_b20(fig8, name):
     mt = fig8[1]
     assert 2.0 <= mt[name]["overshoot_deg"] <= 6.0  # paper: about 4 deg
     # the PID gain was chosen to put its overshoot near SMC b = 20's (figure 8d); the robust
-    # default now overshoots 2.8 deg at b = 20 (3.8 before), the PIDs 4.9: within 2.5 deg
-    assert abs(mt[name]["overshoot_deg"] - mt["smc_b20"]["overshoot_deg"]) <= 2.5
+    # default now overshoots 2.3 deg at b = 20 (2.8 with gain ratio 0.8, 3.8 before the
+    # reference model), the PIDs 4.9: within 3 deg
+    assert abs(mt[name]["overshoot_deg"] - mt["smc_b20"]["overshoot_deg"]) <= 3.0
 
 
 def test_increasing_b_lowers_the_overshoot(sweeps):
