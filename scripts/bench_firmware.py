@@ -70,9 +70,10 @@ def run_benchmarks() -> list[dict]:
     rows = []
     labels = {
         "smc_step": "SMC step on board (n=2, m=2, input delay 1), float32",
-        "smc_robust_step": "SMC step on board, robust variant (same loop), float32",
+        "smc_steps_step": "SMC step on board, robust steps without reference model, float32",
+        "smc_robust_step": "SMC step on board, default robust (reference model), float32",
         "pid_step": "PID-with-deadband step on board, float32",
-        "poll_step": "poll() of a control tick: SMC step, regulator, TELEMETRY + CTRL_STATUS",
+        "poll_step": "poll() of a control tick: robust SMC step, regulator, TELEMETRY + STATUS",
         "period": "whole control period: CTRL_REF + sensor line parsed, pressures, tick poll()",
         "poll_idle": "poll() between ticks (safety checks, regulator)",
     }

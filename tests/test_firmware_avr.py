@@ -58,14 +58,14 @@ def _host_commands(tmp_path: Path) -> np.ndarray:
     A, B = [f(1.6), f(-0.68)], [f(2.0e-6), f(1.0e-6)]
     words = [T, -50000.0, 50000.0, 1.5707964, 1.0, 1.0, 0.0, 0.0, c1, c2, c3, 40.0, 50.0]
     words += [*A, *[0.0] * 6, *B, *[0.0] * 6, 1.0, 1.0, 0.0]
-    image = struct.pack("<32f4B", *[float(w) for w in words], 2, 2, 1, 0)
+    image = struct.pack("<32f4B", *[float(w) for w in words], 2, 2, 1, 0) + bytes(8)
     state = ctypes.create_string_buffer(lib.st_smc_state_size())
     lib.st_smc_init.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
     lib.st_smc_reset.argtypes = [ctypes.c_void_p, *[ctypes.c_float] * 2, ctypes.c_int,
                                  ctypes.c_float]  # fmt: skip
     lib.st_smc_step.argtypes = [ctypes.c_void_p, ctypes.c_float, ctypes.c_float, ctypes.c_int,
                                 ctypes.c_float, ctypes.POINTER(ctypes.c_float)]  # fmt: skip
-    assert lib.st_smc_init(state, ctypes.create_string_buffer(image, 132)) == 0
+    assert lib.st_smc_init(state, ctypes.create_string_buffer(image, 140)) == 0
     lib.st_smc_reset(state, 0.5, 0.0, 1, 0.0)
     y, v, out, u = [f(0.5), f(0.5)], [f(0.0), f(0.0)], [], ctypes.c_float()
     for _ in range(200):

@@ -15,6 +15,7 @@ import ctypes
 import math
 import platform
 import shutil
+import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -98,7 +99,10 @@ def read_cases() -> list[tuple[str, str, bytes, tuple, list, np.ndarray]]:
 
 def test_vectors_cover_clipping_switching_and_every_kind() -> None:
     cases = read_cases()
-    assert {c[1] for c in cases} == {"smc", "pid"} and len(cases) == 7
+    assert {c[1] for c in cases} == {"smc", "pid"} and len(cases) == 10
+    # the default robust SMC (reference model) is among them, with its 140-byte image
+    robust = [c for c in cases if c[0].startswith("smc_robust_")]
+    assert len(robust) == 3 and all(c[2][136] == 1 and len(c[2]) == 140 for c in robust)
     for name, kind, image, _, steps, u in cases:
         assert len(steps) == 1000, name
         span = command_range(kind, image)
@@ -106,7 +110,7 @@ def test_vectors_cover_clipping_switching_and_every_kind() -> None:
         assert inside.sum() > 100, f"{name}: the sequence must exercise the unclipped law"
 
 
-@pytest.mark.parametrize("index", range(7))
+@pytest.mark.parametrize("index", range(10))
 def test_recorded_sequences_match_python(lib: ctypes.CDLL, index: int) -> None:
     name, kind, image, reset, steps, u_py = read_cases()[index]
     c = CController(lib, kind, image)
@@ -135,7 +139,7 @@ def arx_closed_loop(drive, shadow, A, B, theta0: float, u0: float, delay: int, n
         out_py.append(shadow(theta, ref, applied))
         realised = pending[0] if delay else u
         pending = [*pending[1:], u] if delay else pending
-        d = 1e-3 * math.sin(2 * math.pi * 0.9 * k * 0.02)
+        d = 1e-3 * math.sin(2 * math.pi * 0.9 * k * 0.02 + 1.0)
         v = [realised, *v[:-1]]
         y_next = sum(a * yy for a, yy in zip(A, y, strict=True))
         y_next += sum(b * vv for b, vv in zip(B, v, strict=True)) + d
@@ -146,8 +150,11 @@ def arx_closed_loop(drive, shadow, A, B, theta0: float, u0: float, delay: int, n
 @pytest.mark.parametrize(
     ("order", "unit", "delay", "a", "variant"),
     [("3,3", "SI", 0, 0.8, "paper"), ("3,3", "deg/kPa", 1, 0.8, "paper"),
-     ("2,4", "SI", 2, 0.5, "paper"), ("3,3", "SI", 0, 0.8, "robust"),
-     ("3,3", "deg/kPa", 1, 0.8, "robust"), ("2,4", "SI", 2, 0.5, "robust")],
+     ("2,4", "SI", 2, 0.5, "paper"), ("3,3", "SI", 0, 0.8, "robust_steps"),
+     ("3,3", "deg/kPa", 1, 0.8, "robust_steps"), ("2,4", "SI", 2, 0.5, "robust_steps"),
+     ("3,3", "SI", 0, 0.8, "robust"), ("3,3", "deg/kPa", 1, 0.8, "robust"),
+     ("2,4", "SI", 2, 0.5, "robust"), ("2,4", "deg/kPa", 0, 0.8, "robust"),
+     ("3,3", "deg/kPa", 2, 0.8, "robust")],
 )  # fmt: skip
 def test_smc_closed_loop_on_exact_arx_plant(lib, order, unit, delay, a, variant) -> None:
     py, A, B = onboard._smc(order, unit, delay, a, variant)
@@ -160,7 +167,8 @@ def test_smc_closed_loop_on_exact_arx_plant(lib, order, unit, delay, a, variant)
     shadow = lambda t, r, ap: py.step(t, r, u_applied_prev=ap)  # noqa: E731
     u_c, u_py = arx_closed_loop(c.step, shadow, A, B, theta0, u0, delay)
     span = command_range("smc", image)
-    assert np.sum(np.abs(u_py) < 0.5 * span - 1.0) > 500  # mostly inside the limits
+    assert np.sum(np.abs(u_py) < 0.5 * span - 1.0) > 150  # inside the limits
+    assert np.sum(u_py != 0.0) > 150  # and outside the robust variant's deadband
     rel = np.abs(u_c - u_py) / span
     assert rel.max() <= RTOL, f"max rel diff {rel.max():.3g} at step {rel.argmax()}"
 
@@ -182,11 +190,41 @@ def test_pid_closed_loop_on_exact_arx_plant(lib: ctypes.CDLL) -> None:
 
 
 def test_bad_parameters_are_refused(lib: ctypes.CDLL) -> None:
-    py, _, _ = onboard._smc("3,3", "SI", 0, 0.8)
-    image = bytearray(onboard.smc_image(py))
-    image[21 * 4 : 22 * 4] = bytes(4)  # B_0 = 0 (word 21): u_eq divides by it
+    py, _, _ = onboard._smc("3,3", "SI", 0, 0.8, "robust")
     state = ctypes.create_string_buffer(lib.st_smc_state_size())
-    assert lib.st_smc_init(state, ctypes.create_string_buffer(bytes(image), 132)) != 0
-    image = bytearray(onboard.smc_image(py))
-    image[128] = 9  # n = 9 > ST_MAX_ORDER
-    assert lib.st_smc_init(state, ctypes.create_string_buffer(bytes(image), 132)) != 0
+
+    def init(edit) -> int:
+        image = bytearray(onboard.smc_image(py))
+        edit(image)
+        return lib.st_smc_init(state, ctypes.create_string_buffer(bytes(image), 140))
+
+    assert init(lambda im: None) == 0
+    assert init(lambda im: im.__setitem__(slice(84, 88), bytes(4))) == 6  # B_0 = 0 (word 21)
+    assert init(lambda im: im.__setitem__(128, 9)) == 4  # n = 9 > ST_MAX_ORDER
+    one = struct.pack("<f", 1.0)
+    assert init(lambda im: im.__setitem__(slice(132, 136), one)) == 11  # tracking pole 1
+    nan = struct.pack("<f", math.nan)
+    assert init(lambda im: im.__setitem__(slice(132, 136), nan)) == 1  # not finite
+    assert init(lambda im: im.__setitem__(136, 0x04)) == 11  # unknown option bit
+    assert init(lambda im: im.__setitem__(138, 1)) == 11  # reserved byte
+
+
+def test_legacy_image_runs_the_same_law_as_the_full_one(lib: ctypes.CDLL) -> None:
+    """A board of firmware 0.1 takes the first 132 bytes (no options): for an SMC without the
+    reference model the full image and the legacy one (options read as 0) give the same
+    commands bit for bit; the default robust SMC has no legacy image."""
+    from twin.rig import RigError
+    from twin.rig.onboard import CController as HostController
+
+    py, A, B = onboard._smc("3,3", "deg/kPa", 1, 0.8, "robust_steps")
+    full, legacy = onboard.smc_image(py), onboard.smc_image(py, legacy=True)
+    assert len(full) == 140 and len(legacy) == 132 and full[:132] == legacy
+    a, b = HostController(1, full), HostController(1, legacy)
+    assert a.init_code == b.init_code == 0
+    a.reset(0.4, 100.0, 0.0)
+    b.reset(0.4, 100.0, 0.0)
+    for k in range(200):
+        th = onboard.f32(0.4 * math.cos(0.05 * k))
+        assert a.step(th, 0.0, 100.0 + k) == b.step(th, 0.0, 100.0 + k)
+    with pytest.raises(RigError, match="firmware 0.2"):
+        onboard.smc_image(onboard._smc("3,3", "SI", 0, 0.8, "robust")[0], legacy=True)

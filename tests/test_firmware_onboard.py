@@ -107,8 +107,9 @@ def start_body(kind: int, image: bytes, u0: float = 0.0, flags: int = OPPOSITE |
     return struct.pack("<4BHHff", kind, 0, flags, 0, len(image), crc16(image), u0, 0.0)
 
 
-def smc() -> tuple:
-    py, _, _ = onboard._smc("3,3", "SI", 1, 0.8)  # input delay 1: fed the pressure measured now
+def smc(variant: str = "robust") -> tuple:
+    """The default (robust) SMC unless ``variant``; input delay 1: fed the pressure measured now."""
+    py, _, _ = onboard._smc("3,3", "SI", 1, 0.8, variant)
     return py, onboard.smc_image(py)
 
 
@@ -123,12 +124,13 @@ def test_caps_v2_announces_the_controller(driver_exe: Path) -> None:
     b = Board(driver_exe)
     (mtype, _, body), *_ = b.send(T0, HELLO, b"\x02")
     assert mtype == CAPS and len(body) == 23
-    assert body[0] == 2 and body[19:23] == bytes([0x03, 132, 8, 5])
+    assert body[0] == 2 and body[19:23] == bytes([0x07, 140, 8, 5])
     b.close()
 
 
-def test_onboard_smc_commands_match_python_and_drive_the_regulator(driver_exe: Path) -> None:
-    py, image = smc()
+@pytest.mark.parametrize("variant", ["paper", "robust"])
+def test_onboard_smc_commands_match_python_and_drive_the_regulator(driver_exe, variant) -> None:
+    py, image = smc(variant)
     t = T0 + 1000
     b = armed_board(driver_exe, t)
     upload(b, t, image)
@@ -225,13 +227,20 @@ def test_refusals(driver_exe: Path) -> None:
     assert err(b.send(t, CTRL_REF, struct.pack("<f", 0.0))) == 4
     assert b.send(t, ARM)[0][0] == ACK
     assert err(b.send(t, CTRL_REF, struct.pack("<f", 0.0))) == 12  # CTRL_NOT_RUNNING
-    assert err(b.send(t, CTRL_PARAMS, bytes([100]) + bytes(33))) == 3  # past 132 bytes
+    assert err(b.send(t, CTRL_PARAMS, bytes([100]) + bytes(41))) == 3  # past 140 bytes
     bad = bytearray(start_body(1, image))
     bad[6] ^= 1  # CRC of the image
     assert err(b.send(t, CTRL_START, bytes(bad))) == 11  # CTRL_PARAMS_INVALID
     assert err(b.send(t, CTRL_START, start_body(2, image))) == 11  # length of a PID image
     assert err(b.send(t, CTRL_START, start_body(1, image, flags=FEED))) == 7  # u < 0 needs opp.
     assert err(b.send(t, CTRL_START, start_body(1, image)[:15])) == 2  # BAD_LENGTH
+    # the 132-byte image of firmware 0.1 is accepted (options read as 0), 136 bytes are not
+    assert err(b.send(t, CTRL_START, start_body(1, image[:136]))) == 11
+    legacy = onboard.smc_image(onboard._smc("3,3", "SI", 1, 0.8, "robust_steps")[0], legacy=True)
+    upload(b, t, legacy)
+    assert b.send(t, CTRL_START, start_body(1, legacy))[0][0] == ACK
+    assert b.send(t, ARM)[0][0] == ACK  # stops the controller
+    upload(b, t, image)
     assert b.send(t, CTRL_START, start_body(1, image))[0][0] == ACK
     assert err(b.send(t, CTRL_PARAMS, bytes([0, 1]))) == 10  # CTRL_ACTIVE
     assert err(b.send(t, CTRL_REF, struct.pack("<f", 2.0))) == 3  # beyond theta_limit

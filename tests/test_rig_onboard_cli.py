@@ -102,23 +102,27 @@ def test_on_board_smc_and_pid_commands_match_python(tmp_path: Path, model_file: 
                    "--k1", "3", "--k2", "4", "--pid-gain", "0.05", "--no-rrd", "--json",
                    "--out", "pid", cwd=tmp_path)  # fmt: skip
         assert pid.returncode == 0, pid.stderr
+        # the default SMC (robust: reference model, d_hat mean and low-pass, gain decay,
+        # deadband) runs on the board too
         robust = twin("simulate", "--rig", emu.path, "--on-board", "--controller", "smc",
                       "--model", str(model_file), "--no-rrd", "--json", "--out", "robust",
                       cwd=tmp_path)  # fmt: skip
-        # the robust default tracks a reference model that has no on-board port yet: refused in
-        # one line before anything is armed (its other steps are checked in
-        # test_firmware_controller.py and test_rig_onboard_mirror.py)
-        assert robust.returncode == 2, robust.stderr
-        assert "reference_model" in robust.stderr and len(robust.stderr.strip().splitlines()) == 1
+        assert robust.returncode == 0, robust.stderr
     design = ControllerDesign(TwinConfig(), model=ArxModel.load(model_file))
     ctrl = design.controller("smc", {"m": 1.0, "b": 20.0, "k_bar": 500.0, "variant": "paper"})
     u = np.array([st["u_pa"] for st in board_steps(tmp_path / "smc")])
     assert np.ptp(u) > 5e3 and (u < 0).any()  # the commands vary: a real test of the arithmetic
     worst_smc = replay(ctrl, tmp_path / "smc", feed=True)
+    rob = design.controller("smc", {"m": 1.0, "b": 20.0, "k_bar": 500.0})
+    assert rob.params.variant == "robust" and rob.params.reference_model
+    u = np.array([st["u_pa"] for st in board_steps(tmp_path / "robust")])
+    assert np.ptp(u) > 5e3 and np.sum(u != 0.0) > 20  # it acts outside its deadband
+    worst_rob = replay(rob, tmp_path / "robust", feed=True)
     p = {"k1": 3.0, "k2": 4.0, "gain_pa_per_rad_s": 0.05e3 / DEG, "epsilon_rad_s": 0.0}
     worst_pid = replay(ControllerDesign(TwinConfig()).controller("pid", p), tmp_path / "pid", False)
-    print(f"on-board vs Python: SMC paper {worst_smc:.3g}, PID {worst_pid:.3g} of the range")
-    assert worst_smc <= RTOL and worst_pid <= RTOL
+    print(f"on-board vs Python: SMC paper {worst_smc:.3g}, robust {worst_rob:.3g},"
+          f" PID {worst_pid:.3g} of the range")  # fmt: skip
+    assert worst_smc <= RTOL and worst_rob <= RTOL and worst_pid <= RTOL
     status = (tmp_path / "smc" / "rig_status.json").read_text()
     assert '"exhaust_all": "confirmed"' in status and '"disarm": "confirmed"' in status
 
@@ -156,10 +160,22 @@ class Stalling:
         return self.inner.step(*a, **kw)
 
 
-def run_on_board(emu: Emulator, stall: tuple[int, float] | None = None) -> str:
-    """A PID deactuation on board (in this process); returns the one-line error it ended with."""
-    pid = PidController(PidParams(dt=0.02, k1=3.0, k2=4.0, gain_pa_per_rad_s=3e3 / DEG,
-                                  p_max_pa=60e3))  # fmt: skip
+def robust_smc(reference_model: bool = True) -> object:
+    """The default (robust) SMC on the first-order model of test_rig_support's plant."""
+    from controllers.impedance import ImpedanceSpec
+    from controllers.smc import SmcController, SmcParams
+
+    a = math.exp(-0.02 / 0.15)
+    m = ArxModel(A=[a], B=[(1 - a) * math.radians(0.5) / 1e3], dt=0.02, residual_bound=2e-4)
+    params = SmcParams(p_max_pa=40e3, reference_model=reference_model)
+    return SmcController(m, ImpedanceSpec(1.0, 20.0, 500.0), params)
+
+
+def run_on_board(emu: Emulator, stall: tuple[int, float] | None = None, ctrl=None) -> str:
+    """A deactuation on board (in this process; the PID unless ``ctrl``); returns the one-line
+    error it ended with."""
+    pid = ctrl or PidController(PidParams(dt=0.02, k1=3.0, k2=4.0, gain_pa_per_rad_s=3e3 / DEG,
+                                          p_max_pa=60e3))  # fmt: skip
     plant = RigPlant(emu.path, max_missing=100)
     spec = DeactuationSpec(chamber=0, actuation_pressure_pa=30e3, settle_s=0.3, duration_s=6.0)
     try:
@@ -176,10 +192,40 @@ def run_on_board(emu: Emulator, stall: tuple[int, float] | None = None) -> str:
         plant.close()
 
 
-def test_sensor_link_loss_ends_an_on_board_run() -> None:
+@pytest.mark.parametrize("which", ["pid", "robust smc"])
+def test_sensor_link_loss_ends_an_on_board_run(which: str) -> None:
+    ctrl = robust_smc() if which == "robust smc" else None
     with Emulator("--sensor-stop-after-s", "2.5", "--pressure-sensors", "all") as emu:
-        err = run_on_board(emu)
+        err = run_on_board(emu, ctrl=ctrl)
     assert "orientation sensor link lost" in err and "\n" not in err
+
+
+def test_board_without_the_options_capability_gets_the_legacy_image() -> None:
+    """A v2 board of firmware 0.1 (CAPS without CAP_SMC_OPTIONS) holds the 132-byte image only:
+    the default SMC (reference model) is refused in one line naming the firmware, an SMC without
+    the options is uploaded as the 132-byte image and the (virtual) board runs it."""
+    import dataclasses
+
+    from twin.rig import codec
+    from twin.rig.onboard import smc_image
+
+    with Emulator("--pressure-sensors", "all") as emu:
+        plant = RigPlant(emu.path, max_missing=100)
+        try:
+            assert plant.info.capabilities & codec.CAP_SMC_OPTIONS  # the current firmware
+            plant.info = dataclasses.replace(plant.info, capabilities=codec.CAP_SMC | codec.CAP_PID)
+            with pytest.raises(RigError, match="firmware 0.2") as ei:
+                on_board(robust_smc(), plant, 0, True)
+            assert "\n" not in str(ei.value)
+            steps_only = robust_smc(reference_model=False)
+            board = on_board(steps_only, plant, 0, True)
+            assert len(board.image) == 132 and board.image == smc_image(steps_only)[:132]
+            spec = DeactuationSpec(chamber=0, actuation_pressure_pa=20e3, settle_s=0.3,
+                                   duration_s=1.0)  # fmt: skip
+            run_deactuation(plant, board, spec)
+            assert board.steps >= 30 and board.missing_status <= 5
+        finally:
+            plant.close()
 
 
 def test_watchdog_trips_when_the_host_stalls_in_on_board_mode() -> None:

@@ -44,7 +44,7 @@ def test_handshake_and_ping() -> None:
             info = drv.info
             assert info.protocol_version == 2 and info.n_chambers == 6
             assert info.runs_on_board(codec.KIND_SMC) and info.runs_on_board(codec.KIND_PID)
-            assert info.ctrl_image_max == 132
+            assert info.ctrl_image_max == 140
             assert info.pressure_fitted == 0x03 and info.chambers_fitted == 0x3F
             assert info.angle_limit_rad == pytest.approx(0.5236, abs=1e-4)
             assert info.watchdog_s == 0.1 and info.telemetry_period_s == 0.02

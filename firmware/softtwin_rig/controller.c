@@ -18,12 +18,18 @@
  *   c1 e(k-2) + c2 e(k-1) + c3 e(k) = c1 (e(k-2) - e(k-1)) + k_bar e(k-1) + c3 (e(k) - e(k-1))
  * Sums run from index 0 upward.
  * The robust variant (params.variant = 1) adds the two-sample mean and the low-pass of d_hat,
- * the adaptive switching gain and the command deadband of controllers/smc.py, in that order. */
+ * the adaptive switching gain and the command deadband of controllers/smc.py, in that order.
+ * The reference model (params.options, SmcParams.reference_model) replaces y_ref(k+1) by the
+ * target y_ref(k+1) + r(k+1), r the eq. 7 free response from the release, run in differences
+ * (r, r(k) - r(k-1)), and places the deviation from it on the double pole q:
+ *   (q_sum + E_t) + k1 e_d1 + k2 e_d,  k1 = q^2, k2 = -2 q,  kq = 1 + k2 + k1 = (1 - q)^2,
+ * with the r terms of the delayed form collected as differences of r plus kq r (controller.c
+ * st_smc_step), so each is of the size of the motion over a period as above. */
 #include "controller.h"
 
 #include <string.h>
 
-typedef char st_smc_size_check[sizeof(st_smc_params) == 132 ? 1 : -1];
+typedef char st_smc_size_check[sizeof(st_smc_params) == 140 ? 1 : -1];
 typedef char st_pid_size_check[sizeof(st_pid_params) == 36 ? 1 : -1];
 
 unsigned st_smc_params_size(void) { return (unsigned)sizeof(st_smc_params); }
@@ -53,7 +59,7 @@ static int check_header(float dt, float lo, float hi, float limit) {
 
 /* ---- SMC ----------------------------------------------------------------------------------- */
 int st_smc_init(st_smc* c, const st_smc_params* p) {
-  if (!all_finite(&p->dt, (unsigned)(sizeof(st_smc_params) / sizeof(float) - 1))) return 1;
+  if (!all_finite(&p->dt, 32u) || !st_finite(p->tracking_pole)) return 1;
   if (check_header(p->dt, p->u_lo, p->u_hi, p->theta_limit)) return 2;
   if (!(p->y_scale > 0.0f) || !(p->u_scale > 0.0f)) return 3;
   if (p->n < 1 || p->n > ST_MAX_ORDER || p->m < 1 || p->m > ST_MAX_ORDER) return 4;
@@ -66,9 +72,15 @@ int st_smc_init(st_smc* c, const st_smc_params* p) {
        !(p->gain_decay >= 0.0f && p->gain_decay <= 1.0f) || !(p->deadband_pa >= 0.0f))) {
     return 10;
   }
+  if ((p->options & ~(ST_SMC_REFERENCE_MODEL | ST_SMC_SWITCHING_AVERAGE)) || p->reserved[0] ||
+      p->reserved[1] || p->reserved[2] ||
+      !(p->tracking_pole >= 0.0f && p->tracking_pole < 1.0f)) {
+    return 11;
+  }
   memset(c, 0, sizeof(*c));
   c->p = *p;
   c->inv_b0 = 1.0f / p->B[0];
+  c->inv_us = 1.0f / p->u_scale;
   c->inv_c3b0 = 1.0f / (p->c3 * p->B[0]);
   c->inv_delta = p->delta > 0.0f ? 1.0f / p->delta : 0.0f;
   c->g_c3b0 = p->G * c->inv_c3b0;
@@ -78,6 +90,15 @@ int st_smc_init(st_smc* c, const st_smc_params* p) {
     unsigned i;
     for (i = 0; i < p->n; ++i) sum_a += p->A[i];
     c->one_minus_sum_a = 1.0f - sum_a;
+  }
+  {
+    const float q = p->tracking_pole, one_q = 1.0f - q;
+    c->k1 = q * q;
+    c->k2 = -2.0f * q;
+    c->k2p1 = 1.0f + c->k2;
+    c->kq = one_q * one_q; /* 1 + k2 + k1 without the cancellation */
+    c->kc = c->k_bar / p->c3;
+    c->ac = p->c1 / p->c3;
   }
   return 0;
 }
@@ -99,25 +120,80 @@ void st_smc_reset(st_smc* c, float theta0_rad, float u0_pa, int has_ref, float t
   c->dc_prev = c->g = c->s_prev = 0.0f;
   c->gfac = 1.0f;
   c->have_d = 0;
+  c->r = c->dr = c->rt = 0.0f;
+  c->r_started = 0;
 }
 
-/* sum_{i<len} a[i] * x[i], from i = 0 */
+void st_smc_signals(const st_smc* c, float* out) {
+  const st_smc_params* p = &c->p;
+  out[0] = c->s;
+  /* d_hat = dc + y S1 (controller.c header), formed here rather than in every step */
+  out[1] = c->d_hat + (c->th[0] * p->y_scale - p->y_offset) * c->one_minus_sum_a;
+  out[2] = c->v_eq;
+  out[3] = c->v_sw;
+  out[4] = c->u_cmd;
+  out[5] = c->u;
+}
+
+/* sum_{i<len} a[i] * x[i], from i = 0 (0 for len = 0); the first term is not added to 0, which
+ * gives the same value (0 + x = x) one float addition sooner */
 static float dot(const float* a, const float* x, unsigned len) {
-  float acc = 0.0f;
+  float acc;
   unsigned i;
-  for (i = 0; i < len; ++i) acc += a[i] * x[i];
+  if (len == 0) return 0.0f;
+  acc = a[0] * x[0];
+  for (i = 1; i < len; ++i) acc += a[i] * x[i];
   return acc;
+}
+
+/* Adaptive switching gain (robust variant): the factor on G at s(k-1) = s; each sign change of
+ * s against s(k-2) (a crossing of the surface) multiplies it by gain_decay. */
+static float gain_factor(st_smc* c, float s) {
+  const float sp = c->s_prev;
+  if ((s < 0.0f && sp > 0.0f) || (s > 0.0f && sp < 0.0f)) c->gfac *= c->p.gain_decay;
+  return c->gfac;
+}
+
+/* Command deadband (robust variant): |u| below deadband_pa vents both chambers (u = 0). */
+static float deadband(const st_smc_params* p, float u) {
+  return (u > -p->deadband_pa && u < p->deadband_pa) ? 0.0f : u;
+}
+
+/* One step of eq. 7 in differences: (r, dr) = (r(k), r(k) - r(k-1)) -> (r(k+1), r(k+1) - r(k)).
+ * r(k+1) = a1 r(k) + a2 r(k-1) with a1 + a2 = 1 - k_bar / c3, a2 = -c1 / c3. */
+static void ref_advance(const st_smc* c, float* r, float* dr) {
+  *dr = c->ac * *dr - c->kc * *r;
+  *r += *dr;
+}
+
+/* Reference model (ST_SMC_REFERENCE_MODEL): the target is y_ref(k+1) + r(k+1), r the eq. 7
+ * free response from the release at rest. Fills rf[j] = r(k+j) and df[j] = r(k+j) - r(k+j-1)
+ * for j = 0..D+1 and advances (r, dr) by one period. */
+static void ref_future(st_smc* c, unsigned D, float* rf, float* df) {
+  float r = c->r, dr = c->dr;
+  unsigned j;
+  rf[0] = r;
+  df[0] = dr;
+  for (j = 1; j <= D + 1u; ++j) {
+    ref_advance(c, &r, &dr);
+    rf[j] = r;
+    df[j] = dr;
+  }
+  c->r = rf[1];
+  c->dr = df[1];
 }
 
 int st_smc_step(st_smc* c, float theta_rad, float theta_ref_next_rad, int has_applied,
                 float u_applied_pa, float* u_pa) {
   const st_smc_params* p = &c->p;
   const unsigned n = p->n, m = p->m, D = p->input_delay;
-  const float ys = p->y_scale, us = p->u_scale, yoff = p->y_offset, uoff = p->u_offset;
+  const float ys = p->y_scale, us = p->u_scale, uoff = p->u_offset;
   const float c1 = p->c1, c2 = p->c2, c3 = p->c3, kb = c->k_bar;
   float yc[ST_MAX_ORDER + 1];
+  float rf[ST_MAX_DELAY + 2], df[ST_MAX_DELAY + 2];
   const int robust = p->variant == ST_SMC_ROBUST;
-  float dc, e, e1, E, s, q, N, v_eq, sat, v_sw, u_cmd, u, gf = 1.0f;
+  const int refm = (p->options & ST_SMC_REFERENCE_MODEL) != 0;
+  float dc, e, e1, E, s, s_sw, q, N, v_eq, sat, v_sw, u_cmd, u, rt, gf = 1.0f;
   unsigned i;
   if (!angle_ok(theta_rad, p->theta_limit)) return ST_BAD_THETA;
   if (!angle_ok(theta_ref_next_rad, p->theta_limit)) return ST_BAD_REF;
@@ -129,7 +205,8 @@ int st_smc_step(st_smc* c, float theta_rad, float theta_ref_next_rad, int has_ap
   c->th[0] = theta_rad;
   /* Centred on y(k): yc[i] = y(k-i) - y(k), the difference taken in rad (exact for nearby
    * samples, Sterbenz) before the scaling, so the offset never enters: see the header. */
-  for (i = 0; i <= n; ++i) yc[i] = (c->th[i] - theta_rad) * ys;
+  yc[0] = 0.0f;
+  for (i = 1; i <= n; ++i) yc[i] = (c->th[i] - theta_rad) * ys;
   /* (3) d_hat = y - sum A_i y(k-1-i) - sum B_j v(k-1-j) = dc + y (1 - sum A) */
   dc = -dot(p->A, yc + 1, n) - dot(p->B, c->vh + D, m);
   if (robust) {
@@ -156,9 +233,20 @@ int st_smc_step(st_smc* c, float theta_rad, float theta_ref_next_rad, int has_ap
     c->ref = theta_ref_next_rad;
     c->e1 = c->e2 = (c->theta0 - theta_ref_next_rad) * ys;
   }
-  e = (theta_rad - c->ref) * ys; /* = y - y_ref(k): the offsets cancel */
+  if (refm && !c->r_started) { /* the reference model starts at rest at the release angle */
+    c->r_started = 1;
+    c->r = (c->theta0 - c->ref) * ys;
+    c->dr = 0.0f;
+    c->ref = c->theta0; /* target(0) = y(0): ref = theta0, rt = 0 */
+    c->rt = 0.0f;
+    c->e1 = c->e2 = 0.0f;
+  }
+  rt = c->rt;
+  if (refm) ref_future(c, D, rf, df);
+  /* e(k) = y - target(k); E = y - y_ref(k+1): the offsets cancel */
+  e = (theta_rad - c->ref) * ys - rt;
   e1 = c->e1;
-  E = (theta_rad - theta_ref_next_rad) * ys; /* y - y_ref(k+1) */
+  E = (theta_rad - theta_ref_next_rad) * ys;
   if (c->first) {
     c->first = 0;
     s = 0.0f;
@@ -176,35 +264,48 @@ int st_smc_step(st_smc* c, float theta_rad, float theta_ref_next_rad, int has_ap
       yp[0] = ahead + dc;
     }
     q = dot(p->A, yp, n) + dot(p->B + 1, c->vh, m - 1) + dc;
-    /* c3 (q + E) + c1 e_d1 + c2 e_d, e_d = yp0 + E, e_d1 = yp1 + E (D > 1) or e (D = 1) */
-    N = c3 * q + c2 * yp[0] + (D > 1 ? c1 * yp[1] : c1 * (e - E)) + kb * E;
+    if (refm) {
+      /* (q + E_t) + k1 e_d1 + k2 e_d with E_t = E - r(k+D+1), e_d = yp0 + E - r(k+D),
+       * e_d1 = yp1 + E - r(k+D-1) (D > 1) or e (D = 1), written as differences of r */
+      const float x = D > 1 ? yp[1] : (e - E) + rf[0];
+      N = q + c->k2 * yp[0] + c->k1 * x + c->kq * (E - rf[D - 1]) - df[D + 1] -
+          c->k2p1 * df[D];
+    } else {
+      /* c3 (q + E) + c1 e_d1 + c2 e_d, e_d = yp0 + E, e_d1 = yp1 + E (D > 1) or e (D = 1) */
+      N = c3 * q + c2 * yp[0] + (D > 1 ? c1 * yp[1] : c1 * (e - E)) + kb * E;
+    }
   } else {
     q = dot(p->A, yc, n) + dot(p->B + 1, c->vh, m - 1) + dc;
-    N = c3 * q + c1 * (e1 - E) + c2 * (e - E) + kb * E; /* c3 (q + E) + c1 e1 + c2 e */
+    if (refm) {
+      const float Et = E - rf[1]; /* y - target(k+1) */
+      N = q + c->k1 * (e1 - Et) + c->k2 * (e - Et) + c->kq * Et;
+    } else {
+      N = c3 * q + c1 * (e1 - E) + c2 * (e - E) + kb * E; /* c3 (q + E) + c1 e1 + c2 e */
+    }
   }
-  v_eq = -N * c->inv_c3b0; /* (11): -(q + E) / B0 - (c1 e1 + c2 e) / (c3 B0) */
+  /* (11): -(q + E) / B0 - (c1 e1 + c2 e) / (c3 B0); with the reference model c = (k1, k2, 1) */
+  v_eq = refm ? -N * c->inv_b0 : -N * c->inv_c3b0;
+  if (robust) gf = gain_factor(c, s);
+  s_sw = (p->options & ST_SMC_SWITCHING_AVERAGE) ? 0.5f * (s + c->s_prev) : s;
+  c->s_prev = s;
   if (c->inv_delta != 0.0f) {
-    const float r = s * c->inv_delta;
+    const float r = s_sw * c->inv_delta;
     sat = r > 1.0f ? 1.0f : r < -1.0f ? -1.0f : r; /* (15) */
   } else {
-    sat = s > 0.0f ? 1.0f : s < 0.0f ? -1.0f : 0.0f;
-  }
-  if (robust) { /* adaptive gain: each crossing of the surface multiplies G by gain_decay */
-    if (s * c->s_prev < 0.0f) c->gfac *= p->gain_decay;
-    c->s_prev = s;
-    gf = c->gfac;
+    sat = s_sw > 0.0f ? 1.0f : s_sw < 0.0f ? -1.0f : 0.0f;
   }
   v_sw = -c->g_c3b0 * gf * sat;      /* (12) */
-  u_cmd = (v_eq + v_sw + uoff) / us; /* (13) [Pa] */
+  u_cmd = (v_eq + v_sw + uoff) * c->inv_us; /* (13) [Pa] */
   u = clipf(u_cmd, p->u_lo, p->u_hi);
-  if (robust && u > -p->deadband_pa && u < p->deadband_pa) u = 0.0f; /* valves rest */
+  if (robust) u = deadband(p, u); /* small commands vent both chambers: the valves rest */
   memmove(c->vh + 1, c->vh, (m + D - 1) * sizeof(float)); /* vh.pop(); vh.insert(0, ...) */
   c->vh[0] = u * us - uoff; /* the APPLIED input enters the regressors */
   c->e2 = e1;
   c->e1 = e;
   c->ref = theta_ref_next_rad;
+  c->rt = refm ? rf[1] : 0.0f;
   c->s = s;
-  c->d_hat = dc + (theta_rad * ys - yoff) * c->one_minus_sum_a;
+  c->d_hat = dc; /* centred: st_smc_signals adds y S1 */
   c->v_eq = v_eq;
   c->v_sw = v_sw;
   c->u_cmd = u_cmd;

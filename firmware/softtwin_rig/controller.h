@@ -21,12 +21,16 @@ extern "C" {
 
 enum { ST_KIND_SMC = 1, ST_KIND_PID = 2 };
 enum { ST_SMC_PAPER = 0, ST_SMC_ROBUST = 1 };
+/* st_smc_params.options bits (image bytes 136..): independent of the variant, as in SmcParams */
+enum { ST_SMC_REFERENCE_MODEL = 0x01, ST_SMC_SWITCHING_AVERAGE = 0x02 };
+#define ST_SMC_IMAGE_LEGACY 132 /* the image before the options (reference model off) */
 enum { ST_OK = 0, ST_BAD_THETA = 1, ST_BAD_REF = 2, ST_BAD_APPLIED = 3 };
 
-/* SMC parameters (132 bytes). Model units: y = theta * y_scale - y_offset, v = u * u_scale -
- * u_offset (y_scale: model y unit per rad, u_scale: model u unit per Pa). c1..c3: the
- * discretised target impedance (eq. 7) from m, b, k_bar and dt. G, delta: switching gain and
- * boundary width in model units of s (SmcController._G, _delta). */
+/* SMC parameters (140 bytes; the 132-byte image of firmware 0.1 is its first 132 bytes, the
+ * rest read as 0). Model units: y = theta * y_scale - y_offset, v = u * u_scale - u_offset
+ * (y_scale: model y unit per rad, u_scale: model u unit per Pa). c1..c3: the discretised
+ * target impedance (eq. 7) from m, b, k_bar and dt. G, delta: switching gain and boundary
+ * width in model units of s (SmcController._G, _delta). */
 typedef struct {
   float dt;          /* control period [s]; must equal the board's telemetry period */
   float u_lo, u_hi;  /* command limits [Pa] */
@@ -41,6 +45,11 @@ typedef struct {
    * s; |u| < deadband_pa gives u = 0. Ignored by variant 0 (the paper's law). */
   float dhat_weight, gain_decay, deadband_pa;
   uint8_t n, m, input_delay, variant; /* variant: ST_SMC_PAPER or ST_SMC_ROBUST */
+  /* options & ST_SMC_REFERENCE_MODEL: track the eq. 7 free response r(k) from the release (a
+   * deviation placed on e(k+1) = 2 q e(k) - q^2 e(k-1), q = tracking_pole in [0, 1));
+   * options & ST_SMC_SWITCHING_AVERAGE: u_sw from (s(k-1) + s(k-2)) / 2. */
+  float tracking_pole;
+  uint8_t options, reserved[3]; /* reserved: 0 */
 } st_smc_params;
 
 /* PID with deadband parameters (36 bytes), controllers/pid.py PidParams. */
@@ -61,11 +70,18 @@ typedef struct {
   float vh[ST_MAX_ORDER + ST_MAX_DELAY];     /* v(k+D-1), ..., v(k-m) */
   float theta0, ref, e1, e2; /* [rad], theta_ref(k) [rad], e(k-1), e(k-2) [model units] */
   uint8_t first, ref_pending;
-  /* signals of the last step (model units, as SmcController._sig) */
+  /* signals of the last step (model units, as SmcController._sig; d_hat centred on y(k):
+   * st_smc_signals gives the value) */
   float s, d_hat, v_eq, v_sw, u_cmd, u;
   /* robust variant: centred previous raw d_hat, centred filtered d_hat, s(k-2), gain factor */
   float dc_prev, g, s_prev, gfac;
   uint8_t have_d;
+  /* reference model: k1 = q^2, k2 = -2 q, kq = (1 - q)^2 (the deviation's law); kc = k_bar /
+   * c3, ac = c1 / c3 (eq. 7 in differences); r(k), r(k) - r(k-1) [model units]; rt: the part
+   * of the stored target (ref [rad] + rt) that is not the reference; r_started */
+  float k1, k2, k2p1, kq, kc, ac, r, dr, rt;
+  float inv_us; /* 1 / u_scale */
+  uint8_t r_started;
 } st_smc;
 
 typedef struct {
@@ -86,6 +102,10 @@ int st_smc_step(st_smc* c, float theta_rad, float theta_ref_next_rad, int has_ap
 int st_pid_init(st_pid* c, const st_pid_params* p);
 void st_pid_reset(st_pid* c, float theta0_rad, int has_ref, float theta_ref_rad);
 int st_pid_step(st_pid* c, float theta_rad, float theta_ref_next_rad, float* u_pa);
+
+/* Signals of the last SMC step into out[6] (model units, as SmcController._sig): s, d_hat,
+ * v_eq, v_sw, u_cmd [Pa], u [Pa]. */
+void st_smc_signals(const st_smc* c, float* out);
 
 unsigned st_smc_params_size(void);
 unsigned st_pid_params_size(void);

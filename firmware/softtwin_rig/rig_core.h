@@ -31,9 +31,11 @@ enum ErrorCode : uint8_t {
   kErrSensorLinkDown = 8, kErrLimitActive = 9, kErrCtrlActive = 10, kErrCtrlParams = 11,
   kErrCtrlNotRunning = 12,
 };
-enum Capability : uint8_t { kCapSmc = 0x01, kCapPid = 0x02 };
+// kCapSmcOptions (firmware 0.2): the 140-byte SMC image with the reference model and the
+// switching average (controller.h options); boards without it take the 132-byte image only
+enum Capability : uint8_t { kCapSmc = 0x01, kCapPid = 0x02, kCapSmcOptions = 0x04 };
 enum CtrlFlag : uint8_t { kCtrlOpposite = 0x01, kCtrlFeedPressure = 0x02 };
-constexpr uint8_t kCtrlImageMax = 132;  // bytes: the larger of st_smc_params, st_pid_params
+constexpr uint8_t kCtrlImageMax = 140;  // bytes: the larger of st_smc_params, st_pid_params
 enum Fault : uint16_t {
   kFaultWatchdog = 0x01, kFaultPressureLimit = 0x02, kFaultAngleLimit = 0x04,
   kFaultSensorLink = 0x08,
@@ -43,7 +45,7 @@ enum State : uint8_t { kDisarmed = 0, kArmed = 1, kFaulted = 2 };
 // Board configuration; sent verbatim in CAPS.
 struct Config {
   uint8_t protocol_version = kProtocolVersion;  // 1: v1 exactly (no controller messages)
-  uint8_t fw_major = 0, fw_minor = 1, fw_patch = 0;
+  uint8_t fw_major = 0, fw_minor = 2, fw_patch = 0;
   uint8_t chambers_fitted = 0x3F;   // bit i: chamber i has a valve
   uint8_t pressure_fitted = 0x00;   // bit i: chamber i has a pressure sensor
   uint16_t telemetry_period_us = 20000;
@@ -95,6 +97,7 @@ class Core {
   // rig_onboard.cpp (protocol v2)
   bool handle_ctrl(uint8_t type, uint16_t seq, const uint8_t* body, size_t len, uint32_t now);
   bool start_ctrl(uint16_t seq, const uint8_t* body, uint32_t now);
+  void smc_params_from_image(st_smc_params* p, uint16_t image_len) const;
   void control_step(uint32_t now);
   void send_ctrl_status();
   float signed_angle_rad() const;

@@ -102,6 +102,11 @@ bool Core::handle_ctrl(uint8_t type, uint16_t seq, const uint8_t* body, size_t l
   return true;
 }
 
+void Core::smc_params_from_image(st_smc_params* p, uint16_t image_len) const {
+  memset(p, 0, sizeof(*p));
+  memcpy(p, image_, image_len);
+}
+
 bool Core::start_ctrl(uint16_t seq, const uint8_t* b, uint32_t now) {
   const uint8_t kind = b[0], chamber = b[1], flags = b[2];
   const uint16_t image_len = get16(b + 4), image_crc = get16(b + 6);
@@ -113,8 +118,11 @@ bool Core::start_ctrl(uint16_t seq, const uint8_t* b, uint32_t now) {
     error(kErrBadValue, type, seq);
     return false;
   }
-  const unsigned want = kind == ST_KIND_SMC ? st_smc_params_size() : st_pid_params_size();
-  if (image_len != want || crc16_ccitt_false(image_, want) != image_crc) {
+  // SMC: the full image or the 132-byte one of firmware 0.1 (the options then read as 0)
+  const bool len_ok = kind == ST_KIND_SMC
+                          ? (image_len == st_smc_params_size() || image_len == ST_SMC_IMAGE_LEGACY)
+                          : image_len == st_pid_params_size();
+  if (!len_ok || crc16_ccitt_false(image_, image_len) != image_crc) {
     error(kErrCtrlParams, type, seq);
     return false;
   }
@@ -123,7 +131,7 @@ bool Core::start_ctrl(uint16_t seq, const uint8_t* b, uint32_t now) {
   int bad;
   if (kind == ST_KIND_SMC) {
     st_smc_params p;
-    memcpy(&p, image_, sizeof(p));
+    smc_params_from_image(&p, image_len);
     st_smc trial;
     bad = st_smc_init(&trial, &p);
     lo = p.u_lo, hi = p.u_hi, limit = p.theta_limit;
@@ -171,7 +179,7 @@ bool Core::start_ctrl(uint16_t seq, const uint8_t* b, uint32_t now) {
   const float theta0 = signed_angle_rad();
   if (kind == ST_KIND_SMC) {
     st_smc_params p;
-    memcpy(&p, image_, sizeof(p));
+    smc_params_from_image(&p, image_len);
     st_smc_init(&ctrl_.smc, &p);
     st_smc_reset(&ctrl_.smc, theta0, u0, 1, ref0);
   } else {
@@ -233,10 +241,12 @@ void Core::send_ctrl_status() {
   float s, aux, u_cmd, u;
   if (ctrl_kind_ == ST_KIND_SMC) {
     const st_smc& c = ctrl_.smc;
-    s = c.s / c.p.y_scale;          // rad-based, as SmcController.signals()["s"]
-    aux = c.d_hat / c.p.y_scale;    // d_hat [rad]
-    u_cmd = c.u_cmd;
-    u = c.u;
+    float sig[6];
+    st_smc_signals(&c, sig);
+    s = sig[0] / c.p.y_scale;       // rad-based, as SmcController.signals()["s"]
+    aux = sig[1] / c.p.y_scale;     // d_hat [rad]
+    u_cmd = sig[4];
+    u = sig[5];
   } else {
     const st_pid& c = ctrl_.pid;
     s = c.sigma;                    // [rad/s]

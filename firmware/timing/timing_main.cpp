@@ -2,8 +2,10 @@
 // CPU cycles with Timer1 at clk/1 (16 bits, differences modulo 65536: every interval timed here
 // is below 4 ms; Timer0's millis interrupt stays on, as on the board) around
 //   smc_step / pid_step : one st_smc_step / st_pid_step (SMC n = 2, m = 2, input delay 1),
-//   period             : one control period of the board with the controller running: the bytes
-//                        of one CTRL_REF frame and one sensor line parsed, two pressures set,
+//   smc_steps_step      : the robust steps without the reference model, same loop,
+//   smc_robust_step     : the default robust SMC (reference model included), same loop,
+//   period             : one control period of the board with the default robust SMC running:
+//                        the bytes of one CTRL_REF frame and one sensor line parsed, two pressures set,
 //                        and the poll() that steps the controller, regulates and encodes
 //                        TELEMETRY + CTRL_STATUS (written to RAM: the UART time is reported
 //                        apart as bytes at 115200 baud),
@@ -146,6 +148,19 @@ st_smc_params smc_params() {
   return p;
 }
 
+// the default robust SMC (SmcParams(variant="robust")): d_hat mean + low-pass (tau = 25 ms),
+// gain decay 0.7, deadband 2 kPa, reference model with tracking pole 0.7
+st_smc_params robust_params() {
+  st_smc_params p = smc_params();
+  p.variant = ST_SMC_ROBUST;
+  p.dhat_weight = 0.02f / (0.025f + 0.02f);
+  p.gain_decay = 0.7f;
+  p.deadband_pa = 2000.0f;
+  p.options = ST_SMC_REFERENCE_MODEL;
+  p.tracking_pole = 0.7f;
+  return p;
+}
+
 uint16_t overhead = 0;
 uint32_t since(uint16_t t0) { return static_cast<uint16_t>(cycles() - t0 - overhead); }
 
@@ -214,8 +229,9 @@ void setup() {
   static rig::Core core(cfg, now, collect, nullptr);
   feed_line(core, 2865, now);  // 28.65 deg
   feed_frame(core, rig::kArm, nullptr, 0, now);
+  const st_smc_params full = robust_params();  // the default on-board SMC runs the period
   uint8_t image[sizeof(st_smc_params)];
-  memcpy(image, &sp, sizeof(sp));
+  memcpy(image, &full, sizeof(full));
   for (uint8_t off = 0; off < sizeof(image); off += 56) {
     uint8_t body[57];
     const uint8_t len = sizeof(image) - off < 56 ? sizeof(image) - off : 56;
@@ -256,21 +272,19 @@ void setup() {
     core.poll(now + 2000);
     s_idle.add(since(t2));
   }
-  // the robust variant (d_hat mean + low-pass, adaptive gain, deadband) on the same loop
-  st_smc_params rp = sp;
-  rp.variant = ST_SMC_ROBUST;
-  rp.dhat_weight = 0.5f;  // Ts / (tau + Ts), tau = 20 ms
-  rp.gain_decay = 0.5f;
-  rp.deadband_pa = 2000.0f;
-  Stat s_robust;
-  st_smc_init(&smc, &rp);
-  st_smc_reset(&smc, 0.5f, 0.0f, 1, 0.0f);
-  {
+  // the robust steps without the reference model, then the default robust SMC, same loop
+  Stat s_steps, s_robust;
+  for (uint8_t which = 0; which < 2; ++which) {
+    st_smc_params rp = robust_params();
+    if (which == 0) rp.options = 0;
+    Stat& st = which == 0 ? s_steps : s_robust;
+    st_smc_init(&smc, &rp);
+    st_smc_reset(&smc, 0.5f, 0.0f, 1, 0.0f);
     float yr[2] = {0.5f, 0.5f}, vr[2] = {0.0f, 0.0f};
     for (uint16_t k = 0; k < 200; ++k) {
       const uint16_t t0 = cycles();
       st_smc_step(&smc, yr[0], 0.0f, 1, vr[0], &u);
-      s_robust.add(since(t0));
+      st.add(since(t0));
       const float ynext = rp.A[0] * yr[0] + rp.A[1] * yr[1] + rp.B[0] * vr[0] + rp.B[1] * vr[1];
       yr[1] = yr[0];
       yr[0] = ynext;
@@ -285,6 +299,7 @@ void setup() {
     Serial.println(bits, HEX);
   }
   report("smc_step", s_smc);
+  report("smc_steps_step", s_steps);
   report("smc_robust_step", s_robust);
   report("pid_step", s_pid);
   report("period", s_period);

@@ -52,11 +52,11 @@ def _smc(
                          y_unit="deg", u_unit="kPa", residual_bound=2e-4 * ys)  # fmt: skip
     else:
         model = ArxModel(A=A, B=B, dt=DT, residual_bound=2e-4)
-    # paper: eqs. 3, 11-13, 15; robust: + d_hat mean and low-pass, adaptive gain, deadband (the
-    # robust default's reference model has no on-board port yet: left out here)
-    extra = {"reference_model": False} if variant == "robust" else {}
-    params = SmcParams(p_max_pa=40e3, gain_ratio=a_ratio, input_delay=delay, variant=variant,
-                       **extra)  # fmt: skip
+    # paper: eqs. 3, 11-13, 15; robust: the default (reference model, d_hat mean and low-pass,
+    # adaptive gain, deadband); "robust_steps": the robust steps without the reference model
+    extra = {"reference_model": False} if variant == "robust_steps" else {}
+    params = SmcParams(p_max_pa=40e3, gain_ratio=a_ratio, input_delay=delay,
+                       variant="paper" if variant == "paper" else "robust", **extra)  # fmt: skip
     return SmcController(model, ImpedanceSpec(1.0, 20.0, 500.0), params), A, B
 
 
@@ -112,16 +112,19 @@ def record_pid(c: PidController, seed: int) -> tuple[tuple, list]:
 def cases() -> list[tuple[str, str, bytes, tuple, list, list]]:
     """(name, kind, image, reset args, step inputs, Python commands) of every shared case."""
     out = []
-    specs = [
-        ("smc_3x3_si_d0", "3,3", "SI", 0, 0.8, 1),
-        ("smc_3x3_degkpa_d1", "3,3", "deg/kPa", 1, 0.8, 2),
-        ("smc_2x4_si_d2", "2,4", "SI", 2, 0.5, 3),
-        ("smc_robust_3x3_degkpa_d1", "3,3", "deg/kPa", 1, 0.8, 6),
-        ("smc_robust_2x4_si_d0", "2,4", "SI", 0, 0.8, 7),
+    specs = [  # name, orders, units, input delay, gain ratio, seed, variant
+        ("smc_3x3_si_d0", "3,3", "SI", 0, 0.8, 1, "paper"),
+        ("smc_3x3_degkpa_d1", "3,3", "deg/kPa", 1, 0.8, 2, "paper"),
+        ("smc_2x4_si_d2", "2,4", "SI", 2, 0.5, 3, "paper"),
+        ("smc_robuststeps_3x3_degkpa_d1", "3,3", "deg/kPa", 1, 0.8, 6, "robust_steps"),
+        ("smc_robuststeps_2x4_si_d0", "2,4", "SI", 0, 0.8, 7, "robust_steps"),
+        ("smc_robust_3x3_degkpa_d1", "3,3", "deg/kPa", 1, 0.8, 8, "robust"),
+        ("smc_robust_2x4_si_d0", "2,4", "SI", 0, 0.8, 9, "robust"),
+        ("smc_robust_3x3_si_d2", "3,3", "SI", 2, 0.8, 10, "robust"),
     ]
-    for name, order, unit, delay, a, seed in specs:
-        c, A, B = _smc(order, unit, delay, a, "robust" if "robust" in name else "paper")
-        reset, steps = record_smc(c, A, B, seed, 0.0123 if "robust" in name else 0.0)
+    for name, order, unit, delay, a, seed, variant in specs:
+        c, A, B = _smc(order, unit, delay, a, variant)
+        reset, steps = record_smc(c, A, B, seed, 0.0 if variant == "paper" else 0.0123)
         c.reset(*reset[:2], theta_ref_rad=reset[2])  # replay: the commands for these inputs
         u = [c.step(t, r, u_applied_prev=ap) for t, r, ap in steps]
         out.append((name, "smc", smc_image(c), reset, steps, u))

@@ -18,6 +18,7 @@ from twin.rig.framing import frame
 PROTOCOL_VERSION = 2  # the newest this host speaks; it also talks to v1 boards
 PROTOCOL_VERSIONS = (1, 2)
 CAP_SMC, CAP_PID = 0x01, 0x02  # CAPS v2 capability bits: controller on board
+CAP_SMC_OPTIONS = 0x04  # CAPS v2 (firmware 0.2): the 140-byte SMC image with the reference model
 CTRL_OPPOSITE, CTRL_FEED_PRESSURE = 0x01, 0x02  # CTRL_START flags
 KIND_SMC, KIND_PID = 1, 2
 N_CHAMBERS = 6
@@ -215,7 +216,7 @@ class Caps(Message):
     angle_limit_cdeg: int = 7000  # the paper's bends reach ~40 deg, inflation overshoots to ~55
     max_pressure_dapa: int = 6000
     pressure_band_dapa: int = 50
-    capabilities: int = 0  # v2: CAP_SMC | CAP_PID
+    capabilities: int = 0  # v2: CAP_SMC | CAP_PID | CAP_SMC_OPTIONS
     ctrl_image_max: int = 0  # v2: bytes of parameter image the board holds
     ctrl_max_order: int = 0  # v2: largest ARX order n, m
     ctrl_max_delay: int = 0  # v2: largest input delay [periods]
@@ -238,8 +239,9 @@ class Caps(Message):
 
 def caps_v2(**kw: int) -> Caps:
     """CAPS of a v2 board with the controller on board (as firmware rig_core.h sends it)."""
-    base = {"protocol_version": 2, "capabilities": CAP_SMC | CAP_PID,
-            "ctrl_image_max": 132, "ctrl_max_order": 8, "ctrl_max_delay": 5}  # fmt: skip
+    base = {"protocol_version": 2, "fw_minor": 2, "capabilities": CAP_SMC | CAP_PID
+            | CAP_SMC_OPTIONS, "ctrl_image_max": 140, "ctrl_max_order": 8,
+            "ctrl_max_delay": 5}  # fmt: skip
     return Caps(**{**base, **kw})
 
 

@@ -2,10 +2,13 @@
 
 ``controller_image(ctrl)`` packs a Python controller (``SmcController`` of the paper or the
 robust variant, ``PidController``) into the byte image the board takes with CTRL_PARAMS: the C
-structs ``st_smc_params`` (132 B) / ``st_pid_params`` (36 B) of
+structs ``st_smc_params`` (140 B) / ``st_pid_params`` (36 B) of
 ``firmware/softtwin_rig/controller.h``, little-endian float32 fields first, then u8 fields
 (docs/rig-protocol.md sec. 8). The image's ``variant`` byte selects the robust variant's steps
-(two-sample d_hat mean, its low-pass, adaptive switching gain, command deadband).
+(two-sample d_hat mean, its low-pass, adaptive switching gain, command deadband), its
+``options`` byte the reference model (with ``tracking_pole``) and the switching average. A
+board without ``codec.CAP_SMC_OPTIONS`` (firmware 0.1) takes only the first 132 bytes, which
+carry every SMC without those options (``legacy=True``).
 
 ``CController`` runs ``firmware/softtwin_rig/controller.c`` itself, compiled for this host with
 the system C compiler (float really 32-bit: ``-ffp-contract=off``, SSE on x86) and called through
@@ -33,21 +36,26 @@ from twin.rig.codec import KIND_PID, KIND_SMC
 
 MAX_ORDER = 8
 MAX_DELAY = 5
-SMC_SIZE, PID_SIZE = 132, 36
+SMC_SIZE, SMC_SIZE_LEGACY, PID_SIZE = 140, 132, 36
 SMC_PAPER, SMC_ROBUST = 0, 1  # st_smc_params.variant
+OPT_REFERENCE_MODEL, OPT_SWITCHING_AVERAGE = 0x01, 0x02  # st_smc_params.options
 IMAGE_CHUNK = 56  # image bytes per CTRL_PARAMS frame
 SOURCE = Path(__file__).resolve().parents[2] / "firmware" / "softtwin_rig" / "controller.c"
 
 
-def not_on_board_reason(ctrl: object) -> str | None:
-    """Why ``ctrl`` cannot run on the board (one phrase), or None when it can."""
+def not_on_board_reason(ctrl: object, legacy: bool = False) -> str | None:
+    """Why ``ctrl`` cannot run on the board (one phrase), or None when it can; ``legacy``: a
+    board of firmware 0.1 (no ``codec.CAP_SMC_OPTIONS``)."""
     if isinstance(ctrl, PidController):
         return None
     if not isinstance(ctrl, SmcController):
         return f"controller {type(ctrl).__name__} has no on-board port (allowed: smc, pid)"
     p = ctrl.params
-    if p.reference_model or p.switching_average:
-        return "SMC options reference_model / switching_average have no on-board port"
+    if legacy and _options(ctrl):
+        return (
+            "SMC options reference_model / switching_average need a board announcing them in"
+            " CAPS (firmware 0.2); use --smc paper or flash the current firmware"
+        )
     if _robust(ctrl) and not p.dhat_nyquist_zero:
         return "SMC with gain decay, d_hat filter or deadband but no two-sample d_hat mean"
     m = ctrl.model
@@ -64,8 +72,17 @@ def _robust(c: SmcController) -> bool:
     )
 
 
-def smc_image(c: SmcController) -> bytes:
-    """The 132-byte ``st_smc_params`` image of an SmcController (model units, float32)."""
+def _options(c: SmcController) -> int:
+    """The ``options`` byte of the image: reference model, switching average."""
+    p = c.params
+    return (OPT_REFERENCE_MODEL if p.reference_model else 0) | (
+        OPT_SWITCHING_AVERAGE if p.switching_average else 0
+    )
+
+
+def smc_image(c: SmcController, legacy: bool = False) -> bytes:
+    """The 140-byte ``st_smc_params`` image of an SmcController (model units, float32);
+    ``legacy``: its first 132 bytes, for a board of firmware 0.1 (no options)."""
     m = c.model
     ys, us = Y_UNITS[m.y_unit], U_UNITS[m.u_unit]
     lo, hi = command_limits(float(c.params.p_max_pa), bool(c.params.allow_negative))
@@ -77,7 +94,12 @@ def smc_image(c: SmcController) -> bytes:
     robust = _robust(c)
     extra = [c._lam, c._gdecay, c._db] if robust else [1.0, 1.0, 0.0]
     variant = SMC_ROBUST if robust else SMC_PAPER
-    return struct.pack("<32f4B", *head, *a, *b, *extra, m.n, m.m, c.input_delay, variant)
+    image = struct.pack("<32f4B", *head, *a, *b, *extra, m.n, m.m, c.input_delay, variant)
+    if legacy:
+        if _options(c):
+            raise RigError(f"--on-board: {not_on_board_reason(c, legacy=True)}")
+        return image
+    return image + struct.pack("<f4B", c.params.tracking_pole, _options(c), 0, 0, 0)
 
 
 def pid_image(c: PidController) -> bytes:
@@ -88,15 +110,16 @@ def pid_image(c: PidController) -> bytes:
     return struct.pack("<8f4B", *vals, int(p.brake_only), int(p.anti_windup), 0, 0)
 
 
-def controller_image(ctrl: object) -> tuple[int, bytes]:
-    """(kind, image) for CTRL_START / CTRL_PARAMS; raises :class:`RigError` when impossible."""
-    why = not_on_board_reason(ctrl)
+def controller_image(ctrl: object, legacy: bool = False) -> tuple[int, bytes]:
+    """(kind, image) for CTRL_START / CTRL_PARAMS; raises :class:`RigError` when impossible.
+    ``legacy``: for a board without ``codec.CAP_SMC_OPTIONS`` (the 132-byte SMC image)."""
+    why = not_on_board_reason(ctrl, legacy)
     if why is not None:
         raise RigError(f"--on-board: {why}")
     if isinstance(ctrl, PidController):
         return KIND_PID, pid_image(ctrl)
     assert isinstance(ctrl, SmcController)
-    return KIND_SMC, smc_image(ctrl)
+    return KIND_SMC, smc_image(ctrl, legacy)
 
 
 def allows_negative(ctrl: object) -> bool:
@@ -142,11 +165,12 @@ def declare_controller_api(so: ctypes.CDLL) -> ctypes.CDLL:
     so.st_smc_step.argtypes = [p, f, f, i, f, ctypes.POINTER(f)]
     so.st_pid_reset.argtypes = [p, f, i, f]
     so.st_pid_step.argtypes = [p, f, f, ctypes.POINTER(f)]
+    so.st_smc_signals.argtypes = [p, ctypes.POINTER(f)]
+    so.st_smc_signals.restype = None
     return so
 
 
-# offsets in st_smc / st_pid (controller.h) of the last step's signals, in floats after params
-_SMC_SIG = 132 + 4 * 6 + 4 * (MAX_ORDER + 1) + 4 * (MAX_ORDER + MAX_DELAY) + 4 * 4 + 4
+# offset in st_pid (controller.h) of the last step's signals, in floats after params
 _PID_SIG = 36 + 4 * 6 + 4
 
 
@@ -159,6 +183,8 @@ class CController:
         smc = kind == KIND_SMC
         size = lib.st_smc_state_size() if smc else lib.st_pid_state_size()
         self.state = ctypes.create_string_buffer(size)
+        if smc and len(image) == SMC_SIZE_LEGACY:  # firmware 0.1 image: the options read as 0
+            image = bytes(image) + bytes(SMC_SIZE - SMC_SIZE_LEGACY)
         self.image = ctypes.create_string_buffer(bytes(image), len(image))
         self._u = ctypes.c_float()
         init = lib.st_smc_init if smc else lib.st_pid_init
@@ -184,7 +210,9 @@ class CController:
         """(u_cmd [Pa], u [Pa], s, aux) as CTRL_STATUS carries them (rig_onboard.cpp)."""
         raw = self.state.raw
         if self.kind == KIND_SMC:
-            s, d_hat, _v_eq, _v_sw, u_cmd, u = struct.unpack_from("<6f", raw, _SMC_SIG)
+            sig = (ctypes.c_float * 6)()
+            self.lib.st_smc_signals(self.state, sig)
+            s, d_hat, _v_eq, _v_sw, u_cmd, u = sig
             ys = struct.unpack_from("<f", raw, 16)[0]
             return u_cmd, u, _f32(s / ys), _f32(d_hat / ys)
         sigma, u_raw, u = struct.unpack_from("<3f", raw, _PID_SIG)

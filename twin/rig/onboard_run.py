@@ -56,8 +56,8 @@ class OnBoardController:
         self.plant = rig_plant_of(plant)
         self.dt = inner.dt
         self.input_delay = getattr(inner, "input_delay", 0)
-        self.kind, self.image = controller_image(inner)
         info = self.plant.info
+        self.kind, self.image = controller_image(inner)
         if not info.runs_on_board(self.kind):
             what = "SMC" if self.kind == codec.KIND_SMC else "PID"
             raise RigError(
@@ -65,6 +65,8 @@ class OnBoardController:
                 f" 0x{info.capabilities:02X}) cannot run the {what} on board; allowed: a v2"
                 " board announcing it in CAPS (flash the current firmware)"
             )
+        if not info.capabilities & codec.CAP_SMC_OPTIONS:  # firmware 0.1: the 132-byte image
+            self.kind, self.image = controller_image(inner, legacy=True)
         if len(self.image) > info.ctrl_image_max:
             raise RigError(f"--on-board: image of {len(self.image)} bytes; the board holds"
                            f" {info.ctrl_image_max}")  # fmt: skip

@@ -21,7 +21,8 @@ from twin.rig.codec import MsgType as T
 if TYPE_CHECKING:
     from twin.rig.safety import RigCore
 
-IMAGE_MAX = 132
+IMAGE_MAX = 140
+SMC_LENGTHS = (140, 132)  # the full SMC image, the one of firmware 0.1 (options read as 0)
 MODE_CTRL = 2
 _LIBM = ctypes.CDLL(ctypes.util.find_library("m") or None)
 _LIBM.cosf.argtypes = [ctypes.c_float]
@@ -113,9 +114,9 @@ class OnBoard:
             or not math.isfinite(m.u0_pa) or not math.isfinite(m.theta_ref_rad)
         ):  # fmt: skip
             return self._no(ErrorCode.BAD_VALUE, t, seq)
-        want = 132 if m.kind == KIND_SMC else 36
-        image = bytes(self.image[:want])
-        if m.image_len != want or codec.crc16(image) != m.image_crc:
+        ok = m.image_len in SMC_LENGTHS if m.kind == KIND_SMC else m.image_len == 36
+        image = bytes(self.image[: m.image_len])
+        if not ok or codec.crc16(image) != m.image_crc:
             return self._no(ErrorCode.CTRL_PARAMS_INVALID, t, seq)
         try:
             from twin.rig.onboard import CController
