@@ -216,7 +216,7 @@ def test_legacy_image_runs_the_same_law_as_the_full_one(lib: ctypes.CDLL) -> Non
     from twin.rig import RigError
     from twin.rig.onboard import CController as HostController
 
-    py, A, B = onboard._smc("3,3", "deg/kPa", 1, 0.8, "robust_steps")
+    py, _, _ = onboard._smc("3,3", "deg/kPa", 1, 0.8, "robust_steps")
     full, legacy = onboard.smc_image(py), onboard.smc_image(py, legacy=True)
     assert len(full) == 140 and len(legacy) == 132 and full[:132] == legacy
     a, b = HostController(1, full), HostController(1, legacy)
@@ -226,5 +226,5 @@ def test_legacy_image_runs_the_same_law_as_the_full_one(lib: ctypes.CDLL) -> Non
     for k in range(200):
         th = onboard.f32(0.4 * math.cos(0.05 * k))
         assert a.step(th, 0.0, 100.0 + k) == b.step(th, 0.0, 100.0 + k)
-    with pytest.raises(RigError, match="firmware 0.2"):
+    with pytest.raises(RigError, match=r"firmware 0\.2"):
         onboard.smc_image(onboard._smc("3,3", "SI", 0, 0.8, "robust")[0], legacy=True)

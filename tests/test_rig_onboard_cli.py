@@ -214,7 +214,7 @@ def test_board_without_the_options_capability_gets_the_legacy_image() -> None:
         try:
             assert plant.info.capabilities & codec.CAP_SMC_OPTIONS  # the current firmware
             plant.info = dataclasses.replace(plant.info, capabilities=codec.CAP_SMC | codec.CAP_PID)
-            with pytest.raises(RigError, match="firmware 0.2") as ei:
+            with pytest.raises(RigError, match=r"firmware 0\.2") as ei:
                 on_board(robust_smc(), plant, 0, True)
             assert "\n" not in str(ei.value)
             steps_only = robust_smc(reference_model=False)
