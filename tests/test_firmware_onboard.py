@@ -140,7 +140,7 @@ def test_onboard_smc_commands_match_python_and_drive_the_regulator(driver_exe, v
     theta0 = struct.unpack_from("<f", status[0][2], 4)[0]  # the first step at the first tick
     assert theta0 == pytest.approx(0.35, abs=1e-4)  # 0.01 deg wire quantisation
     py.reset(theta0, u0, theta_ref_rad=0.0)
-    rel, setpoint_ok, n = [], 0, 60
+    rel, setpoint_ok, inflated, n = [], 0, 0, 60
     first = struct.unpack("<I5f", status[0][2][:24])
     p_ch0 = p_ch3 = 0
     rel.append(abs(first[4] - py.step(first[1], 0.0, u_applied_prev=0.0)) / 80e3)
@@ -163,13 +163,20 @@ def test_onboard_smc_commands_match_python_and_drive_the_regulator(driver_exe, v
         sp = round(abs(u) / 10.0)
         ch, other = (0, 3) if u >= 0 else (3, 0)
         p_now = p_ch0 if ch == 0 else p_ch3
-        want = "1" if p_now < sp - 50 else "3" if p_now > sp + 50 or sp == 0 else "2"
-        setpoint_ok += b.valves[ch] == want and b.valves[other] == "3"
+        # the regulator never drives away from the setpoint (it may hold while a switch is in
+        # flight or the prediction says the flow already reaches it): below the band inflate or
+        # hold, above it exhaust or hold, vent at 0
+        band = 200
+        allowed = (
+            "3" if sp == 0 else "12" if p_now < sp - band else "32" if p_now > sp + band else "123"
+        )
+        setpoint_ok += b.valves[ch] in allowed and b.valves[other] == "3"
+        inflated += b.valves[ch] == "1"
         # the chambers reach 70 % of the new setpoint by the next sample
         p_ch0 = round(0.3 * p_ch0 + 0.7 * (sp if ch == 0 else 0))
         p_ch3 = round(0.3 * p_ch3 + 0.7 * (sp if ch == 3 else 0))
     assert max(rel) <= 1e-5, f"max rel diff {max(rel):.3g}"
-    assert setpoint_ok == n - 2
+    assert setpoint_ok == n - 2 and inflated >= 5
     assert b.state == 1 and b.faults == 0
     b.close()
 

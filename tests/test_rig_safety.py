@@ -112,13 +112,28 @@ def test_pressure_regulator_and_refusals() -> None:
     b.send(codec.SetPressures((9000, 0, 0, 0, 0, 0)))
     assert b.last(codec.Error).code == codec.ErrorCode.SETPOINT_OUT_OF_RANGE
     b.send(codec.SetPressures((1500, 0, 0, 0, 0, 0)))
+    assert b.core.valves[0] == 1  # 15 kPa below the setpoint: inflate
+    # 1 ms after the command, still in the 5 ms dead time: no flow yet, so the inflow up to the
+    # landing of a close sent now is 1 ms of flow, 4000 * 1000 / (5000 + 500) = 727 (10 Pa)
+    b.t += 1000
+    b.core.set_pressure_dapa(0, 0)
+    b.core.poll(b.t)
     assert b.core.valves[0] == 1
-    b.core.set_pressure_dapa(0, 1500)
+    b.t += 5000  # the flow runs: 1000 (10 Pa) plus 5 ms more of it, (4000 - 1000) * 5000 /
+    b.core.set_pressure_dapa(0, 1000)  # (5000 + 2500) = 2000: 3000 > 1500, close now
     b.core.poll(b.t)
     assert b.core.valves[0] == 2
-    b.core.set_pressure_dapa(0, 1600)
+    b.t += 1000  # the close is in flight: the pressure still rises, the valve waits
+    b.core.set_pressure_dapa(0, 1900)
+    b.core.poll(b.t)
+    assert b.core.valves[0] == 2
+    b.t += 5000  # landed, above setpoint + band (200): exhaust
     b.core.poll(b.t)
     assert b.core.valves[0] == 3
+    b.t += 6000
+    b.core.set_pressure_dapa(0, 1600)  # within the band once its exhaust is predicted
+    b.core.poll(b.t)
+    assert b.core.valves[0] == 2
 
 
 def test_bad_frames_counted_and_reported() -> None:

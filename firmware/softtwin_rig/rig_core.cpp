@@ -109,6 +109,8 @@ Core::Core(const Config& cfg, uint32_t now_us, WriteFn write, void* ctx)
     valves_[i] = kExhaust;
     setpoints_[i] = 0;
     pressures_[i] = 0;
+    history_[i].seen = history_[i].before = kExhaust;
+    history_[i].t_switch = now_us - cfg.regulator.dead_time_us;  // landed: nothing in flight
   }
   memset(image_, 0, sizeof(image_));
   memset(&ctrl_, 0, sizeof(ctrl_));
@@ -204,7 +206,7 @@ void Core::poll(uint32_t now) {
     } else if (pressure_over()) {
       trip(kFaultPressureLimit, now);
     } else if (mode_ != 0) {
-      regulate();
+      regulate(now);
     }
   }
   if (due(now, next_tx_us_)) {
@@ -241,19 +243,18 @@ void Core::trip(uint16_t fault, uint32_t now) {
   send_telemetry(now);
 }
 
-void Core::regulate() {
-  const int16_t band = cfg_.pressure_band_dapa;
+void Core::regulate(uint32_t now) {
+  const int32_t band = cfg_.pressure_band_dapa;
   for (uint8_t i = 0; i < kChambers; ++i) {
     const int32_t sp = setpoints_[i];
     const int32_t p = pressures_[i];
     if (!(fitted(i) && has_sensor(i)) || sp <= 0) {
-      valves_[i] = kExhaust;
-    } else if (p < sp - band) {
-      valves_[i] = kInflate;
-    } else if (p > sp + band) {
+      ValveHistory* h = &history_[i];
+      if (valves_[i] != h->seen) note_switch(cfg_.regulator, h, valves_[i], now);
+      if (h->seen != kExhaust) note_switch(cfg_.regulator, h, kExhaust, now);
       valves_[i] = kExhaust;
     } else {
-      valves_[i] = kHold;
+      valves_[i] = regulate_chamber(cfg_.regulator, &history_[i], valves_[i], sp, p, band, now);
     }
   }
 }
@@ -409,7 +410,7 @@ void Core::handle(uint8_t type, uint16_t seq, const uint8_t* body, size_t len, u
       }
       mode_ = 1;
       for (uint8_t i = 0; i < kChambers; ++i) setpoints_[i] = sp[i];
-      regulate();
+      regulate(now);
       break;
     }
     default:

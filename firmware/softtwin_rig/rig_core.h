@@ -7,6 +7,7 @@
 #include <stdint.h>
 
 #include "controller.h"
+#include "regulator.h"
 
 namespace rig {
 
@@ -42,7 +43,7 @@ enum Fault : uint16_t {
 };
 enum State : uint8_t { kDisarmed = 0, kArmed = 1, kFaulted = 2 };
 
-// Board configuration; sent verbatim in CAPS.
+// Board configuration; sent verbatim in CAPS (but for the regulator's model).
 struct Config {
   uint8_t protocol_version = kProtocolVersion;  // 1: v1 exactly (no controller messages)
   uint8_t fw_major = 0, fw_minor = 2, fw_patch = 0;
@@ -53,7 +54,8 @@ struct Config {
   uint16_t link_timeout_ms = 200;
   int16_t angle_limit_cdeg = 7000;  // 0.01 deg
   int16_t max_pressure_dapa = 6000; // 10 Pa
-  int16_t pressure_band_dapa = 50;  // regulator hysteresis, 10 Pa
+  int16_t pressure_band_dapa = 200;  // regulator hold band half-width, 10 Pa (README)
+  RegulatorConfig regulator;         // valve dead time and model (regulator.h; not in CAPS)
 };
 
 typedef void (*WriteFn)(const uint8_t* data, size_t len, void* ctx);
@@ -87,7 +89,7 @@ class Core {
   bool pressure_over() const;
   void exhaust_all();
   void trip(uint16_t fault, uint32_t now);
-  void regulate();
+  void regulate(uint32_t now);
   void send(uint8_t type, const uint8_t* body, size_t len);
   void error(uint8_t code, uint8_t type, uint16_t seq);
   void ack(uint8_t type, uint16_t seq);
@@ -110,6 +112,7 @@ class Core {
   uint16_t faults_ = 0;
   uint8_t mode_ = 0;  // 0 valves, 1 pressure, 2 on-board controller
   uint8_t valves_[kChambers];
+  ValveHistory history_[kChambers];  // the regulator's record of each valve's switches
   int16_t setpoints_[kChambers];
   int16_t pressures_[kChambers];
   int16_t angle_cdeg_ = 0;

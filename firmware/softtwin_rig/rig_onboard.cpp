@@ -229,7 +229,7 @@ void Core::control_step(uint32_t now) {
   } else if (ctrl_flags_ & kCtrlOpposite) {
     setpoints_[opp] = static_cast<int16_t>(-u * 0.1f + 0.5f);
   }
-  regulate();
+  regulate(now);
   if (clock_) {
     const uint32_t dt = clock_() - t0;
     step_us_ = dt > 0xFFFF ? 0xFFFF : static_cast<uint16_t>(dt);

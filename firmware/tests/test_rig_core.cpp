@@ -198,6 +198,8 @@ void test_scenario(const std::string& dir, uint8_t version) {
 
 }  // namespace
 
+int test_regulator();
+
 int main(int argc, char** argv) {
   if (argc != 2) {
     std::fprintf(stderr, "usage: %s <vectors dir>\n", argv[0]);
@@ -209,6 +211,7 @@ int main(int argc, char** argv) {
   test_sensor(argv[1]);
   test_scenario(argv[1], 1);
   test_scenario(argv[1], 2);
+  failures += test_regulator();  // test_regulator.cpp
   std::printf("%d checks, %d failures\n", checks, failures);
   return failures == 0 ? 0 : 1;
 }

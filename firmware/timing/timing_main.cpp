@@ -5,10 +5,10 @@
 //   smc_steps_step      : the robust steps without the reference model, same loop,
 //   smc_robust_step     : the default robust SMC (reference model included), same loop,
 //   period             : one control period of the board with the default robust SMC running:
-//                        the bytes of one CTRL_REF frame and one sensor line parsed, two pressures set,
-//                        and the poll() that steps the controller, regulates and encodes
-//                        TELEMETRY + CTRL_STATUS (written to RAM: the UART time is reported
-//                        apart as bytes at 115200 baud),
+//                        the bytes of one CTRL_REF frame and one sensor line parsed, two
+//                        pressures set, and the poll() that steps the controller, regulates
+//                        and encodes TELEMETRY + CTRL_STATUS (written to RAM: the UART time is
+//                        reported apart as bytes at 115200 baud),
 //   poll_idle          : a poll() between periods (safety checks and regulator only),
 // minus the cost of reading the counter, and prints "name min max mean n" lines on Serial
 // (UART0), then sleeps with interrupts off so that simavr stops. It also prints the 200 SMC

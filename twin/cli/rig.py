@@ -16,6 +16,7 @@ from typing import Any
 from twin.plant import Plant
 from twin.rig import RigError, codec
 from twin.rig.emulator import EmulatorConfig, emulate, resolve_plant_factory
+from twin.rig.regulator import RegulatorConfig
 
 
 def _mask(text: str) -> int:
@@ -89,8 +90,22 @@ def add_emulate_arguments(parser: argparse.ArgumentParser) -> None:
         "--regulator",
         choices=("firmware", "twin"),
         default="firmware",
-        help="who realises SET_PRESSURES: the board's band regulator (firmware, default) or the"
-        " twin's predicting regulator (twin)",
+        help="who realises SET_PRESSURES: the board's predictive regulator (firmware, default)"
+        " or the twin's own (twin)",
+    )
+    r = RegulatorConfig()
+    for flag, default, what in (
+        ("--valve-dead-time-ms", r.dead_time_us, "valve dead time, command to flow"),
+        ("--valve-fill-time-ms", r.fill_time_us, "linearised inflation time constant"),
+        ("--valve-vent-time-ms", r.vent_time_us, "linearised exhaust time constant"),
+    ):
+        what = f"board regulator's model: {what} [ms] (default {default / 1e3:g})"
+        g.add_argument(flag, type=float, default=default / 1e3, help=what)
+    g.add_argument(
+        "--supply-kpa",
+        type=float,
+        default=r.supply_dapa / 100,
+        help="board regulator's model: supply gauge pressure [kPa]",
     )
     g.add_argument(
         "--no-realtime",
@@ -170,6 +185,20 @@ def _int16(name: str, value: float, scale: float) -> int:
     return v
 
 
+def _us(name: str, value_ms: float, lo: int) -> int:
+    v = round(value_ms * 1e3)
+    if not lo <= v <= 65535:
+        raise RigError(f"{name} = {value_ms}; allowed: {lo / 1e3:g}..65.535 ms")
+    return v
+
+
+def _supply(kpa: float) -> int:
+    v = _int16("--supply-kpa", kpa, 100)
+    if v == 0:
+        raise RigError(f"--supply-kpa = {kpa}; allowed: 0.01..327.67")
+    return v
+
+
 def emulator_config(args: argparse.Namespace) -> EmulatorConfig:
     make = codec.caps_v2 if args.protocol_version >= 2 else codec.Caps
     caps = make(
@@ -197,6 +226,12 @@ def emulator_config(args: argparse.Namespace) -> EmulatorConfig:
         seed=args.seed,
         event_log=args.event_log,
         regulator=args.regulator,
+        valve_model=RegulatorConfig(
+            dead_time_us=_us("--valve-dead-time-ms", args.valve_dead_time_ms, 0),
+            fill_time_us=_us("--valve-fill-time-ms", args.valve_fill_time_ms, 1),
+            vent_time_us=_us("--valve-vent-time-ms", args.valve_vent_time_ms, 1),
+            supply_dapa=_supply(args.supply_kpa),
+        ),
         realtime=not args.no_realtime,
     )
 

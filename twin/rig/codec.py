@@ -215,7 +215,7 @@ class Caps(Message):
     link_timeout_ms: int = 200
     angle_limit_cdeg: int = 7000  # the paper's bends reach ~40 deg, inflation overshoots to ~55
     max_pressure_dapa: int = 6000
-    pressure_band_dapa: int = 50
+    pressure_band_dapa: int = 200  # the firmware's default (firmware/README.md, regulator)
     capabilities: int = 0  # v2: CAP_SMC | CAP_PID | CAP_SMC_OPTIONS
     ctrl_image_max: int = 0  # v2: bytes of parameter image the board holds
     ctrl_max_order: int = 0  # v2: largest ARX order n, m

@@ -33,6 +33,7 @@ from twin.plant import Command, InitialState, Plant
 from twin.rig import RigError, codec
 from twin.rig.framing import Deframer
 from twin.rig.realtime import enter_realtime
+from twin.rig.regulator import RegulatorConfig
 from twin.rig.safety import MODE_VALVES, U32, RigCore, RigState, format_sensor_line
 
 POLL_S = 0.002  # the core's poll granularity (the Mega's loop() runs far faster)
@@ -55,7 +56,8 @@ class EmulatorConfig:
     duration_s: float | None = None  # exit after this long [s]
     seed: int = 0
     event_log: str | None = None  # JSON lines: host commands received, trips
-    regulator: str = "firmware"  # firmware: the board's band regulator; twin: the twin's own
+    regulator: str = "firmware"  # firmware: the board's regulator; twin: the twin's own
+    valve_model: RegulatorConfig = field(default_factory=RegulatorConfig)  # the board's config
     realtime: bool = True  # SCHED_FIFO / nice, locked memory, frozen GC if the OS permits
 
 
@@ -76,7 +78,7 @@ class VirtualRig:
         self.master = master
         self.rng = random.Random(cfg.seed)
         self.boot = time.perf_counter()
-        self.core = RigCore(cfg.caps, self._now_us(), self._emit)
+        self.core = RigCore(cfg.caps, self._now_us(), self._emit, cfg.valve_model)
         self._out: deque[tuple[float, bytes]] = deque()  # (not before [perf s], bytes)
         self._sensor: list[tuple[float, int, bytes]] = []  # heap (arrival, n, line)
         self._n_sensor = 0
@@ -232,7 +234,7 @@ class VirtualRig:
                 except OSError:
                     time.sleep(0.01)
         self.boot = time.perf_counter()
-        self.core = RigCore(self.cfg.caps, self._now_us(), self._emit)
+        self.core = RigCore(self.cfg.caps, self._now_us(), self._emit, self.cfg.valve_model)
         self._last_state = (self.core.state, self.core.faults)
 
     def run(self) -> int:

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from twin.rig import codec
 from twin.rig.codec import Caps, ErrorCode, Fault, MsgType, RigState
 from twin.rig.framing import Deframer
+from twin.rig.regulator import RegulatorConfig, ValveHistory, note_switch, regulate_chamber
 
 U32 = 0xFFFFFFFF
 INFLATE, HOLD, EXHAUST = 1, 2, 3
@@ -91,8 +92,15 @@ def format_sensor_line(angle_deg: float, direction_deg: float) -> bytes:
 class RigCore:
     """Board state: valves, arming, latched faults, watchdog, limits, sensor link, telemetry."""
 
-    def __init__(self, cfg: Caps, now_us: int, write: Callable[[bytes], None]) -> None:
+    def __init__(
+        self,
+        cfg: Caps,
+        now_us: int,
+        write: Callable[[bytes], None],
+        regulator: RegulatorConfig | None = None,
+    ) -> None:
         self.cfg = cfg
+        self.reg = RegulatorConfig() if regulator is None else regulator
         self._write = write
         self._deframer = Deframer()
         self.state = RigState.DISARMED
@@ -101,6 +109,8 @@ class RigCore:
         self.valves = [EXHAUST] * codec.N_CHAMBERS
         self.setpoints = [0] * codec.N_CHAMBERS
         self.pressures = [0] * codec.N_CHAMBERS
+        t_landed = (now_us - self.reg.dead_time_us) & U32  # nothing in flight at boot
+        self.history = [ValveHistory(EXHAUST, EXHAUST, t_landed) for _ in range(6)]
         self.angle_cdeg = 0
         self.direction_cdeg = 0
         self.have_sample = False
@@ -178,7 +188,7 @@ class RigCore:
             elif self._pressure_over():
                 self._trip(Fault.PRESSURE_LIMIT, now)
             elif self.mode != MODE_VALVES:  # pressures, or the on-board controller's
-                self._regulate()
+                self._regulate(now)
         if _due(now, self.next_tx_us):
             running = self.onboard is not None and self.mode == MODE_CTRL
             if running and self.state == RigState.ARMED:
@@ -224,18 +234,18 @@ class RigCore:
         self.faults |= int(fault)
         self._send_telemetry(now)
 
-    def _regulate(self) -> None:
-        band = self.cfg.pressure_band_dapa
+    def _regulate(self, now: int) -> None:
+        band, reg = self.cfg.pressure_band_dapa, self.reg
         for i in range(codec.N_CHAMBERS):
-            sp, p = self.setpoints[i], self.pressures[i]
+            sp, p, h = self.setpoints[i], self.pressures[i], self.history[i]
             if not (self._fitted(i) and self._has_sensor(i)) or sp <= 0:
-                self.valves[i] = EXHAUST
-            elif p < sp - band:
-                self.valves[i] = INFLATE
-            elif p > sp + band:
+                if self.valves[i] != h.seen:
+                    note_switch(reg, h, self.valves[i], now)
+                if h.seen != EXHAUST:
+                    note_switch(reg, h, EXHAUST, now)
                 self.valves[i] = EXHAUST
             else:
-                self.valves[i] = HOLD
+                self.valves[i] = regulate_chamber(reg, h, self.valves[i], sp, p, band, now)
 
     def _send(self, msg: codec.Message) -> None:
         self._write(codec.encode_frame(msg, self.tx_seq))
@@ -324,7 +334,7 @@ class RigCore:
                 return self._error(self._not_armed_code(), mtype, seq)
             self.mode = MODE_PRESSURE
             self.setpoints = sp
-            self._regulate()
+            self._regulate(now)
         self.last_cmd_us = now
         return None
 

@@ -179,7 +179,7 @@ class OnBoard:
         elif self.flags & CTRL_OPPOSITE:
             sp[(self.chamber + 3) % 6] = int(f32(f32(-u * TENTH) + 0.5))
         c.setpoints = sp
-        c._regulate()
+        c._regulate(now)
 
     def status(self) -> codec.CtrlStatus:
         assert self.ctrl is not None
