@@ -117,12 +117,13 @@ def format_table(metrics: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def _finish(args, kind: str, runs, cfg_plant, info, title) -> int:
+def _finish(args, kind: str, runs, cfg_plant, info, title, folder: Path | None = None) -> int:
+    """Metrics, run folder (``folder`` when the rig runs created it already), figure, output."""
     supply = cfg_plant.pneumatics.supply_pressure_pa
     for label, r in runs.items():
         check_finite(label, r, supply)
     metrics = metrics_of(runs)
-    folder = new_run_dir(kind, args.out)
+    folder = new_run_dir(kind, args.out) if folder is None else folder
     info = {**info, "run_folder": str(folder), "figure": str(folder / f"{kind}.png")}
     write_folder(folder, runs, metrics, info, cfg_plant, rrd=not args.no_rrd)
     write_figure(folder / f"{kind}.png", runs, metrics, title)
@@ -161,9 +162,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if args.gain_ratio is not None:
         extra["gain_ratio"] = args.gain_ratio
     jobs = compare_jobs(nominal, plant_cfg, model, zn, smc_extra=extra)
-    if args.rig:
-        args.out = str(new_run_dir("compare", args.out))
-        runs = run_jobs_on_rig(jobs, args, Path(args.out), _progress)
+    folder = None
+    if args.rig:  # the rig runs stream into the run folder: it exists before they start
+        folder = new_run_dir("compare", args.out)
+        runs = run_jobs_on_rig(jobs, args, folder, _progress)
     else:
         runs = run_all(jobs, job_progress(len(jobs), "compare", args))
     info = {
@@ -179,7 +181,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     title = "deactuation: figure 8" + (
         f" (perturbed: {', '.join(args.perturb)})" if perturbs else ""
     )
-    return _finish(args, "compare", runs, plant_cfg, info, title)
+    return _finish(args, "compare", runs, plant_cfg, info, title, folder)
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:

@@ -182,7 +182,7 @@ class VirtualRig:
         delegate = self.cfg.regulator == "twin" and self.plant.regulates_pressure
         if delegate and core.state == RigState.ARMED and core.mode != MODE_VALVES:
             # --regulator twin: the twin's own valve-level regulator (1 ms, predicting) stands in
-            # for the board's band regulator and reports the valve states. The default
+            # for the board's predictive regulator and reports the valve states. The default
             # (firmware) keeps the core's regulator, run on every poll as the board does.
             fitted = self.cfg.caps.pressure_fitted
             sp = [
@@ -240,7 +240,7 @@ class VirtualRig:
     def run(self) -> int:
         ts = self.cfg.caps.telemetry_period_us * 1e-6
         # physics at the plant's own period (--regulator firmware with the twin: 5 ms, so the
-        # board's band regulator sees pressures as they change); orientation samples every ts
+        # board's regulator sees pressures as they change); orientation samples every ts
         dt_phys = float(getattr(self.plant, "control_period_s", ts) or ts)
         if self.cfg.boot_delay_s > 0:
             self._boot()
@@ -302,9 +302,8 @@ def resolve_plant_factory(
     """``twin`` (the MuJoCo twin, ``twin.physics.twin_plant.TwinPlant``) or ``module:callable``.
 
     ``regulator = "firmware"``: the twin steps (and couples gas and body) every gas step (1 ms)
-    so the emulated board's band regulator acts at close to its own rate on changing pressures
-    (with the twin's 5 ms valve dead time it then limit-cycles around the setpoint, as a band
-    regulator on the board would).
+    so the emulated board's regulator acts at close to its own rate on changing pressures (its
+    pulses are then whole 1 ms steps: the board's hold band must contain one, firmware/README.md).
     """
     if regulator not in ("firmware", "twin"):
         raise RigError(f"--regulator = {regulator!r}; allowed: firmware, twin")

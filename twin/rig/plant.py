@@ -57,7 +57,7 @@ class RigPlant:
 
     @property
     def regulates_pressure(self) -> bool:
-        return self.info.has_pressure_sensors  # the board's band regulator needs the sensors
+        return self.info.has_pressure_sensors  # the board's pressure regulator needs the sensors
 
     def __init__(
         self,
