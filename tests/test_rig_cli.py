@@ -76,3 +76,18 @@ def test_missing_port_is_one_line(tmp_path):
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "/dev/nonexistent0" in lines[0], proc.stderr
+
+
+def test_compare_on_the_virtual_rig_completes_in_one_run_folder(emulator, tmp_path):
+    # the rig runs stream into the run folder, which therefore exists before the metrics are
+    # written there (it used to be created twice and then refused as not empty)
+    short = ["--set", "experiment.settle_s=0.3", "--set", "experiment.duration_s=0.4"]
+    res = _twin("compare", "--rig", emulator, *short, "--json", "--no-rrd", "--out", "cmp",
+                cwd=tmp_path)  # fmt: skip
+    assert res["plant"] == f"rig {emulator}" and res["run_folder"] == "cmp"
+    assert len(res["metrics"]) == 6 and "smc_b20" in res["metrics"]
+    folder = tmp_path / "cmp"
+    assert (folder / "metrics.json").exists() and (folder / "compare.png").exists()
+    for label in res["metrics"]:
+        status = json.loads((folder / label / "rig_status.json").read_text())
+        assert status["status"] == "completed", label

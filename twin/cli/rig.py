@@ -8,6 +8,7 @@ opens the rig of ``simulate --rig PORT`` (and compare, trajectory, identify) wit
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -186,15 +187,15 @@ def _int16(name: str, value: float, scale: float) -> int:
 
 
 def _us(name: str, value_ms: float, lo: int) -> int:
-    v = round(value_ms * 1e3)
+    v = round(value_ms * 1e3) if math.isfinite(value_ms) else -1
     if not lo <= v <= 65535:
         raise RigError(f"{name} = {value_ms}; allowed: {lo / 1e3:g}..65.535 ms")
     return v
 
 
 def _supply(kpa: float) -> int:
-    v = _int16("--supply-kpa", kpa, 100)
-    if v == 0:
+    v = round(kpa * 100) if math.isfinite(kpa) else 0
+    if not 1 <= v <= 32767:
         raise RigError(f"--supply-kpa = {kpa}; allowed: 0.01..327.67")
     return v
 
