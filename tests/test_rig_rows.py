@@ -1,5 +1,5 @@
 """What a rig run logs and commands: held rows, open loop without pressure sensors, and the
-board's own band regulator behind the virtual rig (each against a real pseudo-terminal)."""
+board's own pressure regulator behind the virtual rig (each against a real pseudo-terminal)."""
 
 from __future__ import annotations
 
@@ -68,18 +68,11 @@ def test_open_loop_without_pressure_sensors_sends_valves(tmp_path: Path) -> None
     assert "SET_PRESSURES" not in rx and rx.count("SET_VALVES") > 15
 
 
-def _band(p: int, sp: int, band: int) -> int:
-    """The protocol's rule (docs/rig-protocol.md, SET_PRESSURES), written out independently."""
-    if sp <= 0:
-        return 3
-    return 1 if p < sp - band else 3 if p > sp + band else 2
-
-
-@pytest.mark.slow
-def test_virtual_rig_regulates_with_the_boards_band_regulator() -> None:
-    """Default --regulator firmware, MuJoCo twin behind: every telemetry frame's valve equals the
-    band rule applied to the pressure in the same frame, and the regulator acts (inflates,
-    holds or exhausts as the pressure crosses the band)."""
+def test_virtual_rig_regulates_with_the_boards_regulator() -> None:
+    """Default --regulator firmware, MuJoCo twin behind: the board's predictive regulator never
+    inflates at or above the setpoint nor exhausts at or below it (in every telemetry frame, the
+    valve against the pressure of the same frame), it fills the chamber and holds, and the pressure
+    stays within the hold band (+ 0.5 kPa: the breathing of the held chamber) once settled."""
     with Emulator("--pressure-sensors", "all", plant="twin") as emu:
         drv = connect(emu.path)
         try:
@@ -102,10 +95,14 @@ def test_virtual_rig_regulates_with_the_boards_band_regulator() -> None:
     assert len(armed) > 30
     for s in armed:
         p = round(s.pressure_pa[0] / 10)
-        assert s.valves[0] == _band(p, 2000, band), (p, s.valves)
+        assert not (s.valves[0] == 1 and p >= 2000), (p, s.valves)
+        assert not (s.valves[0] == 3 and p <= 2000), (p, s.valves)
         assert s.valves[1:] == (3,) * 5  # setpoint 0 exhausts
-    assert {s.valves[0] for s in armed} >= {1, 3}
-    assert max(s.pressure_pa[0] for s in armed) > 20e3 + 10 * band
+    # the vented chamber was filled (a 20 kPa fill takes ~4 ms, between two 20 ms frames) and
+    # is held
+    assert armed[0].pressure_pa[0] > 20e3 - 10 * band and 2 in {s.valves[0] for s in armed}
+    late = [s.pressure_pa[0] for s in armed[len(armed) // 3 :]]
+    assert max(abs(p - 20e3) for p in late) <= 10 * band + 500.0
     assert not math.isnan(armed[-1].pressure_pa[0])
 
 

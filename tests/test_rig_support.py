@@ -84,6 +84,11 @@ class Emulator:
 
     def __init__(self, *args: str, plant: str = FAKE, event_log: Path | None = None) -> None:
         cmd = [sys.executable, "-m", "twin.cli", "emulate", "--plant", plant, *args]
+        if plant == FAKE and "--valve-dead-time-ms" not in args:
+            # the board's regulator configured for this plant's valves: no dead time, fill and
+            # vent time constants 300 / 100 ms from a 60 kPa supply (FirstOrderPlant)
+            cmd += ["--valve-dead-time-ms", "0", "--valve-fill-time-ms", "300",
+                    "--valve-vent-time-ms", "100", "--supply-kpa", "60"]  # fmt: skip
         if "--watchdog-ms" not in args:
             # Tests not about the watchdog must not depend on a 100 ms deadline on a loaded CI
             # machine; the watchdog tests pass --watchdog-ms themselves.

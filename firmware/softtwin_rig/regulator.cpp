@@ -21,7 +21,7 @@ int32_t valve_delta_dapa(const RegulatorConfig& c, uint8_t state, int32_t p, uin
   int32_t diff = state == kInflateV ? c.supply_dapa - p : p;  // the gap the flow closes
   if (diff <= 0) return 0;
   if (diff > kDiffMax) diff = kDiffMax;
-  const int32_t tau = state == kInflateV ? c.fill_time_us : c.vent_time_us;
+  const int32_t tau = static_cast<int32_t>(state == kInflateV ? c.fill_time_us : c.vent_time_us);
   // exponential approach over dt: diff (1 - exp(-x)) ~ diff x / (1 + x / 2), x = dt / tau
   const int32_t step = diff * dt / (tau + dt / 2);
   return state == kInflateV ? step : -step;

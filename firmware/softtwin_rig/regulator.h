@@ -15,8 +15,8 @@ namespace rig {
 // Board configuration of the regulator (make_config in the sketch; not sent in CAPS).
 struct RegulatorConfig {
   uint16_t dead_time_us = 5000;  // valve dead time, command to flow [us]
-  uint16_t fill_time_us = 5000;  // linearised inflation time constant [us]
-  uint16_t vent_time_us = 6000;  // linearised exhaust time constant [us]
+  uint32_t fill_time_us = 5000;  // linearised inflation time constant [us], 1..1e7
+  uint32_t vent_time_us = 6000;  // linearised exhaust time constant [us], 1..1e7
   int16_t supply_dapa = 4000;    // supply gauge pressure [10 Pa]
 };
 

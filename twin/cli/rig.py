@@ -17,7 +17,7 @@ from typing import Any
 from twin.plant import Plant
 from twin.rig import RigError, codec
 from twin.rig.emulator import EmulatorConfig, emulate, resolve_plant_factory
-from twin.rig.regulator import RegulatorConfig
+from twin.rig.regulator import TAU_MAX_US, RegulatorConfig
 
 
 def _mask(text: str) -> int:
@@ -186,10 +186,10 @@ def _int16(name: str, value: float, scale: float) -> int:
     return v
 
 
-def _us(name: str, value_ms: float, lo: int) -> int:
+def _us(name: str, value_ms: float, lo: int, hi: int = 65535) -> int:
     v = round(value_ms * 1e3) if math.isfinite(value_ms) else -1
-    if not lo <= v <= 65535:
-        raise RigError(f"{name} = {value_ms}; allowed: {lo / 1e3:g}..65.535 ms")
+    if not lo <= v <= hi:
+        raise RigError(f"{name} = {value_ms}; allowed: {lo / 1e3:g}..{hi / 1e3:g} ms")
     return v
 
 
@@ -229,8 +229,8 @@ def emulator_config(args: argparse.Namespace) -> EmulatorConfig:
         regulator=args.regulator,
         valve_model=RegulatorConfig(
             dead_time_us=_us("--valve-dead-time-ms", args.valve_dead_time_ms, 0),
-            fill_time_us=_us("--valve-fill-time-ms", args.valve_fill_time_ms, 1),
-            vent_time_us=_us("--valve-vent-time-ms", args.valve_vent_time_ms, 1),
+            fill_time_us=_us("--valve-fill-time-ms", args.valve_fill_time_ms, 1, TAU_MAX_US),
+            vent_time_us=_us("--valve-vent-time-ms", args.valve_vent_time_ms, 1, TAU_MAX_US),
             supply_dapa=_supply(args.supply_kpa),
         ),
         realtime=not args.no_realtime,

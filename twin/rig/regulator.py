@@ -17,6 +17,7 @@ from dataclasses import dataclass
 INFLATE, HOLD, EXHAUST = 1, 2, 3
 DIFF_MAX = 30000  # [10 Pa]: diff * dt stays inside int32 on the board
 U32 = 0xFFFFFFFF
+TAU_MAX_US = 10_000_000  # time constants up to 10 s (int32 arithmetic on the board)
 
 
 @dataclass(frozen=True)
@@ -29,10 +30,11 @@ class RegulatorConfig:
     supply_dapa: int = 4000  # supply gauge pressure [10 Pa]
 
     def __post_init__(self) -> None:
-        for name in ("dead_time_us", "fill_time_us", "vent_time_us"):
+        for name, lo, hi in (("dead_time_us", 0, 65535), ("fill_time_us", 1, TAU_MAX_US),
+                             ("vent_time_us", 1, TAU_MAX_US)):  # fmt: skip
             v = getattr(self, name)
-            if int(v) != v or not 0 <= v <= 65535 or (name != "dead_time_us" and v == 0):
-                raise ValueError(f"{name} = {v!r} us; allowed: an integer 1..65535 (dead time 0..)")
+            if int(v) != v or not lo <= v <= hi:
+                raise ValueError(f"{name} = {v!r} us; allowed: an integer {lo}..{hi}")
         if int(self.supply_dapa) != self.supply_dapa or not 0 < self.supply_dapa <= 32767:
             raise ValueError(f"supply_dapa = {self.supply_dapa!r}; allowed: 1..32767 (10 Pa)")
 
