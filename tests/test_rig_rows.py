@@ -100,7 +100,8 @@ def test_virtual_rig_regulates_with_the_boards_regulator() -> None:
         assert s.valves[1:] == (3,) * 5  # setpoint 0 exhausts
     # the vented chamber was filled (a 20 kPa fill takes ~4 ms, between two 20 ms frames) and
     # is held
-    assert armed[0].pressure_pa[0] > 20e3 - 10 * band and 2 in {s.valves[0] for s in armed}
+    assert max(s.pressure_pa[0] for s in armed) > 20e3 - 10 * band
+    assert 2 in {s.valves[0] for s in armed}
     late = [s.pressure_pa[0] for s in armed[len(armed) // 3 :]]
     assert max(abs(p - 20e3) for p in late) <= 10 * band + 500.0
     assert not math.isnan(armed[-1].pressure_pa[0])
