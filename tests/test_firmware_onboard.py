@@ -107,8 +107,9 @@ def start_body(kind: int, image: bytes, u0: float = 0.0, flags: int = OPPOSITE |
     return struct.pack("<4BHHff", kind, 0, flags, 0, len(image), crc16(image), u0, 0.0)
 
 
-def smc() -> tuple:
-    py, _, _ = onboard._smc("3,3", "SI", 1, 0.8)  # input delay 1: fed the pressure measured now
+def smc(variant: str = "robust") -> tuple:
+    """The default (robust) SMC unless ``variant``; input delay 1: fed the pressure measured now."""
+    py, _, _ = onboard._smc("3,3", "SI", 1, 0.8, variant)
     return py, onboard.smc_image(py)
 
 
@@ -123,12 +124,13 @@ def test_caps_v2_announces_the_controller(driver_exe: Path) -> None:
     b = Board(driver_exe)
     (mtype, _, body), *_ = b.send(T0, HELLO, b"\x02")
     assert mtype == CAPS and len(body) == 23
-    assert body[0] == 2 and body[19:23] == bytes([0x03, 132, 8, 5])
+    assert body[0] == 2 and body[19:23] == bytes([0x07, 140, 8, 5])
     b.close()
 
 
-def test_onboard_smc_commands_match_python_and_drive_the_regulator(driver_exe: Path) -> None:
-    py, image = smc()
+@pytest.mark.parametrize("variant", ["paper", "robust"])
+def test_onboard_smc_commands_match_python_and_drive_the_regulator(driver_exe, variant) -> None:
+    py, image = smc(variant)
     t = T0 + 1000
     b = armed_board(driver_exe, t)
     upload(b, t, image)
@@ -138,7 +140,7 @@ def test_onboard_smc_commands_match_python_and_drive_the_regulator(driver_exe: P
     theta0 = struct.unpack_from("<f", status[0][2], 4)[0]  # the first step at the first tick
     assert theta0 == pytest.approx(0.35, abs=1e-4)  # 0.01 deg wire quantisation
     py.reset(theta0, u0, theta_ref_rad=0.0)
-    rel, setpoint_ok, n = [], 0, 60
+    rel, setpoint_ok, inflated, n = [], 0, 0, 60
     first = struct.unpack("<I5f", status[0][2][:24])
     p_ch0 = p_ch3 = 0
     rel.append(abs(first[4] - py.step(first[1], 0.0, u_applied_prev=0.0)) / 80e3)
@@ -161,13 +163,20 @@ def test_onboard_smc_commands_match_python_and_drive_the_regulator(driver_exe: P
         sp = round(abs(u) / 10.0)
         ch, other = (0, 3) if u >= 0 else (3, 0)
         p_now = p_ch0 if ch == 0 else p_ch3
-        want = "1" if p_now < sp - 50 else "3" if p_now > sp + 50 or sp == 0 else "2"
-        setpoint_ok += b.valves[ch] == want and b.valves[other] == "3"
+        # the regulator never drives away from the setpoint (it may hold while a switch is in
+        # flight or the prediction says the flow already reaches it): below the band inflate or
+        # hold, above it exhaust or hold, vent at 0
+        band = 200
+        allowed = (
+            "3" if sp == 0 else "12" if p_now < sp - band else "32" if p_now > sp + band else "123"
+        )
+        setpoint_ok += b.valves[ch] in allowed and b.valves[other] == "3"
+        inflated += b.valves[ch] == "1"
         # the chambers reach 70 % of the new setpoint by the next sample
         p_ch0 = round(0.3 * p_ch0 + 0.7 * (sp if ch == 0 else 0))
         p_ch3 = round(0.3 * p_ch3 + 0.7 * (sp if ch == 3 else 0))
     assert max(rel) <= 1e-5, f"max rel diff {max(rel):.3g}"
-    assert setpoint_ok == n - 2
+    assert setpoint_ok == n - 2 and inflated >= 5
     assert b.state == 1 and b.faults == 0
     b.close()
 
@@ -225,13 +234,20 @@ def test_refusals(driver_exe: Path) -> None:
     assert err(b.send(t, CTRL_REF, struct.pack("<f", 0.0))) == 4
     assert b.send(t, ARM)[0][0] == ACK
     assert err(b.send(t, CTRL_REF, struct.pack("<f", 0.0))) == 12  # CTRL_NOT_RUNNING
-    assert err(b.send(t, CTRL_PARAMS, bytes([100]) + bytes(33))) == 3  # past 132 bytes
+    assert err(b.send(t, CTRL_PARAMS, bytes([100]) + bytes(41))) == 3  # past 140 bytes
     bad = bytearray(start_body(1, image))
     bad[6] ^= 1  # CRC of the image
     assert err(b.send(t, CTRL_START, bytes(bad))) == 11  # CTRL_PARAMS_INVALID
     assert err(b.send(t, CTRL_START, start_body(2, image))) == 11  # length of a PID image
     assert err(b.send(t, CTRL_START, start_body(1, image, flags=FEED))) == 7  # u < 0 needs opp.
     assert err(b.send(t, CTRL_START, start_body(1, image)[:15])) == 2  # BAD_LENGTH
+    # the 132-byte image of firmware 0.1 is accepted (options read as 0), 136 bytes are not
+    assert err(b.send(t, CTRL_START, start_body(1, image[:136]))) == 11
+    legacy = onboard.smc_image(onboard._smc("3,3", "SI", 1, 0.8, "robust_steps")[0], legacy=True)
+    upload(b, t, legacy)
+    assert b.send(t, CTRL_START, start_body(1, legacy))[0][0] == ACK
+    assert b.send(t, ARM)[0][0] == ACK  # stops the controller
+    upload(b, t, image)
     assert b.send(t, CTRL_START, start_body(1, image))[0][0] == ACK
     assert err(b.send(t, CTRL_PARAMS, bytes([0, 1]))) == 10  # CTRL_ACTIVE
     assert err(b.send(t, CTRL_REF, struct.pack("<f", 2.0))) == 3  # beyond theta_limit

@@ -33,6 +33,7 @@ from twin.plant import Command, InitialState, Plant
 from twin.rig import RigError, codec
 from twin.rig.framing import Deframer
 from twin.rig.realtime import enter_realtime
+from twin.rig.regulator import RegulatorConfig
 from twin.rig.safety import MODE_VALVES, U32, RigCore, RigState, format_sensor_line
 
 POLL_S = 0.002  # the core's poll granularity (the Mega's loop() runs far faster)
@@ -55,7 +56,8 @@ class EmulatorConfig:
     duration_s: float | None = None  # exit after this long [s]
     seed: int = 0
     event_log: str | None = None  # JSON lines: host commands received, trips
-    regulator: str = "firmware"  # firmware: the board's band regulator; twin: the twin's own
+    regulator: str = "firmware"  # firmware: the board's regulator; twin: the twin's own
+    valve_model: RegulatorConfig = field(default_factory=RegulatorConfig)  # the board's config
     realtime: bool = True  # SCHED_FIFO / nice, locked memory, frozen GC if the OS permits
 
 
@@ -76,7 +78,7 @@ class VirtualRig:
         self.master = master
         self.rng = random.Random(cfg.seed)
         self.boot = time.perf_counter()
-        self.core = RigCore(cfg.caps, self._now_us(), self._emit)
+        self.core = RigCore(cfg.caps, self._now_us(), self._emit, cfg.valve_model)
         self._out: deque[tuple[float, bytes]] = deque()  # (not before [perf s], bytes)
         self._sensor: list[tuple[float, int, bytes]] = []  # heap (arrival, n, line)
         self._n_sensor = 0
@@ -180,7 +182,7 @@ class VirtualRig:
         delegate = self.cfg.regulator == "twin" and self.plant.regulates_pressure
         if delegate and core.state == RigState.ARMED and core.mode != MODE_VALVES:
             # --regulator twin: the twin's own valve-level regulator (1 ms, predicting) stands in
-            # for the board's band regulator and reports the valve states. The default
+            # for the board's predictive regulator and reports the valve states. The default
             # (firmware) keeps the core's regulator, run on every poll as the board does.
             fitted = self.cfg.caps.pressure_fitted
             sp = [
@@ -232,13 +234,13 @@ class VirtualRig:
                 except OSError:
                     time.sleep(0.01)
         self.boot = time.perf_counter()
-        self.core = RigCore(self.cfg.caps, self._now_us(), self._emit)
+        self.core = RigCore(self.cfg.caps, self._now_us(), self._emit, self.cfg.valve_model)
         self._last_state = (self.core.state, self.core.faults)
 
     def run(self) -> int:
         ts = self.cfg.caps.telemetry_period_us * 1e-6
         # physics at the plant's own period (--regulator firmware with the twin: 5 ms, so the
-        # board's band regulator sees pressures as they change); orientation samples every ts
+        # board's regulator sees pressures as they change); orientation samples every ts
         dt_phys = float(getattr(self.plant, "control_period_s", ts) or ts)
         if self.cfg.boot_delay_s > 0:
             self._boot()
@@ -300,9 +302,8 @@ def resolve_plant_factory(
     """``twin`` (the MuJoCo twin, ``twin.physics.twin_plant.TwinPlant``) or ``module:callable``.
 
     ``regulator = "firmware"``: the twin steps (and couples gas and body) every gas step (1 ms)
-    so the emulated board's band regulator acts at close to its own rate on changing pressures
-    (with the twin's 5 ms valve dead time it then limit-cycles around the setpoint, as a band
-    regulator on the board would).
+    so the emulated board's regulator acts at close to its own rate on changing pressures (its
+    pulses are then whole 1 ms steps: the board's hold band must contain one, firmware/README.md).
     """
     if regulator not in ("firmware", "twin"):
         raise RigError(f"--regulator = {regulator!r}; allowed: firmware, twin")
