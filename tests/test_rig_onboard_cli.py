@@ -116,7 +116,9 @@ def test_on_board_smc_and_pid_commands_match_python(tmp_path: Path, model_file: 
     rob = design.controller("smc", {"m": 1.0, "b": 20.0, "k_bar": 500.0})
     assert rob.params.variant == "robust" and rob.params.reference_model
     u = np.array([st["u_pa"] for st in board_steps(tmp_path / "robust")])
-    assert np.ptp(u) > 5e3 and np.sum(u != 0.0) >= 10  # it acts outside its deadband
+    # it acts outside its deadband before settling into it (how many steps depends on when the
+    # real-time samples land: 8 to 17 seen); the agreement below covers every step
+    assert np.ptp(u) > 5e3 and np.sum(u != 0.0) >= 5
     worst_rob = replay(rob, tmp_path / "robust", feed=True)
     p = {"k1": 3.0, "k2": 4.0, "gain_pa_per_rad_s": 0.05e3 / DEG, "epsilon_rad_s": 0.0}
     worst_pid = replay(ControllerDesign(TwinConfig()).controller("pid", p), tmp_path / "pid", False)
