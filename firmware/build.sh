@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Build the rig firmware for the Arduino Mega 2560 (ATmega2560, 16 MHz) with Debian's AVR
-# toolchain and Arduino core; write firmware/build/softtwin_rig.{elf,hex} (and the simavr
-# timing image softtwin_timing.elf), print flash and RAM use, and fail when either exceeds 75 %
+# toolchain and Arduino core; write firmware/build/softtwin_rig.{elf,hex} (and for simavr the
+# timing image softtwin_timing.elf and softtwin_rig_sensors.elf, the sketch with six pressure
+# sensors, for twin emulate --firmware), print flash and RAM use, and fail when either exceeds 75 %
 # of the chip (256 KiB flash, 8 KiB SRAM). Our sources compile with -Wall -Wextra -Werror; the
 # Arduino core is compiled with its warnings off (-w), as the Arduino IDE does.
 # Missing packages are installed with apt-get (non-interactive; sudo when not root).
@@ -77,12 +78,18 @@ done
   >"$OUT/obj/softtwin_rig.ino.cpp"
 avr-g++ "${MCU[@]}" "${CXXFLAGS[@]}" "${STRICT[@]}" "${INC[@]}" -c "$OUT/obj/softtwin_rig.ino.cpp" \
   -o "$OUT/obj/softtwin_rig.ino.o"
+# The same sketch with pressure sensors on all six chambers: the image `twin emulate --firmware`
+# runs by default (the virtual rig's ADC inputs carry the twin's chamber pressures).
+avr-g++ "${MCU[@]}" "${CXXFLAGS[@]}" "${STRICT[@]}" "${INC[@]}" -DSOFTTWIN_PRESSURE_FITTED=0x3F \
+  -c "$OUT/obj/softtwin_rig.ino.cpp" -o "$OUT/obj/softtwin_rig_sensors.ino.o"
 avr-g++ "${MCU[@]}" "${CXXFLAGS[@]}" "${STRICT[@]}" "${INC[@]}" -c "$HERE/timing/timing_main.cpp" \
   -o "$OUT/obj/timing_main.o"
 
 LDFLAGS=(-Os -Wl,--gc-sections)
 avr-gcc "${MCU[@]}" "${LDFLAGS[@]}" -o "$OUT/softtwin_rig.elf" "$OUT/obj/softtwin_rig.ino.o" \
   "${OBJS[@]}" "$OUT/core.a" -lm
+avr-gcc "${MCU[@]}" "${LDFLAGS[@]}" -o "$OUT/softtwin_rig_sensors.elf" \
+  "$OUT/obj/softtwin_rig_sensors.ino.o" "${OBJS[@]}" "$OUT/core.a" -lm
 avr-gcc "${MCU[@]}" "${LDFLAGS[@]}" -o "$OUT/softtwin_timing.elf" "$OUT/obj/timing_main.o" \
   "${OBJS[@]}" "$OUT/core.a" -lm
 avr-objcopy -O ihex -R .eeprom "$OUT/softtwin_rig.elf" "$OUT/softtwin_rig.hex"
@@ -95,7 +102,8 @@ flash_pct=$(awk -v a="$flash" -v b="$FLASH_BYTES" 'BEGIN { printf "%.1f", 100 * 
 ram_pct=$(awk -v a="$ram" -v b="$RAM_BYTES" 'BEGIN { printf "%.1f", 100 * a / b }')
 echo "softtwin_rig.elf: flash $flash B of $FLASH_BYTES ($flash_pct %), RAM $ram B of $RAM_BYTES" \
   "($ram_pct %) static"
-echo "wrote $OUT/softtwin_rig.elf, $OUT/softtwin_rig.hex, $OUT/softtwin_timing.elf"
+echo "wrote $OUT/softtwin_rig.elf, $OUT/softtwin_rig.hex, $OUT/softtwin_rig_sensors.elf," \
+  "$OUT/softtwin_timing.elf"
 status=0
 if [ $((flash * 100)) -gt $((FLASH_BYTES * LIMIT_PCT)) ]; then
   echo "build.sh: flash use = $flash B ($flash_pct %); allowed: <= $LIMIT_PCT %" >&2

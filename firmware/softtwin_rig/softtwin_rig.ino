@@ -17,10 +17,16 @@ const uint8_t kPinB[rig::kChambers] = {23, 25, 27, 29, 31, 33};  // exhaust-clos
 const uint8_t kPinPump = 8;
 const uint8_t kPressurePins[rig::kChambers] = {A0, A0 + 1, A0 + 2, A0 + 3, A0 + 4, A0 + 5};
 
+// The bits of chambers with a sensor on A0..A5. build.sh also builds softtwin_rig_sensors.elf
+// with -DSOFTTWIN_PRESSURE_FITTED=0x3F for the virtual rig (twin emulate --firmware).
+#ifndef SOFTTWIN_PRESSURE_FITTED
+#define SOFTTWIN_PRESSURE_FITTED 0x00
+#endif
+
 rig::Config make_config() {
   rig::Config c;
   c.chambers_fitted = 0x3F;
-  c.pressure_fitted = 0x00;  // set the bits of chambers with a sensor on A0..A5
+  c.pressure_fitted = SOFTTWIN_PRESSURE_FITTED;
   c.angle_limit_cdeg = 7000;
   c.max_pressure_dapa = 6000;
   return c;

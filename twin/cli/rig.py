@@ -48,6 +48,15 @@ def add_emulate_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("virtual rig")
     g.add_argument("--plant", default="twin", help="twin (MuJoCo twin) or MODULE:CALLABLE")
     g.add_argument(
+        "--firmware",
+        nargs="?",
+        const="auto",
+        default=None,
+        metavar="ELF",
+        help="run the built firmware (default firmware/build/softtwin_rig_sensors.elf) in simavr"
+        " as the board, the plant behind its pins and sensor UART",
+    )
+    g.add_argument(
         "--plant-config",
         default=None,
         help="config passed to the plant factory (default: none, the paper preset)",
@@ -220,6 +229,10 @@ def _with_controller_check(cfg: EmulatorConfig) -> EmulatorConfig:
 
 def run_emulate(args: argparse.Namespace, plant_factory: Callable[[], Plant] | None = None) -> int:
     """``twin emulate``: print the pty path on stdout, serve until Ctrl-C; returns exit code."""
+    if args.firmware is not None:
+        from twin.cli.rig_firmware import run_firmware_emulate
+
+        return run_firmware_emulate(args, emulator_config, plant_factory)
     try:
         cfg = _with_controller_check(emulator_config(args))
         factory = plant_factory or resolve_plant_factory(

@@ -60,8 +60,10 @@ class RealtimeGrant:
             self.gc_frozen = False
 
 
-def _schedule(tids: list[int], grant: RealtimeGrant) -> None:
-    if hasattr(os, "sched_setscheduler"):
+def _schedule(tids: list[int], grant: RealtimeGrant, fifo: bool = True) -> None:
+    if not fifo:
+        grant.notes.append("SCHED_FIFO not requested")
+    elif hasattr(os, "sched_setscheduler"):
         try:
             for tid in tids:
                 old = (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
@@ -110,8 +112,10 @@ def _lock_memory(grant: RealtimeGrant) -> None:
 
 
 def enter_realtime(who: str, thread_ids: list[int] | None = None,
-                   enabled: bool = True) -> RealtimeGrant:  # fmt: skip
-    """Best-effort real-time set-up for all threads of the process (and ``thread_ids``)."""
+                   enabled: bool = True, fifo: bool = True) -> RealtimeGrant:  # fmt: skip
+    """Best-effort real-time set-up for all threads of the process (and ``thread_ids``).
+    ``fifo=False``: a nice boost only, for a loop that computes most of the time (a busy
+    SCHED_FIFO process starves everything else on the core and is throttled by the kernel)."""
     grant = RealtimeGrant(who)
     if not enabled:
         grant.notes.append("not requested")
@@ -119,7 +123,7 @@ def enter_realtime(who: str, thread_ids: list[int] | None = None,
     # every thread of the process, not only the loop's: a normal-priority thread preempted while
     # it holds the GIL (the log writer, say) would stall the real-time loop (priority inversion).
     # Threads started later inherit the policy of the thread that starts them.
-    _schedule(sorted({0, *(thread_ids or []), *_process_threads()}), grant)
+    _schedule(sorted({0, *(thread_ids or []), *_process_threads()}), grant, fifo)
     _lock_memory(grant)
     gc.collect()
     gc.freeze()
