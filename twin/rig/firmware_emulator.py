@@ -99,6 +99,11 @@ class FirmwareRig:
         self.wall_s = 0.0
         self.cpu_s = 0.0
         self.exit_reason = ""
+        self._stop = False
+
+    def stop(self) -> None:
+        """End ``run`` after the current step (from another thread)."""
+        self._stop = True
 
     # ---- one step ------------------------------------------------------------------------------
     def _sensor_sample(self, t: float, angle: float, direction: float) -> None:
@@ -137,10 +142,8 @@ class FirmwareRig:
         t_k + dt."""
         t = self.k * self.dt
         m = self.plant.read()
-        fitted = self.cfg.caps.pressure_fitted
-        for i, ch in enumerate(PRESSURE_ADC):
-            if fitted >> i & 1:
-                self.board.adc_mv(ch, pressure_mv(float(m.pressure_pa[i])))
+        for i, ch in enumerate(PRESSURE_ADC):  # all six: the image decides which it reads
+            self.board.adc_mv(ch, pressure_mv(float(m.pressure_pa[i])))
         if self.k % max(1, round(SENSOR_PERIOD_S / self.dt)) == 0:
             self._sensor_sample(t, m.angle_rad, m.direction_rad)
         while self._sensor and self._sensor[0][0] <= t + 1e-12:
@@ -187,7 +190,7 @@ class FirmwareRig:
         anchor = t0
         last_slip_note = -math.inf
         try:
-            while self.k < n_end:
+            while self.k < n_end and not self._stop:
                 self.step()
                 if not self.pace:
                     continue
@@ -207,7 +210,10 @@ class FirmwareRig:
                     if now - last_slip_note > 5.0:
                         last_slip_note = now
                         self._say_slip(lag)
-            self.exit_reason = "duration" if c.duration_s == end_s else "disconnect"
+            if self._stop:
+                self.exit_reason = "stopped"
+            else:
+                self.exit_reason = "duration" if c.duration_s == end_s else "disconnect"
         except KeyboardInterrupt:
             self.exit_reason = "signal"
         finally:
