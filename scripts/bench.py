@@ -348,6 +348,7 @@ SECTIONS: dict[str, Callable[[], list[dict]] | str] = {
     "viz": "twin.viz.bench",
     "calibration": "twin.calibration.bench",
     "firmware": "bench_firmware",  # scripts/bench_firmware.py: simavr cycle counts, AVR sizes
+    "firmware-emulate": "bench_firmware_emulate",  # twin emulate --firmware: real-time ratio, CPU
 }
 
 
