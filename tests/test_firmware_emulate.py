@@ -225,7 +225,8 @@ def test_simulate_on_the_firmware_swings_like_the_twin(firmware_rig, tmp_path: P
 
 
 @pytest.mark.parametrize("flag", [["--watchdog-ms", "50"], ["--regulator", "twin"],
-                                  ["--pressure-sensors", "0x3"], ["--garbage", "0.1"]])  # fmt: skip
+                                  ["--pressure-sensors", "0x3"], ["--garbage", "0.1"],
+                                  [__file__]])  # fmt: skip
 def test_flags_the_image_fixes_are_refused_in_one_line(flag: list[str], tmp_path: Path) -> None:
     proc = subprocess.run([sys.executable, "-m", "twin.cli", "emulate", "--firmware", *flag],
                           capture_output=True, text=True, cwd=tmp_path, env=env(),

@@ -176,7 +176,7 @@ fwb_t* fwb_open(const char* elf, uint32_t freq, int fd) {
   avr_global_logger_set(quiet_logger);  // stdout carries the port path: simavr talks on stderr
   elf_firmware_t fw;
   memset(&fw, 0, sizeof(fw));
-  if (elf_read_firmware(elf, &fw) != 0) return NULL;
+  if (elf_read_firmware(elf, &fw) != 0 || fw.flashsize == 0) return NULL;
   strcpy(fw.mmcu, "atmega2560");
   fw.frequency = freq;
   avr_t* avr = avr_make_mcu_by_name(fw.mmcu);

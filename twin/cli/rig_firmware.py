@@ -74,7 +74,9 @@ def run_firmware_emulate(
     from twin.rig.emulator import resolve_plant_factory
     from twin.rig.firmware_emulator import emulate_firmware
 
+    # SIGINT too: a shell's background job inherits it ignored, and Python then keeps it so
     signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGINT, _interrupt)
     try:
         elf = firmware_image(args)
         cfg = config(args)

@@ -107,6 +107,9 @@ class SimulatedBoard:
         if not elf.is_file():
             raise RigError(f"--firmware = {elf}: no such file; allowed: a built .elf"
                            " (run firmware/build.sh)")  # fmt: skip
+        with elf.open("rb") as fh:
+            if fh.read(4) != b"\x7fELF":
+                raise RigError(f"--firmware = {elf}: not an ELF file; allowed: an AVR .elf")
         self.lib = load()
         self.f_cpu_hz = f_cpu_hz
         self._b = self.lib.fwb_open(str(elf).encode(), f_cpu_hz, fd)
