@@ -126,8 +126,11 @@ class FirmwareRig:
 
     def _log_changes(self) -> None:
         """Valve states at the exact board time of each pin change (event log only)."""
+        changes = self.board.changes()  # drained every step, or its buffer fills
+        if self._events is None:
+            return
         f = self.board.f_cpu_hz
-        for cycle, port, value in self.board.changes():
+        for cycle, port, value in changes:
             if port not in self._pins:
                 continue
             self._pins[port] = value
@@ -155,8 +158,7 @@ class FirmwareRig:
         rc = self.board.run_to(self.k * self.cycles_per_step)
         if rc:
             raise RigError(f"--firmware: the simulated board stopped (simavr state {rc})")
-        if self._events is not None:
-            self._log_changes()
+        self._log_changes()
 
     # ---- the loop ------------------------------------------------------------------------------
     def _event(self, **kv: object) -> None:
