@@ -1,11 +1,12 @@
-"""``twin emulate --firmware``: the built firmware (firmware/build/softtwin_rig_sensors.elf) in
-simavr as the virtual rig, the host on a real pty, the twin behind the board's pins.
+"""``twin emulate --firmware``: the built firmware in simavr as the virtual rig, the host on a real
+pty, the twin behind the board's pins.
 
 Checks: the firmware's own valve pins, ADC reading and sensor-line parser agree with the
 bridge's pin map and sensor model (a plant that records what it is told); ``twin simulate --rig``
-completes against it with an intact log, and the released robot swings like ``twin simulate``
-without the rig (same trajectory after a measurement delay, scaled by the held angle); SIGTERM
-ends the emulator with its summary; flags the image fixes are refused in one line.
+completes against the sketch as flashed with an intact log, and the released robot swings like
+the twin without the rig driven by the valve timeline the firmware put on its pins (to the
+sensor's resolution); SIGTERM ends the emulator with its summary; flags the image fixes are
+refused in one line.
 """
 
 from __future__ import annotations
@@ -132,33 +133,46 @@ def _twin(*argv: str, cwd: Path) -> dict:
     return json.loads(proc.stdout)
 
 
-def _series(folder: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """(time [s] minus sample age, signed angle [deg], fresh, release row) of a run."""
+def _rig_series(folder: Path) -> tuple[np.ndarray, np.ndarray, int]:
+    """(time [s] the sample was taken, on the log's clock; angle [deg]; release row) of the
+    fresh rows of a rig run."""
     with (folder / "timeseries.csv").open() as fh:
         release = int(fh.readline().rsplit("release sample", 1)[1])
         rows = list(csv.DictReader(fh))
-    col = lambda k: np.array([float(r[k]) for r in rows])  # noqa: E731
-    return col("time_s") - col("sample_age_s"), col("signed_angle_deg"), col("fresh"), release
+    t_release = float(rows[release]["time_s"])
+    rows = [r for r in rows if float(r["fresh"]) > 0]
+    t = np.array([float(r["time_s"]) - float(r["sample_age_s"]) for r in rows])
+    return t - t_release, np.array([float(r["angle_deg"]) for r in rows]), release
 
 
-def _fit(t_rig: np.ndarray, a_rig: np.ndarray, t_twin: np.ndarray, a_twin: np.ndarray):
-    """The rig's samples against the twin's trajectory delayed by ``lag`` and scaled by ``s``:
-    the (residual rms, max, lag, s) with the smallest rms over lags 0..100 ms."""
-    best = None
-    for lag in np.arange(0.0, 0.1005, 0.001):
-        ref = np.interp(t_rig - lag, t_twin, a_twin)
-        s = float(ref @ a_rig / (ref @ ref))
-        r = a_rig - s * ref
-        rms = float(np.sqrt(np.mean(r * r)))
-        if best is None or rms < best[0]:
-            best = (rms, float(np.abs(r).max()), float(lag), s)
-    return best
+def _twin_on_timeline(changes: list[tuple[int, int]], t_end_us: int) -> np.ndarray:
+    """The twin without the rig, chamber 0 driven by ``changes`` ((board us, valve state), the
+    firmware's pins as logged), the valves sampled at each 1 ms step boundary as the bridge
+    does: (board time [s], angle [deg]) from 0.3 s before the first change."""
+    from twin.rig.emulator import resolve_plant_factory
+
+    plant = resolve_plant_factory("twin")()  # the emulator's twin: 1 ms steps
+    assert plant.control_period_s == pytest.approx(1e-3)
+    plant.reset(InitialState(settle_s=0.0))
+    k0 = changes[0][0] // 1000 - 300
+    out, state, i = [], EXHAUST, 0
+    for k in range(k0, t_end_us // 1000):
+        while i < len(changes) and changes[i][0] <= k * 1000:
+            state = changes[i][1]
+            i += 1
+        plant.write(Command.valves([state, 3, 3, 3, 3, 3]))
+        plant.advance()
+        out.append(((k + 1) * 1e-3, math.degrees(plant.read().angle_rad)))
+    return np.array(out)
 
 
 @pytest.fixture
 def firmware_rig(tmp_path: Path):
     out, err, events = tmp_path / "emu.out", tmp_path / "emu.err", tmp_path / "events.jsonl"
-    argv = [sys.executable, "-m", "twin.cli", "emulate", "--firmware", "--event-log", str(events)]
+    # the sketch as flashed (no pressure sensors): the host inflates by valve timing and seals
+    # the chamber, so the held state does not depend on the band regulator's limit cycle
+    argv = [sys.executable, "-m", "twin.cli", "emulate", "--firmware", "--pressure-sensors",
+            "none", "--event-log", str(events)]  # fmt: skip
     with out.open("w") as fo, err.open("w") as fe:
         proc = subprocess.Popen(argv, stdout=fo, stderr=fe, text=True, env=env())
     try:
@@ -178,50 +192,55 @@ def firmware_rig(tmp_path: Path):
 def test_simulate_on_the_firmware_swings_like_the_twin(firmware_rig, tmp_path: Path) -> None:
     port, proc, err, events = firmware_rig
     rig = _twin("simulate", "--rig", port, "--json", "--no-rrd", "--out", "rig", cwd=tmp_path)
-    twin = _twin("simulate", "--json", "--no-rrd", "--out", "twin", cwd=tmp_path)
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(60) == 0  # SIGTERM: the loop ends its step, reports, releases the board
     stderr = err.read_text()
     assert "twin emulate --firmware: board " in stderr and "Traceback" not in stderr
-    summary = json.loads(events.read_text().splitlines()[-1])["summary"]
+    log = [json.loads(x) for x in events.read_text().splitlines()]
+    summary = log[-1]["summary"]
     assert summary["exit"] == "signal" and summary["host_rx_bytes"] > 0
     assert summary["pin_changes_unlogged"] == 0 and summary["host_rx_lost"] == 0
 
-    # the log is intact: completed, no lost or corrupt frame, as many rows as the twin's run
+    # the log is intact: completed, no lost or corrupt frame, all rows of the run
     assert rig["plant"] == f"rig {port}"
     status = json.loads((tmp_path / "rig" / "rig_status.json").read_text())
     assert status["status"] == "completed", status
     assert status["summary"]["lost_frames"] == 0 and status["summary"]["bad_frames"] == 0
-    assert status["meta"]["pressure_fitted"] == 0x3F
-    t_r, a_r, fresh, rel_r = _series(tmp_path / "rig")
-    t_t, a_t, _, rel_t = _series(tmp_path / "twin")
-    assert rel_r == rel_t and len(a_r) == len(a_t)
-    assert np.all(np.diff(t_r[fresh > 0]) > 0)  # board time, monotonic
-    # the firmware exhausted chamber 0 at the release, as the host commanded
-    valves = [e["valves"][0] for e in map(json.loads, events.read_text().splitlines())
-              if "valves" in e]  # fmt: skip
-    assert INFLATE in valves and valves[-1] == EXHAUST
+    assert status["meta"]["pressure_fitted"] == 0
+    t_rig, a_rig, release = _rig_series(tmp_path / "rig")
+    assert release == 5 and len(a_rig) > 80 and np.all(np.diff(t_rig) > 0)
 
-    # the released robot swings like the twin: over the 1 s after release, the rig's fresh
-    # samples (at the board time each was taken) follow the twin's trajectory delayed by the
-    # rig's measurement chain and scaled by the held angle. Lag: the host's tick half a period
-    # after the telemetry frame (10 ms), the sensor line's 5.7 ms at 38400 baud, the 1 ms
-    # lockstep: well under 100 ms. Scale: the firmware's band regulator (+-0.5 kPa, its loop
-    # ~0.8 ms with six analogRead) limit-cycles on the twin's 5 ms valve dead time (seen: 32..40
-    # kPa for 33), so the held angle is within +-20 % of the twin's. Residual: the body is not
-    # at rest at release (that limit cycle), the twin's 20 ms samples are interpolated (~0.3
-    # deg at the swing's curvature), the sensor's 0.01 deg.
-    t0 = t_t[rel_t]
-    sel = (fresh > 0) & (t_r >= t0) & (t_r <= t0 + 1.0)
-    rms, worst, lag, s = _fit(t_r[sel], a_r[sel], t_t, a_t)
-    print(f"rig vs twin after release: lag {lag * 1e3:.0f} ms, scale {s:.3f}, residual rms"
-          f" {rms:.2f} deg, max {worst:.2f} deg; metrics rig {rig['metrics']['swing_deg']:.2f}"
-          f" twin {twin['metrics']['swing_deg']:.2f} deg swing")  # fmt: skip
-    assert 0.0 <= lag <= 0.06 and 0.8 <= s <= 1.2
-    assert rms <= 1.0 and worst <= 3.0
-    assert rig["metrics"]["overshoot_deg"] == pytest.approx(
-        s * twin["metrics"]["overshoot_deg"], abs=1.5
-    )
+    # what the firmware did with chamber 0's pins: exhaust, inflate (reset), hold, exhaust
+    ch0 = [(e["us"], e["valves"][0]) for e in log if "valves" in e]
+    changes = [c for i, c in enumerate(ch0) if i == 0 or c[1] != ch0[i - 1][1]]
+    assert [v for _, v in changes][-3:] == [INFLATE, HOLD, EXHAUST], changes
+    (t_inf, _), (t_hold, _), (t_exh, _) = changes[-3:]
+    assert 0.3 <= (t_hold - t_inf) * 1e-6 <= 0.7  # the host's 0.5 s, in board time
+
+    # The released robot swings like the twin without the rig driven by the same pin timeline:
+    # the rig's samples (at the board time the telemetry reports, less their age) against the
+    # twin's trajectory from the release on, over one offset: the age counts from the end of
+    # the 5.7 ms sensor line, and the release row's frame comes half a period (10 ms) and up
+    # to the host's tick jitter before the command reaches the pins: 0..40 ms. Residual: the
+    # age in whole ms (+-0.5 ms) and the 0.5 ms offset grid at the swing's peak speed
+    # (~300 deg/s: 0.15 + 0.08 deg), the sensor's 0.01 deg.
+    ref = _twin_on_timeline(changes[-3:], t_exh + 1_200_000)
+    t_ref, a_ref = ref[:, 0] - t_exh * 1e-6, ref[:, 1]
+    sel = (t_rig >= -0.1) & (t_rig <= 1.0)
+    best = None
+    for off in np.arange(-0.03, 0.0605, 0.0005):
+        r = a_rig[sel] - np.interp(t_rig[sel] - off, t_ref, a_ref)
+        rms = float(np.sqrt(np.mean(r * r)))
+        if best is None or rms < best[0]:
+            best = (rms, float(np.abs(r).max()), float(off))
+    rms, worst, off = best
+    held = float(np.interp(0.0, t_ref, a_ref))
+    print(f"rig vs twin on the firmware's pin timeline: offset {off * 1e3:.1f} ms, residual rms"
+          f" {rms:.3f} deg, max {worst:.3f} deg (held {held:.2f} deg, inflated"
+          f" {(t_hold - t_inf) * 1e-3:.1f} ms)")  # fmt: skip
+    assert held > 10.0  # a real swing
+    assert 0.0 <= off <= 0.04
+    assert rms <= 0.15 and worst <= 0.5
 
 
 @pytest.mark.parametrize("flag", [["--watchdog-ms", "50"], ["--regulator", "twin"],
