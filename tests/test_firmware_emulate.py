@@ -81,7 +81,7 @@ class Recorder:
 
 
 def test_pins_adc_and_sensor_line_through_the_real_firmware() -> None:
-    pressures = [0.0, 12.5e3, 25e3, 37.5e3, 50e3, 60e3]
+    pressures = [0.0, 12.5e3, 25e3, 37.5e3, 50e3, 57.5e3]  # under the 60 kPa trip
     plant = Recorder(12.34, -56.78, pressures)
     master, slave, path = open_pty()
     rig = FirmwareRig(plant, EmulatorConfig(duration_s=30.0), master, IMAGE_SENSORS,
@@ -91,22 +91,26 @@ def test_pins_adc_and_sensor_line_through_the_real_firmware() -> None:
     try:
         drv = connect(path, 115200, 10.0)
         assert drv.info.pressure_fitted == 0x3F and drv.info.protocol_version == 2
-        deadline = time.monotonic() + 20
-        while True:  # the first sensor lines arrive after the board's boot
-            try:
-                drv.arm(tries=5)
-                break
-            except RigError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.05)
         want = [INFLATE, HOLD, EXHAUST, INFLATE, HOLD, EXHAUST]
-        deadline = time.monotonic() + 20
-        while plant.valves != want and time.monotonic() < deadline:
-            drv.set_valves(want)  # also feeds the 100 ms watchdog
+        deadline = time.monotonic() + 30
+        armed, s = False, None
+        while time.monotonic() < deadline:
+            # (re-)arm: the first sensor lines arrive after the board's boot, and on a loaded
+            # machine the 100 ms watchdog may trip between two commands (not what this checks)
+            try:
+                if not armed:
+                    drv.arm(tries=5)
+                    armed = True
+                drv.set_valves(want)
+            except RigError:
+                armed = False
+                time.sleep(0.05)
+                continue
+            s = drv.latest()
+            if plant.valves == want and s is not None and tuple(s.valves) == tuple(want):
+                break
             time.sleep(0.02)
         assert plant.valves == want  # the firmware's drive_valve on pins 22..33, decoded
-        s = drv.latest()
         assert s is not None and tuple(s.valves) == tuple(want)
         # the sensor line the bridge formats, parsed by the firmware: 0.01 deg
         assert math.degrees(s.angle_rad) == pytest.approx(12.34, abs=1e-9)
