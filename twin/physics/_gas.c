@@ -1,14 +1,20 @@
 /* Copyright 2026 the softtwin authors. Licensed under the Apache License, Version 2.0.
  *
  * Chamber gas, valve delay and pressure regulator of the twin, and the loop that runs a whole
- * control period: the queued command, then before each mj_step the gas advances one physics
- * step (volume extrapolated) and the mean gauge pressures over the step become the actuator
- * controls (force = gauge pressure * area), after it the chamber volumes come from the tendon
- * lengths; at the end the period's outputs (pressures, valves, the sensor sample of the
- * latency ring, its tilt) so that Python makes one call per period. The algorithm is
- * twin/physics/pneumatics.py operation for operation (same order of floating-point operations,
- * no contraction), so both agree to rounding; read the physics there. Built at first use by
- * twin/physics/gas_native.py. */
+ * control period: the queued command, then per physics step t_k -> t_k + h: the gas advances
+ * one step (volume extrapolated), the actuator controls (force = gauge pressure * area) are the
+ * gauge pressures AT t_k (the kick of MuJoCo's semi-implicit Euler at t_k; RK4, whose stages
+ * hold ctrl over the step, gets the step's mean), mj_step2 integrates, and mj_step1 evaluates the
+ * position and velocity stages (tendon lengths, sensors) at the NEW state t_k + h, so the chamber
+ * volumes and the latency ring's sample of step k + 1 are those of t_k + h (after a plain
+ * mj_step they would be one step old). mj_step1 + mj_step2 is mj_step split in two, bit for bit;
+ * the first mj_step1 of a run is the mj_forward of the reset. The joint damping runs by the
+ * trapezoidal rule (see TwinPlant): half of it implicit in the model, the other half applied
+ * as qfrc_applied = -damp * qvel at the step's start velocity. At the end the period's outputs
+ * (pressures, valves, the sensor sample of the latency ring, its tilt) so that Python makes one
+ * call per period. The algorithm is twin/physics/pneumatics.py operation for operation (same
+ * order of floating-point operations, no contraction), so both agree to rounding; read the
+ * physics there. Built at first use by twin/physics/gas_native.py. */
 #include <math.h>
 #include <string.h>
 
@@ -37,6 +43,7 @@ typedef struct {
   double c_wall;
   double area[NCH], ten0[NCH];
   int ten_id[NCH], act_id[NCH];
+  int mean_force; /* 1: ctrl = the step's mean gauge pressure (RK4); 0: the pressure at t_k */
 } gas_params;
 
 enum { GAS_OK = 0, GAS_OVERFLOW = 1, GAS_NONFINITE = 2, GAS_WARNING = 100 };
@@ -217,8 +224,8 @@ static int regulate(const gas_params* P, gas_state* S, int i, double sp, double 
   return GAS_OK;
 }
 
-/* the gas one physics step with the volume extrapolated to its end; ctrl: the mean gauge
- * pressures over the step (see Pneumatics.gas_step) */
+/* the gas one physics step, the volume extrapolated linearly over it; ctrl: the gauge pressures
+ * at the step's start, or with mean_force their mean over the step (see Pneumatics.gas_step) */
 static int gas_step(const gas_params* P, gas_state* S, double* ctrl) {
   double h = P->h;
   double ts = (double)S->k * h;
@@ -257,19 +264,24 @@ static int gas_step(const gas_params* P, gas_state* S, double* ctrl) {
       f_new = f < 0.0 ? 0.0 : f;
       f_new = f_new > 1.0 ? 1.0 : f_new;
     }
-    double v_end = 2.0 * vol - S->vol_prev[i];
+    double dv = vol - S->vol_prev[i];
+    double v_end = vol + dv;
     if (old != state) {
-      m = flow_step(P, old, m, v_end, (1.0 - f_new) * h);
-      m = flow_step(P, state, m, v_end, f_new * h);
+      m = flow_step(P, old, m, vol + 0.5 * (1.0 - f_new) * dv, (1.0 - f_new) * h);
+      m = flow_step(P, state, m, vol + (1.0 - 0.5 * f_new) * dv, f_new * h);
     } else {
-      m = flow_step(P, state, m, v_end, h);
+      m = flow_step(P, state, m, vol + 0.5 * dv, h);
     }
     S->m[i] = m;
     S->p_prev[i] = p;
-    double nk = P->n * stiffening(P, p, vol);
-    double v_gas = vol + P->c_wall * (p - P->p_atm);
-    double p_end = p * (1.0 + nk * ((m - m_start) / m_start - (v_end - vol) / v_gas));
-    ctrl[i] = 0.5 * (p + p_end) - P->p_atm;
+    if (P->mean_force) {
+      double nk = P->n * stiffening(P, p, vol);
+      double v_gas = vol + P->c_wall * (p - P->p_atm);
+      double p_end = p * (1.0 + nk * ((m - m_start) / m_start - (v_end - vol) / v_gas));
+      ctrl[i] = 0.5 * (p + p_end) - P->p_atm;
+    } else {
+      ctrl[i] = p - P->p_atm;
+    }
     S->valve[i] = state;
     if (!isfinite(ctrl[i])) return GAS_NONFINITE;
   }
@@ -294,7 +306,8 @@ typedef struct {
   mjData* d;
   const gas_params* P;
   gas_state* S;
-  double* ring; /* ring_len x 4 sensor quaternions, slot k % ring_len: after physics step k */
+  double* ring; /* ring_len x 4 sensor quaternions, slot k % ring_len: the state at t = k h */
+  const double* damp; /* nv: the explicit half of the joint damping (qfrc_applied), or NULL */
   int nstep, ring_len, latency, quat_adr, gyro_adr, accel_adr;
   int cmd_mode; /* a queued command: 0 none, 1 valve states, 2 gauge pressure setpoints */
   int done;     /* physics steps completed by the last gas_period */
@@ -348,7 +361,8 @@ static void tilt(const double* q, double* angle, double* direction) {
 }
 
 /* one control period: the queued command, nstep physics steps with the gas between them,
- * then the outputs. Returns GAS_OK, an error, or GAS_WARNING + the index of the MuJoCo warning
+ * then the outputs. The position and velocity stages of the current state must be computed on
+ * entry (the reset's mj_forward, or the previous period's last mj_step1). Returns GAS_OK, an error, or GAS_WARNING + the index of the MuJoCo warning
  * whose counter rose (the step it rose in is c->done). */
 int gas_period(gas_ctx* c) {
   const mjModel* m = c->m;
@@ -357,6 +371,7 @@ int gas_period(gas_ctx* c) {
   gas_state* S = c->S;
   int warn0[mjNWARNING];
   double lengths[NCH], ctrl[NCH];
+  int rk4 = m->opt.integrator == mjINT_RK4; /* mj_step2 would integrate RK4 with Euler */
   c->done = 0;
   if (c->cmd_mode && gas_apply(c)) return GAS_OVERFLOW;
   for (int w = 0; w < mjNWARNING; w++) warn0[w] = d->warning[w].number;
@@ -365,7 +380,13 @@ int gas_period(gas_ctx* c) {
     int err = gas_step(P, S, ctrl);
     if (err) return err;
     for (int i = 0; i < NCH; i++) d->ctrl[P->act_id[i]] = ctrl[i];
-    mj_step(m, d);
+    if (c->damp)
+      for (int v = 0; v < m->nv; v++) d->qfrc_applied[v] = -c->damp[v] * d->qvel[v];
+    if (rk4)
+      mj_step(m, d);
+    else
+      mj_step2(m, d);
+    mj_step1(m, d); /* positions, velocities, their sensors at the new state */
     for (int w = 0; w < mjNWARNING; w++)
       if (d->warning[w].number != warn0[w]) return GAS_WARNING + w;
     for (int v = 0; v < m->nv; v++)
@@ -383,6 +404,8 @@ int gas_period(gas_ctx* c) {
   long long taken = S->k - c->latency;
   if (taken < 0) taken = 0;
   memcpy(o + 6, c->ring + 4 * (taken % c->ring_len), 4 * sizeof(double));
+  /* gyro at the period's end; the accelerometer from the last step's acceleration stage, i.e.
+   * at t_end - h (the new state's acceleration needs a whole mj_forward) */
   memcpy(o + 10, d->sensordata + c->gyro_adr, 3 * sizeof(double));
   memcpy(o + 13, d->sensordata + c->accel_adr, 3 * sizeof(double));
   tilt(o + 6, o + 16, o + 17);

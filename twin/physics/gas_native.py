@@ -81,7 +81,13 @@ class GasParams(ctypes.Structure):
             "length",
             "c_wall",
         )
-    ] + [("area", _D6), ("ten0", _D6), ("ten_id", _I6), ("act_id", _I6)]
+    ] + [
+        ("area", _D6),
+        ("ten0", _D6),
+        ("ten_id", _I6),
+        ("act_id", _I6),
+        ("mean_force", ctypes.c_int),
+    ]
 
 
 class GasCtx(ctypes.Structure):
@@ -94,6 +100,7 @@ class GasCtx(ctypes.Structure):
             ("P", ctypes.c_void_p),
             ("S", ctypes.c_void_p),
             ("ring", ctypes.c_void_p),
+            ("damp", ctypes.c_void_p),
         ]
         + [
             (name, ctypes.c_int)
@@ -191,6 +198,7 @@ class NativePneumatics:
         length_m: float,
         ten_ids: list[int],
         act_ids: list[int],
+        mean_force: bool = False,
     ) -> None:
         self.lib, self.cfg = lib, cfg
         gas = Gas(cfg)
@@ -203,6 +211,8 @@ class NativePneumatics:
         P.dead, P.length = cfg.dead_volume_m3, float(length_m)
         P.area[:] = [float(a) for a in areas_m2]
         P.ten_id[:], P.act_id[:] = list(ten_ids), list(act_ids)
+        P.mean_force = int(mean_force)
+        self.mean_force = bool(mean_force)
         self.P, self.S, self.ctx = P, GasState(), GasCtx()
         C = self.ctx
         C.P, C.S = ctypes.addressof(P), ctypes.addressof(self.S)
@@ -228,12 +238,24 @@ class NativePneumatics:
         nstep: int,
         latency_steps: int,
         sensor_adr: tuple[int, int, int],
+        damp_explicit: np.ndarray | None = None,
     ) -> None:
         """Run ``nstep`` physics steps per ``gas_period`` on ``model``/``data`` (kept alive
         by the caller), sampling the quaternion ``latency_steps`` old; ``sensor_adr``: the
-        sensordata addresses of the quaternion, gyro and accelerometer."""
+        sensordata addresses of the quaternion, gyro and accelerometer; ``damp_explicit``
+        (nv) [N m s/rad]: the damping applied explicitly, ``qfrc_applied = -damp * qvel``
+        before each step (None: none)."""
         C = self.ctx
         self._model, self._data = model, data
+        if damp_explicit is None:
+            self._damp, C.damp = None, None
+        else:
+            self._damp = np.ascontiguousarray(damp_explicit, dtype=float)
+            if self._damp.shape != (model.nv,):
+                raise ValueError(
+                    f"damp_explicit has shape {self._damp.shape}; allowed: ({model.nv},)"
+                )
+            C.damp = self._damp.ctypes.data
         C.m, C.d, C.nstep = model._address, data._address, int(nstep)
         self.ring = np.zeros((latency_steps + 1, 4))
         C.ring, C.ring_len, C.latency = self.ring.ctypes.data, latency_steps + 1, latency_steps

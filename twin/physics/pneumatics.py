@@ -252,10 +252,17 @@ def regulate(
 class Pneumatics:
     """Six chambers with their valves; ``step`` once per physics step (pure Python)."""
 
-    def __init__(self, cfg: PneumaticsConfig, areas_m2: list[float], length_m: float) -> None:
+    def __init__(
+        self,
+        cfg: PneumaticsConfig,
+        areas_m2: list[float],
+        length_m: float,
+        mean_force: bool = False,
+    ) -> None:
         if len(areas_m2) != N_CHAMBERS:
             raise ValueError(f"{len(areas_m2)} chamber areas; allowed: {N_CHAMBERS}")
         self.cfg = cfg
+        self.mean_force = bool(mean_force)  # see gas_step
         self.gas = Gas(cfg)
         self.areas = [float(a) for a in areas_m2]
         self.length = float(length_m)
@@ -334,8 +341,15 @@ class Pneumatics:
 
     # ---- integration --------------------------------------------------------------------
     def gas_step(self) -> list[float]:
-        """Advance the gas one physics step with the volume extrapolated to its end; returns
-        the mean gauge pressures over the step [Pa], the controls for the coming mj_step."""
+        """Advance the gas one physics step t_k -> t_k + h with the volume extrapolated to its
+        end; returns the controls for the coming physics step: the gauge pressures [Pa] at t_k.
+
+        MuJoCo's Euler, implicit and implicitfast are semi-implicit (symplectic) Euler, the
+        leapfrog with its kick at t_k: a force sampled at t_k keeps it second order (the step's
+        mean, centred at t_k + h/2, would apply it half a step early). The pressure is
+        continuous in time (a valve switch changes its slope, not its value), and the switch's
+        instant within the step enters it through the split flow. With ``mean_force`` (RK4, whose
+        stages hold ctrl over the whole step) the controls are the mean over the step instead."""
         gas, h = self.gas, self.h
         ts = self.k * h
         te = ts + h
@@ -371,21 +385,27 @@ class Pneumatics:
             while pend and te >= pend[0][0] - 1e-12:
                 t_sw, state = pend.pop(0)
                 f_new = min(max((te - t_sw) / h, 0.0), 1.0)
-            v_end = 2.0 * vol - self.volume_prev[i]  # linear extrapolation of the volume
+            # the volume extrapolated linearly over the step; each flow piece sees it at its
+            # midpoint (the linearised trapezoidal rule's value for a volume that moves)
+            dv = vol - self.volume_prev[i]
+            v_end = vol + dv
             if old != state:
-                m = gas.flow_step(old, m, v_end, (1.0 - f_new) * h)
-                m = gas.flow_step(state, m, v_end, f_new * h)
+                m = gas.flow_step(old, m, vol + 0.5 * (1.0 - f_new) * dv, (1.0 - f_new) * h)
+                m = gas.flow_step(state, m, vol + (1.0 - 0.5 * f_new) * dv, f_new * h)
             else:
-                m = gas.flow_step(state, m, v_end, h)
+                m = gas.flow_step(state, m, vol + 0.5 * dv, h)
             self.mass[i] = m
             self.valve_mass[i] += m - m_start
             self.p_prev[i] = p
-            # trapezoidal force over the step (second order in h through valve transients); the
-            # end pressure to first order in the step's relative mass and volume changes
-            nk = gas.n * gas.stiffening(p, vol)
-            v_gas = vol + gas.c_wall * (p - self.p_atm)
-            p_end = p * (1.0 + nk * ((m - m_start) / m_start - (v_end - vol) / v_gas))
-            ctrl[i] = 0.5 * (p + p_end) - self.p_atm
+            if self.mean_force:
+                # trapezoidal mean over the step; the end pressure to first order in the step's
+                # relative mass and volume changes
+                nk = gas.n * gas.stiffening(p, vol)
+                v_gas = vol + gas.c_wall * (p - self.p_atm)
+                p_end = p * (1.0 + nk * ((m - m_start) / m_start - (v_end - vol) / v_gas))
+                ctrl[i] = 0.5 * (p + p_end) - self.p_atm
+            else:
+                ctrl[i] = p - self.p_atm
             self.valve[i] = state
         self.k += 1
         return ctrl

@@ -67,16 +67,26 @@ class TwinPlant:
             areas = [self.props.section.chamber_area_m2] * N_CHAMBERS
         lib = gas_native.load() if native is not False else None
         pc, length = self.cfg.pneumatics, self.cfg.body.length_m
+        # RK4's stages hold ctrl over the step: it gets the step's mean pressure (see gas_step)
+        self._rk4 = self.model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
         if lib is not None:
             self.pneumatics = gas_native.NativePneumatics(
-                lib, pc, list(areas), length, self._ten_ids, self._act_ids
+                lib, pc, list(areas), length, self._ten_ids, self._act_ids, self._rk4
             )
         else:
-            self.pneumatics = Pneumatics(pc, list(areas), length)
+            self.pneumatics = Pneumatics(pc, list(areas), length, self._rk4)
         self.native = lib is not None
         self.sensor = SensorLink(self.cfg.sensor)
         self._sample_tilt = self.sensor.sample_tilt
         self._nominal_damping = self.model.dof_damping.copy()
+        # Joint damping by the trapezoidal (Crank-Nicolson) rule. MuJoCo's Euler, implicit and
+        # implicitfast integrate dof_damping backward (force at the step's END velocity), a
+        # first-order error; half of it stays implicit and the other half is applied at the
+        # step's START velocity (qfrc_applied), so the force is that of the mean velocity over
+        # the step: second order, stable up to the same step (omega h < 2). RK4 keeps it all.
+        self._damp_explicit = np.zeros(self.model.nv) if self._rk4 else 0.5 * self._nominal_damping
+        self._damp_implicit = self._nominal_damping - self._damp_explicit
+        self.model.dof_damping[:] = self._damp_implicit
         jnt = self.model.dof_jntid
         self._dof_stiffness = self.model.jnt_stiffness[jnt].copy()
         self._body_ids = [self.model.body(n).id for n in body_names(self.cfg)]
@@ -88,7 +98,8 @@ class TwinPlant:
         if self.native:
             pn = self.pneumatics
             adr = (self._quat_adr, self._gyro_adr, self._accel_adr)
-            pn.attach(self.model, self.data, self._nstep, self._latency_steps, adr)
+            damp = None if self._rk4 else self._damp_explicit
+            pn.attach(self.model, self.data, self._nstep, self._latency_steps, adr, damp)
             # what each period touches, bound once (one ctypes call per period)
             self._period, self._ctx = lib.gas_period, pn.ctx_address
             self._out, self._valve_out, self._queue = pn.out, pn.valve_out, pn.queue
@@ -116,7 +127,7 @@ class TwinPlant:
             # Settle with the first mode about critically damped (a run starts from rest).
             m.dof_damping[:] = self._dof_stiffness * (2.0 / self._omega1_estimate())
             mujoco.mj_step(m, d, nstep=max(1, round(initial.settle_s / self._dt)))
-            m.dof_damping[:] = self._nominal_damping
+            m.dof_damping[:] = self._damp_implicit
             self._check(0.0, -1)
         d.qvel[:] = 0.0
         d.qacc_warmstart[:] = 0.0
@@ -160,9 +171,14 @@ class TwinPlant:
         m, d, pn, n = self.model, self.data, self.pneumatics, self._nstep
         track = self._latency_steps > 0
         ctrl, act, ten = d.ctrl, self._act_ids, self._ten_ids
+        step = mujoco.mj_step if self._rk4 else mujoco.mj_step2  # mj_step2 runs RK4 as Euler
+        damp, qfrc, qvel = self._damp_explicit, d.qfrc_applied, d.qvel
         for _ in range(n):
             ctrl[act] = pn.gas_step()
-            mujoco.mj_step(m, d)
+            np.multiply(damp, qvel, out=qfrc)
+            np.negative(qfrc, out=qfrc)
+            step(m, d)
+            mujoco.mj_step1(m, d)  # tendon lengths and sensors at the new state
             pn.follow_volume(d.ten_length[ten].tolist())
             if track:
                 self._snapshot()
