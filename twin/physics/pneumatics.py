@@ -28,6 +28,11 @@ setpoint, so neither the delay nor a pulse shorter than a step makes it overshoo
 reopens when the pressure leaves +- ``regulator_band_pa``. A setpoint within the band of
 atmosphere vents the chamber.
 
+Timing within a physics step t_k -> t_k + h (see ``Pneumatics.gas_step``): the step starts from
+the volume at t_k (the body's state at t_k, not one step older), the volume is extrapolated
+linearly over the step and each flow piece sees it at its midpoint, and the force handed to the
+body is the pressure at t_k (the leapfrog kick), so the coupled response is second order in h.
+
 ``twin/physics/_gas.c`` is the same algorithm in C, operation for operation (the compiled path
 runs a whole control period, mj_step included); this module is its reference and fallback.
 """

@@ -1,10 +1,22 @@
 """The MuJoCo twin as a ``twin.plant.Plant``: physics, pneumatics and the orientation sensor.
 
-The gas, the valve delays and the regulator advance with the body at every physics step: before
-each ``mj_step`` the chamber gauge pressures are the actuator controls (force = gauge pressure *
-chamber area), after it the chamber volumes follow the tendon lengths. The compiled loop
-(``gas_native``) runs a whole control period in C; ``pneumatics.Pneumatics`` is the same
-algorithm in Python (reference and fallback).
+The gas, the valve delays and the regulator advance with the body at every physics step
+t_k -> t_k + h, second order in h:
+
+- the actuator controls (force = gauge pressure * chamber area) are the chamber pressures AT t_k:
+  MuJoCo's Euler, implicit and implicitfast are semi-implicit Euler, the leapfrog with its kick
+  at t_k (RK4, whose stages hold ctrl over the step, gets the step's mean pressure instead);
+- the joint damping runs by the trapezoidal rule: half in the model (MuJoCo integrates it
+  implicitly, at the step's end velocity), half applied at the step's start velocity;
+- each step is ``mj_step2`` then ``mj_step1`` (``mj_step`` split in two, the same trajectory
+  bit for bit), so after it the tendon lengths, the chamber volumes that follow them and the
+  position and velocity sensors (quaternion, gyro) are those of the NEW state: a sample taken
+  at t holds the state at t, and with latency 0 the measurement is the state at the end of the
+  period. After a plain ``mj_step`` they would be one step old. The accelerometer extra comes
+  from the last step's acceleration stage, i.e. it is the acceleration at t_end - h.
+
+The compiled loop (``gas_native``) runs a whole control period in C; ``pneumatics.Pneumatics``
+is the same algorithm in Python (reference and fallback).
 """
 
 from __future__ import annotations
