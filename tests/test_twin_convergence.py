@@ -4,7 +4,8 @@ advance with the body at every step): overshoot and residual vibration within 0.
 Two cases. (1) Every controller designed once on the default (1 ms) twin, run at 1 ms and at
 0.2 ms: the plant alone changes. (2) What ``twin compare --physics-dt-s`` does: the SMC's ARX
 model identified on the twin it then runs on, so the model changes too (its one-period input
-gain B_0 is 7 % lower on the 0.2 ms twin), nominal and with E -20 %, b = 20 and 25.
+gain B_0 is 2.6 % lower on the 0.2 ms twin: the regulator's hold band, docs/control.md), nominal
+and with E -20 %, b = 20 and 25.
 """
 
 from __future__ import annotations
