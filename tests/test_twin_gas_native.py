@@ -17,11 +17,11 @@ from twin.plant import Command, InitialState
 pytestmark = pytest.mark.skipif(gas_native.load() is None, reason="no C compiler")
 
 
-def _run(native: bool, cfg: TwinConfig) -> np.ndarray:
+def _run(native: bool, cfg: TwinConfig, settle_s: float = 0.5) -> np.ndarray:
     rng = np.random.default_rng(5)
     plant = TwinPlant(cfg, native=native)
     assert plant.native is native
-    m = plant.reset(InitialState.chamber_held(0, 35e3, settle_s=0.5))
+    m = plant.reset(InitialState.chamber_held(0, 35e3, settle_s=settle_s))
     rows = []
     for k in range(100):
         if k % 25 < 12:  # setpoints every period on two opposite chambers
@@ -43,6 +43,17 @@ def test_c_and_python_agree_over_a_whole_run(dt, c_wall):
     np.testing.assert_array_equal(c[:, 8:], py[:, 8:])  # valve states
     np.testing.assert_allclose(c[:, :8], py[:, :8], rtol=1e-12, atol=1e-9)
     assert np.ptp(c[:, 2]) > 20e3 and np.ptp(c[:, 5]) > 20e3  # both chambers really moved
+
+
+def test_c_and_python_agree_under_rk4():
+    # RK4: the step's mean pressure as the control, mj_step + mj_step1, all damping in the model.
+    # RK4 treats damping explicitly: beta omega_max^2 h must stay below ~2.8 (0.2 ms here), and
+    # the reset's critically damped settling is out of reach, so the run starts unsettled
+    cfg = TwinConfig().with_overrides({"sim.integrator": "RK4", "sim.physics_dt_s": 2e-4})
+    c, py = _run(True, cfg, settle_s=0.0), _run(False, cfg, settle_s=0.0)
+    np.testing.assert_array_equal(c[:, 8:], py[:, 8:])
+    np.testing.assert_allclose(c[:, :8], py[:, :8], rtol=1e-12, atol=1e-9)
+    assert np.ptp(c[:, 2]) > 20e3
 
 
 def test_c_and_python_agree_with_sensor_latency():
