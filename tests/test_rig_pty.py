@@ -237,7 +237,9 @@ def test_dropped_sensor_samples_are_held_and_counted() -> None:
 def test_link_fault_injection_counted_not_fatal() -> None:
     args = ("--garbage", "0.05", "--drop-frames", "0.02", "--split-frames", "0.2", "--seed", "3")
     with Emulator(*args) as emu:
-        plant = RigPlant(emu.path, max_lost_frames=1000, max_bad_frames=1000, max_missing=20)
+        # frames are lost and garbled both ways: ARM and the end are resent until confirmed
+        plant = RigPlant(emu.path, max_lost_frames=1000, max_bad_frames=1000, max_missing=20,
+                         arm_tries=10, end_tries=10)  # fmt: skip
         try:
             plant.reset(InitialState(settle_s=0.1))
             for _ in range(250):

@@ -22,7 +22,9 @@ def test_held_rows_say_so_and_their_age_grows(tmp_path: Path) -> None:
     frame's values with fresh = False, and its time and sample age advance together (never a
     repeated timestamp)."""
     with Emulator("--drop-frames", "0.3", "--seed", "5") as emu:
-        plant = RigPlant(emu.path, max_missing=30, max_lost_frames=60)
+        # 30 % of the board's frames are lost, ACKs included: ARM is resent until one gets
+        # through (3 tries would fail 2.7 % of runs by design)
+        plant = RigPlant(emu.path, max_missing=30, max_lost_frames=60, arm_tries=12, end_tries=12)
         try:
             rows = [plant.reset(InitialState(settle_s=0.1))]
             for _ in range(120):

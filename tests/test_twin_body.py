@@ -11,6 +11,7 @@ import pytest
 from twin.physics.body import BodyProperties, build_mjcf, fastest_mode_hz
 from twin.physics.config import (
     PRESETS,
+    STABILITY_MARGIN,
     BodyConfig,
     ConfigError,
     SimConfig,
@@ -129,6 +130,32 @@ def test_stability_bound_matches_the_simulated_limit():
     h_star = 2.0 / (2 * math.pi * fastest_mode_hz(BodyConfig(n_segments=n)))
     assert _runs_stably(n, 0.97 * h_star)
     assert not _runs_stably(n, 1.03 * h_star)
+
+
+def _rk4_runs_stably(dt: float) -> bool:
+    """The default body under MuJoCo's RK4 with its own damping (explicit in RK4)."""
+    m = mujoco.MjModel.from_xml_string(build_mjcf(TwinConfig()))
+    m.opt.timestep = dt
+    m.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    d = mujoco.MjData(m)
+    d.qvel[:] = 1e-3 * np.random.default_rng(0).standard_normal(m.nv)
+    v0 = np.linalg.norm(d.qvel)
+    mujoco.mj_step(m, d, nstep=3000)
+    diverged = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0
+    return not diverged and bool(np.linalg.norm(d.qvel) < 10 * v0)
+
+
+def test_rk4_limit_counts_the_explicit_damping_and_matches_the_simulated_limit():
+    # RK4 takes the stiffness-proportional damping explicitly: its stiff, overdamped modes set
+    # a limit far below the undamped 2 sqrt(2) / omega_max, found from the modal eigenvalues
+    body = BodyConfig()
+    h_star = stable_step_limit_s(body, "RK4") / STABILITY_MARGIN
+    undamped = 2 * math.sqrt(2) / (2 * math.pi * fastest_mode_hz(body))
+    assert h_star < 0.5 * undamped
+    assert _rk4_runs_stably(0.95 * h_star)
+    assert not _rk4_runs_stably(1.05 * h_star)
+    with pytest.raises(ConfigError, match=r"allowed: <= .* with RK4"):
+        TwinConfig(sim=SimConfig(integrator="RK4"))  # the default 1 ms step
 
 
 def test_config_refuses_a_step_above_the_stability_limit_in_one_line():

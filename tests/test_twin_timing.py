@@ -125,6 +125,8 @@ def test_trapezoidal_damping_halves_the_model_damping_and_applies_the_rest_expli
     total = plant.model.dof_damping + plant._damp_explicit
     np.testing.assert_allclose(total, beta * k, rtol=1e-9)
     np.testing.assert_allclose(plant._damp_explicit, plant.model.dof_damping, rtol=1e-15)
-    rk4 = TwinPlant(TwinConfig().with_overrides({"sim.integrator": "RK4"}))
+    rk4 = TwinPlant(
+        TwinConfig().with_overrides({"sim.integrator": "RK4", "sim.physics_dt_s": 0.0002})
+    )
     np.testing.assert_allclose(rk4.model.dof_damping, beta * k, rtol=1e-9)
     assert not rk4._damp_explicit.any()

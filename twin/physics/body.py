@@ -347,15 +347,20 @@ def chain_mass_stiffness(body: BodyConfig) -> tuple[np.ndarray, np.ndarray]:
 
 
 @lru_cache(maxsize=64)
-def fastest_mode_hz(body: BodyConfig) -> float:
-    """Highest natural frequency [Hz] of the undamped chain about the straight pose.
+def mode_frequencies_hz(body: BodyConfig) -> np.ndarray:
+    """Natural frequencies [Hz] of the undamped chain about the straight pose, ascending.
 
-    The largest omega of K v = omega^2 M v (``chain_mass_stiffness``; the stiffer principal plane
-    when the section is asymmetric), through a Cholesky factor of M. Gravity is left out: it
-    softens the upright column by a few percent in its slowest mode and by far less in the
-    fastest, so omitting it errs on the safe side for the stability limit.
+    The omegas of K v = omega^2 M v (``chain_mass_stiffness``; the stiffer principal plane when
+    the section is asymmetric), through a Cholesky factor of M. Gravity is left out: it softens
+    the upright column by a few percent in its slowest mode and by far less in the fastest, so
+    omitting it errs on the safe side for the stability limit.
     """
     mass_m, k = chain_mass_stiffness(body)
     ci = np.linalg.inv(np.linalg.cholesky(mass_m))
     w2 = np.linalg.eigvalsh(ci @ k @ ci.T)
-    return float(math.sqrt(w2.max()) / (2 * math.pi))
+    return np.sqrt(np.clip(w2, 0.0, None)) / (2 * math.pi)
+
+
+def fastest_mode_hz(body: BodyConfig) -> float:
+    """Highest natural frequency [Hz] of the undamped chain (``mode_frequencies_hz``)."""
+    return float(mode_frequencies_hz(body).max())

@@ -64,11 +64,48 @@ MAX_SAMPLES = 1_000_000
 
 
 def stable_step_limit_s(body: BodyConfig, integrator: str) -> float:
-    """The largest physics step [s] the config accepts for ``body`` with ``integrator``."""
+    """The largest physics step [s] the config accepts for ``body`` with ``integrator``.
+
+    RK4 integrates the damping explicitly too, so its limit comes from every mode's damped
+    eigenvalues lambda = -beta w^2 / 2 +- sqrt((beta w^2 / 2)^2 - w^2) (joint damping beta k
+    makes the modes of K v = w^2 M v decouple): the largest h with h lambda inside RK4's region
+    |1 + z + z^2/2 + z^3/6 + z^4/24| <= 1 for all of them, found by bisection.
+    """
     from twin.physics.body import fastest_mode_hz  # the builder imports this module
 
     omega = 2 * math.pi * fastest_mode_hz(body)
-    return STABILITY_MARGIN * _STABLE_OMEGA_H[integrator] / omega
+    if integrator != "RK4":
+        return STABILITY_MARGIN * _STABLE_OMEGA_H[integrator] / omega
+    return STABILITY_MARGIN * _rk4_limit_s(body)
+
+
+def _limit_rule(integrator: str) -> str:
+    if integrator == "RK4":
+        return "RK4's region with the damping explicit"
+    return f"stable below {_STABLE_OMEGA_H[integrator]:.3g}/omega"
+
+
+def _rk4_limit_s(body: BodyConfig) -> float:
+    from twin.physics.body import mode_frequencies_hz
+
+    beta = body.damping_beta_s
+    limit = math.inf
+    for f in mode_frequencies_hz(body):
+        w = 2 * math.pi * f
+        half = beta * w * w / 2
+        root = complex(half * half - w * w) ** 0.5
+        for lam in (-half + root, -half - root):
+            lo, hi = 0.0, 3.0 / abs(lam)  # RK4's region lies within |z| < 3
+
+            def stable(h: float, lam: complex = lam) -> bool:
+                z = h * lam
+                return abs(1 + z + z * z / 2 + z**3 / 6 + z**4 / 24) <= 1.0
+
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+            limit = min(limit, lo)
+    return limit
 
 
 SECTIONS: dict[str, type] = {
@@ -100,9 +137,8 @@ class TwinConfig:
             raise ConfigError(
                 f"sim.physics_dt_s = {sim.physics_dt_s:g} s; allowed: <= {limit:.3g} s for"
                 f" {self.body.n_segments} segments with {sim.integrator}"
-                f" (fastest mode {fastest_mode_hz(self.body):.0f} Hz, stable below"
-                f" {_STABLE_OMEGA_H[sim.integrator]:.3g}/omega, {STABILITY_MARGIN:g} of that"
-                " allowed)"
+                f" (fastest mode {fastest_mode_hz(self.body):.0f} Hz,"
+                f" {_limit_rule(sim.integrator)}, {STABILITY_MARGIN:g} of that allowed)"
             )
         ratio = sim.control_period_s / sim.physics_dt_s
         if abs(ratio - round(ratio)) > 1e-9 * ratio:
