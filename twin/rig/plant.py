@@ -1,8 +1,9 @@
 """``RigPlant``: the serial rig behind the ``twin.plant.Plant`` interface.
 
 ``advance()`` sleeps to absolute ``perf_counter`` deadlines t0 + k*Ts (no drift); a call that
-comes after its deadline is an overrun and the loop jumps to the next future slot (missed slots are
-skipped, never burst). The deadline grid is phase-locked loosely to the board's telemetry so each
+comes after its deadline is an overrun: it acts at once, the whole periods it missed are skipped
+(never burst) and the grid is re-anchored at that moment, so a hiccup costs the watchdog no more
+than the hiccup itself. The deadline grid is phase-locked loosely to the board's telemetry so each
 wake-up falls half a period after a telemetry frame. Every period the current command is sent again,
 which feeds the board's watchdog.
 """
@@ -324,11 +325,16 @@ class RigPlant:
         deadline = self._t0 + self._k * ts
         now = time.perf_counter()
         if now > deadline:
+            # Late: act now instead of waiting for the next free slot (every millisecond waited
+            # is a millisecond less of the board's watchdog); the whole periods missed are
+            # skipped and the grid is re-anchored here (the telemetry lock pulls it back).
             self.overruns += 1
-            skip = int((now - deadline) / ts) + 1
+            skip = int((now - deadline) / ts)
             self.skipped_slots += skip
             self._k += skip
-            deadline = self._t0 + self._k * ts
+            self._lateness.append(now - deadline - skip * ts)
+            self._t0 = now - self._k * ts
+            return
         left = deadline - now - SPIN_S
         if left > 0:
             time.sleep(left)
