@@ -27,7 +27,7 @@ import tty
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import IO
+from typing import IO, Any
 
 from twin.plant import Command, InitialState, Plant
 from twin.rig import RigError, codec
@@ -341,15 +341,30 @@ def emulate(
     announce: Callable[[str], None] | None = None,
 ) -> int:
     """Open a pty, announce its path (default: one line on stdout), serve until done."""
+    return serve_on_pty(
+        plant_factory, lambda plant, master: VirtualRig(plant, cfg, master), announce,
+        lambda: enter_realtime("twin emulate", enabled=cfg.realtime),
+    )  # fmt: skip
+
+
+def serve_on_pty(
+    plant_factory: Callable[[], Plant],
+    make_rig: Callable[[Plant, int], Any],
+    announce: Callable[[str], None] | None,
+    realtime: Callable[[], Any],
+) -> int:
+    """The virtual rigs' common frame: a pty, the plant, the path announced (default: one line
+    on stdout), the real-time request reported on stderr, ``rig.run()``; the rig, the plant and
+    the pty closed whatever happens. Returns ``rig.run()``'s exit code."""
     master, slave, path = open_pty()
     try:
         plant = plant_factory()
+        rig = make_rig(plant, master)
         if announce is None:
             print(path, flush=True)
         else:
             announce(path)
-        rig = VirtualRig(plant, cfg, master)
-        grant = enter_realtime("twin emulate", enabled=cfg.realtime)
+        grant = realtime()
         print(grant.line, file=sys.stderr, flush=True)
         try:
             return rig.run()

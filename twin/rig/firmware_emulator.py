@@ -23,7 +23,6 @@ from __future__ import annotations
 import heapq
 import json
 import math
-import os
 import random
 import sys
 import time
@@ -33,7 +32,7 @@ from typing import IO, Any
 
 from twin.plant import Command, InitialState, Plant
 from twin.rig import RigError
-from twin.rig.emulator import EmulatorConfig, open_pty
+from twin.rig.emulator import EmulatorConfig, serve_on_pty
 from twin.rig.firmware_sim import SimulatedBoard
 from twin.rig.realtime import enter_realtime
 from twin.rig.safety import format_sensor_line
@@ -265,27 +264,9 @@ def emulate_firmware(
     announce: Callable[[str], None] | None = None,
 ) -> int:
     """Open a pty, announce its path (default: one line on stdout), run the firmware on it."""
-    master, slave, path = open_pty()
-    try:
-        plant = plant_factory()
-        rig = FirmwareRig(plant, cfg, master, elf)
-        if announce is None:
-            print(path, flush=True)
-        else:
-            announce(path)
-        # no SCHED_FIFO: simavr computes most of the time; a busy real-time process would starve
-        # the host's loop on a small machine (and the kernel throttles it: seen here, 2 % speed)
-        grant = enter_realtime("twin emulate --firmware", enabled=cfg.realtime, fifo=False)
-        print(grant.line, file=sys.stderr, flush=True)
-        try:
-            return rig.run()
-        finally:
-            grant.release()
-            rig.close()
-            try:
-                plant.close()
-            except Exception:  # the port is going away anyway
-                pass
-    finally:
-        os.close(master)
-        os.close(slave)
+    # no SCHED_FIFO: simavr computes most of the time; a busy real-time process would starve
+    # the host's loop on a small machine (and the kernel throttles it: seen here, 2 % speed)
+    return serve_on_pty(
+        plant_factory, lambda plant, master: FirmwareRig(plant, cfg, master, elf), announce,
+        lambda: enter_realtime("twin emulate --firmware", enabled=cfg.realtime, fifo=False),
+    )  # fmt: skip
