@@ -71,6 +71,12 @@ def _twin_rtf(controller_factory, repeats: int) -> tuple[float, float, float, in
     return statistics.median(loop), statistics.median(bare), statistics.median(ratios), n_steps
 
 
+EPISODE_NOTE = (
+    "median of per-run ratios; the whole episode (Python controller, run record), the plant"
+    " alone is the gas section"
+)
+
+
 def bench_twin(repeats: int = 5) -> list[dict]:
     from controllers.open_loop import OpenLoop, OpenLoopParams
     from twin.experiments.design import ControllerDesign
@@ -94,7 +100,7 @@ def bench_twin(repeats: int = 5) -> list[dict]:
             {"name": "  bare mj_step, same model, same run", "value": 5.0 / med_bare,
              "unit": "x real time", "note": f"{n_steps / med_bare:,.0f} steps/s"},
             {"name": "  twin overhead over bare stepping", "value": 100 * (ratio - 1),
-             "unit": "%", "note": "median of per-run ratios (target <= 30%, >= 40x real time)"},
+             "unit": "%", "note": EPISODE_NOTE},
         ]  # fmt: skip
     return rows
 

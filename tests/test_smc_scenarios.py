@@ -92,7 +92,7 @@ def test_larger_k_bar_larger_amplitude_from_250_to_500(sweeps):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="robust default (gain_ratio 0.3): k_bar = 750 / 1000 swing 1.0 / 0.8 deg less than"
+    reason="robust default (gain_ratio 0.3): k_bar = 750 / 1000 swing 1.0 / 1.3 deg less than"
     " 500; the paper's a = 0.8 followed the faster target (41.2 deg at 750) but moved 0.97"
     " deg at a 5x finer step against 0.25 now (docs/control.md, figure 7)",
 )
