@@ -69,6 +69,44 @@ def open_pty() -> tuple[int, int, str]:
     return master, slave, os.ttyname(slave)
 
 
+class SensorLink:
+    """The orientation sensor's Bluetooth link as the board sees it: samples dropped with
+    ``cfg.sensor_drop``, none after ``cfg.sensor_stop_after_s``, each arriving
+    ``cfg.sensor_latency_s`` plus up to ``cfg.sensor_jitter_s`` later, in order (SPP is a
+    stream). Times [s] on the caller's clock; ``rng`` is the emulator's, shared."""
+
+    def __init__(self, cfg: EmulatorConfig, rng: random.Random) -> None:
+        self.cfg = cfg
+        self.rng = rng
+        self._queue: list[tuple[float, int, bytes]] = []  # heap (arrival, n, line)
+        self._n = 0
+        self._last_arrival = 0.0
+
+    def send(self, t: float, elapsed_s: float, angle_rad: float, direction_rad: float) -> None:
+        """A sample taken at ``t``, ``elapsed_s`` after boot (for the stop)."""
+        c = self.cfg
+        if c.sensor_stop_after_s is not None and elapsed_s >= c.sensor_stop_after_s:
+            return
+        if c.sensor_drop and self.rng.random() < c.sensor_drop:
+            return
+        arrival = t + c.sensor_latency_s + self.rng.uniform(0.0, c.sensor_jitter_s)
+        arrival = max(arrival, self._last_arrival)
+        self._last_arrival = arrival
+        self._n += 1
+        line = format_sensor_line(math.degrees(angle_rad), math.degrees(direction_rad))
+        heapq.heappush(self._queue, (arrival, self._n, line))
+
+    def next_arrival(self) -> float | None:
+        return self._queue[0][0] if self._queue else None
+
+    def arrived(self, until: float) -> list[bytes]:
+        """The lines that have arrived by ``until``, oldest first (removed from the link)."""
+        out = []
+        while self._queue and self._queue[0][0] <= until:
+            out.append(heapq.heappop(self._queue)[2])
+        return out
+
+
 class VirtualRig:
     """Runs the board loop on ``master`` until disconnect/duration; returns an exit code."""
 
@@ -80,9 +118,7 @@ class VirtualRig:
         self.boot = time.perf_counter()
         self.core = RigCore(cfg.caps, self._now_us(), self._emit, cfg.valve_model)
         self._out: deque[tuple[float, bytes]] = deque()  # (not before [perf s], bytes)
-        self._sensor: list[tuple[float, int, bytes]] = []  # heap (arrival, n, line)
-        self._n_sensor = 0
-        self._last_arrival = 0.0
+        self._link = SensorLink(cfg, self.rng)
         self._watch = Deframer()
         self._events: IO[str] | None = open(cfg.event_log, "a") if cfg.event_log else None
         self._event_q: queue.Queue[str | None] = queue.Queue(maxsize=8192)
@@ -205,19 +241,8 @@ class VirtualRig:
     def _sensor_sample(self, now: float) -> None:
         """One orientation sample of the latest physics state onto the Bluetooth link."""
         m = self._m
-        c = self.cfg
-        elapsed = now - self.boot
-        stopped = c.sensor_stop_after_s is not None and elapsed >= c.sensor_stop_after_s
-        if m is None or stopped:
-            return
-        if c.sensor_drop and self.rng.random() < c.sensor_drop:
-            return
-        arrival = now + c.sensor_latency_s + self.rng.uniform(0.0, c.sensor_jitter_s)
-        arrival = max(arrival, self._last_arrival)  # SPP is a stream: order is kept
-        self._last_arrival = arrival
-        line = format_sensor_line(math.degrees(m.angle_rad), math.degrees(m.direction_rad))
-        self._n_sensor += 1
-        heapq.heappush(self._sensor, (arrival, self._n_sensor, line))
+        if m is not None:
+            self._link.send(now, now - self.boot, m.angle_rad, m.direction_rad)
 
     def _boot(self) -> None:
         """Bootloader: discards what the host sends, prints a little junk, then the sketch runs."""
@@ -261,8 +286,9 @@ class VirtualRig:
             if end is not None and now >= end:
                 return 0
             wake = min(next_step, next_sample, now + POLL_S)
-            if self._sensor:
-                wake = min(wake, self._sensor[0][0])
+            arrival = self._link.next_arrival()
+            if arrival is not None:
+                wake = min(wake, arrival)
             if self._out:
                 wake = min(wake, self._out[0][0])
             r, _, _ = select.select([self.master], [], [], max(0.0, wake - now))
@@ -282,8 +308,8 @@ class VirtualRig:
                 next_sample += ts
                 if now - next_sample > ts:
                     next_sample += int((now - next_sample) / ts) * ts
-            while self._sensor and self._sensor[0][0] <= now:
-                self.core.on_sensor_bytes(heapq.heappop(self._sensor)[2], self._now_us())
+            for line in self._link.arrived(now):
+                self.core.on_sensor_bytes(line, self._now_us())
             # Whatever the host sent while this process was busy (physics) or descheduled is on
             # the wire already: the board would have read it. Read it before the watchdog judges.
             self._read_host()

@@ -20,7 +20,6 @@ when they happen and at the end, and in the event log.
 
 from __future__ import annotations
 
-import heapq
 import json
 import math
 import random
@@ -32,10 +31,9 @@ from typing import IO, Any
 
 from twin.plant import Command, InitialState, Plant
 from twin.rig import RigError
-from twin.rig.emulator import EmulatorConfig, serve_on_pty
+from twin.rig.emulator import EmulatorConfig, SensorLink, serve_on_pty
 from twin.rig.firmware_sim import SimulatedBoard
 from twin.rig.realtime import enter_realtime
-from twin.rig.safety import format_sensor_line
 
 SENSOR_PERIOD_S = 0.02  # one orientation line per 20 ms, as the Python virtual rig sends
 LATE_S = 0.005  # a step that ends this far behind the wall clock is late [s]
@@ -85,9 +83,7 @@ class FirmwareRig:
         self.rng = random.Random(cfg.seed)
         self.say = say or (lambda s: print(s, file=sys.stderr, flush=True))
         self._events: IO[str] | None = open(cfg.event_log, "a") if cfg.event_log else None
-        self._sensor: list[tuple[float, int, bytes]] = []  # heap (arrival [board s], n, line)
-        self._n_sensor = 0
-        self._last_arrival = 0.0
+        self._link = SensorLink(cfg, self.rng)  # board time [s]
         self._pins = {"A": 0, "C": 0}  # as of the last logged change
         self._logged = [EXHAUST] * 6
         self.k = 0
@@ -105,19 +101,6 @@ class FirmwareRig:
         self._stop = True
 
     # ---- one step ------------------------------------------------------------------------------
-    def _sensor_sample(self, t: float, angle: float, direction: float) -> None:
-        c = self.cfg
-        if c.sensor_stop_after_s is not None and t >= c.sensor_stop_after_s:
-            return
-        if c.sensor_drop and self.rng.random() < c.sensor_drop:
-            return
-        arrival = t + c.sensor_latency_s + self.rng.uniform(0.0, c.sensor_jitter_s)
-        arrival = max(arrival, self._last_arrival)  # SPP is a stream: order is kept
-        self._last_arrival = arrival
-        self._n_sensor += 1
-        line = format_sensor_line(math.degrees(angle), math.degrees(direction))
-        heapq.heappush(self._sensor, (arrival, self._n_sensor, line))
-
     def _read_valves(self) -> list[int]:
         ports = {p: self.board.pins(p) for p in ("A", "C")}
         return [valve_state(ports[a[0]] >> a[1] & 1, ports[b[0]] >> b[1] & 1)
@@ -147,9 +130,9 @@ class FirmwareRig:
         for i, ch in enumerate(PRESSURE_ADC):  # all six: the image decides which it reads
             self.board.adc_mv(ch, pressure_mv(float(m.pressure_pa[i])))
         if self.k % max(1, round(SENSOR_PERIOD_S / self.dt)) == 0:
-            self._sensor_sample(t, m.angle_rad, m.direction_rad)
-        while self._sensor and self._sensor[0][0] <= t + 1e-12:
-            self.board.sensor(heapq.heappop(self._sensor)[2])
+            self._link.send(t, t, m.angle_rad, m.direction_rad)
+        for line in self._link.arrived(t + 1e-12):
+            self.board.sensor(line)
         valves = self._read_valves()
         self.plant.write(Command.valves(valves))
         self.plant.advance()
