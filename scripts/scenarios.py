@@ -34,8 +34,8 @@ DEG = math.pi / 180.0
 
 from twin.experiments.robustness import (  # noqa: E402
     SCENARIOS,
-    TrueAngleRecorder,
     scenario_config,
+    true_angle_run,
 )
 
 
@@ -51,19 +51,12 @@ class Job:
 
 def run_job(job: Job) -> dict[str, Any]:
     from controllers.registry import build_controller
-    from twin.experiments.episode import DeactuationSpec, impedance_reference, run_deactuation
+    from twin.experiments.episode import impedance_reference
     from twin.experiments.metrics import deactuation_metrics
-    from twin.physics.twin_plant import TwinPlant
 
     cfg = job.cfg
     ctrl = build_controller(job.kind, dt=cfg.sim.control_period_s, model=job.model, **job.params)
-    spec = DeactuationSpec.from_config(cfg.experiment)
-    plant = TrueAngleRecorder(TwinPlant(cfg), spec.chamber)
-    try:
-        run = run_deactuation(plant, ctrl, spec)
-    finally:
-        plant.plant.close()
-    true = np.asarray(plant.true_rad)
+    run, true = true_angle_run(cfg, ctrl)
     k0, dt = run.release_index, run.dt
     mt = deactuation_metrics(run.t_s, true, k0)
     n_last = round(1.0 / dt)
