@@ -347,7 +347,7 @@ def chain_mass_stiffness(body: BodyConfig) -> tuple[np.ndarray, np.ndarray]:
 
 
 @lru_cache(maxsize=64)
-def mode_frequencies_hz(body: BodyConfig) -> np.ndarray:
+def mode_frequencies_hz(body: BodyConfig) -> tuple[float, ...]:
     """Natural frequencies [Hz] of the undamped chain about the straight pose, ascending.
 
     The omegas of K v = omega^2 M v (``chain_mass_stiffness``; the stiffer principal plane when
@@ -358,9 +358,10 @@ def mode_frequencies_hz(body: BodyConfig) -> np.ndarray:
     mass_m, k = chain_mass_stiffness(body)
     ci = np.linalg.inv(np.linalg.cholesky(mass_m))
     w2 = np.linalg.eigvalsh(ci @ k @ ci.T)
-    return np.sqrt(np.clip(w2, 0.0, None)) / (2 * math.pi)
+    # a tuple: the result is cached, so it must not be mutable
+    return tuple(float(f) for f in np.sqrt(np.clip(w2, 0.0, None)) / (2 * math.pi))
 
 
 def fastest_mode_hz(body: BodyConfig) -> float:
     """Highest natural frequency [Hz] of the undamped chain (``mode_frequencies_hz``)."""
-    return float(mode_frequencies_hz(body).max())
+    return max(mode_frequencies_hz(body))
