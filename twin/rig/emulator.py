@@ -32,7 +32,7 @@ from typing import IO, Any
 from twin.plant import Command, InitialState, Plant
 from twin.rig import RigError, codec
 from twin.rig.framing import Deframer
-from twin.rig.realtime import enter_realtime
+from twin.rig.realtime import EMULATOR_FIFO_PRIORITY, enter_realtime
 from twin.rig.regulator import RegulatorConfig
 from twin.rig.safety import MODE_VALVES, U32, RigCore, RigState, format_sensor_line
 
@@ -369,7 +369,9 @@ def emulate(
     """Open a pty, announce its path (default: one line on stdout), serve until done."""
     return serve_on_pty(
         plant_factory, lambda plant, master: VirtualRig(plant, cfg, master), announce,
-        lambda: enter_realtime("twin emulate", enabled=cfg.realtime),
+        lambda: enter_realtime(
+            "twin emulate", enabled=cfg.realtime, priority=EMULATOR_FIFO_PRIORITY
+        ),
     )  # fmt: skip
 
 

@@ -116,6 +116,7 @@ class RigPlant:
         self._errors: deque[tuple[float, int, int]] = deque([(time.perf_counter(), 0, 0)])
         self._last_tx: float | None = None
         self._gaps: list[float] = []
+        self._worst_gap = (0.0, 0.0)  # (gap s, perf_counter at its end): to find it in a trace
         self._rt: RealtimeGrant | None = None
         self.end_sequence: dict[str, Any] | None = None
         self.overruns = 0
@@ -249,6 +250,7 @@ class RigPlant:
             "lateness_p99_s": float(np.percentile(lat, 99)),
             "lateness_max_s": float(lat.max()),
             "max_command_gap_s": float(max(self._gaps)) if self._gaps else 0.0,
+            "max_command_gap_end_s": self._worst_gap[1],
             "command_gap_p99_s": float(np.percentile(self._gaps, 99)) if self._gaps else 0.0,
             "error_window_s": self.error_window_s,
             "log_queue_high_water": getattr(self.log, "queue_high_water", None),
@@ -284,7 +286,10 @@ class RigPlant:
         c = self._command
         now = time.perf_counter()
         if self._armed and self._last_tx is not None:
-            self._gaps.append(now - self._last_tx)
+            gap = now - self._last_tx
+            self._gaps.append(gap)
+            if gap > self._worst_gap[0]:
+                self._worst_gap = (gap, now)
         self._last_tx = now
         try:
             if self.onboard_ref is not None:

@@ -1,0 +1,55 @@
+"""Real-time scheduling is granted to the loop's process only, and fully given back.
+
+Run in a child process so that the test runner itself is never made real-time. Checked against
+what the kernel reports (``os.sched_getscheduler`` per thread in /proc/self/task), not against
+the grant's own bookkeeping.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+from test_rig_support import ROOT, env
+
+CHILD = textwrap.dedent(
+    """
+    import json, os, subprocess, sys, threading, time
+    from twin.rig.realtime import enter_realtime
+    def policies():
+        return {int(t): os.sched_getscheduler(int(t)) & ~os.SCHED_RESET_ON_FORK
+                for t in os.listdir("/proc/self/task")}
+    stop = threading.Event()
+    early = threading.Thread(target=stop.wait); early.start()
+    before = policies()
+    grant = enter_realtime("test", [early.native_id])
+    during = policies()
+    child = subprocess.run([sys.executable, "-c", "import os; print(os.sched_getscheduler(0))"],
+                           capture_output=True, text=True).stdout.strip()
+    late = threading.Thread(target=stop.wait); late.start()
+    grant.release()
+    after = policies()
+    stop.set(); early.join(); late.join()
+    print(json.dumps({"line": grant.line, "before": before, "during": during, "child": int(child),
+                      "after": after, "fifo": os.SCHED_FIFO, "other": os.SCHED_OTHER}))
+    """
+)
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="Linux scheduling API")
+def test_release_puts_every_thread_back_and_children_never_inherit() -> None:
+    out = subprocess.run([sys.executable, "-c", CHILD], capture_output=True, text=True,
+                         env=env(), cwd=ROOT, timeout=60)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    r = json.loads(out.stdout)
+    assert set(r["before"].values()) == {r["other"]}
+    if "SCHED_FIFO" not in r["line"]:
+        pytest.skip(f"SCHED_FIFO not granted here: {r['line']}")
+    assert set(r["during"].values()) == {r["fifo"]}, r["during"]  # every thread, main included
+    assert r["child"] == r["other"]  # a child process starts at normal priority
+    # every thread back at normal priority, the main thread and one started after the grant too
+    assert set(r["after"].values()) == {r["other"]}, r["after"]
