@@ -53,3 +53,39 @@ def test_release_puts_every_thread_back_and_children_never_inherit() -> None:
     assert r["child"] == r["other"]  # a child process starts at normal priority
     # every thread back at normal priority, the main thread and one started after the grant too
     assert set(r["after"].values()) == {r["other"]}, r["after"]
+
+
+REFUSED_HALFWAY = textwrap.dedent(
+    """
+    import gc, json, os, threading
+    from twin.rig import realtime
+    real, calls = os.sched_setscheduler, []
+    def refuse_second(tid, policy, param):
+        calls.append(tid)
+        if len(calls) == 2 and policy & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO:
+            raise PermissionError(1, "Operation not permitted")
+        return real(tid, policy, param)
+    os.sched_setscheduler = refuse_second
+    stop = threading.Event()
+    t = threading.Thread(target=stop.wait); t.start()
+    grant = realtime.enter_realtime("test", [t.native_id])
+    pol = {int(x): os.sched_getscheduler(int(x)) & ~os.SCHED_RESET_ON_FORK
+           for x in os.listdir("/proc/self/task")}
+    print(json.dumps({"line": grant.line, "policies": pol, "gc_enabled": gc.isenabled(),
+                      "other": os.SCHED_OTHER}))
+    stop.set(); t.join()
+    """
+)
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="Linux scheduling API")
+def test_refused_halfway_puts_the_switched_threads_back_and_keeps_gc_frozen() -> None:
+    out = subprocess.run([sys.executable, "-c", REFUSED_HALFWAY], capture_output=True, text=True,
+                         env=env(), cwd=ROOT, timeout=60)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    r = json.loads(out.stdout)
+    if "not permitted" not in r["line"]:
+        pytest.skip(f"SCHED_FIFO refused at the first thread here: {r['line']}")
+    assert set(r["policies"].values()) == {r["other"]}, r  # the first thread went back
+    assert not r["gc_enabled"]  # the loop still runs without GC pauses
+    assert "SCHED_FIFO" not in r["line"].split(";")[0]

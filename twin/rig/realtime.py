@@ -55,20 +55,24 @@ class RealtimeGrant:
         """Back to normal scheduling (design work after a run must not run real-time) and
         re-enable the garbage collector. Every thread of the process is put back, also one
         started after :func:`enter_realtime` (it gets the calling thread's old policy)."""
-        if self._before:
-            for tid in sorted(set(self._before) | set(_process_threads())):
-                policy, prio = self._before.get(tid, self._default)
-                try:
-                    if os.sched_getscheduler(tid) & ~_RESET_ON_FORK != policy:
-                        os.sched_setscheduler(tid, policy, os.sched_param(prio))
-                except OSError:  # the thread has ended
-                    pass
-            self._before.clear()
+        self._restore_scheduling()
         if self.gc_frozen:
             gc.unfreeze()
             if self._gc_was_enabled:
                 gc.enable()
             self.gc_frozen = False
+
+    def _restore_scheduling(self) -> None:
+        if not self._before:
+            return
+        for tid in sorted(set(self._before) | set(_process_threads())):
+            policy, prio = self._before.get(tid, self._default)
+            try:
+                if os.sched_getscheduler(tid) & ~_RESET_ON_FORK != policy & ~_RESET_ON_FORK:
+                    os.sched_setscheduler(tid, policy, os.sched_param(prio))
+            except OSError:  # the thread has ended
+                pass
+        self._before.clear()
 
 
 _RESET_ON_FORK = getattr(os, "SCHED_RESET_ON_FORK", 0)
@@ -92,7 +96,7 @@ def _schedule(tids: list[int], grant: RealtimeGrant, fifo: bool = True,
             grant.scheduling = f"SCHED_FIFO priority {priority}"
             return
         except (OSError, AttributeError) as exc:
-            grant.release()  # the threads already switched go back
+            grant._restore_scheduling()  # the threads already switched go back; GC stays frozen
             grant.notes.append(f"SCHED_FIFO not permitted: {exc.strerror or exc}")
     try:
         before = os.nice(0)
