@@ -40,12 +40,17 @@ CHILD = textwrap.dedent(
 )
 
 
-@pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="Linux scheduling API")
-def test_release_puts_every_thread_back_and_children_never_inherit() -> None:
-    out = subprocess.run([sys.executable, "-c", CHILD], capture_output=True, text=True,
+def run_child(code: str) -> dict:
+    """Run ``code`` in a fresh interpreter; the JSON object it prints."""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          env=env(), cwd=ROOT, timeout=60)  # fmt: skip
     assert out.returncode == 0, out.stderr
-    r = json.loads(out.stdout)
+    return json.loads(out.stdout)
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="Linux scheduling API")
+def test_release_puts_every_thread_back_and_children_never_inherit() -> None:
+    r = run_child(CHILD)
     assert set(r["before"].values()) == {r["other"]}
     if "SCHED_FIFO" not in r["line"]:
         pytest.skip(f"SCHED_FIFO not granted here: {r['line']}")
@@ -80,10 +85,7 @@ REFUSED_HALFWAY = textwrap.dedent(
 
 @pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="Linux scheduling API")
 def test_refused_halfway_puts_the_switched_threads_back_and_keeps_gc_frozen() -> None:
-    out = subprocess.run([sys.executable, "-c", REFUSED_HALFWAY], capture_output=True, text=True,
-                         env=env(), cwd=ROOT, timeout=60)  # fmt: skip
-    assert out.returncode == 0, out.stderr
-    r = json.loads(out.stdout)
+    r = run_child(REFUSED_HALFWAY)
     if "not permitted" not in r["line"]:
         pytest.skip(f"SCHED_FIFO refused at the first thread here: {r['line']}")
     assert set(r["policies"].values()) == {r["other"]}, r  # the first thread went back

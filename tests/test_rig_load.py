@@ -115,8 +115,8 @@ def test_host_loop_survives_cpu_and_fsync_load(tmp_path: Path) -> None:
         assert status["status"] == "completed", (status["reason"], s)
         assert status["rows"] == periods  # one row per step, logged before the step
         # the board's watchdog deadline, measured by the host itself
-        canary = canary_log.read_text() if canary_log.exists() else ""
-        assert 0 < s["max_command_gap_s"] < 0.1, (s, {"canary gaps (end, s)": canary})
+        seen = canary_log.read_text() if canary_log.exists() else ""
+        assert 0 < s["max_command_gap_s"] < 0.1, (s, {"canary gaps (end, s)": seen})
         assert s["end_sequence"]["exhaust_all"] == s["end_sequence"]["disarm"] == "confirmed"
 
 

@@ -249,7 +249,7 @@ class RigPlant:
             "lateness_median_s": float(np.median(lat)),
             "lateness_p99_s": float(np.percentile(lat, 99)),
             "lateness_max_s": float(lat.max()),
-            "max_command_gap_s": float(max(self._gaps)) if self._gaps else 0.0,
+            "max_command_gap_s": self._worst_gap[0],
             "max_command_gap_end_s": self._worst_gap[1],
             "command_gap_p99_s": float(np.percentile(self._gaps, 99)) if self._gaps else 0.0,
             "error_window_s": self.error_window_s,

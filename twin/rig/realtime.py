@@ -24,6 +24,7 @@ FIFO_PRIORITY = 10  # low among real-time priorities: above every normal process
 # preempt each other).
 EMULATOR_FIFO_PRIORITY = FIFO_PRIORITY - 1
 NICE_BOOST = -10
+_RESET_ON_FORK = getattr(os, "SCHED_RESET_ON_FORK", 0)  # children start at normal priority
 MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4  # <sys/mman.h> on Linux
 
 
@@ -73,9 +74,6 @@ class RealtimeGrant:
             except OSError:  # the thread has ended
                 pass
         self._before.clear()
-
-
-_RESET_ON_FORK = getattr(os, "SCHED_RESET_ON_FORK", 0)
 
 
 def _schedule(tids: list[int], grant: RealtimeGrant, fifo: bool = True,
