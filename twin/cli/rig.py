@@ -188,24 +188,15 @@ def add_emulate_arguments(parser: argparse.ArgumentParser) -> None:
     f.add_argument("--event-log", default=None, help="append JSON lines of commands and trips")
 
 
-def _int16(name: str, value: float, scale: float) -> int:
-    v = round(value * scale)
-    if not 0 <= v <= 32767:
-        raise RigError(f"{name} = {value}; allowed: 0..{32767 / scale:g}")
-    return v
+INT16_MAX, UINT16_MAX = 32767, 65535
 
 
-def _us(name: str, value_ms: float, lo: int, hi: int = 65535) -> int:
-    v = round(value_ms * 1e3) if math.isfinite(value_ms) else -1
+def _board_units(name: str, value: float, scale: float, lo: int, hi: int, unit: str = "") -> int:
+    """``round(value * scale)``, the board's integer for a flag given in edge units, checked
+    against lo..hi (board units); a non-finite value is out of range."""
+    v = round(value * scale) if math.isfinite(value) else lo - 1
     if not lo <= v <= hi:
-        raise RigError(f"{name} = {value_ms}; allowed: {lo / 1e3:g}..{hi / 1e3:g} ms")
-    return v
-
-
-def _supply(kpa: float) -> int:
-    v = round(kpa * 100) if math.isfinite(kpa) else 0
-    if not 1 <= v <= 32767:
-        raise RigError(f"--supply-kpa = {kpa}; allowed: 0.01..327.67")
+        raise RigError(f"{name} = {value}; allowed: {lo / scale:g}..{hi / scale:g}{unit}")
     return v
 
 
@@ -217,9 +208,13 @@ def emulator_config(args: argparse.Namespace) -> EmulatorConfig:
         pressure_fitted=args.pressure_sensors,
         watchdog_ms=args.watchdog_ms,
         link_timeout_ms=args.link_timeout_ms,
-        angle_limit_cdeg=_int16("--angle-limit-deg", args.angle_limit_deg, 100),
-        max_pressure_dapa=_int16("--max-pressure-kpa", args.max_pressure_kpa, 100),
-        pressure_band_dapa=_int16("--pressure-band-kpa", args.pressure_band_kpa, 100),
+        angle_limit_cdeg=_board_units("--angle-limit-deg", args.angle_limit_deg, 100, 0, INT16_MAX),
+        max_pressure_dapa=_board_units(
+            "--max-pressure-kpa", args.max_pressure_kpa, 100, 0, INT16_MAX
+        ),
+        pressure_band_dapa=_board_units(
+            "--pressure-band-kpa", args.pressure_band_kpa, 100, 0, INT16_MAX
+        ),
     )
     return EmulatorConfig(
         caps=caps,
@@ -237,10 +232,16 @@ def emulator_config(args: argparse.Namespace) -> EmulatorConfig:
         event_log=args.event_log,
         regulator=args.regulator,
         valve_model=RegulatorConfig(
-            dead_time_us=_us("--valve-dead-time-ms", args.valve_dead_time_ms, 0),
-            fill_time_us=_us("--valve-fill-time-ms", args.valve_fill_time_ms, 1, TAU_MAX_US),
-            vent_time_us=_us("--valve-vent-time-ms", args.valve_vent_time_ms, 1, TAU_MAX_US),
-            supply_dapa=_supply(args.supply_kpa),
+            dead_time_us=_board_units(
+                "--valve-dead-time-ms", args.valve_dead_time_ms, 1e3, 0, UINT16_MAX, " ms"
+            ),
+            fill_time_us=_board_units(
+                "--valve-fill-time-ms", args.valve_fill_time_ms, 1e3, 1, TAU_MAX_US, " ms"
+            ),
+            vent_time_us=_board_units(
+                "--valve-vent-time-ms", args.valve_vent_time_ms, 1e3, 1, TAU_MAX_US, " ms"
+            ),
+            supply_dapa=_board_units("--supply-kpa", args.supply_kpa, 100, 1, INT16_MAX),
         ),
         realtime=not args.no_realtime,
     )
@@ -265,11 +266,11 @@ def _with_controller_check(cfg: EmulatorConfig) -> EmulatorConfig:
 
 def run_emulate(args: argparse.Namespace, plant_factory: Callable[[], Plant] | None = None) -> int:
     """``twin emulate``: print the pty path on stdout, serve until Ctrl-C; returns exit code."""
-    if args.firmware is not None:
-        from twin.cli.rig_firmware import run_firmware_emulate
-
-        return run_firmware_emulate(args, emulator_config, plant_factory)
     try:
+        if args.firmware is not None:
+            from twin.cli.rig_firmware import run_firmware_emulate
+
+            return run_firmware_emulate(args, emulator_config, plant_factory)
         cfg = _with_controller_check(emulator_config(args))
         factory = plant_factory or resolve_plant_factory(
             args.plant, args.plant_config, args.regulator

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import signal
-import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -70,20 +69,15 @@ def run_firmware_emulate(
     config: Callable[[argparse.Namespace], object],
     plant_factory: Callable[[], Plant] | None = None,
 ) -> int:
-    """Serve the firmware on a pty until the duration, a disconnect or SIGINT / SIGTERM."""
+    """Serve the firmware on a pty until the duration, a disconnect or SIGINT / SIGTERM (which
+    raise KeyboardInterrupt); raises :class:`RigError` for a bad flag (``run_emulate`` says it)."""
     from twin.rig.emulator import resolve_plant_factory
     from twin.rig.firmware_emulator import emulate_firmware
 
     # SIGINT too: a shell's background job inherits it ignored, and Python then keeps it so
     signal.signal(signal.SIGTERM, _interrupt)
     signal.signal(signal.SIGINT, _interrupt)
-    try:
-        elf = firmware_image(args)
-        cfg = config(args)
-        factory = plant_factory or resolve_plant_factory(args.plant, args.plant_config)
-        return emulate_firmware(factory, cfg, elf)  # type: ignore[arg-type]
-    except RigError as exc:
-        print(f"twin emulate: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        return 0
+    elf = firmware_image(args)
+    cfg = config(args)
+    factory = plant_factory or resolve_plant_factory(args.plant, args.plant_config)
+    return emulate_firmware(factory, cfg, elf)  # type: ignore[arg-type]

@@ -96,16 +96,16 @@ def _rk4_limit_s(body: BodyConfig) -> float:
         root = complex(half * half - w * w) ** 0.5
         for lam in (-half + root, -half - root):
             lo, hi = 0.0, 3.0 / abs(lam)  # RK4's region lies within |z| < 3
-
-            def stable(h: float, lam: complex = lam) -> bool:
-                z = h * lam
-                return abs(1 + z + z * z / 2 + z**3 / 6 + z**4 / 24) <= 1.0
-
             for _ in range(60):
                 mid = 0.5 * (lo + hi)
-                lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+                lo, hi = (mid, hi) if _rk4_growth(mid * lam) <= 1.0 else (lo, mid)
             limit = min(limit, lo)
     return limit
+
+
+def _rk4_growth(z: complex) -> float:
+    """|R(z)| of RK4's stability function R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24."""
+    return abs(1 + z + z * z / 2 + z**3 / 6 + z**4 / 24)
 
 
 SECTIONS: dict[str, type] = {
