@@ -42,7 +42,7 @@ def test_every_pascal_and_radian_field_is_covered():
 @pytest.mark.parametrize(("section", "name", "unit", "default"), UNIT_FIELDS)
 def test_edge_flag_converts_to_si(section, name, unit, default):
     factor = _expected_factor(unit)
-    si = 0.9 * default if default else 0.01 * factor  # in range: near the default, or small
+    si = 0.9 * default if default else 1e-6 * factor  # in range: near the default, or small
     edge_value = si / factor
     base = name[: -len("_pa")] + "_kpa" if name.endswith("_pa") else name[: -len("_rad")] + "_deg"
     flag = "--" + base.replace("_", "-")

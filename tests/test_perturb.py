@@ -25,9 +25,9 @@ def test_absolute_value_in_si_and_unique_field_name() -> None:
     assert cfg.pneumatics.supply_pressure_pa == 36000.0
 
 
-def test_combined_on_one_key_compounds_in_order() -> None:
-    cfg = perturbed(NOM, parse_all(["damping=+10%", "body.damping_beta_s=+10%"]))
-    assert cfg.body.damping_beta_s == pytest.approx(1.21 * NOM.body.damping_beta_s, rel=1e-12)
+def test_one_key_twice_is_refused_not_compounded() -> None:
+    with pytest.raises(ConfigError, match=r"damping=\+10%.*body.damping_beta_s=\+10%"):
+        parse_all(["damping=+10%", "body.damping_beta_s=+10%"])
 
 
 def test_alias_for_both_conductances() -> None:

@@ -72,10 +72,11 @@ GEOMETRIES = {
 def test_f1_converges_to_the_beam_reference(name, shear):
     errors = []
     for n in (3, 5, 10):
-        # a step well inside the stability limit of the stiffest geometry (the config checks it)
+        # a step well inside the stability limit of the stiffest geometry (the config checks it);
+        # gravity off: the slender body could not stand under it (buckling margin 0.1)
         cfg = TwinConfig(
             body=replace(GEOMETRIES[name], n_segments=n, shear=shear),
-            sim=SimConfig(physics_dt_s=2e-4),
+            sim=SimConfig(physics_dt_s=2e-4, gravity=False),
         )
         f = mujoco_frequencies_hz(cfg, gravity=False, count=1)[0]
         ref = natural_frequencies_hz(beam_spec(cfg), 1)[0]

@@ -15,7 +15,7 @@ from twin.physics.config import BodyConfig, ConfigError, SimConfig, TwinConfig, 
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"length_m": -0.1}, r"body\.length_m = -0\.1 m; allowed: > 0 m"),
+        ({"length_m": -0.1}, r"body\.length_m = -0\.1 m; allowed: > 0 and <= 1 m"),
         ({"length_m": 0.0}, r"body\.length_m = 0 m; allowed: > 0"),
         ({"youngs_modulus_pa": 0.0}, r"body\.youngs_modulus_pa = 0 Pa; allowed: > 0"),
         ({"plate_mass_kg": -1e-3}, r"body\.plate_mass_kg = -0\.001 kg; allowed: >= 0"),
@@ -76,7 +76,7 @@ def test_toml_errors_are_one_line(tmp_path):
 @pytest.mark.parametrize(
     ("argv", "fragment"),
     [
-        (["model", "--length-m", "-0.1"], "body.length_m = -0.1 m; allowed: > 0 m"),
+        (["model", "--length-m", "-0.1"], "body.length_m = -0.1 m; allowed: > 0 and <= 1 m"),
         (["model", "--n-segments", "1"], "body.n_segments = 1; allowed: >= 2"),
         (["model", "--set", "body.colour=red"], "unknown config key 'body.colour'"),
         (["simulate", "--physics-dt-s", "0.0015"], "not an integer multiple"),

@@ -20,6 +20,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from twin.cli.args import out_dir, port, refuse_with, workers
 from twin.cli.config import add_config_arguments, config_from_args
 from twin.cli.output import print_json, progress, say
 from twin.cli.runfolder import new_run_dir
@@ -93,8 +94,8 @@ def _calibrate(args: argparse.Namespace) -> int:
     from twin.calibration import CalibrationError, calibrate, load_log
 
     base = config_from_args(args)
+    refuse_with(args, "data", ("cycles",), "--cycles is what --rig records")
     _positive_int("--starts", args.starts, 1, 20)
-    _positive_int("--workers", args.workers, 1, 64)
     _positive_int("--cycles", args.cycles, 2, 100)
     if not 0.1 <= args.fit_fraction <= 0.9:
         raise _error(f"--fit-fraction = {args.fit_fraction}; allowed: 0.1 to 0.9")
@@ -151,7 +152,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     src = p.add_argument_group("data").add_mutually_exclusive_group(required=True)
     src.add_argument("--data", metavar="LOG.csv", help="a softtwin run log (rig or twin)")
     src.add_argument(
-        "--rig", metavar="PORT", help="record the paper's cycles on the rig at PORT first"
+        "--rig", type=port, metavar="PORT", help="record the paper's cycles on the rig at PORT first"
     )
     g = p.add_argument_group("calibration")
     g.add_argument(
@@ -170,11 +171,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     g.add_argument("--starts", type=int, default=3, help="local solves (default 3)")
     g.add_argument("--seed", type=int, default=0, help="seed of the extra start points")
-    g.add_argument("--workers", type=int, default=2, help="processes for the Jacobian (2)")
+    g.add_argument("--workers", type=workers, default=2, help="processes for the Jacobian (2)")
     g.add_argument("--max-nfev", type=int, default=30, help="evaluations per start (30)")
     g.add_argument("--fit-fraction", type=float, default=0.7, help="cycles fitted (0.7)")
     g.add_argument("--cycles", type=int, default=10, help="cycles recorded with --rig (10)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
-    p.add_argument("--out", metavar="DIR", help="run folder (default: runs/calibrate-<UTC time>)")
+    p.add_argument("--out", type=out_dir, metavar="DIR", help="run folder (default: runs/calibrate-<UTC time>)")
     p.add_argument("--no-rrd", action="store_true", help="do not write calibration.rrd")
     p.set_defaults(handler=cmd_calibrate)

@@ -8,7 +8,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from twin.cli.args import add_config_arguments, add_controller_arguments, add_output_arguments
+from twin.cli.args import (
+    add_config_arguments,
+    add_controller_arguments,
+    add_output_arguments,
+    port,
+)
 from twin.cli.config import config_from_args
 from twin.cli.control_args import add_perturb_argument, add_smc_argument
 from twin.cli.errors import UserError
@@ -249,7 +254,7 @@ def register_simulate(sub: argparse._SubParsersAction) -> None:
     add_perturb_argument(p)
     add_smc_argument(p)
     p.add_argument(
-        "--rig", metavar="PORT", help="run on the serial rig at PORT instead of the twin"
+        "--rig", type=port, metavar="PORT", help="run on the serial rig at PORT instead of the twin"
     )
     p.add_argument(
         "--live",

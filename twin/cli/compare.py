@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from twin.cli.args import add_config_arguments, add_output_arguments
+from twin.cli.args import add_config_arguments, add_output_arguments, port
 from twin.cli.config import config_from_args
 from twin.cli.control_args import (
     add_perturb_argument,
@@ -225,7 +225,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_output_arguments(p)
     add_perturb_argument(p)
     add_smc_argument(p)
-    p.add_argument("--rig", metavar="PORT", help="run the same controllers on the rig at PORT")
+    p.add_argument("--rig", type=port, metavar="PORT", help="run the same controllers on the rig at PORT")
     from twin.cli.commands import add_on_board_arguments
 
     add_on_board_arguments(p)

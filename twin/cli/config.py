@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import math
 import re
-from dataclasses import MISSING, fields
+from dataclasses import MISSING, dataclass, fields, replace
 from typing import Any
 
 from twin.physics.config import (
@@ -20,8 +20,9 @@ from twin.physics.config import (
     ConfigError,
     TwinConfig,
     all_keys,
-    load_config,
     preset,
+    read_toml,
+    resolve_key,
 )
 
 
@@ -34,14 +35,26 @@ def _bool(text: str) -> bool:
     raise argparse.ArgumentTypeError(f"{text!r} is not a boolean; allowed: true or false")
 
 
+class _TypedFloat(float):
+    """A float that remembers the text it was parsed from (error messages quote the user)."""
+
+    text: str
+
+
+class _TypedInt(int):
+    text: str
+
+
 def _number(kind: type):
     def parse(text: str) -> Any:
         try:
-            return kind(text) if kind is int else float(text)
+            value = _TypedInt(text) if kind is int else _TypedFloat(text)
         except ValueError:
             raise argparse.ArgumentTypeError(
                 f"{text!r} is not {'an integer' if kind is int else 'a number'}"
             ) from None
+        value.text = text
+        return value
 
     return parse
 
@@ -154,42 +167,107 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
                 )
 
 
-def config_from_args(args: argparse.Namespace) -> TwinConfig:
-    """The config the flags describe (raises ConfigError with a one-line message)."""
+@dataclass(frozen=True)
+class Input:
+    """One thing the user typed that sets a config key."""
+
+    key: str  # "section.name"
+    value: Any  # SI
+    text: str  # as typed: "--youngs-modulus-kpa 69", "--set body.length_m=0.12", "f.toml: ..."
+
+
+def config_inputs(args: argparse.Namespace) -> tuple[TwinConfig, str | None, list[Input]]:
+    """(preset, TOML name, every input that sets a key), each key once.
+
+    Precedence, lowest first: ``--preset``, then ``--config FILE.toml``, then the command line
+    (``--set`` and the per-field flags, equal rank). A key set twice on the command line (a flag
+    and a ``--set``, two ``--set``, a field's SI and kPa/deg flags) is an error naming both,
+    whatever the values: nothing the user typed is dropped.
+    """
     cfg = preset(args.preset)
+    inputs: dict[str, Input] = {}
+    name = None
     if args.config:
         try:
-            cfg = load_config(args.config, base=cfg)
+            name, file_values = read_toml(args.config)
         except (OSError, UnicodeDecodeError) as exc:
             what = "is not a text file" if isinstance(exc, UnicodeDecodeError) else exc.strerror
             raise ConfigError(f"--config {args.config!r}: {what}; allowed: a TOML file") from None
-    overrides: dict[str, Any] = {}
-    given: dict[str, str] = {}  # config key -> the flag that set it
+        for key, value in file_values.items():
+            section, field_name = resolve_key(key)
+            full = f"{section}.{field_name}"
+            inputs[full] = Input(full, value, f"{args.config}: [{section}] {field_name} = {value!r}")
+    from_command_line: dict[str, Input] = {}
+
+    def add(key: str, value: Any, text: str) -> None:
+        section, field_name = resolve_key(key)
+        full = f"{section}.{field_name}"
+        if full in from_command_line:
+            raise ConfigError(
+                f"{from_command_line[full].text} and {text} both given (each sets {full});"
+                " allowed: one of them"
+            )
+        from_command_line[full] = Input(full, value, text)
+
     for item in args.set:
         if "=" not in item:
             raise ConfigError(f"--set {item!r}; allowed: KEY=VALUE, e.g. body.length_m=0.12")
         key, text = item.split("=", 1)
-        overrides[key.strip()] = parse_value(text.strip())
+        try:
+            add(key.strip(), parse_value(text.strip()), f"--set {item}")
+        except ConfigError as exc:
+            if str(exc).startswith("--set"):
+                raise
+            raise ConfigError(f"--set {item}: {exc}", exc.keys) from None
     for dest, value in sorted(vars(args).items()):
         if value is None or not dest.startswith(("cfg__", "cfgx__")):
             continue
         parts = dest.split("__")
-        section, name = parts[1], parts[2]
-        key = f"{section}.{name}"
+        section, field_name = parts[1], parts[2]
         if dest.startswith("cfg__"):
-            flag = "--" + name.replace("_", "-")
-            overrides[key] = value
+            flag = "--" + field_name.replace("_", "-")
+            si = float(value) if isinstance(value, float) else value
+            si = int(si) if isinstance(si, int) and not isinstance(si, bool) else si
         else:
-            edge = edge_unit(name, all_keys()[name][1].metadata.get("unit", ""))
+            edge = edge_unit(field_name, all_keys()[field_name][1].metadata.get("unit", ""))
             assert edge is not None
             flag = "--" + edge[0].replace("_", "-")
-            overrides[key] = value * edge[2]
-        if key in given:
-            raise ConfigError(
-                f"{given[key]} and {flag} both given ({key}); allowed: one of the two"
-            )
-        given[key] = flag
-    return cfg.with_overrides(overrides) if overrides else cfg
+            si = float(value) * edge[2] if math.isfinite(value) else float(value)
+        add(f"{section}.{field_name}", si, f"{flag} {_typed(value)}")
+    inputs.update(from_command_line)
+    return cfg, name, list(inputs.values())
+
+
+def _typed(value: Any) -> str:
+    if hasattr(value, "text"):
+        return value.text
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return str(value)
+
+
+def config_from_args(args: argparse.Namespace) -> TwinConfig:
+    """The config the flags describe (raises ConfigError with a one-line message).
+
+    A refused value is reported with what the user typed that set it (or the inputs a derived
+    limit depends on), then the config's own message.
+    """
+    cfg, name, inputs = config_inputs(args)
+    try:
+        out = cfg.with_overrides({i.key: i.value for i in inputs}) if inputs else cfg
+    except ConfigError as exc:
+        raise ConfigError(name_inputs(exc, inputs), exc.keys) from None
+    except (OverflowError, ZeroDivisionError) as exc:  # pragma: no cover - bounds prevent these
+        typed = "; ".join(i.text for i in inputs)
+        raise ConfigError(f"{typed}: out of range ({exc})") from None
+    return replace(out, name=name) if name else out
+
+
+def name_inputs(exc: ConfigError, inputs: list[Input]) -> str:
+    """``exc``'s message after the inputs among its keys the user typed (none: unchanged)."""
+    keys = set(exc.keys)
+    typed = [i.text for i in inputs if i.key in keys]
+    return f"{'; '.join(typed)}: {exc}" if typed else str(exc)
 
 
 def parse_value(text: str) -> Any:

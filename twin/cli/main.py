@@ -9,8 +9,12 @@ traceback; a run folder the command made is removed if it holds nothing, else ma
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
+import threading
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from twin import __version__
 from twin.cli.errors import UserError
@@ -65,6 +69,7 @@ def os_error_message(exc: OSError) -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     from twin.cli import calibrate, commands, compare, identify, rig, robustness, trajectory
+    from twin.cli.args import track_given
 
     parser = OneLineParser(
         prog="twin", description="softtwin: digital twin of a pneumatic six-chamber soft robot"
@@ -85,6 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
         if not p.description:
             p.description = helps.get(name)
         _document_defaults(p)
+        track_given(p)  # commands refuse options they would ignore (twin.cli.args.given)
     return parser
 
 
@@ -103,14 +109,85 @@ def _document_defaults(p: argparse.ArgumentParser) -> None:
         a.help += " (default: %(default)s)"
 
 
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM in the main process: unwinds like Ctrl-C, with the signal's name."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+_MAIN_PID = os.getpid()
+
+
+def _on_signal(signum: int, frame: object) -> None:
+    if os.getpid() != _MAIN_PID:  # a forked worker: die of the signal, quietly
+        signal.signal(signum, signal.SIG_DFL)
+        os.kill(os.getpid(), signum)
+        return
+    name = signal.Signals(signum).name
+    raise Interrupted(f"{name} (Ctrl-C)" if signum == signal.SIGINT else name)  # reason
+
+
+def _install_signal_handlers() -> dict[int, Any]:
+    """Our handlers for SIGINT and SIGTERM (main thread only); returns the previous ones."""
+    global _MAIN_PID
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    _MAIN_PID = os.getpid()
+    return {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _end_workers() -> None:
+    """Terminate the worker processes a command started (pools of calibrate, robustness...)."""
+    import multiprocessing
+
+    children = multiprocessing.active_children()
+    for child in children:
+        child.terminate()
+    for child in children:
+        child.join(timeout=5)
+        if child.is_alive():  # pragma: no cover - a worker that ignores SIGTERM
+            child.kill()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """The ``twin`` command (exit code). Ctrl-C or SIGTERM at any moment, start-up included,
+    ends in one line and exit code 130 (143 for SIGTERM), workers ended, the run folder marked
+    ``interrupted``."""
+    old = _install_signal_handlers()
+    command = "twin"
+    try:
+        parser = build_parser()
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as exc:  # --help, --version, or a one-line argument error
+            return int(exc.code or 0) if not isinstance(exc.code, str) else 2
+        command = f"twin {args.command}" if getattr(args, "command", None) else "twin"
+        return _run(parser, args)
+    except KeyboardInterrupt as exc:
+        reason = getattr(exc, "reason", "SIGINT (Ctrl-C)")
+        _end_workers()
+        _finish_interrupted(f"interrupted by {reason}")
+        print(f"{command}: interrupted by {reason}", file=sys.stderr)
+        return 143 if reason.startswith("SIGTERM") else 130
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+def _finish_interrupted(reason: str) -> None:
+    try:
+        from twin.cli import runfolder
+
+        runfolder.finish(False, reason, status="interrupted")
+    except Exception:  # pragma: no cover - interrupted while importing it
+        pass
+
+
+def _run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     from twin.cli import runfolder
 
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:  # --help, --version, or a one-line argument error
-        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     if not getattr(args, "handler", None):
         parser.print_help()
         return 2
@@ -121,9 +198,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         rc = int(args.handler(args) or 0)
         return rc
+    except KeyboardInterrupt:
+        msg = "interrupted"
+        raise
     except errors as exc:
+        if type(exc).__name__ == "SessionAborted":  # the rig session's SIGTERM
+            msg = "interrupted"
+            raise Interrupted("SIGTERM") from None
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-    except OSError as exc:  # a directory as a file, a read-only --out, a vanished port, ...
+    except OSError as exc:  # a directory as a file, a read-only --out, a full disk, ...
         msg = os_error_message(exc)
     except UnicodeDecodeError as exc:
         msg = f"not a text file ({exc.reason} at byte {exc.start})"
@@ -131,14 +214,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         msg = "out of memory; allowed: a shorter run (fewer samples)"
     except ValueError as exc:  # an input nobody foresaw: still one line, never a traceback
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-    except KeyboardInterrupt:
-        runfolder.finish(False, "interrupted")
-        print(f"twin {args.command}: interrupted", file=sys.stderr)
-        return 130
     finally:
         if not msg:
             runfolder.finish(rc in (0, 1), f"exit code {rc}")
     runfolder.finish(False, msg)
+    _end_workers()
     print(f"twin {args.command}: error: {msg}", file=sys.stderr)
     return 2
 

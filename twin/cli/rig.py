@@ -14,6 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from twin.cli.args import bounded_int
 from twin.plant import Plant
 from twin.rig import RigError, codec
 from twin.rig.emulator import EmulatorConfig, emulate, resolve_plant_factory
@@ -124,13 +125,13 @@ def add_emulate_arguments(parser: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--watchdog-ms",
-        type=int,
+        type=bounded_int(1, 65535),  # uint16 in the board's CAPS
         default=d.watchdog_ms,
         help="exhaust all this long after the last valid command [ms]",
     )
     g.add_argument(
         "--link-timeout-ms",
-        type=int,
+        type=bounded_int(1, 65535),  # uint16 in the board's CAPS
         default=d.link_timeout_ms,
         help="sensor link declared lost after this long without a sample [ms]",
     )

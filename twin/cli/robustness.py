@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from twin.cli.args import add_config_arguments, add_output_arguments
+from twin.cli.args import add_config_arguments, add_output_arguments, bounded_int, workers
 from twin.cli.config import config_from_args
 from twin.cli.control_args import (
     add_perturb_argument,
@@ -28,7 +28,6 @@ from twin.experiments import robustness as rb
 from twin.experiments.jobs import design
 from twin.experiments.perturb import describe_all, perturbed
 from twin.experiments.runlog import write_json
-from twin.physics.config import ConfigError
 
 
 def format_table(summary: dict[str, dict[str, Any]], draws: int) -> str:
@@ -59,6 +58,10 @@ def format_table(summary: dict[str, dict[str, Any]], draws: int) -> str:
     return "\n".join(lines)
 
 
+# more draws than this take hours on a workstation; the study's shares settle long before
+MAX_DRAWS = 100_000
+
+
 def write_csv(path: Path, rows: list[dict[str, Any]], draws: list[dict[str, Any]]) -> Path:
     """One line per (draw, controller): the draw's factors and the controller's metrics."""
     factors = {d["draw"]: d for d in draws}
@@ -72,10 +75,6 @@ def write_csv(path: Path, rows: list[dict[str, Any]], draws: list[dict[str, Any]
 
 def cmd_robustness(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
-    if args.draws < 1:
-        raise ConfigError(f"--draws {args.draws}; allowed: an integer >= 1")
-    if args.workers < 1:
-        raise ConfigError(f"--workers {args.workers}; allowed: an integer >= 1")
     nominal = config_from_args(args)
     perturbs = perturbations(args)
     base = perturbed(nominal, perturbs)  # the centre of the plant draws
@@ -160,9 +159,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_output_arguments(p)
     add_perturb_argument(p)
     add_smc_argument(p)
-    p.add_argument("--draws", type=int, default=50, metavar="N", help="plant draws (default 50)")
+    p.add_argument("--draws", type=bounded_int(1, MAX_DRAWS), default=50, metavar="N", help="plant draws (default 50)")
     p.add_argument("--seed", type=int, default=0, help="seed of the draws (default 0)")
-    p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    p.add_argument("--workers", type=workers, default=2, help="processes (default 2)")
     p.add_argument(
         "--sensor",
         choices=rb.SENSORS,

@@ -6,8 +6,8 @@ Layout of ``runs/<command>-<UTC time>/`` (or ``--out DIR``):
 - ``metrics.json``: the deactuation metrics (names from ``twin.experiments.metrics``) and run facts;
 - ``config.toml``: the full config used (``twin simulate --config`` reads it back);
 - ``run.rrd``: the Rerun recording (``twin view`` opens it);
-- ``status.json``: ``running`` while the command works, then ``completed`` or ``failed`` (with the
-  reason). A command that fails before writing anything leaves no folder behind.
+- ``status.json``: ``running`` while the command works, then ``completed``, ``failed`` or
+  ``interrupted`` (SIGINT, SIGTERM), with the reason. A command that fails before writing anything leaves no folder behind.
 
 ``twin.cli.main`` opens a session per command (:func:`begin`, :func:`finish`), so every command
 that calls :func:`new_run_dir` gets the rules: ``--out`` into a non-empty folder is refused unless
@@ -60,8 +60,9 @@ def _has_results(folder: Path) -> bool:
     return any(p.is_file() and p.name != STATUS_FILE for p in folder.rglob("*"))
 
 
-def finish(ok: bool, reason: str = "") -> None:
-    """End the command: mark its folders completed, or failed (removed if they hold nothing)."""
+def finish(ok: bool, reason: str = "", status: str = "failed") -> None:
+    """End the command: mark its folders completed, or ``status`` (failed, interrupted) with the
+    reason (a folder that holds nothing is removed)."""
     for folder, existed, top in _SESSION.created:
         if not folder.is_dir():
             continue
@@ -72,7 +73,7 @@ def finish(ok: bool, reason: str = "") -> None:
                 shutil.rmtree(folder, ignore_errors=True)
                 _remove_empty_parents(folder, top)
             else:
-                _write_status(folder, "failed", reason=reason)
+                _write_status(folder, status, reason=reason)
         except OSError:  # a read-only folder: the error already went to the user
             pass
     _SESSION.created = []

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from twin.cli.args import add_config_arguments, add_output_arguments
+from twin.cli.args import add_config_arguments, add_output_arguments, port
 from twin.cli.commands import controller_design, open_plant
 from twin.cli.config import chamber_index, config_from_args
 from twin.cli.output import print_json, say, track_plant
@@ -108,5 +108,5 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--b", type=float, default=25.0, help="impedance b [1/s] (default 25)")
     p.add_argument("--k", type=float, default=500.0, help="impedance k_bar [1/s^2] (default 500)")
     p.add_argument("--model", metavar="ARX.json", help="ARX model (default: identify on the twin)")
-    p.add_argument("--rig", metavar="PORT", help="run on the serial rig at PORT")
+    p.add_argument("--rig", type=port, metavar="PORT", help="run on the serial rig at PORT")
     p.set_defaults(handler=cmd_trajectory)

@@ -8,8 +8,7 @@ A perturbation changes only the plant a controller runs on; the design twin stay
 - the short names of earlier releases stay as aliases: ``youngs_modulus``, ``damping``,
   ``plate_mass``, ``conductances`` (both valve conductances), ``supply``, ``valve_delay``.
 
-Several perturbations combine in one run (applied in order; two on one key: the later one acts
-on the already perturbed value). The result is checked against the config's ranges (a
+Several perturbations of different keys combine in one run; the same key twice is refused. The result is checked against the config's ranges (a
 ``ConfigError`` names the key, its value and the allowed range). Standard library only.
 """
 
@@ -85,8 +84,20 @@ def parse_perturbation(text: str) -> list[Perturbation]:
 
 
 def parse_all(texts: list[str] | None) -> list[Perturbation]:
-    """Every ``--perturb`` argument, in order."""
-    return [p for t in (texts or []) for p in parse_perturbation(t)]
+    """Every ``--perturb`` argument, in order; a key perturbed twice is an error naming both
+    (two changes of one key would compound, -20 % then +20 % giving -4 %, not what was meant)."""
+    out: list[Perturbation] = []
+    by_key: dict[str, str] = {}
+    for t in texts or []:
+        for p in parse_perturbation(t):
+            if p.key in by_key:
+                raise ConfigError(
+                    f"--perturb {by_key[p.key]} and --perturb {t} both change {p.key};"
+                    " allowed: one perturbation per key"
+                )
+            by_key[p.key] = t
+            out.append(p)
+    return out
 
 
 def perturbed(cfg: TwinConfig, perturbations: list[Perturbation]) -> TwinConfig:

@@ -140,3 +140,46 @@ def euler_bernoulli_tip_mass_f1_hz(
     bl = brentq(g, 0.3, 1.8751041 + 1e-9, xtol=1e-14)
     beta = bl / length_m
     return beta**2 * math.sqrt(ei / rho_a) / (2 * math.pi)
+
+
+GREENHILL_QL3_EI = 7.837347  # (q L^3 / EI) at which a clamped column buckles under its own weight
+
+
+def column_buckling_factor(
+    length_m: float, ei_nm2: float, weight_per_length_n_m: float, tip_weight_n: float
+) -> float:
+    """Load factor at which an upright clamped-free column buckles under its weight (closed form).
+
+    Small deflection slope theta(s), s from the clamp: EI theta'' + (P + q (L - s)) theta = 0,
+    theta(0) = 0 (clamped), theta'(L) = 0 (no moment at the free end), q the weight per length,
+    P the tip weight. With x = L - s + P / q it is Airy's equation theta'' = -(q / EI) x theta,
+    theta = a Ai(-alpha x) + b Bi(-alpha x), alpha = (lambda q / EI)^(1/3), and the two
+    conditions give Ai'(z_c) Bi(z_0) - Bi'(z_c) Ai(z_0) = 0 with z_c = -alpha P / q,
+    z_0 = -alpha (L + P / q) (P = 0: Greenhill's q L^3 / EI = 7.837; q = 0: Euler's
+    P = pi^2 EI / (4 L^2)). Returns the smallest lambda > 0 (both loads scaled together):
+    > 1 stands, <= 1 buckles under its own weight.
+    """
+    from scipy.special import airy
+
+    q, p, length = weight_per_length_n_m, tip_weight_n, length_m
+    lam_p = math.pi**2 * ei_nm2 / (4 * length**2 * p) if p > 0 else math.inf
+    if q <= 0:
+        return lam_p
+    lam_q = GREENHILL_QL3_EI * ei_nm2 / (q * length**3)
+    lam_lo = 1.0 / (1.0 / lam_q + 1.0 / lam_p)  # Dunkerley: a lower bound of the true factor
+    c = p / q
+
+    def det(lam: float) -> float:
+        alpha = (lam * q / ei_nm2) ** (1.0 / 3.0)
+        ai_c, aip_c, bi_c, bip_c = airy(-alpha * c)
+        ai_0, _, bi_0, _ = airy(-alpha * (length + c))
+        return float(aip_c * bi_0 - bip_c * ai_0)
+
+    grid = np.linspace(0.99 * lam_lo, 1.001 * min(lam_q, lam_p), 400)
+    values = [det(x) for x in grid]
+    for a, b, fa, fb in zip(grid[:-1], grid[1:], values[:-1], values[1:], strict=True):
+        if fa == 0.0:
+            return float(a)
+        if fa * fb < 0:
+            return float(brentq(det, a, b, xtol=1e-12 * b))
+    return float(min(lam_q, lam_p))  # pragma: no cover - the root lies in the bracket

@@ -362,6 +362,39 @@ def mode_frequencies_hz(body: BodyConfig) -> tuple[float, ...]:
     return tuple(float(f) for f in np.sqrt(np.clip(w2, 0.0, None)) / (2 * math.pi))
 
 
+@lru_cache(maxsize=64)
+def buckling_factor(body: BodyConfig, gravity_m_s2: float = 9.81) -> float:
+    """The twin's buckling margin: the factor on gravity at which the upright chain buckles.
+
+    The hinge chain of ``chain_mass_stiffness`` (one bending plane, the weaker one when the
+    section is asymmetric; shear slides left out, they lower it by about P / kGA, < 1 % here):
+    gravity's potential sum_k m_k g h_k, with h_k = sum_{j<J} l cos(phi_j) + (c_k - z_J)
+    cos(phi_J) for body k after joint J and phi_j the absolute angle after hinge j, has the
+    Hessian -g sum_k m_k (sum_{j<J} l e_j e_j^T + (c_k - z_J) e_J e_J^T) at the straight pose
+    (e_j: ones on hinges 0..j). The chain stands while K + lambda H is positive definite; the
+    factor is the smallest such lambda, 1 / the largest eigenvalue of K^-1/2 (-H) K^-1/2.
+    > 1 stands; the column reference is ``twin.physics.beam.column_buckling_factor``.
+    """
+    p = BodyProperties.of(body)
+    n, l = body.n_segments, p.segment_length_m
+    area = math.pi * body.outer_diameter_m**2 / 4 - sum(p.bending.chamber_areas_m2)
+    z = (np.arange(n) + 0.5) * l
+    masses = [(j, body.density_kg_m3 * area * (l if j < n - 1 else 0.5 * l)) for j in range(n)]
+    centres = [z[j] + (l if j < n - 1 else 0.5 * l) / 2 for j in range(n)]
+    if body.plate_mass_kg > 0:
+        masses.append((n - 1, body.plate_mass_kg))
+        centres.append(z[-1] + 0.5 * l + body.plate_thickness_m / 2)
+    tri = np.tril(np.ones((n, n))).T  # column j: e_j (ones on hinges 0..j)
+    h = np.zeros((n, n))
+    for (last, m_k), c_k in zip(masses, centres, strict=True):
+        w = np.full(last, l)
+        h += m_k * (tri[:, :last] * w) @ tri[:, :last].T
+        h += m_k * (c_k - z[last]) * np.outer(tri[:, last], tri[:, last])
+    k = min(p.bending.ei_nm2) / l
+    mu = np.linalg.eigvalsh(gravity_m_s2 * h / k)
+    return float(1.0 / mu.max()) if mu.max() > 0 else math.inf
+
+
 def fastest_mode_hz(body: BodyConfig) -> float:
     """Highest natural frequency [Hz] of the undamped chain (``mode_frequencies_hz``)."""
     return max(mode_frequencies_hz(body))

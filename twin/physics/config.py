@@ -47,6 +47,7 @@ __all__ = [
     "TwinConfig",
     "load_config",
     "preset",
+    "read_toml",
     "resolve_key",
     "stable_step_limit_s",
 ]
@@ -61,6 +62,27 @@ STABILITY_MARGIN = 0.8
 # Longest run a command accepts [control samples]: 5.5 h at 20 ms, far beyond any experiment,
 # checked up front so a typo in a duration fails in one line rather than in the allocator.
 MAX_SAMPLES = 1_000_000
+# the body keys a derived limit (stable step, buckling, held bend) depends on
+STIFFNESS_KEYS = tuple(
+    "body." + k
+    for k in (
+        "length_m",
+        "outer_diameter_m",
+        "chamber_diameter_m",
+        "chamber_radius_m",
+        "youngs_modulus_pa",
+        "density_kg_m3",
+        "plate_mass_kg",
+        "plate_thickness_m",
+        "n_segments",
+        "shear",
+        "poisson_ratio",
+        "shear_coefficient",
+        "wall_stiffness_deviation",
+        "chamber_area_deviation",
+        "chamber_radius_deviation",
+    )
+)
 
 
 def stable_step_limit_s(body: BodyConfig, integrator: str) -> float:
@@ -138,14 +160,19 @@ class TwinConfig:
                 f"sim.physics_dt_s = {sim.physics_dt_s:g} s; allowed: <= {limit:.3g} s for"
                 f" {self.body.n_segments} segments with {sim.integrator}"
                 f" (fastest mode {fastest_mode_hz(self.body):.0f} Hz,"
-                f" {_limit_rule(sim.integrator)}, {STABILITY_MARGIN:g} of that allowed)"
+                f" {_limit_rule(sim.integrator)}, {STABILITY_MARGIN:g} of that allowed;"
+                # every mode's omega grows as sqrt(E): the modulus this step still takes
+                f" or body.youngs_modulus_pa <="
+                f" {self.body.youngs_modulus_pa * (limit / sim.physics_dt_s) ** 2:.3g} Pa)",
+                ("sim.physics_dt_s", "sim.integrator", *STIFFNESS_KEYS, "body.damping_beta_s"),
             )
         ratio = sim.control_period_s / sim.physics_dt_s
         if abs(ratio - round(ratio)) > 1e-9 * ratio:
             raise ConfigError(
                 f"sim.control_period_s = {sim.control_period_s:g} s is not an integer multiple of"
                 f" sim.physics_dt_s = {sim.physics_dt_s:g} s (ratio {ratio:.6g}); allowed: an"
-                " integer multiple (refused rather than rounded)"
+                " integer multiple (refused rather than rounded)",
+                ("sim.control_period_s", "sim.physics_dt_s"),
             )
         checks = (
             (
@@ -160,14 +187,16 @@ class TwinConfig:
             if abs(r - round(r)) > 1e-9 * max(r, 1.0):
                 raise ConfigError(
                     f"{name} = {value:g} s is not an integer multiple of {of_name} = {of:g} s;"
-                    " allowed: an integer multiple"
+                    " allowed: an integer multiple",
+                    (name, of_name),
                 )
 
         ex = self.experiment
         if ex.actuation_pressure_pa > self.pneumatics.supply_pressure_pa:
             raise ConfigError(
                 f"experiment.actuation_pressure_pa = {ex.actuation_pressure_pa:g} Pa; allowed:"
-                f" <= pneumatics.supply_pressure_pa = {self.pneumatics.supply_pressure_pa:g} Pa"
+                f" <= pneumatics.supply_pressure_pa = {self.pneumatics.supply_pressure_pa:g} Pa",
+                ("experiment.actuation_pressure_pa", "pneumatics.supply_pressure_pa"),
             )
         run_s = ex.settle_s + ex.pre_release_s + ex.duration_s
         if run_s / sim.control_period_s > MAX_SAMPLES:
@@ -175,7 +204,44 @@ class TwinConfig:
                 f"experiment settle_s + pre_release_s + duration_s = {run_s:g} s is"
                 f" {run_s / sim.control_period_s:.3g} samples; allowed: at most {MAX_SAMPLES:.0e}"
                 f" samples ({MAX_SAMPLES * sim.control_period_s:g} s at Ts ="
-                f" {sim.control_period_s:g} s)"
+                f" {sim.control_period_s:g} s)",
+                (
+                    "experiment.settle_s",
+                    "experiment.pre_release_s",
+                    "experiment.duration_s",
+                    "sim.control_period_s",
+                ),
+            )
+        self._check_stands()
+
+    def _check_stands(self) -> None:
+        """Refuse a body that cannot stand under its own weight or bends past 90 deg held."""
+        from twin.physics.body import BodyProperties, buckling_factor
+
+        b = self.body
+        if self.sim.gravity:
+            margin = buckling_factor(b)
+            if not margin > 1.0:
+                raise ConfigError(
+                    f"the body buckles under its own weight: buckling margin {margin:.3g} (the"
+                    f" factor on gravity at which it buckles) with body.length_m = {b.length_m:g}"
+                    f" m, outer_diameter_m = {b.outer_diameter_m:g} m, youngs_modulus_pa ="
+                    f" {b.youngs_modulus_pa:g} Pa, density_kg_m3 = {b.density_kg_m3:g},"
+                    f" plate_mass_kg = {b.plate_mass_kg:g} kg; allowed: a margin > 1 (a"
+                    " stiffer, shorter, thicker or lighter body, or sim.gravity = false)",
+                    (*STIFFNESS_KEYS, "sim.gravity"),
+                )
+        # pure-moment elastica: tip angle M L / EI exactly; gravity only bends it further
+        p_act = self.experiment.actuation_pressure_pa
+        bend = BodyProperties.of(b).bend_per_pa_rad * p_act
+        if bend >= math.pi / 2:
+            raise ConfigError(
+                f"experiment.actuation_pressure_pa = {p_act:g} Pa bends the body"
+                f" {math.degrees(bend):.0f} deg (M L / EI with body.youngs_modulus_pa ="
+                f" {b.youngs_modulus_pa:g} Pa, length_m = {b.length_m:g} m); allowed: a held bend"
+                f" below 90 deg (actuation_pressure_pa < {p_act * (math.pi / 2) / bend:.3g} Pa"
+                " or a stiffer body)",
+                ("experiment.actuation_pressure_pa", *STIFFNESS_KEYS),
             )
 
     @property
@@ -255,8 +321,8 @@ def resolve_key(key: str) -> tuple[str, str]:
     return keys[key][0], key
 
 
-def load_config(path: str | Path, base: TwinConfig | None = None) -> TwinConfig:
-    """Read a TOML file of ``[section]`` tables over ``base`` (default: the paper preset)."""
+def read_toml(path: str | Path) -> tuple[str | None, dict[str, Any]]:
+    """(name or None, ``{"section.key": value}``) of a TOML config file, keys not yet checked."""
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text())
@@ -264,10 +330,9 @@ def load_config(path: str | Path, base: TwinConfig | None = None) -> TwinConfig:
         raise ConfigError(f"config file {str(path)!r} does not exist") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config file {str(path)!r} is not valid TOML: {exc}") from None
-    cfg = base or preset("paper")
-    name = data.pop("name", cfg.name)
-    if not isinstance(name, str):
-        raise ConfigError(f"name = {name!r}; allowed: a string")
+    name = data.pop("name", None)
+    if name is not None and not isinstance(name, str):
+        raise ConfigError(f"{str(path)!r}: name = {name!r}; allowed: a string")
     overrides: dict[str, Any] = {}
     for section, table in data.items():
         if section not in SECTIONS or not isinstance(table, dict):
@@ -277,7 +342,14 @@ def load_config(path: str | Path, base: TwinConfig | None = None) -> TwinConfig:
             )
         for k, v in table.items():
             overrides[f"{section}.{k}"] = v
-    return replace(cfg.with_overrides(overrides), name=name)
+    return name, overrides
+
+
+def load_config(path: str | Path, base: TwinConfig | None = None) -> TwinConfig:
+    """Read a TOML file of ``[section]`` tables over ``base`` (default: the paper preset)."""
+    cfg = base or preset("paper")
+    name, overrides = read_toml(path)
+    return replace(cfg.with_overrides(overrides), name=name or cfg.name)
 
 
 PRESETS: dict[str, TwinConfig] = {

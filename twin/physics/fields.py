@@ -15,7 +15,15 @@ from typing import Any
 
 
 class ConfigError(ValueError):
-    """A configuration value outside its allowed range, or an unknown key (one-line message)."""
+    """A configuration value outside its allowed range, or an unknown key (one-line message).
+
+    ``keys``: the config keys (``"section.name"``) the refused value depends on, so that the CLI
+    can name what the user typed that set them (a flag, a ``--set``, a TOML line).
+    """
+
+    def __init__(self, message: str, keys: tuple[str, ...] | list[str] = ()) -> None:
+        super().__init__(message)
+        self.keys = tuple(keys)
 
 
 def quantity(
@@ -63,14 +71,14 @@ def validate_fields(section: str, obj: Any) -> None:
         unit = f" {md['unit']}" if md.get("unit") and md["unit"] != "-" else ""
         if md.get("choices"):
             if v not in md["choices"]:
-                raise ConfigError(f"{name} = {v!r}; allowed: {range_text(md)}")
+                raise ConfigError(f"{name} = {v!r}; allowed: {range_text(md)}", (name,))
             continue
         if isinstance(f.default, tuple):
             validate_tuple(name, obj, f, v, unit)
             continue
         if isinstance(f.default, bool):
             if not isinstance(v, bool):
-                raise ConfigError(f"{name} = {v!r}; allowed: true or false")
+                raise ConfigError(f"{name} = {v!r}; allowed: true or false", (name,))
             continue
         if isinstance(f.default, int) and not isinstance(f.default, bool):
             if isinstance(v, bool) or not isinstance(v, int):
@@ -78,11 +86,15 @@ def validate_fields(section: str, obj: Any) -> None:
                     v = int(v)
                     object.__setattr__(obj, f.name, v)
                 else:
-                    raise ConfigError(f"{name} = {v!r}; allowed: an integer {range_text(md)}")
+                    raise ConfigError(
+                        f"{name} = {v!r}; allowed: an integer {range_text(md)}", (name,)
+                    )
         if isinstance(v, bool) or not isinstance(v, int | float):
-            raise ConfigError(f"{name} = {v!r}; allowed: a number {range_text(md)}{unit}")
+            raise ConfigError(
+                f"{name} = {v!r}; allowed: a number {range_text(md)}{unit}", (name,)
+            )
         if not math.isfinite(v):
-            raise ConfigError(f"{name} = {v!r}{unit}; allowed: finite, {range_text(md)}")
+            raise ConfigError(f"{name} = {v!r}{unit}; allowed: finite, {range_text(md)}", (name,))
         ok = (
             (md.get("gt") is None or v > md["gt"])
             and (md.get("ge") is None or v >= md["ge"])
@@ -90,7 +102,7 @@ def validate_fields(section: str, obj: Any) -> None:
             and (md.get("le") is None or v <= md["le"])
         )
         if not ok:
-            raise ConfigError(f"{name} = {v:g}{unit}; allowed: {range_text(md)}{unit}")
+            raise ConfigError(f"{name} = {v:g}{unit}; allowed: {range_text(md)}{unit}", (name,))
 
 
 def validate_tuple(name: str, obj: Any, f: dataclasses.Field, v: Any, unit: str) -> None:
@@ -104,7 +116,9 @@ def validate_tuple(name: str, obj: Any, f: dataclasses.Field, v: Any, unit: str)
     ok = isinstance(v, list | tuple) and len(v) == n
     ok = ok and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
     if not ok:
-        raise ConfigError(f"{name} = {v!r}; allowed: {n} numbers {range_text(md)}{unit}")
+        raise ConfigError(
+            f"{name} = {v!r}; allowed: {n} numbers {range_text(md)}{unit}", (name,)
+        )
     v = tuple(float(x) for x in v)
     object.__setattr__(obj, f.name, v)
     for i, x in enumerate(v):
@@ -116,4 +130,6 @@ def validate_tuple(name: str, obj: Any, f: dataclasses.Field, v: Any, unit: str)
             and (md.get("le") is None or x <= md["le"])
         )
         if not inside:
-            raise ConfigError(f"{name}[{i}] = {x:g}{unit}; allowed: {range_text(md)}{unit}")
+            raise ConfigError(
+                f"{name}[{i}] = {x:g}{unit}; allowed: {range_text(md)}{unit}", (name,)
+            )

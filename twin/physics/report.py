@@ -9,8 +9,13 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from twin.physics.beam import BeamSpec, euler_bernoulli_tip_mass_f1_hz, natural_frequencies_hz
-from twin.physics.body import BodyProperties, build_mjcf
+from twin.physics.beam import (
+    BeamSpec,
+    column_buckling_factor,
+    euler_bernoulli_tip_mass_f1_hz,
+    natural_frequencies_hz,
+)
+from twin.physics.body import BodyProperties, buckling_factor, build_mjcf
 from twin.physics.config import ConfigError, TwinConfig
 from twin.physics.elastica import ElasticaSpec, tip_angle_rad
 from twin.physics.sensor import tilt_from_quat
@@ -78,23 +83,75 @@ def static_tilt_rad(
 ) -> tuple[float, float]:
     """(tip angle [rad], direction [rad]) at rest with ``pressure_pa`` gauge in one chamber.
 
-    A static solve by relaxation: strong stiffness-proportional damping (beta = 0.2 s, every mode
-    overdamped) for 4 s of simulated time, then the residual acceleration is checked. The supply
-    limit on ctrl is lifted so that bends beyond what the pump reaches can be checked too.
+    Relaxation first (strong stiffness-proportional damping, beta = 0.2 s, every mode overdamped,
+    2 s of simulated time), then Newton's method on the equilibrium qacc(q) = 0 with a
+    finite-difference Jacobian (every joint is a scalar hinge or slide, so qpos and qvel share
+    coordinates): relaxation alone slows down as gravity takes the stiffness away (a body near
+    buckling creeps for minutes). The rest is checked to be stable (the tangent stiffness
+    positive definite), else refused. The supply limit on ctrl is lifted so that bends beyond
+    what the pump reaches can be checked too.
     """
     m = mujoco.MjModel.from_xml_string(build_mjcf(cfg, legacy=legacy))
     m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CLAMPCTRL
     d = mujoco.MjData(m)
     m.dof_damping[:] = m.jnt_stiffness[m.dof_jntid] * 0.2
     d.ctrl[chamber] = pressure_pa
-    mujoco.mj_step(m, d, nstep=round(4.0 / m.opt.timestep))
-    if not np.abs(d.qacc).max() < 1e-5:
+    mujoco.mj_step(m, d, nstep=round(2.0 / m.opt.timestep))
+    if m.nq == m.nv:
+        _newton_rest(m, d)
+    else:  # the legacy ball-joint model: relaxation only
+        mujoco.mj_step(m, d, nstep=round(2.0 / m.opt.timestep))
+    d.qvel[:] = 0.0
+    mujoco.mj_forward(m, d)
+    residual = float(np.abs(d.qacc).max())
+    if not residual < 1e-5:
         raise PlantError(
-            f"static solve did not settle (max |qacc| {np.abs(d.qacc).max():.3g}); allowed: a body"
-            " that comes to rest (check damping and stiffness)"
+            f"static solve did not settle (max |qacc| {residual:.3g}) at {pressure_pa / 1e3:g} kPa"
+            f" in chamber {chamber}; allowed: a body that comes to rest (check damping, stiffness"
+            " and the buckling margin in `twin model`)"
         )
     adr = m.sensor("imu_quat").adr[0]
     return tilt_from_quat(d.sensordata[adr : adr + 4])
+
+
+def _qacc(m: mujoco.MjModel, d: mujoco.MjData, q: np.ndarray) -> np.ndarray:
+    d.qpos[:] = q
+    d.qvel[:] = 0.0
+    mujoco.mj_forward(m, d)
+    return d.qacc.copy()
+
+
+def _newton_rest(m: mujoco.MjModel, d: mujoco.MjData, iterations: int = 30) -> None:
+    """Newton on qacc(q) = 0 from ``d``'s pose (backtracking on |qacc|); ``d`` left at rest."""
+    q = d.qpos.copy()
+    a = _qacc(m, d, q)
+    jac = np.zeros((m.nv, m.nv))
+    for _ in range(iterations):
+        if np.abs(a).max() < 1e-12:
+            break
+        for i in range(m.nv):
+            h = 1e-7 * max(1.0, abs(q[i]))
+            dq = q.copy()
+            dq[i] += h
+            jac[:, i] = (_qacc(m, d, dq) - a) / h
+        try:
+            step = np.linalg.solve(jac, -a)
+        except np.linalg.LinAlgError:
+            break
+        for t in (1.0, 0.5, 0.25, 0.125, 0.0625):
+            a_new = _qacc(m, d, q + t * step)
+            if np.linalg.norm(a_new) < np.linalg.norm(a):
+                q, a = q + t * step, a_new
+                break
+        else:
+            break
+    _qacc(m, d, q)
+    # stable rest: -d qacc/d q = M^-1 K_tangent has eigenvalues with positive real parts
+    if np.any(np.linalg.eigvals(-jac).real <= 0):
+        raise PlantError(
+            "static solve found no stable rest (the tangent stiffness is not positive: the body"
+            " buckles here); allowed: a body with a buckling margin > 1 at this pressure"
+        )
 
 
 def static_bend_per_kpa_deg(cfg: TwinConfig, pressure_pa: float = 1e3) -> float:
@@ -179,6 +236,13 @@ def model_report(cfg: TwinConfig) -> dict[str, Any]:
         "held_bend_gravity_deg": held,
         "held_bend_elastica_deg": held_ref,
         "held_bend_error_pct": 100.0 * (held / held_ref - 1.0),
+        "buckling_margin": buckling_factor(b),
+        "buckling_margin_reference": column_buckling_factor(
+            b.length_m,
+            min(p.bending.ei_nm2),
+            p.body_mass_kg / b.length_m * 9.81,
+            b.plate_mass_kg * 9.81,
+        ),
     }
 
 
@@ -233,6 +297,13 @@ def format_model_report(r: dict[str, Any]) -> str:
             "M L / EI",
         ),
         row(
+            "buckling margin (x gravity to buckle)",
+            r["buckling_margin"],
+            "-",
+            r["buckling_margin_reference"],
+            "clamped column, Greenhill + tip weight",
+        ),
+        row(
             f"held bend at {r['actuation_pressure_pa'] / 1e3:g} kPa, upright",
             r["held_bend_gravity_deg"],
             "deg",
@@ -240,4 +311,10 @@ def format_model_report(r: dict[str, Any]) -> str:
             "elastica with weight",
         ),
     ]
+    margin = r["buckling_margin"]
+    if margin < 1.5:
+        lines.append(
+            f"  near buckling: gravity amplifies any bend {1 / (1 - 1 / margin):.1f} x"
+            " (1 / (1 - 1 / margin)); a stiffer, shorter or lighter body stands firmer"
+        )
     return "\n".join(lines)

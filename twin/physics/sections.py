@@ -13,6 +13,16 @@ from twin.physics.fields import ConfigError, quantity, validate_fields
 
 ECOFLEX = "Smooth-On Ecoflex 00-30 technical bulletin"
 ASSUMED = "assumption: the paper gives no dimensions"
+_GEOMETRY_KEYS = tuple(
+    "body." + k
+    for k in (
+        "outer_diameter_m",
+        "chamber_diameter_m",
+        "chamber_radius_m",
+        "chamber_area_deviation",
+        "chamber_radius_deviation",
+    )
+)
 
 
 @dataclass(frozen=True)
@@ -20,23 +30,30 @@ class BodyConfig:
     """Geometry, material and damping of the silicone body and its top plate."""
 
     length_m: float = quantity(
-        0.100, "m", "free length of the body above the clamp", gt=0, source=ASSUMED
+        0.100,
+        "m",
+        "free length of the body above the clamp",
+        gt=0,
+        le=1.0,
+        source=ASSUMED + " (<= 1 m: a desk-top soft robot; its own weight buckles it first)",
     )
     outer_diameter_m: float = quantity(
-        0.035, "m", "outer diameter of the cylinder", gt=0, source=ASSUMED
+        0.035, "m", "outer diameter of the cylinder", gt=0, le=0.5, source=ASSUMED
     )
     chamber_diameter_m: float = quantity(
-        0.008, "m", "diameter of each chamber", gt=0, source=ASSUMED
+        0.008, "m", "diameter of each chamber", gt=0, le=0.5, source=ASSUMED
     )
     chamber_radius_m: float = quantity(
-        0.011, "m", "radial position of the chamber centres", gt=0, source=ASSUMED
+        0.011, "m", "radial position of the chamber centres", gt=0, le=0.5, source=ASSUMED
     )
     youngs_modulus_pa: float = quantity(
         69e3,
         "Pa",
         "Young's modulus of the silicone",
         gt=0,
-        source=ECOFLEX + ": 100% modulus 10 psi",
+        le=1e9,
+        source=ECOFLEX + ": 100% modulus 10 psi (<= 1 GPa: stiffer is no soft robot; the body"
+        " must also carry its own weight, checked as its buckling margin)",
     )
     poisson_ratio: float = quantity(
         0.49,
@@ -51,6 +68,7 @@ class BodyConfig:
         "kg/m^3",
         "density of the silicone",
         gt=0,
+        le=25e3,
         source=ECOFLEX + ": specific gravity 1.07",
     )
     plate_mass_kg: float = quantity(
@@ -58,10 +76,11 @@ class BodyConfig:
         "kg",
         "mass of the top plate with the orientation sensor",
         ge=0,
+        le=1.0,
         source="assumption: 3D-printed plate + IMU board",
     )
     plate_thickness_m: float = quantity(
-        0.004, "m", "thickness of the top plate", gt=0, source=ASSUMED
+        0.004, "m", "thickness of the top plate", gt=0, le=0.1, source=ASSUMED
     )
     n_segments: int = quantity(
         5,
@@ -135,14 +154,16 @@ class BodyConfig:
             raise ConfigError(
                 f"body.chamber_radius_m = {self.chamber_radius_m:g} m leaves no outer wall with"
                 f" chamber_diameter_m = {self.chamber_diameter_m:g} m; allowed: chamber_radius_m <"
-                f" {r_out - self.chamber_diameter_m / 2:g} m"
+                f" {r_out - self.chamber_diameter_m / 2:g} m",
+                ("body.chamber_radius_m", "body.chamber_diameter_m", "body.outer_diameter_m"),
             )
         # adjacent chambers sit 60 deg apart: their centre distance equals the chamber radius
         if self.chamber_radius_m <= self.chamber_diameter_m:
             raise ConfigError(
                 f"body.chamber_radius_m = {self.chamber_radius_m:g} m leaves no wall between"
                 f" adjacent chambers of diameter {self.chamber_diameter_m:g} m; allowed:"
-                f" chamber_radius_m > {self.chamber_diameter_m:g} m"
+                f" chamber_radius_m > {self.chamber_diameter_m:g} m",
+                ("body.chamber_radius_m", "body.chamber_diameter_m"),
             )
         for i in range(6):
             d_i = self.chamber_diameter_m * math.sqrt(1.0 + self.chamber_area_deviation[i])
@@ -153,7 +174,8 @@ class BodyConfig:
                     f"body.chamber_radius_deviation[{i}] = {self.chamber_radius_deviation[i]:g}"
                     f" with chamber_area_deviation[{i}] = {self.chamber_area_deviation[i]:g}"
                     f" puts chamber {i} (radius {r_i:g} m, diameter {d_i:g} m) through a wall;"
-                    f" allowed: radius + diameter/2 < {r_out:g} m and diameter < radius"
+                    f" allowed: radius + diameter/2 < {r_out:g} m and diameter < radius",
+                    _GEOMETRY_KEYS,
                 )
 
     @property
@@ -180,16 +202,24 @@ class PneumaticsConfig:
         "Pa",
         "pump supply gauge pressure",
         gt=0,
-        source="assumption: 12 V mini diaphragm pump near its stall pressure",
+        le=300e3,
+        source="assumption: 12 V mini diaphragm pump near its stall pressure (<= 300 kPa: the"
+        " rig protocol carries pressures as int16 in 10 Pa, at most 327.67 kPa)",
     )
     atmosphere_pa: float = quantity(
-        101325.0, "Pa", "absolute atmospheric pressure", gt=0, source="standard atmosphere"
+        101325.0,
+        "Pa",
+        "absolute atmospheric pressure",
+        ge=30e3,
+        le=120e3,
+        source="standard atmosphere (30-120 kPa: from 9000 m altitude to below sea level)",
     )
     inflate_conductance_m3_s_pa: float = quantity(
         4e-9,
         "m^3/(s Pa)",
         "ISO 6358 sonic conductance C of the inflate path (buffer tank, tube and valve)",
         gt=0,
+        le=1e-6,
         source="assumption: valve-limited path fed from a buffer tank the pump keeps charged,"
         " C = 0.4 dm^3/(s bar); a 0.5 L tank sags < 1 kPa per 35 kPa fill of a 10 mL chamber",
     )
@@ -198,6 +228,7 @@ class PneumaticsConfig:
         "m^3/(s Pa)",
         "ISO 6358 sonic conductance C of the exhaust path",
         gt=0,
+        le=1e-6,
         source="assumption: miniature solenoid valve, C = 0.3 dm^3/(s bar)",
     )
     critical_pressure_ratio: float = quantity(
@@ -208,6 +239,7 @@ class PneumaticsConfig:
         "m^3",
         "tubing and fitting volume per chamber",
         ge=0,
+        le=1e-3,
         source="assumption: 0.4 m of 4 mm tube",
     )
     polytropic_index: float = quantity(
@@ -219,13 +251,19 @@ class PneumaticsConfig:
         source="between isothermal (1) and adiabatic (1.4)",
     )
     gas_temperature_k: float = quantity(
-        293.15, "K", "supply gas temperature", gt=0, source="ISO 6358 reference 20 degC"
+        293.15,
+        "K",
+        "supply gas temperature",
+        ge=200,
+        le=400,
+        source="ISO 6358 reference 20 degC",
     )
     valve_delay_s: float = quantity(
         0.005,
         "s",
         "valve switching delay (dead time from command to flow)",
         ge=0,
+        le=1.0,
         source="assumption: small solenoid valve (catalogue response times 5-10 ms); also the"
         " SMC's margin: with 2 ms the command's effect within its own period destabilises it",
     )
@@ -234,6 +272,7 @@ class PneumaticsConfig:
         "m^3/Pa",
         "chamber wall compliance dV/dp: gas volume grows by this times the gauge pressure",
         ge=0,
+        le=1e-8,
         source="assumption: 0 (the surrounding silicone carries the chamber; its deformation is"
         " the tendon elongation). A free thin-walled elastic tube (radius r, wall t, modulus E)"
         " would give dV/dp = 2 r V / (E t) from the hoop strain p r / (E t) (thin-walled"
@@ -244,6 +283,7 @@ class PneumaticsConfig:
         "Pa",
         "half-width of the pressure regulator's hold band (a sealed valve reopens outside it)",
         ge=0,
+        le=100e3,
         source="assumption: about 1 % of the supply (0.5 deg of bend at the actuation gain)",
     )
 
@@ -256,9 +296,11 @@ class SensorConfig:
     """Orientation sensor on the top plate and its Bluetooth link (all off by default)."""
 
     noise_std_rad: float = quantity(
-        0.0, "rad", "white noise on the bending angle", ge=0, source="off"
+        0.0, "rad", "white noise on the bending angle", ge=0, le=0.5, source="off"
     )
-    bias_rad: float = quantity(0.0, "rad", "constant bias on the bending angle", source="off")
+    bias_rad: float = quantity(
+        0.0, "rad", "constant bias on the bending angle", ge=-0.5, le=0.5, source="off"
+    )
     latency_s: float = quantity(
         0.0,
         "s",
@@ -270,7 +312,9 @@ class SensorConfig:
     drop_probability: float = quantity(
         0.0, "-", "probability that a sample is missing (held)", ge=0, lt=1, source="off"
     )
-    seed: int = quantity(0, "-", "seed of the sensor noise and drop generator", ge=0, source="-")
+    seed: int = quantity(
+        0, "-", "seed of the sensor noise and drop generator", ge=0, le=2**32 - 1, source="-"
+    )
 
     def __post_init__(self) -> None:
         validate_fields("sensor", self)
@@ -294,6 +338,7 @@ class SimConfig:
         "s",
         "control period Ts (integer multiple of the physics step)",
         gt=0,
+        le=1.0,
         source="paper: Ts = 0.02 s",
     )
     gravity: bool = quantity(True, "-", "gravity on (the body stands upright)", source="the rig")
