@@ -1,4 +1,5 @@
-"""The compiled gas model: ``_gas.c`` built at first use and run through ctypes.
+"""The compiled gas model: ``_gas.c`` (with the engine plugin of ``_chambers.c``) built at first
+use, run through ctypes or, once loaded, as the MuJoCo plugin "softtwin.chambers".
 
 The C loop runs a whole control period (the physics steps with the gas between them) on the
 ``MjModel``/``MjData`` that Python owns, through their raw addresses. The shared library is built
@@ -27,7 +28,8 @@ from twin.physics.config import PneumaticsConfig
 from twin.physics.pneumatics import PENDING_CAPACITY, Gas
 from twin.plant import N_CHAMBERS, ValveState
 
-_SRC = Path(__file__).with_name("_gas.c")
+_SRC = Path(__file__).with_name("_chambers.c")  # includes _gas.c; registers the plugin
+_SOURCES = (_SRC, Path(__file__).with_name("_gas.c"))
 _FLAGS = ["-O2", "-ffp-contract=off", "-fno-fast-math", "-shared", "-fPIC"]
 _EXHAUST = int(ValveState.EXHAUST)
 GAS_WARNING = 100
@@ -131,7 +133,9 @@ def library_path() -> Path:
     """Where the built library lives for this source, flags and mujoco."""
     mj = _mujoco_dir()
     key = hashlib.sha256(
-        _SRC.read_bytes() + " ".join(_FLAGS).encode() + f"{mujoco.__version__}|{mj}".encode()
+        b"".join(p.read_bytes() for p in _SOURCES)
+        + " ".join(_FLAGS).encode()
+        + f"{mujoco.__version__}|{mj}".encode()
     ).hexdigest()[:16]
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "softtwin"
     return base / f"gas-{key}.so"

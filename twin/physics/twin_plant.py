@@ -15,8 +15,11 @@ t_k -> t_k + h, second order in h:
   period. After a plain ``mj_step`` they would be one step old. The accelerometer extra comes
   from the last step's acceleration stage, i.e. it is the acceleration at t_end - h.
 
-The compiled loop (``gas_native``) runs a whole control period in C; ``pneumatics.Pneumatics``
-is the same algorithm in Python (reference and fallback).
+Three codes of one algorithm: by default the chambers are the MuJoCo engine plugin of
+``_chambers.c`` (``twin.physics.chambers``) and a control period is ``mj_step2``, ``nstep - 1``
+``mj_step`` calls and ``mj_step1`` on the one mjModel; under RK4 (or ``plugin=False``) the compiled
+loop (``gas_native``) runs a whole control period in C through ctypes; ``pneumatics.Pneumatics``
+is the same algorithm in Python (reference and fallback where no C compiler exists).
 """
 
 from __future__ import annotations
@@ -27,10 +30,10 @@ from collections import deque
 import mujoco
 import numpy as np
 
-from twin.physics import gas_native
+from twin.physics import chambers, gas_native
 from twin.physics.body import BodyProperties, body_names, build_mjcf
 from twin.physics.config import TwinConfig
-from twin.physics.pneumatics import Pneumatics
+from twin.physics.pneumatics import Gas, Pneumatics
 from twin.physics.sensor import SensorLink
 from twin.plant import (
     N_CHAMBERS,
@@ -51,7 +54,10 @@ def _ids(model: mujoco.MjModel, kind: str, prefix: str, count: int) -> list[int]
 class TwinPlant:
     """The built-in twin. ``control_period_s`` is an integer number of physics steps.
 
-    ``native``: None picks the compiled gas loop when it builds, False forces pure Python.
+    ``native``: None picks the compiled gas when it builds, False forces pure Python.
+    ``plugin``: None/True runs the compiled gas as the engine plugin (not under RK4), False as
+    the ctypes loop. ``ring``: the plugin's latency ring [quaternions] (None: latency + 1; a
+    batch of twins gives all the same size).
     """
 
     n_chambers = N_CHAMBERS
@@ -59,15 +65,27 @@ class TwinPlant:
     has_pressure_sensors = True
     reports_body_poses = True
 
-    def __init__(self, cfg: TwinConfig | None = None, native: bool | None = None) -> None:
+    def __init__(
+        self,
+        cfg: TwinConfig | None = None,
+        native: bool | None = None,
+        plugin: bool | None = None,
+        ring: int | None = None,
+    ) -> None:
         self.cfg = cfg or TwinConfig()
         self.props = BodyProperties.of(self.cfg.body)
-        self.model = mujoco.MjModel.from_xml_string(build_mjcf(self.cfg))
+        lib = gas_native.load() if native is not False else None
+        self._dt = self.cfg.sim.physics_dt_s
+        self._latency_steps = round(self.cfg.sensor.latency_s / self._dt)
+        self.plugin = lib is not None and plugin is not False and self.cfg.sim.integrator != "RK4"
+        xml = build_mjcf(self.cfg)
+        if self.plugin:
+            xml = chambers.plugin_mjcf(xml, ring or self._latency_steps + 1)
+        self.model = mujoco.MjModel.from_xml_string(xml)
         # pressures leave [atmosphere, supply] when the volume says so: no ctrl clipping
         self.model.actuator_ctrllimited[:] = 0
         self.data = mujoco.MjData(self.model)
         self.control_period_s = self.cfg.sim.control_period_s
-        self._dt = self.cfg.sim.physics_dt_s
         self._nstep = self.cfg.steps_per_control
         self._ten_ids = _ids(self.model, "tendon", "chamber", N_CHAMBERS)
         self._act_ids = _ids(self.model, "actuator", "pressure", N_CHAMBERS)
@@ -77,11 +95,14 @@ class TwinPlant:
         areas = getattr(self.props, "chamber_areas_m2", None)
         if areas is None:
             areas = [self.props.section.chamber_area_m2] * N_CHAMBERS
-        lib = gas_native.load() if native is not False else None
         pc, length = self.cfg.pneumatics, self.cfg.body.length_m
         # RK4's stages hold ctrl over the step: it gets the step's mean pressure (see gas_step)
         self._rk4 = self.model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
-        if lib is not None:
+        if self.plugin:
+            self.pneumatics = chambers.PluginPneumatics(
+                self.model, self.data, Gas(pc), self._ten_ids
+            )
+        elif lib is not None:
             self.pneumatics = gas_native.NativePneumatics(
                 lib, pc, list(areas), length, self._ten_ids, self._act_ids, self._rk4
             )
@@ -105,9 +126,16 @@ class TwinPlant:
         self._quat_adr = self.model.sensor("imu_quat").adr[0]
         self._gyro_adr = self.model.sensor("imu_gyro").adr[0]
         self._accel_adr = self.model.sensor("imu_accel").adr[0]
-        self._latency_steps = round(self.cfg.sensor.latency_s / self._dt)
         self._history: deque[tuple[float, np.ndarray]] = deque(maxlen=self._latency_steps + 1)
-        if self.native:
+        if self.plugin:
+            chambers.write_params(
+                self.model, Gas(pc), pc.dead_volume_m3, length, areas, self._ten0, self._dt,
+                self._latency_steps, self._quat_adr, trapezoid_damping=True,
+            )  # fmt: skip
+            self._padr = int(self.model.sensor("chambers").adr[0])
+            self._pstate = self.pneumatics.state
+            self._queued_valves = False
+        elif self.native:
             pn = self.pneumatics
             adr = (self._quat_adr, self._gyro_adr, self._accel_adr)
             damp = None if self._rk4 else self._damp_explicit
@@ -152,12 +180,17 @@ class TwinPlant:
         mujoco.mj_forward(m, d)
         valves = [int(ValveState.HOLD) if p > 0 else int(ValveState.EXHAUST) for p in held]
         lengths = d.ten_length[self._ten_ids]
-        self.pneumatics.reset(held, lengths, self._ten0, valves, self._dt)
+        if self.plugin:
+            self.pneumatics.arm(held, lengths, valves)
+            mujoco.mj_forward(m, d)  # the stages again, with the plugin's forces and sensor
+            self._queued_valves = False
+        else:
+            self.pneumatics.reset(held, lengths, self._ten0, valves, self._dt)
         self._warn0 = [int(w) for w in d.warning.number]
         self.sensor.reset()
         self._history.clear()
         self._snapshot()
-        if self.native:
+        if self.native and not self.plugin:
             self.pneumatics.ring[0] = self._history[0][1]
         self._k = 0
         self._last = self._measure()
@@ -165,7 +198,16 @@ class TwinPlant:
 
     def write(self, command: Command) -> None:
         valves = command.mode is CommandMode.VALVES
-        if self.native:  # applied at the start of the next period, in C
+        if self.plugin:  # ctrl and the mode; the plugin applies them in the next step
+            if self._queued_valves:  # a valve command not stepped yet is applied first
+                self.pneumatics._apply_now()
+            if valves:
+                self._pstate[chambers.MODE] = chambers.MODE_VALVES
+            else:
+                self._pstate[chambers.MODE] = chambers.MODE_PRESSURES
+            self.data.ctrl[self._act_ids] = command.values
+            self._queued_valves = valves
+        elif self.native:  # applied at the start of the next period, in C
             self._queue(
                 gas_native.CMD_VALVES if valves else gas_native.CMD_PRESSURES, command.values
             )
@@ -176,6 +218,17 @@ class TwinPlant:
 
     def advance(self) -> None:
         """One control period: the physics steps with the gas advancing between them."""
+        if self.plugin:
+            m, d = self.model, self.data
+            mujoco.mj_step2(m, d)
+            if self._nstep > 1:
+                mujoco.mj_step(m, d, nstep=self._nstep - 1)
+            mujoco.mj_step1(m, d)  # positions, velocities and their sensors at the new state
+            self._queued_valves = False
+            self._check_plugin()
+            self._k += 1
+            self._last = self._measure_plugin()
+            return
         if self.native:
             rc = self._period(self._ctx)
             if rc:
@@ -216,6 +269,18 @@ class TwinPlant:
                 self._fail(gas_native.GAS_WARNING + w, t)
         if not (np.isfinite(d.qvel).all() and np.isfinite(self.pneumatics.p_abs).all()):
             self._fail(2, t)
+
+    def _check_plugin(self) -> None:
+        """Raise ``PlantError`` on the plugin's error, a MuJoCo warning or a non-finite state."""
+        s, t_end = self._pstate, (self._k + 1) * self.control_period_s
+        if s[chambers.ACTIVE] and not s[chambers.ERROR]:
+            return  # the common case, two reads (a divergence resets mjData: the plugin idles)
+        rc = int(s[chambers.ERROR])
+        if rc and rc < chambers.ERR_WARNING:
+            self._fail(rc if rc < chambers.ERR_CONFIG else 2, s[chambers.ERRSTEP] * self._dt)
+        t = s[chambers.ERRSTEP] * self._dt if rc else t_end
+        self._check(t, 0)
+        self._fail(2, t)
 
     def _fail(self, rc: int, t: float) -> None:
         b, dt = self.cfg.body, float(self.model.opt.timestep)
@@ -294,6 +359,38 @@ class TwinPlant:
             fresh=fresh,
             sample_age_s=max(age, 0.0),
             extras={"quat_wxyz": o[6:10], "gyro_rad_s": o[10:13], "accel_m_s2": o[13:16]},
+        )
+
+    def _measure_plugin(self) -> Measurement:
+        """The measurement from the plugin's sensor (layout: ``chambers.SENSOR_*``)."""
+        s = self.data.sensordata
+        o = s[self._padr : self._padr + chambers.SENSOR_DIM].copy()
+        angle, direction = float(o[16]), float(o[17])
+        if not math.isfinite(float(o[0:6].sum())):
+            self._fail(2, self._k * self.control_period_s)
+        t_read = self._k * self.control_period_s
+        taken = self._k * self._nstep - self._latency_steps
+        if self._latency_steps == 0:
+            t_taken = t_read
+        elif taken <= 0:
+            t_taken = 0.0  # the snapshot at reset
+        else:
+            kp, j = divmod(taken - 1, self._nstep)
+            t_taken = kp * self.control_period_s + (j + 1) * self._dt
+        angle, direction, fresh, age = self._sample_tilt(t_taken, t_read, angle, direction)
+        return Measurement(
+            t_s=t_read,
+            angle_rad=angle,
+            direction_rad=direction,
+            pressure_pa=o[0:6],
+            valve_state=o[6:12].astype(np.int8),
+            fresh=fresh,
+            sample_age_s=max(age, 0.0),
+            extras={
+                "quat_wxyz": o[12:16],
+                "gyro_rad_s": s[self._gyro_adr : self._gyro_adr + 3].copy(),
+                "accel_m_s2": s[self._accel_adr : self._accel_adr + 3].copy(),
+            },
         )
 
     def _measure(self) -> Measurement:
