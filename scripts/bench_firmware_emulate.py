@@ -2,9 +2,9 @@
 
 Rows: board time per wall time when running free (no pacing: how much faster than real time
 this machine runs the lockstep of simavr and the twin, and simavr's share of it), and, paced to
-the wall clock, the CPU share of one core and the late steps / slips (twin.rig.firmware_emulator
-defines them). No host is connected (the board's telemetry is dropped as on a USB port nobody
-reads); a host at 50 Hz adds a few hundred bytes per second.
+the wall clock, the CPU share of one core and the late steps / slips
+(twin.rig.board.firmware_emulator defines them). No host is connected (the board's telemetry is
+dropped as on a USB port nobody reads); a host at 50 Hz adds a few hundred bytes per second.
 
     python scripts/bench_firmware_emulate.py [SECONDS]
     scripts/bench.py: SECTIONS["firmware-emulate"]
@@ -20,9 +20,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from twin.rig.emulator import EmulatorConfig, open_pty, resolve_plant_factory  # noqa: E402
-from twin.rig.firmware_emulator import FirmwareRig  # noqa: E402
-from twin.rig.firmware_sim import IMAGE_SENSORS  # noqa: E402
+from twin.rig.board.emulator import EmulatorConfig, open_pty, resolve_plant_factory  # noqa: E402
+from twin.rig.board.firmware_emulator import FirmwareRig  # noqa: E402
+from twin.rig.board.firmware_sim import IMAGE_SENSORS  # noqa: E402
 
 
 def _run(seconds: float, pace: bool) -> tuple[dict, float]:

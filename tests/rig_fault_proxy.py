@@ -22,8 +22,8 @@ import sys
 import time
 import tty
 
-from twin.rig.emulator import open_pty
-from twin.rig.framing import CobsError, cobs_decode
+from twin.rig.board.emulator import open_pty
+from twin.rig.protocol.framing import CobsError, cobs_decode
 
 
 def damage(data: bytes, rng: random.Random, a: argparse.Namespace) -> bytes:

@@ -27,8 +27,13 @@ ALLOWED: dict[str, set[str]] = {
     "controllers": set(),
     "twin.physics": {"twin.plant"},
     "twin.ident": {"twin.plant", "controllers", "twin.experiments.runlog"},
-    # controllers: the on-board image is packed from a controller object (twin.rig.onboard)
-    "twin.rig": {"twin.plant", "twin.physics", "twin.experiments.runlog", "controllers"},
+    # the rig in three rooms over a shared floor (RigError, realtime)
+    "twin.rig": {"twin.plant"},
+    # controllers: the on-board image is packed from a controller object (twin.rig.protocol.image)
+    "twin.rig.protocol": {"twin.rig", "controllers"},
+    "twin.rig.host": {"twin.rig", "twin.rig.protocol", "twin.plant", "twin.experiments.runlog"},
+    "twin.rig.board": {"twin.rig", "twin.rig.protocol", "twin.plant", "twin.physics"},
+    "twin.rig.bench": {"twin.rig", "twin.rig.host", "twin.plant"},
     "twin.experiments": {"twin.plant", "twin.physics", "twin.ident", "controllers"},
     "twin.calibration": {"twin.plant", "twin.physics", "twin.ident", "twin.experiments"},
     "twin.figures": {"twin.plant", "twin.physics", "twin.experiments", "twin.calibration"},
@@ -45,6 +50,9 @@ ALLOWED: dict[str, set[str]] = {
         "twin.physics",
         "twin.ident",
         "twin.rig",
+        "twin.rig.protocol",
+        "twin.rig.host",
+        "twin.rig.board",
         "twin.experiments",
         "twin.calibration",
         "twin.figures",
@@ -243,7 +251,7 @@ def test_capabilities_are_declared_and_match_what_the_code_does():
     from controllers.smc import SmcController
     from twin.physics.twin_plant import TwinPlant
     from twin.plant import Plant
-    from twin.rig.plant import RigPlant
+    from twin.rig.host.plant import RigPlant
 
     for cls in (TwinPlant, RigPlant):
         for cap in ("regulates_pressure", "has_pressure_sensors", "reports_body_poses"):

@@ -43,7 +43,7 @@ def lib(tmp_path_factory: pytest.TempPathFactory) -> ctypes.CDLL:
     cmd = ["gcc", *flags, "-shared", "-fPIC", str(SRC), "-o", str(out)]
     build = subprocess.run(cmd, capture_output=True, text=True)
     assert build.returncode == 0, build.stderr
-    from twin.rig.onboard import declare_controller_api
+    from twin.rig.board.c_controller import declare_controller_api
 
     return declare_controller_api(ctypes.CDLL(str(out)))
 
@@ -214,7 +214,7 @@ def test_legacy_image_runs_the_same_law_as_the_full_one(lib: ctypes.CDLL) -> Non
     reference model the full image and the legacy one (options read as 0) give the same
     commands bit for bit; the default robust SMC has no legacy image."""
     from twin.rig import RigError
-    from twin.rig.onboard import CController as HostController
+    from twin.rig.board.c_controller import CController as HostController
 
     py, _, _ = onboard._smc("3,3", "deg/kPa", 1, 0.8, "robust_steps")
     full, legacy = onboard.smc_image(py), onboard.smc_image(py, legacy=True)

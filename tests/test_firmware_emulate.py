@@ -29,10 +29,10 @@ from test_rig_support import env
 
 from twin.plant import Command, InitialState, Measurement
 from twin.rig import RigError
-from twin.rig.driver import connect
-from twin.rig.emulator import EmulatorConfig, open_pty
-from twin.rig.firmware_emulator import EXHAUST, HOLD, INFLATE, FirmwareRig
-from twin.rig.firmware_sim import IMAGE_SENSORS, INCLUDE
+from twin.rig.board.emulator import EmulatorConfig, open_pty
+from twin.rig.board.firmware_emulator import EXHAUST, HOLD, INFLATE, FirmwareRig
+from twin.rig.board.firmware_sim import IMAGE_SENSORS, INCLUDE
+from twin.rig.host.driver import connect
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -153,7 +153,7 @@ def _twin_on_timeline(changes: list[tuple[int, int]], t_end_us: int) -> np.ndarr
     """The twin without the rig, chamber 0 driven by ``changes`` ((board us, valve state), the
     firmware's pins as logged), the valves sampled at each 1 ms step boundary as the bridge
     does: (board time [s], angle [deg]) from 0.3 s before the first change."""
-    from twin.rig.emulator import resolve_plant_factory
+    from twin.rig.board.emulator import resolve_plant_factory
 
     plant = resolve_plant_factory("twin")()  # the emulator's twin: 1 ms steps
     assert plant.control_period_s == pytest.approx(1e-3)

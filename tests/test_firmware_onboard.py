@@ -1,5 +1,5 @@
 """Protocol v2 on the C++ core (host build): the controller on the board, driven with frames
-built by the Python codec (twin.rig.framing / codec.crc16, independent of the C++ codec).
+built by the Python codec (twin.rig.protocol.framing / codec.crc16, independent of the C++ codec).
 
 Checks: CAPS v2; the upload / start / reference messages and their refusals; that the
 CTRL_STATUS command equals the Python SmcController's for the angle the board measured and the
@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twin.rig.codec import crc16
-from twin.rig.framing import cobs_decode, frame
-from twin.rig.safety import format_sensor_line
+from twin.rig.board.core import format_sensor_line
+from twin.rig.protocol.codec import crc16
+from twin.rig.protocol.framing import cobs_decode, frame
 
 ROOT = Path(__file__).resolve().parents[1]
 FW = ROOT / "firmware"

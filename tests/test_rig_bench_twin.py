@@ -7,7 +7,7 @@ from test_rig_support import Emulator
 
 from twin.plant import Command, InitialState
 from twin.rig.bench import run_benchmarks
-from twin.rig.plant import RigPlant
+from twin.rig.host.plant import RigPlant
 
 
 def test_emulator_with_mujoco_twin() -> None:

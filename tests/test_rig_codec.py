@@ -6,9 +6,9 @@ import random
 
 import pytest
 
-from twin.rig import codec
-from twin.rig.framing import CobsError, Deframer, cobs_decode, cobs_encode, frame
-from twin.rig.safety import format_sensor_line, parse_sensor_line
+from twin.rig.board.core import format_sensor_line, parse_sensor_line
+from twin.rig.protocol import codec
+from twin.rig.protocol.framing import CobsError, Deframer, cobs_decode, cobs_encode, frame
 
 ALL_MESSAGES = [
     codec.Hello(), codec.Ping(0xDEADBEEF), codec.Arm(), codec.Disarm(), codec.ExhaustAll(),

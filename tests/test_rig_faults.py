@@ -19,14 +19,14 @@ from pathlib import Path
 import pytest
 from test_rig_support import ROOT, TESTS, Emulator, env, wait_for
 
-from twin.rig.framing import Deframer
+from twin.rig.protocol.framing import Deframer
 
 HOST = textwrap.dedent(
     """
     import sys
     from twin.plant import Command
-    from twin.rig.plant import RigPlant
-    from twin.rig.session import run_rig_session
+    from twin.rig.host.plant import RigPlant
+    from twin.rig.host.session import run_rig_session
     plant = RigPlant(sys.argv[1], max_missing=25)
     def controller(k, m):
         return Command.valves([1, 3, 3, 3, 3, 3] if k % 50 < 20 else [2, 3, 3, 3, 3, 3])

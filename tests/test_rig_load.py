@@ -31,8 +31,8 @@ HOST = textwrap.dedent(
     """
     import sys
     from twin.plant import Command
-    from twin.rig.plant import RigPlant
-    from twin.rig.session import run_rig_session
+    from twin.rig.host.plant import RigPlant
+    from twin.rig.host.session import run_rig_session
     plant = RigPlant(sys.argv[1])
     def controller(k, m):
         return Command.valves([1, 3, 3, 3, 3, 3] if k % 50 < 25 else [3, 3, 3, 3, 3, 3])

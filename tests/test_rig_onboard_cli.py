@@ -29,8 +29,8 @@ from twin.experiments.episode import DeactuationSpec, run_deactuation
 from twin.physics.config import TwinConfig
 from twin.plant import PlantError
 from twin.rig import RigError
-from twin.rig.onboard_run import on_board
-from twin.rig.plant import RigPlant
+from twin.rig.host.onboard import on_board
+from twin.rig.host.plant import RigPlant
 
 RTOL = 1e-5  # of the command range u_hi - u_lo
 DEG = math.pi / 180
@@ -208,8 +208,8 @@ def test_board_without_the_options_capability_gets_the_legacy_image() -> None:
     the options is uploaded as the 132-byte image and the (virtual) board runs it."""
     import dataclasses
 
-    from twin.rig import codec
-    from twin.rig.onboard import smc_image
+    from twin.rig.protocol import codec
+    from twin.rig.protocol.image import smc_image
 
     with Emulator("--pressure-sensors", "all") as emu:
         plant = RigPlant(emu.path, max_missing=100)

@@ -1,4 +1,4 @@
-"""The virtual rig's on-board controller (twin.rig.safety_onboard + the firmware's controller.c
+"""The virtual rig's on-board controller (twin.rig.board.onboard + the firmware's controller.c
 through ctypes) against the firmware's C++ core (host build, tests/driver/core_driver.cpp): the
 same events - handshake, upload, start, a closed loop of 150 periods on a plant driven by the
 board's own commands, refusals, a watchdog trip, a PID run - must give the same bytes out.
@@ -20,9 +20,9 @@ from pathlib import Path
 
 import pytest
 
-from twin.rig import codec
-from twin.rig.onboard import controller_image
-from twin.rig.safety import RigCore, format_sensor_line
+from twin.rig.board.core import RigCore, format_sensor_line
+from twin.rig.protocol import codec
+from twin.rig.protocol.image import controller_image
 
 ROOT = Path(__file__).resolve().parents[1]
 FW = ROOT / "firmware"
@@ -86,7 +86,7 @@ class Pair:
 
     def poll(self, t: int) -> list[codec.Message]:
         raw = self._both(f"poll {t}", lambda: self.py.poll(t))
-        from twin.rig.framing import Deframer
+        from twin.rig.protocol.framing import Deframer
 
         return [codec.decode(p)[1] for p in Deframer().feed(raw)]
 

@@ -20,11 +20,12 @@ from test_rig_support import ROOT, Emulator, env, wait_for
 
 from twin.experiments.runlog import PRESSURE_COLUMNS, SCALAR_COLUMNS, VALVE_COLUMNS, RunRecord
 from twin.plant import Command, InitialState, Measurement, PlantError
-from twin.rig import RigError, codec
-from twin.rig.driver import RigDriver, connect
-from twin.rig.plant import RigPlant
-from twin.rig.session import StreamingCsvLog, run_rig_session
-from twin.rig.transport import describe_open_error
+from twin.rig import RigError
+from twin.rig.host.driver import RigDriver, connect
+from twin.rig.host.plant import RigPlant
+from twin.rig.host.session import StreamingCsvLog, run_rig_session
+from twin.rig.host.transport import describe_open_error
+from twin.rig.protocol import codec
 
 
 def _until_refused(drv: RigDriver, timeout_s: float = 5.0) -> None:
@@ -292,8 +293,8 @@ HOST_SCRIPT = textwrap.dedent(
     # then Python installs no KeyboardInterrupt handler and the signal would do nothing
     signal.signal(signal.SIGINT, signal.default_int_handler)
     from twin.plant import Command
-    from twin.rig.plant import RigPlant
-    from twin.rig.session import run_rig_session
+    from twin.rig.host.plant import RigPlant
+    from twin.rig.host.session import run_rig_session
     plant = RigPlant(sys.argv[1])
     def controller(k, m):
         if k == 5:

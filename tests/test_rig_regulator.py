@@ -1,5 +1,5 @@
 """The board's predictive pressure regulator (firmware/softtwin_rig/regulator.cpp, mirrored by
-twin.rig.regulator) on the twin that ``twin emulate`` runs behind the virtual board
+twin.rig.board.regulator) on the twin that ``twin emulate`` runs behind the virtual board
 (``--regulator firmware``, the default: the twin steps at its 1 ms physics step, the board polls
 after each step with the pressures it just sampled, quantised to 10 Pa).
 
@@ -22,9 +22,9 @@ import pytest
 from test_firmware_onboard import ARM, Board, driver_exe  # noqa: F401 (fixture)
 
 from twin.plant import Command, InitialState
-from twin.rig import codec
-from twin.rig.emulator import resolve_plant_factory
-from twin.rig.safety import EXHAUST, HOLD, INFLATE, RigCore, format_sensor_line
+from twin.rig.board.core import EXHAUST, HOLD, INFLATE, RigCore, format_sensor_line
+from twin.rig.board.emulator import resolve_plant_factory
+from twin.rig.protocol import codec
 
 SP_KPA = 20.0
 T0 = 1_000_000
@@ -138,7 +138,7 @@ def test_cpp_core_regulates_as_the_python_mirror(driver_exe) -> None:  # noqa: F
 
 @pytest.mark.parametrize("state", [INFLATE, EXHAUST])
 def test_valve_model_closed_form(state: int) -> None:
-    from twin.rig.regulator import RegulatorConfig, valve_delta_dapa
+    from twin.rig.board.regulator import RegulatorConfig, valve_delta_dapa
 
     c = RegulatorConfig()
     # x / (1 + x / 2) of the gap, x = dt / tau: inflate from 10 kPa over 5 ms toward 40 kPa

@@ -12,9 +12,9 @@ import pytest
 from test_rig_support import Emulator, wait_for
 
 from twin.plant import Command, InitialState, PlantError
-from twin.rig import codec
-from twin.rig.driver import connect
-from twin.rig.plant import RigPlant
+from twin.rig.host.driver import connect
+from twin.rig.host.plant import RigPlant
+from twin.rig.protocol import codec
 
 
 def test_held_rows_say_so_and_their_age_grows(tmp_path: Path) -> None:

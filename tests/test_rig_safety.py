@@ -1,11 +1,11 @@
-"""The safety state machine (twin.rig.safety, mirror of rig_core.cpp) on a simulated clock."""
+"""The safety state machine (twin.rig.board.core, mirror of rig_core.cpp) on a simulated clock."""
 
 from __future__ import annotations
 
-from twin.rig import codec
-from twin.rig.codec import Fault, RigState
-from twin.rig.framing import Deframer
-from twin.rig.safety import RigCore, format_sensor_line
+from twin.rig.board.core import RigCore, format_sensor_line
+from twin.rig.protocol import codec
+from twin.rig.protocol.codec import Fault, RigState
+from twin.rig.protocol.framing import Deframer
 
 
 class Board:

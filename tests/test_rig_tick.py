@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-import twin.rig.plant as rig_plant
-from twin.rig.plant import RigPlant
+import twin.rig.host.plant as rig_plant
+from twin.rig.host.plant import RigPlant
 
 
 class Clock:

@@ -1,7 +1,7 @@
 // Copyright 2026 softtwin contributors. Licensed under the Apache License, Version 2.0.
 //
 // The rig firmware's .elf on a simulated ATmega2560 (simavr), for `twin emulate --firmware`.
-// Built at first use into a shared library by twin/rig/firmware_sim.py and driven through ctypes
+// Built at first use into a shared library by twin/rig/board/firmware_sim.py and driven through ctypes
 // one physics step at a time (lockstep: the caller runs the board to a cycle, steps the twin,
 // paces against the wall clock).
 //

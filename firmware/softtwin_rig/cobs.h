@@ -1,4 +1,4 @@
-// Consistent Overhead Byte Stuffing, as twin/rig/framing.py (a 254-byte run ends with code 0x01).
+// Consistent Overhead Byte Stuffing, as twin/rig/protocol/framing.py (a 254-byte run ends with code 0x01).
 #pragma once
 #include <stddef.h>
 #include <stdint.h>

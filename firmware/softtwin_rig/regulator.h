@@ -1,5 +1,5 @@
 // Predictive on-off pressure regulator of one chamber (firmware/README.md, "Pressure
-// regulator"): integer arithmetic only, mirrored line for line by twin/rig/regulator.py.
+// regulator"): integer arithmetic only, mirrored line for line by twin/rig/board/regulator.py.
 //
 // A valve command takes effect dead_time_us later. While a valve is commanded open the board
 // predicts the pressure at the instant a close sent now would land, from the measured pressure

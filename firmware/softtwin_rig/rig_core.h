@@ -1,6 +1,6 @@
 // softtwin rig firmware core: protocol v1 and safety state machine (docs/rig-protocol.md).
 // Plain C++ (no Arduino headers, no heap, no STL) so that it builds for the Mega and on the host.
-// Mirrored line for line by twin/rig/safety.py (protocol v1 part); integer arithmetic only there.
+// Mirrored line for line by twin/rig/board/core.py (protocol v1 part); integer arithmetic only there.
 // Protocol v2 adds the on-board controller (rig_onboard.cpp, controller.c; docs sec. 8).
 #pragma once
 #include <stddef.h>

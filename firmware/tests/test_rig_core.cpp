@@ -135,7 +135,7 @@ bool has_caps(const std::string& hex_frames) {
   return false;
 }
 
-// scenario.txt comes from the v1 Python mirror (twin/rig/safety.py). Replayed with
+// scenario.txt comes from the v1 Python mirror (twin/rig/board/core.py). Replayed with
 // protocol_version 1 every byte must match; with 2 (the default) every byte except the CAPS
 // frames (v2 CAPS is 23 bytes): the v1 messages keep their meaning in v2.
 void test_scenario(const std::string& dir, uint8_t version) {

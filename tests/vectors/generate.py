@@ -14,9 +14,9 @@ from pathlib import Path
 
 import onboard  # tests/vectors/onboard.py: the on-board controller reference
 
-from twin.rig import codec
-from twin.rig.framing import cobs_encode, frame
-from twin.rig.safety import RigCore, format_sensor_line, parse_sensor_line
+from twin.rig.board.core import RigCore, format_sensor_line, parse_sensor_line
+from twin.rig.protocol import codec
+from twin.rig.protocol.framing import cobs_encode, frame
 
 HERE = Path(__file__).resolve().parent
 U32 = 0xFFFFFFFF

@@ -1,6 +1,6 @@
 """Reference for the on-board controllers (firmware/softtwin_rig/controller.c, protocol v2).
 
-``smc_image`` / ``pid_image`` (``twin.rig.onboard``) pack a Python controller into the image
+``smc_image`` / ``pid_image`` (``twin.rig.protocol.image``) pack a Python controller into the image
 the host uploads with CTRL_PARAMS (protocol doc sec. 8; ``st_smc_params``, ``st_pid_params``).
 ``render()`` writes ``controller.txt``: fixed angle (and applied-pressure) sequences and the
 commands the Python controllers (float64) give for them, replayed by
@@ -26,7 +26,7 @@ from controllers.base import U_UNITS, Y_UNITS
 from controllers.impedance import ImpedanceSpec
 from controllers.pid import PidController, PidParams
 from controllers.smc import SmcController, SmcParams
-from twin.rig.onboard import pid_image, smc_image
+from twin.rig.protocol.image import pid_image, smc_image
 
 DT = 0.02
 N_STEPS = 1000

@@ -80,7 +80,7 @@ def open_plant(
 
     if getattr(args, "rig", None):
         from twin.cli.rig import open_rig_plant
-        from twin.rig.session import rig_session
+        from twin.rig.host.session import rig_session
         from twin.viz.live import LivePlantView
 
         plant = open_rig_plant(
@@ -147,7 +147,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     plant = track_plant(plant, periods, f"simulate {args.controller}", args)
     with session:
         if getattr(args, "on_board", False):
-            from twin.rig.onboard_run import on_board
+            from twin.rig.host.onboard import on_board
 
             ctrl = on_board(ctrl, plant, spec.chamber, spec.opposite_chamber,
                             spec.feed_applied_pressure)  # fmt: skip
@@ -217,7 +217,7 @@ def check_on_board_controller(args: argparse.Namespace, ctrl: Any) -> None:
     """``--on-board`` with a controller the firmware has no port of: one-line error."""
     if getattr(args, "on_board", False):
         from twin.rig import RigError
-        from twin.rig.onboard import not_on_board_reason
+        from twin.rig.protocol.image import not_on_board_reason
 
         why = not_on_board_reason(ctrl)
         if why is not None:

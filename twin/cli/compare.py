@@ -64,7 +64,7 @@ def run_jobs_on_rig(
         plant, session, name = open_plant(args, job.cfg, sub, spec.chamber, n_pre)
         with session:
             if board:
-                from twin.rig.onboard_run import on_board
+                from twin.rig.host.onboard import on_board
 
                 ctrl = on_board(ctrl, plant, spec.chamber, spec.opposite_chamber,
                                 spec.feed_applied_pressure)  # fmt: skip

@@ -47,7 +47,7 @@ def _user_error_types() -> tuple[type[BaseException], ...]:
         pass
     try:
         from twin.rig import RigError
-        from twin.rig.session import SessionAborted
+        from twin.rig.host.session import SessionAborted
 
         types += [RigError, SessionAborted]
     except ImportError:  # pragma: no cover

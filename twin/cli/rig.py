@@ -15,9 +15,10 @@ from pathlib import Path
 from typing import Any
 
 from twin.plant import Plant
-from twin.rig import RigError, codec
-from twin.rig.emulator import EmulatorConfig, emulate, resolve_plant_factory
-from twin.rig.regulator import TAU_MAX_US, RegulatorConfig
+from twin.rig import RigError
+from twin.rig.board.emulator import EmulatorConfig, emulate, resolve_plant_factory
+from twin.rig.board.regulator import TAU_MAX_US, RegulatorConfig
+from twin.rig.protocol import codec
 
 
 def _mask(text: str) -> int:
@@ -254,7 +255,7 @@ def _with_controller_check(cfg: EmulatorConfig) -> EmulatorConfig:
 
     if cfg.caps.protocol_version < 2 or not cfg.caps.capabilities:
         return cfg
-    from twin.rig.onboard import load_library
+    from twin.rig.board.c_controller import load_library
 
     try:
         load_library()
@@ -295,11 +296,11 @@ def open_rig_plant(
     With ``log_dir``, every sample is appended to ``log_dir/rig_stream.csv`` (``timeseries.csv``
     columns) as it is taken and ``log_dir/rig_status.json`` ends as completed, or aborted with the
     reason if ``plant.close()`` runs while an exception propagates (Ctrl-C, lost cable, fault).
-    ``options`` go to :class:`twin.rig.plant.RigPlant` (``max_missing``, ``inflate_time_s``,
+    ``options`` go to :class:`twin.rig.host.plant.RigPlant` (``max_missing``, ``inflate_time_s``,
     ``handshake_timeout_s``, ...). Raises :class:`RigError` (one line naming the port).
     """
-    from twin.rig.plant import RigPlant
-    from twin.rig.session import StreamingCsvLog
+    from twin.rig.host.plant import RigPlant
+    from twin.rig.host.session import StreamingCsvLog
 
     plant = RigPlant(port, **options)
     if log_dir is not None:

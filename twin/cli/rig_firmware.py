@@ -15,7 +15,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 from twin.plant import Plant
-from twin.rig import RigError, codec
+from twin.rig import RigError
+from twin.rig.protocol import codec
 
 AUTO = "auto"
 
@@ -41,7 +42,7 @@ def _fixed(args: argparse.Namespace) -> list[tuple[str, object, object]]:
 
 def firmware_image(args: argparse.Namespace) -> Path:
     """The .elf to run; raises :class:`RigError` (one line) for a flag the image fixes."""
-    from twin.rig.firmware_sim import IMAGE, IMAGE_SENSORS
+    from twin.rig.board.firmware_sim import IMAGE, IMAGE_SENSORS
 
     for flag, value, image in _fixed(args):
         if value != image:
@@ -71,8 +72,8 @@ def run_firmware_emulate(
 ) -> int:
     """Serve the firmware on a pty until the duration, a disconnect or SIGINT / SIGTERM (which
     raise KeyboardInterrupt); raises :class:`RigError` for a bad flag (``run_emulate`` says it)."""
-    from twin.rig.emulator import resolve_plant_factory
-    from twin.rig.firmware_emulator import emulate_firmware
+    from twin.rig.board.emulator import resolve_plant_factory
+    from twin.rig.board.firmware_emulator import emulate_firmware
 
     # SIGINT too: a shell's background job inherits it ignored, and Python then keeps it so
     signal.signal(signal.SIGTERM, _interrupt)

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from twin.plant import InitialState
-from twin.rig.plant import RigPlant
+from twin.rig.host.plant import RigPlant
 
 ROOT = Path(__file__).resolve().parents[2]
 

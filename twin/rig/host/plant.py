@@ -22,10 +22,10 @@ import numpy as np
 
 from twin.plant import Command, CommandMode, InitialState, Measurement, PlantError, ValveState
 from twin.rig import RigError
-from twin.rig.codec import CtrlRef, CtrlStart, Fault, RigState, describe_faults
-from twin.rig.driver import RigDriver, RigInfo, RigSample, connect
+from twin.rig.host.driver import RigDriver, RigInfo, RigSample, connect
+from twin.rig.host.session import StreamingCsvLog, abort_reason
+from twin.rig.protocol.codec import CtrlRef, CtrlStart, Fault, RigState, describe_faults
 from twin.rig.realtime import RealtimeGrant, enter_realtime
-from twin.rig.session import StreamingCsvLog, abort_reason
 
 SPIN_S = 0.0008  # final stretch before a deadline is busy-waited: sleep() wakes up late
 PLL_GAIN = 0.02

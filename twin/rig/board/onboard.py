@@ -1,9 +1,10 @@
 """Protocol v2 of the virtual rig: the controller on the board, mirroring ``rig_onboard.cpp``.
 
-``OnBoard`` is held by ``twin.rig.safety.RigCore`` when the board announces protocol v2; the
+``OnBoard`` is held by ``twin.rig.board.core.RigCore`` when the board announces protocol v2; the
 order of the checks, the float32 signed angle (``cosf``), the setpoint rounding and the
 CTRL_STATUS fields follow ``firmware/softtwin_rig/rig_onboard.cpp`` statement by statement, and
-the command comes from the firmware's own ``controller.c`` (``twin.rig.onboard.CController``).
+the command comes from the firmware's own ``controller.c``
+(``twin.rig.board.c_controller.CController``).
 """
 
 from __future__ import annotations
@@ -14,12 +15,13 @@ import math
 import struct
 from typing import TYPE_CHECKING
 
-from twin.rig import RigError, codec
-from twin.rig.codec import CTRL_FEED_PRESSURE, CTRL_OPPOSITE, KIND_PID, KIND_SMC, ErrorCode
-from twin.rig.codec import MsgType as T
+from twin.rig import RigError
+from twin.rig.protocol import codec
+from twin.rig.protocol.codec import CTRL_FEED_PRESSURE, CTRL_OPPOSITE, KIND_PID, KIND_SMC, ErrorCode
+from twin.rig.protocol.codec import MsgType as T
 
 if TYPE_CHECKING:
-    from twin.rig.safety import RigCore
+    from twin.rig.board.core import RigCore
 
 IMAGE_MAX = 140
 SMC_LENGTHS = (140, 132)  # the full SMC image, the one of firmware 0.1 (options read as 0)
@@ -119,7 +121,7 @@ class OnBoard:
         if not ok or codec.crc16(image) != m.image_crc:
             return self._no(ErrorCode.CTRL_PARAMS_INVALID, t, seq)
         try:
-            from twin.rig.onboard import CController
+            from twin.rig.board.c_controller import CController
 
             trial = CController(m.kind, image)
         except RigError:  # no compiler here: the virtual board cannot run the controller

@@ -1,7 +1,7 @@
 """The firmware's protocol and safety state machine, mirrored in Python for the virtual rig.
 
 Protocol v2's controller on the board (CTRL_* messages, the step at each tick): in
-``twin.rig.safety_onboard``, used when the board's CAPS says version 2.
+``twin.rig.board.onboard``, used when the board's CAPS says version 2.
 
 Line for line the logic of ``firmware/softtwin_rig/rig_core.cpp``; integer arithmetic only, so the
 emulator and the board emit the same bytes for the same inputs (checked by the scenario vectors in
@@ -12,10 +12,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from twin.rig import codec
-from twin.rig.codec import Caps, ErrorCode, Fault, MsgType, RigState
-from twin.rig.framing import Deframer
-from twin.rig.regulator import RegulatorConfig, ValveHistory, note_switch, regulate_chamber
+from twin.rig.board.regulator import RegulatorConfig, ValveHistory, note_switch, regulate_chamber
+from twin.rig.protocol import codec
+from twin.rig.protocol.codec import Caps, ErrorCode, Fault, MsgType, RigState
+from twin.rig.protocol.framing import Deframer
 
 U32 = 0xFFFFFFFF
 INFLATE, HOLD, EXHAUST = 1, 2, 3
@@ -125,7 +125,7 @@ class RigCore:
         self._line: list[str] | None = None
         self.onboard = None
         if cfg.protocol_version >= 2:
-            from twin.rig.safety_onboard import OnBoard
+            from twin.rig.board.onboard import OnBoard
 
             self.onboard = OnBoard(self)
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from twin.rig import RigError
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 SRC = ROOT / "firmware" / "simavr" / "fw_bridge.c"
 BUILD = ROOT / "firmware" / "build"
 IMAGE = BUILD / "softtwin_rig.elf"  # the sketch as flashed: no pressure sensors

@@ -9,7 +9,8 @@ time, paced to the wall clock. At each step boundary t_k:
 - the chamber pressures at t_k are on the ADC inputs A0..A5 (0.5 V + 40 mV/kPa, the sketch's
   ratiometric sensor; the image decides which it reads);
 - every ``SENSOR_PERIOD_S`` an orientation line of the plant's (sensor-link) angle is queued on
-  UART1 to arrive after the emulator's latency / jitter / drops, as ``twin.rig.emulator`` does;
+  UART1 to arrive after the emulator's latency / jitter / drops, as ``twin.rig.board.emulator``
+  does;
 - host bytes that came in on the pty enter UART0.
 
 Pacing: the board runs one step, then sleeps until the wall clock reaches that board time. A
@@ -31,8 +32,8 @@ from typing import IO, Any
 
 from twin.plant import Command, InitialState, Plant
 from twin.rig import RigError
-from twin.rig.emulator import EmulatorConfig, SensorLink, serve_on_pty
-from twin.rig.firmware_sim import SimulatedBoard
+from twin.rig.board.emulator import EmulatorConfig, SensorLink, serve_on_pty
+from twin.rig.board.firmware_sim import SimulatedBoard
 from twin.rig.realtime import enter_realtime
 
 SENSOR_PERIOD_S = 0.02  # one orientation line per 20 ms, as the Python virtual rig sends

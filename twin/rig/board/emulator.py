@@ -1,11 +1,11 @@
 """The virtual rig: a pseudo-terminal that answers protocol v2 (or v1) as the firmware does.
 
-Behind the port: ``twin.rig.safety.RigCore`` (the firmware's state machine, mirrored) and any
+Behind the port: ``twin.rig.board.core.RigCore`` (the firmware's state machine, mirrored) and any
 ``twin.plant.Plant`` as the robot, stepped one control period per 20 ms of wall time. The
 orientation sensor's samples reach the core as the Bluetooth sensor lines the board parses, with
 optional latency, jitter and drops. Fault injection on the host link: garbage, dropped and split
 frames, disconnect after N seconds. With protocol v2 the on-board controller runs as on the board:
-the firmware's own controller.c, built for this host (``twin.rig.onboard.CController``).
+the firmware's own controller.c, built for this host (``twin.rig.board.c_controller.CController``).
 
     twin emulate --plant twin            # prints the device path, then serves
 """
@@ -30,11 +30,12 @@ from dataclasses import dataclass, field
 from typing import IO, Any
 
 from twin.plant import Command, InitialState, Plant
-from twin.rig import RigError, codec
-from twin.rig.framing import Deframer
+from twin.rig import RigError
+from twin.rig.board.core import MODE_VALVES, U32, RigCore, RigState, format_sensor_line
+from twin.rig.board.regulator import RegulatorConfig
+from twin.rig.protocol import codec
+from twin.rig.protocol.framing import Deframer
 from twin.rig.realtime import EMULATOR_FIFO_PRIORITY, enter_realtime
-from twin.rig.regulator import RegulatorConfig
-from twin.rig.safety import MODE_VALVES, U32, RigCore, RigState, format_sensor_line
 
 POLL_S = 0.002  # the core's poll granularity (the Mega's loop() runs far faster)
 

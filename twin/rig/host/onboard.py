@@ -8,7 +8,7 @@ of every rig run:
 - at construction the parameter image of the designed controller is uploaded (CTRL_PARAMS,
   each ACKed; allowed before ARM);
 - ``reset`` (the release) sends CTRL_START with the released chamber, the opposite-chamber and
-  feed flags, u0 and the reference, and switches the :class:`~twin.rig.plant.RigPlant` to send
+  feed flags, u0 and the reference, and switches the :class:`~twin.rig.host.plant.RigPlant` to send
   CTRL_REF every period instead of pressure setpoints (it feeds the watchdog as they did);
 - ``step`` returns the board's own command from the CTRL_STATUS that followed the telemetry
   frame of the current sample, and ``signals`` its s, d_hat (PID: sigma, integral), u_cmd, the
@@ -28,15 +28,16 @@ import math
 import time
 from typing import IO, Any
 
-from twin.rig import RigError, codec
-from twin.rig.onboard import IMAGE_CHUNK, controller_image
+from twin.rig import RigError
+from twin.rig.protocol import codec
+from twin.rig.protocol.image import IMAGE_CHUNK, controller_image
 
 NAN = math.nan
 
 
 def rig_plant_of(plant: Any) -> Any:
     """The RigPlant behind ``plant`` (itself, or the one a live view wraps)."""
-    from twin.rig.plant import RigPlant
+    from twin.rig.host.plant import RigPlant
 
     inner = plant if isinstance(plant, RigPlant) else getattr(plant, "plant", None)
     if not isinstance(inner, RigPlant):

@@ -13,7 +13,7 @@ import struct
 from dataclasses import dataclass, fields
 from typing import ClassVar
 
-from twin.rig.framing import frame
+from twin.rig.protocol.framing import frame
 
 PROTOCOL_VERSION = 2  # the newest this host speaks; it also talks to v1 boards
 PROTOCOL_VERSIONS = (1, 2)

@@ -12,9 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.rig import RigError, codec
-from twin.rig.codec import ERROR_TEXT, ErrorCode, MsgType
-from twin.rig.transport import SerialLink
+from twin.rig import RigError
+from twin.rig.host.transport import SerialLink
+from twin.rig.protocol import codec
+from twin.rig.protocol.codec import ERROR_TEXT, ErrorCode, MsgType
 
 CDEG2RAD = math.pi / 18000.0
 DAPA2PA = 10.0

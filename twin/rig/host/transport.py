@@ -15,7 +15,7 @@ import serial
 import serial.threaded
 
 from twin.rig import RigError
-from twin.rig.framing import Deframer
+from twin.rig.protocol.framing import Deframer
 
 
 def describe_open_error(port: str, exc: BaseException) -> str:
