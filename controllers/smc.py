@@ -34,7 +34,8 @@ the command is not clipped, the closed loop (14) with (15)::
 d_tilde is the difference of two one-step residuals, each bounded by r = model.residual_bound
 (else 3 model.noise_std), so |d_tilde| <= D = 2 r; D can also be given directly
 (``disturbance_step_bound_rad``, e.g. rho Ts of the paper's eq. 5). With the band W = c3 D and a
-gain ratio a = G / delta in [0, 1) (``gain_ratio``, default 0.8, see below) we take::
+gain ratio a = G / delta in [0, 1) (``gain_ratio``; the variant's default: 0.3 robust, 0.8 paper)
+we take::
 
     delta = W / (1 - a),   G = a delta = a W / (1 - a)         (a = 0.5: delta = 2 W, G = W)
 
@@ -62,57 +63,10 @@ input v(k-1+D)) and places y(k+D+1) on the surface s(k+D) = 0: eq. (11) shifted 
 the reference held at theta_ref(k+1). Inside the layer s(k+D) = -a s(k-1) + (prediction errors),
 poles of modulus a^(1/(D+1)): stable for a < 1, but closer to the unit circle as D grows.
 
-Variants (``SmcParams.variant``). ``"paper"``: the law above exactly, a = 0.8 (the first default:
-closest tracking of the twin it was identified on, 1.35-1.45 deg RMS with the 5 ms chunked
-coupling, but a limit cycle at fine coupling and on E -20 %, damping -30 %, bluetooth).
-``"robust"`` (default) keeps eqs. 3, 11 and changes what the closed loop (14) showed fragile:
-
-0. Reference model (``reference_model=True``, ``tracking_pole`` q = 0.7). The surface (8) on the
-   error restarts the eq. 7 response from the robot's state at every step: on a plant that loses
-   energy faster than the target (m = 4: each swing of the twin ends short of the target's) the
-   loop settles early, against figure 7's trend. Instead the target is the eq. 7 free response
-   r(k) from the release at rest (r(k+1) = -(c1 r(k-1) + c2 r(k)) / c3), and the deviation
-   e = y - r is placed on e(k+1) = 2 q e(k) - q^2 e(k-1): a double pole at q, through the same
-   u_eq (11) with (c1, c2, c3) replaced by (q^2, -2 q, 1). With no disturbance the loop follows
-   r(k) exactly (tests/test_controllers_smc_robust.py); q = 0.7 is the fastest decay that
-   keeps the last second within 0.5 deg on all 12 scenarios (q = 0.6: bluetooth 0.57 deg);
-   q = 0.8 is more robust (Monte Carlo) but tracks r only within 2.0 deg RMS.
-1. Small, adaptive switching gain (``gain_ratio`` a = 0.3, ``gain_decay`` = 0.7). On the twin
-   s stays inside the layer (|s| / delta <= 0.22 in twin compare; 0.06 with a = 0.8), so
-   u_sw = -a g(k) s(k-1) / (c3 B_0) is linear and the layer law is s(k) = -a g(k) s(k-1) +
-   c3 d~(k). The plant's true input gain is kappa B_0, kappa != 1 (E -20 %: kappa ~ 1.25; the
-   1 ms twin's one-period B_0 is 8 % above the 0.2 ms twin's, 12 % above the converged), so the
-   pole is -a kappa g: a = 0.8 puts it at -1.0 for kappa = 1.25 and the loop alternates every
-   period until the decay removes it, which amplifies any O(dt) plant difference (twin compare
-   at a 5x finer step moved 0.97 deg). a = 0.3 keeps |a kappa| <= 0.5 for kappa <= 1.67
-   (0.25 deg). g(k) = 0.7^(sign changes of s(k-1) so far): with sensor noise s keeps crossing
-   and the gain fades (constant a = 0.3 limit-cycles on the bluetooth twin, 19 valve
-   switches/s). Cost: nominal b = 25 follows eq. 7 within 1.81 deg RMS (a = 0.8: 1.27), and for
-   k_bar >= 750 the twin swings less than at 500 (a = 0.8 followed the faster target).
-2. d_hat = (d(k-1) + d(k-2)) / 2 (``dhat_nyquist_zero``). The model's input is the pressure
-   MEASURED at each sample, while the body responds to the pressure during the period; a fast
-   pressure change leaves a residual that alternates in sign. Fed back one-to-one (eq. 3) it
-   drives a +-17 kPa command alternating every period at rest. The mean has a zero at z = -1.
-3. First-order low-pass of d_hat, tau = 25 ms (``dhat_filter_s``; weight Ts / (tau + Ts)): the
-   Q filter of a disturbance observer. A model gain error eps is fed back through eps Q(z)
-   instead of eps (a small-gain argument: the d_hat loop stays stable while |eps Q| < 1 at
-   every frequency; |Q| <= 1, Q(-1) = 0 here). On an exact ARX plant the default settles with
-   the input gain x0.5..x1.6 and half a period of unmodelled lag, the paper's only x0.5..x1.3
-   and a quarter period (tests/test_controllers_smc_robust.py).
-4. Command deadband, 2 kPa (``command_deadband_pa``): |u| below it gives u = 0. Zero is the
-   robot's own rest (both chambers vented, the spring returns it to 0), so no offset follows;
-   it ends the regulator re-opening valves around a few hundred pascals (no valve chatter).
-   2 kPa would hold about 2 deg of static bend, but commands that small occur only near rest,
-   where venting lets the body's own spring and damping finish the return.
-
-Result (scripts/scenarios.py, converged twin, designed on the nominal twin): b = 20 and b = 25
-beat open loop on all 12 scenarios, the true angle within 0.5 deg in the last second; nominal
-b = 25 tracks the eq. 7 free response within 1.81 deg RMS (b = 20: 1.83); Monte Carlo
-(``twin robustness``) b = 25 beats open loop on 50 of 50 draws, b = 20 on 48. Everything tried:
-docs/control.md. Options not on by default:
-``switching_average`` (u_sw from (s(k-1) + s(k-2)) / 2: poles z^2 + (a/2) z + a/2),
-``sensor_noise_std_rad`` (delta >= 3 sigma of s from sensor
-noise, sigma_s = sigma sqrt(c1^2 + c2^2 + c3^2)).
+Variants (``SmcParams.variant``): ``"paper"``, the law above exactly; ``"robust"`` (default),
+eqs. 3 and 11 with a reference model, a small adaptive switching gain, d_hat as a two-sample
+mean through a low-pass and a command deadband (each an option of ``controllers.smc_params``).
+Why each step, and what it measured on the twin: docs/control.md, "The SMC's design notes".
 
 Refused models (``ModelError``): delay > 0; B_0 = 0 or |B_0| <= 3 B_std[0] when B_std is known;
 zeros of B(z) on or outside the unit circle (u_eq inverts B, so the input would diverge) unless
