@@ -7,7 +7,8 @@ runs on. Metrics are computed on the TRUE plate angle (the twin's, not the noisy
 overshoot, residual vibration, 2 % settling time, the largest |angle| and the valve switches per
 second in the last second of the run, and for the SMC the RMS distance to the eq. 7 free response
 over the first second. A controller "beats open loop" when its overshoot is lower, its residual
-vibration at most half of open loop's and it settles sooner.
+vibration at most half of open loop's and it settles sooner, each by the margin of
+``twin.experiments.metrics.BEAT_MARGINS`` (20 % lower overshoot and settling).
 
     .venv/bin/python scripts/scenarios.py                      # the defaults (1 ms physics step)
     .venv/bin/python scripts/scenarios.py --physics-dt-s 0.0002  # 5x finer
@@ -83,11 +84,9 @@ def run_job(job: Job) -> dict[str, Any]:
 
 
 def beats(row: dict[str, Any], open_row: dict[str, Any]) -> bool:
-    return (
-        row["overshoot_deg"] < open_row["overshoot_deg"]
-        and row["residual_deg"] <= 0.5 * open_row["residual_deg"]
-        and row["settling_s"] < open_row["settling_s"]
-    )
+    from twin.experiments.metrics import beats_open_loop
+
+    return all(beats_open_loop(row, open_row).values())
 
 
 def no_limit_cycle(row: dict[str, Any]) -> bool:

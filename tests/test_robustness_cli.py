@@ -69,3 +69,32 @@ def test_bad_draws_is_one_line_exit_2(capsys):
     assert main(["robustness", "--draws", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--draws" in err[0]
+
+
+def test_wide_ranges_draw_inside_the_wide_envelope_and_the_json_names_them(tmp_path, capsys):
+    from twin.experiments.robustness import RANGE_SETS
+
+    wide = RANGE_SETS["wide"]
+    assert (wide["youngs_modulus"][1:], wide["damping"][1:], wide["plate_mass"][1:]) == (
+        (0.7, 1.3),
+        (0.55, 1.45),
+        (0.2, 1.8),
+    )
+    plates = [draw_config(TwinConfig(), 3, i, ranges=wide)[1]["plate_mass"] for i in range(40)]
+    assert min(plates) < 0.5 and max(plates) > 1.5  # beyond the default 0.5 .. 1.5
+    assert all(0.2 <= p <= 1.8 for p in plates)
+    args = ["robustness", "--draws", "2", "--seed", "3", "--no-pid", "--json", "--ranges", "wide"]
+    assert main([*args, "--workers", "1", "--out", str(tmp_path), "--no-rrd"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["range_set"] == "wide" and info["ranges"]["plate_mass"]["lo"] == 0.2
+    assert [d["plate_mass"] for d in info["draw_factors"]] == pytest.approx(plates[:2], rel=1e-12)
+    for row in info["rows"]:
+        assert {"last_p2p_deg", "last_switches_per_s", "limit_cycle"} <= set(row)
+        assert (row["tracking_rms_deg"] is None) == (row["controller"] == "open")
+    assert "limit_cycles" in info["summary"]["smc_b25"]
+
+
+def test_unknown_range_set_is_one_line_exit_2(capsys):
+    assert main(["robustness", "--ranges", "huge"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--ranges" in err[0]

@@ -126,7 +126,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from twin.cli.control_args import perturbations
     from twin.cli.runfolder import new_run_dir, write_run
     from twin.experiments.episode import DeactuationSpec, run_deactuation
-    from twin.experiments.metrics import deactuation_metrics, format_metrics_table
+    from twin.experiments.metrics import closed_loop_metrics, format_metrics_table
     from twin.experiments.perturb import perturbed
     from twin.physics.body import body_names, geometry_meta
 
@@ -166,7 +166,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         run.body_names = body_names(cfg)
         run.meta["geometry"] = geometry_meta(cfg)
     _attach_impedance_reference(run, args)
-    metrics = deactuation_metrics(run.t_s, run.signed_angle_rad, run.release_index)
+    metrics = closed_loop_metrics(run)
     info = {
         "plant": plant_name,
         "controller": args.controller,

@@ -36,9 +36,15 @@ def format_table(summary: dict[str, dict[str, Any]], draws: int) -> str:
     head = (
         f"{'controller':10s}  {'beats open (os/res/settle/all)':>31s}  {'overshoot [deg]':>15s}"
         f"  {'residual [deg]':>15s}  {'settling [s]':>13s}  {'last 1 s |max| [deg]':>20s}"
+        f"  {'limit cycles':>12s}  {'eq. 7 RMS [deg]':>15s}"
     )
     lines = [f"{draws} draws; median / worst of each metric", head, "-" * len(head)]
     for label, s in summary.items():
+        trk = (
+            f"{s['median_tracking_rms_deg']:5.2f} / {s['worst_tracking_rms_deg']:5.2f}"
+            if "median_tracking_rms_deg" in s
+            else "-"
+        )
         if label == "open":
             beat = "-"
         else:
@@ -55,6 +61,7 @@ def format_table(summary: dict[str, dict[str, Any]], draws: int) -> str:
             f"  {s['median_residual_deg']:6.2f} / {s['worst_residual_deg']:6.2f}"
             f"  {s['median_settling_s']:5.2f} / {s['worst_settling_s']:5.2f}"
             f"  {s['median_last_s_max_abs_deg']:9.2f} / {s['worst_last_s_max_abs_deg']:5.2f}"
+            f"  {s['limit_cycles']:12d}  {trk:>15s}"
         )
     return "\n".join(lines)
 
@@ -99,7 +106,16 @@ def cmd_robustness(args: argparse.Namespace) -> int:
 
     t1 = time.perf_counter()
     res = rb.run_study(
-        nominal, base, ctrls, model, args.draws, args.seed, args.sensor, args.workers, on_done
+        nominal,
+        base,
+        ctrls,
+        model,
+        args.draws,
+        args.seed,
+        args.sensor,
+        args.workers,
+        on_done,
+        args.ranges,
     )
     for _ in tick:  # close the bar
         pass
@@ -112,7 +128,11 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         "sensor": args.sensor,
         "smc": args.smc,
         "perturb": describe_all(perturbs),
-        "ranges": {k: {"keys": list(v[0]), "lo": v[1], "hi": v[2]} for k, v in rb.RANGES.items()},
+        "range_set": args.ranges,
+        "ranges": {
+            k: {"keys": list(v[0]), "lo": v[1], "hi": v[2]}
+            for k, v in rb.ranges_named(args.ranges).items()
+        },
         "controllers": {k: {"kind": v[0], "params": v[1]} for k, v in ctrls.items()},
         "summary": res["summary"],
         "rows": res["rows"],
@@ -124,7 +144,10 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     (folder / "config.toml").write_text(nominal.to_toml())
     from twin.figures.robustness import write_robustness_figure
 
-    title = f"robustness: {args.draws} draws, seed {args.seed}, sensor {args.sensor}"
+    title = (
+        f"robustness: {args.draws} draws, seed {args.seed}, sensor {args.sensor},"
+        f" ranges {args.ranges}"
+    )
     write_robustness_figure(
         folder / "robustness.png", res["rows"], list(ctrls), res["traces"], res["t_s"], title
     )
@@ -169,6 +192,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="ideal",
         help="ideal: the config's sensor; bluetooth: the HC-05 preset's in every draw; mixed:"
         " bluetooth in half of the draws (drawn)",
+    )
+    p.add_argument(
+        "--ranges",
+        choices=tuple(rb.RANGE_SETS),
+        default="default",
+        help="ranges of the draws: default (E 0.8-1.2, damping 0.7-1.3, plate 0.5-1.5, ...) or"
+        " wide (E 0.7-1.3, damping 0.55-1.45, plate 0.2-1.8); docs/control.md",
     )
     p.add_argument("--no-pid", action="store_true", help="skip the ZN PID (no ZN experiment)")
     p.add_argument(

@@ -18,7 +18,7 @@ import numpy as np
 
 from twin.experiments.design import ControllerDesign
 from twin.experiments.episode import DeactuationSpec, impedance_reference, run_deactuation
-from twin.experiments.metrics import deactuation_metrics
+from twin.experiments.metrics import closed_loop_metrics
 from twin.experiments.perturb import ALIASES, Perturbation, parse_perturbation  # noqa: F401
 from twin.experiments.perturb import perturbed as _perturbed
 from twin.experiments.runlog import RunRecord
@@ -209,6 +209,6 @@ def sweep_jobs(
 
 
 def metrics_of(runs: dict[str, RunRecord]) -> dict[str, dict[str, Any]]:
-    return {
-        k: deactuation_metrics(r.t_s, r.signed_angle_rad, r.release_index) for k, r in runs.items()
-    }
+    """Per run: the deactuation metrics, the limit-cycle detector and (SMC) the eq. 7 tracking
+    error (``twin.experiments.metrics.closed_loop_metrics``)."""
+    return {k: closed_loop_metrics(r) for k, r in runs.items()}

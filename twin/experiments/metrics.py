@@ -16,6 +16,17 @@ names say (deg, s, deg s).
 - ``iae_deg_s``: integral of |e| after release (trapezoidal);
 - ``share_below_zero``: share of samples after release on the far side of the reference;
 - ``histogram_counts``: counts of e in [-10, 10] deg with 1 deg bins (the paper's figure 8).
+
+Closed-loop checks (issue 20), defined here once for ``metrics.json`` and the robustness JSON:
+
+- ``limit_cycle_metrics``: peak-to-peak angle [deg] and valve switches per second over the last
+  ``LIMIT_CYCLE_WINDOW_S`` of the record; a limit cycle is either still above its threshold at
+  the end of the record (a stable loop has come to rest by then, open loop within 0.05 deg);
+- ``impedance_tracking_rms_deg``: RMS [deg] of the angle minus the eq. 7 free response started
+  at rest from the release angle, over the first ``IMPEDANCE_WINDOW_S`` after the release
+  (samples k0 .. k0 + n, n = window / dt);
+- ``beats_open_loop``: a metric beats open loop's on the same plant only by a relative margin
+  (``BEAT_MARGINS``), so a verdict does not flip on tenths of a degree near the limit.
 """
 
 from __future__ import annotations
@@ -37,6 +48,15 @@ METRIC_NAMES = (
     "share_below_zero",
 )
 HISTOGRAM_EDGES_DEG = np.arange(-10.0, 10.0 + 0.5, 1.0)
+LIMIT_CYCLE_WINDOW_S = 0.5  # the end of the record the detector looks at [s]
+LIMIT_CYCLE_P2P_DEG = 1.0  # peak-to-peak angle above this there: still swinging [deg]
+LIMIT_CYCLE_SWITCHES_PER_S = 5.0  # valve switches above this there: valves chattering [1/s]
+IMPEDANCE_WINDOW_S = 1.0  # the eq. 7 tracking error is taken over this after release [s]
+# a controller's metric must be at most (1 - margin) x open loop's: overshoot and settling 20 %
+# lower, residual vibration half (issue 10's rule); the absolute floors keep a plant that open
+# loop already handles (e.g. hardly any overshoot) from demanding a tenth of a degree
+BEAT_MARGINS = {"overshoot_deg": 0.2, "residual_deg": 0.5, "settling_s": 0.2}
+BEAT_FLOORS = {"overshoot_deg": 0.5, "residual_deg": 0.5, "settling_s": 0.1}
 
 
 def _last_exceed_time(t: np.ndarray, e: np.ndarray, band: float) -> float | None:
@@ -109,3 +129,100 @@ def format_metrics_table(rows: dict[str, dict[str, Any]]) -> str:
     ]
     lines.insert(1, "  ".join("-" * w for w in widths))
     return "\n".join(lines)
+
+
+def limit_cycle_metrics(
+    t_s: np.ndarray,
+    angle_rad: np.ndarray,
+    valve_state: np.ndarray | None = None,
+    window_s: float = LIMIT_CYCLE_WINDOW_S,
+) -> dict[str, Any]:
+    """Peak-to-peak angle [deg] and valve switches per second [1/s] over the last ``window_s``
+    [s] of the record, and the verdict ``limit_cycle`` (either above its threshold).
+
+    ``valve_state`` (T, n_valves): one switch is one valve changing state between two samples;
+    None counts no switches. The window holds the samples with t >= t_end - window_s.
+    """
+    t = np.asarray(t_s, dtype=float)
+    y = np.asarray(angle_rad, dtype=float)
+    if t.shape != y.shape or t.ndim != 1 or t.size < 2:
+        raise ValueError(
+            f"t_s and angle_rad must be 1-D of one length >= 2; got {t.shape}, {y.shape}"
+        )
+    if not (math.isfinite(window_s) and 0.0 < window_s <= t[-1] - t[0]):
+        raise ValueError(f"window_s = {window_s!r} s; allowed: (0, {t[-1] - t[0]!r}] s")
+    sel = np.flatnonzero(t >= t[-1] - window_s - 1e-9 * max(1.0, abs(t[-1])))
+    p2p = float((y[sel].max() - y[sel].min()) * RAD2DEG)
+    switches = 0
+    if valve_state is not None:
+        v = np.asarray(valve_state)
+        if v.shape[0] != t.size:
+            raise ValueError(
+                f"valve_state has {v.shape[0]} rows; allowed: {t.size} (one per sample)"
+            )
+        switches = int(np.count_nonzero(np.diff(v[sel].astype(int), axis=0)))
+    rate = switches / window_s
+    return {
+        "window_s": float(window_s),
+        "last_p2p_deg": p2p,
+        "last_switches_per_s": float(rate),
+        "limit_cycle": bool(p2p > LIMIT_CYCLE_P2P_DEG or rate > LIMIT_CYCLE_SWITCHES_PER_S),
+    }
+
+
+def impedance_tracking_rms_deg(
+    dt: float,
+    angle_rad: np.ndarray,
+    release_index: int,
+    m: float,
+    b: float,
+    k_bar: float,
+    window_s: float = IMPEDANCE_WINDOW_S,
+    reference_rad: float = 0.0,
+) -> float:
+    """RMS [deg] of the angle minus the target impedance's free response (eq. 7, sample time
+    ``dt`` [s], released at rest from the angle at ``release_index`` toward ``reference_rad``)
+    over samples k0 .. k0 + round(window_s / dt)."""
+    from controllers.impedance import ImpedanceSpec
+
+    y = np.asarray(angle_rad, dtype=float)
+    n = round(window_s / dt)
+    k0 = int(release_index)
+    if n < 1 or not 0 <= k0 <= y.size - n - 1:
+        raise ValueError(
+            f"window_s = {window_s!r} s from sample {k0}; allowed: at least one period and"
+            f" inside the {y.size} samples"
+        )
+    target = ImpedanceSpec(m=m, b=b, k_bar=k_bar).discretize(dt)
+    ref = target.theta_free_response(float(y[k0]), n, reference_rad)
+    return float(np.sqrt(np.mean((y[k0 : k0 + n + 1] - ref) ** 2)) * RAD2DEG)
+
+
+def beats_open_loop(row: dict[str, float], open_row: dict[str, float]) -> dict[str, bool]:
+    """Per metric (overshoot_deg, residual_deg, settling_s): does ``row`` beat open loop's on the
+    same plant with the margin, ``row <= max((1 - margin) open, floor)`` (``BEAT_MARGINS``,
+    ``BEAT_FLOORS``)?"""
+    return {
+        k: row[k] <= max((1.0 - BEAT_MARGINS[k]) * open_row[k], BEAT_FLOORS[k])
+        for k in BEAT_MARGINS
+    }
+
+
+def closed_loop_metrics(run: Any) -> dict[str, Any]:
+    """``deactuation_metrics`` of a ``RunRecord``'s signed angle plus the limit-cycle detector
+    and, for an impedance controller (``run.meta["controller"] == "smc"`` with m, b, k_bar in
+    ``run.meta["controller_params"]``), ``impedance_tracking_rms_deg`` (else None). The angle is
+    the one the run recorded (the sensor's); ``twin robustness`` uses the true angle."""
+    mt = deactuation_metrics(run.t_s, run.signed_angle_rad, run.release_index)
+    lc = limit_cycle_metrics(run.t_s, run.signed_angle_rad, run.valve_state)
+    mt["limit_cycle"] = lc
+    mt["impedance_tracking_rms_deg"] = None
+    meta = getattr(run, "meta", {}) or {}
+    p = meta.get("controller_params") or {}
+    n = round(IMPEDANCE_WINDOW_S / run.dt)
+    if meta.get("controller") == "smc" and {"m", "b", "k_bar"} <= set(p):
+        if run.release_index + n < len(run.t_s):
+            mt["impedance_tracking_rms_deg"] = impedance_tracking_rms_deg(
+                run.dt, run.signed_angle_rad, run.release_index, p["m"], p["b"], p["k_bar"]
+            )
+    return mt

@@ -21,9 +21,15 @@ sensor (``sensor="mixed"``) the bluetooth preset's sensor           with probabi
 every draw) or "mixed". The sensor's own noise and drops are seeded by the config, identical
 for every controller of a draw. Metrics are on the TRUE plate angle (the twin's body, not the
 sensor): overshoot, residual vibration, 2 % settling (``twin.experiments.metrics``), the
-largest |angle| and the valve switches per second over the last second. A controller "beats
-open loop" on a metric when it is lower than open loop's on the same draw (overshoot, settling)
-or at most half of it (residual vibration); on a draw when it beats it on all three.
+largest |angle| and the valve switches per second over the last second, the limit-cycle detector
+(peak to peak and valve switches per second over the last 0.5 s) and, for an impedance
+controller, the eq. 7 tracking error (``twin.experiments.metrics``). A controller "beats open
+loop" on a metric when it is lower than open loop's on the same draw by the relative margin of
+``metrics.BEAT_MARGINS`` (overshoot and settling 20 % lower, residual vibration half); on a draw
+when it beats it on all three.
+
+``RANGE_SETS`` names the ranges a study may use: "default" (the table above) and "wide" (issue
+20's envelope: E 0.7 .. 1.3, damping 0.55 .. 1.45, plate mass 0.2 .. 1.8, the rest as above).
 """
 
 from __future__ import annotations
@@ -37,7 +43,12 @@ import numpy as np
 
 from twin.experiments.design import ControllerDesign
 from twin.experiments.episode import DeactuationSpec, run_deactuation
-from twin.experiments.metrics import deactuation_metrics
+from twin.experiments.metrics import (
+    beats_open_loop,
+    deactuation_metrics,
+    impedance_tracking_rms_deg,
+    limit_cycle_metrics,
+)
 from twin.physics.config import ConfigError, TwinConfig, preset
 
 RANGES: dict[str, tuple[tuple[str, ...], float, float]] = {
@@ -48,6 +59,16 @@ RANGES: dict[str, tuple[tuple[str, ...], float, float]] = {
     "exhaust_conductance": (("pneumatics.exhaust_conductance_m3_s_pa",), 0.7, 1.3),
     "supply": (("pneumatics.supply_pressure_pa",), 0.9, 1.0),
     "valve_delay": (("pneumatics.valve_delay_s",), 1.0, 2.0),
+}
+WIDE_RANGES = {
+    **RANGES,
+    "youngs_modulus": (("body.youngs_modulus_pa",), 0.7, 1.3),
+    "damping": (("body.damping_beta_s",), 0.55, 1.45),
+    "plate_mass": (("body.plate_mass_kg",), 0.2, 1.8),
+}
+RANGE_SETS: dict[str, dict[str, tuple[tuple[str, ...], float, float]]] = {
+    "default": RANGES,
+    "wide": WIDE_RANGES,
 }
 # issue 10's scenario table: name -> [(config key, relative change)] or a preset (its sensor)
 SCENARIOS: dict[str, Any] = {
@@ -85,18 +106,34 @@ def scenario_config(nominal: TwinConfig, spec: Any) -> TwinConfig:
 
 SENSORS = ("ideal", "bluetooth", "mixed")
 METRICS = ("overshoot_deg", "residual_deg", "settling_s")
+TRACKING_OK_DEG = 2.0  # eq. 7 tracking RMS a draw must stay within (issue 20) [deg]
 DEG = math.pi / 180.0
 
 
-def draw_config(nominal: TwinConfig, seed: int, index: int, sensor: str = "ideal"):
-    """(plant config, {parameter: factor, "bluetooth": 0/1}) of draw ``index`` for ``seed``."""
+def ranges_named(name: str) -> dict[str, tuple[tuple[str, ...], float, float]]:
+    """The ranges of ``RANGE_SETS[name]`` (ConfigError naming the allowed sets)."""
+    if name not in RANGE_SETS:
+        raise ConfigError(f"ranges = {name!r}; allowed: {', '.join(RANGE_SETS)}")
+    return RANGE_SETS[name]
+
+
+def draw_config(
+    nominal: TwinConfig,
+    seed: int,
+    index: int,
+    sensor: str = "ideal",
+    ranges: dict[str, tuple[tuple[str, ...], float, float]] | None = None,
+):
+    """(plant config, {parameter: factor, "bluetooth": 0/1}) of draw ``index`` for ``seed``,
+    every parameter of ``ranges`` (default ``RANGES``) drawn uniformly in its range."""
     if sensor not in SENSORS:
         raise ConfigError(f"sensor = {sensor!r}; allowed: {', '.join(SENSORS)}")
+    ranges = RANGES if ranges is None else ranges
     rng = np.random.default_rng([int(seed), int(index)])
-    factors = {name: float(rng.uniform(lo, hi)) for name, (_, lo, hi) in RANGES.items()}
+    factors = {name: float(rng.uniform(lo, hi)) for name, (_, lo, hi) in ranges.items()}
     bt = sensor == "bluetooth" or (sensor == "mixed" and bool(rng.random() < 0.5))
     overrides: dict[str, Any] = {}
-    for name, (keys, _, _) in RANGES.items():
+    for name, (keys, _, _) in ranges.items():
         for key in keys:
             section, field = key.split(".")
             overrides[key] = getattr(getattr(nominal, section), field) * factors[name]
@@ -153,10 +190,14 @@ def true_angle_run(cfg: TwinConfig, controller) -> tuple[Any, np.ndarray]:
     return run, np.asarray(plant.true_rad)
 
 
-def true_metrics(run, true: np.ndarray) -> dict[str, float]:
-    """Overshoot, residual, settling of the true angle, and the last second's max |angle| and
-    valve switches per second. A run that never settles gets the length of the run after the
-    release as its settling time (it cannot beat a run that settles)."""
+def true_metrics(
+    run, true: np.ndarray, impedance: tuple[float, float, float] | None = None
+) -> dict[str, Any]:
+    """Overshoot, residual, settling of the true angle, the last second's max |angle| and valve
+    switches per second, the limit-cycle detector (last 0.5 s) and, with ``impedance`` = (m, b,
+    k_bar), the eq. 7 tracking RMS over the first second (else None). A run that never settles
+    gets the length of the run after the release as its settling time (it cannot beat a run
+    that settles)."""
     k0, dt = run.release_index, run.dt
     mt = deactuation_metrics(run.t_s, true, k0)
     settling = mt["settling_time_s"]
@@ -164,6 +205,11 @@ def true_metrics(run, true: np.ndarray) -> dict[str, float]:
         settling = float(run.t_s[-1] - run.t_s[k0]) + dt
     n_last = round(1.0 / dt)
     switches = int(np.count_nonzero(np.diff(run.valve_state[-n_last - 1 :].astype(int), axis=0)))
+    lc = limit_cycle_metrics(run.t_s, true, run.valve_state)
+    lc.pop("window_s")
+    tracking = None
+    if impedance is not None:
+        tracking = impedance_tracking_rms_deg(dt, true, k0, *impedance)
     return {
         "overshoot_deg": float(mt["overshoot_deg"]),
         "residual_deg": float(mt["residual_vibration_deg"]),
@@ -171,6 +217,8 @@ def true_metrics(run, true: np.ndarray) -> dict[str, float]:
         "settled": bool(mt["settled"]),
         "last_s_max_abs_deg": float(np.max(np.abs(true[-n_last:])) / DEG),
         "switches_per_s_last_s": switches / (n_last * dt),
+        **lc,
+        "tracking_rms_deg": tracking,
     }
 
 
@@ -185,17 +233,19 @@ class DrawJob:
     controllers: dict[str, tuple[str, dict[str, Any]]]
     design_cfg: TwinConfig  # the nominal twin the controllers were designed on
     model: Any = None
+    ranges: dict[str, tuple[tuple[str, ...], float, float]] | None = None  # None: RANGES
 
 
 def run_draw(job: DrawJob) -> dict[str, Any]:
     """Worker: one plant draw, every controller on it. Returns factors, rows and true angles."""
-    cfg, factors = draw_config(job.nominal, job.seed, job.index, job.sensor)
+    cfg, factors = draw_config(job.nominal, job.seed, job.index, job.sensor, job.ranges)
     design = ControllerDesign(job.design_cfg, model=job.model)
     rows, traces, t = [], {}, None
     for label, (kind, params) in job.controllers.items():
         ctrl = design.controller(kind, params)
         run, true = true_angle_run(cfg, ctrl)
-        rows.append({"draw": job.index, "controller": label, **true_metrics(run, true)})
+        imp = (params["m"], params["b"], params["k_bar"]) if kind == "smc" else None
+        rows.append({"draw": job.index, "controller": label, **true_metrics(run, true, imp)})
         k0 = run.release_index
         traces[label] = (true[k0:] / DEG).astype(np.float32)
         t = run.t_s[k0:] - run.t_s[k0]
@@ -222,12 +272,8 @@ def run_draws(jobs: list[DrawJob], workers: int = 2, on_done=None) -> list[dict[
 
 
 def beats(row: dict[str, float], open_row: dict[str, float]) -> dict[str, bool]:
-    """Per metric: does ``row`` beat open loop (overshoot, settling lower; residual <= half)?"""
-    return {
-        "overshoot_deg": row["overshoot_deg"] < open_row["overshoot_deg"],
-        "residual_deg": row["residual_deg"] <= 0.5 * open_row["residual_deg"],
-        "settling_s": row["settling_s"] < open_row["settling_s"],
-    }
+    """Per metric: does ``row`` beat open loop with the margin (``metrics.beats_open_loop``)?"""
+    return beats_open_loop(row, open_row)
 
 
 def summarize(results: list[dict[str, Any]], labels: list[str]) -> dict[str, dict[str, Any]]:
@@ -251,6 +297,14 @@ def summarize(results: list[dict[str, Any]], labels: list[str]) -> dict[str, dic
             s[f"median_{m}"] = float(np.median(vals))
             s[f"worst_{m}"] = float(np.max(vals))
         s["quiet_last_s"] = sum(row["last_s_max_abs_deg"] <= 0.5 for row in rows) / len(rows)
+        s["limit_cycles"] = sum(bool(row["limit_cycle"]) for row in rows)
+        s["limit_cycle_draws"] = [row["draw"] for row in rows if row["limit_cycle"]]
+        s["worst_last_p2p_deg"] = float(max(row["last_p2p_deg"] for row in rows))
+        if all(row["tracking_rms_deg"] is not None for row in rows):
+            trk = np.array([row["tracking_rms_deg"] for row in rows])
+            s["median_tracking_rms_deg"] = float(np.median(trk))
+            s["worst_tracking_rms_deg"] = float(np.max(trk))
+            s["tracking_within_2deg"] = float(np.mean(trk <= TRACKING_OK_DEG))
         out[label] = s
     return out
 
@@ -281,13 +335,17 @@ def run_study(
     sensor: str = "ideal",
     workers: int = 2,
     on_done=None,
+    ranges: str = "default",
 ) -> dict[str, Any]:
-    """The study: ``draws`` plant draws around ``plant_base``, the controllers designed on
-    ``design_cfg``. Returns {"summary", "rows", "draws" (factors), "traces", "t_s"}."""
+    """The study: ``draws`` plant draws around ``plant_base`` within ``RANGE_SETS[ranges]``,
+    the controllers designed on ``design_cfg``. Returns {"summary", "rows", "draws" (factors),
+    "traces", "t_s"}."""
+    table = ranges_named(ranges)
     if int(draws) != draws or draws < 1:
         raise ConfigError(f"draws = {draws!r}; allowed: an integer >= 1")
     jobs = [
-        DrawJob(i, seed, sensor, plant_base, controllers, design_cfg, model) for i in range(draws)
+        DrawJob(i, seed, sensor, plant_base, controllers, design_cfg, model, table)
+        for i in range(draws)
     ]
     results = run_draws(jobs, workers, on_done)
     return {
