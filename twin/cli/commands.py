@@ -10,7 +10,12 @@ from typing import Any
 
 from twin.cli.args import add_config_arguments, add_controller_arguments, add_output_arguments
 from twin.cli.config import config_from_args
-from twin.cli.control_args import add_perturb_argument, add_smc_argument
+from twin.cli.control_args import (
+    add_perturb_argument,
+    add_pid_tuned_argument,
+    add_smc_argument,
+    pid_tuned,
+)
 from twin.cli.errors import UserError
 from twin.cli.output import print_json, say, track_plant
 from twin.experiments.design import ControllerDesign
@@ -31,6 +36,9 @@ def controller_params(args: argparse.Namespace) -> dict[str, Any]:
             p_smc["variant"] = args.smc
         return p_smc
     if args.controller == "pid":
+        tuned = pid_tuned(args)
+        if tuned is not None:
+            return dict(tuned)
         p: dict[str, Any] = {"epsilon_rad_s": args.deadband * DEG}
         if args.k1 is not None:
             p["k1"] = args.k1
@@ -245,6 +253,7 @@ def register_simulate(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="one deactuation run (open loop or closed loop)")
     add_config_arguments(p)
     add_controller_arguments(p)
+    add_pid_tuned_argument(p)
     add_output_arguments(p)
     add_perturb_argument(p)
     add_smc_argument(p)

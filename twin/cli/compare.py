@@ -12,8 +12,10 @@ from twin.cli.args import add_config_arguments, add_output_arguments
 from twin.cli.config import config_from_args
 from twin.cli.control_args import (
     add_perturb_argument,
+    add_pid_tuned_argument,
     add_smc_argument,
     perturbations,
+    pid_tuned,
     smc_variant,
 )
 from twin.cli.output import job_progress, print_json
@@ -143,6 +145,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     check_on_board_args(args)
     perturbs = perturbations(args)
     plant_cfg = perturbed(nominal, perturbs)
+    tuned = pid_tuned(args)  # a bad file fails before the design work
     if args.model:
         from controllers.arx_model import ArxModel
 
@@ -156,12 +159,13 @@ def cmd_compare(args: argparse.Namespace) -> int:
         f" Tu = {zn['tu_s']:.3g} s"
     )
     _progress(
-        "running 6 deactuations" + (f" on the perturbed twin {args.perturb}" if perturbs else "")
+        f"running {6 + bool(tuned)} deactuations"
+        + (f" on the perturbed twin {args.perturb}" if perturbs else "")
     )
     extra = smc_variant(args)
     if args.gain_ratio is not None:
         extra["gain_ratio"] = args.gain_ratio
-    jobs = compare_jobs(nominal, plant_cfg, model, zn, smc_extra=extra)
+    jobs = compare_jobs(nominal, plant_cfg, model, zn, smc_extra=extra, tuned=tuned)
     folder = None
     if args.rig:  # the rig runs stream into the run folder: it exists before they start
         folder = new_run_dir("compare", args.out)
@@ -175,6 +179,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         "smc": args.smc,
         "zn": zn,
         "pid_gain_pa_per_rad_s": PID_GAIN_PA_PER_RAD_S,
+        "pid_tuned": tuned,
         "smc_model": {"A": model.A.tolist(), "B": model.B.tolist()},
         "wall_time_s": time.perf_counter() - t0,
     }
@@ -225,6 +230,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_output_arguments(p)
     add_perturb_argument(p)
     add_smc_argument(p)
+    add_pid_tuned_argument(p)
     p.add_argument("--rig", metavar="PORT", help="run the same controllers on the rig at PORT")
     from twin.cli.commands import add_on_board_arguments
 

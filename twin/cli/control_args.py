@@ -37,3 +37,22 @@ def smc_variant(args: argparse.Namespace) -> dict[str, str]:
     """``{"variant": ...}`` for the SMC parameters, empty for the default."""
     v = getattr(args, "smc", "robust")
     return {} if v == "robust" else {"variant": v}
+
+
+def add_pid_tuned_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--pid-tuned",
+        metavar="FILE",
+        help="a twin tune result (tuned_pid.json): its PID runs as 'pid_tuned' beside ZN"
+        " (simulate: the PID's gains)",
+    )
+
+
+def pid_tuned(args: argparse.Namespace) -> dict[str, float] | None:
+    """The tuned PID gains (SI) of ``--pid-tuned FILE``, or None (ConfigError: one line)."""
+    path = getattr(args, "pid_tuned", None)
+    if path is None:
+        return None
+    from twin.experiments.tune import load_tuned
+
+    return load_tuned(path)

@@ -64,7 +64,16 @@ def os_error_message(exc: OSError) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from twin.cli import calibrate, commands, compare, identify, rig, robustness, trajectory
+    from twin.cli import (
+        calibrate,
+        commands,
+        compare,
+        identify,
+        rig,
+        robustness,
+        trajectory,
+        tune,
+    )
 
     parser = OneLineParser(
         prog="twin", description="softtwin: digital twin of a pneumatic six-chamber soft robot"
@@ -76,6 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
     identify.register(sub)
     compare.register(sub)
     robustness.register(sub)
+    tune.register(sub)
     trajectory.register(sub)
     rig.register_emulate(sub)
     commands.register_view(sub)

@@ -18,8 +18,10 @@ from twin.cli.args import add_config_arguments, add_output_arguments
 from twin.cli.config import config_from_args
 from twin.cli.control_args import (
     add_perturb_argument,
+    add_pid_tuned_argument,
     add_smc_argument,
     perturbations,
+    pid_tuned,
     smc_variant,
 )
 from twin.cli.output import print_json, progress, progress_bar
@@ -86,6 +88,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     nominal = config_from_args(args)
     perturbs = perturbations(args)
     base = perturbed(nominal, perturbs)  # the centre of the plant draws
+    tuned = pid_tuned(args)  # a bad file fails before the design work
     quiet = args.json
     say = (lambda s: None) if quiet else progress
     if args.model:
@@ -96,7 +99,9 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     else:
         model, zn = design(nominal, True, not args.no_pid, say, args.workers)
     t_design = time.perf_counter() - t0
-    ctrls = rb.study_controllers(nominal.pneumatics.supply_pressure_pa, zn, smc_variant(args))
+    ctrls = rb.study_controllers(
+        nominal.pneumatics.supply_pressure_pa, zn, smc_variant(args), tuned
+    )
     say(f"running {args.draws} draws x {len(ctrls)} controllers on {args.workers} workers")
     bar = progress_bar(range(args.draws), total=args.draws, desc="draws", args=args)
     tick = iter(bar)
@@ -183,6 +188,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_output_arguments(p)
     add_perturb_argument(p)
     add_smc_argument(p)
+    add_pid_tuned_argument(p)
     p.add_argument("--draws", type=int, default=50, metavar="N", help="plant draws (default 50)")
     p.add_argument("--seed", type=int, default=0, help="seed of the draws (default 0)")
     p.add_argument("--workers", type=int, default=2, help="processes (default 2)")

@@ -159,8 +159,10 @@ def compare_jobs(
     zn: dict[str, float],
     pid_gain: float = PID_GAIN_PA_PER_RAD_S,
     smc_extra: dict[str, Any] | None = None,
+    tuned: dict[str, float] | None = None,
 ) -> list[RunJob]:
-    """Figure 8: open loop, SMC b = 20 and 25, PID (1, 1.5), (1.5, 0.5) and ZN, one plant.
+    """Figure 8: open loop, SMC b = 20 and 25, PID (1, 1.5), (1.5, 0.5) and ZN, one plant, and
+    the tuned PID (``tuned``: gains of a ``twin tune`` file) as "pid_tuned" if given.
 
     ``smc_extra``: further SMC parameters (e.g. ``{"gain_ratio": 0.3}``) for both SMC runs.
     """
@@ -183,7 +185,7 @@ def compare_jobs(
             cfg_plant,
         ),
         RunJob("pid_zn", "pid", zn_pid, cfg_plant),
-    ]
+    ] + ([RunJob("pid_tuned", "pid", dict(tuned), cfg_plant)] if tuned else [])
 
 
 def sweep_jobs(

@@ -310,9 +310,13 @@ def summarize(results: list[dict[str, Any]], labels: list[str]) -> dict[str, dic
 
 
 def study_controllers(
-    p_max_pa: float, zn: dict[str, float] | None, smc_extra: dict[str, Any] | None = None
+    p_max_pa: float,
+    zn: dict[str, float] | None,
+    smc_extra: dict[str, Any] | None = None,
+    tuned: dict[str, float] | None = None,
 ) -> dict[str, tuple[str, dict[str, Any]]]:
-    """Open loop, SMC b = 20 and b = 25 (m = 1, k_bar = 500) and the ZN PID (if ``zn``)."""
+    """Open loop, SMC b = 20 and b = 25 (m = 1, k_bar = 500), the ZN PID (if ``zn``) and the
+    tuned PID (if ``tuned``: gains of a ``twin tune`` file)."""
     smc = {"m": 1.0, "k_bar": 500.0, "p_max_pa": p_max_pa, **(smc_extra or {})}
     out: dict[str, tuple[str, dict[str, Any]]] = {
         "open": ("open", {}),
@@ -322,6 +326,8 @@ def study_controllers(
     if zn is not None:
         pid = {k: zn[k] for k in ("k1", "k2", "gain_pa_per_rad_s")}
         out["pid_zn"] = ("pid", {**pid, "p_max_pa": p_max_pa})
+    if tuned is not None:
+        out["pid_tuned"] = ("pid", {**tuned, "p_max_pa": p_max_pa})
     return out
 
 
