@@ -53,9 +53,7 @@ def test_the_tuned_pid_rescored_independently_matches_and_beats_open_loop(tuned)
     for i, cfg in enumerate(tuning_twins(nom, 2, 100)):
         row = true_metrics(*true_angle_run(cfg, design.controller("pid", ctrl_p)))
         open_row = true_metrics(*true_angle_run(cfg, design.controller("open", {})))
-        assert row["overshoot_deg"] == pytest.approx(
-            res["per_twin"][i]["overshoot_deg"], abs=1e-9
-        )
+        assert row["overshoot_deg"] == pytest.approx(res["per_twin"][i]["overshoot_deg"], abs=1e-9)
         assert all(beats_open_loop(row, open_row).values()), (i, row, open_row)
         assert not row["limit_cycle"]
 
