@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 
 from twin.physics.pneumatics import PENDING_CAPACITY, Gas
-from twin.plant import N_CHAMBERS, ValveState
+from twin.plant import N_CHAMBERS, Measurement, ValveState
 
 PLUGIN = "softtwin.chambers"
 NUMERIC = "softtwin_gas"
@@ -59,7 +59,9 @@ def plugin_mjcf(xml: str, ring: int) -> str:
     if len(_MOTOR.findall(xml)) != N_CHAMBERS:
         raise ValueError("the model text has no six pressure motors to replace")
     xml = _MOTOR.sub(r'<plugin name="\1" instance="chambers" tendon="\2" gear="\3"/>', xml)
+    # the arena: this model uses < 1 kB of MuJoCo's default 14 MB (a batch has one per twin)
     ext = (
+        '  <size memory="256K"/>\n'
         f'  <extension>\n    <plugin plugin="{PLUGIN}">\n      <instance name="chambers">'
         f'<config key="ring" value="{int(ring)}"/></instance>\n    </plugin>\n  </extension>\n'
         f'  <custom><numeric name="{NUMERIC}" size="{NP_SIZE}"/></custom>\n'
@@ -139,6 +141,8 @@ class PluginPneumatics:
 
     @property
     def _requested(self) -> np.ndarray:
+        """The valve states last requested, a valve command in ctrl applied."""
+        self._apply_now()
         return self._ch[:, CH_REQ].astype(np.int64)
 
     @property
@@ -176,6 +180,7 @@ class PluginPneumatics:
         return [self.p_atm + min(max(float(c), 0.0), sup) for c in ctrl]
 
     def pending(self, i: int) -> list[tuple[float, int]]:
+        self._apply_now()
         c = self._ch[i]
         n = int(c[CH_NPEND])
         cap = PENDING_CAPACITY
@@ -228,7 +233,7 @@ class PluginPneumatics:
     def _apply_now(self) -> None:
         """A valve command outside a step (``close``): what the next step would queue, now."""
         s = self._s
-        if not s[ACTIVE]:
+        if not s[ACTIVE] or s[MODE] != MODE_VALVES:
             return
         delay = self.gas.delay
         h = float(self._x[_NP_H])
@@ -241,6 +246,48 @@ class PluginPneumatics:
                 c[CH_PEND + n] = s[K] * h + delay
                 c[CH_PEND + PENDING_CAPACITY + n] = state
                 c[CH_NPEND] = n + 1
+
+
+def measurement(
+    sensordata: np.ndarray,
+    adr: int,
+    gyro_adr: int,
+    accel_adr: int,
+    k: int,
+    nstep: int,
+    latency_steps: int,
+    period_s: float,
+    dt_s: float,
+    sample_tilt,
+) -> Measurement:
+    """The twin's measurement after control period ``k`` from one simulation's ``sensordata``
+    (the plugin sensor at ``adr``), through the link's ``sample_tilt`` (noise, drops)."""
+    s = sensordata
+    o = s[adr : adr + SENSOR_DIM].copy()  # the measurement's arrays are views of this copy
+    t_read = k * period_s
+    taken = k * nstep - latency_steps
+    if latency_steps == 0:
+        t_taken = t_read
+    elif taken <= 0:
+        t_taken = 0.0  # the snapshot at reset
+    else:
+        kp, j = divmod(taken - 1, nstep)
+        t_taken = kp * period_s + (j + 1) * dt_s
+    angle, direction, fresh, age = sample_tilt(t_taken, t_read, float(o[16]), float(o[17]))
+    return Measurement(
+        t_s=t_read,
+        angle_rad=angle,
+        direction_rad=direction,
+        pressure_pa=o[0:6],
+        valve_state=o[6:12].astype(np.int8),
+        fresh=fresh,
+        sample_age_s=max(age, 0.0),
+        extras={
+            "quat_wxyz": o[12:16],
+            "gyro_rad_s": s[gyro_adr : gyro_adr + 3].copy(),
+            "accel_m_s2": s[accel_adr : accel_adr + 3].copy(),
+        },
+    )
 
 
 EXHAUST = int(ValveState.EXHAUST)

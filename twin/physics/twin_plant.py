@@ -363,35 +363,14 @@ class TwinPlant:
 
     def _measure_plugin(self) -> Measurement:
         """The measurement from the plugin's sensor (layout: ``chambers.SENSOR_*``)."""
-        s = self.data.sensordata
-        o = s[self._padr : self._padr + chambers.SENSOR_DIM].copy()
-        angle, direction = float(o[16]), float(o[17])
-        if not math.isfinite(float(o[0:6].sum())):
-            self._fail(2, self._k * self.control_period_s)
-        t_read = self._k * self.control_period_s
-        taken = self._k * self._nstep - self._latency_steps
-        if self._latency_steps == 0:
-            t_taken = t_read
-        elif taken <= 0:
-            t_taken = 0.0  # the snapshot at reset
-        else:
-            kp, j = divmod(taken - 1, self._nstep)
-            t_taken = kp * self.control_period_s + (j + 1) * self._dt
-        angle, direction, fresh, age = self._sample_tilt(t_taken, t_read, angle, direction)
-        return Measurement(
-            t_s=t_read,
-            angle_rad=angle,
-            direction_rad=direction,
-            pressure_pa=o[0:6],
-            valve_state=o[6:12].astype(np.int8),
-            fresh=fresh,
-            sample_age_s=max(age, 0.0),
-            extras={
-                "quat_wxyz": o[12:16],
-                "gyro_rad_s": s[self._gyro_adr : self._gyro_adr + 3].copy(),
-                "accel_m_s2": s[self._accel_adr : self._accel_adr + 3].copy(),
-            },
-        )
+        d = self.data
+        m = chambers.measurement(
+            d.sensordata, self._padr, self._gyro_adr, self._accel_adr, self._k, self._nstep,
+            self._latency_steps, self.control_period_s, self._dt, self._sample_tilt,
+        )  # fmt: skip
+        if not math.isfinite(float(m.pressure_pa.sum())):
+            self._fail(2, m.t_s)
+        return m
 
     def _measure(self) -> Measurement:
         t_read = self._k * self.control_period_s
