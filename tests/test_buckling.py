@@ -29,7 +29,9 @@ def test_closed_form_gives_greenhill_and_euler_in_the_limits() -> None:
 def _reference(body) -> float:
     p = BodyProperties.of(body)
     q = p.body_mass_kg / body.length_m * 9.81
-    return column_buckling_factor(body.length_m, min(p.bending.ei_nm2), q, body.plate_mass_kg * 9.81)
+    return column_buckling_factor(
+        body.length_m, min(p.bending.ei_nm2), q, body.plate_mass_kg * 9.81
+    )
 
 
 @pytest.mark.parametrize("plate_kg", [0.0, 0.01, 0.05])

@@ -98,9 +98,7 @@ def _outside(f: dataclasses.Field) -> str:
     return repr(int(v)) if isinstance(f.default, int) else repr(float(v))
 
 
-FIELDS = [
-    (section, f) for section, cls in SECTIONS.items() for f in dataclasses.fields(cls)
-]
+FIELDS = [(section, f) for section, cls in SECTIONS.items() for f in dataclasses.fields(cls)]
 
 
 @pytest.mark.parametrize(("section", "f"), FIELDS, ids=[f"{s}.{f.name}" for s, f in FIELDS])

@@ -71,7 +71,7 @@ class _Given(argparse.Action):
         typed = getattr(namespace, "_given", None)
         if typed is None:
             typed = {}
-            setattr(namespace, "_given", typed)
+            namespace._given = typed
         typed.setdefault(self.dest, option_string)
         super().__call__(parser, namespace, values, option_string)  # type: ignore[misc]
 

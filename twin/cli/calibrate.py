@@ -152,7 +152,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     src = p.add_argument_group("data").add_mutually_exclusive_group(required=True)
     src.add_argument("--data", metavar="LOG.csv", help="a softtwin run log (rig or twin)")
     src.add_argument(
-        "--rig", type=port, metavar="PORT", help="record the paper's cycles on the rig at PORT first"
+        "--rig",
+        type=port,
+        metavar="PORT",
+        help="record the paper's cycles on the rig at PORT first",
     )
     g = p.add_argument_group("calibration")
     g.add_argument(
@@ -176,6 +179,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--fit-fraction", type=float, default=0.7, help="cycles fitted (0.7)")
     g.add_argument("--cycles", type=int, default=10, help="cycles recorded with --rig (10)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
-    p.add_argument("--out", type=out_dir, metavar="DIR", help="run folder (default: runs/calibrate-<UTC time>)")
+    p.add_argument(
+        "--out", type=out_dir, metavar="DIR", help="run folder (default: runs/calibrate-<UTC time>)"
+    )
     p.add_argument("--no-rrd", action="store_true", help="do not write calibration.rrd")
     p.set_defaults(handler=cmd_calibrate)

@@ -196,7 +196,9 @@ def config_inputs(args: argparse.Namespace) -> tuple[TwinConfig, str | None, lis
         for key, value in file_values.items():
             section, field_name = resolve_key(key)
             full = f"{section}.{field_name}"
-            inputs[full] = Input(full, value, f"{args.config}: [{section}] {field_name} = {value!r}")
+            inputs[full] = Input(
+                full, value, f"{args.config}: [{section}] {field_name} = {value!r}"
+            )
     from_command_line: dict[str, Input] = {}
 
     def add(key: str, value: Any, text: str) -> None:

@@ -20,8 +20,8 @@ import numpy as np
 
 from controllers.arx_model import ArxModel, ArxModelError
 from twin.cli.args import given, out_dir, port, refuse_with
-from twin.cli.errors import UserError
 from twin.cli.config import add_config_arguments, chamber_index, config_from_args
+from twin.cli.errors import UserError
 from twin.cli.runfolder import new_run_dir
 from twin.experiments.identification import play_schedule
 from twin.experiments.runlog import write_json
@@ -375,7 +375,9 @@ def cmd_identify(args: argparse.Namespace) -> int:
 def check_inputs(args: argparse.Namespace, cfg: Any) -> None:
     """Refuse options this run would ignore, and setpoints the supply cannot reach."""
     experiment = ("rig", "excitation", "cycles", "duration", "p_max_kpa", "dt")
-    refuse_with(args, "data", experiment, "--data refits a recorded log, the other runs an experiment")
+    refuse_with(
+        args, "data", experiment, "--data refits a recorded log, the other runs an experiment"
+    )
     if args.excitation == "cycle" and not args.data:
         for dest in ("duration", "p_max_kpa"):
             if given(args, dest):
@@ -426,7 +428,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         conflict_handler="resolve",
     )
     add_config_arguments(p)
-    p.add_argument("--rig", type=port, metavar="PORT", help="play the experiment on the serial rig at PORT")
+    p.add_argument(
+        "--rig", type=port, metavar="PORT", help="play the experiment on the serial rig at PORT"
+    )
     p.add_argument("--no-rrd", action="store_true", help="do not write the Rerun recording")
     p.add_argument(
         "--out",

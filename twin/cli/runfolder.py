@@ -7,7 +7,8 @@ Layout of ``runs/<command>-<UTC time>/`` (or ``--out DIR``):
 - ``config.toml``: the full config used (``twin simulate --config`` reads it back);
 - ``run.rrd``: the Rerun recording (``twin view`` opens it);
 - ``status.json``: ``running`` while the command works, then ``completed``, ``failed`` or
-  ``interrupted`` (SIGINT, SIGTERM), with the reason. A command that fails before writing anything leaves no folder behind.
+  ``interrupted`` (SIGINT, SIGTERM), with the reason. A command that fails before writing
+  anything leaves no folder behind.
 
 ``twin.cli.main`` opens a session per command (:func:`begin`, :func:`finish`), so every command
 that calls :func:`new_run_dir` gets the rules: ``--out`` into a non-empty folder is refused unless

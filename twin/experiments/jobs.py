@@ -18,7 +18,7 @@ import numpy as np
 
 from twin.experiments.design import ControllerDesign
 from twin.experiments.episode import DeactuationSpec, impedance_reference, run_deactuation
-from twin.experiments.metrics import deactuation_metrics
+from twin.experiments.metrics import closed_loop_metrics
 from twin.experiments.perturb import ALIASES, Perturbation, parse_perturbation  # noqa: F401
 from twin.experiments.perturb import perturbed as _perturbed
 from twin.experiments.runlog import RunRecord
@@ -159,8 +159,10 @@ def compare_jobs(
     zn: dict[str, float],
     pid_gain: float = PID_GAIN_PA_PER_RAD_S,
     smc_extra: dict[str, Any] | None = None,
+    tuned: dict[str, float] | None = None,
 ) -> list[RunJob]:
-    """Figure 8: open loop, SMC b = 20 and 25, PID (1, 1.5), (1.5, 0.5) and ZN, one plant.
+    """Figure 8: open loop, SMC b = 20 and 25, PID (1, 1.5), (1.5, 0.5) and ZN, one plant, and
+    the tuned PID (``tuned``: gains of a ``twin tune`` file) as "pid_tuned" if given.
 
     ``smc_extra``: further SMC parameters (e.g. ``{"gain_ratio": 0.3}``) for both SMC runs.
     """
@@ -183,7 +185,7 @@ def compare_jobs(
             cfg_plant,
         ),
         RunJob("pid_zn", "pid", zn_pid, cfg_plant),
-    ]
+    ] + ([RunJob("pid_tuned", "pid", dict(tuned), cfg_plant)] if tuned else [])
 
 
 def sweep_jobs(
@@ -209,6 +211,6 @@ def sweep_jobs(
 
 
 def metrics_of(runs: dict[str, RunRecord]) -> dict[str, dict[str, Any]]:
-    return {
-        k: deactuation_metrics(r.t_s, r.signed_angle_rad, r.release_index) for k, r in runs.items()
-    }
+    """Per run: the deactuation metrics, the limit-cycle detector and (SMC) the eq. 7 tracking
+    error (``twin.experiments.metrics.closed_loop_metrics``)."""
+    return {k: closed_loop_metrics(r) for k, r in runs.items()}

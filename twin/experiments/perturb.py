@@ -8,8 +8,9 @@ A perturbation changes only the plant a controller runs on; the design twin stay
 - the short names of earlier releases stay as aliases: ``youngs_modulus``, ``damping``,
   ``plate_mass``, ``conductances`` (both valve conductances), ``supply``, ``valve_delay``.
 
-Several perturbations of different keys combine in one run; the same key twice is refused. The result is checked against the config's ranges (a
-``ConfigError`` names the key, its value and the allowed range). Standard library only.
+Several perturbations of different keys combine in one run; the same key twice is refused.
+The result is checked against the config's ranges (a ``ConfigError`` names the key, its value
+and the allowed range). Standard library only.
 """
 
 from __future__ import annotations

@@ -171,7 +171,7 @@ def column_buckling_factor(
 
     def det(lam: float) -> float:
         alpha = (lam * q / ei_nm2) ** (1.0 / 3.0)
-        ai_c, aip_c, bi_c, bip_c = airy(-alpha * c)
+        _, aip_c, _, bip_c = airy(-alpha * c)
         ai_0, _, bi_0, _ = airy(-alpha * (length + c))
         return float(aip_c * bi_0 - bip_c * ai_0)
 

@@ -90,9 +90,7 @@ def validate_fields(section: str, obj: Any) -> None:
                         f"{name} = {v!r}; allowed: an integer {range_text(md)}", (name,)
                     )
         if isinstance(v, bool) or not isinstance(v, int | float):
-            raise ConfigError(
-                f"{name} = {v!r}; allowed: a number {range_text(md)}{unit}", (name,)
-            )
+            raise ConfigError(f"{name} = {v!r}; allowed: a number {range_text(md)}{unit}", (name,))
         if not math.isfinite(v):
             raise ConfigError(f"{name} = {v!r}{unit}; allowed: finite, {range_text(md)}", (name,))
         ok = (
@@ -116,9 +114,7 @@ def validate_tuple(name: str, obj: Any, f: dataclasses.Field, v: Any, unit: str)
     ok = isinstance(v, list | tuple) and len(v) == n
     ok = ok and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
     if not ok:
-        raise ConfigError(
-            f"{name} = {v!r}; allowed: {n} numbers {range_text(md)}{unit}", (name,)
-        )
+        raise ConfigError(f"{name} = {v!r}; allowed: {n} numbers {range_text(md)}{unit}", (name,))
     v = tuple(float(x) for x in v)
     object.__setattr__(obj, f.name, v)
     for i, x in enumerate(v):
