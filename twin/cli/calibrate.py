@@ -20,8 +20,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from twin.cli.args import out_dir, port, refuse_with, workers
+from twin.cli.args import out_dir, port, workers
 from twin.cli.config import add_config_arguments, config_from_args
+from twin.cli.inputs import check_calibrate
 from twin.cli.output import print_json, progress, say
 from twin.cli.runfolder import new_run_dir
 
@@ -94,7 +95,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     from twin.calibration import CalibrationError, calibrate, load_log
 
     base = config_from_args(args)
-    refuse_with(args, "data", ("cycles",), "--cycles is what --rig records")
+    check_calibrate(args)
     _positive_int("--starts", args.starts, 1, 20)
     _positive_int("--cycles", args.cycles, 2, 100)
     if not 0.1 <= args.fit_fraction <= 0.9:

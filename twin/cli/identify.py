@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 
 from controllers.arx_model import ArxModel, ArxModelError
-from twin.cli.args import given, out_dir, port, refuse_with
+from twin.cli.args import out_dir, port
 from twin.cli.config import add_config_arguments, chamber_index, config_from_args
-from twin.cli.errors import UserError
+from twin.cli.inputs import check_identify
 from twin.cli.runfolder import new_run_dir
 from twin.experiments.identification import play_schedule
 from twin.experiments.runlog import write_json
@@ -331,7 +331,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 def cmd_identify(args: argparse.Namespace) -> int:
     """``twin identify``: the paper's experiment on the twin (or the rig), or a log with --data."""
     cfg = config_from_args(args)
-    check_inputs(args, cfg)
+    check_identify(args, cfg)
     if getattr(args, "dt", None) in (None, 0.02):
         args.dt = cfg.sim.control_period_s
     if args.chamber is None and not args.data:
@@ -370,30 +370,6 @@ def cmd_identify(args: argparse.Namespace) -> int:
         if not getattr(args, "no_rrd", False):
             record_identification(folder, args)
     return rc
-
-
-def check_inputs(args: argparse.Namespace, cfg: Any) -> None:
-    """Refuse options this run would ignore, and setpoints the supply cannot reach."""
-    experiment = ("rig", "excitation", "cycles", "duration", "p_max_kpa", "dt")
-    refuse_with(
-        args, "data", experiment, "--data refits a recorded log, the other runs an experiment"
-    )
-    if args.excitation == "cycle" and not args.data:
-        for dest in ("duration", "p_max_kpa"):
-            if given(args, dest):
-                raise UserError(
-                    f"{given(args, dest)} with the cycle excitation (--cycles x 2 s at the"
-                    " config's actuation pressure); allowed: --excitation prbs or steps"
-                )
-    elif not args.data:
-        refuse_with(args, "cycles", ("duration",), "--duration sets the PRBS/steps length")
-    supply = cfg.pneumatics.supply_pressure_pa
-    if not args.data and args.excitation != "cycle" and args.p_max_kpa * 1e3 > supply:
-        raise IdentificationError(
-            f"--p-max-kpa {args.p_max_kpa:g} is above the supply"
-            f" (pneumatics.supply_pressure_pa = {supply / 1e3:g} kPa); allowed: 0 < p <="
-            f" {supply / 1e3:g} (setpoints the pump cannot reach would be logged as excitation)"
-        )
 
 
 def record_identification(folder, args: argparse.Namespace) -> None:
