@@ -115,8 +115,8 @@ def test_pins_adc_and_sensor_line_through_the_real_firmware() -> None:
         # the sensor line the bridge formats, parsed by the firmware: 0.01 deg
         assert math.degrees(s.angle_rad) == pytest.approx(12.34, abs=1e-9)
         assert math.degrees(s.direction_rad) == pytest.approx(-56.78, abs=1e-9)
-        # 0.5 V + 40 mV/kPa on A0..A5, read by analogRead (4.88 mV = 0.122 kPa per count) and
-        # converted by the sketch's read_pressure_dapa (integer division: one more count)
+        # 0.5 V + 40 mV/kPa on A0..A5, read by the sketch's interrupt-driven ADC scan (4.88 mV =
+        # 0.122 kPa per count) and converted by counts_to_dapa (mid-count, to the nearest 10 Pa)
         assert s.pressure_pa == pytest.approx(pressures, abs=250.0)
         drv.exhaust_all(tries=3)
         drv.close()

@@ -62,11 +62,15 @@ struct fwb {
   uint8_t pins[NPORTS];
   change_t ch[CHCAP];
   unsigned nch;
-  uint64_t st[8];  // see fwb_stats
+  uint64_t st[16];  // see fwb_stats
+  uint64_t loop_last, tick_rise, tick_last_rise;  // marker cycles (port L, below)
   int state;
 };
 
-enum { ST_HOST_RX, ST_HOST_TX, ST_TX_DROPPED, ST_SENSOR_RX, ST_PIN_CHANGES, ST_CHANGES_LOST };
+enum { ST_HOST_RX, ST_HOST_TX, ST_TX_DROPPED, ST_SENSOR_RX, ST_PIN_CHANGES, ST_CHANGES_LOST,
+       ST_RX0_LOST, ST_RX1_LOST, ST_LOOP_PASSES, ST_LOOP_MAX, ST_TICKS, ST_TICK_MAX,
+       ST_TICK_GAP_MAX, ST_FRAMES_DROPPED };
+#define PORT_L 10  // kPorts index of 'L': the sketch's timing markers, not logged as changes
 
 static const char kPorts[NPORTS] = {'A', 'B', 'C', 'D', 'E', 'F', 'G', 'H', 'J', 'K', 'L'};
 
@@ -123,12 +127,43 @@ static void on_sensor_tx(avr_irq_t* irq, uint32_t value, void* param) {
   (void)param;  // the firmware never writes to the sensor; nothing is bridged back
 }
 
+// The sketch's markers on port L, timed to the cycle: PL0 toggles at each loop() pass (the
+// longest interval between two passes is the loop's worst time, interrupts included), PL1 is
+// high while a regulator tick runs (its longest duration; the longest interval between two
+// tick starts is the tick's worst period), PL2 toggles at each TX frame the ring dropped.
+static void on_markers(fwb_t* b, uint8_t old, uint8_t v) {
+  const uint64_t now = b->avr->cycle;
+  const uint8_t flip = old ^ v;
+  if (flip & 1) {
+    if (b->st[ST_LOOP_PASSES] > 0 && now - b->loop_last > b->st[ST_LOOP_MAX]) {
+      b->st[ST_LOOP_MAX] = now - b->loop_last;
+    }
+    b->loop_last = now;
+    b->st[ST_LOOP_PASSES]++;
+  }
+  if ((flip & 2) && (v & 2)) {
+    if (b->st[ST_TICKS] > 0 && now - b->tick_last_rise > b->st[ST_TICK_GAP_MAX]) {
+      b->st[ST_TICK_GAP_MAX] = now - b->tick_last_rise;
+    }
+    b->tick_rise = b->tick_last_rise = now;
+    b->st[ST_TICKS]++;
+  } else if ((flip & 2) && b->st[ST_TICKS] > 0 && now - b->tick_rise > b->st[ST_TICK_MAX]) {
+    b->st[ST_TICK_MAX] = now - b->tick_rise;
+  }
+  if (flip & 4) b->st[ST_FRAMES_DROPPED]++;
+}
+
 static void on_pins(avr_irq_t* irq, uint32_t value, void* param) {
   (void)irq;
   pinctx_t* c = (pinctx_t*)param;
   fwb_t* b = c->b;
   uint8_t v = (uint8_t)value;
   if (b->pins[c->port] == v) return;
+  if (c->port == PORT_L) {
+    on_markers(b, b->pins[PORT_L], v);
+    b->pins[PORT_L] = v;
+    return;
+  }
   b->pins[c->port] = v;
   b->st[ST_PIN_CHANGES]++;
   if (b->nch < CHCAP) {
@@ -281,12 +316,14 @@ unsigned fwb_changes(fwb_t* b, uint64_t* cycles, uint8_t* ports, uint8_t* values
   return n;
 }
 
-// out[0..7]: host bytes in, host bytes out, host bytes dropped (no reader), sensor bytes in,
-// pin changes, pin changes not logged, host / sensor bytes lost to a full input queue.
+// out[0..13]: host bytes in, host bytes out, host bytes dropped (no reader), sensor bytes in,
+// pin changes, pin changes not logged, host / sensor bytes lost to a full input queue; the
+// markers (on_markers): loop passes, the longest loop pass [cycles], regulator ticks, the
+// longest tick [cycles], the longest interval between two ticks [cycles], TX frames dropped.
 void fwb_stats(const fwb_t* b, uint64_t* out) {
-  memcpy(out, b->st, sizeof(b->st));
-  out[6] = b->rx[0].dropped;
-  out[7] = b->rx[1].dropped;
+  memcpy(out, b->st, 14 * sizeof(uint64_t));
+  out[ST_RX0_LOST] = b->rx[0].dropped;
+  out[ST_RX1_LOST] = b->rx[1].dropped;
 }
 
 void fwb_close(fwb_t* b) {

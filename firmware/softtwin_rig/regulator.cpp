@@ -9,6 +9,7 @@ const int32_t kDiffMax = 30000;  // [10 Pa]: keeps diff * dt (dt < 65536 us) ins
 
 uint32_t since(uint32_t now, uint32_t then) { return now - then; }
 
+
 bool pending(const RegulatorConfig& c, const ValveHistory& h, uint32_t now) {
   return since(now, h.t_switch) < c.dead_time_us;
 }
@@ -35,6 +36,13 @@ int32_t predict_dapa(const RegulatorConfig& c, const ValveHistory& h, uint8_t co
   return p1 + valve_delta_dapa(c, command, p1, c.dead_time_us - left);
 }
 
+bool improves(const RegulatorConfig& c, uint8_t state, int32_t p, int32_t sp) {
+  const int32_t err = sp > p ? sp - p : p - sp;
+  int32_t step = valve_delta_dapa(c, state, p, c.tick_us);
+  if (step < 0) step = -step;
+  return step < 2 * err;  // the pulse lands closer than it started: trimming cannot cycle
+}
+
 void note_switch(const RegulatorConfig& c, ValveHistory* h, uint8_t state, uint32_t now) {
   // the state in force now: the previous one while the last switch is still in flight
   h->before = pending(c, *h, now) ? h->before : h->seen;
@@ -57,10 +65,15 @@ uint8_t regulate_chamber(const RegulatorConfig& c, ValveHistory* h, uint8_t comm
     if (predict_dapa(c, *h, command, p, now) <= sp) {
       want = landed && p < sp - band ? kInflateV : kHoldV;
     }
-  } else if (landed) {  // sealed: reopen once the close has landed, outside the band (a
-    if (p < sp - band) {  // switch in flight is never chained)
+  } else if (landed) {  // sealed: reopen once the close has landed (a switch in flight is
+    // never chained) when the shortest pulse helps: at once outside the band, and within it
+    // beyond the trim once the chamber has been quiet for another dead time (a close that
+    // lands later than configured must show before a top-up is decided on it)
+    const bool quiet = since(now, h->t_switch) >= 2u * c.dead_time_us;
+    const int32_t reach = quiet ? c.trim_dapa : band;
+    if (p < sp - reach && improves(c, kInflateV, p, sp)) {
       want = kInflateV;
-    } else if (p > sp + band) {
+    } else if (p > sp + reach && improves(c, kExhaustV, p, sp)) {
       want = kExhaustV;
     }
   }

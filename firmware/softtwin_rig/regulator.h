@@ -6,7 +6,8 @@
 // and a linearised valve model (inflation: dp/dt = (supply - p) / fill_time, exhaust: dp/dt =
 // -p / vent_time, integrated over the horizon with x / (1 + x / 2), x = dt / tau), through the
 // switch still in flight; it closes when the prediction reaches the setpoint. A closed valve
-// reopens once its close has landed and the measured pressure is outside setpoint +- band.
+// reopens once its close has landed and the pressure is more than trim_dapa off the setpoint,
+// in a direction whose shortest pulse (one tick of flow) brings it closer (no cycle).
 #pragma once
 #include <stdint.h>
 
@@ -18,6 +19,8 @@ struct RegulatorConfig {
   uint32_t fill_time_us = 5000;  // linearised inflation time constant [us], 1..1e7
   uint32_t vent_time_us = 6000;  // linearised exhaust time constant [us], 1..1e7
   int16_t supply_dapa = 4000;    // supply gauge pressure [10 Pa]
+  uint16_t tick_us = 1000;       // the regulator's period: its shortest pulse [us], 1..65535
+  int16_t trim_dapa = 25;        // a held chamber is topped up beyond this error [10 Pa]
 };
 
 // What one chamber's valve did: the state in force before the last switch and its time.
@@ -38,6 +41,9 @@ int32_t predict_dapa(const RegulatorConfig& c, const ValveHistory& h, uint8_t co
 // updates h when the state changes.
 uint8_t regulate_chamber(const RegulatorConfig& c, ValveHistory* h, uint8_t command, int32_t sp,
                          int32_t p, int32_t band, uint32_t now);
+
+// Whether the shortest pulse (one tick of flow) in ``state`` brings p closer to sp [10 Pa].
+bool improves(const RegulatorConfig& c, uint8_t state, int32_t p, int32_t sp);
 
 // Record a switch to ``state`` at now (also for switches made outside the regulator).
 void note_switch(const RegulatorConfig& c, ValveHistory* h, uint8_t state, uint32_t now);

@@ -3,6 +3,7 @@
 #include <string.h>
 
 #include "cobs.h"
+#include "critical.h"
 #include "crc16.h"
 
 namespace rig {
@@ -205,7 +206,7 @@ void Core::poll(uint32_t now) {
       trip(kFaultAngleLimit, now);
     } else if (pressure_over()) {
       trip(kFaultPressureLimit, now);
-    } else if (mode_ != 0) {
+    } else if (mode_ != 0 && cfg_.regulate_in_poll) {
       regulate(now);
     }
   }
@@ -218,6 +219,20 @@ void Core::poll(uint32_t now) {
   }
 }
 
+void Core::tick(uint32_t now) {
+  for (uint8_t i = 0; i < kChambers; ++i) tick_chamber(i, now);
+}
+
+void Core::tick_chamber(uint8_t i, uint32_t now) {
+  // called from the tick's interrupt, which the loop's Core calls cannot cut into
+  if (state_ != kArmed || mode_ == 0) return;
+  if (pressure_over()) {  // exhaust at once; the latch and its telemetry: the next poll()
+    for (uint8_t k = 0; k < kChambers; ++k) valves_[k] = kExhaust;
+    return;
+  }
+  regulate_one(i, now);
+}
+
 // ---- internals ---------------------------------------------------------------------------------
 bool Core::link_ok(uint32_t now) const {
   return have_sample_ &&
@@ -225,6 +240,7 @@ bool Core::link_ok(uint32_t now) const {
 }
 
 bool Core::pressure_over() const {
+  Critical guard;  // int16 samples the timer interrupt writes
   for (uint8_t i = 0; i < kChambers; ++i) {
     if (has_sensor(i) && pressures_[i] > cfg_.max_pressure_dapa) return true;
   }
@@ -232,6 +248,7 @@ bool Core::pressure_over() const {
 }
 
 void Core::exhaust_all() {
+  Critical guard;  // valves and mode together: the interrupt must not regulate in between
   for (uint8_t i = 0; i < kChambers; ++i) valves_[i] = kExhaust;
   mode_ = 0;
 }
@@ -244,18 +261,20 @@ void Core::trip(uint16_t fault, uint32_t now) {
 }
 
 void Core::regulate(uint32_t now) {
-  const int32_t band = cfg_.pressure_band_dapa;
-  for (uint8_t i = 0; i < kChambers; ++i) {
-    const int32_t sp = setpoints_[i];
-    const int32_t p = pressures_[i];
-    if (!(fitted(i) && has_sensor(i)) || sp <= 0) {
-      ValveHistory* h = &history_[i];
-      if (valves_[i] != h->seen) note_switch(cfg_.regulator, h, valves_[i], now);
-      if (h->seen != kExhaust) note_switch(cfg_.regulator, h, kExhaust, now);
-      valves_[i] = kExhaust;
-    } else {
-      valves_[i] = regulate_chamber(cfg_.regulator, &history_[i], valves_[i], sp, p, band, now);
-    }
+  for (uint8_t i = 0; i < kChambers; ++i) regulate_one(i, now);
+}
+
+void Core::regulate_one(uint8_t i, uint32_t now) {
+  const int32_t sp = setpoints_[i];
+  const int32_t p = pressures_[i];
+  if (!(fitted(i) && has_sensor(i)) || sp <= 0) {
+    ValveHistory* h = &history_[i];
+    if (valves_[i] != h->seen) note_switch(cfg_.regulator, h, valves_[i], now);
+    if (h->seen != kExhaust) note_switch(cfg_.regulator, h, kExhaust, now);
+    valves_[i] = kExhaust;
+  } else {
+    valves_[i] = regulate_chamber(cfg_.regulator, &history_[i], valves_[i], sp, p,
+                                  cfg_.pressure_band_dapa, now);
   }
 }
 
@@ -316,9 +335,13 @@ void Core::send_telemetry(uint32_t now) {
   put16(b + 9, static_cast<uint16_t>(direction_cdeg_));
   put16(b + 11, age);
   put16(b + 13, sample_count_);
-  for (uint8_t i = 0; i < kChambers; ++i) {
-    b[15 + i] = valves_[i];
-    put16(b + 21 + 2 * i, static_cast<uint16_t>(has_sensor(i) ? pressures_[i] : kPressureAbsent));
+  {
+    Critical guard;
+    for (uint8_t i = 0; i < kChambers; ++i) {
+      b[15 + i] = valves_[i];
+      put16(b + 21 + 2 * i,
+            static_cast<uint16_t>(has_sensor(i) ? pressures_[i] : kPressureAbsent));
+    }
   }
   put16(b + 33, last_host_seq_);
   put16(b + 35, rx_bad_frames_);
@@ -386,8 +409,11 @@ void Core::handle(uint8_t type, uint16_t seq, const uint8_t* body, size_t len, u
         error(not_armed_code(), type, seq);
         return;
       }
-      mode_ = 0;
-      for (uint8_t i = 0; i < kChambers; ++i) valves_[i] = fitted(i) ? body[i] : static_cast<uint8_t>(kExhaust);
+      {
+        Critical guard;
+        mode_ = 0;
+        for (uint8_t i = 0; i < kChambers; ++i) valves_[i] = fitted(i) ? body[i] : static_cast<uint8_t>(kExhaust);
+      }
       break;
     case kSetPressures: {
       int16_t sp[kChambers];
@@ -408,9 +434,12 @@ void Core::handle(uint8_t type, uint16_t seq, const uint8_t* body, size_t len, u
         error(not_armed_code(), type, seq);
         return;
       }
-      mode_ = 1;
-      for (uint8_t i = 0; i < kChambers; ++i) setpoints_[i] = sp[i];
-      regulate(now);
+      {
+        Critical guard;
+        mode_ = 1;
+        for (uint8_t i = 0; i < kChambers; ++i) setpoints_[i] = sp[i];
+      }
+      if (cfg_.regulate_in_poll) regulate(now);
       break;
     }
     default:

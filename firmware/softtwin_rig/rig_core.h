@@ -56,6 +56,9 @@ struct Config {
   int16_t max_pressure_dapa = 6000; // 10 Pa
   int16_t pressure_band_dapa = 200;  // regulator hold band half-width, 10 Pa (README)
   RegulatorConfig regulator;         // valve dead time and model (regulator.h; not in CAPS)
+  // true: poll() and SET_PRESSURES run the regulator (host tests, the timing image); false: the
+  // sketch's fixed-rate timer interrupt does, through tick() (not in CAPS)
+  bool regulate_in_poll = true;
 };
 
 typedef void (*WriteFn)(const uint8_t* data, size_t len, void* ctx);
@@ -72,9 +75,20 @@ class Core {
   void on_sensor_byte(uint8_t b, uint32_t now_us);
   void set_pressure_dapa(uint8_t chamber, int32_t value);
   void poll(uint32_t now_us);  // safety checks, regulator, telemetry when due; call often
+  // The regulator at a fixed rate (Config::regulate_in_poll false; from a timer interrupt):
+  // regulates when armed in pressure or controller mode; above max_pressure it exhausts all
+  // valves at once and leaves the trip (latch, telemetry) to the next poll().
+  void tick(uint32_t now_us);
+  // The same for one chamber, right after its pressure sample (the sketch's ADC scan).
+  void tick_chamber(uint8_t chamber, uint32_t now_us);
   void set_clock(ClockFn clock) { clock_ = clock; }  // optional: CTRL_STATUS step_us
 
   uint8_t valve(uint8_t chamber) const { return valves_[chamber]; }
+  // Whether the regulator has work on ``chamber``: a setpoint, or a valve not yet exhausted.
+  bool regulating(uint8_t chamber) const {
+    return (state_ == kArmed && mode_ != 0 && setpoints_[chamber] > 0) ||
+           valves_[chamber] != kExhaust;
+  }
   State state() const { return state_; }
   uint16_t faults() const { return faults_; }
 
@@ -90,6 +104,7 @@ class Core {
   void exhaust_all();
   void trip(uint16_t fault, uint32_t now);
   void regulate(uint32_t now);
+  void regulate_one(uint8_t chamber, uint32_t now);
   void send(uint8_t type, const uint8_t* body, size_t len);
   void error(uint8_t code, uint8_t type, uint16_t seq);
   void ack(uint8_t type, uint16_t seq);

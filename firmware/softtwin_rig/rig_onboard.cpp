@@ -8,6 +8,7 @@
 
 #include "crc16.h"
 #include "rig_core.h"
+#include "critical.h"
 
 namespace rig {
 namespace {
@@ -45,6 +46,7 @@ float Core::signed_angle_rad() const {
 }
 
 float Core::signed_pressure_pa() const {
+  Critical guard;
   float p = static_cast<float>(pressures_[ctrl_chamber_]) * 10.0f;
   if (ctrl_flags_ & kCtrlOpposite) {
     p -= static_cast<float>(pressures_[(ctrl_chamber_ + kChambers / 2) % kChambers]) * 10.0f;
@@ -223,13 +225,16 @@ void Core::control_step(uint32_t now) {
     return;
   }
   const uint8_t opp = static_cast<uint8_t>((ctrl_chamber_ + kChambers / 2) % kChambers);
-  for (uint8_t i = 0; i < kChambers; ++i) setpoints_[i] = 0;
-  if (u >= 0.0f) {
-    setpoints_[ctrl_chamber_] = static_cast<int16_t>(u * 0.1f + 0.5f);
-  } else if (ctrl_flags_ & kCtrlOpposite) {
-    setpoints_[opp] = static_cast<int16_t>(-u * 0.1f + 0.5f);
+  {
+    Critical guard;
+    for (uint8_t i = 0; i < kChambers; ++i) setpoints_[i] = 0;
+    if (u >= 0.0f) {
+      setpoints_[ctrl_chamber_] = static_cast<int16_t>(u * 0.1f + 0.5f);
+    } else if (ctrl_flags_ & kCtrlOpposite) {
+      setpoints_[opp] = static_cast<int16_t>(-u * 0.1f + 0.5f);
+    }
   }
-  regulate(now);
+  if (cfg_.regulate_in_poll) regulate(now);
   if (clock_) {
     const uint32_t dt = clock_() - t0;
     step_us_ = dt > 0xFFFF ? 0xFFFF : static_cast<uint16_t>(dt);

@@ -2,8 +2,9 @@
 // a valve with a dead time, an ISO-6358-like fill (choked, then subsonic) and a linear vent that
 // differ from the board's linearised model, a volume that breathes, a 10 Pa sensor sampled at
 // the loop's rate, a true dead time 1 ms off the configured one. A 20 kPa step must settle
-// within the band (+ the breathing's drift) by 0.2 s and stay there with at most 10 valve
-// switches in 0.8 s (the limit cycle of the band regulator it replaced makes ~180).
+// within the band (+ the breathing's drift) by 0.2 s and stay there without a limit cycle (the
+// band regulator it replaced switches ~180 times in 0.8 s); a still chamber must be held
+// within the pulse grain (no bias beyond one tick of flow), with at most one top-up.
 #include <cmath>
 #include <cstdio>
 
@@ -28,7 +29,7 @@ struct Result {
 // The chamber: gauge pressure p [Pa]; inflation from a 40 kPa supply with a flow that is
 // constant (choked) below 15 kPa and falls as sqrt of the remaining gap above it, exhaust
 // dp/dt = -p / 7 ms; the volume breathes by +-1 % at 3 Hz (the body bending).
-double chamber_rate(int state, double p, double t) {
+double chamber_rate(int state, double p, double t, double breathing) {
   const double supply = 40e3;
   double r = 0.0;
   if (state == 1) {
@@ -38,13 +39,14 @@ double chamber_rate(int state, double p, double t) {
     r = -p / 7e-3;
   }
   const double w = 2 * M_PI * 3.0;
-  const double dv_rel = 0.01 * w * std::cos(w * t);  // (dV/dt) / V
+  const double dv_rel = breathing * w * std::cos(w * t);  // (dV/dt) / V
   return r - 1.2 * (p + 101325.0) * dv_rel;          // polytropic n = 1.2
 }
 
 // predictive: the regulator under test; else the band regulator it replaced
-Result run(bool predictive, double sample_s, double true_dead_s) {
+Result run(bool predictive, double sample_s, double true_dead_s, double breathing = 0.01) {
   rig::RegulatorConfig cfg;  // defaults: 5 ms dead time, fill 5 ms, vent 6 ms, 40 kPa
+  cfg.tick_us = static_cast<uint16_t>(std::lround(sample_s * 1e6));  // its shortest pulse
   rig::ValveHistory h{3, 3, 0u - cfg.dead_time_us};
   const int32_t sp = 2000, band = 200;  // 20 kPa, +-2 kPa [10 Pa]
   const double dt = 1e-5;
@@ -84,7 +86,7 @@ Result run(bool predictive, double sample_s, double true_dead_s) {
       }
       --n_land;
     }
-    p += dt * chamber_rate(valve, p, t);
+    p += dt * chamber_rate(valve, p, t, breathing);
     if (t >= 0.2) {
       res.late_min = p < res.late_min ? p : res.late_min;
       res.late_max = p > res.late_max ? p : res.late_max;
@@ -110,16 +112,26 @@ int test_regulator() {
   for (double s : samples) {
     for (double d : deads) {
       const Result r = run(true, s, d);
+      const Result still = run(true, s, d, 0.0);
       std::printf("regulator sample %.1f ms dead %.0f ms: after 0.2 s %.2f..%.2f kPa, %d"
-                  " switches\n", s * 1e3, d * 1e3, r.late_min / 1e3, r.late_max / 1e3,
-                  r.late_switches);
+                  " switches; still chamber %.2f..%.2f kPa, %d switches\n", s * 1e3, d * 1e3,
+                  r.late_min / 1e3, r.late_max / 1e3, r.late_switches, still.late_min / 1e3,
+                  still.late_max / 1e3, still.late_switches);
       // the band (2 kPa) plus what the breathing volume moves a sealed chamber during one dead
       // time and sample: 1.2 x 141 kPa x 0.01 x 2 pi 3 Hz = 32 kPa/s over 7 ms = 0.22 kPa;
       // a dead time 1 ms off the configured one lets a close decided while the flow is seen
       // land up to 1 ms of flow late or early: 1 kPa more is allowed then
       const double tol = d == 5e-3 ? 2.25e3 : 3.25e3;
       check(r.late_min >= 20e3 - tol && r.late_max <= 20e3 + tol, "settles within the band");
-      check(r.late_switches <= 10, "no limit cycle: at most 10 switches in 0.8 s");
+      // trimming follows the breathing (3 Hz, +-1.5 kPa sealed): at most ~8 pulses per breath
+      // (the 0.2 ms tick: 40 switches); whether it cycles is the still chamber's check below
+      check(r.late_switches <= 48, "breathing chamber: at most 48 switches in 0.8 s");
+      // a still chamber: held once, no switch after 0.2 s, within half the flow of one tick
+      // (the shortest pulse that still improves) plus the model's error on it (~50 %)
+      const double grain = 4.5e6 * s;  // the fill's rate at 20 kPa x one tick [Pa]
+      check(still.late_switches <= 2, "still chamber: at most one top-up after 0.2 s");
+      check(still.late_min >= 20e3 - 0.75 * grain - 300 && still.late_max <= 20e3 + 0.75 * grain + 300,
+            "still chamber: held within the pulse grain");
     }
   }
   const Result band = run(false, 1e-3, 5e-3);

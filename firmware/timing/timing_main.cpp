@@ -272,6 +272,41 @@ void setup() {
     core.poll(now + 2000);
     s_idle.add(since(t2));
   }
+  // the sketch's regulator tick (Core::tick, Config::regulate_in_poll false): two chambers with
+  // setpoints (as the on-board controller with the opposite chamber), every 500 us, pressures
+  // rising toward and then past the setpoints, so each of inflate, hold, trim and vent is timed
+  Stat s_tick;
+  {
+    rig::Config tc;
+    tc.pressure_fitted = 0x3F;
+    tc.regulate_in_poll = false;
+    tc.regulator.tick_us = 500;
+    uint32_t tn = 1000;
+    static rig::Core tcore(tc, tn, collect, nullptr);
+    feed_line(tcore, 100, tn);
+    feed_frame(tcore, rig::kArm, nullptr, 0, tn);
+    uint8_t spb[12] = {0};
+    spb[0] = static_cast<uint8_t>(2000 & 0xFF);
+    spb[1] = static_cast<uint8_t>(2000 >> 8);
+    spb[6] = static_cast<uint8_t>(1000 & 0xFF);
+    spb[7] = static_cast<uint8_t>(1000 >> 8);
+    feed_frame(tcore, rig::kSetPressures, spb, sizeof(spb), tn);
+    for (uint16_t k = 0; k < 400; ++k) {
+      tn += 500;
+      const int32_t p0 = k < 100 ? 20 * k : 2000 + ((k * 7) % 60) - 30;
+      const int32_t p3 = k < 100 ? 10 * k : 1000 + ((k * 11) % 80) - 40;
+      for (uint8_t i = 0; i < rig::kChambers; ++i) tcore.set_pressure_dapa(i, 0);
+      tcore.set_pressure_dapa(0, p0);
+      tcore.set_pressure_dapa(3, p3);
+      const uint16_t t0 = cycles();
+      tcore.tick(tn);
+      s_tick.add(since(t0));
+      if (k % 40 == 39) {  // the host's setpoints again (watchdog) and a sensor sample
+        feed_line(tcore, 100, tn);
+        feed_frame(tcore, rig::kSetPressures, spb, sizeof(spb), tn);
+      }
+    }
+  }
   // the robust steps without the reference model, then the default robust SMC, same loop
   Stat s_steps, s_robust;
   for (uint8_t which = 0; which < 2; ++which) {
@@ -305,6 +340,7 @@ void setup() {
   report("period", s_period);
   report("poll_step", s_poll);
   report("poll_idle", s_idle);
+  report("regulator_tick", s_tick);
   Serial.print("tx_bytes_per_period ");
   Serial.println((tx_bytes - bytes0) / periods);
   Serial.print("state ");

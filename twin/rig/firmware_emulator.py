@@ -225,12 +225,16 @@ class FirmwareRig:
     def close(self) -> dict[str, Any]:
         """The summary (also one line on stderr and the last event), then release the board."""
         s = self.summary()
+        us = 1e6 / self.board.f_cpu_hz
         self.say(
             f"twin emulate --firmware: board {s['board_s']:.3f} s in {s['wall_s']:.3f} s wall;"
             f" {s['late_steps']} late steps (> {LATE_S * 1e3:g} ms behind), max lag"
             f" {s['max_lag_s'] * 1e3:.1f} ms, {s['slips']} slips ({s['slipped_s'] * 1e3:.0f} ms"
             f" re-anchored); host bytes in {s['host_rx_bytes']} out {s['host_tx_bytes']}"
-            f" dropped {s['host_tx_dropped']}"
+            f" dropped {s['host_tx_dropped']}; board loop worst"
+            f" {s['loop_max_cycles'] * us:.0f} us, regulator tick worst {s['tick_max_cycles'] * us:.0f}"
+            f" us (period worst {s['tick_gap_max_cycles'] * us:.0f} us), TX frames dropped"
+            f" {s['tx_frames_dropped']}"
         )
         self._event(summary=s)
         if self._events is not None:

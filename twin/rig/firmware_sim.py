@@ -95,8 +95,12 @@ def load() -> ctypes.CDLL:
     return lib
 
 
+# fwb_stats: the bridge's byte counts, then the sketch's timing markers (fw_bridge.c on_markers;
+# *_cycles at 16 MHz; 0 where an image has no markers)
 STAT_NAMES = ("host_rx_bytes", "host_tx_bytes", "host_tx_dropped", "sensor_rx_bytes",
-              "pin_changes", "pin_changes_unlogged", "host_rx_lost", "sensor_rx_lost")  # fmt: skip
+              "pin_changes", "pin_changes_unlogged", "host_rx_lost", "sensor_rx_lost",
+              "loop_passes", "loop_max_cycles", "ticks", "tick_max_cycles", "tick_gap_max_cycles",
+              "tx_frames_dropped")  # fmt: skip
 
 
 class SimulatedBoard:
@@ -149,7 +153,7 @@ class SimulatedBoard:
                 return out
 
     def stats(self) -> dict[str, int]:
-        buf = (ctypes.c_uint64 * 8)()
+        buf = (ctypes.c_uint64 * len(STAT_NAMES))()
         self.lib.fwb_stats(self._b, buf)
         return dict(zip(STAT_NAMES, (int(v) for v in buf), strict=True))
 

@@ -28,10 +28,13 @@ class RegulatorConfig:
     fill_time_us: int = 5000  # linearised inflation time constant [us]
     vent_time_us: int = 6000  # linearised exhaust time constant [us]
     supply_dapa: int = 4000  # supply gauge pressure [10 Pa]
+    tick_us: int = 1000  # the regulator's period, the shortest pulse [us]
+    trim_dapa: int = 25  # a held chamber is topped up beyond this error [10 Pa]
 
     def __post_init__(self) -> None:
         for name, lo, hi in (("dead_time_us", 0, 65535), ("fill_time_us", 1, TAU_MAX_US),
-                             ("vent_time_us", 1, TAU_MAX_US)):  # fmt: skip
+                             ("vent_time_us", 1, TAU_MAX_US), ("tick_us", 1, 65535),
+                             ("trim_dapa", 0, 32767)):  # fmt: skip
             v = getattr(self, name)
             if int(v) != v or not lo <= v <= hi:
                 raise ValueError(f"{name} = {v!r} us; allowed: an integer {lo}..{hi}")
@@ -75,6 +78,16 @@ def predict_dapa(c: RegulatorConfig, h: ValveHistory, command: int, p: int, now:
     return p1 + valve_delta_dapa(c, command, p1, c.dead_time_us - left)
 
 
+def improves(c: RegulatorConfig, state: int, p: int, sp: int) -> bool:
+    """Whether the shortest pulse (one tick of flow) in ``state`` brings ``p`` closer to
+    ``sp`` than it is: a held chamber is never pushed past its setpoint by more than it was off,
+    so trimming cannot cycle."""
+    err = sp - p if sp > p else p - sp
+    step = valve_delta_dapa(c, state, p, c.tick_us)
+    step = -step if step < 0 else step
+    return step < 2 * err
+
+
 def note_switch(c: RegulatorConfig, h: ValveHistory, state: int, now: int) -> None:
     """Record a switch to ``state`` at ``now`` [us]."""
     h.before = h.before if _pending(c, h, now) else h.seen
@@ -98,10 +111,13 @@ def regulate_chamber(
     elif command == EXHAUST:
         if predict_dapa(c, h, command, p, now) <= sp:
             want = INFLATE if landed and p < sp - band else HOLD
-    elif landed:  # sealed: reopen once the close has landed, outside the band
-        if p < sp - band:
+    elif landed:  # sealed: reopen once the close has landed when the shortest pulse helps:
+        # at once outside the band, within it beyond the trim once quiet for another dead time
+        quiet = ((now - h.t_switch) & U32) >= 2 * c.dead_time_us
+        reach = c.trim_dapa if quiet else band
+        if p < sp - reach and improves(c, INFLATE, p, sp):
             want = INFLATE
-        elif p > sp + band:
+        elif p > sp + reach and improves(c, EXHAUST, p, sp):
             want = EXHAUST
     if want != command:
         note_switch(c, h, want, now)

@@ -19,6 +19,7 @@ struct HardwareSerial {
   int available() { return 0; }
   int read() { return -1; }
   size_t write(const uint8_t*, size_t n) { return n; }
+  size_t write(uint8_t) { return 1; }
   int availableForWrite() { return 63; }
 };
 inline HardwareSerial Serial, Serial1;
