@@ -232,9 +232,9 @@ class FirmwareRig:
             f" {s['max_lag_s'] * 1e3:.1f} ms, {s['slips']} slips ({s['slipped_s'] * 1e3:.0f} ms"
             f" re-anchored); host bytes in {s['host_rx_bytes']} out {s['host_tx_bytes']}"
             f" dropped {s['host_tx_dropped']}; board loop worst"
-            f" {s['loop_max_cycles'] * us:.0f} us, regulator tick worst {s['tick_max_cycles'] * us:.0f}"
-            f" us (period worst {s['tick_gap_max_cycles'] * us:.0f} us), TX frames dropped"
-            f" {s['tx_frames_dropped']}"
+            f" {s['loop_max_cycles'] * us:.0f} us, regulator tick worst"
+            f" {s['tick_max_cycles'] * us:.0f} us (period worst"
+            f" {s['tick_gap_max_cycles'] * us:.0f} us), TX frames dropped {s['tx_frames_dropped']}"
         )
         self._event(summary=s)
         if self._events is not None:
