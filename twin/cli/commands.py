@@ -10,7 +10,12 @@ from typing import Any
 
 from twin.cli.args import add_config_arguments, add_controller_arguments, add_output_arguments
 from twin.cli.config import config_from_args
-from twin.cli.control_args import add_perturb_argument, add_smc_argument
+from twin.cli.control_args import (
+    add_perturb_argument,
+    add_pid_tuned_argument,
+    add_smc_argument,
+    pid_tuned,
+)
 from twin.cli.errors import UserError
 from twin.cli.output import print_json, say, track_plant
 from twin.experiments.design import ControllerDesign
@@ -31,6 +36,9 @@ def controller_params(args: argparse.Namespace) -> dict[str, Any]:
             p_smc["variant"] = args.smc
         return p_smc
     if args.controller == "pid":
+        tuned = pid_tuned(args)
+        if tuned is not None:
+            return dict(tuned)
         p: dict[str, Any] = {"epsilon_rad_s": args.deadband * DEG}
         if args.k1 is not None:
             p["k1"] = args.k1
@@ -80,7 +88,7 @@ def open_plant(
 
     if getattr(args, "rig", None):
         from twin.cli.rig import open_rig_plant
-        from twin.rig.session import rig_session
+        from twin.rig.host.session import rig_session
         from twin.viz.live import LivePlantView
 
         plant = open_rig_plant(
@@ -126,7 +134,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from twin.cli.control_args import perturbations
     from twin.cli.runfolder import new_run_dir, write_run
     from twin.experiments.episode import DeactuationSpec, run_deactuation
-    from twin.experiments.metrics import deactuation_metrics, format_metrics_table
+    from twin.experiments.metrics import closed_loop_metrics, format_metrics_table
     from twin.experiments.perturb import perturbed
     from twin.physics.body import body_names, geometry_meta
 
@@ -147,7 +155,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     plant = track_plant(plant, periods, f"simulate {args.controller}", args)
     with session:
         if getattr(args, "on_board", False):
-            from twin.rig.onboard_run import on_board
+            from twin.rig.host.onboard import on_board
 
             ctrl = on_board(ctrl, plant, spec.chamber, spec.opposite_chamber,
                             spec.feed_applied_pressure)  # fmt: skip
@@ -166,7 +174,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         run.body_names = body_names(cfg)
         run.meta["geometry"] = geometry_meta(cfg)
     _attach_impedance_reference(run, args)
-    metrics = deactuation_metrics(run.t_s, run.signed_angle_rad, run.release_index)
+    metrics = closed_loop_metrics(run)
     info = {
         "plant": plant_name,
         "controller": args.controller,
@@ -217,7 +225,7 @@ def check_on_board_controller(args: argparse.Namespace, ctrl: Any) -> None:
     """``--on-board`` with a controller the firmware has no port of: one-line error."""
     if getattr(args, "on_board", False):
         from twin.rig import RigError
-        from twin.rig.onboard import not_on_board_reason
+        from twin.rig.protocol.image import not_on_board_reason
 
         why = not_on_board_reason(ctrl)
         if why is not None:
@@ -245,6 +253,7 @@ def register_simulate(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="one deactuation run (open loop or closed loop)")
     add_config_arguments(p)
     add_controller_arguments(p)
+    add_pid_tuned_argument(p)
     add_output_arguments(p)
     add_perturb_argument(p)
     add_smc_argument(p)
