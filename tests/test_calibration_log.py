@@ -83,7 +83,11 @@ def test_sample_times_are_kept_and_bad_times_name_the_line(good_csv, tmp_path):
     lines[7] = ",".join(cells)
     log = load_log(_write(tmp_path, lines))
     assert log.t[5] == pytest.approx(0.105, abs=1e-9)
-    assert replay_inputs(log, "valves").times[5] == pytest.approx(0.105, abs=1e-9)
+    assert replay_inputs(log, "pressures").times[5] == pytest.approx(0.105, abs=1e-9)
+    # a board's clock without the board's apply times: the valve timing is unknown
+    with pytest.raises(CalibrationError, match=r"bad\.csv: its clock is a board's .* 5 ms"):
+        replay_inputs(log, "valves")
+    assert replay_inputs(log, "valves", "period-start").times[5] == pytest.approx(0.105)
     cells[0] = str(float(cells[0]) - 0.03)  # before sample 4
     lines[7] = ",".join(cells)
     with pytest.raises(CalibrationError, match=r"bad\.csv line 8, column time_s: time not incr"):

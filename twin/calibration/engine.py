@@ -23,6 +23,7 @@ def calibrate(
     params: str | list[str] | None = None,
     *,
     mode: str = "valves",
+    timing: str = "log",
     n_starts: int = 3,
     seed: int = 0,
     workers: int = 2,
@@ -35,6 +36,9 @@ def calibrate(
     """Fit ``params`` (``"section.key,..."``; default ``parameters.DEFAULT_KEYS``) of ``base``
     so that the twin's angle, replaying the log's inputs (``mode`` ``valves`` or ``pressures``),
     matches the log on its first ``fit_fraction`` of the cycles; validate on the rest.
+    ``timing``: ``log`` replays the valve states when the log says they were applied (the
+    board's clock; a twin log's period starts) and refuses a log that cannot say;
+    ``period-start`` assumes each command acted at the start of its period.
 
     ``n_starts`` local solves (the first from ``base``, the others drawn for ``seed``) of at most
     ``max_nfev`` residual evaluations each; Jacobian columns on ``workers`` processes;
@@ -48,7 +52,7 @@ def calibrate(
     base = base or TwinConfig()
     keys = parse_keys(params, mode)
     specs = make_specs(base, keys, log.dt)
-    inputs = replay_inputs(log, mode)
+    inputs = replay_inputs(log, mode, timing)
     split = log.split_index(fit_fraction)
     say = progress or (lambda _msg: None)
     say(
@@ -72,8 +76,8 @@ def calibrate(
         counters = dataclasses.asdict(rp.counters)
     counters["seconds"] = time.perf_counter() - t0
     lat_fit = fr.values.get(LATENCY_KEY, base.sensor.latency_s)
-    y_cal = cal.angle_at(log.t, lat_fit)[0]
-    y_nom = nom.angle_at(log.t, base.sensor.latency_s)[0]
+    y_cal = cal.angle_at(log.angle_t, lat_fit)[0]
+    y_nom = nom.angle_at(log.angle_t, base.sensor.latency_s)[0]
     y = log.angle_rad
     k = np.arange(len(log))
     val, est = log.valid & (k >= split), log.valid & (k < split)  # stale samples left out

@@ -137,7 +137,7 @@ class Objective:
         self.progress: Progress | None = None
         # stale samples (the rig repeated an old reading) carry no information: left out
         self.rows = np.flatnonzero(log.valid[: self.split])
-        self.t = log.t[self.rows]
+        self.t = log.angle_t[self.rows]  # when each angle was measured (board's age)
         self.y = log.angle_rad[self.rows]
         self.y_scale = float(np.std(self.y)) or 1.0
         self.pressure_chambers: list[int] = []

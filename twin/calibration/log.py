@@ -31,6 +31,11 @@ VALVE_COLUMNS = tuple(f"valve{i}" for i in range(N_CHAMBERS))
 PRESSURE_COLUMNS = tuple(f"p{i}_kpa" for i in range(N_CHAMBERS))
 ANGLE_COLUMN = "signed_angle_deg"
 TIME_COLUMN = "time_s"
+# a rig log (protocol v3 board): when the board applied the row's valve states, on the log's
+# clock [s], and how many times it changed them (u8, wraps); the board's sample age [s]
+SINCE_COLUMN = "valves_since_s"
+CHANGES_COLUMN = "valve_changes"
+AGE_COLUMN = "sample_age_s"
 # the header's control period and the median time step must agree to this fraction
 JITTER_TOL = 0.01
 MAX_GAP_S = 1.0  # longest time without a fresh sample [s]
@@ -57,10 +62,20 @@ class CalibrationLog:
     first_data_line: int = 2  # file line of sample 0
     valid: np.ndarray | None = None  # (N,) False where the sample is stale (``fresh`` = 0)
     meta: dict[str, Any] = field(default_factory=dict)
+    valves_since: np.ndarray | None = None  # (N,) when the board applied row k's valves [s]
+    valve_changes: np.ndarray | None = None  # (N,) the board's count of valve changes (mod 256)
+    angle_t: np.ndarray | None = None  # (N,) when each angle was measured, up to a constant [s]
 
     def __post_init__(self) -> None:
         if self.valid is None:
             self.valid = np.ones(self.t.size, dtype=bool)
+        if self.angle_t is None:
+            self.angle_t = self.t
+
+    @property
+    def clock_is_exact(self) -> bool:
+        """Sample k at exactly k * dt: a twin's log (a board's clock jitters by microseconds)."""
+        return bool(np.allclose(self.t, np.arange(self.t.size) * self.dt, rtol=0, atol=1e-9))
 
     @property
     def n_stale(self) -> int:
@@ -214,6 +229,16 @@ def from_columns(
         away = int(chamber) * CHAMBER_SPACING_RAD + math.pi
         a, d = np.radians(cols["angle_deg"]), np.radians(cols["direction_deg"])
         angle = a * np.cos(d - away)
+    since = changes = None
+    if SINCE_COLUMN in cols:
+        since = cols[SINCE_COLUMN] - t[0]
+        changes = cols.get(CHANGES_COLUMN)
+    angle_t = t - t[0]
+    age = cols.get(AGE_COLUMN)
+    if age is not None and np.all(np.isfinite(age[rows])):
+        # each fresh row's angle was measured age before the row's time: its varying part is
+        # placed on the clock, its mean stays in the fitted sensor latency
+        angle_t = angle_t - (age - float(np.median(age[rows])))
     valves = None
     if has_valves:
         valves = np.column_stack([cols[c] for c in VALVE_COLUMNS])
@@ -246,7 +271,7 @@ def from_columns(
             )
     return CalibrationLog(
         name, ts, int(chamber), t - t[0], angle, valves, pressure, starts,
-        line0 if line0 is not None else 2, valid, dict(meta or {}),
+        line0 if line0 is not None else 2, valid, dict(meta or {}), since, changes, angle_t,
     )  # fmt: skip
 
 
@@ -257,6 +282,10 @@ def from_record(record: Any) -> CalibrationLog:
         ANGLE_COLUMN: np.degrees(np.asarray(record.signed_angle_rad, dtype=float)),
     }
     cols["fresh"] = np.asarray(record.fresh, dtype=float)
+    cols[AGE_COLUMN] = np.asarray(record.sample_age_s, dtype=float)
+    for col, attr in ((SINCE_COLUMN, "valves_since_s"), (CHANGES_COLUMN, "valve_changes")):
+        if getattr(record, attr, None) is not None:
+            cols[col] = np.asarray(getattr(record, attr), dtype=float)
     for i in range(N_CHAMBERS):
         cols[VALVE_COLUMNS[i]] = np.asarray(record.valve_state, dtype=float)[:, i]
         cols[PRESSURE_COLUMNS[i]] = np.asarray(record.pressure_pa, dtype=float)[:, i] * 1e-3

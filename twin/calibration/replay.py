@@ -1,9 +1,15 @@
 """Replay a log's inputs through a ``TwinPlant`` built from a config.
 
-``valves`` mode commands, in period k, the valve states the log shows at sample k + 1 (the state
-applied once period k's command has acted; the valve delay is shorter than a period). ``pressures``
-mode commands the measured gauge pressures of sample k + 1 as setpoints of the twin's own
-regulator. The twin's angle comes back per period, aligned with the log's samples.
+``valves`` mode replays the valve states WHEN they were applied. A rig log from a protocol v3
+board carries the board's own time of each change (``valves_since_s``, board clock): the new
+states act from that instant, inside the period (``TwinPlant.write_at``: the switch lands that
+much later plus the valve delay, to the sub-step). A twin's log has an exact clock and its
+commands act at the period starts: sample k is read at the start of period k, so the states
+logged at sample k + 1 act from sample k's time. A rig log without the board's times
+(protocol before v3), or whose board changed the valves more often than it reported, has no
+recoverable timing: refused in one line (``timing="period-start"`` assumes the period starts,
+the old behaviour). ``pressures`` mode commands the measured gauge pressures of sample k + 1 as
+setpoints of the twin's own regulator from sample k's time.
 
 The sensor's latency is applied here, not in the twin: the twin runs with ``latency_s = 0`` and
 its angle trace is delayed by a cubic spline. The twin's own latency moves in whole
@@ -27,6 +33,8 @@ from twin.physics.config import ConfigError, TwinConfig
 from twin.plant import N_CHAMBERS, Command, InitialState
 
 MODES = ("valves", "pressures")
+TIMINGS = ("log", "period-start")  # command timing: as recorded (or exact), or assumed
+TIME_TOL_S = 1e-6  # board times are whole microseconds
 SETTLE_S = 0.5  # settling before sample 0 (the log starts from rest)
 SUBSTEPS = (4, 2, 1)  # twin readings per log period, the first the config accepts
 
@@ -41,6 +49,8 @@ class ReplayInputs:
     commands: np.ndarray  # (N - 1, 6) valve states or pressure setpoints [Pa gauge]
     held_pa: tuple[float, ...]  # initial gauge pressures of the reset [Pa]
     times: np.ndarray | None = None  # (N,) sample times [s] from 0 (None: k * dt)
+    events_t: np.ndarray | None = None  # valves mode: (E,) times the states were applied [s]
+    events_v: np.ndarray | None = None  # (E, 6) the valve states applied then
 
     def sample_times(self) -> np.ndarray:
         n = self.commands.shape[0] + 1
@@ -60,14 +70,19 @@ class ReplayOutput:
         return delayed(grid, self.fine_angle_rad, latency_s, t)
 
 
-def replay_inputs(log: CalibrationLog, mode: str = "valves") -> ReplayInputs:
-    """The per-period commands of ``log`` in ``mode`` (``valves`` or ``pressures``)."""
+def replay_inputs(log: CalibrationLog, mode: str = "valves", timing: str = "log") -> ReplayInputs:
+    """The inputs of ``log`` in ``mode`` (``valves`` or ``pressures``); ``timing`` ``log``
+    (the board's recorded apply times, or a twin log's exact clock) or ``period-start``."""
     if mode not in MODES:
         raise CalibrationError(f"replay mode = {mode!r}; allowed: {', '.join(MODES)}")
+    if timing not in TIMINGS:
+        raise CalibrationError(f"command timing = {timing!r}; allowed: {', '.join(TIMINGS)}")
+    events_t = events_v = None
     if mode == "valves":
         if log.valves is None:
             raise CalibrationError(f"{log.name}: columns valve0..valve5 missing; replay pressures")
         commands = log.valves[1:].astype(np.int8)
+        events_t, events_v = valve_events(log, timing)
     else:
         if log.pressure_pa is None:
             raise CalibrationError(f"{log.name}: columns p0_kpa..p5_kpa missing; replay valves")
@@ -82,8 +97,78 @@ def replay_inputs(log: CalibrationLog, mode: str = "valves") -> ReplayInputs:
     held = tuple(0.0 for _ in range(N_CHAMBERS))
     if log.pressure_pa is not None and np.all(np.isfinite(log.pressure_pa[0])):
         held = tuple(float(max(v, 0.0)) for v in log.pressure_pa[0])
-    uniform = np.allclose(log.t, np.arange(len(log)) * log.dt, rtol=0, atol=1e-9)
-    return ReplayInputs(mode, log.dt, log.chamber, commands, held, None if uniform else log.t)
+    uniform = log.clock_is_exact
+    return ReplayInputs(
+        mode, log.dt, log.chamber, commands, held, None if uniform else log.t, events_t, events_v
+    )
+
+
+def _no_timing(log: CalibrationLog, why: str) -> CalibrationError:
+    return CalibrationError(
+        f"{log.name}: {why}: when each valve command acted within its period cannot be"
+        " recovered (record with a protocol v3 board, or pass --command-timing period-start"
+        " to assume the period starts)"
+    )
+
+
+def valve_events(log: CalibrationLog, timing: str = "log") -> tuple[np.ndarray, np.ndarray]:
+    """(times [s], (E, 6) states): the valve states of ``log`` as applied, in time order.
+
+    ``log`` timing: a board's recorded apply times (``valves_since_s``) if the log has them,
+    else the period starts if the log's clock is exact (a twin's); otherwise, and where the
+    board changed the valves more often than the log shows (``valve_changes``), refused.
+    """
+    assert log.valves is not None
+    v = log.valves
+    changed = np.flatnonzero(np.any(v[1:] != v[:-1], axis=1)) + 1  # rows with new states
+    if timing == "period-start" or (log.valves_since is None and log.clock_is_exact):
+        # period k's command (the states at sample k + 1) acts from sample k's time
+        t = np.concatenate(([0.0], log.t[changed - 1]))
+        return t, np.vstack([v[1:2], v[changed]]).astype(np.int8)
+    since = log.valves_since
+    if since is None:
+        jitter = float(np.max(np.abs(log.t - np.arange(len(log)) * log.dt)))
+        raise _no_timing(
+            log,
+            f"its clock is a board's (off the period grid by up to {jitter * 1e3:.3g} ms) but"
+            " the board's apply times are not in it (column valves_since_s)",
+        )
+    line = log.first_data_line
+    bad = changed[~np.isfinite(since[changed])]
+    if bad.size:
+        raise _no_timing(
+            log,
+            f"line {line + int(bad[0])}, column valves_since_s: no apply time where the valve"
+            " states change (a board before protocol v3)",
+        )
+    if log.valve_changes is not None and np.all(np.isfinite(log.valve_changes)):
+        c = log.valve_changes.astype(np.int64)
+        steps = (c[1:] - c[:-1]) % 256
+        expect = np.any(v[1:] != v[:-1], axis=1).astype(np.int64)
+        lost = np.flatnonzero(steps > expect)
+        if lost.size:
+            k = int(lost[0]) + 1
+            raise _no_timing(
+                log,
+                f"line {line + k}, column valve_changes: the board changed the valves"
+                f" {int(steps[k - 1])} times since the previous sample, the log shows"
+                f" {int(expect[k - 1])} (a regulator's or a faster command's states; replay"
+                " the pressures instead)",
+            )
+    t_ev = since[changed]
+    # a held row's time is interpolated: one period of slack
+    late = np.flatnonzero(t_ev > log.t[changed] + log.dt + TIME_TOL_S)
+    if late.size:
+        k = int(changed[late[0]])
+        raise _no_timing(
+            log,
+            f"line {line + k}, column valves_since_s: {since[k]:.6f} s is after the sample's"
+            f" own time {log.t[k]:.6f} s",
+        )
+    if np.any(np.diff(t_ev) <= 0):
+        k = int(changed[int(np.argmax(np.diff(t_ev) <= 0)) + 1])
+        raise _no_timing(log, f"line {line + k}, column valves_since_s: apply times not increasing")
+    return np.concatenate(([0.0], t_ev)), np.vstack([v[0:1], v[changed]]).astype(np.int8)
 
 
 def fine_commands(times: np.ndarray, n_fine: int, fine_dt: float) -> np.ndarray:
@@ -115,8 +200,9 @@ def replay(cfg: TwinConfig, inputs: ReplayInputs, n_periods: int | None = None) 
     """Run ``n_periods`` log periods (default: all) of ``inputs`` on a new ``TwinPlant(cfg)``.
 
     ``cfg`` must already be a :func:`replay_config`. The twin runs on a fine grid of
-    ``SUBSTEPS`` steps per period until sample ``n_periods``'s time, each step commanded by
-    :func:`fine_commands`; pressures are interpolated at the samples' times.
+    ``SUBSTEPS`` steps per period until sample ``n_periods``'s time; valve states act from
+    their event times (within a step by ``TwinPlant.write_at``), pressure setpoints per step
+    by :func:`fine_commands`; pressures are interpolated at the samples' times.
     """
     from twin.physics.twin_plant import TwinPlant
 
@@ -135,10 +221,19 @@ def replay(cfg: TwinConfig, inputs: ReplayInputs, n_periods: int | None = None) 
         m = plant.reset(InitialState(held, SETTLE_S))
         ch = inputs.chamber
         angle[0], fine_p[0] = m.signed_angle_rad(ch), m.pressure_pa
-        valves = inputs.mode == "valves"
+        ev_t, ev_v = inputs.events_t, inputs.events_v
+        if ev_t is not None:  # valves mode: each state from its apply time, inside the step
+            assert ev_v is not None
+            ev_j = np.maximum(np.floor(ev_t / fine_dt + 1e-9).astype(np.int64), 0)
+            ev_off = np.clip(ev_t - ev_j * fine_dt, 0.0, fine_dt * (1 - 1e-9))
+            e, n_ev = 0, ev_t.size
         for j in range(n_fine):
-            row = inputs.commands[which[j]]
-            plant.write(Command.valves(row) if valves else Command.pressures(row))
+            if ev_t is None:
+                plant.write(Command.pressures(inputs.commands[which[j]]))
+            else:
+                while e < n_ev and ev_j[e] <= j:
+                    plant.write_at(Command.valves(ev_v[e]), float(ev_off[e]))
+                    e += 1
             plant.advance()
             m = plant.read()
             angle[j + 1], fine_p[j + 1] = m.signed_angle_rad(ch), m.pressure_pa

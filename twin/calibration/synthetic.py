@@ -17,20 +17,40 @@ from twin.plant import InitialState
 
 def cycle_record(
     cfg: TwinConfig, cycles: int, *, inflate_s: float = 0.4, hold_s: float = 0.6,
-    exhaust_s: float = 1.0, settle_s: float = 0.5,
+    exhaust_s: float = 1.0, settle_s: float = 0.5, late_s: np.ndarray | None = None,
 ) -> RunRecord:  # fmt: skip
     """``cycles`` inflate/hold/exhaust cycles of ``cfg.experiment.chamber``; sample k is read at
-    the start of period k, before that period's command acts."""
+    the start of period k, before that period's command acts.
+
+    ``late_s`` (one value per period, 0 <= late < period [s]): period k's command acts that
+    long after the period's start, as a board applies commands that a loaded host sent late;
+    the record then carries the board's columns (``valves_since_s``, ``valve_changes``) and
+    the board-applied (commanded) valve states, as a protocol v3 rig log does."""
     dt, ch = cfg.sim.control_period_s, cfg.experiment.chamber
     sched = cycle_schedule(cycles, dt, ch, inflate_s, hold_s, exhaust_s)
     plant = TwinPlant(cfg)
     ms = [plant.reset(InitialState(settle_s=settle_s))]
+    applied = [ms[0].valve_state.copy()]
+    since, changes = [-dt], [0]
     for k in range(len(sched)):
-        plant.write(sched.command(k))
+        cmd = sched.command(k)
+        if late_s is None:
+            plant.write(cmd)
+        else:
+            plant.write_at(cmd, float(late_s[k]))
+            state = np.asarray(cmd.values, dtype=np.int8)
+            new = bool(np.any(state != applied[-1]))
+            since.append(k * dt + float(late_s[k]) if new else since[-1])
+            changes.append((changes[-1] + int(new)) % 256)
+            applied.append(state)
         plant.advance()
         ms.append(plant.read())
     plant.close()
     n = len(ms)
+    timing = {}
+    if late_s is not None:
+        timing = {"valves_since_s": np.array(since), "valve_changes": np.array(changes, float)}
+    valves = np.array(applied) if late_s is not None else np.array([m.valve_state for m in ms])
     return RunRecord(
         dt=dt,
         chamber=ch,
@@ -41,10 +61,11 @@ def cycle_record(
         reference_rad=np.zeros(n),
         command_pa=np.zeros(n),
         pressure_pa=np.array([m.pressure_pa for m in ms]),
-        valve_state=np.array([m.valve_state for m in ms]),
+        valve_state=valves,
         fresh=np.array([m.fresh for m in ms]),
         sample_age_s=np.array([m.sample_age_s for m in ms]),
         meta={"plant": "twin", "schedule": sched.to_dict()},
+        **timing,
     )
 
 

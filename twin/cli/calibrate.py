@@ -108,9 +108,9 @@ def _calibrate(args: argparse.Namespace) -> int:
         mode = args.replay or ("valves" if log.valves is not None else "pressures")
         quiet = bool(args.json)
         result = calibrate(
-            log, base, args.params, mode=mode, n_starts=args.starts, seed=args.seed,
-            workers=args.workers, fit_fraction=args.fit_fraction, max_nfev=args.max_nfev,
-            progress=None if quiet else progress,
+            log, base, args.params, mode=mode, timing=args.command_timing, n_starts=args.starts,
+            seed=args.seed, workers=args.workers, fit_fraction=args.fit_fraction,
+            max_nfev=args.max_nfev, progress=None if quiet else progress,
         )  # fmt: skip
     except CalibrationError as exc:
         raise _error(str(exc)) from None
@@ -167,6 +167,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="inputs replayed: the logged valve states or the measured pressures (default"
         " valves when the log has valve columns)",
+    )
+    g.add_argument(
+        "--command-timing",
+        choices=("log", "period-start"),
+        default="log",
+        help="when each valve command acted: log = the board's recorded apply times (protocol"
+        " v3; a twin log's period starts), refusing a log that lacks them; period-start ="
+        " assume the start of each period (default log)",
     )
     g.add_argument("--starts", type=int, default=3, help="local solves (default 3)")
     g.add_argument("--seed", type=int, default=0, help="seed of the extra start points")

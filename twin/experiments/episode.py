@@ -31,7 +31,7 @@ import numpy as np
 
 from controllers.base import Controller
 from controllers.chamber_map import ChamberMap
-from twin.experiments.runlog import RunRecord
+from twin.experiments.runlog import TIMING_COLUMNS, RunRecord
 from twin.physics.config import ExperimentConfig
 from twin.plant import N_CHAMBERS, Command, InitialState, Measurement, Plant, ValveState
 
@@ -115,6 +115,7 @@ class RunRecorder:
         self.fresh = np.ones(n, dtype=bool)
         self.age = np.zeros(n)
         self.signals: dict[str, np.ndarray] = {}
+        self.timing: dict[str, np.ndarray] = {}  # a v3 board's valve apply times, if reported
         self.pos = np.zeros((n, with_bodies, 3)) if with_bodies else None
         self.quat = np.zeros((n, with_bodies, 4)) if with_bodies else None
         self.k = 0
@@ -139,6 +140,12 @@ class RunRecorder:
         self.v[k] = m.valve_state
         self.fresh[k] = m.fresh
         self.age[k] = m.sample_age_s
+        for name in TIMING_COLUMNS:
+            if m.extras and name in m.extras:
+                arr = self.timing.get(name)
+                if arr is None:
+                    arr = self.timing[name] = np.full(self.t.size, np.nan)
+                arr[k] = m.extras[name]
         for name, value in sig.items():
             arr = self.signals.get(name)
             if arr is None:
@@ -168,6 +175,7 @@ class RunRecorder:
             controller_signals={k: v[:n] for k, v in self.signals.items()},
             body_pos=None if self.pos is None else self.pos[:n],
             body_quat=None if self.quat is None else self.quat[:n],
+            **{name: a[:n] for name, a in self.timing.items()},
             **extra,
         )
 

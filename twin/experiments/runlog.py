@@ -33,6 +33,7 @@ SCALAR_COLUMNS: list[tuple[str, str, float]] = [
 ]
 PRESSURE_COLUMNS = [f"p{i}_kpa" for i in range(N_CHAMBERS)]
 VALVE_COLUMNS = [f"valve{i}" for i in range(N_CHAMBERS)]  # 1 inflate, 2 hold, 3 exhaust
+TIMING_COLUMNS = ("valves_since_s", "valve_changes")  # RunRecord attributes = column names
 
 
 @dataclass
@@ -63,6 +64,10 @@ class RunRecord:
     body_quat: np.ndarray | None = None  # (T, n_bodies, 4) world orientations, wxyz
     body_names: list[str] = field(default_factory=list)
     events: list[tuple[float, str]] = field(default_factory=list)  # (t [s], text)
+    # a rig's board (protocol v3): when it applied each row's valve states, on t_s's clock [s],
+    # and its count of valve changes (u8, wraps); columns written only when present
+    valves_since_s: np.ndarray | None = None
+    valve_changes: np.ndarray | None = None
     meta: dict[str, Any] = field(default_factory=dict)  # plant, controller, status, ...
 
     def __len__(self) -> int:
@@ -71,7 +76,9 @@ class RunRecord:
     def write_csv(self, path: str | Path) -> Path:
         path = Path(path)
         extra = sorted(self.controller_signals)
-        header = [c[0] for c in SCALAR_COLUMNS] + PRESSURE_COLUMNS + VALVE_COLUMNS + extra
+        timing = [(c, getattr(self, c)) for c in TIMING_COLUMNS if getattr(self, c) is not None]
+        header = [c[0] for c in SCALAR_COLUMNS] + PRESSURE_COLUMNS + VALVE_COLUMNS
+        header += [c for c, _ in timing] + extra
         with path.open("w", newline="") as fh:
             fh.write(f"# softtwin run; control period {self.dt} s; chamber {self.chamber};")
             fh.write(f" release sample {self.release_index}\n")
@@ -83,6 +90,7 @@ class RunRecord:
                 ]
                 row += [_fmt(float(p) * PA2KPA) for p in self.pressure_pa[k]]
                 row += [int(v) for v in self.valve_state[k]]
+                row += [_fmt(float(a[k])) for _, a in timing]
                 row += [_fmt(float(self.controller_signals[e][k])) for e in extra]
                 w.writerow(row)
         return path

@@ -323,9 +323,16 @@ class NativePneumatics:
         if self.ctx.cmd_mode and self.lib.gas_apply(self.ctx_address):
             raise OverflowError(f"over {PENDING_CAPACITY} valve switches in flight")
 
-    def command_valves(self, states) -> None:
+    def command_valves(self, states, later_s: float = 0.0) -> None:
+        """As ``Pneumatics.command_valves``: a switch lands ``later_s`` + the valve delay
+        from now (the C code reads the delay when the command is applied, here)."""
         self.queue(CMD_VALVES, states)
-        self._flush()
+        delay = self.P.delay
+        self.P.delay = delay + float(later_s)
+        try:
+            self._flush()
+        finally:
+            self.P.delay = delay
 
     def command_pressures(self, setpoints_gauge_pa) -> None:
         self.queue(CMD_PRESSURES, setpoints_gauge_pa)

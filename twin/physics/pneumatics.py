@@ -323,21 +323,24 @@ class Pneumatics:
         return [p - self.p_atm for p in self.p_abs]
 
     # ---- commands -----------------------------------------------------------------------
-    def command_valves(self, states: list[int]) -> None:
+    def command_valves(self, states: list[int], later_s: float = 0.0) -> None:
+        """Valve states requested now, or ``later_s`` [s] from now (a switch then lands
+        ``later_s`` + the valve delay from now: a command that reached the board within a
+        period, as calibration replays it)."""
         for i in range(N_CHAMBERS):
             self.setpoint_abs[i] = None
-            self._request(i, int(states[i]))
+            self._request(i, int(states[i]), later_s)
 
     def command_pressures(self, setpoints_gauge_pa: list[float]) -> None:
         for i in range(N_CHAMBERS):
             sp = min(max(float(setpoints_gauge_pa[i]), 0.0), self.cfg.supply_pressure_pa)
             self.setpoint_abs[i] = self.p_atm + sp
 
-    def _request(self, i: int, state: int) -> None:
+    def _request(self, i: int, state: int, later_s: float = 0.0) -> None:
         if state == self._requested[i]:
             return
         self._requested[i] = state
-        self._push(i, self.t + self.cfg.valve_delay_s, state)
+        self._push(i, self.t + later_s + self.cfg.valve_delay_s, state)
 
     def _push(self, i: int, t_sw: float, state: int) -> None:
         if len(self._pending[i]) >= PENDING_CAPACITY:

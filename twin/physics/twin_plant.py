@@ -174,6 +174,21 @@ class TwinPlant:
         else:
             self.pneumatics.command_pressures(command.values)
 
+    def write_at(self, command: Command, offset_s: float) -> None:
+        """``write`` for a valve command that acts ``offset_s`` [s] after the start of the
+        next period, 0 <= offset_s < control period (its switches land offset_s + the valve
+        delay after that start, to the sub-step: the gas splits the step's flow at the switch).
+        A board applies a command when it arrives, within its period: calibration replays a
+        rig log's recorded apply times with it. Valve commands only."""
+        if command.mode is not CommandMode.VALVES:
+            raise ValueError("write_at: valve commands only; allowed: Command.valves(...)")
+        if not 0.0 <= offset_s < self.control_period_s:
+            raise ValueError(
+                f"offset_s = {offset_s:g} s; allowed: 0 to the control period"
+                f" {self.control_period_s:g} s (excluded)"
+            )
+        self.pneumatics.command_valves(command.values.tolist(), float(offset_s))
+
     def advance(self) -> None:
         """One control period: the physics steps with the gas advancing between them."""
         if self.native:
