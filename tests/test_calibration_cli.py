@@ -188,31 +188,33 @@ def emulator():
 
 @pytest.mark.slow
 def test_calibrate_on_the_virtual_rig(emulator, tmp_path):
-    """Records the paper's cycles on the virtual rig (the default twin behind a pty), then
-    calibrates from a start 15 % and 40 % off: E and the damping of the default twin come back.
-    The valve delay is fitted too: it absorbs when, within its period, the board applied each
-    command (the virtual board, like a real one, acts on a command the moment it arrives)."""
+    """Records the paper's cycles on the virtual rig (the default twin behind a pty, a protocol
+    v3 board), then calibrates from a start 15 % and 40 % off: E and the damping of the default
+    twin come back within 3 of their stds. The board applies each command when it arrives,
+    late within its period on a loaded host, and reports when (``valves_since_s``); the
+    replay puts each switch there, so the host's lateness is not turned into damping. The valve
+    delay (the emulator steps its physics on a 1 ms grid: a switch lands up to 1 ms off the
+    board's stamp) and the sensor latency (the board's sample age, median) are fitted too."""
     argv = ["calibrate", "--rig", emulator, "--cycles", "3", "--params",
-            "body.youngs_modulus_pa,body.damping_beta_s,pneumatics.valve_delay_s", "--starts", "1",
-            "--json",
+            "body.youngs_modulus_pa,body.damping_beta_s,pneumatics.valve_delay_s,sensor.latency_s",
+            "--starts", "1", "--json",
             "--no-rrd", "--out", "cal", "--preset", "paper", "--youngs-modulus-pa", "58650",
             "--damping-beta-s", "0.0308"]  # fmt: skip
     proc = subprocess.run([sys.executable, "-m", "twin.cli", *argv], capture_output=True,
                           text=True, cwd=tmp_path, timeout=600)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     js = json.loads(proc.stdout)
+    print(json.dumps(js["parameters"]), js["fit_free_run_val_pct"])  # shown with pytest -rP
     folder = tmp_path / "cal"
     assert json.loads((folder / "rig_status.json").read_text())["status"] == "completed"
     log = load_log(folder / "timeseries.csv")
     assert log.cycle_starts.size == 3 and log.valves is not None
+    assert log.valves_since is not None and np.isfinite(log.valves_since).all()
     default = TwinConfig()
     for key, true in (("body.youngs_modulus_pa", default.body.youngs_modulus_pa),
                       ("body.damping_beta_s", default.body.damping_beta_s)):  # fmt: skip
         p = js["parameters"][key]
         assert p["initial"] != pytest.approx(true, rel=0.1)
-        # the rig's sensor link quantises the angle to 0.01 deg and the pressures to 0.01 kPa,
-        # and on a loaded machine the host's commands land later within their periods (seen:
-        # damping 5.5% off with 3 CPU hogs beside the suite): 10%, not the noise-only 3 std
-        assert p["value"] == pytest.approx(true, rel=0.10), (key, p)
-    assert js["fit_free_run_val_pct"] >= 90.0
+        assert p["determined"] and abs(p["value"] - true) < 3 * p["std"], (key, p, true)
+    assert js["fit_free_run_val_pct"] >= 95.0
     assert (folder / "config.toml").exists() and (folder / "calibration.png").exists()

@@ -43,7 +43,7 @@ def test_handshake_and_ping() -> None:
         drv = connect(emu.path)
         try:
             info = drv.info
-            assert info.protocol_version == 2 and info.n_chambers == 6
+            assert info.protocol_version == 3 and info.n_chambers == 6
             assert info.runs_on_board(codec.KIND_SMC) and info.runs_on_board(codec.KIND_PID)
             assert info.ctrl_image_max == 140
             assert info.pressure_fitted == 0x03 and info.chambers_fitted == 0x3F
@@ -52,6 +52,8 @@ def test_handshake_and_ping() -> None:
             assert drv.ping() < 2.0  # a reply at all (a loaded machine may take long)
             s = drv.wait_telemetry(drv.telemetry_count, 2.0)
             assert s is not None and s.state == codec.RigState.DISARMED
+            # v3: when the valve states last changed (at boot: none since), on the board clock
+            assert s.valves_since_s <= s.board_time_s and s.valve_changes == 0
         finally:
             drv.close()
 

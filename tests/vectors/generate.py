@@ -44,6 +44,8 @@ def codec_lines() -> list[str]:
         codec.Caps(), codec.Pong(1), codec.Ack(3, 7), codec.Error(4, 5, 9),
         codec.Telemetry(123456, 1, 0, 1234, -9000, 12, 77, (1, 2, 3, 3, 3, 3),
                         (1500, -32768, 0, 0, 0, 0), 99, 2, 1),
+        codec.Telemetry(123456, 1, 0, 1234, -9000, 12, 77, (1, 2, 3, 3, 3, 3),
+                        (1500, -32768, 0, 0, 0, 0), 99, 2, 1, 0xFFFFFF00, 255),  # v3
         codec.caps_v2(), codec.CtrlParams(56, bytes(range(56))),
         codec.CtrlStart(1, 3, 3, 0, 120, 0xBEEF, 2000.0, -0.125), codec.CtrlRef(0.25),
         codec.CtrlStatus(7, 0.5, -0.25, 12345.5, 40000.0, 1e-3, -2e-4, 752),
@@ -81,13 +83,20 @@ CFG = codec.Caps(
 )  # fmt: skip
 
 
-def scenario_lines(seed: int = 7) -> list[str]:
+# a v3 board (telemetry with the valve states' apply time), as firmware rig_core.h announces it
+CFG_V3 = codec.caps_v3(**{k: getattr(CFG, k) for k in (
+    "fw_major", "fw_minor", "fw_patch", "chambers_fitted", "pressure_fitted",
+    "telemetry_period_us", "watchdog_ms", "link_timeout_ms", "angle_limit_cdeg",
+    "max_pressure_dapa", "pressure_band_dapa")})  # fmt: skip
+
+
+def scenario_lines(seed: int = 7, cfg: codec.Caps = CFG) -> list[str]:
     """Events fed to a core starting near the u32 wrap; each line carries the expected output."""
     rng = random.Random(seed)
     emitted = bytearray()
     t0 = 0xFFFF0000
-    core = RigCore(CFG, t0, emitted.extend)
-    c = CFG
+    core = RigCore(cfg, t0, emitted.extend)
+    c = cfg
     lines = [
         "# cfg fw_major fw_minor fw_patch chambers_fitted pressure_fitted period_us watchdog_ms"
         " link_timeout_ms angle_limit_cdeg max_pressure_dapa band_dapa t0_us",
@@ -224,6 +233,7 @@ def render_all() -> dict[str, str]:
         "codec.txt": "\n".join(codec_lines()) + "\n",
         "sensor.txt": "\n".join(sensor_lines()) + "\n",
         "scenario.txt": "\n".join(scenario_lines()) + "\n",
+        "scenario_v3.txt": "\n".join(scenario_lines(cfg=CFG_V3)) + "\n",
         "controller.txt": onboard.render(),
     }
 

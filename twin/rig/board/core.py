@@ -123,6 +123,10 @@ class RigCore:
         self.tx_seq = 0
         self.next_tx_us = (now_us + cfg.telemetry_period_us) & U32
         self._line: list[str] | None = None
+        # v3: when the valve states last changed (any cause) and how often, for the telemetry
+        self._noted = list(self.valves)
+        self.valves_since_us = now_us & U32
+        self.valve_changes = 0
         self.onboard = None
         if cfg.protocol_version >= 2:
             from twin.rig.board.onboard import OnBoard
@@ -144,6 +148,7 @@ class RigCore:
                 self._bump_bad(1)
                 continue
             self._handle(mtype, seq, body, now_us & U32)
+            self._note_valves(now_us & U32)
 
     def on_sensor_bytes(self, data: bytes, now_us: int) -> None:
         for b in data:
@@ -189,6 +194,7 @@ class RigCore:
                 self._trip(Fault.PRESSURE_LIMIT, now)
             elif self.mode != MODE_VALVES:  # pressures, or the on-board controller's
                 self._regulate(now)
+        self._note_valves(now)
         if _due(now, self.next_tx_us):
             running = self.onboard is not None and self.mode == MODE_CTRL
             if running and self.state == RigState.ARMED:
@@ -257,7 +263,16 @@ class RigCore:
     def _ack(self, mtype: int, seq: int) -> None:
         self._send(codec.Ack(mtype, seq))
 
+    def _note_valves(self, now: int) -> None:
+        """Stamp a change of the applied valve states with the board's clock (v3 telemetry)."""
+        if self.valves != self._noted:
+            self._noted = list(self.valves)
+            self.valves_since_us = now
+            self.valve_changes = (self.valve_changes + 1) & 0xFF
+
     def _send_telemetry(self, now: int) -> None:
+        self._note_valves(now)  # a trip's exhaust, the on-board controller's step
+        v3 = self.cfg.protocol_version >= 3
         link_ok = self._link_ok(now)
         if self.have_sample:
             age = min(_elapsed(now, self.last_sample_us) // 1000, 0xFFFE)
@@ -281,6 +296,8 @@ class RigCore:
                 last_host_seq=self.last_host_seq,
                 rx_bad_frames=self.rx_bad_frames,
                 sensor_bad_lines=self.sensor_bad_lines,
+                valves_since_us=self.valves_since_us if v3 else None,
+                valve_changes=self.valve_changes if v3 else None,
             )
         )
 

@@ -38,13 +38,14 @@ from twin.rig.protocol.framing import Deframer
 from twin.rig.realtime import EMULATOR_FIFO_PRIORITY, enter_realtime
 
 POLL_S = 0.002  # the core's poll granularity (the Mega's loop() runs far faster)
+MAX_CATCH_UP_S = 0.2  # physics stepped at once after a stall of the emulator; longer is skipped
 
 
 @dataclass
 class EmulatorConfig:
     """Board configuration and fault injection; probabilities per sample or frame."""
 
-    caps: codec.Caps = field(default_factory=codec.caps_v2)  # a v2 board, controller on board
+    caps: codec.Caps = field(default_factory=codec.caps_v3)  # a v3 board, controller on board
     sensor_latency_s: float = 0.0  # Bluetooth transit [s]
     sensor_jitter_s: float = 0.0  # extra uniform 0..jitter [s]
     sensor_drop: float = 0.0  # probability a sample never arrives
@@ -130,7 +131,7 @@ class VirtualRig:
         self.max_loop_gap_s = 0.0
         self._m = None  # the plant's latest measurement
         self._last_state = (self.core.state, self.core.faults)
-        self.stats = {"steps": 0, "overruns": 0, "tx_dropped": 0, "tx_blocked": 0}
+        self.stats = {"steps": 0, "caught_up": 0, "overruns": 0, "tx_dropped": 0, "tx_blocked": 0}
 
     def _now_us(self) -> int:
         return int((time.perf_counter() - self.boot) * 1e6) & U32
@@ -293,17 +294,22 @@ class VirtualRig:
             if self._out:
                 wake = min(wake, self._out[0][0])
             r, _, _ = select.select([self.master], [], [], max(0.0, wake - now))
-            if r:
-                self._read_host()
             now = time.perf_counter()
             if now >= next_step:
-                self._step_physics(now)
-                self.stats["steps"] += 1
-                next_step += dt_phys
-                if now - next_step > dt_phys:  # fell behind: skip slots, never burst
-                    missed = int((now - next_step) / dt_phys)
-                    self.stats["overruns"] += missed
-                    next_step += missed * dt_phys
+                # The robot does not wait for the board: the slots a stall of this process
+                # missed are stepped now with the valves the board had (a real robot moves on,
+                # and the board's clock, hence the log's, went on), BEFORE the host bytes that
+                # arrived meanwhile act. Beyond MAX_CATCH_UP_S they are skipped and counted.
+                due = int((now - next_step) / dt_phys) + 1
+                n = min(due, max(1, round(MAX_CATCH_UP_S / dt_phys)))
+                for _ in range(n):
+                    self._step_physics(now)
+                self.stats["steps"] += n
+                self.stats["caught_up"] += n - 1
+                self.stats["overruns"] += due - n
+                next_step += due * dt_phys
+            if r:
+                self._read_host()
             if now >= next_sample:
                 self._sensor_sample(now)
                 next_sample += ts

@@ -68,6 +68,8 @@ class RigSample:
     last_host_seq: int
     rx_bad_frames: int
     sensor_bad_lines: int
+    valves_since_s: float = math.nan  # v3: when ``valves`` last changed, board clock [s]
+    valve_changes: float = math.nan  # v3: the board's count of valve changes (mod 256)
 
 
 def sample_from_telemetry(
@@ -89,6 +91,10 @@ def sample_from_telemetry(
         last_host_seq=t.last_host_seq,
         rx_bad_frames=t.rx_bad_frames,
         sensor_bad_lines=t.sensor_bad_lines,
+        valves_since_s=math.nan
+        if t.valves_since_us is None
+        else board_s - ((t.board_time_us - t.valves_since_us) & 0xFFFFFFFF) * 1e-6,
+        valve_changes=math.nan if t.valve_changes is None else float(t.valve_changes),
     )
 
 

@@ -433,6 +433,9 @@ class RigPlant:
                 "state": s.state,
                 "rx_bad_frames": s.rx_bad_frames,
                 "sensor_bad_lines": s.sensor_bad_lines,
+                # v3 boards: when the board applied these valve states (log clock) [s]
+                "valves_since_s": s.valves_since_s - self._board_t0,
+                "valve_changes": s.valve_changes,
             },
         )
 

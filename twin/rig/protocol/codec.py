@@ -1,4 +1,4 @@
-"""Protocol v2 (and v1) messages <-> payload bytes: type (u8), sequence number (u16), body, CRC-16.
+"""Protocol v3 (and v2, v1) messages <-> payload bytes: type (u8), seq (u16), body, CRC-16.
 
 All integers little-endian. CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF) over type+seq+body,
 appended little-endian. Units on the wire are integers (docs/rig-protocol.md); these dataclasses
@@ -15,8 +15,8 @@ from typing import ClassVar
 
 from twin.rig.protocol.framing import frame
 
-PROTOCOL_VERSION = 2  # the newest this host speaks; it also talks to v1 boards
-PROTOCOL_VERSIONS = (1, 2)
+PROTOCOL_VERSION = 3  # the newest this host speaks; it also talks to v1 and v2 boards
+PROTOCOL_VERSIONS = (1, 2, 3)
 CAP_SMC, CAP_PID = 0x01, 0x02  # CAPS v2 capability bits: controller on board
 CAP_SMC_OPTIONS = 0x04  # CAPS v2 (firmware 0.2): the 140-byte SMC image with the reference model
 CTRL_OPPOSITE, CTRL_FEED_PRESSURE = 0x01, 0x02  # CTRL_START flags
@@ -238,11 +238,17 @@ class Caps(Message):
 
 
 def caps_v2(**kw: int) -> Caps:
-    """CAPS of a v2 board with the controller on board (as firmware rig_core.h sends it)."""
+    """CAPS of a v2 board with the controller on board (``protocol_version=3``: a v3 board,
+    as firmware rig_core.h sends it; ``caps_v3``)."""
     base = {"protocol_version": 2, "fw_minor": 2, "capabilities": CAP_SMC | CAP_PID
             | CAP_SMC_OPTIONS, "ctrl_image_max": 140, "ctrl_max_order": 8,
             "ctrl_max_delay": 5}  # fmt: skip
     return Caps(**{**base, **kw})
+
+
+def caps_v3(**kw: int) -> Caps:
+    """CAPS of a v3 board: v2's, telemetry with the valve states' apply time."""
+    return caps_v2(**{"protocol_version": 3, **kw})
 
 
 @dataclass(frozen=True)
@@ -270,10 +276,14 @@ class Error(Message):
 
 
 TELEMETRY_FMT = "<IBHhhHH6B6hHHH"
+TELEMETRY_V3_FMT = TELEMETRY_FMT + "IB"  # v3: when the valve states last changed, and how often
 
 
 @dataclass(frozen=True)
 class Telemetry(Message):
+    """TELEMETRY: 39 bytes (v1, v2); v3 appends ``valves_since_us`` and ``valve_changes`` (44).
+    Both None: a v1/v2 frame."""
+
     TYPE = MsgType.TELEMETRY
     FMT = TELEMETRY_FMT
     board_time_us: int = 0  # u32, wraps after 71.6 min
@@ -288,8 +298,11 @@ class Telemetry(Message):
     last_host_seq: int = 0  # seq of the last valid host frame
     rx_bad_frames: int = 0  # host frames dropped by the board (COBS/CRC/length)
     sensor_bad_lines: int = 0  # sensor lines dropped by the board
+    valves_since_us: int | None = None  # v3: board time at which ``valves`` last changed
+    valve_changes: int | None = None  # v3: changes of ``valves`` so far (u8, wraps)
 
     def _fields(self) -> tuple:
+        v3 = () if self.valves_since_us is None else (self.valves_since_us, self.valve_changes)
         return (
             self.board_time_us,
             self.state,
@@ -303,15 +316,21 @@ class Telemetry(Message):
             self.last_host_seq,
             self.rx_bad_frames,
             self.sensor_bad_lines,
+            *v3,
         )
+
+    def body(self) -> bytes:
+        fmt = TELEMETRY_FMT if self.valves_since_us is None else TELEMETRY_V3_FMT
+        return struct.pack(fmt, *self._fields())
 
     @classmethod
     def from_body(cls, body: bytes) -> Message:
-        if len(body) != struct.calcsize(TELEMETRY_FMT):
+        n2, n3 = struct.calcsize(TELEMETRY_FMT), struct.calcsize(TELEMETRY_V3_FMT)
+        if len(body) not in (n2, n3):
             raise CodecError(
-                f"TELEMETRY body length = {len(body)}; allowed: {struct.calcsize(TELEMETRY_FMT)}"
+                f"TELEMETRY body length = {len(body)}; allowed: {n2} (v1, v2) or {n3} (v3)"
             )
-        v = struct.unpack(TELEMETRY_FMT, body)
+        v = struct.unpack(TELEMETRY_FMT if len(body) == n2 else TELEMETRY_V3_FMT, body)
         return cls(*v[:7], tuple(v[7:13]), tuple(v[13:19]), *v[19:])
 
 
