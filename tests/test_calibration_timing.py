@@ -26,8 +26,11 @@ from twin.plant import Command, InitialState
 INFLATE = Command.valves([1, 3, 3, 3, 3, 3])
 
 
-def _trace(cfg: TwinConfig, offset: float | None, native: bool, n: int = 40) -> np.ndarray:
-    plant = TwinPlant(cfg, native=native)
+KINDS = {"plugin": {}, "ctypes": {"plugin": False}, "python": {"native": False}}
+
+
+def _trace(cfg: TwinConfig, offset: float | None, kind: str, n: int = 40) -> np.ndarray:
+    plant = TwinPlant(cfg, **KINDS[kind])
     plant.reset(InitialState(settle_s=0.1))
     out = []
     for k in range(n):
@@ -42,20 +45,20 @@ def _trace(cfg: TwinConfig, offset: float | None, native: bool, n: int = 40) -> 
     return np.array(out)
 
 
-@pytest.mark.parametrize("native", [True, False], ids=["native", "python"])
-def test_write_at_is_a_switch_that_much_later(native):
+@pytest.mark.parametrize("kind", list(KINDS))
+def test_write_at_is_a_switch_that_much_later(kind):
     dt = 0.005
     base = TwinConfig().with_overrides({"sim.control_period_s": dt})
     offset = 0.0032  # not a whole physics step: the gas splits the step at the switch
     later = base.with_overrides(
         {"pneumatics.valve_delay_s": base.pneumatics.valve_delay_s + offset}
     )
-    got, want = _trace(base, offset, native), _trace(later, None, native)
+    got, want = _trace(base, offset, kind), _trace(later, None, kind)
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
-    on_time = _trace(base, None, native)
+    on_time = _trace(base, None, kind)
     assert np.max(np.abs(on_time - got)) > 1e3 * 1e-9  # it did move the switch
     with pytest.raises(ValueError, match=r"offset_s = 0\.005 s; allowed: 0 to the control"):
-        TwinPlant(base, native=native).write_at(INFLATE, dt)
+        TwinPlant(base, **KINDS[kind]).write_at(INFLATE, dt)
 
 
 TRUE = TwinConfig().with_overrides({"sensor.noise_std_rad": math.radians(0.2), "sensor.seed": 3})

@@ -221,21 +221,24 @@ class PluginPneumatics:
             np.negative(d.qfrc_applied, out=d.qfrc_applied)
         self.data.ctrl[self._act_ids()] = [int(v) for v in valves]
 
-    def command_valves(self, states) -> None:
+    def command_valves(self, states, later_s: float = 0.0) -> None:
+        """Valve states now; a switch lands ``later_s`` [s] + the valve delay from now
+        (``Pneumatics.command_valves``)."""
         self._s[MODE] = MODE_VALVES
         self.data.ctrl[self._act_ids()] = [int(v) for v in states]
-        self._apply_now()
+        self._apply_now(later_s)
 
     def command_pressures(self, setpoints_gauge_pa) -> None:
         self._s[MODE] = MODE_PRESSURES
         self.data.ctrl[self._act_ids()] = np.asarray(setpoints_gauge_pa, dtype=float)
 
-    def _apply_now(self) -> None:
-        """A valve command outside a step (``close``): what the next step would queue, now."""
+    def _apply_now(self, later_s: float = 0.0) -> None:
+        """A valve command outside a step (``close``): what the next step would queue, now
+        (``later_s`` [s] later)."""
         s = self._s
         if not s[ACTIVE] or s[MODE] != MODE_VALVES:
             return
-        delay = self.gas.delay
+        delay = self.gas.delay + float(later_s)
         h = float(self._x[_NP_H])
         for i, a in enumerate(self._act_ids()):
             c, state = self._ch[i], int(self.data.ctrl[a])

@@ -229,6 +229,10 @@ class TwinPlant:
                 f"offset_s = {offset_s:g} s; allowed: 0 to the control period"
                 f" {self.control_period_s:g} s (excluded)"
             )
+        if self.plugin:
+            if self._queued_valves:  # a valve command not stepped yet is applied first
+                self.pneumatics._apply_now()
+            self._queued_valves = False
         self.pneumatics.command_valves(command.values.tolist(), float(offset_s))
 
     def advance(self) -> None:
