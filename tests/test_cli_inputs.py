@@ -238,3 +238,33 @@ def test_commands_refuse_inputs_they_would_ignore(argv, named, tmp_path, monkeyp
     for word in named:
         assert word in err, err
     assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("command", ["identify", "calibrate"])
+def test_a_header_only_log_is_one_line(command, tmp_path, monkeypatch, capsys) -> None:
+    log = tmp_path / "log.csv"
+    log.write_text(
+        "# softtwin run; control period 0.02 s; chamber 0; release sample 0\n"
+        "time_s,angle_deg,direction_deg,signed_angle_deg,reference_deg,command_kpa,fresh,"
+        "sample_age_s,p0_kpa,p1_kpa,p2_kpa,p3_kpa,p4_kpa,p5_kpa,valve0,valve1,valve2,valve3,"
+        "valve4,valve5\n"
+    )
+    monkeypatch.chdir(tmp_path)
+    assert main([command, "--data", str(log)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "0 samples" in err, err
+
+
+def test_a_log_longer_than_any_run_is_refused_naming_the_limit(tmp_path, monkeypatch) -> None:
+    import twin.physics.config as config
+    from twin.ident.data import IdentificationError
+    from twin.ident.logs import read_csv_columns
+
+    log = tmp_path / "log.csv"
+    log.write_text("time_s,x\n" + "".join(f"{0.02 * i},{i}\n" for i in range(30)))
+    monkeypatch.setattr(config, "MAX_SAMPLES", 29)
+    with pytest.raises(IdentificationError, match="30 samples; allowed: at most 29"):
+        read_csv_columns(log)
+    monkeypatch.setattr(config, "MAX_SAMPLES", 30)
+    cols, _ = read_csv_columns(log)
+    assert cols["x"].tolist() == [float(i) for i in range(30)]

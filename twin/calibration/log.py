@@ -172,6 +172,8 @@ def from_columns(
             " valve0..valve5 or p0_kpa..p5_kpa)"
         )
     n = cols[TIME_COLUMN].size
+    if n < 2:  # a header-only log (a run stopped before its first period)
+        raise CalibrationError(f"{name} has {n} samples; allowed: a log of at least 2")
     # a rig repeats its last reading when no new one arrived (fresh = 0): such rows still carry
     # the commanded valve states but no measurement, so only fresh rows are checked and fitted
     valid = np.ones(n, dtype=bool)

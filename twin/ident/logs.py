@@ -42,7 +42,13 @@ def si_scale(column: str) -> float:
 
 
 def read_csv_columns(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """All columns of a run CSV in the file's units, and the header comment's fields."""
+    """All columns of a run CSV in the file's units, and the header comment's fields.
+
+    Streamed: a first pass counts the rows (a log longer than ``MAX_SAMPLES`` is refused before
+    anything is stored), the second fills one float array row by row.
+    """
+    from twin.physics.config import MAX_SAMPLES
+
     path = Path(path)
     if not path.is_file():
         what = "is a directory" if path.is_dir() else "does not exist"
@@ -50,38 +56,55 @@ def read_csv_columns(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str,
     header: dict[str, Any] = {}
     try:
         with path.open(newline="") as fh:
-            lines = fh.read().splitlines()
+            body_start, rows = 0, 0
+            for line in fh:
+                if rows == 0 and line.startswith("#"):
+                    m = _HEADER.search(line)
+                    if m:
+                        header = {"dt": float(m["dt"]), "chamber": int(m["ch"]),
+                                  "release": int(m["rel"])}  # fmt: skip
+                    body_start += 1
+                elif line.strip():
+                    rows += 1
+            if rows - 1 > MAX_SAMPLES:
+                raise IdentificationError(
+                    f"log file {str(path)!r} has {rows - 1} samples; allowed: at most"
+                    f" {MAX_SAMPLES} (the longest run a command takes; split the log)"
+                )
+            fh.seek(0)
+            for _ in range(body_start):
+                fh.readline()
+            reader = csv.reader(fh)
+            names = next((r for r in reader if r), None)
+            if names is None:
+                raise IdentificationError(f"log file {str(path)!r} has no header row")
+            names = [c.strip() for c in names]
+            values = np.full((max(rows - 1, 0), len(names)), np.nan)
+            i = 0
+            for r in reader:
+                if not r:
+                    continue
+                _fill(values, i, r, names, path.name, body_start + 2 + i)
+                i += 1
     except UnicodeDecodeError:
         raise IdentificationError(
             f"log file {str(path)!r} is not text (binary?); allowed: a run CSV"
         ) from None
-    body_start = 0
-    while body_start < len(lines) and lines[body_start].startswith("#"):
-        m = _HEADER.search(lines[body_start])
-        if m:
-            header = {"dt": float(m["dt"]), "chamber": int(m["ch"]), "release": int(m["rel"])}
-        body_start += 1
-    rows = list(csv.reader(lines[body_start:]))
-    if not rows:
-        raise IdentificationError(f"log file {str(path)!r} has no header row")
-    names = [c.strip() for c in rows[0]]
-    data = [r for r in rows[1:] if r]
-    values = np.full((len(data), len(names)), np.nan)
-    for i, r in enumerate(data):
-        if len(r) != len(names):
-            raise IdentificationError(
-                f"{path.name} line {body_start + 2 + i}: {len(r)} fields, header has {len(names)}"
-            )
-        for j, x in enumerate(r):
-            try:
-                values[i, j] = float(x)
-            except ValueError:
-                raise IdentificationError(
-                    f"{path.name} line {body_start + 2 + i}, column {names[j]}: {x!r} is not a"
-                    " number"
-                ) from None
     header["first_data_line"] = body_start + 2
+    values = values[:i]
     return {n: values[:, j] for j, n in enumerate(names)}, header
+
+
+def _fill(values: np.ndarray, i: int, r: list[str], names: list[str], name: str, line: int):
+    if len(r) != len(names):
+        raise IdentificationError(f"{name} line {line}: {len(r)} fields, header has {len(names)}")
+    for j, x in enumerate(r):
+        try:
+            values[i, j] = float(x)
+        except ValueError:
+            raise IdentificationError(
+                f"{name} line {line}, column {names[j]}: {x!r} is not a number"
+            ) from None
 
 
 def record_columns(record: Any) -> dict[str, np.ndarray]:

@@ -9,6 +9,7 @@ Servers and viewers bind 127.0.0.1 only.
 
 from __future__ import annotations
 
+import os
 import uuid
 from pathlib import Path
 from typing import Any
@@ -59,6 +60,31 @@ def set_strict(strict: bool) -> None:
 # --- small helpers -------------------------------------------------------------------------------
 def _stream(name: str) -> rr.RecordingStream:
     return rr.RecordingStream(APP_ID, recording_id=f"{name}-{uuid.uuid4().hex[:12]}")
+
+
+def _to_memory(rec: rr.RecordingStream, blueprint: Any) -> Any:
+    """Record into memory with ``blueprint`` as the default layout; :func:`_write` saves it.
+
+    Not ``rec.save(path)``: its file sink runs in Rerun's own thread and only logs a failed
+    write (a full disk left a truncated run.rrd and a run marked completed)."""
+    stream = rec.binary_stream()
+    rec.send_blueprint(blueprint, make_active=False, make_default=True)
+    return stream
+
+
+def _write(stream: Any, path: Path) -> None:
+    """The recorded bytes to ``path`` (OSError on a full disk, as any other file write)."""
+    data = stream.read(flush=True) or b""
+    tmp = path.with_name(path.name + ".part")
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        tmp.replace(path)
+    except OSError as exc:  # name the file (a write error carries none); leave no half file
+        tmp.unlink(missing_ok=True)
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
 
 
 def _tcol(t_s: Any) -> list[Any]:
@@ -288,7 +314,7 @@ def record_runs(path: Path, runs: dict[str, RunRecord], *, p_max_pa: float | Non
                               p_max_kpa=p_max_pa * PA2KPA)  # fmt: skip
     rec = _stream(entity_name(next(iter(runs))) if len(runs) == 1 else "compare")
     try:
-        rec.save(path, default_blueprint=layout)
+        stream = _to_memory(rec, layout)
         rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         for k, (label, run) in enumerate(runs.items()):
             name, color = entity_name(label), RUN_COLORS[k % len(RUN_COLORS)]
@@ -302,7 +328,7 @@ def record_runs(path: Path, runs: dict[str, RunRecord], *, p_max_pa: float | Non
                 _log_arrow(rec, root, run.t_s, n, h)
                 _log_tip(rec, root, run.t_s, n * h, label, 0.02 * h)
             _log_plots(rec, run, name, label, color, tag=len(runs) > 1)
-        rec.flush()
+        _write(stream, path)
     finally:
         rec.disconnect()
     return path
@@ -328,12 +354,12 @@ def record_series(path: Path, series: dict[str, tuple[np.ndarray, np.ndarray]],
         groups.setdefault(units.get(n, ""), []).append(entity[n])
     rec = _stream("series")
     try:
-        rec.save(path, default_blueprint=series_blueprint(groups, title))
+        stream = _to_memory(rec, series_blueprint(groups, title))
         for k, (n, (t, v)) in enumerate(series.items()):
             _send_scalars(rec, entity[n], t, v)
             style = rr.SeriesLines(names=n, colors=_pack(RUN_COLORS[k % len(RUN_COLORS)]))
             rec.log(entity[n], style, static=True)
-        rec.flush()
+        _write(stream, path)
     finally:
         rec.disconnect()
     return path
