@@ -74,7 +74,7 @@ def test_sigint_at_any_moment_of_start_up_is_one_line(tmp_path: Path, delay_s: f
     )  # fmt: skip
     time.sleep(delay_s)
     p.send_signal(signal.SIGINT)
-    out, err = p.communicate(timeout=120)
+    _, err = p.communicate(timeout=120)
     assert "Traceback" not in err and "Error" not in err, err
     if p.returncode == 0:  # finished before the signal
         return
