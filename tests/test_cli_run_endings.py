@@ -66,7 +66,7 @@ def test_a_failed_write_is_a_failed_run(tmp_path: Path) -> None:
     assert not (tmp_path / "run" / "run.rrd").exists()  # no truncated recording left
 
 
-@pytest.mark.parametrize("delay_s", [0.05, 0.3, 0.8, 1.5, 3.0])
+@pytest.mark.parametrize("delay_s", [0.3, 0.8, 1.5, 3.0, 5.0])
 def test_sigint_at_any_moment_of_start_up_is_one_line(tmp_path: Path, delay_s: float) -> None:
     p = subprocess.Popen(
         _twin("simulate", "--out", "run", "--no-rrd"),

@@ -168,11 +168,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     old = _install_signal_handlers()
     command = "twin"
     try:
-        parser = build_parser()
+        # the imports of start-up run with the signals held: one raised inside the import
+        # machinery (a module lock's callback) is swallowed, "Exception ignored", and the
+        # command would go on; held, it lands right after, where it unwinds cleanly
+        _hold_signals(True)
         try:
-            args = parser.parse_args(argv)
-        except SystemExit as exc:  # --help, --version, or a one-line argument error
-            return int(exc.code or 0) if not isinstance(exc.code, str) else 2
+            parser = build_parser()
+            try:
+                args = parser.parse_args(argv)
+            except SystemExit as exc:  # --help, --version, or a one-line argument error
+                return int(exc.code or 0) if not isinstance(exc.code, str) else 2
+        finally:
+            _hold_signals(False)
         command = f"twin {args.command}" if getattr(args, "command", None) else "twin"
         return _run(parser, args)
     except KeyboardInterrupt as exc:
@@ -183,7 +190,27 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 143 if reason.startswith("SIGTERM") else 130
     finally:
         for sig, handler in old.items():
-            signal.signal(sig, handler)
+            # the command is over: in-process (argv given) the caller's handlers come back; as
+            # the `twin` program a late signal during the interpreter's exit is ignored
+            signal.signal(sig, handler if argv is not None else signal.SIG_IGN)
+
+
+def _interrupt_in_chain(exc: BaseException) -> KeyboardInterrupt | None:
+    """The KeyboardInterrupt (SIGINT, SIGTERM) ``exc`` was raised from, if any."""
+    seen = 0
+    cur: BaseException | None = exc
+    while cur is not None and seen < 20:
+        if isinstance(cur, KeyboardInterrupt):
+            return cur
+        cur = cur.__cause__ or cur.__context__
+        seen += 1
+    return None
+
+
+def _hold_signals(hold: bool) -> None:
+    if threading.current_thread() is threading.main_thread():
+        how = signal.SIG_BLOCK if hold else signal.SIG_UNBLOCK
+        signal.pthread_sigmask(how, {signal.SIGINT, signal.SIGTERM})
 
 
 def _finish_interrupted(reason: str) -> None:
@@ -206,7 +233,13 @@ def _run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     msg = ""
     rc = 2
     try:
-        rc = int(args.handler(args) or 0)
+        try:
+            rc = int(args.handler(args) or 0)
+        except Exception as exc:  # a signal inside an import comes out as ImportError
+            interrupt = _interrupt_in_chain(exc)
+            if interrupt is not None:
+                raise interrupt from None
+            raise
         return rc
     except KeyboardInterrupt:
         msg = "interrupted"
