@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from twin.cli.args import add_config_arguments, add_output_arguments
+from twin.cli.cluster_args import add_cluster_arguments, batched_from_args, cluster_from_args
 from twin.cli.config import config_from_args
 from twin.cli.control_args import (
     add_perturb_argument,
@@ -102,7 +103,8 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     ctrls = rb.study_controllers(
         nominal.pneumatics.supply_pressure_pa, zn, smc_variant(args), tuned
     )
-    say(f"running {args.draws} draws x {len(ctrls)} controllers on {args.workers} workers")
+    where = cluster_from_args(args) or f"{args.workers} workers"
+    say(f"running {args.draws} draws x {len(ctrls)} controllers on {where}")
     bar = progress_bar(range(args.draws), total=args.draws, desc="draws", args=args)
     tick = iter(bar)
 
@@ -121,6 +123,8 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         args.workers,
         on_done,
         args.ranges,
+        cluster_from_args(args),
+        batched_from_args(args),
     )
     for _ in tick:  # close the bar
         pass
@@ -207,6 +211,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         " wide (E 0.7-1.3, damping 0.55-1.45, plate 0.2-1.8); docs/control.md",
     )
     p.add_argument("--no-pid", action="store_true", help="skip the ZN PID (no ZN experiment)")
+    add_cluster_arguments(p)
     p.add_argument(
         "--model",
         metavar="ARX.json",

@@ -236,14 +236,18 @@ class DrawJob:
     ranges: dict[str, tuple[tuple[str, ...], float, float]] | None = None  # None: RANGES
 
 
-def run_draw(job: DrawJob) -> dict[str, Any]:
-    """Worker: one plant draw, every controller on it. Returns factors, rows and true angles."""
+def draw_lanes(job: DrawJob, design: ControllerDesign | None = None):
+    """(plant config, factors, [controller per label]) of draw ``job``: what its runs need."""
     cfg, factors = draw_config(job.nominal, job.seed, job.index, job.sensor, job.ranges)
-    design = ControllerDesign(job.design_cfg, model=job.model)
+    design = design or ControllerDesign(job.design_cfg, model=job.model)
+    ctrls = [design.controller(kind, params) for kind, params in job.controllers.values()]
+    return cfg, factors, ctrls
+
+
+def draw_result(job: DrawJob, factors: dict[str, Any], runs: list) -> dict[str, Any]:
+    """``run_draw``'s result from the (RunRecord, true angle) of each controller, in order."""
     rows, traces, t = [], {}, None
-    for label, (kind, params) in job.controllers.items():
-        ctrl = design.controller(kind, params)
-        run, true = true_angle_run(cfg, ctrl)
+    for (label, (kind, params)), (run, true) in zip(job.controllers.items(), runs, strict=True):
         imp = (params["m"], params["b"], params["k_bar"]) if kind == "smc" else None
         rows.append({"draw": job.index, "controller": label, **true_metrics(run, true, imp)})
         k0 = run.release_index
@@ -252,8 +256,38 @@ def run_draw(job: DrawJob) -> dict[str, Any]:
     return {"draw": job.index, "factors": factors, "rows": rows, "traces": traces, "t_s": t}
 
 
-def run_draws(jobs: list[DrawJob], workers: int = 2, on_done=None) -> list[dict[str, Any]]:
-    """Every draw on ``workers`` processes; results in draw order (``on_done()`` per draw)."""
+def run_draw(job: DrawJob) -> dict[str, Any]:
+    """Worker: one plant draw, every controller on it. Returns factors, rows and true angles."""
+    cfg, factors, ctrls = draw_lanes(job)
+    return draw_result(job, factors, [true_angle_run(cfg, ctrl) for ctrl in ctrls])
+
+
+def run_draws(
+    jobs: list[DrawJob],
+    workers: int = 2,
+    on_done=None,
+    batched: bool | None = None,
+    cluster: str | None = None,
+) -> list[dict[str, Any]]:
+    """Every draw on ``workers`` processes (or on the Ray ``cluster``); results in draw order
+    (``on_done()`` per draw). ``batched`` (None: where the chambers plugin builds): chunks of
+    draws, each one ``mujoco.batch`` of all their twins (``twin.experiments.lockstep``), the
+    same results as one run per draw."""
+    if batched is None:
+        from twin.physics import gas_native
+
+        batched = gas_native.load() is not None
+    if batched or cluster:
+        from twin.experiments.cluster import chunks, map_chunks
+
+        fn = run_draw_chunk if batched else _run_draw_list
+        out = []
+        for part in map_chunks(fn, chunks(jobs, workers), workers, cluster):
+            out += part
+            for _ in part:
+                if on_done:
+                    on_done()
+        return out
     if workers <= 1 or len(jobs) <= 1:
         out = []
         for j in jobs:
@@ -269,6 +303,17 @@ def run_draws(jobs: list[DrawJob], workers: int = 2, on_done=None) -> list[dict[
             if on_done:
                 on_done()
         return out
+
+
+def _run_draw_list(jobs: list[DrawJob]) -> list[dict[str, Any]]:
+    return [run_draw(j) for j in jobs]
+
+
+def run_draw_chunk(jobs: list[DrawJob]) -> list[dict[str, Any]]:
+    """``run_draw`` of each job, all their twins as the lanes of one batch (the same results)."""
+    from twin.experiments.lockstep import run_job_chunk
+
+    return run_job_chunk(draw_lanes, draw_result, jobs)
 
 
 def beats(row: dict[str, float], open_row: dict[str, float]) -> dict[str, bool]:
@@ -342,9 +387,12 @@ def run_study(
     workers: int = 2,
     on_done=None,
     ranges: str = "default",
+    cluster: str | None = None,
+    batched: bool | None = None,
 ) -> dict[str, Any]:
     """The study: ``draws`` plant draws around ``plant_base`` within ``RANGE_SETS[ranges]``,
-    the controllers designed on ``design_cfg``. Returns {"summary", "rows", "draws" (factors),
+    the controllers designed on ``design_cfg``; ``cluster``/``batched``: see ``run_draws`` (the
+    results are the same on every path). Returns {"summary", "rows", "draws" (factors),
     "traces", "t_s"}."""
     table = ranges_named(ranges)
     if int(draws) != draws or draws < 1:
@@ -353,7 +401,7 @@ def run_study(
         DrawJob(i, seed, sensor, plant_base, controllers, design_cfg, model, table)
         for i in range(draws)
     ]
-    results = run_draws(jobs, workers, on_done)
+    results = run_draws(jobs, workers, on_done, batched, cluster)
     return {
         "summary": summarize(results, list(controllers)),
         "rows": [

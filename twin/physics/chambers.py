@@ -53,9 +53,16 @@ def nstate(ring: int) -> int:
     return HEADER + N_CHAMBERS * CH_STRIDE + 4 * ring
 
 
-def plugin_mjcf(xml: str, ring: int) -> str:
+_ACCEL = '    <accelerometer name="imu_accel" site="imu"/>\n'
+
+
+def plugin_mjcf(xml: str, ring: int, accelerometer: bool = True) -> str:
     """``build_mjcf``'s text with the six pressure motors replaced by the plugin's actuators
-    (same names, tendons and gears), its sensor and the parameter field added."""
+    (same names, tendons and gears), its sensor and the parameter field added.
+    ``accelerometer=False`` drops the accelerometer (~11 % of a step: its acceleration stage;
+    nothing else depends on it) for studies that do not read it."""
+    if not accelerometer:
+        xml = xml.replace(_ACCEL, "", 1)
     if len(_MOTOR.findall(xml)) != N_CHAMBERS:
         raise ValueError("the model text has no six pressure motors to replace")
     xml = _MOTOR.sub(r'<plugin name="\1" instance="chambers" tendon="\2" gear="\3"/>', xml)
@@ -252,7 +259,7 @@ def measurement(
     sensordata: np.ndarray,
     adr: int,
     gyro_adr: int,
-    accel_adr: int,
+    accel_adr: int | None,
     k: int,
     nstep: int,
     latency_steps: int,
@@ -285,9 +292,14 @@ def measurement(
         extras={
             "quat_wxyz": o[12:16],
             "gyro_rad_s": s[gyro_adr : gyro_adr + 3].copy(),
-            "accel_m_s2": s[accel_adr : accel_adr + 3].copy(),
+            "accel_m_s2": accel(s, accel_adr),
         },
     )
+
+
+def accel(sensordata: np.ndarray, adr: int | None) -> np.ndarray:
+    """The accelerometer's 3 values [m/s^2] (a copy), NaN when the model has none."""
+    return np.full(3, np.nan) if adr is None else sensordata[adr : adr + 3].copy()
 
 
 EXHAUST = int(ValveState.EXHAUST)
