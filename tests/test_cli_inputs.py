@@ -256,15 +256,15 @@ def test_a_header_only_log_is_one_line(command, tmp_path, monkeypatch, capsys) -
 
 
 def test_a_log_longer_than_any_run_is_refused_naming_the_limit(tmp_path, monkeypatch) -> None:
-    import twin.physics.config as config
+    import twin.ident.logs as logs
     from twin.ident.data import IdentificationError
     from twin.ident.logs import read_csv_columns
 
     log = tmp_path / "log.csv"
     log.write_text("time_s,x\n" + "".join(f"{0.02 * i},{i}\n" for i in range(30)))
-    monkeypatch.setattr(config, "MAX_SAMPLES", 29)
+    monkeypatch.setattr(logs, "MAX_LOG_SAMPLES", 29)
     with pytest.raises(IdentificationError, match="30 samples; allowed: at most 29"):
         read_csv_columns(log)
-    monkeypatch.setattr(config, "MAX_SAMPLES", 30)
+    monkeypatch.setattr(logs, "MAX_LOG_SAMPLES", 30)
     cols, _ = read_csv_columns(log)
     assert cols["x"].tolist() == [float(i) for i in range(30)]

@@ -136,3 +136,10 @@ def test_malformed_row(tmp_path):
     path.write_text("\n".join(lines) + "\n")
     with pytest.raises(IdentificationError, match=r"run\.csv line 6: 22 fields, header has 21"):
         load_log(path)
+
+
+def test_log_limit_is_the_config_run_limit() -> None:
+    from twin.ident.logs import MAX_LOG_SAMPLES
+    from twin.physics.config import MAX_SAMPLES
+
+    assert MAX_LOG_SAMPLES == MAX_SAMPLES

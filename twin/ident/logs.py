@@ -22,6 +22,9 @@ DEFAULT_OUTPUT_COLUMN = "signed_angle_deg"
 TIME_COLUMN = "time_s"
 # Timing error tolerated as uniform sampling, as a fraction of the sample time.
 DEFAULT_JITTER_TOL = 0.01
+# Longest log read [samples]: twin.physics.config.MAX_SAMPLES, the longest run a command takes
+# (5.5 h at 20 ms); 1e6 rows of 30 columns are 240 MB as floats.
+MAX_LOG_SAMPLES = 1_000_000
 _HEADER = re.compile(
     r"control period\s+(?P<dt>[-+0-9.eE]+)\s*s;\s*chamber\s+(?P<ch>\d+);"
     r"\s*release sample\s+(?P<rel>\d+)"
@@ -44,11 +47,9 @@ def si_scale(column: str) -> float:
 def read_csv_columns(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """All columns of a run CSV in the file's units, and the header comment's fields.
 
-    Streamed: a first pass counts the rows (a log longer than ``MAX_SAMPLES`` is refused before
+    Streamed: a first pass counts the rows (one longer than ``MAX_LOG_SAMPLES`` is refused before
     anything is stored), the second fills one float array row by row.
     """
-    from twin.physics.config import MAX_SAMPLES
-
     path = Path(path)
     if not path.is_file():
         what = "is a directory" if path.is_dir() else "does not exist"
@@ -66,10 +67,10 @@ def read_csv_columns(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str,
                     body_start += 1
                 elif line.strip():
                     rows += 1
-            if rows - 1 > MAX_SAMPLES:
+            if rows - 1 > MAX_LOG_SAMPLES:
                 raise IdentificationError(
                     f"log file {str(path)!r} has {rows - 1} samples; allowed: at most"
-                    f" {MAX_SAMPLES} (the longest run a command takes; split the log)"
+                    f" {MAX_LOG_SAMPLES} (the longest run a command takes; split the log)"
                 )
             fh.seek(0)
             for _ in range(body_start):
