@@ -36,13 +36,29 @@ def known_system(n_poles, B, N=6000, noise_db=None, seed=0, delay=0):
 def test_selection_recovers_true_order(n_poles, B, noise_db):
     A, B, data = known_system(n_poles, B, noise_db=noise_db)
     est, val = split(data, 0.3)
-    sel = grid_search(est, val, range(1, 7), range(1, 7), 0, "ls", None)
+    sel = grid_search(est, val, range(1, 7), range(1, 7), 0, "ls", None, for_control=False)
     best = sel.best_row
     assert (best["n"], best["m"]) == (len(A), len(B))
     assert best["stable"]
     assert len(sel.candidates) == 36
     assert sum(r["selected"] for r in sel.candidates) == 1
     np.testing.assert_allclose(sel.best.model.A, A, rtol=1e-2 if noise_db else 1e-9)
+
+
+def test_for_control_a_non_minimum_phase_system_gets_a_model_the_smc_takes():
+    # B(z) = 1e-6 z^2 + 1.5e-6 z - 5e-7: zeros 0.28 and -1.78 (outside the unit circle)
+    _, B, data = known_system(2, [1e-6, 1.5e-6, -5e-7], noise_db=50.0)
+    assert np.max(np.abs(np.roots(B))) > 1.0
+    est, val = split(data, 0.3)
+    sel = grid_search(est, val, range(1, 7), range(1, 7), 0, "ls", None)
+    best = sel.best_row
+    assert best["stable"] and best["minimum_phase"]
+    assert np.max(np.abs(np.roots(sel.best.model.B))) < 1.0 if sel.best.model.m > 1 else True
+    from controllers.impedance import ImpedanceSpec
+    from controllers.smc import SmcController
+
+    SmcController(sel.best.model, ImpedanceSpec(m=1.0, b=20.0, k_bar=500.0), dt=0.02)  # accepted
+    assert "minimum-phase" in sel.rule and "best stable candidate of any kind" in sel.rule
 
 
 def test_report_table_json_and_model_round_trip(tmp_path):

@@ -54,13 +54,18 @@ def run_jobs_on_rig(
     from twin.cli.commands import check_on_board_controller, open_plant
 
     out: dict[str, RunRecord] = {}
+    # every controller designed and checked before the rig moves: a model the SMC refuses (or a
+    # board that cannot run it) is refused before the first run, not after the open loop
+    ctrls = []
     for job in jobs:
-        sub = folder / job.label
-        sub.mkdir(parents=True, exist_ok=True)
         ctrl = ControllerDesign(job.cfg, model=job.model).controller(job.kind, job.params)
         board = bool(getattr(args, "on_board", False)) and job.kind != "open"
         if board:
             check_on_board_controller(args, ctrl)
+        ctrls.append((ctrl, board))
+    for job, (ctrl, board) in zip(jobs, ctrls, strict=True):
+        sub = folder / job.label
+        sub.mkdir(parents=True, exist_ok=True)
         spec = DeactuationSpec.from_config(job.cfg.experiment)
         n_pre = round(spec.pre_release_s / job.cfg.sim.control_period_s)  # the release row
         plant, session, name = open_plant(args, job.cfg, sub, spec.chamber, n_pre)

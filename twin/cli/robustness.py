@@ -77,7 +77,7 @@ def write_csv(path: Path, rows: list[dict[str, Any]], draws: list[dict[str, Any]
     factors = {d["draw"]: d for d in draws}
     table = [{**factors[r["draw"]], **r} for r in rows]
     with open(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(table[0]))
+        w = csv.DictWriter(fh, fieldnames=list(table[0]), lineterminator="\n")
         w.writeheader()
         w.writerows(table)
     return path

@@ -136,8 +136,12 @@ def design(
 ) -> tuple[Any, dict[str, float] | None]:
     """SMC model and ZN gains on the nominal twin (both at once on two processes)."""
     if progress and (need_model or need_zn):
+        from twin.physics.config import PRESETS
+
+        nominal = cfg_nominal == PRESETS.get(cfg_nominal.name)
+        where = "the nominal twin" if nominal else f"the given twin ({cfg_nominal.name!r} changed)"
         progress(
-            "designing on the nominal twin: "
+            f"designing on {where}: "
             + " and ".join(
                 x
                 for x, n in (("ARX identification", need_model), ("Ziegler-Nichols", need_zn))

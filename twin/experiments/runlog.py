@@ -82,7 +82,7 @@ class RunRecord:
         with path.open("w", newline="") as fh:
             fh.write(f"# softtwin run; control period {self.dt} s; chamber {self.chamber};")
             fh.write(f" release sample {self.release_index}\n")
-            w = csv.writer(fh)
+            w = csv.writer(fh, lineterminator="\n")  # one line ending with the header
             w.writerow(header)
             for k in range(len(self)):
                 row: list[Any] = [

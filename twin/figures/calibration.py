@@ -42,15 +42,20 @@ def write_calibration_figure(path: str | Path, result: CalibrationResult) -> Pat
     )  # fmt: skip
     val = slice(result.split_index, None)
     t = np.asarray(result.t)[val]
-    ax.plot(t, result.measured_rad[val] / DEG, color="k", lw=1.0, label="measured (log)")
     cal, nom = result.fit_free_run_val_pct, result.fit_nominal_val_pct
+    # the calibrated twin wide and light underneath, the measurement narrow on top: where they
+    # coincide (a good fit) both stay visible
     ax.plot(
         t,
         result.calibrated_rad[val] / DEG,
         color="C0",
-        lw=1.6,
+        lw=3.2,
+        alpha=0.55,
+        zorder=2,
         label=f"calibrated twin, free run: fit {cal:.1f} %",
     )
+    ax.plot(t, result.measured_rad[val] / DEG, color="k", lw=0.9, zorder=3,
+            marker=".", ms=2.5, markevery=5, label="measured (log)")  # fmt: skip
     ax.plot(t, result.nominal_rad[val] / DEG, color="C3", lw=1.0, ls="--",
             label=f"nominal twin (start), free run: fit {nom:.1f} %")  # fmt: skip
     ax.set_xlabel("time [s]")
@@ -69,9 +74,16 @@ def write_calibration_figure(path: str | Path, result: CalibrationResult) -> Pat
     for (r, _c), cell in table.get_celld().items():
         if r > 0 and rows[r - 1][4] == "NO":
             cell.set_facecolor("#fde2e2")
-    if result.warnings:
-        axt.set_title("; ".join(result.warnings)[:300], fontsize=7, color="C3", loc="left")
-    fig.tight_layout()
+    if result.warnings:  # wrapped to the figure's width, every warning whole
+        import textwrap
+
+        text = "\n".join(textwrap.fill(w, 150) for w in result.warnings)
+        fig.text(0.01, 0.005, text, fontsize=7, color="C3", ha="left", va="bottom", wrap=True)
+        n_lines = text.count("\n") + 1
+        fig.set_figheight(fig.get_figheight() + 0.14 * n_lines)
+        fig.tight_layout(rect=(0, 0.14 * n_lines / fig.get_figheight() + 0.01, 1, 1))
+    else:
+        fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

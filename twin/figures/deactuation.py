@@ -15,7 +15,7 @@ import numpy as np
 
 from twin.experiments.metrics import HISTOGRAM_EDGES_DEG
 from twin.experiments.runlog import RunRecord
-from twin.figures.labels import display_label, line_style
+from twin.figures.labels import display_label, run_styles
 
 DEG = math.pi / 180.0
 
@@ -62,14 +62,15 @@ def write_figure(
     ax = fig.add_subplot(grid[0, :])
     centers = 0.5 * (HISTOGRAM_EDGES_DEG[1:] + HISTOGRAM_EDGES_DEG[:-1])
     top = max(max(mt["histogram_counts"]) for mt in metrics.values()) or 1
+    styles = run_styles(list(runs))
     for i, (name, r) in enumerate(runs.items()):
         k0 = r.release_index
         t = r.t_s[k0:] - r.t_s[k0]
-        style = line_style(i)
-        ax.plot(t, r.signed_angle_rad[k0:] / DEG, label=display_label(name), lw=1.4, ms=4, **style)
+        style = styles[name]
+        ax.plot(t, r.signed_angle_rad[k0:] / DEG, label=display_label(name), ms=4, **style)
         ref = getattr(r, "impedance_reference_rad", None)
-        if ref is not None:
-            ax.plot(t, ref[k0:] / DEG, ls=":", color=style["color"], lw=0.9)
+        if ref is not None:  # the only dotted lines of the figure
+            ax.plot(t, ref[k0:] / DEG, ls=":", color=style["color"], lw=0.9, zorder=1)
         axh = fig.add_subplot(grid[1 + i // cols, i % cols])
         axh.bar(centers, metrics[name]["histogram_counts"], 1.0, color=style["color"],
                 edgecolor="k", lw=0.4)  # fmt: skip

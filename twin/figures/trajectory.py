@@ -44,6 +44,7 @@ def tip_path_png(path: Path, runs: dict[str, RunRecord]) -> Path:
         ax = fig.add_subplot(2, n, i + 1, projection="3d")
         ax.plot(tip[:, 0], tip[:, 1], tip[:, 2], lw=0.7, color="C0")
         top = fig.add_subplot(2, n, n + i + 1)
+        notes = []
         for ph, i0, i1 in zip(run.meta["phases"], releases, ends, strict=True):
             seg = tip[i0:i1]
             ax.plot(seg[:, 0], seg[:, 1], seg[:, 2], lw=1.2, color="C3")
@@ -55,11 +56,19 @@ def tip_path_png(path: Path, runs: dict[str, RunRecord]) -> Path:
                 mm = off["off_plane_mm"]
                 text = f"ch {ph['chamber']}: off-plane {off['off_plane_deg']:+.2f} deg"
                 text += "" if mm != mm else f" / {mm:+.1f} mm"
-            right = seg[0, 0] > 0  # keep the label inside the axes
-            top.annotate(text, seg[0, :2], fontsize=7, xytext=(-4 if right else 4, 4),
-                         textcoords="offset points",
-                         ha="right" if right else "left")  # fmt: skip
+            # a short tag beside the release point, across its path (the chamber marks sit
+            # outside the path); the sentences in a legend below the axes: nothing overlaps
+            x0, y0 = seg[0, :2]
+            norm = math.hypot(x0, y0) or 1.0
+            top.annotate(str(ph["chamber"]), (x0, y0), fontsize=8, fontweight="bold",
+                         xytext=(-9 * y0 / norm, 9 * x0 / norm), textcoords="offset points",
+                         ha="center", va="center")  # fmt: skip
+            notes.append(text)
         _chamber_marks(top, run, tip)
+        handles = [top.plot([], [], " ", label=t)[0] for t in notes]
+        top.legend(handles=handles, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16),
+                   frameon=False, handlelength=0, title="release (tag: chamber)",
+                   title_fontsize=7)  # fmt: skip
         ax.set_xlabel("x [mm]")
         ax.set_ylabel("y [mm]")
         ax.set_zlabel("z [mm]")

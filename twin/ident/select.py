@@ -5,6 +5,11 @@ how the controllers use the model): among stable candidates (all, if none is sta
 free-run fit % on the validation data; then choose the candidate with the fewest parameters whose
 validation fit is within ``tol_pct`` percentage points of that best (ties: higher fit). Without
 validation data the estimation free-run fit is used and the choice is flagged.
+
+Candidates the controllers can use come first: stable, minimum-phase (the SMC's equivalent
+control inverts B(z)) and with B_0 significant. The fit given up for that is stated in the rule
+and warned about beyond ``MAX_USABLE_LOSS_PCT`` points; only when no candidate qualifies is a
+stable one of any kind chosen, with a warning that the SMC will refuse it.
 """
 
 from __future__ import annotations
@@ -18,6 +23,9 @@ from twin.ident.data import IdentData, IdentificationError, Offset, operating_po
 from twin.ident.fit import FitResult, fit_arx
 from twin.ident.regressors import check_orders, first_target
 from twin.ident.validate import evaluate
+
+# fit % a usable (minimum-phase) model may lose against the best stable one before a warning
+MAX_USABLE_LOSS_PCT = 5.0
 
 DEFAULT_TOL_PCT = 0.5
 
@@ -74,8 +82,12 @@ def grid_search(
     method: str = "ls",
     offset: Offset = "initial",
     tol_pct: float = DEFAULT_TOL_PCT,
+    for_control: bool = True,
 ) -> Selection:
-    """Fit every (n, m) of the grid at ``delay`` on the same estimation rows and select one."""
+    """Fit every (n, m) of the grid at ``delay`` on the same estimation rows and select one.
+
+    ``for_control``: prefer models the SMC can use (stable, minimum-phase, B_0 significant);
+    False selects by fit among the stable ones only (e.g. to recover a system's true order)."""
     structures = [(int(n), int(m)) for n in n_values for m in m_values]
     if not structures:
         raise IdentificationError("the order grid is empty")
@@ -102,11 +114,15 @@ def grid_search(
             continue
         rows.append(evaluate(fit, est, val))
         fits.append(fit)
-    return _choose(rows, fits, tol_pct, val is not None)
+    return _choose(rows, fits, tol_pct, val is not None, for_control)
 
 
 def _choose(
-    rows: list[dict[str, Any]], fits: list[FitResult | None], tol_pct: float, has_val: bool
+    rows: list[dict[str, Any]],
+    fits: list[FitResult | None],
+    tol_pct: float,
+    has_val: bool,
+    for_control: bool = True,
 ) -> Selection:
     warnings: list[str] = []
     key = "fit_free_run_val_pct" if has_val else "fit_free_run_est_pct"
@@ -119,14 +135,50 @@ def _choose(
         warnings.append("no validation data: scored on estimation data")
     if not ok:
         raise IdentificationError(f"no order could be fitted: {rows[0].get('error', '?')}")
-    pool = [i for i in ok if rows[i]["stable"]]
-    if not pool:
+    for i in ok:
+        rows[i]["max_zero_abs"] = _max_zero_abs(rows[i].get("B", [1.0]))
+        rows[i]["minimum_phase"] = rows[i]["max_zero_abs"] < 1.0
+    stable = [i for i in ok if rows[i]["stable"]]
+    # usable by the controller: the SMC inverts B(z) (a zero outside the unit circle diverges)
+    # and divides by B_0
+    pool = [i for i in stable if rows[i]["minimum_phase"] and rows[i].get("B0_significant", True)]
+    usable = "stable, minimum-phase, B0 significant"
+    if not stable:
         warnings.append("no candidate is stable; choosing among unstable models")
-        pool = ok
+        pool, usable = ok, "any"
+    elif not for_control:
+        pool, usable = stable, "stable"
+    elif not pool:
+        pool, usable = stable, "stable"
+        warnings.append(
+            "no stable minimum-phase candidate with a significant B0: the SMC refuses the"
+            " selected model (identify with a smaller --nb, or more/other excitation)"
+        )
     best = max(rows[i][key] for i in pool)
     near = [i for i in pool if rows[i][key] >= best - tol_pct]
     index = min(near, key=lambda i: (rows[i]["n_params"], -rows[i][key]))
     for i, r in enumerate(rows):
         r["selected"] = i == index
-    rule = f"stable first; best {key} = {best:.3f} %; fewest parameters within {tol_pct:g} points"
+    overall = max(rows[i][key] for i in (stable or ok))
+    rule = (
+        f"{usable} first; best {key} = {best:.3f} %; fewest parameters within {tol_pct:g} points"
+    )
+    if overall > best:
+        rule += f" (the best stable candidate of any kind: {overall:.3f} %)"
+        if overall - best > MAX_USABLE_LOSS_PCT:
+            warnings.append(
+                f"the best usable model fits {overall - best:.1f} points worse than the best"
+                f" stable one ({best:.1f} % vs {overall:.1f} %; allowed loss"
+                f" {MAX_USABLE_LOSS_PCT:g} points): check the excitation"
+            )
     return Selection(rows, fits, index, rule, key, warnings)
+
+
+def _max_zero_abs(b: Sequence[float]) -> float:
+    """Largest |z| of the zeros of B(z) = B_0 z^(m-1) + ... + B_(m-1) (0 when m = 1)."""
+    import numpy as np
+
+    coeffs = np.trim_zeros(np.asarray(b, dtype=float), "b")
+    if coeffs.size < 2:
+        return 0.0
+    return float(np.max(np.abs(np.roots(coeffs))))

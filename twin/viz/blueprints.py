@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import rerun.blueprint as rrb
 
+from twin.viz.geometry import plot_title
+
 # --- layouts (blueprints) ----------------------------------------------------------------------
 # Entity paths. Units are part of the names; each run logs its own leaf: ``plots/angle_deg/<run>``.
 WORLD = "world"
@@ -71,7 +73,7 @@ def run_blueprint(
         rrb.TimeSeriesView(
             origin=PLOTS,
             contents=_plot_paths(s),
-            name=s,
+            name=plot_title(s),
             plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop),
         )
         for s in signal_plots
@@ -87,7 +89,7 @@ def run_blueprint(
 
     # the sliding variable and the disturbance estimate first; any further internals in tabs so
     # that a compare with several controllers does not split the row into slivers
-    first = [v for v in signals if v.name in ("s", "d_hat_deg", "smc_s", "smc_dhat_deg")][:2]
+    first = [v for v in signals if v.name in ("s [deg]", "d_hat [deg]")][:2]
     rest = [v for v in signals if v not in first]
     bottom: list[rrb.Container | rrb.View] = [valves, *first]
     if rest:

@@ -23,12 +23,46 @@ GREY, AMBER = (128, 128, 128), (250, 200, 60)
 _CMAP = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], float)
 
 
+# SI units of the controllers' signals that carry none in their name (controllers' signals())
+SIGNAL_SI_UNITS = {
+    "s": "rad",  # SMC sliding variable (units of c3 x rad)
+    "d_hat": "rad",
+    "e": "rad",
+    "u_eq": "Pa",
+    "u_sw": "Pa",
+    "u_cmd": "Pa",
+    "u_applied": "Pa",
+    "u_raw": "Pa",
+    "sigma": "rad/s",  # PID sliding variable
+    "integral": "rad s",
+}
+_DISPLAY = {
+    "rad": ("_deg", RAD2DEG, "deg"),
+    "Pa": ("_kpa", PA2KPA, "kPa"),
+    "rad/s": ("_deg_per_s", RAD2DEG, "deg/s"),
+    "rad s": ("_deg_s", RAD2DEG, "deg s"),
+}
+
+
 def _signal_plot_name(key: str) -> tuple[str, float]:
-    """Plot name and scale of a controller signal in SI: ``*_rad`` shown in deg, ``*_pa`` in kPa."""
+    """Plot name and scale of a controller signal in SI: ``*_rad`` shown in deg, ``*_pa`` in kPa,
+    an unsuffixed known signal (``s``, ``d_hat``, ...) by ``SIGNAL_SI_UNITS``."""
     for si, unit, scale in (("_rad", "_deg", RAD2DEG), ("_pa", "_kpa", PA2KPA)):
         if key.endswith(si):
             return key[: -len(si)] + unit, scale
+    base = key.rsplit("board_", 1)[-1]
+    if base in SIGNAL_SI_UNITS:
+        suffix, scale, _ = _DISPLAY[SIGNAL_SI_UNITS[base]]
+        return key + suffix, scale
     return key, 1.0
+
+
+def plot_title(plot: str) -> str:
+    """A panel title with its unit: ``d_hat_deg`` -> "d_hat [deg]"."""
+    for suffix, _, unit in sorted(_DISPLAY.values(), key=lambda v: -len(v[0])):
+        if plot.endswith(suffix):
+            return f"{plot[: -len(suffix)]} [{unit}]"
+    return f"{plot} [-]"
 
 
 def entity_name(name: str) -> str:

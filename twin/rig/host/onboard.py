@@ -105,7 +105,7 @@ class OnBoardController:
         log = getattr(self.plant, "log", None)
         if log is not None and self._fh is None:
             self._fh = (log.dir / "board_status.csv").open("w", newline="")
-            self._csv = csv.writer(self._fh)
+            self._csv = csv.writer(self._fh, lineterminator="\n")
             self._csv.writerow(STATUS_COLUMNS)
         self._u = float(u0_pa)
         self._sig = self._nan_signals()

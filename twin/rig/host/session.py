@@ -72,7 +72,7 @@ class StreamingCsvLog:
         self._fh = self.path.open("w", newline="")
         self._fh.write(f"# softtwin run; control period {dt_s} s; chamber {chamber};")
         self._fh.write(f" release sample {release_index}\n")
-        self._w = csv.writer(self._fh)
+        self._w = csv.writer(self._fh, lineterminator="\n")
         self._w.writerow(
             [c[0] for c in SCALAR_COLUMNS] + PRESSURE_COLUMNS + VALVE_COLUMNS + self.extra
         )

@@ -1,0 +1,223 @@
+"""The README's workflows, run as written: every command of its Quick start (rig mode included)
+and Sim-to-real blocks, in a fresh tmp folder, against the virtual rig where it says so.
+
+Only placeholders are substituted, each as the README explains it: ``runs/<command>-<time>`` is
+the newest such folder the walk made, ``/dev/pts/N`` the pty ``twin emulate`` printed,
+``other.csv`` a log from another tool (written here from the walk's identification log, with
+the columns the command names). ``twin emulate`` runs in the background (terminal 1) until its
+block is done; a command that serves until Ctrl-C (``--serve``) gets Ctrl-C once it says it is
+serving. ``twin view`` without a display must refuse in one line and name ``--serve``, which is
+then run. A command that fails fails the test, with its output.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import re
+import shlex
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+TIMEOUT_S = 600
+
+
+def section(title: str) -> str:
+    text = README.read_text()
+    start = text.index(f"\n## {title}")
+    end = text.find("\n## ", start + 4)
+    return text[start : end if end > 0 else len(text)]
+
+
+def bash_blocks(text: str) -> list[str]:
+    return re.findall(r"```bash\n(.*?)```", text, flags=re.S)
+
+
+def commands(block: str) -> list[list[str]]:
+    """The commands of a bash block: continuation lines joined, comments dropped."""
+    joined = re.sub(r"\\\n\s*", " ", block)
+    out = []
+    for line in joined.splitlines():
+        argv = shlex.split(line, comments=True)
+        if argv:
+            out.append(argv)
+    return out
+
+
+def _env() -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    return {**env, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"}
+
+
+class Walk:
+    """A new user's shell in ``folder``: terminal 1 (the emulator) and terminal 2."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self.pty: str | None = None
+        self.emulator: subprocess.Popen | None = None
+        self.log: list[str] = []
+
+    # -- placeholders ----------------------------------------------------------------------
+    def newest(self, command: str, holding: str = "") -> str:
+        """The newest runs/<command>-* folder (that holds ``holding``, if given)."""
+        found = sorted(
+            (p for p in (self.folder / "runs").glob(f"{command}-*") if (p / holding).exists()),
+            key=lambda p: p.stat().st_mtime,
+        )
+        assert found, f"no runs/{command}-* folder with {holding!r} for runs/{command}-<time>"
+        return str(found[-1].relative_to(self.folder))
+
+    def substitute(self, arg: str) -> str:
+        arg = re.sub(
+            r"runs/(\w+)-<time>(/[\w.]+)?",
+            lambda m: self.newest(m.group(1), (m.group(2) or "/").lstrip("/")) + (m.group(2) or ""),
+            arg,
+        )
+        if re.fullmatch(r"/dev/pts/\d+", arg):
+            assert self.pty, "a rig command before `twin emulate` printed its pty"
+            return self.pty
+        if arg == "other.csv" and not (self.folder / arg).exists():
+            self.write_other_csv(self.folder / arg)
+        return arg
+
+    def write_other_csv(self, path: Path) -> None:
+        """A log from another tool: time t_s [s], input u_kpa [kPa], output y_deg [deg]."""
+        src = self.folder / self.newest("identify", "timeseries.csv") / "timeseries.csv"
+        with open(src, newline="") as fh:
+            rows = list(csv.DictReader(line for line in fh if not line.startswith("#")))
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["t_s", "u_kpa", "y_deg"])
+            for r in rows:
+                w.writerow([r["time_s"], r["p0_kpa"], r["signed_angle_deg"]])
+
+    # -- running ---------------------------------------------------------------------------
+    def argv(self, argv: list[str]) -> list[str]:
+        assert argv[0] == "twin", f"not a twin command: {argv}"
+        return [sys.executable, "-m", "twin.cli", *(self.substitute(a) for a in argv[1:])]
+
+    def run(self, argv: list[str]) -> None:
+        if argv[1] == "emulate":
+            return self.start_emulator(argv)
+        if argv[1] == "view":
+            return self.view(argv)
+        if "--serve" in argv:
+            return self.serve(argv, "still serving")
+        t0 = time.monotonic()
+        p = subprocess.run(
+            self.argv(argv), cwd=self.folder, env=_env(), capture_output=True, text=True,
+            timeout=TIMEOUT_S,
+        )  # fmt: skip
+        self.log.append(f"{time.monotonic() - t0:6.1f} s  rc {p.returncode}  {shlex.join(argv)}")
+        assert p.returncode == 0, f"{shlex.join(argv)} -> {p.returncode}\n{p.stdout}\n{p.stderr}"
+
+    def start_emulator(self, argv: list[str]) -> None:
+        self.stop_emulator()
+        self.emulator = subprocess.Popen(
+            self.argv(argv), cwd=self.folder, env=_env(), stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL, text=True,
+        )  # fmt: skip
+        line = self.emulator.stdout.readline().strip()
+        assert line.startswith("/dev/"), f"twin emulate printed {line!r}, not its device path"
+        self.pty = line
+        self.log.append(f"         emulator on {line}  {shlex.join(argv)}")
+
+    def stop_emulator(self) -> None:
+        if self.emulator is not None:
+            self.emulator.send_signal(signal.SIGINT)
+            try:
+                self.emulator.wait(timeout=30)
+            except subprocess.TimeoutExpired:  # pragma: no cover
+                self.emulator.kill()
+            self.emulator = None
+            self.pty = None
+
+    def serve(self, argv: list[str], ready: str, extra: list[str] = ()) -> str:
+        """Run a command that serves until Ctrl-C; Ctrl-C once it prints ``ready``."""
+        t0 = time.monotonic()
+        p = subprocess.Popen(
+            self.argv(argv) + list(extra), cwd=self.folder, env=_env(), stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        lines: list[str] = []
+        seen = threading.Event()
+
+        def read() -> None:
+            for ln in p.stderr:
+                lines.append(ln)
+                if ready in ln:
+                    seen.set()
+
+        threading.Thread(target=read, daemon=True).start()
+        ok = seen.wait(TIMEOUT_S)
+        url = next((m.group(0) for ln in lines for m in [re.search(r"http://\S+", ln)] if m), "")
+        if ok and url:
+            with urllib.request.urlopen(url, timeout=30) as r:  # the viewer answers
+                assert r.status == 200
+        p.send_signal(signal.SIGINT)
+        out, _ = p.communicate(timeout=60)
+        self.log.append(f"{time.monotonic() - t0:6.1f} s  rc {p.returncode}  {shlex.join(argv)}")
+        text = "".join(lines)
+        assert ok, f"{shlex.join(argv)} never said {ready!r}\n{out}\n{text}"
+        assert p.returncode in (0, 130), f"{shlex.join(argv)} -> {p.returncode}\n{out}\n{text}"
+        assert "Traceback" not in text, text
+        return url
+
+    def view(self, argv: list[str]) -> None:
+        p = subprocess.run(
+            self.argv(argv), cwd=self.folder, env=_env(), capture_output=True, text=True,
+            timeout=120,
+        )  # fmt: skip
+        if "--serve" not in argv:  # no display here: one line that names the way without one
+            assert p.returncode == 2 and "twin view --serve" in p.stderr, p.stderr
+            assert len(p.stderr.strip().splitlines()) == 1, p.stderr
+            self.log.append(f"         no display: {p.stderr.strip()}")
+            self.serve(["twin", "view", "--serve", *argv[2:]], "http://")
+
+
+@pytest.fixture
+def walk(tmp_path: Path):
+    shutil.copytree(ROOT / "examples", tmp_path / "examples")  # what a fresh clone holds
+    w = Walk(tmp_path)
+    yield w
+    w.stop_emulator()
+    print("\n".join(w.log))
+
+
+@pytest.mark.slow
+def test_quick_start_and_rig_mode_run_as_written(walk: Walk) -> None:
+    blocks = bash_blocks(section("Quick start"))
+    assert len(blocks) >= 3  # the commands, rig mode, on the board
+    for block in blocks:
+        for argv in commands(block):
+            walk.run(argv)
+
+
+@pytest.mark.slow
+def test_sim_to_real_runs_as_written(walk: Walk) -> None:
+    blocks = bash_blocks(section("Sim-to-real: calibrate the twin to your robot"))
+    assert len(blocks) == 2
+    for block in blocks:
+        for argv in commands(block):
+            walk.run(argv)
+
+
+def test_the_walk_reads_the_readme_commands() -> None:
+    """The parser itself: continuation lines, comments, every command a `twin` command."""
+    cmds = commands("twin a \\\n    --b 1   # note\n# only a comment\ntwin c 'd e'\n")
+    assert cmds == [["twin", "a", "--b", "1"], ["twin", "c", "d e"]]
+    for title in ("Quick start", "Sim-to-real: calibrate the twin to your robot"):
+        for block in bash_blocks(section(title)):
+            for argv in commands(block):
+                assert argv[0] == "twin", argv
