@@ -56,3 +56,44 @@ def test_config_refuses_a_body_that_buckles_and_allows_it_without_gravity() -> N
     assert "buckles" in str(info.value) and "body.youngs_modulus_pa" in info.value.keys
     TwinConfig(body=body, sim=replace(paper.sim, gravity=False))  # lying flat it is a body
     assert buckling_factor(paper.body) == pytest.approx(_reference(paper.body), rel=0.05)
+
+
+NEAR = {"length_m": 0.14, "outer_diameter_m": 0.03, "chamber_radius_m": 0.0095}
+
+
+@pytest.mark.parametrize(("e_pa", "held_pa"), [(95e3, 10e3), (110e3, 5e3)])
+def test_reset_of_a_body_near_buckling_is_its_rest(e_pa: float, held_pa: float) -> None:
+    from twin.physics.report import static_tilt_rad
+    from twin.physics.twin_plant import TwinPlant
+    from twin.plant import Command, InitialState
+
+    paper = preset("paper")
+    cfg = replace(paper, body=replace(paper.body, youngs_modulus_pa=e_pa, **NEAR))
+    assert 1.0 < buckling_factor(cfg.body) < 1.25  # near buckling
+    plant = TwinPlant(cfg)
+    reset = plant.reset(InitialState.chamber_held(0, held_pa)).angle_rad
+    plant.write(Command.valves([2] * 6))  # sealed: a body at rest stays where it is
+    for _ in range(250):
+        plant.advance()
+    assert math.degrees(abs(plant.read().angle_rad - reset)) < 0.02  # it crept 2-3 deg before
+    rest = static_tilt_rad(cfg, 0, held_pa)[0]  # Newton on the equilibrium, another solver
+    assert math.degrees(abs(reset - rest)) < 0.05
+
+
+def test_a_rest_bent_past_90_deg_is_refused_in_one_line() -> None:
+    from twin.physics.twin_plant import TwinPlant
+    from twin.plant import InitialState, PlantError
+
+    paper = preset("paper")
+    cfg = replace(paper, body=replace(paper.body, youngs_modulus_pa=95e3, **NEAR))
+    with pytest.raises(PlantError, match=r"rests bent \d+ deg \(buckling margin 1\.0"):
+        TwinPlant(cfg).reset(InitialState.chamber_held(0, 33e3))
+
+
+def test_twin_model_reports_the_margin_beside_the_closed_form(capsys) -> None:
+    from twin.cli.main import main
+
+    assert main(["model", "--length-m", "0.12", "--n-segments", "10", "--shear", "true"]) == 0
+    out = capsys.readouterr().out
+    line = next(x for x in out.splitlines() if "buckling margin" in x)
+    assert "Greenhill" in line

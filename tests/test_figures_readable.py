@@ -83,3 +83,16 @@ def test_design_message_says_which_twin(monkeypatch) -> None:
     jobs.design(other, True, False, said.append, workers=1)
     assert said[0].startswith("designing on the nominal twin")
     assert said[1].startswith("designing on the given twin") and "nominal" not in said[1]
+
+
+def test_rig_status_gc_frozen_says_what_stderr_said() -> None:
+    import gc
+
+    from twin.rig.realtime import enter_realtime
+
+    was = gc.isenabled()
+    grant = enter_realtime("test", [], True, fifo=False)  # a nice boost only, no SCHED_FIFO
+    line = grant.line
+    grant.release()  # the run's summary is written after the release
+    assert grant.as_dict()["gc_frozen"] == ("GC frozen" in line)
+    assert gc.isenabled() == was

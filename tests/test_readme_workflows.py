@@ -148,13 +148,13 @@ class Walk:
         t0 = time.monotonic()
         p = subprocess.Popen(
             self.argv(argv) + list(extra), cwd=self.folder, env=_env(), stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE, text=True,
+            stderr=subprocess.STDOUT, text=True,
         )  # fmt: skip
         lines: list[str] = []
         seen = threading.Event()
 
         def read() -> None:
-            for ln in p.stderr:
+            for ln in p.stdout:
                 lines.append(ln)
                 if ready in ln:
                     seen.set()
@@ -166,7 +166,8 @@ class Walk:
             with urllib.request.urlopen(url, timeout=30) as r:  # the viewer answers
                 assert r.status == 200
         p.send_signal(signal.SIGINT)
-        out, _ = p.communicate(timeout=60)
+        p.wait(timeout=60)
+        out = ""
         self.log.append(f"{time.monotonic() - t0:6.1f} s  rc {p.returncode}  {shlex.join(argv)}")
         text = "".join(lines)
         assert ok, f"{shlex.join(argv)} never said {ready!r}\n{out}\n{text}"

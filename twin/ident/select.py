@@ -160,9 +160,7 @@ def _choose(
     for i, r in enumerate(rows):
         r["selected"] = i == index
     overall = max(rows[i][key] for i in (stable or ok))
-    rule = (
-        f"{usable} first; best {key} = {best:.3f} %; fewest parameters within {tol_pct:g} points"
-    )
+    rule = f"{usable} first; best {key} = {best:.3f} %; fewest parameters within {tol_pct:g} points"
     if overall > best:
         rule += f" (the best stable candidate of any kind: {overall:.3f} %)"
         if overall - best > MAX_USABLE_LOSS_PCT:

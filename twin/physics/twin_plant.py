@@ -34,6 +34,7 @@ from twin.physics import chambers, gas_native
 from twin.physics.body import BodyProperties, body_names, build_mjcf
 from twin.physics.config import TwinConfig
 from twin.physics.pneumatics import Gas, Pneumatics
+from twin.physics.rest import settle_until_rest
 from twin.physics.sensor import SensorLink
 from twin.plant import (
     N_CHAMBERS,
@@ -174,6 +175,9 @@ class TwinPlant:
             m.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
             m.dof_damping[:] = self._dof_stiffness * (2.0 / self._omega1_estimate())
             mujoco.mj_step(m, d, nstep=max(1, round(initial.settle_s / self._dt)))
+            settle_until_rest(self.cfg, m, d, self._act_ids, self._quat_adr,
+                              self._dof_stiffness * (2.0 / self._omega1_estimate()),
+                              initial.settle_s)  # fmt: skip
             m.dof_damping[:] = self._damp_implicit
             m.opt.integrator = integrator
             self._check(0.0, -1)

@@ -38,6 +38,7 @@ class RealtimeGrant:
     gc_frozen: bool = False
     notes: list[str] = field(default_factory=list)
     _gc_was_enabled: bool = True
+    _gc_held: bool = False  # frozen now (gc_frozen stays what was granted, for the run's record)
     _before: dict[int, tuple[int, int]] = field(default_factory=dict)  # tid -> (policy, prio)
     _default: tuple[int, int] = (0, 0)  # the calling thread's policy before: for newer threads
 
@@ -57,11 +58,11 @@ class RealtimeGrant:
         re-enable the garbage collector. Every thread of the process is put back, also one
         started after :func:`enter_realtime` (it gets the calling thread's old policy)."""
         self._restore_scheduling()
-        if self.gc_frozen:
+        if self._gc_held:
             gc.unfreeze()
             if self._gc_was_enabled:
                 gc.enable()
-            self.gc_frozen = False
+            self._gc_held = False
 
     def _restore_scheduling(self) -> None:
         if not self._before:
@@ -151,7 +152,7 @@ def enter_realtime(who: str, thread_ids: list[int] | None = None, enabled: bool 
     gc.freeze()
     grant._gc_was_enabled = gc.isenabled()
     gc.disable()
-    grant.gc_frozen = True
+    grant.gc_frozen = grant._gc_held = True
     # every thread of the process, not only the loop's: a normal-priority thread preempted while
     # it holds the GIL (the log writer, say) would stall the real-time loop (priority inversion).
     # Native ids only, each once: the same thread named twice (as 0 and by its id) would have its
