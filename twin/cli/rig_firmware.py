@@ -80,5 +80,5 @@ def run_firmware_emulate(
     signal.signal(signal.SIGINT, _interrupt)
     elf = firmware_image(args)
     cfg = config(args)
-    factory = plant_factory or resolve_plant_factory(args.plant, args.plant_config)
+    factory = plant_factory or resolve_plant_factory(args.plant, args.plant_config, board_tick=True)
     return emulate_firmware(factory, cfg, elf)  # type: ignore[arg-type]

@@ -246,6 +246,83 @@ class PneumaticsConfig:
         ge=0,
         source="assumption: about 1 % of the supply (0.5 deg of bend at the actuation gain)",
     )
+    actuation: str = quantity(
+        "ideal",
+        "-",
+        "who realises pressure setpoints: ideal = the twin's own regulator (regulator_band_pa,"
+        " exact switch instants); board = the rig board's regulator (firmware/softtwin_rig/"
+        "regulator.cpp through its mirror twin/physics/board_regulator.py) every board_tick_s on"
+        " its 10-bit ADC samples, the board_* model and band, and the orientation line's UART"
+        " time added to the sensor latency",
+        choices=("ideal", "board"),
+        source="ideal: the twin as designed; board: what twin emulate --firmware runs",
+    )
+    board_tick_s: float = quantity(
+        0.0005,
+        "s",
+        "board actuation: the regulator's period (a whole number of physics steps; the physics"
+        " step is made this short when longer)",
+        gt=0,
+        le=0.01,
+        source="firmware: SOFTTWIN_REGULATOR_HZ = 2000 (Timer3)",
+    )
+    board_dead_time_s: float = quantity(
+        0.005,
+        "s",
+        "board actuation: the valve dead time the board's regulator assumes",
+        ge=0,
+        le=0.065,
+        source="firmware: RegulatorConfig.dead_time_us (the twin's valve_delay_s, not the robot's)",
+    )
+    board_fill_time_s: float = quantity(
+        0.005,
+        "s",
+        "board actuation: the regulator's linearised inflation time constant",
+        gt=0,
+        le=10.0,
+        source="firmware: RegulatorConfig.fill_time_us, fitted to the nominal twin's valve step",
+    )
+    board_vent_time_s: float = quantity(
+        0.006,
+        "s",
+        "board actuation: the regulator's linearised exhaust time constant",
+        gt=0,
+        le=10.0,
+        source="firmware: RegulatorConfig.vent_time_us, fitted to the nominal twin's valve step",
+    )
+    board_supply_pa: float = quantity(
+        40e3,
+        "Pa",
+        "board actuation: the supply gauge pressure the regulator assumes",
+        gt=0,
+        le=327e3,
+        source="firmware: RegulatorConfig.supply_dapa",
+    )
+    board_band_pa: float = quantity(
+        2000.0,
+        "Pa",
+        "board actuation: the regulator's band half-width (reopen at once outside it)",
+        ge=0,
+        le=327e3,
+        source="firmware: Config.pressure_band_dapa (CAPS)",
+    )
+    board_trim_pa: float = quantity(
+        250.0,
+        "Pa",
+        "board actuation: a chamber quiet for two dead times is trimmed beyond this error",
+        ge=0,
+        le=327e3,
+        source="firmware: RegulatorConfig.trim_dapa (two counts of the 10-bit sensor)",
+    )
+    board_sensor_line_s: float = quantity(
+        0.0057,
+        "s",
+        "board actuation: the orientation line's time on the sensor UART, added to the sensor"
+        " latency (22 characters at 38400 baud)",
+        ge=0,
+        le=0.1,
+        source="docs/rig-protocol.md sec. 4 ($ORI line, HC-05 at 38400 baud)",
+    )
 
     def __post_init__(self) -> None:
         validate_fields("pneumatics", self)

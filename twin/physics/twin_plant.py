@@ -31,6 +31,7 @@ import mujoco
 import numpy as np
 
 from twin.physics import chambers, gas_native
+from twin.physics.board_regulator import BoardActuation, board_run_config
 from twin.physics.body import BodyProperties, body_names, build_mjcf
 from twin.physics.config import TwinConfig
 from twin.physics.pneumatics import Gas, Pneumatics
@@ -72,7 +73,14 @@ class TwinPlant:
         plugin: bool | None = None,
         ring: int | None = None,
     ) -> None:
-        self.cfg = cfg or TwinConfig()
+        cfg = cfg or TwinConfig()
+        # pneumatics.actuation = "board": the physics runs period by period of the board's
+        # regulator tick and the board's regulator picks the valves (advance, _board_tick)
+        self.control_period_s = cfg.sim.control_period_s
+        self.board: BoardActuation | None = None
+        if cfg.pneumatics.actuation == "board":
+            cfg = board_run_config(cfg)
+        self.cfg = cfg
         self.props = BodyProperties.of(self.cfg.body)
         lib = gas_native.load() if native is not False else None
         self._dt = self.cfg.sim.physics_dt_s
@@ -85,7 +93,8 @@ class TwinPlant:
         # pressures leave [atmosphere, supply] when the volume says so: no ctrl clipping
         self.model.actuator_ctrllimited[:] = 0
         self.data = mujoco.MjData(self.model)
-        self.control_period_s = self.cfg.sim.control_period_s
+        self._period_s = self.cfg.sim.control_period_s  # board actuation: one tick
+        self._ticks = round(self.control_period_s / self._period_s)  # per control period
         self._nstep = self.cfg.steps_per_control
         self._ten_ids = _ids(self.model, "tendon", "chamber", N_CHAMBERS)
         self._act_ids = _ids(self.model, "actuator", "pressure", N_CHAMBERS)
@@ -179,6 +188,8 @@ class TwinPlant:
         d.time = 0.0
         mujoco.mj_forward(m, d)
         valves = [int(ValveState.HOLD) if p > 0 else int(ValveState.EXHAUST) for p in held]
+        if self.cfg.pneumatics.actuation == "board":  # as if the host had set the held pressures
+            self.board = BoardActuation.of(self.cfg.pneumatics, valves, held)
         lengths = d.ten_length[self._ten_ids]
         if self.plugin:
             self.pneumatics.arm(held, lengths, valves)
@@ -197,6 +208,17 @@ class TwinPlant:
         return self._last
 
     def write(self, command: Command) -> None:
+        if self.board is not None:
+            if command.mode is CommandMode.PRESSURE:  # the board takes the setpoints [10 Pa]
+                self.board.setpoints = [max(0, min(32767, round(float(v) / 10.0)))
+                                        for v in command.values]  # fmt: skip
+                self.board.active = True
+                return
+            self.board.active = False  # SET_VALVES: the board stops regulating
+            self.board.valves = [int(v) for v in command.values]
+        self._write(command)
+
+    def _write(self, command: Command) -> None:
         valves = command.mode is CommandMode.VALVES
         if self.plugin:  # ctrl and the mode; the plugin applies them in the next step
             if self._queued_valves:  # a valve command not stepped yet is applied first
@@ -236,7 +258,22 @@ class TwinPlant:
         self.pneumatics.command_valves(command.values.tolist(), float(offset_s))
 
     def advance(self) -> None:
-        """One control period: the physics steps with the gas advancing between them."""
+        """One control period: the physics steps with the gas advancing between them (with
+        board actuation: tick by tick, the board's regulator choosing the valves at each)."""
+        if self.board is None:
+            self._advance_period()
+            return
+        for _ in range(self._ticks):
+            self._board_tick()
+            self._advance_period()
+
+    def _board_tick(self) -> None:
+        """The board's regulator on the chamber pressures as its ADC reads them now."""
+        m = self._last if self._last is not None else self._measure()
+        if self.board.tick_pa(m.pressure_pa, self._k * self._period_s):
+            self._write(Command.valves(self.board.valves))
+
+    def _advance_period(self) -> None:
         if self.plugin:
             m, d = self.model, self.data
             mujoco.mj_step2(m, d)
@@ -251,9 +288,7 @@ class TwinPlant:
         if self.native:
             rc = self._period(self._ctx)
             if rc:
-                self._fail(
-                    rc, self._k * self.control_period_s + self.pneumatics.steps_done * self._dt
-                )
+                self._fail(rc, self._k * self._period_s + self.pneumatics.steps_done * self._dt)
             self._k += 1
             self._last = self._measure_native()
             return
@@ -271,7 +306,7 @@ class TwinPlant:
             pn.follow_volume(d.ten_length[ten].tolist())
             if track:
                 self._snapshot()
-        self._check(self._k * self.control_period_s + n * self._dt, 0)
+        self._check(self._k * self._period_s + n * self._dt, 0)
         self._k += 1
         if not track:
             self._snapshot()
@@ -291,7 +326,7 @@ class TwinPlant:
 
     def _check_plugin(self) -> None:
         """Raise ``PlantError`` on the plugin's error, a MuJoCo warning or a non-finite state."""
-        s, t_end = self._pstate, (self._k + 1) * self.control_period_s
+        s, t_end = self._pstate, (self._k + 1) * self._period_s
         if s[chambers.ACTIVE] and not s[chambers.ERROR]:
             return  # the common case, two reads (a divergence resets mjData: the plugin idles)
         rc = int(s[chambers.ERROR])
@@ -366,8 +401,8 @@ class TwinPlant:
             t_taken = 0.0  # the snapshot at reset
         else:
             kp, j = divmod(int(taken) - 1, self._nstep)
-            t_taken = kp * self.control_period_s + (j + 1) * self._dt
-        t_read = self._k * self.control_period_s
+            t_taken = kp * self._period_s + (j + 1) * self._dt
+        t_read = self._k * self._period_s
         angle, direction, fresh, age = self._sample_tilt(t_taken, t_read, angle, direction)
         return Measurement(
             t_s=t_read,
@@ -385,14 +420,14 @@ class TwinPlant:
         d = self.data
         m = chambers.measurement(
             d.sensordata, self._padr, self._gyro_adr, self._accel_adr, self._k, self._nstep,
-            self._latency_steps, self.control_period_s, self._dt, self._sample_tilt,
+            self._latency_steps, self._period_s, self._dt, self._sample_tilt,
         )  # fmt: skip
         if not math.isfinite(float(m.pressure_pa.sum())):
             self._fail(2, m.t_s)
         return m
 
     def _measure(self) -> Measurement:
-        t_read = self._k * self.control_period_s
+        t_read = self._k * self._period_s
         # the oldest snapshot is latency_s old once the history is full
         t_taken, quat = self._history[0]
         angle, direction, fresh, age = self.sensor.sample(t_taken, t_read, quat)

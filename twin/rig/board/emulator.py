@@ -330,13 +330,17 @@ class VirtualRig:
 
 
 def resolve_plant_factory(
-    spec: str, config: str | None = None, regulator: str = "firmware"
+    spec: str, config: str | None = None, regulator: str = "firmware", board_tick: bool = False
 ) -> Callable[[], Plant]:
     """``twin`` (the MuJoCo twin, ``twin.physics.twin_plant.TwinPlant``) or ``module:callable``.
 
     ``regulator = "firmware"``: the twin steps (and couples gas and body) every gas step (1 ms)
     so the emulated board's regulator acts at close to its own rate on changing pressures (its
     pulses are then whole 1 ms steps: the board's hold band must contain one, firmware/README.md).
+    ``board_tick``: step at the board's regulator tick instead (``pneumatics.board_tick_s``, the
+    firmware image's Timer3 rate; the physics step made that short when longer), so that the
+    firmware's pulses reach the twin as the board times them (``twin emulate --firmware``). The
+    twin's own actuation is always ``ideal`` here: the board behind it is the regulator.
     """
     if regulator not in ("firmware", "twin"):
         raise RigError(f"--regulator = {regulator!r}; allowed: firmware, twin")
@@ -353,8 +357,12 @@ def resolve_plant_factory(
 
         def make() -> Plant:
             cfg = load_config(config) if config is not None else TwinConfig()
+            cfg = cfg.with_overrides({"pneumatics.actuation": "ideal"})
             if regulator == "firmware":  # the board regulates at kHz: step at the physics step
-                cfg = cfg.with_overrides({"sim.control_period_s": cfg.sim.physics_dt_s})
+                step = cfg.sim.physics_dt_s
+                if board_tick:
+                    step = min(step, cfg.pneumatics.board_tick_s)
+                cfg = cfg.with_overrides({"sim.physics_dt_s": step, "sim.control_period_s": step})
             return cls(cfg)
 
         return make
