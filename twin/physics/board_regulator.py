@@ -177,6 +177,15 @@ class BoardActuation:
         board.setpoints = [round(p / 10.0) for p in held_pa]
         return board
 
+    def command(self, pressures: bool, values: list[float]) -> None:
+        """A host command: pressure setpoints [Pa gauge] (regulate), or valve states (the
+        board's SET_VALVES: it stops regulating and keeps them)."""
+        self.active = pressures
+        if pressures:
+            self.setpoints = [max(0, min(32767, round(float(v) / 10.0))) for v in values]
+        else:
+            self.valves = [int(v) for v in values]
+
     def tick_pa(self, pressures_pa: list[float], t_s: float) -> bool:
         """:meth:`tick` on gauge pressures [Pa] as the sketch's ADC reads them, at ``t_s`` [s];
         whether a valve changed."""

@@ -297,72 +297,39 @@ class PneumaticsConfig:
         choices=("ideal", "board"),
         source="ideal: the twin as designed; board: what twin emulate --firmware runs",
     )
+    # board actuation (actuation = "board"): the firmware's regulator and its model
     board_tick_s: float = quantity(
-        0.0005,
-        "s",
-        "board actuation: the regulator's period (a whole number of physics steps; the physics"
-        " step is made this short when longer)",
-        gt=0,
-        le=0.01,
+        5e-4, "s", "board: the regulator's period (the physics step made <= it)", gt=0, le=0.01,
         source="firmware: SOFTTWIN_REGULATOR_HZ = 2000 (Timer3)",
-    )
+    )  # fmt: skip
     board_dead_time_s: float = quantity(
-        0.005,
-        "s",
-        "board actuation: the valve dead time the board's regulator assumes",
-        ge=0,
-        le=0.065,
-        source="firmware: RegulatorConfig.dead_time_us (the twin's valve_delay_s, not the robot's)",
-    )
+        0.005, "s", "board: the valve dead time its regulator assumes", ge=0, le=0.065,
+        source="firmware: RegulatorConfig.dead_time_us (the nominal twin's, not the robot's)",
+    )  # fmt: skip
     board_fill_time_s: float = quantity(
-        0.005,
-        "s",
-        "board actuation: the regulator's linearised inflation time constant",
-        gt=0,
-        le=10.0,
-        source="firmware: RegulatorConfig.fill_time_us, fitted to the nominal twin's valve step",
-    )
+        0.005, "s", "board: its linearised inflation time constant", gt=0, le=10.0,
+        source="firmware: RegulatorConfig.fill_time_us (fitted to the nominal twin's valve)",
+    )  # fmt: skip
     board_vent_time_s: float = quantity(
-        0.006,
-        "s",
-        "board actuation: the regulator's linearised exhaust time constant",
-        gt=0,
-        le=10.0,
-        source="firmware: RegulatorConfig.vent_time_us, fitted to the nominal twin's valve step",
-    )
+        0.006, "s", "board: its linearised exhaust time constant", gt=0, le=10.0,
+        source="firmware: RegulatorConfig.vent_time_us (fitted to the nominal twin's valve)",
+    )  # fmt: skip
     board_supply_pa: float = quantity(
-        40e3,
-        "Pa",
-        "board actuation: the supply gauge pressure the regulator assumes",
-        gt=0,
-        le=327e3,
+        40e3, "Pa", "board: the supply gauge pressure it assumes", gt=0, le=327e3,
         source="firmware: RegulatorConfig.supply_dapa",
-    )
+    )  # fmt: skip
     board_band_pa: float = quantity(
-        2000.0,
-        "Pa",
-        "board actuation: the regulator's band half-width (reopen at once outside it)",
-        ge=0,
-        le=327e3,
+        2000.0, "Pa", "board: its band half-width (reopen at once outside)", ge=0, le=327e3,
         source="firmware: Config.pressure_band_dapa (CAPS)",
-    )
+    )  # fmt: skip
     board_trim_pa: float = quantity(
-        250.0,
-        "Pa",
-        "board actuation: a chamber quiet for two dead times is trimmed beyond this error",
-        ge=0,
-        le=327e3,
-        source="firmware: RegulatorConfig.trim_dapa (two counts of the 10-bit sensor)",
-    )
+        250.0, "Pa", "board: a chamber quiet two dead times is trimmed beyond this", ge=0,
+        le=327e3, source="firmware: RegulatorConfig.trim_dapa (two 10-bit sensor counts)",
+    )  # fmt: skip
     board_sensor_line_s: float = quantity(
-        0.0057,
-        "s",
-        "board actuation: the orientation line's time on the sensor UART, added to the sensor"
-        " latency (22 characters at 38400 baud)",
-        ge=0,
-        le=0.1,
-        source="docs/rig-protocol.md sec. 4 ($ORI line, HC-05 at 38400 baud)",
-    )
+        0.0057, "s", "board: the orientation line's UART time, added to the sensor latency",
+        ge=0, le=0.1, source="docs/rig-protocol.md sec. 4: 22 characters at 38400 baud",
+    )  # fmt: skip
 
     def __post_init__(self) -> None:
         validate_fields("pneumatics", self)

@@ -211,14 +211,10 @@ class TwinPlant:
         return self._last
 
     def write(self, command: Command) -> None:
-        if self.board is not None:
-            if command.mode is CommandMode.PRESSURE:  # the board takes the setpoints [10 Pa]
-                self.board.setpoints = [max(0, min(32767, round(float(v) / 10.0)))
-                                        for v in command.values]  # fmt: skip
-                self.board.active = True
+        if self.board is not None:  # the board takes the command; setpoints stay with it
+            self.board.command(command.mode is CommandMode.PRESSURE, list(command.values))
+            if command.mode is CommandMode.PRESSURE:
                 return
-            self.board.active = False  # SET_VALVES: the board stops regulating
-            self.board.valves = [int(v) for v in command.values]
         self._write(command)
 
     def _write(self, command: Command) -> None:
