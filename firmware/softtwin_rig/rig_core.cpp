@@ -210,12 +210,18 @@ void Core::poll(uint32_t now) {
       regulate(now);
     }
   }
-  if (due(now, next_tx_us_)) {
+  const bool sample = cfg_.sync_to_sample && have_sample_ && sample_count_ != synced_count_;
+  if (sample || due(now, next_tx_us_)) {
+    synced_count_ = sample_count_;
     if (mode_ == 2 && state_ == kArmed) control_step(now);
     send_telemetry(now);
     if (mode_ == 2) send_ctrl_status();
-    next_tx_us_ += cfg_.telemetry_period_us;
-    if (due(now, next_tx_us_)) next_tx_us_ = now + cfg_.telemetry_period_us;
+    if (sample) {  // the periodic frame waits for samples to stop
+      next_tx_us_ = now + cfg_.telemetry_period_us + cfg_.telemetry_period_us / 2;
+    } else {
+      next_tx_us_ += cfg_.telemetry_period_us;
+      if (due(now, next_tx_us_)) next_tx_us_ = now + cfg_.telemetry_period_us;
+    }
   }
 }
 

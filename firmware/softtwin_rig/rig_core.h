@@ -59,6 +59,10 @@ struct Config {
   // true: poll() and SET_PRESSURES run the regulator (host tests, the timing image); false: the
   // sketch's fixed-rate timer interrupt does, through tick() (not in CAPS)
   bool regulate_in_poll = true;
+  // true: TELEMETRY (and the on-board controller's step) right after each new orientation
+  // sample, the periodic one only when samples stop (1.5 periods after the last); false: on
+  // the free-running telemetry_period_us grid, whatever the sample's age (not in CAPS)
+  bool sync_to_sample = false;
 };
 
 typedef void (*WriteFn)(const uint8_t* data, size_t len, void* ctx);
@@ -141,6 +145,7 @@ class Core {
   uint16_t sensor_bad_lines_ = 0;
   uint16_t tx_seq_ = 0;
   uint32_t next_tx_us_;
+  uint16_t synced_count_ = 0;  // sample_count_ of the last sample-synchronous frame
   uint8_t rx_buf_[kMaxEncoded];
   size_t rx_len_ = 0;
   bool rx_overflow_ = false;

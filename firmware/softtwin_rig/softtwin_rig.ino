@@ -53,6 +53,7 @@ rig::Config make_config() {
   c.angle_limit_cdeg = 7000;
   c.max_pressure_dapa = 6000;
   c.regulate_in_poll = false;  // the Timer3 interrupt regulates
+  c.sync_to_sample = true;     // frames and the on-board step on each fresh orientation sample
   c.regulator.tick_us = static_cast<uint16_t>(1000000UL / SOFTTWIN_REGULATOR_HZ);
   return c;
 }

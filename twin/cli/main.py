@@ -73,6 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
         commands,
         compare,
         identify,
+        rehearse,
         rig,
         robustness,
         trajectory,
@@ -93,6 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     tune.register(sub)
     trajectory.register(sub)
     rig.register_emulate(sub)
+    rehearse.register(sub)
     commands.register_view(sub)
     calibrate.register(sub)
     helps = {a.dest: a.help for a in sub._choices_actions}

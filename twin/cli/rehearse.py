@@ -1,0 +1,224 @@
+"""``twin rehearse``: the rig rehearsed before the robot is connected.
+
+One command does what a lab would do by hand in two terminals: it designs the controllers on the
+nominal twin (as ``twin compare``), starts ``twin emulate --firmware`` (the built image in simavr)
+with the plant the robot is believed to be (the nominal twin, or ``--perturb`` for a worn one),
+runs the comparison through it (``twin compare --rig PORT [--on-board]``), runs the same
+controllers on the twin with board actuation (``pneumatics.actuation = "board"``, the same
+perturbed plant), and prints both side by side with the emulator's health (late steps, clock
+slips, the board loop's worst time) and the machine's load: under CPU load the emulator falls
+behind real time, and a number taken with slips is not the firmware's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from twin.cli.args import add_config_arguments, add_output_arguments
+from twin.cli.config import config_from_args
+from twin.cli.control_args import (
+    add_perturb_argument,
+    add_smc_argument,
+    perturbations,
+    smc_variant,
+)
+from twin.cli.output import print_json
+from twin.cli.output import progress as _progress
+from twin.cli.runfolder import new_run_dir
+from twin.rig import RigError
+
+KEYS = ("overshoot_deg", "residual_vibration_deg", "settling_time_s")
+START_TIMEOUT_S = 300.0  # simavr and the bridge are built at first use
+
+
+def _start_emulator(folder: Path, plant_toml: Path, elf: str | None) -> tuple[Any, str]:
+    """``twin emulate --firmware`` as a child; (process, its pty path)."""
+    argv = [sys.executable, "-m", "twin.cli", "emulate", "--firmware"]
+    argv += [elf] if elf else []
+    argv += ["--plant-config", str(plant_toml), "--event-log", str(folder / "emulator.jsonl")]
+    out, err = (folder / "emulator.out").open("w"), (folder / "emulator.err").open("w")
+    proc = subprocess.Popen(argv, stdout=out, stderr=err, text=True)
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while time.monotonic() < deadline and proc.poll() is None:
+        text = (folder / "emulator.out").read_text()
+        if text.startswith("/dev/"):
+            return proc, text.split()[0]
+        time.sleep(0.05)
+    proc.kill()
+    tail = (folder / "emulator.err").read_text().strip().splitlines()[-1:]
+    raise RigError(f"twin emulate --firmware did not start: {' '.join(tail) or 'no output'}")
+
+
+def _stop_emulator(proc: Any, folder: Path) -> dict[str, Any]:
+    """SIGTERM the emulator, wait, and return its summary (the event log's last line)."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(10)
+    lines = (folder / "emulator.jsonl").read_text().splitlines() if (
+        folder / "emulator.jsonl").exists() else []  # fmt: skip
+    for line in reversed(lines):
+        ev = json.loads(line)
+        if "summary" in ev:
+            return ev["summary"]
+    return {}
+
+
+def _row(m: dict[str, Any]) -> str:
+    o, r, s = (m.get(k) for k in KEYS)
+    st = "never" if s is None or not m.get("settled", True) else f"{s:.2f}"
+    return f"{o:5.2f} / {r:5.2f} / {st:>5}"
+
+
+def beats_open(m: dict[str, Any], open_m: dict[str, Any]) -> bool:
+    """Issue 21's bar: less overshoot, at most half the residual vibration, and settled sooner
+    than open loop on the same plant (a run that never settles does not beat it)."""
+    s, s0 = m.get("settling_time_s"), open_m.get("settling_time_s")
+    settled = s is not None and m.get("settled", True)
+    return (
+        m["overshoot_deg"] < open_m["overshoot_deg"]
+        and m["residual_vibration_deg"] <= 0.5 * open_m["residual_vibration_deg"]
+        and settled
+        and (s0 is None or not open_m.get("settled", True) or s < s0)
+    )
+
+
+def format_side_by_side(fw: dict[str, dict], tw: dict[str, dict]) -> str:
+    """One row per controller: firmware and board-actuated twin (overshoot / residual [deg] /
+    settling [s]), the larger difference of the two angles' metrics [deg], and whether the
+    firmware run beats open loop (:func:`beats_open`)."""
+    w = max(len(k) for k in fw)
+    head = f"{'controller'.ljust(w)}  {'firmware (simavr)':>21}  {'twin, board actuation':>21}"
+    lines = [head + "  max|d| deg  beats open (fw)"]
+    for name, m in fw.items():
+        t = tw.get(name, {})
+        d = max(abs(m[k] - t[k]) for k in KEYS[:2]) if t else float("nan")
+        beat = "-" if name == "open" else ("yes" if beats_open(m, fw["open"]) else "no")
+        lines.append(f"{name.ljust(w)}  {_row(m):>21}  {_row(t) if t else '-':>21}  {d:9.2f}"
+                     f"  {beat}")  # fmt: skip
+    return "\n".join(lines)
+
+
+def cmd_rehearse(args: argparse.Namespace) -> int:
+    from twin.cli.compare import run_jobs_on_rig
+    from twin.experiments.jobs import compare_jobs, design, metrics_of, perturbed, run_all
+
+    load0 = os.getloadavg()
+    nominal = config_from_args(args)
+    perturbs = perturbations(args)
+    plant_cfg = perturbed(nominal, perturbs)
+    board_cfg = plant_cfg.with_overrides({"pneumatics.actuation": "board"})
+    design_cfg = (nominal.with_overrides({"pneumatics.actuation": "board"})
+                  if args.design == "board" else nominal)  # fmt: skip
+    if args.model:
+        from controllers.arx_model import ArxModel
+
+        model = ArxModel.load(args.model)
+        _, zn = design(design_cfg, False, True, _progress)
+    else:
+        model, zn = design(design_cfg, True, True, _progress)
+    extra = smc_variant(args)
+    jobs = compare_jobs(design_cfg, board_cfg, model, zn, smc_extra=extra)
+    if args.only:
+        names = {j.label for j in jobs}
+        want = ["open", *[n for n in args.only.split(",") if n and n != "open"]]
+        bad = [n for n in want if n not in names]
+        if bad:
+            raise RigError(f"--only = {args.only!r}; allowed: a comma list of {sorted(names)}")
+        jobs = [j for j in jobs if j.label in want]
+    _progress(f"the twin with board actuation: {len(jobs)} deactuations")
+    twin_metrics = metrics_of(run_all(jobs))
+    folder = new_run_dir("rehearse", args.out)
+    plant_toml = folder / "plant.toml"
+    plant_toml.write_text(plant_cfg.with_overrides({"pneumatics.actuation": "ideal"}).to_toml())
+    proc, port = _start_emulator(folder, plant_toml, args.firmware)
+    _progress(f"twin emulate --firmware on {port}: {len(jobs)} deactuations through it")
+    try:
+        rig_args = argparse.Namespace(**{**vars(args), "rig": port, "live": False,
+                                         "serve": False})  # fmt: skip
+        fw_metrics = metrics_of(run_jobs_on_rig(jobs, rig_args, folder, _progress))
+    finally:
+        summary = _stop_emulator(proc, folder)
+    load1 = os.getloadavg()
+    us = 1e6 / 16e6
+    health = {
+        "late_steps": summary.get("late_steps"),
+        "slips": summary.get("slips"),
+        "slipped_s": summary.get("slipped_s"),
+        "board_per_wall": summary.get("board_per_wall"),
+        "board_loop_worst_us": round(summary.get("loop_max_cycles", 0) * us),
+        "regulator_tick_worst_us": round(summary.get("tick_max_cycles", 0) * us),
+        "tx_frames_dropped": summary.get("tx_frames_dropped"),
+        "load_average_1min": [round(load0[0], 2), round(load1[0], 2)],
+        "cpus": os.cpu_count(),
+    }
+    info = {"command": "rehearse", "on_board": bool(args.on_board), "design": args.design,
+            "perturb": [str(p) for p in (args.perturb or [])], "emulator": health,
+            "firmware": fw_metrics, "twin_board_actuation": twin_metrics,
+            "run_folder": str(folder)}  # fmt: skip
+    (folder / "rehearse.json").write_text(json.dumps(info, indent=2, default=str))
+    if args.json:
+        print_json(info)
+    else:
+        print(format_side_by_side(fw_metrics, twin_metrics))
+        print(
+            f"emulator: {health['late_steps']} late steps, {health['slips']} clock slips"
+            f" ({health['slipped_s']} s), board loop worst {health['board_loop_worst_us']} us,"
+            f" TX frames dropped {health['tx_frames_dropped']}; load average"
+            f" {load0[0]:.2f} -> {load1[0]:.2f} on {os.cpu_count()} CPUs"
+            + (
+                "  (slips: this machine fell behind real time; rerun on a quiet one)"
+                if health["slips"]
+                else ""
+            )
+        )
+        print(f"run folder: {folder}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "rehearse",
+        help="the rig rehearsed: compare through the firmware in simavr, beside the twin with"
+        " board actuation",
+        conflict_handler="resolve",
+    )
+    add_config_arguments(p)
+    add_output_arguments(p)
+    add_perturb_argument(p)
+    add_smc_argument(p)
+    from twin.cli.commands import add_on_board_arguments
+
+    add_on_board_arguments(p)
+    p.add_argument("--firmware", metavar="ELF", default=None,
+                   help="the image (default firmware/build/softtwin_rig_sensors.elf)")  # fmt: skip
+    p.add_argument(
+        "--design",
+        choices=("nominal", "board"),
+        default="nominal",
+        help="design the controllers (ARX model, ZN) on the nominal twin, or on the nominal"
+        " twin with board actuation (the board's regulator and timing)",
+    )
+    p.add_argument(
+        "--model", metavar="ARX.json", help="ARX model for the SMC (default: on the design twin)"
+    )
+    p.add_argument(
+        "--only",
+        metavar="LABELS",
+        default=None,
+        help="run only these of compare's controllers (comma list, e.g. smc_b25,smc_b20; open"
+        " loop always runs: it is the bar)",
+    )
+    p.add_argument("--gain-ratio", type=float, default=None, help=argparse.SUPPRESS)
+    p.set_defaults(handler=cmd_rehearse)
