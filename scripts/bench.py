@@ -4,8 +4,10 @@
     python scripts/bench.py twin ident # some sections (their rows replaced in the file)
 
 Sections: body (bare mj_step of the body model, old vs new), twin (real-time factor beside bare
-mj_step), gas (the plant alone: compiled vs Python gas, worst case and open loop), ident,
-controllers, rig, compare, robustness (`twin robustness`, 50 draws), viz.
+mj_step), gas (the plant alone: plugin, ctypes loop and Python gas, worst case and open loop),
+ident, controllers, rig, compare, robustness (`twin robustness`, 50 draws), viz, calibration,
+firmware, firmware-emulate, and issue 22's plugin, batch, study (scripts/bench_scale.py).
+"Bare mj_step" is always the body model without the gas (plain pressure motors).
 Timings are medians over repeats on this machine, measured in one run; ratios compare numbers
 from the same run. Nothing here is asserted in tests.
 """
@@ -47,12 +49,18 @@ class _DampingBrake:
         return {}
 
 
+def _bare_wall(cfg, n_steps: int) -> float:
+    """Bare mj_step of the body model (no gas plugin: plain pressure motors), ``n_steps``."""
+    from bench_scale import _bare
+
+    return _bare(cfg, n_steps)
+
+
 def _twin_rtf(controller_factory, repeats: int) -> tuple[float, float, float, int]:
     """(median loop wall [s], median bare wall [s], median ratio, physics steps) for a 5 s run."""
     from twin.experiments.episode import DeactuationSpec, run_deactuation
     from twin.physics.config import TwinConfig
     from twin.physics.twin_plant import TwinPlant
-    from twin.plant import InitialState
 
     cfg = TwinConfig()
     spec = DeactuationSpec(duration_s=5.0, pre_release_s=0.0, settle_s=0.0)
@@ -63,10 +71,7 @@ def _twin_rtf(controller_factory, repeats: int) -> tuple[float, float, float, in
         t0 = time.perf_counter()
         run_deactuation(plant, controller_factory(), spec)
         loop.append(time.perf_counter() - t0)
-        plant.reset(InitialState.chamber_held(0, spec.actuation_pressure_pa, settle_s=0.0))
-        t0 = time.perf_counter()
-        mujoco.mj_step(plant.model, plant.data, nstep=n_steps)
-        bare.append(time.perf_counter() - t0)
+        bare.append(_bare_wall(cfg, n_steps))
     ratios = [a / b for a, b in zip(loop, bare, strict=True)]
     return statistics.median(loop), statistics.median(bare), statistics.median(ratios), n_steps
 
@@ -117,12 +122,13 @@ def _worst_case_commands(n_periods: int):
     return [Command.pressures([a[i], 0, 0, b[i], 0, 0]) for i in range(n_periods)]
 
 
-def _plant_rtf(native: bool, commands, repeats: int) -> tuple[float, float, float]:
+def _plant_rtf(native, commands, repeats: int) -> tuple[float, float, float]:
     """(median plant wall, median bare mj_step wall, median ratio) for the commands, 5 s."""
     from twin.physics.twin_plant import TwinPlant
     from twin.plant import InitialState
 
-    plant = TwinPlant(native=native)
+    kw = {"plugin": True} if native == "plugin" else {"native": bool(native), "plugin": False}
+    plant = TwinPlant(**kw)
     n_steps = len(commands) * plant.cfg.steps_per_control
     loop, bare = [], []
     for _ in range(repeats):
@@ -132,10 +138,7 @@ def _plant_rtf(native: bool, commands, repeats: int) -> tuple[float, float, floa
             plant.step(cmd)
         loop.append(time.perf_counter() - t0)
         # a moving body too (released from a bend), as the plant's is
-        plant.reset(InitialState(held_pressure_pa=[30e3, 0, 0, 10e3, 0, 0], settle_s=0.0))
-        t0 = time.perf_counter()
-        mujoco.mj_step(plant.model, plant.data, nstep=n_steps)
-        bare.append(time.perf_counter() - t0)
+        bare.append(_bare_wall(plant.cfg, n_steps))
     ratios = [a / b for a, b in zip(loop, bare, strict=True)]
     return statistics.median(loop), statistics.median(bare), statistics.median(ratios)
 
@@ -149,7 +152,7 @@ def _ctypes_per_step_rtf(commands, repeats: int) -> float:
     from twin.physics.twin_plant import TwinPlant
     from twin.plant import InitialState
 
-    plant = TwinPlant(native=True)
+    plant = TwinPlant(native=True, plugin=False)
     pn, m, d = plant.pneumatics, plant.model, plant.data
     ten, act, n = plant._ten_ids, plant._act_ids, plant.cfg.steps_per_control
     buf = np.zeros(6)
@@ -184,7 +187,11 @@ def bench_gas(repeats: int = 9) -> list[dict]:
         ("worst case: setpoints every period on chambers 0 and 3", worst),
         ("open loop: all chambers venting", vent),
     ):
-        for native, how in ((True, "C period loop"), (False, "pure-Python reference")):
+        for native, how in (
+            ("plugin", "chambers plugin in mj_step"),
+            (True, "C period loop (ctypes)"),
+            (False, "pure-Python reference"),
+        ):
             loop, bare, ratio = _plant_rtf(native, cmds, repeats)
             rows += [
                 {
@@ -355,6 +362,10 @@ SECTIONS: dict[str, Callable[[], list[dict]] | str] = {
     "calibration": "twin.calibration.bench",
     "firmware": "bench_firmware",  # scripts/bench_firmware.py: simavr cycle counts, AVR sizes
     "firmware-emulate": "bench_firmware_emulate",  # twin emulate --firmware: real-time ratio, CPU
+    # issue 22 (scripts/bench_scale.py): the plugin, the batched twin, the study
+    "plugin": lambda: importlib.import_module("bench_scale").bench_plugin(),
+    "batch": lambda: importlib.import_module("bench_scale").bench_batch(),
+    "study": lambda: importlib.import_module("bench_scale").bench_study(),
 }
 
 

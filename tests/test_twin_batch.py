@@ -145,3 +145,20 @@ def test_the_study_is_the_same_batched_on_two_workers_and_one_run_at_a_time():
     slow = rb.run_study(*args, workers=1, batched=False)
     assert fast["rows"] == slow["rows"] and fast["summary"] == slow["summary"]
     assert fast["draws"] == slow["draws"] and len(done) == 5
+
+
+def test_open_loop_runs_are_the_twins_run_alone():
+    from twin.physics.batch import run_open_loop
+
+    cfgs = _cfgs()[:3]
+    cmds = [Command.valves([1, 3, 3, 3, 3, 3])] * 5 + [Command.valves([3] * 6)] * 10
+    init = InitialState(settle_s=0.2)
+    out = run_open_loop(cfgs, init, cmds, chamber=0)
+    for i, cfg in enumerate(cfgs):
+        plant = TwinPlant(cfg)
+        ms = [plant.reset(init)] + [plant.step(c) for c in cmds]
+        np.testing.assert_array_equal(
+            out["signed_angle_rad"][i], [m.signed_angle_rad(0) for m in ms]
+        )
+        np.testing.assert_array_equal(out["pressure_pa"][i], [m.pressure_pa for m in ms])
+    assert np.ptp(out["pressure_pa"][:, :, 0]) > 10e3

@@ -28,6 +28,7 @@ from twin.cli.control_args import (
 from twin.cli.output import print_json, progress, progress_bar
 from twin.cli.runfolder import new_run_dir
 from twin.experiments import robustness as rb
+from twin.experiments.cluster import check_cluster
 from twin.experiments.jobs import design
 from twin.experiments.perturb import describe_all, perturbed
 from twin.experiments.runlog import write_json
@@ -86,6 +87,7 @@ def write_csv(path: Path, rows: list[dict[str, Any]], draws: list[dict[str, Any]
 def cmd_robustness(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     nominal = config_from_args(args)
+    check_cluster(cluster_from_args(args))  # before the design: a bad address fails at once
     perturbs = perturbations(args)
     base = perturbed(nominal, perturbs)  # the centre of the plant draws
     tuned = pid_tuned(args)  # a bad file fails before the design work

@@ -12,7 +12,9 @@ one-line error. The workers of a Ray cluster need softtwin installed (the same v
 
 from __future__ import annotations
 
+import logging
 import os
+import socket
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
@@ -36,7 +38,30 @@ def resolve_cluster(cluster: str | None) -> str | None:
     return cluster or None
 
 
+def check_cluster(address: str | None) -> None:
+    """Fail fast, in one line, where ``--cluster`` cannot work: Ray missing, or a host:port
+    nobody listens on (Ray itself would retry for minutes)."""
+    if not address:
+        return
+    _ray()
+    if address == "auto":
+        return
+    hostport = address.split("://", 1)[-1]
+    host, _, port = hostport.rpartition(":")
+    if not host or not port.isdigit():
+        raise ConfigError(f"--cluster {address!r}; allowed: auto, host:port or ray://host:port")
+    try:
+        socket.create_connection((host, int(port)), timeout=3.0).close()
+    except OSError as exc:
+        raise ConfigError(
+            f"--cluster {address}: nothing answers at {host}:{port} ({exc.strerror or exc});"
+            " allowed: the address of a running Ray cluster (`ray start --head` prints it)"
+        ) from None
+
+
 def _ray():
+    os.environ.setdefault("RAY_BACKEND_LOG_LEVEL", "error")  # its C++ core's warnings
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     try:
         import ray
     except ImportError as exc:
@@ -72,7 +97,12 @@ def _map_ray(fn, parts, address: str) -> Iterator[list[Any]]:
     started = not ray.is_initialized()
     if started:
         try:
-            ray.init(address=address, log_to_driver=False, include_dashboard=False)
+            ray.init(
+                address=address,
+                log_to_driver=False,
+                include_dashboard=False,
+                logging_level=logging.WARNING,
+            )
         except Exception as exc:  # Ray raises many kinds for a bad address
             first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
             raise ConfigError(

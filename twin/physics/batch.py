@@ -278,3 +278,47 @@ def _key(cfg: TwinConfig) -> object:
         return cfg
     except TypeError:
         return cfg.to_toml()
+
+
+def run_open_loop(
+    cfgs: Sequence[TwinConfig],
+    initial: InitialState,
+    commands: Sequence[Command] | Sequence[Sequence[Command]],
+    chamber: int = 0,
+    nthread: int = 1,
+) -> dict[str, np.ndarray]:
+    """Every twin of ``cfgs`` from ``initial`` through the same ``commands`` (one per period; or
+    one list per twin), together: arrays (twins, periods + 1[, 6]) of ``t_s``, ``angle_rad``,
+    ``direction_rad``, ``signed_angle_rad`` (bending plane of ``chamber``), ``pressure_pa``,
+    ``valve_state``, ``fresh``: what ``TwinPlant(cfg)`` measures run alone (a finite-difference
+    Jacobian is cfgs = [p, p + h_1 e_1, ...])."""
+    bt = BatchTwin(cfgs, nthread)
+    n = len(cfgs)
+    per_twin = bool(commands) and not isinstance(commands[0], Command)
+    steps = len(commands[0]) if per_twin else len(commands)
+    out = {
+        "t_s": np.zeros((n, steps + 1)),
+        "angle_rad": np.zeros((n, steps + 1)),
+        "direction_rad": np.zeros((n, steps + 1)),
+        "signed_angle_rad": np.zeros((n, steps + 1)),
+        "pressure_pa": np.zeros((n, steps + 1, N_CHAMBERS)),
+        "valve_state": np.zeros((n, steps + 1, N_CHAMBERS), dtype=np.int8),
+        "fresh": np.ones((n, steps + 1), dtype=bool),
+    }
+    for k, ms in enumerate(_open_loop_samples(bt, initial, commands, per_twin, steps)):
+        for i, m in enumerate(ms):
+            out["t_s"][i, k] = m.t_s
+            out["angle_rad"][i, k] = m.angle_rad
+            out["direction_rad"][i, k] = m.direction_rad
+            out["signed_angle_rad"][i, k] = m.signed_angle_rad(chamber)
+            out["pressure_pa"][i, k] = m.pressure_pa
+            out["valve_state"][i, k] = m.valve_state
+            out["fresh"][i, k] = m.fresh
+    return out
+
+
+def _open_loop_samples(bt: BatchTwin, initial, commands, per_twin: bool, steps: int):
+    yield bt.reset(initial)
+    for k in range(steps):
+        bt.write([c[k] for c in commands] if per_twin else [commands[k]] * bt.n)
+        yield bt.advance()
