@@ -155,3 +155,11 @@ def test_rk4_runs_the_ctypes_loop():
     cfg = TwinConfig().with_overrides({"sim.integrator": "RK4", "sim.physics_dt_s": 2e-4})
     plant = TwinPlant(cfg)
     assert plant.native and not plant.plugin
+
+
+def test_the_twin_switches_mujocos_profiler_timer_off():
+    import ctypes
+
+    TwinPlant()
+    lib = sorted(gas_native._mujoco_dir().glob("libmujoco.so*"))[0]
+    assert ctypes.c_void_p.in_dll(ctypes.CDLL(str(lib)), "mjcb_time").value is None

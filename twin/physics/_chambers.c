@@ -305,6 +305,15 @@ static void ch_compute(const mjModel* m, mjData* d, int instance, int capability
   }
 }
 
+/* one control period of the twin as TwinPlant steps it: mj_step2 (its stages are those of the
+ * last mj_step1, or of the reset's mj_forward), nstep - 1 mj_step, then mj_step1 (positions,
+ * velocities and their sensors at the new state); one ctypes call instead of three */
+void ch_period(const mjModel* m, mjData* d, int nstep) {
+  mj_step2(m, d);
+  for (int j = 1; j < nstep; j++) mj_step(m, d);
+  mj_step1(m, d);
+}
+
 static const char* const ch_attributes[] = {"ring"};
 
 mjPLUGIN_LIB_INIT(softtwin_chambers) {

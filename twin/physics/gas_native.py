@@ -159,9 +159,33 @@ def _build(out: Path) -> None:
         os.replace(tmp_out, out)  # atomic: concurrent builders never see half a library
 
 
+def profiler_off() -> bool:
+    """Clear ``mjcb_time``, the profiler timer the mujoco package installs: it reads the clock
+    ~20 times per ``mj_step`` (~20 % of a step of this model, measured) to fill ``mjData.timer``,
+    which nothing here reads. The physics is unchanged. ``SOFTTWIN_MUJOCO_PROFILER=1`` keeps it.
+    Returns whether it is off."""
+    global _profiler_checked
+    if os.environ.get("SOFTTWIN_MUJOCO_PROFILER", "") == "1":
+        return False
+    if not _profiler_checked:
+        _profiler_checked = True
+        libs = sorted(_mujoco_dir().glob("libmujoco.so*"))
+        try:
+            cb = ctypes.c_void_p.in_dll(ctypes.CDLL(str(libs[0])), "mjcb_time")
+            cb.value = None
+        except (OSError, ValueError, IndexError):
+            return False
+    return True
+
+
+_profiler_checked = False
+
+
 def load() -> ctypes.CDLL | None:
-    """The compiled gas library, built on first use; None for the pure-Python path."""
+    """The compiled gas library, built on first use; None for the pure-Python path. Loading it
+    also switches MuJoCo's profiler timer off (``profiler_off``)."""
     global _lib, _tried
+    profiler_off()
     if os.environ.get("SOFTTWIN_GAS", "").lower() == "python":
         return None
     if _tried:
@@ -181,6 +205,8 @@ def load() -> ctypes.CDLL | None:
     for name in ("gas_period", "gas_apply"):
         fn = getattr(lib, name)
         fn.restype, fn.argtypes = ctypes.c_int, [ctypes.c_void_p]
+    lib.ch_period.restype = None
+    lib.ch_period.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
     lib.gas_steps.restype = ctypes.c_int
     lib.gas_steps.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
     _lib = lib

@@ -146,6 +146,10 @@ class TwinPlant:
             )  # fmt: skip
             self._padr = int(self.model.sensor("chambers").adr[0])
             self._pstate = self.pneumatics.state
+            # what each period touches, bound once (one ctypes call per period)
+            self._ctrl, self._sd = self.data.ctrl, self.data.sensordata
+            self._ch_period = lib.ch_period
+            self._addr = (self.model._address, self.data._address, self._nstep)
             self._queued_valves = False
         elif self.native:
             pn = self.pneumatics
@@ -226,7 +230,7 @@ class TwinPlant:
                 self._pstate[chambers.MODE] = chambers.MODE_VALVES
             else:
                 self._pstate[chambers.MODE] = chambers.MODE_PRESSURES
-            self.data.ctrl[self._act_ids] = command.values
+            self._ctrl[self._act_ids] = command.values
             self._queued_valves = valves
         elif self.native:  # applied at the start of the next period, in C
             self._queue(
@@ -274,11 +278,7 @@ class TwinPlant:
 
     def _advance_period(self) -> None:
         if self.plugin:
-            m, d = self.model, self.data
-            mujoco.mj_step2(m, d)
-            if self._nstep > 1:
-                mujoco.mj_step(m, d, nstep=self._nstep - 1)
-            mujoco.mj_step1(m, d)  # positions, velocities and their sensors at the new state
+            self._ch_period(*self._addr)  # mj_step2, nstep - 1 mj_step, mj_step1 (the new state)
             self._queued_valves = False
             self._check_plugin()
             self._k += 1
@@ -416,9 +416,8 @@ class TwinPlant:
 
     def _measure_plugin(self) -> Measurement:
         """The measurement from the plugin's sensor (layout: ``chambers.SENSOR_*``)."""
-        d = self.data
         m = chambers.measurement(
-            d.sensordata, self._padr, self._gyro_adr, self._accel_adr, self._k, self._nstep,
+            self._sd, self._padr, self._gyro_adr, self._accel_adr, self._k, self._nstep,
             self._latency_steps, self._period_s, self._dt, self._sample_tilt,
         )  # fmt: skip
         if not math.isfinite(float(m.pressure_pa.sum())):
