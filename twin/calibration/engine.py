@@ -8,17 +8,18 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.calibration.fit import Objective, Progress, Replayer, fit
-from twin.calibration.identifiability import analyse
+from twin.calibration.fit import MultiObjective, Objective, Progress, Replayer, fit, make_pool
+from twin.calibration.identifiability import analyse, set_intervals
 from twin.calibration.log import CalibrationError, CalibrationLog, load_log
 from twin.calibration.parameters import LATENCY_KEY, make_specs, parse_keys, with_latency
 from twin.calibration.replay import replay_inputs
 from twin.calibration.result import CalibrationResult, fit_percent
+from twin.calibration.structure import consider_shifts
 from twin.physics.config import TwinConfig
 
 
 def calibrate(
-    log: CalibrationLog | str | Path,
+    log: CalibrationLog | str | Path | list[CalibrationLog | str | Path],
     base: TwinConfig | None = None,
     params: str | list[str] | None = None,
     *,
@@ -31,6 +32,7 @@ def calibrate(
     use_pressure: bool = True,
     max_nfev: int = 30,
     solver: str = "scipy",
+    consider: bool = True,
     progress: Progress | None = None,
 ) -> CalibrationResult:
     """Fit ``params`` (``"section.key,..."``; default ``parameters.DEFAULT_KEYS``) of ``base``
@@ -43,44 +45,90 @@ def calibrate(
     ``n_starts`` local solves (the first from ``base``, the others drawn for ``seed``) of at most
     ``max_nfev`` residual evaluations each; Jacobian columns on ``workers`` processes;
     ``use_pressure`` adds the driven chambers' pressures to the residual (valves mode).
-    ``progress`` receives one-line messages. Raises :class:`CalibrationError`.
+    ``consider``: the intervals include the structure the twin leaves out (``structure``: one
+    twin run per considered quantity). ``progress`` receives one-line messages. Raises
+    :class:`CalibrationError`.
     """
-    if not isinstance(log, CalibrationLog):
-        log = load_log(log)
+    logs = [x if isinstance(x, CalibrationLog) else load_log(x) for x in _as_list(log)]
+    log = logs[0]
     if not 0.1 <= fit_fraction <= 0.9:
         raise CalibrationError(f"fit fraction = {fit_fraction!r}; allowed: 0.1 to 0.9")
+    if any(abs(x.dt - log.dt) > 1e-12 for x in logs):
+        raise CalibrationError(
+            f"control periods {', '.join(f'{x.dt:g}' for x in logs)} s differ; allowed: one"
+        )
     base = base or TwinConfig()
     keys = parse_keys(params, mode)
     specs = make_specs(base, keys, log.dt)
-    inputs = replay_inputs(log, mode, timing)
-    split = log.split_index(fit_fraction)
+    per_chamber = any("[" in k for k in keys)  # the off-plane bend tells the chambers apart
+    inputs = [replay_inputs(x, mode, timing) for x in logs]
+    splits = [x.split_index(fit_fraction) for x in logs]
+    split = splits[0]
     say = progress or (lambda _msg: None)
-    say(
-        f"{log.name}: {len(log)} samples at {log.dt:g} s, {log.cycle_starts.size} cycles;"
-        f" fit on samples 0..{split - 1}, validate on {split}..{len(log) - 1};"
-        f" {len(specs)} parameters, {n_starts} start(s), {workers} worker(s)"
-        + (f"; {log.n_stale} stale sample(s) left out" if log.n_stale else "")
-    )
+    for x, sp in zip(logs, splits, strict=True):
+        say(
+            f"{x.name}: {len(x)} samples at {x.dt:g} s, chamber {x.chamber},"
+            f" {x.cycle_starts.size} cycles; fit on samples 0..{sp - 1}, validate on"
+            f" {sp}..{len(x) - 1}"
+            + (f"; {x.n_stale} stale sample(s) left out" if x.n_stale else "")
+        )
+    say(f"{len(specs)} parameters, {n_starts} start(s), {workers} worker(s)")
     t0 = time.perf_counter()
-    with Replayer(log, inputs, base, workers) as rp:
-        objective = Objective(rp, specs, split, use_pressure)
+    pool = make_pool(inputs, max(1, int(workers)))
+    rps = [
+        Replayer(x, inp, base, workers, pool=pool, index=i)
+        for i, (x, inp) in enumerate(zip(logs, inputs, strict=True))
+    ]
+    for r in rps[1:]:
+        r.counters = rps[0].counters
+    rp = rps[0]
+    try:
+        parts = [
+            Objective(r, specs, sp, use_pressure, per_chamber)
+            for r, sp in zip(rps, splits, strict=True)
+        ]
+        objective: Objective | MultiObjective = (
+            parts[0] if len(parts) == 1 else MultiObjective(parts)
+        )
         fr = fit(objective, n_starts, seed, max_nfev, progress, solver)
-        ident = analyse(specs, fr.z, fr.residual, fr.jacobian, fr.channels, fr.channel_names)
+        ident = analyse(
+            specs, fr.z, fr.residual, fr.jacobian, fr.channels, fr.channel_names, fr.blocks
+        )
+        twin_fit = {k: v for k, v in fr.values.items() if k != LATENCY_KEY}
+        if consider and ident.covariance_robust_z is not None:
+            # what the twin's structure leaves out, as a consider covariance (structure.py)
+            shifts = consider_shifts(objective, fr, twin_fit)
+            cov_s = sum(np.outer(d, d) for d in shifts.values())
+            dvdz = np.array(
+                [abs(sp.dvalue_dz(float(zi))) for sp, zi in zip(specs, fr.z, strict=True)]
+            )
+            ident.std_structure = np.sqrt(np.diag(cov_s)) * dvdz
+            ident.structure_terms = {
+                k: (d * dvdz).tolist() for k, d in shifts.items()
+            }  # fmt: skip
+            set_intervals(ident, specs, fr.z, ident.covariance_robust_z + cov_s)
         for w in ident.warnings:
             say(f"warning: {w}")
         initial = {s.key: s.initial for s in specs}
         twin_values = {k: v for k, v in fr.values.items() if k != LATENCY_KEY}
         twin_initial = {k: v for k, v in initial.items() if k != LATENCY_KEY}
-        n_all = inputs.commands.shape[0]
-        cal, nom = rp.run_many([twin_values, twin_initial], n_all)
+        lat_fit = fr.values.get(LATENCY_KEY, base.sensor.latency_s)
+        per_log = []
+        for r, x, sp in zip(rps, logs, splits, strict=True):
+            cal, nom = r.run_many([twin_values, twin_initial], r.inputs.commands.shape[0])
+            per_log.append(_traces(x, sp, cal, nom, lat_fit, base.sensor.latency_s))
         counters = dataclasses.asdict(rp.counters)
+    finally:
+        for r in rps:
+            r.close()
+        if pool is not None:
+            pool.shutdown()
     counters["seconds"] = time.perf_counter() - t0
-    lat_fit = fr.values.get(LATENCY_KEY, base.sensor.latency_s)
-    y_cal = cal.angle_at(log.angle_t, lat_fit)[0]
-    y_nom = nom.angle_at(log.angle_t, base.sensor.latency_s)[0]
-    y = log.angle_rad
-    k = np.arange(len(log))
-    val, est = log.valid & (k >= split), log.valid & (k < split)  # stale samples left out
+    first = per_log[0]
+    y, y_cal, y_nom = first["measured"], first["calibrated"], first["nominal"]
+    val = np.concatenate([p["val"] for p in per_log])
+    est = np.concatenate([p["est"] for p in per_log])
+    ys = [np.concatenate([p[k] for p in per_log]) for k in ("measured", "calibrated", "nominal")]
     cfg = objective.rp.config(twin_values)
     # the sensor's noise and drops were off for the replay only
     bs = base.sensor
@@ -90,10 +138,11 @@ def calibrate(
     sim = dataclasses.replace(cfg.sim, control_period_s=log.dt)  # the replay read it finer
     cfg = dataclasses.replace(cfg, sensor=sensor, sim=sim, name=f"{base.name}-calibrated")
     cfg, lat_written = with_latency(cfg, lat_fit)
+    fit_val = fit_percent(ys[0][val], ys[1][val])
+    fit_nom = fit_percent(ys[0][val], ys[2][val])
     say(
-        f"validation free-run fit {fit_percent(y[val], y_cal[val]):.1f} % (nominal"
-        f" {fit_percent(y[val], y_nom[val]):.1f} %); {counters['twin_runs']} twin runs,"
-        f" {counters['seconds']:.1f} s"
+        f"validation free-run fit {fit_val:.1f} % (nominal {fit_nom:.1f} %);"
+        f" {counters['twin_runs']} twin runs, {counters['seconds']:.1f} s"
     )
     return CalibrationResult(
         config=cfg,
@@ -101,9 +150,9 @@ def calibrate(
         values=dict(fr.values),
         initial=initial,
         identifiability=ident,
-        fit_free_run_val_pct=fit_percent(y[val], y_cal[val]),
-        fit_nominal_val_pct=fit_percent(y[val], y_nom[val]),
-        fit_free_run_est_pct=fit_percent(y[est], y_cal[est]),
+        fit_free_run_val_pct=fit_val,
+        fit_nominal_val_pct=fit_nom,
+        fit_free_run_est_pct=fit_percent(ys[0][est], ys[1][est]),
         split_index=split,
         t=log.t,
         measured_rad=y,
@@ -114,4 +163,32 @@ def calibrate(
         log_name=log.name,
         latency_written_s=lat_written if LATENCY_KEY in fr.values else None,
         starts=fr.starts,
+        per_log=per_log,
     )
+
+
+def _as_list(x: object) -> list:
+    return list(x) if isinstance(x, list | tuple) else [x]
+
+
+def _traces(log: CalibrationLog, split: int, cal, nom, lat: float, lat0: float) -> dict:
+    """One log's measured / calibrated / nominal angle and off-plane bend, its fit masks."""
+    k = np.arange(len(log))
+    val, est = log.valid & (k >= split), log.valid & (k < split)  # stale samples left out
+    out = {
+        "name": log.name,
+        "chamber": log.chamber,
+        "t": log.t,
+        "split": split,
+        "measured": log.angle_rad,
+        "calibrated": np.asarray(cal.angle_at(log.angle_t, lat)[0]),
+        "nominal": np.asarray(nom.angle_at(log.angle_t, lat0)[0]),
+        "val": val,
+        "est": est,
+    }
+    if log.perp_rad is not None and cal.fine_perp_rad is not None:
+        out["perp_measured"] = log.perp_rad
+        out["perp_calibrated"] = np.asarray(cal.perp_at(log.angle_t, lat)[0])
+        out["perp_nominal"] = np.asarray(nom.perp_at(log.angle_t, lat0)[0])
+    out["fit_val_pct"] = fit_percent(out["measured"][val], out["calibrated"][val])
+    return out

@@ -36,17 +36,28 @@ Progress = Callable[[str], None]
 VERBOSE = 0  # scipy's least_squares verbosity (debugging)
 FD_STEP = 1e-3  # forward-difference step in normalised coordinates (0.1 % of a log parameter)
 
-_WORKER_INPUTS: ReplayInputs | None = None
+_WORKER_INPUTS: list[ReplayInputs] = []
 
 
-def _init_worker(inputs: ReplayInputs) -> None:
+def _init_worker(inputs: list[ReplayInputs]) -> None:
     global _WORKER_INPUTS
     _WORKER_INPUTS = inputs
 
 
-def _worker_replay(cfg: TwinConfig, n_periods: int) -> ReplayOutput:
-    assert _WORKER_INPUTS is not None
-    return replay(cfg, _WORKER_INPUTS, n_periods)
+def _worker_replay(cfg: TwinConfig, n_periods: int, index: int = 0) -> ReplayOutput:
+    return replay(cfg, _WORKER_INPUTS[index], n_periods)
+
+
+def make_pool(inputs: list[ReplayInputs], workers: int) -> Executor | None:
+    """A process pool whose workers hold every log's inputs (None for one worker)."""
+    if workers <= 1:
+        return None
+    # fork: workers start in milliseconds and need no __main__ guard in the caller
+    methods = multiprocessing.get_all_start_methods()
+    ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+    return ProcessPoolExecutor(
+        workers, mp_context=ctx, initializer=_init_worker, initargs=(inputs,)
+    )
 
 
 @dataclass
@@ -62,26 +73,29 @@ class Replayer:
     """Replays of one log for parameter vectors, cached, on a process pool of ``workers``."""
 
     def __init__(
-        self, log: CalibrationLog, inputs: ReplayInputs, base: TwinConfig, workers: int = 2
+        self,
+        log: CalibrationLog,
+        inputs: ReplayInputs,
+        base: TwinConfig,
+        workers: int = 2,
+        *,
+        pool: Executor | None = None,
+        index: int = 0,
+        counters: Counters | None = None,
     ) -> None:
         self.log, self.inputs = log, inputs
         self.base = replay_config(base, log.dt)
         self.workers = max(1, int(workers))
-        self.counters = Counters()
+        self.counters = counters or Counters()
+        self.index = index  # this log's place in the pool workers' inputs
         self._cache: dict[tuple, ReplayOutput] = {}
-        self._pool: Executor | None = None
-        if self.workers > 1:
-            # fork: workers start in milliseconds and need no __main__ guard in the caller
-            methods = multiprocessing.get_all_start_methods()
-            ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-            self._pool = ProcessPoolExecutor(
-                self.workers, mp_context=ctx, initializer=_init_worker, initargs=(inputs,)
-            )
+        self._own_pool = pool is None
+        self._pool = make_pool([inputs], self.workers) if pool is None else pool
 
     def close(self) -> None:
-        if self._pool is not None:
+        if self._pool is not None and self._own_pool:
             self._pool.shutdown()
-            self._pool = None
+        self._pool = None
 
     def __enter__(self) -> Replayer:
         return self
@@ -101,13 +115,41 @@ class Replayer:
             if self._pool is None or len(cfgs) == 1:
                 outs = [replay(c, self.inputs, n_periods) for c in cfgs.values()]
             else:
-                futs = [self._pool.submit(_worker_replay, c, n_periods) for c in cfgs.values()]
+                futs = [
+                    self._pool.submit(_worker_replay, c, n_periods, self.index)
+                    for c in cfgs.values()
+                ]
                 outs = [f.result() for f in futs]
             for k, out in zip(cfgs, outs, strict=True):
                 self._cache[k] = out
             self.counters.twin_runs += len(cfgs)
             self.counters.periods += len(cfgs) * n_periods
         return [self._cache[k] for k in keys]
+
+
+BLOCK_S = 0.5  # block length where the log has no valve changes to cut it into phases [s]
+
+
+def phase_blocks(log: CalibrationLog) -> np.ndarray:
+    """(N,) block id of each sample: a new block at every change of the driven chambers'
+    valve states (the phases of each cycle), else every ``BLOCK_S``."""
+    driven = log.driven_chambers() if log.valves is not None else []
+    if log.valves is not None and driven:
+        v = log.valves[:, driven]
+        return np.concatenate(([0], np.cumsum(np.any(v[1:] != v[:-1], axis=1))))
+    return np.arange(len(log)) // max(1, round(BLOCK_S / log.dt))
+
+
+def run_configs(rp: Replayer, cfgs: list[TwinConfig], n_periods: int) -> list[ReplayOutput]:
+    """Replays of whole replay configs (``Replayer.config`` edited), in parallel, uncached."""
+    if rp._pool is None or len(cfgs) == 1:
+        outs = [replay(c, rp.inputs, n_periods) for c in cfgs]
+    else:
+        futs = [rp._pool.submit(_worker_replay, c, n_periods, rp.index) for c in cfgs]
+        outs = [f.result() for f in futs]
+    rp.counters.twin_runs += len(cfgs)
+    rp.counters.periods += len(cfgs) * n_periods
+    return outs
 
 
 @dataclass
@@ -120,6 +162,7 @@ class FitResult:
     channels: np.ndarray  # channel index of each residual row (0 = angle, 1.. = pressures)
     channel_names: list[str]
     starts: list[dict] = field(default_factory=list)  # per start: z0, cost, nfev, status
+    blocks: np.ndarray | None = None  # phase block of each fit sample (robust covariance)
 
 
 class Objective:
@@ -131,6 +174,7 @@ class Objective:
         specs: list[ParamSpec],
         split: int,
         use_pressure: bool = True,
+        use_perp: bool = False,
     ) -> None:
         log = replayer.log
         self.rp, self.specs, self.split = replayer, specs, int(split)
@@ -151,9 +195,14 @@ class Objective:
             c: float(np.std(self.p[:, c])) or 1.0 for c in self.pressure_chambers
         }  # fmt: skip
         self.i_lat = next((i for i, s in enumerate(specs) if s.key == LATENCY_KEY), None)
+        # the off-plane bend (what chamber asymmetry makes), scaled like the angle
+        self.perp = log.perp_rad[self.rows] if use_perp and log.perp_rad is not None else None
         n = self.rows.size
-        self.channels = np.repeat(np.arange(1 + len(self.pressure_chambers)), n)
-        self.channel_names = ["angle"] + [f"p{c}" for c in self.pressure_chambers]
+        names = ["angle"] + (["perp"] if self.perp is not None else [])
+        self.channel_names = names + [f"p{c}" for c in self.pressure_chambers]
+        self.channels = np.repeat(np.arange(len(self.channel_names)), n)
+        # clusters of the robust covariance: the phase block of each residual row
+        self.blocks = np.tile(phase_blocks(log)[self.rows], len(self.channel_names))
 
     def values(self, z: np.ndarray) -> dict[str, float]:
         return {s.key: s.to_value(float(zi)) for s, zi in zip(self.specs, z, strict=True)}
@@ -171,6 +220,10 @@ class Objective:
         y_hat, dy = out.angle_at(self.t, latency)
         parts = [(y_hat - self.y) / self.y_scale]
         dparts = [dy / self.y_scale]
+        if self.perp is not None:
+            q_hat, dq = out.perp_at(self.t, latency)
+            parts.append((q_hat - self.perp) / self.y_scale)
+            dparts.append(dq / self.y_scale)
         for c in self.pressure_chambers:
             parts.append((out.pressure_pa[self.rows, c] - self.p[:, c]) / self.p_scale[c])
             dparts.append(np.zeros(self.rows.size))
@@ -210,10 +263,44 @@ class Objective:
         return jac
 
 
+class MultiObjective:
+    """Several logs (each its own ``Objective``) fitted with one parameter vector: residuals
+    and Jacobians stacked, channels and blocks numbered apart."""
+
+    def __init__(self, parts: list[Objective]) -> None:
+        self.parts = parts
+        self.specs = parts[0].specs
+        self.rp = parts[0].rp  # counters are shared; config() is the same for every log
+        self.progress: Progress | None = None
+        self.channel_names, chans, blocks = [], [], []
+        for k, o in enumerate(parts):
+            chans.append(o.channels + len(self.channel_names))
+            self.channel_names += [f"{o.rp.log.name}:{c}" for c in o.channel_names]
+            blocks.append(o.blocks + (max(b.max() for b in blocks) + 1 if blocks else 0))
+            del k
+        self.channels = np.concatenate(chans)
+        self.blocks = np.concatenate(blocks)
+
+    def values(self, z: np.ndarray) -> dict[str, float]:
+        return self.parts[0].values(z)
+
+    def residual(self, z: np.ndarray) -> np.ndarray:
+        return np.concatenate([o.residual(z) for o in self.parts])
+
+    def jacobian(self, z: np.ndarray) -> np.ndarray:
+        for o in self.parts:
+            o.progress = None
+        jac = np.vstack([o.jacobian(z) for o in self.parts])
+        if self.progress:
+            c = self.rp.counters
+            self.progress(f"  Jacobian {c.jacobian_calls}: {c.twin_runs} twin runs")
+        return jac
+
+
 SOLVERS = ("scipy", "mujoco")
 
 
-def _solve(objective: Objective, z0, lo, hi, max_nfev: int, solver: str) -> dict:
+def _solve(objective: Objective | MultiObjective, z0, lo, hi, max_nfev: int, solver: str) -> dict:
     """One local solve from ``z0``: {"x", "cost", "nfev", "status", "message"}."""
     if solver == "mujoco":
         from mujoco import minimize
@@ -248,7 +335,7 @@ def _solve(objective: Objective, z0, lo, hi, max_nfev: int, solver: str) -> dict
 
 
 def fit(
-    objective: Objective,
+    objective: Objective | MultiObjective,
     n_starts: int = 3,
     seed: int = 0,
     max_nfev: int = 30,
@@ -294,4 +381,5 @@ def fit(
         channels=objective.channels,
         channel_names=objective.channel_names,
         starts=log_starts,
+        blocks=objective.blocks,
     )

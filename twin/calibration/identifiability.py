@@ -10,6 +10,19 @@ which reduces to the formula above for one channel. The covariance is mapped to 
 coordinate change (std_v = |dv/dz| std_z). It assumes white residuals: on real data with model
 error the stds are a lower bound.
 
+Beside it, a covariance that holds when the residuals are coloured (model error: a robot the twin
+cannot represent exactly leaves a residual that repeats with the input): the cluster-robust
+sandwich (Liang and Zeger 1986) over the log's *phase blocks*, the stretches between two changes
+of the driven chambers' valve states (inflate, hold, exhaust of each cycle),
+
+    cov_r(z) = H^-1 (G / (G - 1) sum_b g_b g_b^T) H^-1,   g_b = sum_{rows of block b} J_i^T r_i,
+
+which needs no model of the residuals' correlation within a block and measures how strongly the
+phases pull the parameters apart: a twin of the wrong structure fits the inflation with one E and
+the free vibration with another, and their disagreement is what its error is made of. The 95 %
+interval is value +- t(0.975, G - 1) std_r, in the fitted coordinate (log parameters: a
+multiplicative interval).
+
 A parameter is *not determined* when its std exceeds |value|, when it is in a pair with
 |corr| > ``CORR_LIMIT``, or when J^T J is singular in its direction; such parameters are reported
 with ``determined = False`` and a warning, never as if known.
@@ -20,6 +33,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.stats import t as student_t
 
 from twin.calibration.parameters import ParamSpec
 
@@ -37,6 +51,17 @@ class Identifiability:
     channel_std: dict[str, float]  # residual std per channel (in the residual's scaled units)
     determined: list[bool]
     warnings: list[str] = field(default_factory=list)
+    std_robust: np.ndarray | None = None  # SI, cluster-robust over the phase blocks
+    interval_95: list[tuple[float, float]] = field(default_factory=list)  # SI, robust
+    blocks: int = 0  # clusters G of the robust covariance
+    covariance_robust_z: np.ndarray | None = None
+    std_structure: np.ndarray | None = None  # SI, consider covariance of the structure
+    structure_terms: dict[str, list[float]] = field(default_factory=dict)  # shift per +1 sigma
+
+    METHOD = (
+        "cluster-robust sandwich over the log's phase blocks (between valve changes of the driven"
+        " chambers), G/(G-1) corrected, Student t with G-1 dof"
+    )
 
     def to_dict(self) -> dict:
         def num(x: float) -> float | None:
@@ -49,6 +74,16 @@ class Identifiability:
             "residual_std_per_channel": self.channel_std,
             "determined": dict(zip(self.keys, self.determined, strict=True)),
             "warnings": self.warnings,
+            "robust": {
+                "method": self.METHOD,
+                "blocks": self.blocks,
+                "std": None if self.std_robust is None else [num(x) for x in self.std_robust],
+                "interval_95": [[num(a), num(b)] for a, b in self.interval_95],
+                "std_structure": None
+                if self.std_structure is None
+                else [num(x) for x in self.std_structure],
+                "structure_shift_per_sigma": self.structure_terms,
+            },
         }
 
 
@@ -72,8 +107,11 @@ def analyse(
     jacobian: np.ndarray,
     channels: np.ndarray,
     channel_names: list[str],
+    blocks: np.ndarray | None = None,
 ) -> Identifiability:
-    """Stds, correlations and warnings at the optimum ``z`` (normalised coordinates)."""
+    """Stds, correlations and warnings at the optimum ``z`` (normalised coordinates);
+    ``blocks`` (the block id of each residual row) adds the cluster-robust covariance and the
+    intervals."""
     n, p = jacobian.shape
     h = jacobian.T @ jacobian
     h_inv, null, null_dirs = _pinv_sym(h)
@@ -129,4 +167,55 @@ def analyse(
             "the stds of the other parameters are linearised with the undetermined ones free;"
             " for trustworthy values refit without them (fixed at a known value)"
         )
-    return Identifiability(keys, values, std, cov, corr, channel_std, determined, warnings)
+    out = Identifiability(keys, values, std, cov, corr, channel_std, determined, warnings)
+    if blocks is not None:
+        robust(out, specs, z, residual, jacobian, np.asarray(blocks), h_inv, null)
+    return out
+
+
+def robust(
+    ident: Identifiability,
+    specs: list[ParamSpec],
+    z: np.ndarray,
+    residual: np.ndarray,
+    jacobian: np.ndarray,
+    blocks: np.ndarray,
+    h_inv: np.ndarray,
+    null: np.ndarray,
+) -> None:
+    """Fill ``ident``'s robust std and 95 % intervals (see the module docstring)."""
+    _, block = np.unique(blocks, return_inverse=True)
+    g_count = int(block.max()) + 1 if blocks.size else 0
+    scores = jacobian * residual[:, None]
+    per_block = np.zeros((g_count, jacobian.shape[1]))
+    np.add.at(per_block, block, scores)
+    if g_count < 2:
+        return
+    meat = per_block.T @ per_block * (g_count / (g_count - 1))
+    cov = h_inv @ meat @ h_inv
+    sz = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    sz[null] = np.inf
+    dvdz = np.array([abs(s.dvalue_dz(float(zi))) for s, zi in zip(specs, z, strict=True)])
+    ident.std_robust = sz * dvdz
+    ident.covariance_robust_z = cov
+    ident.blocks = g_count
+    set_intervals(ident, specs, z, cov)
+
+
+def set_intervals(
+    ident: Identifiability, specs: list[ParamSpec], z: np.ndarray, cov_z: np.ndarray
+) -> None:
+    """95 % intervals from ``cov_z`` (normalised coordinates): z +- t(0.975, G - 1) std, mapped
+    to SI (log parameters: multiplicative), clipped to the search box."""
+    q = float(student_t.ppf(0.975, max(ident.blocks - 1, 1)))
+    sz = np.sqrt(np.clip(np.diag(cov_z), 0.0, None))
+    if ident.std_robust is not None:
+        sz[~np.isfinite(ident.std_robust)] = np.inf
+    ident.interval_95 = []
+    for s, zi, si in zip(specs, z, sz, strict=True):
+        lo, hi = s.z_bounds
+        if not np.isfinite(si):
+            ident.interval_95.append((s.lower, s.upper))
+            continue
+        a, b = max(zi - q * si, lo), min(zi + q * si, hi)
+        ident.interval_95.append((s.to_value(float(a)), s.to_value(float(b))))

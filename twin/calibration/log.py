@@ -65,6 +65,7 @@ class CalibrationLog:
     valves_since: np.ndarray | None = None  # (N,) when the board applied row k's valves [s]
     valve_changes: np.ndarray | None = None  # (N,) the board's count of valve changes (mod 256)
     angle_t: np.ndarray | None = None  # (N,) when each angle was measured, up to a constant [s]
+    perp_rad: np.ndarray | None = None  # (N,) off-plane bend: perpendicular to the chamber's plane
 
     def __post_init__(self) -> None:
         if self.valid is None:
@@ -229,6 +230,11 @@ def from_columns(
         away = int(chamber) * CHAMBER_SPACING_RAD + math.pi
         a, d = np.radians(cols["angle_deg"]), np.radians(cols["direction_deg"])
         angle = a * np.cos(d - away)
+    perp = None
+    if "angle_deg" in cols and "direction_deg" in cols:
+        a, d = np.radians(cols["angle_deg"]), np.radians(cols["direction_deg"])
+        away = int(chamber) * CHAMBER_SPACING_RAD + math.pi
+        perp = np.nan_to_num(a * np.sin(d - away))  # positive: counter-clockwise of the plane
     since = changes = None
     if SINCE_COLUMN in cols:
         since = cols[SINCE_COLUMN] - t[0]
@@ -272,6 +278,7 @@ def from_columns(
     return CalibrationLog(
         name, ts, int(chamber), t - t[0], angle, valves, pressure, starts,
         line0 if line0 is not None else 2, valid, dict(meta or {}), since, changes, angle_t,
+        perp,
     )  # fmt: skip
 
 
@@ -280,6 +287,8 @@ def from_record(record: Any) -> CalibrationLog:
     cols: dict[str, np.ndarray] = {
         TIME_COLUMN: np.asarray(record.t_s, dtype=float),
         ANGLE_COLUMN: np.degrees(np.asarray(record.signed_angle_rad, dtype=float)),
+        "angle_deg": np.degrees(np.asarray(record.angle_rad, dtype=float)),
+        "direction_deg": np.degrees(np.asarray(record.direction_rad, dtype=float)),
     }
     cols["fresh"] = np.asarray(record.fresh, dtype=float)
     cols[AGE_COLUMN] = np.asarray(record.sample_age_s, dtype=float)

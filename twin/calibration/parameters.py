@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,6 +40,9 @@ DEFAULT_KEYS_PRESSURES = (
 )
 LATENCY_KEY = "sensor.latency_s"
 LINEAR_KEYS = frozenset({"pneumatics.valve_delay_s", "sensor.latency_s", "sensor.bias_rad"})
+# one chamber's element of a per-chamber tuple: "body.chamber_area_deviation[2]"
+_INDEXED = re.compile(r"^(?P<key>[^\[\]]+)\[(?P<i>\d+)\]$")
+DEVIATION_SCALE = 0.01  # the normalised step of a relative per-chamber deviation
 SPAN = 100.0  # log parameters: search within v0 / SPAN .. v0 * SPAN
 LINEAR_SPAN = 20.0  # linear parameters: within v0 +- LINEAR_SPAN * scale
 
@@ -77,11 +81,21 @@ def parse_keys(keys: str | list[str] | tuple[str, ...] | None, mode: str) -> lis
         keys = [k.strip() for k in keys.split(",") if k.strip()]
     out = []
     for k in keys:
+        m = _INDEXED.match(k)
         try:
-            section, name = resolve_key(k)
+            section, name = resolve_key(m["key"] if m else k)
         except ConfigError as exc:
             raise CalibrationError(f"parameter {k!r}: {exc}") from None
         full = f"{section}.{name}"
+        if m:
+            default = _field(section, name).default
+            if not isinstance(default, tuple) or not 0 <= int(m["i"]) < len(default):
+                n = len(default) if isinstance(default, tuple) else 0
+                raise CalibrationError(
+                    f"parameter {k!r}: {full} is not a per-chamber tuple with index"
+                    f" {m['i']}; allowed: an index 0..{max(n - 1, 0)} of a tuple field"
+                )
+            full = f"{full}[{int(m['i'])}]"
         if full in out:
             raise CalibrationError(f"parameter {full} given twice")
         out.append(full)
@@ -98,9 +112,18 @@ def make_specs(cfg: TwinConfig, keys: list[str], dt: float) -> list[ParamSpec]:
     """Specs of ``keys`` starting from ``cfg``; ``dt`` [s] scales zero-valued times."""
     specs = []
     for key in keys:
-        section, name = key.split(".", 1)
+        m = _INDEXED.match(key)
+        section, name = (m["key"] if m else key).split(".", 1)
         f = _field(section, name)
         md = f.metadata
+        if m:  # a relative per-chamber deviation: linear, truth often 0
+            v0 = float(getattr(getattr(cfg, section), name)[int(m["i"])])
+            lower = max(v0 - LINEAR_SPAN * DEVIATION_SCALE, md.get("ge", -1.0))
+            upper = min(v0 + LINEAR_SPAN * DEVIATION_SCALE, md.get("le", 1.0))
+            specs.append(
+                ParamSpec(key, section, name, "-", v0, False, DEVIATION_SCALE, lower, upper)
+            )
+            continue
         v0 = getattr(getattr(cfg, section), name)
         if isinstance(f.default, bool | str) or md.get("choices") or isinstance(f.default, int):
             raise CalibrationError(
@@ -133,10 +156,17 @@ def make_specs(cfg: TwinConfig, keys: list[str], dt: float) -> list[ParamSpec]:
 
 def with_values(cfg: TwinConfig, values: dict[str, float]) -> TwinConfig:
     """``cfg`` with ``{"section.key": SI value}`` set by ``dataclasses.replace`` (no snapping)."""
-    by_section: dict[str, dict[str, float]] = {}
+    by_section: dict[str, dict[str, object]] = {}
     for key, v in values.items():
-        section, name = key.split(".", 1)
-        by_section.setdefault(section, {})[name] = float(v)
+        m = _INDEXED.match(key)
+        section, name = (m["key"] if m else key).split(".", 1)
+        if m:
+            ch = by_section.setdefault(section, {})
+            cur = list(ch.get(name, getattr(getattr(cfg, section), name)))  # type: ignore[arg-type]
+            cur[int(m["i"])] = float(v)
+            ch[name] = tuple(cur)
+        else:
+            by_section.setdefault(section, {})[name] = float(v)
     try:
         changes = {s: dataclasses.replace(getattr(cfg, s), **ch) for s, ch in by_section.items()}
         return dataclasses.replace(cfg, **changes)

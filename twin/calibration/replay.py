@@ -30,7 +30,7 @@ from scipy.interpolate import CubicSpline
 
 from twin.calibration.log import CalibrationError, CalibrationLog
 from twin.physics.config import ConfigError, TwinConfig
-from twin.plant import N_CHAMBERS, Command, InitialState
+from twin.plant import CHAMBER_SPACING_RAD, N_CHAMBERS, Command, InitialState
 
 MODES = ("valves", "pressures")
 TIMINGS = ("log", "period-start")  # command timing: as recorded (or exact), or assumed
@@ -63,11 +63,18 @@ class ReplayOutput:
     pressure_pa: np.ndarray  # (n + 1, 6) chamber gauge pressures at the log's samples [Pa]
     fine_dt: float  # spacing of fine_angle_rad [s]
     substeps: int  # fine steps per control period
+    fine_perp_rad: np.ndarray | None = None  # (m + 1,) off-plane bend on the fine grid [rad]
 
     def angle_at(self, t: np.ndarray, latency_s: float) -> tuple[np.ndarray, np.ndarray]:
         """(angle(t - latency), d angle / d latency) at times ``t`` [s] after sample 0."""
         grid = np.arange(self.fine_angle_rad.size) * self.fine_dt
         return delayed(grid, self.fine_angle_rad, latency_s, t)
+
+    def perp_at(self, t: np.ndarray, latency_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """The off-plane bend like :meth:`angle_at`."""
+        assert self.fine_perp_rad is not None
+        grid = np.arange(self.fine_perp_rad.size) * self.fine_dt
+        return delayed(grid, self.fine_perp_rad, latency_s, t)
 
 
 def replay_inputs(log: CalibrationLog, mode: str = "valves", timing: str = "log") -> ReplayInputs:
@@ -216,11 +223,14 @@ def replay(cfg: TwinConfig, inputs: ReplayInputs, n_periods: int | None = None) 
     sup = cfg.pneumatics.supply_pressure_pa
     held = tuple(min(p, sup) for p in inputs.held_pa)
     angle = np.empty(n_fine + 1)
+    perp = np.empty(n_fine + 1)
+    away = inputs.chamber * CHAMBER_SPACING_RAD + np.pi
     fine_p = np.empty((n_fine + 1, N_CHAMBERS))
     try:
         m = plant.reset(InitialState(held, SETTLE_S))
         ch = inputs.chamber
         angle[0], fine_p[0] = m.signed_angle_rad(ch), m.pressure_pa
+        perp[0] = m.angle_rad * np.sin(m.direction_rad - away)
         ev_t, ev_v = inputs.events_t, inputs.events_v
         if ev_t is not None:  # valves mode: each state from its apply time, inside the step
             assert ev_v is not None
@@ -237,12 +247,13 @@ def replay(cfg: TwinConfig, inputs: ReplayInputs, n_periods: int | None = None) 
             plant.advance()
             m = plant.read()
             angle[j + 1], fine_p[j + 1] = m.signed_angle_rad(ch), m.pressure_pa
+            perp[j + 1] = m.angle_rad * np.sin(m.direction_rad - away)
     finally:
         plant.close()
     grid = np.arange(n_fine + 1) * fine_dt
     tq = times[: n + 1]
     pressure = np.column_stack([np.interp(tq, grid, fine_p[:, c]) for c in range(N_CHAMBERS)])
-    return ReplayOutput(angle, pressure, fine_dt, sub)
+    return ReplayOutput(angle, pressure, fine_dt, sub, perp)
 
 
 def delayed(

@@ -3,7 +3,9 @@
 ``config.toml`` is ``TwinConfig.to_toml()`` of the calibrated twin, which ``--config`` reads back.
 ``to_json()`` is the ``--json`` dict (SI values)::
 
-    {"parameters": {"section.key": {"value": v, "std": s, "initial": v0, "determined": b}},
+    {"parameters": {"section.key": {"value": v, "std": s, "initial": v0, "determined": b,
+                                    "std_robust": s_r, "interval_95": [lo, hi]}},
+     "uncertainty": {"std": "local: s^2 (J^T J)^-1 ...", "std_robust": method, "blocks": G},
      "fit_free_run_val_pct": x, "fit_nominal_val_pct": y, "config": "path",
      "undetermined": [keys], "warnings": [lines]}
 """
@@ -49,6 +51,7 @@ class CalibrationResult:
     latency_written_s: float | None = None
     starts: list[dict] = field(default_factory=list)
     config_path: Path | None = None
+    per_log: list[dict] = field(default_factory=list)  # each log's traces (engine._traces)
 
     @property
     def warnings(self) -> list[str]:
@@ -69,6 +72,10 @@ class CalibrationResult:
                 "initial": self.initial[key],
                 "determined": bool(ident.determined[i]),
             }
+            if ident.std_robust is not None:
+                sr = float(ident.std_robust[i])
+                out[key]["std_robust"] = sr if known and math.isfinite(sr) else None
+                out[key]["interval_95"] = list(ident.interval_95[i])
         return out
 
     def to_json(self) -> dict[str, Any]:
@@ -79,6 +86,16 @@ class CalibrationResult:
             "config": None if self.config_path is None else str(self.config_path),
             "undetermined": [k for k, p in self.parameters().items() if not p["determined"]],
             "warnings": list(self.warnings),
+            "uncertainty": {
+                "std": "local: s^2 (J^T J)^-1, one residual variance per channel (white residuals)",
+                "std_robust": self.identifiability.METHOD,
+                "blocks": self.identifiability.blocks,
+                "interval_95": "value +- t(0.975, G-1) sqrt(robust + consider covariance of the"
+                " structure the twin leaves out: chamber area/radius/wall deviations, twice the"
+                " segments, shear, sensor bias; twin.calibration.structure)"
+                if self.identifiability.std_structure is not None
+                else "value +- t(0.975, G-1) robust std",
+            },
         }
 
     def to_full_dict(self) -> dict[str, Any]:
@@ -93,6 +110,14 @@ class CalibrationResult:
             "identifiability": self.identifiability.to_dict(),
             "counters": self.counters,
             "starts": self.starts,
+            "logs": [
+                {
+                    "name": p["name"],
+                    "chamber": p["chamber"],
+                    "fit_free_run_val_pct": p["fit_val_pct"],
+                }
+                for p in self.per_log
+            ],
         }
 
     def write(self, folder: str | Path) -> dict[str, Path]:

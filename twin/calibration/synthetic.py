@@ -72,3 +72,39 @@ def cycle_record(
 def write_cycle_log(cfg: TwinConfig, cycles: int, path: str | Path, **kwargs) -> Path:
     """:func:`cycle_record` written as a run CSV at ``path``."""
     return cycle_record(cfg, cycles, **kwargs).write_csv(path)
+
+
+# the generating values of the mismatched robots (the fit starts from the paper preset)
+MISMATCH_TRUTH = {
+    "body.youngs_modulus_pa": 80e3,
+    "body.damping_beta_s": 0.018,
+    "body.plate_mass_kg": 0.012,
+    "sensor.latency_s": 0.015,
+}
+
+
+def mismatched_robot(seed: int) -> tuple[TwinConfig, dict[str, object]]:
+    """A robot the default twin cannot represent exactly, drawn for ``seed``: chamber area,
+    radius and wall stiffness deviations (normal, 3 %, 2 %, 5 %), 5, 8 or 10 segments, shear
+    or not, sensor noise 0.1-0.5 deg, 0-5 % dropped samples, a bias (normal, 0.2 deg), the
+    ``MISMATCH_TRUTH`` values. Returns (config, the structural draws for reports)."""
+    rng = np.random.default_rng(seed)
+    draws: dict[str, object] = {
+        "body.chamber_area_deviation": tuple(float(x) for x in np.round(rng.normal(0, 0.03, 6), 4)),
+        "body.chamber_radius_deviation": tuple(
+            float(x) for x in np.round(rng.normal(0, 0.02, 6), 4)
+        ),
+        "body.wall_stiffness_deviation": tuple(
+            float(x) for x in np.round(rng.normal(0, 0.05, 6), 4)
+        ),
+        "body.n_segments": int(rng.choice([5, 8, 10])),
+        "body.shear": bool(rng.random() < 0.5),
+        "sensor.noise_std_rad": float(np.radians(rng.uniform(0.1, 0.5))),
+        "sensor.drop_probability": float(rng.uniform(0.0, 0.05)),
+        "sensor.bias_rad": float(np.radians(rng.normal(0, 0.2))),
+        "sensor.seed": int(seed),
+    }
+    over = {**MISMATCH_TRUTH, **draws}
+    if draws["body.n_segments"] == 10:
+        over["sim.physics_dt_s"] = 0.0005  # 10 disks need a finer step (the config says so)
+    return TwinConfig().with_overrides(over), draws

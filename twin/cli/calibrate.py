@@ -65,11 +65,24 @@ def record_on_rig(args: argparse.Namespace, cfg: Any, folder: Path) -> Path:
 
 
 def _table(js: dict[str, Any]) -> str:
-    lines = [f"{'parameter (SI)':<42} {'initial':>11} {'value':>11} {'std':>10}  determined"]
+    lines = [
+        f"{'parameter (SI)':<42} {'initial':>11} {'value':>11} {'std':>10} {'robust':>10}"
+        f"  {'95 % interval (structure included)':<26} determined"
+    ]
     for key, p in js["parameters"].items():
         std = "-" if p["std"] is None else f"{p['std']:.3g}"
+        rob = "-" if p.get("std_robust") is None else f"{p['std_robust']:.3g}"
+        iv = p.get("interval_95")
+        ivs = "-" if not iv else f"{iv[0]:.4g} .. {iv[1]:.4g}"
         flag = "yes" if p["determined"] else "NO (only a combination / std > value)"
-        lines.append(f"{key:<42} {p['initial']:>11.4g} {p['value']:>11.4g} {std:>10}  {flag}")
+        lines.append(
+            f"{key:<42} {p['initial']:>11.4g} {p['value']:>11.4g} {std:>10} {rob:>10}"
+            f"  {ivs:<26} {flag}"
+        )
+    unc = js.get("uncertainty", {})
+    if unc:
+        lines.append(f"std: {unc['std']}; robust: {unc['std_robust']} (G = {unc['blocks']});"
+                     f" interval: {unc.get('interval_95', '')}")  # fmt: skip
     lines.append(
         f"validation (held-out cycles), free run: calibrated {js['fit_free_run_val_pct']:.1f} %,"
         f" nominal {js['fit_nominal_val_pct']:.1f} %"

@@ -1,0 +1,145 @@
+"""What the twin's structure leaves out: its effect on the estimates (consider analysis) and a
+check of the residuals (whiteness, cross-correlation with the input).
+
+**Consider covariance** (Schmidt's "consider parameters", as in orbit determination). A robot
+is never the twin's structure: its chambers differ in area, radius and wall stiffness, its body
+is a continuum (the twin has ``n_segments`` rigid disks), it shears, its sensor has a bias.
+These are not fitted (the paper's one-chamber experiment cannot separate most of them from E,
+the damping and the mass) but each shifts the estimates. At the optimum z the shift that a
+deviation c of such a quantity causes is, to first order,
+
+    dz/dc = -H^-1 J^T dr/dc,     H = J^T J,
+
+with dr/dc the change of the residual when the twin is built with c (one twin run per
+quantity, at the fitted values). With prior standard deviations sigma_c for the quantities
+(``CONSIDER``: what a cast silicone robot plausibly deviates by; the structure changes count
+with their whole effect) the estimates carry the covariance
+
+    cov_s = sum_c (dz/dc sigma_c)(dz/dc sigma_c)^T
+
+beside the noise's. The reported 95 % interval uses cov_r + cov_s (cov_r: the cluster-robust
+sandwich, ``identifiability``), normal quantile. It covers the robot's value when its
+deviations are of the stated sizes; when they are larger, the structure check says so.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from twin.physics.config import TwinConfig
+from twin.plant import N_CHAMBERS
+
+# (name, sigma in the quantity's unit, how a +1 sigma twin is built from the fitted one)
+Builder = Callable[[TwinConfig], TwinConfig]
+
+
+def _body(cfg: TwinConfig, **kw: object) -> TwinConfig:
+    return dataclasses.replace(cfg, body=dataclasses.replace(cfg.body, **kw))
+
+
+def _chamber(field: str, i: int, sigma: float) -> Builder:
+    def build(cfg: TwinConfig) -> TwinConfig:
+        dev = list(getattr(cfg.body, field))
+        dev[i] += sigma
+        return _body(cfg, **{field: tuple(dev)})
+
+    return build
+
+
+def _segments(cfg: TwinConfig) -> TwinConfig:
+    n = 2 * cfg.body.n_segments  # halving the disks: the continuum's side of the twin
+    sim = dataclasses.replace(cfg.sim, physics_dt_s=min(cfg.sim.physics_dt_s, 0.0005))
+    return dataclasses.replace(cfg, body=dataclasses.replace(cfg.body, n_segments=n), sim=sim)
+
+
+def _shear(cfg: TwinConfig) -> TwinConfig:
+    return _body(cfg, shear=not cfg.body.shear)
+
+
+AREA_SIGMA = 0.03  # relative; config source: "a few % plausible for cast silicone"
+RADIUS_SIGMA = 0.02  # relative; a core pin offset of ~0.2 mm at 11 mm
+WALL_SIGMA = 0.05  # relative; uneven mixing or curing
+BIAS_SIGMA_RAD = math.radians(0.2)  # an orientation sensor's mounting / zero offset
+
+
+@dataclass(frozen=True)
+class Consider:
+    name: str
+    sigma: str  # for people: the prior deviation
+    build: Builder | None  # None: analytic (the bias: a constant on the angle)
+
+
+def consider_terms(chambers: list[int]) -> list[Consider]:
+    """The quantities considered for an experiment driving ``chambers`` (each chamber's
+    deviations for the driven ones and their neighbours; the others are passive walls)."""
+    near = sorted({(c + d) % N_CHAMBERS for c in chambers for d in (-1, 0, 1)})
+    out = []
+    for i in near:
+        out.append(Consider(f"body.chamber_area_deviation[{i}]", f"{AREA_SIGMA:g}",
+                            _chamber("chamber_area_deviation", i, AREA_SIGMA)))  # fmt: skip
+        out.append(Consider(f"body.chamber_radius_deviation[{i}]", f"{RADIUS_SIGMA:g}",
+                            _chamber("chamber_radius_deviation", i, RADIUS_SIGMA)))  # fmt: skip
+        out.append(Consider(f"body.wall_stiffness_deviation[{i}]", f"{WALL_SIGMA:g}",
+                            _chamber("wall_stiffness_deviation", i, WALL_SIGMA)))  # fmt: skip
+    out.append(Consider("body.n_segments x2", "the whole change", _segments))
+    out.append(Consider("body.shear toggled", "the whole change", _shear))
+    out.append(Consider("sensor.bias_rad", f"{BIAS_SIGMA_RAD:.4g} rad", None))
+    return out
+
+
+def residual_whiteness(r: np.ndarray, u: np.ndarray, max_lag: int = 25) -> dict[str, float]:
+    """MATLAB ``resid``-style tests on the angle residual ``r`` and the input ``u`` (same
+    length): the largest |autocorrelation| of r at lags 1..max_lag and the largest
+    |cross-correlation| of r with u at lags -max_lag..max_lag, each against the 99 % band
+    2.58 / sqrt(N) of a white residual independent of the input."""
+    n = r.size
+    r = r - r.mean()
+    u = u - u.mean()
+    sr, su = float(np.sqrt(r @ r)), float(np.sqrt(u @ u))
+    band = 2.58 / math.sqrt(n)
+    if sr == 0:
+        return {"autocorr_max": 0.0, "crosscorr_max": 0.0, "band_99": band, "lags": max_lag}
+    acf = np.correlate(r, r, "full")[n : n + max_lag] / (sr * sr)
+    ccf = np.correlate(r, u, "full")[n - 1 - max_lag : n + max_lag] / (sr * su) if su else [0.0]
+    return {
+        "autocorr_max": float(np.max(np.abs(acf))),
+        "crosscorr_max": float(np.max(np.abs(ccf))),
+        "band_99": band,
+        "lags": max_lag,
+    }
+
+
+def consider_shifts(objective, fr, twin_values: dict[str, float]) -> dict[str, np.ndarray]:
+    """dz per +1 sigma of each ``consider_terms`` quantity at the fit ``fr`` (normalised
+    coordinates), one twin run per quantity and log (``Objective`` or ``MultiObjective``,
+    ``FitResult`` of ``fit``). Quantities that are fitted (an indexed key) are left out."""
+    from twin.calibration.fit import run_configs
+    from twin.calibration.identifiability import _pinv_sym
+
+    parts = getattr(objective, "parts", [objective])
+    fitted = {s.key for s in objective.specs}
+    driven = sorted({c for o in parts for c in (o.rp.log.driven_chambers() or [o.rp.log.chamber])})
+    terms = [t for t in consider_terms(driven) if t.name not in fitted]
+    h_inv = _pinv_sym(fr.jacobian.T @ fr.jacobian)[0]
+    jt = fr.jacobian.T
+    lat = parts[0]._latency(fr.z)
+    drs: dict[str, list[np.ndarray]] = {t.name: [] for t in terms}
+    offset = 0
+    for o in parts:
+        r0 = fr.residual[offset : offset + o.channels.size]
+        offset += o.channels.size
+        base = o.rp.config(twin_values)
+        built = [t for t in terms if t.build is not None]
+        outs = run_configs(o.rp, [t.build(base) for t in built], o.split - 1)  # type: ignore[misc]
+        for t, out in zip(built, outs, strict=True):
+            drs[t.name].append(o._residual(out, lat)[0] - r0)
+        bias = np.zeros_like(r0)
+        bias[: o.rows.size] = BIAS_SIGMA_RAD / o.y_scale  # a constant on the angle channel
+        if "sensor.bias_rad" in drs:
+            drs["sensor.bias_rad"].append(bias)
+    return {k: -h_inv @ (jt @ np.concatenate(v)) for k, v in drs.items()}
