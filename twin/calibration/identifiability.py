@@ -57,6 +57,7 @@ class Identifiability:
     covariance_robust_z: np.ndarray | None = None
     std_structure: np.ndarray | None = None  # SI, consider covariance of the structure
     structure_terms: dict[str, list[float]] = field(default_factory=dict)  # shift per +1 sigma
+    covariance_interval_z: np.ndarray | None = None  # what the intervals use (normalised)
 
     METHOD = (
         "cluster-robust sandwich over the log's phase blocks (between valve changes of the driven"
@@ -208,6 +209,7 @@ def set_intervals(
     """95 % intervals from ``cov_z`` (normalised coordinates): z +- t(0.975, G - 1) std, mapped
     to SI (log parameters: multiplicative), clipped to the search box."""
     q = float(student_t.ppf(0.975, max(ident.blocks - 1, 1)))
+    ident.covariance_interval_z = cov_z
     sz = np.sqrt(np.clip(np.diag(cov_z), 0.0, None))
     if ident.std_robust is not None:
         sz[~np.isfinite(ident.std_robust)] = np.inf

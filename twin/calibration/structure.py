@@ -114,6 +114,20 @@ def residual_whiteness(r: np.ndarray, u: np.ndarray, max_lag: int = 25) -> dict[
     }
 
 
+def _aliased(term: Consider, fitted: set[str]) -> bool:
+    """Fitted chamber area deviations stand for each chamber's bend gain relative to the
+    reference chamber(s) whose areas are not fitted: the logs see the moment p A r over the
+    wall's stiffness in that direction, so a chamber's radius and wall deviations alias its
+    area (measured, docs/calibration.md), and the reference's scale goes with E. None of these
+    is considered beside them; the segments, the shear and the sensor bias still are."""
+    if not any(k.startswith("body.chamber_area_deviation[") for k in fitted):
+        return False
+    return term.name.startswith(
+        ("body.chamber_radius_deviation[", "body.chamber_area_deviation[",
+         "body.wall_stiffness_deviation[")
+    )  # fmt: skip
+
+
 def consider_shifts(objective, fr, twin_values: dict[str, float]) -> dict[str, np.ndarray]:
     """dz per +1 sigma of each ``consider_terms`` quantity at the fit ``fr`` (normalised
     coordinates), one twin run per quantity and log (``Objective`` or ``MultiObjective``,
@@ -124,7 +138,7 @@ def consider_shifts(objective, fr, twin_values: dict[str, float]) -> dict[str, n
     parts = getattr(objective, "parts", [objective])
     fitted = {s.key for s in objective.specs}
     driven = sorted({c for o in parts for c in (o.rp.log.driven_chambers() or [o.rp.log.chamber])})
-    terms = [t for t in consider_terms(driven) if t.name not in fitted]
+    terms = [t for t in consider_terms(driven) if t.name not in fitted and not _aliased(t, fitted)]
     h_inv = _pinv_sym(fr.jacobian.T @ fr.jacobian)[0]
     jt = fr.jacobian.T
     lat = parts[0]._latency(fr.z)

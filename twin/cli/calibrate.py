@@ -41,14 +41,18 @@ def _positive_int(name: str, value: int, lo: int = 1, hi: int = 64) -> int:
     return value
 
 
-def record_on_rig(args: argparse.Namespace, cfg: Any, folder: Path) -> Path:
-    """Play ``args.cycles`` paper cycles on the rig at ``args.rig`` (exactly as ``twin identify
-    --rig``); write the record as ``folder/timeseries.csv`` and return that path."""
+def record_on_rig(
+    args: argparse.Namespace, cfg: Any, folder: Path, chamber: int | None = None
+) -> Path:
+    """Play ``args.cycles`` paper cycles of ``chamber`` (default the config's) on the rig at
+    ``args.rig`` (exactly as ``twin identify --rig --chamber``); write the record as
+    ``folder/timeseries.csv`` (``timeseries_chamber<i>.csv`` for a given chamber) and return it."""
     from twin.cli.commands import open_plant
     from twin.cli.identify import build_schedule, with_defaults
     from twin.experiments.identification import play_schedule
 
-    chamber = cfg.experiment.chamber
+    name = RIG_LOG if chamber is None else f"timeseries_chamber{chamber}.csv"
+    chamber = cfg.experiment.chamber if chamber is None else chamber
     sched_args = argparse.Namespace(excitation="cycle", cycles=args.cycles, chamber=chamber,
                                     dt=cfg.sim.control_period_s)  # fmt: skip
     schedule = build_schedule(with_defaults(sched_args))
@@ -61,7 +65,7 @@ def record_on_rig(args: argparse.Namespace, cfg: Any, folder: Path) -> Path:
     with session:  # streamed to rig_stream.csv; exhaust-all and a closed port whatever happens
         record = play_schedule(plant, schedule)
     record.meta["plant"] = f"rig {args.rig}"
-    return record.write_csv(folder / RIG_LOG)
+    return record.write_csv(folder / name)
 
 
 def _table(js: dict[str, Any]) -> str:
@@ -90,6 +94,26 @@ def _table(js: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _chambers(text: str | None) -> list[int] | None:
+    """``--chambers``: ``all``, ``0-5`` or ``0,2,4`` -> chamber list (None: not given)."""
+    if text is None:
+        return None
+    t = text.strip()
+    try:
+        if t == "all":
+            out = list(range(6))
+        elif "-" in t:
+            a, b = (int(x) for x in t.split("-", 1))
+            out = list(range(a, b + 1))
+        else:
+            out = [int(x) for x in t.split(",") if x.strip()]
+    except ValueError:
+        out = []
+    if not out or any(not 0 <= c <= 5 for c in out) or len(set(out)) != len(out):
+        raise _error(f"--chambers = {text!r}; allowed: all, A-B or a list of distinct 0..5")
+    return out
+
+
 def cmd_calibrate(args: argparse.Namespace) -> int:
     """``twin calibrate``: see the module docstring. Exit 0, or 2 with one line for bad input
     (config, rig and file errors go to ``twin.cli.main``'s handler, which prints the same)."""
@@ -113,15 +137,21 @@ def _calibrate(args: argparse.Namespace) -> int:
         raise _error(f"--fit-fraction = {args.fit_fraction}; allowed: 0.1 to 0.9")
     try:
         if args.data:
-            log = load_log(args.data)  # check the log before any folder is made
+            logs = [load_log(d) for d in args.data]  # check the logs before any folder is made
             folder = new_run_dir("calibrate", args.out)
         else:
+            chambers = _chambers(args.chambers)
             folder = new_run_dir("calibrate", args.out)
-            log = load_log(record_on_rig(args, base, folder))
+            if chambers is None:
+                logs = [load_log(record_on_rig(args, base, folder))]
+            else:  # the six-chamber experiment: each chamber in turn
+                logs = [load_log(record_on_rig(args, base, folder, c)) for c in chambers]
+        log = logs[0]
         mode = args.replay or ("valves" if log.valves is not None else "pressures")
         quiet = bool(args.json)
         result = calibrate(
-            log, base, args.params, mode=mode, timing=args.command_timing, n_starts=args.starts,
+            logs if len(logs) > 1 else log, base, args.params, mode=mode,
+            timing=args.command_timing, n_starts=args.starts,
             seed=args.seed, workers=args.workers, fit_fraction=args.fit_fraction,
             max_nfev=args.max_nfev, progress=None if quiet else progress,
         )  # fmt: skip
@@ -137,7 +167,8 @@ def _calibrate(args: argparse.Namespace) -> int:
 
         files["recording"] = record_calibration(folder / "calibration.rrd", result)
     js = result.to_json()
-    js["log"] = str(args.data) if args.data else str(folder / RIG_LOG)
+    paths = [str(x.meta.get("file", x.name)) for x in logs]
+    js["log"] = paths[0] if len(paths) == 1 else paths
     js["mode"] = mode
     js["twin_runs"] = result.counters["twin_runs"]
     js["seconds"] = round(float(result.counters["seconds"]), 2)
@@ -162,7 +193,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_config_arguments(p)  # the starting point (--preset/--config/flags)
     src = p.add_argument_group("data").add_mutually_exclusive_group(required=True)
-    src.add_argument("--data", metavar="LOG.csv", help="a softtwin run log (rig or twin)")
+    src.add_argument(
+        "--data",
+        metavar="LOG.csv",
+        action="append",
+        help="a softtwin run log (rig or twin); repeat for several logs in one calibration"
+        " (e.g. the six-chamber experiment: one log per chamber)",
+    )
     src.add_argument(
         "--rig", metavar="PORT", help="record the paper's cycles on the rig at PORT first"
     )
@@ -195,6 +232,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--max-nfev", type=int, default=30, help="evaluations per start (30)")
     g.add_argument("--fit-fraction", type=float, default=0.7, help="cycles fitted (0.7)")
     g.add_argument("--cycles", type=int, default=10, help="cycles recorded with --rig (10)")
+    g.add_argument(
+        "--chambers",
+        default=None,
+        metavar="LIST",
+        help="with --rig: record the cycles of each of these chambers in turn (all, 0-5, 0,3)",
+    )
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p.add_argument("--out", metavar="DIR", help="run folder (default: runs/calibrate-<UTC time>)")
     p.add_argument("--no-rrd", action="store_true", help="do not write calibration.rrd")

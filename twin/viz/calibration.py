@@ -1,5 +1,6 @@
 """Rerun recording of a calibration: the measured angle and the calibrated and nominal twins'
-free runs over the whole log, one plot in degrees (``record_series`` of ``twin.viz.record``)."""
+free runs over the whole log, one plot in degrees (``record_series`` of ``twin.viz.record``); for
+a per-chamber calibration also each chamber's in-plane and off-plane bend (two more plots)."""
 
 from __future__ import annotations
 
@@ -20,4 +21,15 @@ def record_calibration(path: str | Path, result: CalibrationResult) -> Path:
         CALIBRATED: (result.t, result.calibrated_rad * deg),
         NOMINAL: (result.t, result.nominal_rad * deg),
     }
-    return record_series(Path(path), series, dict.fromkeys(series, "deg"), "calibration")
+    units = dict.fromkeys(series, "deg")
+    # a per-chamber calibration: each log's in-plane and off-plane bend, measured vs calibrated
+    several = len(result.per_log) > 1 or any("[" in k for k in result.values)
+    for p in result.per_log if several else []:
+        c = p["chamber"]
+        for kind, label in (("measured", "measured"), ("calibrated", "calibrated twin")):
+            series[f"chamber {c} {label}"] = (p["t"], p[kind] * deg)
+            units[f"chamber {c} {label}"] = "deg in-plane"
+            if f"perp_{kind}" in p:
+                series[f"chamber {c} off-plane {label}"] = (p["t"], p[f"perp_{kind}"] * deg)
+                units[f"chamber {c} off-plane {label}"] = "deg off-plane"
+    return record_series(Path(path), series, units, "calibration")
