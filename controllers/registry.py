@@ -8,8 +8,10 @@ or beside the fields):
 * ``open``: ``OpenLoopParams`` fields except ``dt``;
 * ``pid``: ``PidParams`` fields except ``dt``; or, instead of ``k1``, ``k2`` and
   ``gain_pa_per_rad_s``, the ZN pair ``ku`` [Pa/rad] and ``tu_s`` [s] (``zn_gains``);
-* ``smc``: the impedance ``m``, ``b``, ``k_bar`` (``ImpedanceSpec``) plus ``SmcParams`` fields;
-  needs ``model`` (an ``ArxModel``) whose ``dt`` must equal ``dt``.
+* ``smc``: the impedance ``m``, ``b``, ``k_bar`` (``ImpedanceSpec``) plus ``SmcParams`` fields
+  (variants "robust", "paper": ``SmcController``), or with ``variant="tracking"`` the fields
+  of ``TrackingParams`` (``TrackingSmc``, whose model is from the signed command); needs
+  ``model`` (an ``ArxModel``) whose ``dt`` must equal ``dt``.
 
 Unknown keys raise ``ParameterError`` naming them and the allowed keys.
 Imports numpy (through the controllers) and the standard library only.
@@ -28,6 +30,7 @@ from controllers.impedance import ImpedanceSpec
 from controllers.open_loop import OpenLoop, OpenLoopParams
 from controllers.pid import PidController, PidParams
 from controllers.smc import SmcController, SmcParams
+from controllers.smc_tracking import TrackingParams, TrackingSmc
 from controllers.ziegler_nichols import zn_gains
 
 
@@ -77,8 +80,17 @@ def _build_smc(dt: float, model: ArxModel | None, p: dict[str, Any]) -> Controll
     if missing:
         raise ParameterError(f"smc keys missing = {missing}; allowed: m, b, k_bar all given")
     imp = ImpedanceSpec(**{k: p[k] for k in _IMPEDANCE_KEYS})
-    params = SmcParams(**{k: v for k, v in p.items() if k not in _IMPEDANCE_KEYS})
-    return SmcController(model, imp, params, dt=dt)
+    rest = {k: v for k, v in p.items() if k not in _IMPEDANCE_KEYS}
+    cls = TrackingParams if rest.get("variant") == "tracking" else SmcParams
+    wrong = sorted(set(rest) - _keys(cls, ()))
+    if wrong:
+        raise ParameterError(
+            f"smc variant {rest.get('variant', 'robust')!r} parameters {wrong} unknown;"
+            f" allowed: {sorted(_keys(cls, ()) | _IMPEDANCE_KEYS)}"
+        )
+    if cls is TrackingParams:
+        return TrackingSmc(model, imp, TrackingParams(**rest), dt=dt)
+    return SmcController(model, imp, SmcParams(**rest), dt=dt)
 
 
 CONTROLLERS: dict[str, ControllerSpec] = {
@@ -99,7 +111,7 @@ CONTROLLERS: dict[str, ControllerSpec] = {
     "smc": ControllerSpec(
         "smc",
         "discrete sliding-mode impedance controller (eqs. 3, 11-13, 15)",
-        _IMPEDANCE_KEYS | _keys(SmcParams, ()),
+        _IMPEDANCE_KEYS | _keys(SmcParams, ()) | _keys(TrackingParams, ()),
         True,
         _build_smc,
     ),

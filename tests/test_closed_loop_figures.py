@@ -66,21 +66,11 @@ def test_every_run_is_finite(fig8):
         assert np.all(np.isfinite(r.signed_angle_rad)) and np.all(np.isfinite(r.pressure_pa)), name
 
 
-@pytest.mark.parametrize(("b", "bound_deg"), [(20.0, 1.95), (25.0, 1.9)])
-def test_smc_follows_the_impedance_model(fig8, b, bound_deg):
-    # measured 1.83 / 1.81 deg RMS over the first second with the robust default (gain ratio
-    # 0.3); the margin is for the machine, the floor the issue asked for is the xfail below
-    assert _impedance_rms_deg(fig8[0][f"smc_b{b:g}"], b) <= bound_deg
-
-
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 10's 1.5 deg floor: the robust default (gain ratio 0.3) tracks within 1.81 deg;"
-    " a = 0.8 tracked within 1.27 but moved 0.97 deg at a 5x finer step and lost a Monte Carlo"
-    " draw (docs/control.md, 'The gain ratio')",
-)
-def test_smc_b25_follows_the_impedance_model_within_the_issue_floor(fig8):
-    assert _impedance_rms_deg(fig8[0]["smc_b25"], 25.0) <= 1.5
+@pytest.mark.parametrize("b", [20.0, 25.0])
+def test_smc_follows_the_impedance_model(fig8, b):
+    # issue 20's 1.0 deg over the first second (issue 10 asked for 1.5; the robust SMC met
+    # neither: 1.83 / 1.81); measured 0.54 / 0.53 with the tracking default
+    assert _impedance_rms_deg(fig8[0][f"smc_b{b:g}"], b) <= 1.0
 
 
 @pytest.mark.parametrize("b", [20.0, 25.0])
@@ -127,9 +117,9 @@ def test_increasing_b_lowers_the_overshoot(sweeps):
 def test_increasing_m_lengthens_settling(sweeps):
     ts = [sweeps[f"smc_m{m:g}"]["settling_time_s"] for m in (1, 2, 4)]
     ts_1deg = [sweeps[f"smc_m{m:g}"]["settling_time_1deg_s"] for m in (1, 2, 4)]
-    # every m settles now (robust SMC default); the 2 % band orders them, the coarser 1 deg band
-    # only separates m = 1 from the heavier targets (m = 4 re-enters it slightly before m = 2)
-    assert ts[0] < ts[1] <= ts[2] < 1.0
+    # every m settles inside the 2 s record, later for a heavier target (m = 4's own target
+    # settles after 1.02 s); the coarser 1 deg band separates m = 1 from the heavier ones
+    assert ts[0] < ts[1] <= ts[2] < 1.5
     assert ts_1deg[0] < min(ts_1deg[1], ts_1deg[2])
 
 
@@ -144,12 +134,12 @@ def test_smc_with_a_low_gain_ratio_stays_robust_on_a_softer_robot(cfg):
     beats open loop clearly (the default 0.8 tracks the nominal model closer but chatters here;
     see the smc module docstring)."""
     soft = compare.perturbed(cfg, [compare.parse_perturbation("youngs_modulus=-20%")])
-    model, _ = compare.design(cfg, True, False)
+    model, _ = compare.design(cfg, True, False, variant="robust")
     jobs = [
         j
         for j in compare.compare_jobs(cfg, soft, model, dict.fromkeys(
             ("k1", "k2", "gain_pa_per_rad_s", "ku_pa_per_rad", "tu_s"), 1.0),
-            smc_extra={"gain_ratio": 0.3})
+            smc_extra={"gain_ratio": 0.3, "variant": "robust"})
         if j.label in ("open", "smc_b25")
     ]  # fmt: skip
     mt = compare.metrics_of(compare.run_all(jobs))

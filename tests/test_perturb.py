@@ -85,7 +85,7 @@ def test_smc_flag_selects_the_paper_law(command: str) -> None:
     assert smc_variant(args) == {"variant": "paper"}
     assert args.perturb == ["damping=-30%"]
     default = build_parser().parse_args([command, *extra])
-    assert smc_variant(default) == {} and default.perturb == []
+    assert smc_variant(default) == {"variant": "tracking"} and default.perturb == []
 
 
 def test_simulate_smc_paper_builds_the_paper_controller() -> None:

@@ -102,18 +102,18 @@ def test_on_board_smc_and_pid_commands_match_python(tmp_path: Path, model_file: 
                    "--k1", "3", "--k2", "4", "--pid-gain", "0.05", "--no-rrd", "--json",
                    "--out", "pid", cwd=tmp_path)  # fmt: skip
         assert pid.returncode == 0, pid.stderr
-        # the default SMC (robust: reference model, d_hat mean and low-pass, gain decay,
-        # deadband) runs on the board too
+        # the robust SMC (reference model, d_hat mean and low-pass, gain decay, deadband) runs
+        # on the board too (the tracking default has no port yet: --on-board refuses it)
         robust = twin("simulate", "--rig", emu.path, "--on-board", "--controller", "smc",
-                      "--model", str(model_file), "--no-rrd", "--json", "--out", "robust",
-                      cwd=tmp_path)  # fmt: skip
+                      "--smc", "robust", "--model", str(model_file), "--no-rrd", "--json",
+                      "--out", "robust", cwd=tmp_path)  # fmt: skip
         assert robust.returncode == 0, robust.stderr
     design = ControllerDesign(TwinConfig(), model=ArxModel.load(model_file))
     ctrl = design.controller("smc", {"m": 1.0, "b": 20.0, "k_bar": 500.0, "variant": "paper"})
     u = np.array([st["u_pa"] for st in board_steps(tmp_path / "smc")])
     assert np.ptp(u) > 5e3 and (u < 0).any()  # the commands vary: a real test of the arithmetic
     worst_smc = replay(ctrl, tmp_path / "smc", feed=True)
-    rob = design.controller("smc", {"m": 1.0, "b": 20.0, "k_bar": 500.0})
+    rob = design.controller("smc", {"m": 1.0, "b": 20.0, "k_bar": 500.0, "variant": "robust"})
     assert rob.params.variant == "robust" and rob.params.reference_model
     u = np.array([st["u_pa"] for st in board_steps(tmp_path / "robust")])
     # it acts outside its deadband before settling into it (how many steps depends on when the

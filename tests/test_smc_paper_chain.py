@@ -1,7 +1,9 @@
 """The paper's chain on the twin: ``twin identify --excitation cycle`` (the inflate-hold-deflate
-cycles, ARX order grid) fits a model; the default SMC designed on it beats open loop on the
-nominal and the bluetooth twin (overshoot lower, residual at most half of open loop's, 2 %
-settling sooner, on the TRUE plate angle) and comes to rest (last second within 0.5 deg)."""
+cycles, ARX order grid) fits a model of the measured pressure; the robust SMC (the law that
+takes such a model; the tracking default needs one from the signed command) designed on it
+beats open loop on the nominal and the bluetooth twin (with the margins of
+``twin.experiments.metrics.beats_open_loop``, on the TRUE plate angle) and comes to rest
+(last second within 0.5 deg)."""
 
 from __future__ import annotations
 
@@ -42,7 +44,8 @@ def test_smc_on_the_cycle_model_beats_open_loop(cycle_model, scenario):
     cfg = scenario_config(NOMINAL, SCENARIOS[scenario])
     open_row = _run(cfg, "open", {}, cycle_model)
     for b in (20.0, 25.0):
-        row = _run(cfg, "smc", {"m": 1.0, "b": b, "k_bar": 500.0}, cycle_model)
+        p = {"m": 1.0, "b": b, "k_bar": 500.0, "variant": "robust"}
+        row = _run(cfg, "smc", p, cycle_model)
         assert all(beats(row, open_row).values()), (b, row, open_row)
         assert row["last_s_max_abs_deg"] <= 0.5
         assert row["switches_per_s_last_s"] <= 5.0

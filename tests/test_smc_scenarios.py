@@ -1,19 +1,24 @@
 """Issue 10 on the converged twin: the default SMC designed ONCE on the nominal twin, run on
 perturbed plants (metrics on the TRUE plate angle, not the sensor's), and figure 7's sweeps.
 
-"Beats open loop" = overshoot lower, residual vibration at most half of open loop's, 2 %
-settling sooner, each against the open loop on the same plant; no limit cycle = the true angle
-stays within +-0.5 deg over the last second. Thresholds are the issue's.
+"Beats open loop" = overshoot and 2 % settling 20 % below open loop's, residual vibration at
+most half of it (``twin.experiments.metrics.beats_open_loop``), each against the open loop on
+the same plant; no limit cycle = the true angle stays within +-0.5 deg over the last second and
+the valves rest. The design knows the sensor it reads (its age and noise: the bluetooth
+scenario's controller is told the HC-05 link's). Thresholds are the issues' (10, 20).
 """
 
 from __future__ import annotations
 
 import itertools
+import math
 
+import numpy as np
 import pytest
 
 from twin.experiments import jobs
 from twin.experiments.design import ControllerDesign
+from twin.experiments.metrics import deactuation_metrics
 from twin.experiments.robustness import (
     SCENARIOS,
     beats,
@@ -33,6 +38,12 @@ def model():
 
 
 def _run(cfg, kind, params, model):
+    if kind == "smc":  # the sensor the controller will read, as a user designing for it knows
+        params = {
+            **params,
+            "sensor_latency_s": cfg.sensor.latency_s,
+            "sensor_noise_std_rad": cfg.sensor.noise_std_rad,
+        }
     ctrl = ControllerDesign(NOMINAL, model=model).controller(kind, params)
     return true_metrics(*true_angle_run(cfg, ctrl))
 
@@ -63,39 +74,52 @@ def sweeps(model):
     js = jobs.sweep_jobs(NOMINAL, NOMINAL, "b", [10, 15, 20, 25, 30], model, base)
     js += jobs.sweep_jobs(NOMINAL, NOMINAL, "m", [0.5, 1, 2, 3, 4], model, base)
     js += jobs.sweep_jobs(NOMINAL, NOMINAL, "k", [250, 500, 750, 1000], model, base)
-    return jobs.metrics_of(jobs.run_all(js))
+    runs = jobs.run_all(js)
+    targets = {
+        k: deactuation_metrics(r.t_s, r.impedance_reference_rad, r.release_index)
+        for k, r in runs.items()
+    }
+    return jobs.metrics_of(runs), targets
 
 
-def test_every_figure7_value_settles(sweeps):
-    for name, mt in sweeps.items():
-        assert mt["settling_time_s"] < 1.0, name  # of a 2 s record
+def test_every_figure7_value_follows_eq7_within_1_deg(sweeps):
+    # issue 20: the released robot moves as eq. 7 says, over the first second (true angle =
+    # the recorded one: the nominal twin's sensor is ideal)
+    for name, mt in sweeps[0].items():
+        assert mt["impedance_tracking_rms_deg"] <= 1.0, name
+        assert not mt["limit_cycle"]["limit_cycle"], name
+
+
+def test_every_figure7_value_settles_about_when_its_target_does(sweeps):
+    # the target itself sets the settling time (m = 4 settles after 1.02 s); the robot within
+    # 0.25 s of it, and inside the 2 s record
+    for name, mt in sweeps[0].items():
+        target = sweeps[1][name]["settling_time_s"]
+        assert mt["settling_time_s"] is not None, name
+        assert mt["settling_time_s"] <= target + 0.25, (name, mt["settling_time_s"], target)
 
 
 def test_larger_b_less_overshoot(sweeps):
-    os_ = [sweeps[f"smc_b{b}"]["overshoot_deg"] for b in (10, 15, 20, 25, 30)]
+    os_ = [sweeps[0][f"smc_b{b}"]["overshoot_deg"] for b in (10, 15, 20, 25, 30)]
     assert all(a > b for a, b in itertools.pairwise(os_))
 
 
 def test_larger_m_slower_settling_and_larger_amplitude(sweeps):
     ms = ("0.5", "1", "2", "3", "4")
-    ts = [sweeps[f"smc_m{m}"]["settling_time_s"] for m in ms]
-    swing = [sweeps[f"smc_m{m}"]["swing_deg"] for m in ms]
+    ts = [sweeps[0][f"smc_m{m}"]["settling_time_s"] for m in ms]
+    swing = [sweeps[0][f"smc_m{m}"]["swing_deg"] for m in ms]
     assert all(a < b for a, b in itertools.pairwise(ts))
     assert all(a < b for a, b in itertools.pairwise(swing))
 
 
-def test_larger_k_bar_larger_amplitude_from_250_to_500(sweeps):
-    swing = [sweeps[f"smc_k{k}"]["swing_deg"] for k in (250, 500, 750, 1000)]
-    assert swing[0] < swing[1]
-    assert min(swing[2:]) > swing[0]  # the stiffer targets still swing more than k_bar = 250
+def test_larger_k_bar_larger_amplitude(sweeps):
+    # figure 7's trend over the whole grid (the robust SMC lost it above 500: a strict xfail)
+    swing = [sweeps[0][f"smc_k{k}"]["swing_deg"] for k in (250, 500, 750, 1000)]
+    assert all(a < b for a, b in itertools.pairwise(swing)), swing
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="robust default (gain_ratio 0.3): k_bar = 750 / 1000 swing 1.0 / 1.3 deg less than"
-    " 500; the paper's a = 0.8 followed the faster target (41.2 deg at 750) but moved 0.97"
-    " deg at a 5x finer step against 0.25 now (docs/control.md, figure 7)",
-)
-def test_larger_k_bar_larger_amplitude_above_500(sweeps):
-    swing = [sweeps[f"smc_k{k}"]["swing_deg"] for k in (500, 750, 1000)]
-    assert swing[0] < swing[1] < swing[2]
+def test_overshoot_follows_the_target_within_1_deg(sweeps):
+    for name, mt in sweeps[0].items():
+        target = sweeps[1][name]["overshoot_deg"]
+        assert math.isclose(mt["overshoot_deg"], target, abs_tol=1.0), (name, mt, target)
+        assert np.isfinite(mt["swing_deg"])

@@ -129,6 +129,20 @@ def test_a_decayed_response_with_resting_valves_is_no_limit_cycle():
         limit_cycle_metrics(t, y, window_s=5.0)
 
 
+def test_a_slow_decay_above_the_threshold_is_no_limit_cycle_a_steady_swing_is():
+    # exp(-a t) with a = 1/s loses 1 - e^-0.5 = 39 % of its peak to peak per 0.5 s window: a
+    # decay; the same swing at constant amplitude is sustained
+    dt = 1e-3
+    t = np.arange(0, 2.0 + dt / 2, dt)
+    carrier = np.sin(2 * math.pi * 4.0 * t)
+    decaying = limit_cycle_metrics(t, 3.0 * D * np.exp(-1.0 * t) * carrier)
+    assert decaying["last_p2p_deg"] > 1.0 and decaying["limit_cycle"] is False
+    ratio = decaying["last_p2p_deg"] / decaying["previous_p2p_deg"]
+    assert ratio == pytest.approx(math.exp(-0.5), rel=0.02)
+    steady = limit_cycle_metrics(t, 3.0 * D * carrier)
+    assert steady["limit_cycle"] is True
+
+
 def _eq7_closed_form(m, b, k, T, e0, n):
     """e(0..n) of c1 e(k-1) + c2 e(k) + c3 e(k+1) = 0, e(-1) = e(0) = e0, from its roots."""
     c1, c2, c3 = m / T**2, -2 * m / T**2 - b / T, m / T**2 + b / T + k

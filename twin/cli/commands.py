@@ -15,6 +15,7 @@ from twin.cli.control_args import (
     add_pid_tuned_argument,
     add_smc_argument,
     pid_tuned,
+    smc_variant,
 )
 from twin.cli.errors import UserError
 from twin.cli.output import print_json, say, track_plant
@@ -32,8 +33,7 @@ def controller_params(args: argparse.Namespace) -> dict[str, Any]:
         p_smc: dict[str, Any] = {"m": args.m, "b": args.b, "k_bar": args.k}
         if getattr(args, "gain_ratio", None) is not None:
             p_smc["gain_ratio"] = args.gain_ratio
-        if getattr(args, "smc", "robust") != "robust":
-            p_smc["variant"] = args.smc
+        p_smc.update(smc_variant(args))
         return p_smc
     if args.controller == "pid":
         tuned = pid_tuned(args)
@@ -207,8 +207,9 @@ def write_controller(folder: Path, kind: str, ctrl: Any, design: ControllerDesig
         info["params"] = dataclasses.asdict(params)
     if design.tuning is not None:
         info["ziegler_nichols"] = design.zn_summary()
-    if kind == "smc" and design.model is not None:
-        design.model.save(folder / "smc_model.json")
+    model = getattr(ctrl, "model", None)
+    if kind == "smc" and model is not None:
+        model.save(folder / "smc_model.json")
         info["model_file"] = "smc_model.json"
     return info
 

@@ -152,7 +152,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         model = ArxModel.load(args.model)
         _, zn = design(nominal, False, True, _progress)
     else:
-        model, zn = design(nominal, True, True, _progress)
+        model, zn = design(nominal, True, True, _progress, variant=args.smc)
     assert zn is not None
     _progress(
         f"ZN on the nominal twin: Ku = {zn['ku_pa_per_rad'] * DEG / 1e3:.3g} kPa/deg,"
@@ -205,7 +205,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             )
         model = None
     else:
-        model, _ = design(nominal, True, False, _progress)
+        model, _ = design(nominal, True, False, _progress, variant=args.smc)
     base = {"m": args.m, "b": args.b, "k_bar": args.k, **smc_variant(args)}
     _progress(f"running {len(values)} deactuations, {args.param} = {args.values}")
     jobs = sweep_jobs(nominal, plant_cfg, args.param, values, model, base)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from controllers.smc_params import VARIANTS
+from twin.experiments.design import DEFAULT_SMC_VARIANT, SMC_VARIANTS
 from twin.experiments.perturb import ALIASES, Perturbation, parse_all
 
 PERTURB_HELP = (
@@ -21,9 +21,10 @@ def add_perturb_argument(p: argparse.ArgumentParser) -> None:
 def add_smc_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--smc",
-        choices=tuple(VARIANTS),
-        default="robust",
-        help="SMC law: robust (default design, docs/control.md) or paper (eqs. 3, 8, 11-13, 15"
+        choices=SMC_VARIANTS,
+        default=DEFAULT_SMC_VARIANT,
+        help="SMC law: tracking (model feedforward along eq. 7 plus a boundary-layer sliding"
+        " mode, docs/control.md), robust (the earlier default) or paper (eqs. 3, 8, 11-13, 15"
         " exactly, G/delta = 0.8)",
     )
 
@@ -34,9 +35,8 @@ def perturbations(args: argparse.Namespace) -> list[Perturbation]:
 
 
 def smc_variant(args: argparse.Namespace) -> dict[str, str]:
-    """``{"variant": ...}`` for the SMC parameters, empty for the default."""
-    v = getattr(args, "smc", "robust")
-    return {} if v == "robust" else {"variant": v}
+    """``{"variant": ...}`` for the SMC parameters (``--smc``, default tracking)."""
+    return {"variant": getattr(args, "smc", DEFAULT_SMC_VARIANT)}
 
 
 def add_pid_tuned_argument(p: argparse.ArgumentParser) -> None:

@@ -97,11 +97,12 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         model = ArxModel.load(args.model)
         _, zn = design(nominal, False, not args.no_pid, say, args.workers)
     else:
-        model, zn = design(nominal, True, not args.no_pid, say, args.workers)
+        model, zn = design(nominal, True, not args.no_pid, say, args.workers, args.smc)
     t_design = time.perf_counter() - t0
-    ctrls = rb.study_controllers(
-        nominal.pneumatics.supply_pressure_pa, zn, smc_variant(args), tuned
-    )
+    smc = smc_variant(args)
+    if smc["variant"] == "tracking":
+        smc.update(rb.sensor_knowledge(nominal, args.sensor))
+    ctrls = rb.study_controllers(nominal.pneumatics.supply_pressure_pa, zn, smc, tuned)
     say(f"running {args.draws} draws x {len(ctrls)} controllers on {args.workers} workers")
     bar = progress_bar(range(args.draws), total=args.draws, desc="draws", args=args)
     tick = iter(bar)

@@ -85,3 +85,78 @@ def identify_default_model(
     # controller acts, and a setpoint commanded now is what the next sample measures.
     model = replace(model, meta={**model.meta, "command_to_input_delay": 1})
     return model
+
+
+class _SignedSteps:
+    """Plays a fixed signed command sequence [Pa] behind the controller API (identification)."""
+
+    takes_applied_input = False
+
+    def __init__(self, commands_pa, dt: float) -> None:
+        self.u, self.dt, self.k = list(commands_pa), float(dt), 0
+
+    def reset(self, theta0_rad: float, u0_pa: float = 0.0, theta_ref_rad=None) -> None:
+        self.k = 0
+
+    def step(self, theta_rad: float, theta_ref_next_rad: float) -> float:
+        u = self.u[self.k] if self.k < len(self.u) else 0.0
+        self.k += 1
+        return float(u)
+
+    def signals(self) -> dict[str, float]:
+        return {}
+
+
+def signed_steps(n: int, p_max_pa: float, seed: int = 0, levels: int = 9) -> list[float]:
+    """``n`` signed pressure commands [Pa]: random levels in [-p_max, p_max] (``levels`` of
+    them, 0 included), each held 2 to 20 periods."""
+    import numpy as np
+
+    rng = np.random.default_rng(int(seed))
+    grid = np.linspace(-p_max_pa, p_max_pa, int(levels))
+    out: list[float] = []
+    while len(out) < n:
+        out += [float(rng.choice(grid))] * int(rng.integers(2, 21))
+    return out[:n]
+
+
+def identify_command_model(
+    cfg: TwinConfig, *, duration_s: float = 20.0, n: int = 4, m: int = 2, seed: int = 0
+) -> ArxModel:
+    """The model of the tracking SMC (``controllers.smc_tracking``): an ARX from the SIGNED
+    COMMAND u(k) [Pa] (the setpoint of period k, both chambers) to the angle [rad].
+
+    Recipe. The deactuation's own start (the chamber held at the actuation pressure, released),
+    then ``duration_s`` of random signed setpoint steps (9 levels in [-supply, supply], holds of
+    2 to 20 periods), both the released and the opposite chamber; least squares, orders n = 4,
+    m = 2 (one zero, inside the unit circle), scored on the held-out last 30 %, no offsets (the
+    robot rests at 0 with every chamber vented). The regulator reaches a setpoint within the
+    period, so the command is the input the body feels during it (fit 93 % free run on the
+    held-out data against 76 % for the measured-pressure model on its steps).
+    """
+    from twin.experiments.episode import DeactuationSpec, run_deactuation
+    from twin.ident import from_arrays, grid_search, split
+    from twin.ident.report import selected_model
+    from twin.physics.twin_plant import TwinPlant
+
+    dt, e = cfg.sim.control_period_s, cfg.experiment
+    periods = round(duration_s / dt)
+    commands = signed_steps(periods, cfg.pneumatics.supply_pressure_pa, seed)
+    spec = DeactuationSpec(e.chamber, e.actuation_pressure_pa, e.settle_s, e.pre_release_s,
+                           periods * dt)  # fmt: skip
+    plant = TwinPlant(cfg)
+    try:
+        run = run_deactuation(plant, _SignedSteps(commands, dt), spec)
+    finally:
+        plant.close()
+    source = {
+        "plant": "twin",
+        "input": "signed command u(k) (setpoint of period k)",
+        "chamber": e.chamber,
+        "schedule": {"kind": "signed steps", "periods": periods, "seed": seed, "levels": 9},
+    }
+    data = from_arrays(run.t_s, run.command_pa, run.signed_angle_rad, dt, source=source)
+    est, val = split(data, 0.3)
+    sel = grid_search(est, val, [n], [m], 0, "ls", "none")
+    model = selected_model(sel, est, val, {**source, "preset": cfg.name})
+    return replace(model, meta={**model.meta, "command_to_input_delay": 0})

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from twin.experiments.design import ControllerDesign
+from twin.experiments.design import DEFAULT_SMC_VARIANT, ControllerDesign
 from twin.experiments.episode import DeactuationSpec, impedance_reference, run_deactuation
 from twin.experiments.metrics import closed_loop_metrics
 from twin.experiments.perturb import ALIASES, Perturbation, parse_perturbation  # noqa: F401
@@ -60,8 +60,11 @@ class RunJob:
     model: Any = None  # ArxModel for the SMC (designed on the nominal twin)
 
 
-def _identify(cfg: TwinConfig):
-    return ControllerDesign(cfg).arx_model()
+def _identify(cfg: TwinConfig, variant: str = DEFAULT_SMC_VARIANT):
+    """The SMC model of ``variant``: from the signed command (tracking) or the measured
+    pressure (robust, paper)."""
+    d = ControllerDesign(cfg)
+    return d.signed_command_model() if variant == "tracking" else d.arx_model()
 
 
 def _zn(cfg: TwinConfig) -> dict[str, float]:
@@ -133,8 +136,10 @@ def design(
     need_zn: bool,
     progress=None,
     workers: int = MAX_WORKERS,
+    variant: str = DEFAULT_SMC_VARIANT,
 ) -> tuple[Any, dict[str, float] | None]:
-    """SMC model and ZN gains on the nominal twin (both at once on two processes)."""
+    """SMC model (the one ``variant`` uses) and ZN gains on the nominal twin (both at once on
+    two processes)."""
     if progress and (need_model or need_zn):
         progress(
             "designing on the nominal twin: "
@@ -146,9 +151,13 @@ def design(
         )
     if need_model and need_zn and workers > 1:
         with ProcessPoolExecutor(max_workers=2) as pool:
-            fm, fz = pool.submit(_identify, cfg_nominal), pool.submit(_zn, cfg_nominal)
+            fm = pool.submit(_identify, cfg_nominal, variant)
+            fz = pool.submit(_zn, cfg_nominal)
             return fm.result(), fz.result()
-    return (_identify(cfg_nominal) if need_model else None, _zn(cfg_nominal) if need_zn else None)
+    return (
+        _identify(cfg_nominal, variant) if need_model else None,
+        _zn(cfg_nominal) if need_zn else None,
+    )
 
 
 # ---- the two experiments ------------------------------------------------------------------

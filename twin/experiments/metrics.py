@@ -20,8 +20,8 @@ names say (deg, s, deg s).
 Closed-loop checks (issue 20), defined here once for ``metrics.json`` and the robustness JSON:
 
 - ``limit_cycle_metrics``: peak-to-peak angle [deg] and valve switches per second over the last
-  ``LIMIT_CYCLE_WINDOW_S`` of the record; a limit cycle is either still above its threshold at
-  the end of the record (a stable loop has come to rest by then, open loop within 0.05 deg);
+  ``LIMIT_CYCLE_WINDOW_S`` of the record; a limit cycle is a swing above 1 deg there that keeps
+  70 % of the window before's (sustained, not a slow decay) or valves switching above 5/s;
 - ``impedance_tracking_rms_deg``: RMS [deg] of the angle minus the eq. 7 free response started
   at rest from the release angle, over the first ``IMPEDANCE_WINDOW_S`` after the release
   (samples k0 .. k0 + n, n = window / dt);
@@ -51,6 +51,9 @@ HISTOGRAM_EDGES_DEG = np.arange(-10.0, 10.0 + 0.5, 1.0)
 LIMIT_CYCLE_WINDOW_S = 0.5  # the end of the record the detector looks at [s]
 LIMIT_CYCLE_P2P_DEG = 1.0  # peak-to-peak angle above this there: still swinging [deg]
 LIMIT_CYCLE_SWITCHES_PER_S = 5.0  # valve switches above this there: valves chattering [1/s]
+# a swing above LIMIT_CYCLE_P2P_DEG is sustained (not a slow decay of a lightly damped robot)
+# when it keeps this share of the peak to peak of the window before
+LIMIT_CYCLE_DECAY = 0.7
 IMPEDANCE_WINDOW_S = 1.0  # the eq. 7 tracking error is taken over this after release [s]
 # a controller's metric must be at most (1 - margin) x open loop's: overshoot and settling 20 %
 # lower, residual vibration half (issue 10's rule); the absolute floors keep a plant that open
@@ -141,7 +144,8 @@ def limit_cycle_metrics(
     [s] of the record, and the verdict ``limit_cycle`` (either above its threshold).
 
     ``valve_state`` (T, n_valves): one switch is one valve changing state between two samples;
-    None counts no switches. The window holds the samples with t >= t_end - window_s.
+    None counts no switches. The window holds the samples with t >= t_end - window_s; the
+    window before it is as long (``previous_p2p_deg``).
     """
     t = np.asarray(t_s, dtype=float)
     y = np.asarray(angle_rad, dtype=float)
@@ -150,9 +154,12 @@ def limit_cycle_metrics(
             f"t_s and angle_rad must be 1-D of one length >= 2; got {t.shape}, {y.shape}"
         )
     if not (math.isfinite(window_s) and 0.0 < window_s <= t[-1] - t[0]):
-        raise ValueError(f"window_s = {window_s!r} s; allowed: (0, {t[-1] - t[0]!r}] s")
-    sel = np.flatnonzero(t >= t[-1] - window_s - 1e-9 * max(1.0, abs(t[-1])))
+        raise ValueError(f"window_s = {window_s!r} s; allowed: (0, {float(t[-1] - t[0])!r}] s")
+    eps = 1e-9 * max(1.0, abs(t[-1]))
+    sel = np.flatnonzero(t >= t[-1] - window_s - eps)
     p2p = float((y[sel].max() - y[sel].min()) * RAD2DEG)
+    before = np.flatnonzero((t >= t[-1] - 2 * window_s - eps) & (t < t[sel[0]]))
+    p2p_before = float((y[before].max() - y[before].min()) * RAD2DEG) if before.size else p2p
     switches = 0
     if valve_state is not None:
         v = np.asarray(valve_state)
@@ -162,11 +169,13 @@ def limit_cycle_metrics(
             )
         switches = int(np.count_nonzero(np.diff(v[sel].astype(int), axis=0)))
     rate = switches / window_s
+    sustained = p2p > LIMIT_CYCLE_P2P_DEG and p2p >= LIMIT_CYCLE_DECAY * p2p_before
     return {
         "window_s": float(window_s),
         "last_p2p_deg": p2p,
+        "previous_p2p_deg": p2p_before,
         "last_switches_per_s": float(rate),
-        "limit_cycle": bool(p2p > LIMIT_CYCLE_P2P_DEG or rate > LIMIT_CYCLE_SWITCHES_PER_S),
+        "limit_cycle": bool(sustained or rate > LIMIT_CYCLE_SWITCHES_PER_S),
     }
 
 
@@ -210,12 +219,18 @@ def beats_open_loop(row: dict[str, float], open_row: dict[str, float]) -> dict[s
 
 def closed_loop_metrics(run: Any) -> dict[str, Any]:
     """``deactuation_metrics`` of a ``RunRecord``'s signed angle plus the limit-cycle detector
-    and, for an impedance controller (``run.meta["controller"] == "smc"`` with m, b, k_bar in
-    ``run.meta["controller_params"]``), ``impedance_tracking_rms_deg`` (else None). The angle is
-    the one the run recorded (the sensor's); ``twin robustness`` uses the true angle."""
+    (after the release; None when less than two windows of it were recorded) and, for an
+    impedance controller (``run.meta["controller"] == "smc"`` with m, b, k_bar in
+    ``run.meta["controller_params"]``), ``impedance_tracking_rms_deg`` (else None). The angle
+    is the one the run recorded (the sensor's); ``twin robustness`` uses the true angle."""
     mt = deactuation_metrics(run.t_s, run.signed_angle_rad, run.release_index)
-    lc = limit_cycle_metrics(run.t_s, run.signed_angle_rad, run.valve_state)
-    mt["limit_cycle"] = lc
+    k0 = run.release_index
+    after = float(run.t_s[-1] - run.t_s[k0])
+    mt["limit_cycle"] = None  # a record too short after the release to tell
+    if after >= 2 * LIMIT_CYCLE_WINDOW_S:
+        mt["limit_cycle"] = limit_cycle_metrics(
+            run.t_s[k0:], run.signed_angle_rad[k0:], run.valve_state[k0:]
+        )
     mt["impedance_tracking_rms_deg"] = None
     meta = getattr(run, "meta", {}) or {}
     p = meta.get("controller_params") or {}

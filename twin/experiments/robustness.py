@@ -309,6 +309,14 @@ def summarize(results: list[dict[str, Any]], labels: list[str]) -> dict[str, dic
     return out
 
 
+def sensor_knowledge(nominal: TwinConfig, sensor: str) -> dict[str, float]:
+    """What the tracking SMC's design knows of the study's sensor: its age [s] and noise [rad]
+    (the HC-05 preset's for "bluetooth" and "mixed": a user who may read that link designs
+    for it; the nominal config's for "ideal")."""
+    s = preset("bluetooth").sensor if sensor in ("bluetooth", "mixed") else nominal.sensor
+    return {"sensor_latency_s": s.latency_s, "sensor_noise_std_rad": s.noise_std_rad}
+
+
 def study_controllers(
     p_max_pa: float,
     zn: dict[str, float] | None,

@@ -1,0 +1,142 @@
+"""The tracking SMC (controllers.smc_tracking) against independent references: an exact ARX
+plant simulated here by its own recurrence, the PD / saturation / deadband by hand, the
+sensor-latency shift, the model checks, and the loop margins by a second method."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from controllers.arx_model import ArxModel
+from controllers.base import ModelError, ParameterError
+from controllers.impedance import ImpedanceSpec
+from controllers.registry import build_controller
+from controllers.smc_tracking import TrackingParams, TrackingSmc
+
+DT = 0.02
+A = (1.37, -0.57, 0.38, -0.31)  # close to the twin's identified command model
+B = (1.7e-6, 9.6e-7)  # zero at -0.56: inside the unit circle
+
+
+def model(A=A, B=B, delay=0) -> ArxModel:
+    return ArxModel(
+        A=np.array(A),
+        B=np.array(B),
+        dt=DT,
+        residual_bound=1e-4,
+        meta={"command_to_input_delay": delay},
+    )
+
+
+def at_rest_pressure(theta0: float) -> float:
+    return theta0 * (1 - sum(A)) / sum(B)  # y = A y + B u at rest
+
+
+def test_on_its_exact_model_without_feedback_the_plant_follows_eq7():
+    theta0 = math.radians(30.0)
+    imp = ImpedanceSpec(1.0, 20.0, 1000.0)
+    p = TrackingParams(p_max_pa=1e9, damping_gain_pa_per_rad_s=0.0, command_deadband_pa=0.0)
+    ctrl = TrackingSmc(model(), imp, p)
+    u0 = at_rest_pressure(theta0)
+    ctrl.reset(theta0, u0)
+    y, u = [theta0] * 4, [u0, u0]
+    for _ in range(60):
+        cmd = ctrl.step(y[-1], 0.0)
+        u.append(cmd)
+        y.append(sum(a * y[-1 - i] for i, a in enumerate(A)) + B[0] * u[-1] + B[1] * u[-2])
+    target = imp.discretize(DT).free_response(theta0, 60)
+    np.testing.assert_allclose(y[3:], target, rtol=0, atol=1e-9)
+
+
+def test_feedback_is_a_pd_inside_the_layer_and_bounded_outside():
+    p = TrackingParams(
+        p_max_pa=1e9,
+        damping_gain_pa_per_rad_s=3000.0,
+        surface_lambda_per_s=10.0,
+        boundary_layer_rad_s=2.0,
+        command_deadband_pa=0.0,
+        derivative_span=1,
+    )
+    ctrl = TrackingSmc(model(), ImpedanceSpec(1.0, 25.0, 500.0), p)
+    ctrl.reset(0.0, 0.0)  # the target stays at 0, u_ff = 0
+    ctrl.step(0.01, 0.0)  # first step: no derivative yet, s = lambda e = 0.1 rad/s
+    sig = ctrl.signals()
+    assert sig["u_ff"] == pytest.approx(0.0, abs=1e-9)
+    assert sig["s"] == pytest.approx(0.1, rel=1e-12)
+    assert sig["u_sw"] == pytest.approx(-3000.0 * 0.1, rel=1e-12)  # k_d lambda e
+    ctrl.step(0.02, 0.0)  # de = 0.5 rad/s, s = 0.5 + 0.2 = 0.7 rad/s
+    assert ctrl.signals()["u_sw"] == pytest.approx(-3000.0 * 0.7, rel=1e-12)
+    ctrl.step(0.2, 0.0)  # de = 9 rad/s: s = 11 > Phi = 2, u_sw = -K = -k_d Phi
+    assert ctrl.signals()["u_sw"] == pytest.approx(-6000.0, rel=1e-12)
+
+
+def test_deadband_and_clipping():
+    p = TrackingParams(
+        p_max_pa=5000.0, command_deadband_pa=800.0, derivative_span=1, surface_lambda_per_s=10.0
+    )
+    ctrl = TrackingSmc(model(), ImpedanceSpec(1.0, 25.0, 500.0), p)
+    ctrl.reset(0.0, 0.0)
+    assert ctrl.step(0.02, 0.0) == 0.0  # -3000 * 10 * 0.02 = -600 Pa: inside the band
+    ctrl.reset(0.0, 0.0)
+    assert ctrl.step(0.05, 0.0) == pytest.approx(-1500.0, rel=1e-12)  # beyond it
+    ctrl.reset(0.0, 0.0)
+    assert ctrl.step(0.5, 0.0) == -5000.0  # clipped at -p_max (the opposite chamber)
+    # noise-aware band: 3.5 sigma_u, sigma_u = sigma sqrt(k_p^2 + 2 (k_d / (n T))^2)
+    q = TrackingParams(sensor_noise_std_rad=0.0035)
+    c = TrackingSmc(model(), ImpedanceSpec(1.0, 25.0, 500.0), q)
+    kp, kd = 3000.0 * 16.7, 3000.0
+    assert c.deadband_pa == pytest.approx(
+        3.5 * 0.0035 * math.sqrt(kp**2 + 2 * (kd / 0.04) ** 2), rel=1e-12
+    )
+
+
+def test_sensor_latency_compares_with_the_target_of_the_samples_time():
+    imp = ImpedanceSpec(1.0, 25.0, 500.0)
+    r = imp.discretize(DT).free_response(0.5, 10)
+    base = dict(p_max_pa=1e9, command_deadband_pa=0.0, derivative_span=1)
+    late = TrackingSmc(model(), imp, TrackingParams(sensor_latency_s=0.03, **base))
+    late.reset(0.5, at_rest_pressure(0.5))
+    for _ in range(5):
+        late.step(0.5, 0.0)
+    # at k = 4 the sample is 1.5 periods old: e = theta - r(2.5), r linearly interpolated
+    assert late.signals()["e"] == pytest.approx(0.5 - 0.5 * (r[2] + r[3]), rel=1e-12)
+
+
+def test_models_it_cannot_use_are_refused_in_one_line():
+    imp = ImpedanceSpec(1.0, 25.0, 500.0)
+    with pytest.raises(ModelError, match="command_to_input_delay = 1; allowed: 0 and 0"):
+        TrackingSmc(model(delay=1), imp)
+    with pytest.raises(ModelError, match=r"zeros max \|z\| = 2"):
+        TrackingSmc(model(B=(1e-6, 2e-6)), imp)
+    with pytest.raises(ParameterError, match="derivative_span = 5"):
+        TrackingParams(derivative_span=5)
+    with pytest.raises(ParameterError, match="gain_ratio"):  # a robust-variant key
+        build_controller("smc", dt=DT, model=model(), m=1, b=25, k_bar=500, variant="tracking",
+                         gain_ratio=0.3)  # fmt: skip
+    ctrl = build_controller("smc", dt=DT, model=model(), m=1, b=25, k_bar=500, variant="tracking")
+    assert isinstance(ctrl, TrackingSmc)
+
+
+def test_margins_against_root_found_crossovers():
+    # the twin-like model, the default feedback (k_p = 3000 x 16.7 Pa/rad, k_d = 3000 Pa/(rad/s),
+    # derivative over two periods) and the bluetooth sensor's 15 ms, rounded up to one period
+    p = TrackingParams(sensor_latency_s=0.015)
+    mg = TrackingSmc(model(), ImpedanceSpec(1.0, 25.0, 500.0), p).margins()
+    assert mg["delay_periods"] == 1
+
+    def loop(w: float) -> complex:
+        z = complex(math.cos(w), math.sin(w))
+        c = 3000.0 * 16.7 + 3000.0 * (1 - z**-2) / (2 * DT)
+        plant = (B[0] / z + B[1] / z**2) / (1 - sum(a * z ** -(i + 1) for i, a in enumerate(A)))
+        return c * plant / z
+
+    w180 = brentq(lambda w: loop(w).imag, 0.8, 1.2)  # phase -167 deg at 0.8, +148 at 1.2
+    assert loop(w180).real < 0
+    assert mg["gain_margin"] == pytest.approx(1 / abs(loop(w180)), rel=2e-3)
+    w1 = brentq(lambda w: abs(loop(w)) - 1.0, 0.3, 0.5)  # |L| 2.0 at 0.3, 0.98 at 0.5
+    pm = 180.0 + math.degrees(math.atan2(loop(w1).imag, loop(w1).real))
+    assert mg["phase_margin_deg"] == pytest.approx(pm, abs=0.2)
+    assert 1.5 < mg["gain_margin"] < 5 and 30 < mg["phase_margin_deg"] < 90  # a sane design
