@@ -29,10 +29,10 @@ from test_rig_support import env
 
 from twin.plant import Command, InitialState, Measurement
 from twin.rig import RigError
-from twin.rig.driver import connect
-from twin.rig.emulator import EmulatorConfig, open_pty
-from twin.rig.firmware_emulator import EXHAUST, HOLD, INFLATE, FirmwareRig
-from twin.rig.firmware_sim import IMAGE_SENSORS, INCLUDE
+from twin.rig.board.emulator import EmulatorConfig, open_pty
+from twin.rig.board.firmware_emulator import EXHAUST, HOLD, INFLATE, FirmwareRig
+from twin.rig.board.firmware_sim import IMAGE_SENSORS, INCLUDE
+from twin.rig.host.driver import connect
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -115,8 +115,8 @@ def test_pins_adc_and_sensor_line_through_the_real_firmware() -> None:
         # the sensor line the bridge formats, parsed by the firmware: 0.01 deg
         assert math.degrees(s.angle_rad) == pytest.approx(12.34, abs=1e-9)
         assert math.degrees(s.direction_rad) == pytest.approx(-56.78, abs=1e-9)
-        # 0.5 V + 40 mV/kPa on A0..A5, read by analogRead (4.88 mV = 0.122 kPa per count) and
-        # converted by the sketch's read_pressure_dapa (integer division: one more count)
+        # 0.5 V + 40 mV/kPa on A0..A5, read by the sketch's interrupt-driven ADC scan (4.88 mV =
+        # 0.122 kPa per count) and converted by counts_to_dapa (mid-count, to the nearest 10 Pa)
         assert s.pressure_pa == pytest.approx(pressures, abs=250.0)
         drv.exhaust_all(tries=3)
         drv.close()
@@ -153,7 +153,7 @@ def _twin_on_timeline(changes: list[tuple[int, int]], t_end_us: int) -> np.ndarr
     """The twin without the rig, chamber 0 driven by ``changes`` ((board us, valve state), the
     firmware's pins as logged), the valves sampled at each 1 ms step boundary as the bridge
     does: (board time [s], angle [deg]) from 0.3 s before the first change."""
-    from twin.rig.emulator import resolve_plant_factory
+    from twin.rig.board.emulator import resolve_plant_factory
 
     plant = resolve_plant_factory("twin")()  # the emulator's twin: 1 ms steps
     assert plant.control_period_s == pytest.approx(1e-3)

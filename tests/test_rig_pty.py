@@ -20,11 +20,12 @@ from test_rig_support import ROOT, Emulator, env, wait_for
 
 from twin.experiments.runlog import PRESSURE_COLUMNS, SCALAR_COLUMNS, VALVE_COLUMNS, RunRecord
 from twin.plant import Command, InitialState, Measurement, PlantError
-from twin.rig import RigError, codec
-from twin.rig.driver import RigDriver, connect
-from twin.rig.plant import RigPlant
-from twin.rig.session import StreamingCsvLog, run_rig_session
-from twin.rig.transport import describe_open_error
+from twin.rig import RigError
+from twin.rig.host.driver import RigDriver, connect
+from twin.rig.host.plant import RigPlant
+from twin.rig.host.session import StreamingCsvLog, run_rig_session
+from twin.rig.host.transport import describe_open_error
+from twin.rig.protocol import codec
 
 
 def _until_refused(drv: RigDriver, timeout_s: float = 5.0) -> None:
@@ -42,7 +43,7 @@ def test_handshake_and_ping() -> None:
         drv = connect(emu.path)
         try:
             info = drv.info
-            assert info.protocol_version == 2 and info.n_chambers == 6
+            assert info.protocol_version == 3 and info.n_chambers == 6
             assert info.runs_on_board(codec.KIND_SMC) and info.runs_on_board(codec.KIND_PID)
             assert info.ctrl_image_max == 140
             assert info.pressure_fitted == 0x03 and info.chambers_fitted == 0x3F
@@ -51,6 +52,8 @@ def test_handshake_and_ping() -> None:
             assert drv.ping() < 2.0  # a reply at all (a loaded machine may take long)
             s = drv.wait_telemetry(drv.telemetry_count, 2.0)
             assert s is not None and s.state == codec.RigState.DISARMED
+            # v3: when the valve states last changed (at boot: none since), on the board clock
+            assert s.valves_since_s <= s.board_time_s and s.valve_changes == 0
         finally:
             drv.close()
 
@@ -292,8 +295,8 @@ HOST_SCRIPT = textwrap.dedent(
     # then Python installs no KeyboardInterrupt handler and the signal would do nothing
     signal.signal(signal.SIGINT, signal.default_int_handler)
     from twin.plant import Command
-    from twin.rig.plant import RigPlant
-    from twin.rig.session import run_rig_session
+    from twin.rig.host.plant import RigPlant
+    from twin.rig.host.session import run_rig_session
     plant = RigPlant(sys.argv[1])
     def controller(k, m):
         if k == 5:

@@ -8,7 +8,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from twin.cli.args import add_config_arguments, add_controller_arguments, add_output_arguments
+from twin.cli.args import (
+    add_config_arguments,
+    add_controller_arguments,
+    add_output_arguments,
+    port,
+)
 from twin.cli.config import config_from_args
 from twin.cli.control_args import (
     add_perturb_argument,
@@ -88,7 +93,7 @@ def open_plant(
 
     if getattr(args, "rig", None):
         from twin.cli.rig import open_rig_plant
-        from twin.rig.session import rig_session
+        from twin.rig.host.session import rig_session
         from twin.viz.live import LivePlantView
 
         plant = open_rig_plant(
@@ -155,7 +160,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     plant = track_plant(plant, periods, f"simulate {args.controller}", args)
     with session:
         if getattr(args, "on_board", False):
-            from twin.rig.onboard_run import on_board
+            from twin.rig.host.onboard import on_board
 
             ctrl = on_board(ctrl, plant, spec.chamber, spec.opposite_chamber,
                             spec.feed_applied_pressure)  # fmt: skip
@@ -226,7 +231,7 @@ def check_on_board_controller(args: argparse.Namespace, ctrl: Any) -> None:
     """``--on-board`` with a controller the firmware has no port of: one-line error."""
     if getattr(args, "on_board", False):
         from twin.rig import RigError
-        from twin.rig.onboard import not_on_board_reason
+        from twin.rig.protocol.image import not_on_board_reason
 
         why = not_on_board_reason(ctrl)
         if why is not None:
@@ -259,7 +264,7 @@ def register_simulate(sub: argparse._SubParsersAction) -> None:
     add_perturb_argument(p)
     add_smc_argument(p)
     p.add_argument(
-        "--rig", metavar="PORT", help="run on the serial rig at PORT instead of the twin"
+        "--rig", type=port, metavar="PORT", help="run on the serial rig at PORT instead of the twin"
     )
     p.add_argument(
         "--live",

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from twin.cli.args import add_config_arguments, add_output_arguments
+from twin.cli.args import add_config_arguments, add_output_arguments, port
 from twin.cli.config import config_from_args
 from twin.cli.control_args import (
     add_perturb_argument,
@@ -66,7 +66,7 @@ def run_jobs_on_rig(
         plant, session, name = open_plant(args, job.cfg, sub, spec.chamber, n_pre)
         with session:
             if board:
-                from twin.rig.onboard_run import on_board
+                from twin.rig.host.onboard import on_board
 
                 ctrl = on_board(ctrl, plant, spec.chamber, spec.opposite_chamber,
                                 spec.feed_applied_pressure)  # fmt: skip
@@ -231,7 +231,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_perturb_argument(p)
     add_smc_argument(p)
     add_pid_tuned_argument(p)
-    p.add_argument("--rig", metavar="PORT", help="run the same controllers on the rig at PORT")
+    p.add_argument(
+        "--rig", type=port, metavar="PORT", help="run the same controllers on the rig at PORT"
+    )
     from twin.cli.commands import add_on_board_arguments
 
     add_on_board_arguments(p)

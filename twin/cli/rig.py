@@ -14,10 +14,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from twin.cli.args import bounded_int
 from twin.plant import Plant
-from twin.rig import RigError, codec
-from twin.rig.emulator import EmulatorConfig, emulate, resolve_plant_factory
-from twin.rig.regulator import TAU_MAX_US, RegulatorConfig
+from twin.rig import RigError
+from twin.rig.board.emulator import EmulatorConfig, emulate, resolve_plant_factory
+from twin.rig.board.regulator import TAU_MAX_US, RegulatorConfig
+from twin.rig.protocol import codec
 
 
 def _mask(text: str) -> int:
@@ -124,13 +126,13 @@ def add_emulate_arguments(parser: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--watchdog-ms",
-        type=int,
+        type=bounded_int(1, 65535),  # uint16 in the board's CAPS
         default=d.watchdog_ms,
         help="exhaust all this long after the last valid command [ms]",
     )
     g.add_argument(
         "--link-timeout-ms",
-        type=int,
+        type=bounded_int(1, 65535),  # uint16 in the board's CAPS
         default=d.link_timeout_ms,
         help="sensor link declared lost after this long without a sample [ms]",
     )
@@ -254,7 +256,7 @@ def _with_controller_check(cfg: EmulatorConfig) -> EmulatorConfig:
 
     if cfg.caps.protocol_version < 2 or not cfg.caps.capabilities:
         return cfg
-    from twin.rig.onboard import load_library
+    from twin.rig.board.c_controller import load_library
 
     try:
         load_library()
@@ -295,11 +297,11 @@ def open_rig_plant(
     With ``log_dir``, every sample is appended to ``log_dir/rig_stream.csv`` (``timeseries.csv``
     columns) as it is taken and ``log_dir/rig_status.json`` ends as completed, or aborted with the
     reason if ``plant.close()`` runs while an exception propagates (Ctrl-C, lost cable, fault).
-    ``options`` go to :class:`twin.rig.plant.RigPlant` (``max_missing``, ``inflate_time_s``,
+    ``options`` go to :class:`twin.rig.host.plant.RigPlant` (``max_missing``, ``inflate_time_s``,
     ``handshake_timeout_s``, ...). Raises :class:`RigError` (one line naming the port).
     """
-    from twin.rig.plant import RigPlant
-    from twin.rig.session import StreamingCsvLog
+    from twin.rig.host.plant import RigPlant
+    from twin.rig.host.session import StreamingCsvLog
 
     plant = RigPlant(port, **options)
     if log_dir is not None:
