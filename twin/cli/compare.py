@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from twin.cli.args import add_config_arguments, add_output_arguments
+from twin.cli.args import add_config_arguments, add_output_arguments, port
 from twin.cli.config import config_from_args
 from twin.cli.control_args import (
     add_perturb_argument,
@@ -152,7 +152,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         model = ArxModel.load(args.model)
         _, zn = design(nominal, False, True, _progress)
     else:
-        model, zn = design(nominal, True, True, _progress)
+        model, zn = design(nominal, True, True, _progress, variant=args.smc)
     assert zn is not None
     _progress(
         f"ZN on the nominal twin: Ku = {zn['ku_pa_per_rad'] * DEG / 1e3:.3g} kPa/deg,"
@@ -205,7 +205,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             )
         model = None
     else:
-        model, _ = design(nominal, True, False, _progress)
+        model, _ = design(nominal, True, False, _progress, variant=args.smc)
     base = {"m": args.m, "b": args.b, "k_bar": args.k, **smc_variant(args)}
     _progress(f"running {len(values)} deactuations, {args.param} = {args.values}")
     jobs = sweep_jobs(nominal, plant_cfg, args.param, values, model, base)
@@ -231,7 +231,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_perturb_argument(p)
     add_smc_argument(p)
     add_pid_tuned_argument(p)
-    p.add_argument("--rig", metavar="PORT", help="run the same controllers on the rig at PORT")
+    p.add_argument(
+        "--rig", type=port, metavar="PORT", help="run the same controllers on the rig at PORT"
+    )
     from twin.cli.commands import add_on_board_arguments
 
     add_on_board_arguments(p)

@@ -19,7 +19,9 @@ from typing import Any
 import numpy as np
 
 from controllers.arx_model import ArxModel, ArxModelError
+from twin.cli.args import out_dir, port
 from twin.cli.config import add_config_arguments, chamber_index, config_from_args
+from twin.cli.inputs import check_identify
 from twin.cli.runfolder import new_run_dir
 from twin.experiments.identification import play_schedule
 from twin.experiments.runlog import write_json
@@ -329,6 +331,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 def cmd_identify(args: argparse.Namespace) -> int:
     """``twin identify``: the paper's experiment on the twin (or the rig), or a log with --data."""
     cfg = config_from_args(args)
+    check_identify(args, cfg)
     if getattr(args, "dt", None) in (None, 0.02):
         args.dt = cfg.sim.control_period_s
     if args.chamber is None and not args.data:
@@ -401,10 +404,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         conflict_handler="resolve",
     )
     add_config_arguments(p)
-    p.add_argument("--rig", metavar="PORT", help="play the experiment on the serial rig at PORT")
+    p.add_argument(
+        "--rig", type=port, metavar="PORT", help="play the experiment on the serial rig at PORT"
+    )
     p.add_argument("--no-rrd", action="store_true", help="do not write the Rerun recording")
     p.add_argument(
-        "--out", metavar="DIR", default=None, help="run folder (default: runs/identify-<UTC time>)"
+        "--out",
+        type=out_dir,
+        metavar="DIR",
+        default=None,
+        help="run folder (default: runs/identify-<UTC time>)",
     )
     p.add_argument(
         "--chamber",
