@@ -212,6 +212,8 @@ def write_controller(folder: Path, kind: str, ctrl: Any, design: ControllerDesig
         info["params"] = dataclasses.asdict(params)
     if design.tuning is not None:
         info["ziegler_nichols"] = design.zn_summary()
+    if hasattr(ctrl, "margins"):  # the tracking SMC: margins and the reachable best
+        info["design_report"] = design.tracking_report(ctrl)
     model = getattr(ctrl, "model", None)
     if kind == "smc" and model is not None:
         model.save(folder / "smc_model.json")

@@ -23,6 +23,10 @@ PID_GAIN_KEYS = ("k1", "k2", "gain_pa_per_rad_s")
 # (controllers.smc_tracking, docs/control.md); "robust" and "paper" stay selectable.
 DEFAULT_SMC_VARIANT = "tracking"
 SMC_VARIANTS = ("tracking", "robust", "paper")
+# the robust region of the tracking SMC's feedback, on the identified model with the sensor's
+# delay: a design outside it is warned about in one line (docs/control.md, "Margins")
+MIN_GAIN_MARGIN = 2.0
+MIN_PHASE_MARGIN_DEG = 30.0
 
 
 def is_command_model(model: ArxModel | None) -> bool:
@@ -86,6 +90,47 @@ class ControllerDesign:
             self.command_model = identify_command_model(self.cfg)
         return self.command_model
 
+    def tracking_report(self, ctrl: Any) -> dict[str, float]:
+        """Margins of a tracking SMC's feedback on its model (``TrackingSmc.margins``) and the
+        best eq. 7 RMS [deg] any command within its range reaches on the model from the
+        deactuation's hold (``twin.experiments.reachable``)."""
+        from controllers.impedance import ImpedanceSpec
+        from twin.experiments.reachable import best_tracking_rms_deg
+
+        mg = ctrl.margins()
+        model, d = ctrl.model, ctrl.impedance
+        u0 = self.cfg.experiment.actuation_pressure_pa
+        theta0 = u0 * float(sum(model.B)) / (1.0 - float(sum(model.A)))
+        T = d.dt  # back from (c1, c2, c3) to (m, b, k_bar) with m = c1 T^2
+        m = d.c1 * T * T
+        b = -(d.c2 + 2.0 * d.c1) * T
+        k_bar = d.c1 + d.c2 + d.c3
+        spec = ImpedanceSpec(m=m, b=max(b, 0.0), k_bar=max(k_bar, 0.0))
+        best = best_tracking_rms_deg(model, spec, theta0, u0, ctrl.params.p_max_pa)
+        return {**mg, "best_tracking_rms_deg": best}
+
+    def tracking_warnings(self, ctrl: Any) -> list[str]:
+        """One line per way the tracking SMC's design is outside its robust region or its
+        target outside the reachable set (empty when inside both)."""
+        from twin.experiments.reachable import REACHABLE_RMS_DEG
+
+        rep = self.tracking_report(ctrl)
+        out = []
+        if rep["gain_margin"] < MIN_GAIN_MARGIN or rep["phase_margin_deg"] < MIN_PHASE_MARGIN_DEG:
+            out.append(
+                f"warning: tracking SMC feedback margins {rep['gain_margin']:.2f} /"
+                f" {rep['phase_margin_deg']:.0f} deg on the model (sensor delay"
+                f" {rep['delay_periods']} periods); robust region: gain margin >="
+                f" {MIN_GAIN_MARGIN:g} and phase margin >= {MIN_PHASE_MARGIN_DEG:g} deg"
+            )
+        if rep["best_tracking_rms_deg"] > REACHABLE_RMS_DEG:
+            out.append(
+                f"warning: target impedance not reachable: the best any command within the"
+                f" supply gives on the model is {rep['best_tracking_rms_deg']:.2f} deg RMS"
+                f" (allowed: <= {REACHABLE_RMS_DEG:g}; docs/img/reachable.png)"
+            )
+        return out
+
     def ziegler_nichols(self) -> tuple[UltimateGain, ZnGains]:
         """(Ku [Pa/rad] and Tu [s], classic ZN gains) of the P-loop experiment on this twin."""
         if self.tuning is None:
@@ -125,6 +170,11 @@ class ControllerDesign:
                 p.setdefault("sensor_noise_std_rad", sensor.noise_std_rad)
             else:
                 model = self.pressure_model()
+        if name == "smc" and p["variant"] == "tracking":
+            ctrl = build_controller(name, dt=cfg.sim.control_period_s, model=model, **p)
+            for warning in self.tracking_warnings(ctrl):
+                self._say(warning)
+            return ctrl
         if name == "pid" and not set(PID_GAIN_KEYS) <= set(p):
             if self.tuning is None:
                 self._say("PID gains not all given: Ziegler-Nichols tuning on the twin")
