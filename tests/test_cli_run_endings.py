@@ -66,12 +66,16 @@ def test_a_failed_write_is_a_failed_run(tmp_path: Path) -> None:
     assert not (tmp_path / "run" / "run.rrd").exists()  # no truncated recording left
 
 
-@pytest.mark.parametrize("delay_s", [0.3, 0.8, 1.5, 3.0, 5.0])
+@pytest.mark.parametrize("delay_s", [0.0, 0.01, 0.1, 0.3, 0.8, 1.5, 3.0, 5.0])
 def test_sigint_at_any_moment_of_start_up_is_one_line(tmp_path: Path, delay_s: float) -> None:
+    # counted from twin's first line (its SIGTERM handler appears in /proc): before it, the
+    # interpreter's own start (site, the venv's path hooks; ~50 ms idle, seconds under load)
+    # ends on a signal in Python's own words
     p = subprocess.Popen(
         _twin("simulate", "--out", "run", "--no-rrd"),
         cwd=tmp_path, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
+    _wait_until_catching(p.pid, signal.SIGTERM)
     time.sleep(delay_s)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=120)
@@ -83,6 +87,23 @@ def test_sigint_at_any_moment_of_start_up_is_one_line(tmp_path: Path, delay_s: f
     status = tmp_path / "run" / "status.json"
     if status.exists():
         assert json.loads(status.read_text())["status"] == "interrupted"
+
+
+def _wait_until_catching(pid: int, sig: int, timeout_s: float = 60.0) -> None:
+    """Until process ``pid`` has a handler for ``sig`` (SigCgt in /proc/PID/status)."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        try:
+            status = Path(f"/proc/{pid}/status").read_text()
+        except OSError:
+            return  # ended
+        caught = int(
+            next(ln for ln in status.splitlines() if ln.startswith("SigCgt:")).split()[1], 16
+        )
+        if caught >> (sig - 1) & 1:
+            return
+        time.sleep(0.002)
+    pytest.fail(f"process {pid} never caught signal {sig}")
 
 
 def _wait_for_workers(p: subprocess.Popen, n: int, timeout_s: float = 240.0) -> set[int]:

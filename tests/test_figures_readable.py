@@ -77,7 +77,7 @@ def test_design_message_says_which_twin(monkeypatch) -> None:
 
     cfg = preset("paper")
     other = replace(cfg, body=replace(cfg.body, youngs_modulus_pa=80e3))  # as --config gives
-    monkeypatch.setattr(jobs, "_identify", lambda c: None)  # the message, not the design
+    monkeypatch.setattr(jobs, "_identify", lambda *a: None)  # the message, not the design
     said: list[str] = []
     jobs.design(cfg, True, False, said.append, workers=1)
     jobs.design(other, True, False, said.append, workers=1)

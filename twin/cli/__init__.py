@@ -9,6 +9,11 @@ May import: everything (``twin.physics``, ``twin.experiments``, ``twin.figures``
 ``twin.ident``, ``twin.rig``, ``controllers``). Nothing outside ``twin.cli`` imports it.
 """
 
+from twin.cli import signals as _signals
+
+if _signals.running_as_program():  # before the heavy imports: a Ctrl-C there ends cleanly
+    _signals.install(defer=True)
+
 from twin.cli.main import UserError, build_parser, main
 
 __all__ = ["UserError", "build_parser", "main"]

@@ -9,14 +9,11 @@ traceback; a run folder the command made is removed if it holds nothing, else ma
 from __future__ import annotations
 
 import argparse
-import os
-import signal
 import sys
-import threading
 from collections.abc import Callable, Sequence
-from typing import Any
 
 from twin import __version__
+from twin.cli import signals
 from twin.cli.errors import UserError
 
 Handler = Callable[[argparse.Namespace], int]
@@ -121,35 +118,6 @@ def _document_defaults(p: argparse.ArgumentParser) -> None:
         a.help += " (default: %(default)s)"
 
 
-class Interrupted(KeyboardInterrupt):
-    """SIGINT or SIGTERM in the main process: unwinds like Ctrl-C, with the signal's name."""
-
-    def __init__(self, reason: str) -> None:
-        super().__init__(reason)
-        self.reason = reason
-
-
-_MAIN_PID = os.getpid()
-
-
-def _on_signal(signum: int, frame: object) -> None:
-    if os.getpid() != _MAIN_PID:  # a forked worker: die of the signal, quietly
-        signal.signal(signum, signal.SIG_DFL)
-        os.kill(os.getpid(), signum)
-        return
-    name = signal.Signals(signum).name
-    raise Interrupted(f"{name} (Ctrl-C)" if signum == signal.SIGINT else name)  # reason
-
-
-def _install_signal_handlers() -> dict[int, Any]:
-    """Our handlers for SIGINT and SIGTERM (main thread only); returns the previous ones."""
-    global _MAIN_PID
-    if threading.current_thread() is not threading.main_thread():
-        return {}
-    _MAIN_PID = os.getpid()
-    return {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
-
-
 def _end_workers() -> None:
     """Terminate the worker processes a command started (pools of calibrate, robustness...)."""
     import multiprocessing
@@ -167,22 +135,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     """The ``twin`` command (exit code). Ctrl-C or SIGTERM at any moment, start-up included,
     ends in one line and exit code 130 (143 for SIGTERM), workers ended, the run folder marked
     ``interrupted``."""
-    old = _install_signal_handlers()
+    old = signals.install(defer=True)  # start-up: a signal is held until arm()
     command = "twin"
     try:
-        # the imports of start-up run with the signals held: one raised inside the import
-        # machinery (a module lock's callback) is swallowed, "Exception ignored", and the
-        # command would go on; held, it lands right after, where it unwinds cleanly
-        _hold_signals(True)
+        parser = build_parser()
         try:
-            parser = build_parser()
-            try:
-                args = parser.parse_args(argv)
-            except SystemExit as exc:  # --help, --version, or a one-line argument error
-                return int(exc.code or 0) if not isinstance(exc.code, str) else 2
-        finally:
-            _hold_signals(False)
+            args = parser.parse_args(argv)
+        except SystemExit as exc:  # --help, --version, or a one-line argument error
+            return int(exc.code or 0) if not isinstance(exc.code, str) else 2
         command = f"twin {args.command}" if getattr(args, "command", None) else "twin"
+        signals.arm()
         return _run(parser, args)
     except KeyboardInterrupt as exc:
         reason = getattr(exc, "reason", "SIGINT (Ctrl-C)")
@@ -191,10 +153,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{command}: interrupted by {reason}", file=sys.stderr)
         return 143 if reason.startswith("SIGTERM") else 130
     finally:
-        for sig, handler in old.items():
-            # the command is over: in-process (argv given) the caller's handlers come back; as
-            # the `twin` program a late signal during the interpreter's exit is ignored
-            signal.signal(sig, handler if argv is not None else signal.SIG_IGN)
+        # in-process (argv given) the caller's handlers come back; as the `twin` program a late
+        # signal during the interpreter's exit is ignored (the command is over)
+        signals.restore(old, ignore=argv is None)
 
 
 def _interrupt_in_chain(exc: BaseException) -> KeyboardInterrupt | None:
@@ -207,12 +168,6 @@ def _interrupt_in_chain(exc: BaseException) -> KeyboardInterrupt | None:
         cur = cur.__cause__ or cur.__context__
         seen += 1
     return None
-
-
-def _hold_signals(hold: bool) -> None:
-    if threading.current_thread() is threading.main_thread():
-        how = signal.SIG_BLOCK if hold else signal.SIG_UNBLOCK
-        signal.pthread_sigmask(how, {signal.SIGINT, signal.SIGTERM})
 
 
 def _finish_interrupted(reason: str) -> None:
@@ -249,7 +204,7 @@ def _run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     except errors as exc:
         if type(exc).__name__ == "SessionAborted":  # the rig session's SIGTERM
             msg = "interrupted"
-            raise Interrupted("SIGTERM") from None
+            raise signals.Interrupted("SIGTERM") from None
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     except OSError as exc:  # a directory as a file, a read-only --out, a full disk, ...
         msg = os_error_message(exc)
