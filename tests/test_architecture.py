@@ -261,3 +261,60 @@ def test_capabilities_are_declared_and_match_what_the_code_does():
     for cls in (OpenLoop, PidController, SmcController):
         takes = "u_applied_prev" in inspect.signature(cls.step).parameters
         assert vars(cls)["takes_applied_input"] is takes, cls.__name__
+
+
+# The objects whose capabilities are declared (twin.plant.Plant, OnBoardPlant, a controller's
+# takes_applied_input, ...) by the names the code gives them; a getattr/hasattr with a fixed
+# attribute name on one of them guesses what the type should say.
+DECLARED_NAMES = frozenset(
+    {"plant", "_plant", "ctrl", "controller", "inner", "board", "driver", "_link", "record",
+     "run", "log"}
+)  # fmt: skip
+
+
+def capability_sniffs(source: str) -> list[str]:
+    """``getattr(x, "name", ...)`` / ``hasattr(x, "name")`` on a plant, controller, driver, log
+    or record (by its name, or ``self`` inside a ``...Plant`` / ``...Controller`` class), as
+    ``line: call`` texts. A computed attribute name (a loop over dataclass fields, a wrapper's
+    ``__getattr__`` forwarding) is not a guess and is not reported."""
+    tree = ast.parse(source)
+    owner: dict[int, str] = {}
+    for cls in (n for n in ast.walk(tree) if isinstance(n, ast.ClassDef)):
+        for n in ast.walk(cls):
+            owner[id(n)] = cls.name
+    found = []
+    for node in ast.walk(tree):
+        if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
+                and node.func.id in ("getattr", "hasattr") and len(node.args) >= 2):  # fmt: skip
+            continue
+        if not (isinstance(node.args[1], ast.Constant) and isinstance(node.args[1].value, str)):
+            continue
+        target = node.args[0]
+        name = target.id if isinstance(target, ast.Name) else getattr(target, "attr", None)
+        in_class = owner.get(id(node), "")
+        if name in DECLARED_NAMES or (
+            name == "self" and in_class.endswith(("Plant", "Controller"))
+        ):
+            found.append(f"{node.lineno}: {ast.unparse(node)}")
+    return found
+
+
+def test_the_sniffing_rule_sees_a_sniff():
+    # the rule itself must be able to fail
+    src = (
+        "def f(plant, ctrl, cfg, name):\n"
+        "    a = getattr(plant, 'log', None)\n"
+        "    b = hasattr(ctrl, 'close')\n"
+        "    c = getattr(self.driver, '_link', None)\n"
+        "    d = getattr(cfg, name)\n"  # computed: not a guess
+        "class TwinPlant:\n"
+        "    def g(self):\n"
+        "        return getattr(self, '_warn0', None)\n"
+    )
+    assert [s.split(":")[0] for s in capability_sniffs(src)] == ["2", "3", "4", "8"]
+
+
+@pytest.mark.parametrize("module", sorted(modules()))
+def test_capabilities_are_declared_not_sniffed(module):
+    found = capability_sniffs(modules()[module].read_text(encoding="utf-8"))
+    assert found == [], f"{module}: declare it on the type instead: {found}"

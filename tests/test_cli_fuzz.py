@@ -3,27 +3,40 @@
 The options come from the argparse parser itself (every subcommand, every option string), so a new
 command or flag is fuzzed without editing this file. Values are random and hostile: non-numbers,
 NaN, infinities, huge and negative numbers, a directory, a binary file, missing files, empty text.
-Each call runs in-process with a time budget: a call still working after it was accepted (valid
-input, a real run) is stopped by the budget and counts as accepted.
+
+Nothing is written outside the test's tmp folder: the calls run with it as the working directory
+and every option that names something to write (``--out``, ``--export``, ...) gets a hostile name
+inside it. Each call runs in-process with a time budget: a call still working after it was
+accepted (valid input, a real run) is stopped and rejected (Hypothesis discards the example: it
+is neither a pass nor checked); if every example of a command ran out of budget, the test is
+skipped, saying so. The budget's alarm never fires inside an import (a half-imported module
+would break later tests): every module the commands import is imported before the first call,
+and an alarm that still lands inside an import is postponed until it has finished.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import pkgutil
 import signal
 import tempfile
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, given, reject, settings
 from hypothesis import strategies as st
 
+import twin
 from twin.cli.main import build_parser, main
 
 BUDGET_S = 2.0
 SKIP = {"-h", "--help", "--help-config", "--version"}
 # options that would open a window, a port or run forever whatever their value
 FIXED = {"emulate": ["--duration-s", "0.3"]}
+# options that name a file or folder to write: their values are names inside tmp_path
+WRITES = {"--out", "--write-asset", "--export", "--write", "--event-log"}
+POSTPONE_S = 0.05  # an alarm inside an import is re-armed this much later
 
 
 class _Budget(BaseException):
@@ -85,23 +98,62 @@ def _hostile(tmp: Path) -> st.SearchStrategy[str]:
     )
 
 
+def _in_import(frame) -> bool:
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
+
+
 def _alarm(signum, frame):  # pragma: no cover - timing dependent
+    if _in_import(frame):
+        signal.setitimer(signal.ITIMER_REAL, POSTPONE_S)
+        return
     raise _Budget
+
+
+def _write_target(tmp: Path) -> st.SearchStrategy[str]:
+    """Hostile names for something to write, all inside ``tmp``."""
+    binary = tmp / "binary.csv"
+    names = st.text(max_size=12).map(lambda s: s.replace("/", "_").replace("\x00", "_"))
+    return st.one_of(
+        st.sampled_from([str(tmp), str(binary), str(tmp / "none" / "deeper"), str(tmp / "-1")]),
+        names.map(lambda s: str(tmp / "w" / s)),
+    )
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _everything_imported() -> None:
+    """Every twin module (and what it imports at the top) imported before any alarm is armed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    for info in pkgutil.walk_packages(twin.__path__, "twin."):
+        if not info.name.endswith("__main__"):  # that one would run the command line
+            importlib.import_module(info.name)
 
 
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 @pytest.mark.parametrize("command", sorted(COMMANDS))
-def test_fuzz_every_option(command, tmp_path, capsys):
+def test_fuzz_every_option(command, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # a relative path a command writes lands in tmp_path
     parser = COMMANDS[command]
     options = _options(parser)
     positional = [a for a in parser._actions if not a.option_strings and a.dest != "help"]
     values = _hostile(tmp_path)
+    targets = _write_target(tmp_path)
+    checked, expired = [], []
 
     @settings(
         max_examples=25,
         deadline=None,
         derandomize=True,
-        suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+        suppress_health_check=[
+            HealthCheck.function_scoped_fixture,
+            HealthCheck.too_slow,
+            HealthCheck.filter_too_much,  # budget rejections; all of them: skipped below
+        ],
     )
     @given(
         picks=st.lists(st.sampled_from(options), min_size=1, max_size=3),
@@ -116,7 +168,7 @@ def test_fuzz_every_option(command, tmp_path, capsys):
             if action.nargs == 0:
                 continue
             n = 2 if action.nargs in ("+", "*") else 1
-            argv += [data.draw(values) for _ in range(n)]
+            argv += [data.draw(targets if flag in WRITES else values) for _ in range(n)]
         out = tempfile.mkdtemp(dir=tmp_path)
         if any(o == "--out" for o, _ in options) and "--out" not in argv:
             argv += ["--out", out]
@@ -126,10 +178,14 @@ def test_fuzz_every_option(command, tmp_path, capsys):
         try:
             rc = main(argv)
         except _Budget:
-            rc = 0
+            rc = None
         finally:
             signal.setitimer(signal.ITIMER_REAL, 0)
         err = capsys.readouterr().err
+        if rc is None:  # accepted and still working: not checked, not a pass
+            expired.append(argv)
+            reject()
+        checked.append(argv)
         assert "Traceback" not in err, (argv, err)
         assert rc in (0, 1, 2), (argv, rc, err)  # 1: identify fitted an unstable model
         if rc == 2:
@@ -137,3 +193,5 @@ def test_fuzz_every_option(command, tmp_path, capsys):
             assert len(lines) == 1, (argv, err)
 
     run()
+    if not checked:
+        pytest.skip(f"{command}: all {len(expired)} cases ran out of the {BUDGET_S} s budget")

@@ -30,13 +30,10 @@ from machine_load import machine_load
 HOST = textwrap.dedent(
     """
     import sys
-    from twin.plant import Command
-    from twin.rig.host.plant import RigPlant
-    from twin.rig.host.session import run_rig_session
-    plant = RigPlant(sys.argv[1])
-    def controller(k, m):
-        return Command.valves([1, 3, 3, 3, 3, 3] if k % 50 < 25 else [3, 3, 3, 3, 3, 3])
-    run_rig_session(plant, sys.argv[2], controller, int(sys.argv[3]))
+    from test_rig_support import run_valve_schedule
+    def valves(k):
+        return [1, 3, 3, 3, 3, 3] if k % 50 < 25 else [3, 3, 3, 3, 3, 3]
+    run_valve_schedule(sys.argv[1], sys.argv[2], valves, int(sys.argv[3]))
     """
 )
 

@@ -29,7 +29,6 @@ from twin.experiments.episode import DeactuationSpec, run_deactuation
 from twin.physics.config import TwinConfig
 from twin.plant import PlantError
 from twin.rig import RigError
-from twin.rig.host.onboard import on_board
 from twin.rig.host.plant import RigPlant
 
 RTOL = 1e-5  # of the command range u_hi - u_lo
@@ -129,6 +128,55 @@ def test_on_board_smc_and_pid_commands_match_python(tmp_path: Path, model_file: 
     assert '"exhaust_all": "confirmed"' in status and '"disarm": "confirmed"' in status
 
 
+def test_on_board_with_a_terminal_as_stderr(tmp_path: Path) -> None:
+    """With stderr a terminal the progress bar wraps the plant; ``--on-board`` still runs on
+    the board (it once exited 2, "--on-board: allowed only with --rig PORT", because the bar's
+    wrapper hid the rig plant the on-board code looked for). stderr here is a real pty."""
+    import fcntl
+    import os
+    import pty
+    import termios
+    import threading
+
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))  # a terminal's size
+    chunks: list[bytes] = []
+
+    def drain() -> None:  # the child must never block on a full pty
+        while True:
+            try:
+                data = os.read(master, 4096)
+            except OSError:  # EIO: every writer closed its end
+                return
+            if not data:
+                return
+            chunks.append(data)
+
+    reader = threading.Thread(target=drain, daemon=True)
+    with Emulator("--pressure-sensors", "all") as emu:
+        try:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "twin.cli", "simulate", "--rig", emu.path, "--on-board",
+                 "--controller", "pid", "--k1", "3", "--k2", "4", "--pid-gain", "0.05",
+                 "--no-rrd", "--out", "tty"],
+                stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=slave, cwd=tmp_path,
+                env=env(),
+            )  # fmt: skip
+            os.close(slave)
+            reader.start()
+            proc.communicate(timeout=180)
+            reader.join(timeout=10)
+        finally:
+            os.close(master)
+    err = b"".join(chunks).decode(errors="replace")
+    assert proc.returncode == 0, err
+    assert "simulate pid" in err and "period" in err  # the bar was drawn: stderr is a terminal
+    release, rs = rows(tmp_path / "tty")
+    steps = [r["board_steps"] for r in rs[release + 1 :] if not math.isnan(r["board_steps"])]
+    assert len(steps) >= 50 and steps == sorted(steps)  # the board ran the controller
+    assert (tmp_path / "tty" / "board_status.csv").is_file()
+
+
 @pytest.mark.parametrize(
     ("emu_args", "argv", "why"),
     [
@@ -147,19 +195,20 @@ def test_on_board_refusals_are_one_line(tmp_path: Path, emu_args, argv, why) -> 
 
 
 class Stalling:
-    """A PID whose host loop stalls for ``stall_s`` at step ``at`` (no CTRL_REF meanwhile)."""
+    """The board's controller, its host loop stalling for ``stall_s`` at period ``at`` (no
+    CTRL_REF meanwhile)."""
 
     def __init__(self, inner, at: int, stall_s: float) -> None:
         self.inner, self.at, self.stall_s, self.k = inner, at, stall_s, 0
+        self.dt = inner.dt
+        self.start, self.signals = inner.start, inner.signals
+        self.send_reference, self.stop = inner.send_reference, inner.stop
 
-    def __getattr__(self, name: str):
-        return getattr(self.inner, name)
-
-    def step(self, *a, **kw):
+    def command(self, m):
         self.k += 1
         if self.k == self.at:
             time.sleep(self.stall_s)
-        return self.inner.step(*a, **kw)
+        return self.inner.command(m)
 
 
 def robust_smc(reference_model: bool = True) -> object:
@@ -181,11 +230,10 @@ def run_on_board(emu: Emulator, stall: tuple[int, float] | None = None, ctrl=Non
     plant = RigPlant(emu.path, max_missing=100)
     spec = DeactuationSpec(chamber=0, actuation_pressure_pa=30e3, settle_s=0.3, duration_s=6.0)
     try:
-        board = ctrl = on_board(pid, plant, 0, True)
-        if stall is not None:
-            ctrl = Stalling(ctrl, *stall)
+        board = plant.controller_on_board(pid, 0, opposite=True)
+        played = board if stall is None else Stalling(board, *stall)
         with pytest.raises((PlantError, RigError)) as ei:
-            run_deactuation(plant, ctrl, spec)
+            run_deactuation(plant, pid, spec, board=played)
         assert board.steps >= 15  # it ended while the board ran the controller
         s = plant.driver.latest()
         assert s is not None and s.valves == (3,) * 6  # the board exhausted all valves
@@ -217,14 +265,14 @@ def test_board_without_the_options_capability_gets_the_legacy_image() -> None:
             assert plant.info.capabilities & codec.CAP_SMC_OPTIONS  # the current firmware
             plant.info = dataclasses.replace(plant.info, capabilities=codec.CAP_SMC | codec.CAP_PID)
             with pytest.raises(RigError, match=r"firmware 0\.2") as ei:
-                on_board(robust_smc(), plant, 0, True)
+                plant.controller_on_board(robust_smc(), 0, opposite=True)
             assert "\n" not in str(ei.value)
             steps_only = robust_smc(reference_model=False)
-            board = on_board(steps_only, plant, 0, True)
+            board = plant.controller_on_board(steps_only, 0, opposite=True)
             assert len(board.image) == 132 and board.image == smc_image(steps_only)[:132]
             spec = DeactuationSpec(chamber=0, actuation_pressure_pa=20e3, settle_s=0.3,
                                    duration_s=1.0)  # fmt: skip
-            run_deactuation(plant, board, spec)
+            run_deactuation(plant, steps_only, spec, board=board)
             assert board.steps >= 30 and board.missing_status <= 5
         finally:
             plant.close()

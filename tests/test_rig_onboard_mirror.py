@@ -21,6 +21,7 @@ from pathlib import Path
 import pytest
 
 from twin.rig.board.core import RigCore, format_sensor_line
+from twin.rig.board.onboard import OnBoard
 from twin.rig.protocol import codec
 from twin.rig.protocol.image import controller_image
 
@@ -51,7 +52,7 @@ class Pair:
                                     text=True)  # fmt: skip
         assert self._cpp(f"cfg {fitted} 7000 6000 {T0}") == "ok"
         self.out = bytearray()
-        self.py = RigCore(codec.caps_v2(pressure_fitted=fitted), T0, self.out.extend)
+        self.py = RigCore(codec.caps_v2(pressure_fitted=fitted), T0, self.out.extend, v2=OnBoard)
         self.seq = 0
         self.events = 0
 

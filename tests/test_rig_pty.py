@@ -16,14 +16,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import serial
-from test_rig_support import ROOT, Emulator, env, wait_for
+from test_rig_support import ROOT, Emulator, env, run_valve_schedule, wait_for
 
 from twin.experiments.runlog import PRESSURE_COLUMNS, SCALAR_COLUMNS, VALVE_COLUMNS, RunRecord
 from twin.plant import Command, InitialState, Measurement, PlantError
 from twin.rig import RigError
 from twin.rig.host.driver import RigDriver, connect
 from twin.rig.host.plant import RigPlant
-from twin.rig.host.session import StreamingCsvLog, run_rig_session
+from twin.rig.host.session import StreamingCsvLog
 from twin.rig.host.transport import describe_open_error
 from twin.rig.protocol import codec
 
@@ -265,17 +265,16 @@ def _csv_rows(path: Path) -> list[str]:
 def test_disconnect_mid_run_names_port_and_keeps_log(tmp_path: Path) -> None:
     emu = Emulator()
     try:
-        plant = RigPlant(emu.path)
         killed = []
 
-        def controller(k: int, m):
+        def valves(k: int) -> list[int]:
             if k == 60:
                 emu.kill()
                 killed.append(k)
-            return Command.valves([2] * 6)
+            return [2] * 6
 
         with pytest.raises(PlantError) as ei:
-            run_rig_session(plant, tmp_path / "run", controller, 500)
+            run_valve_schedule(emu.path, tmp_path / "run", valves, 500)
         assert killed and emu.path in str(ei.value) and "\n" not in str(ei.value)
         status = json.loads((tmp_path / "run" / "status.json").read_text())
         rows = _csv_rows(tmp_path / "run" / "timeseries.csv")
@@ -292,15 +291,12 @@ HOST_SCRIPT = textwrap.dedent(
     # SIGINT may be inherited as ignored (a job started in the background, some CI runners):
     # then Python installs no KeyboardInterrupt handler and the signal would do nothing
     signal.signal(signal.SIGINT, signal.default_int_handler)
-    from twin.plant import Command
-    from twin.rig.host.plant import RigPlant
-    from twin.rig.host.session import run_rig_session
-    plant = RigPlant(sys.argv[1])
-    def controller(k, m):
+    from test_rig_support import run_valve_schedule
+    def valves(k):
         if k == 5:
             print("running", flush=True)
-        return Command.valves([1, 3, 3, 3, 3, 3] if k < 25 else [2, 3, 3, 3, 3, 3])
-    run_rig_session(plant, sys.argv[2], controller, 100000)
+        return [1, 3, 3, 3, 3, 3] if k < 25 else [2, 3, 3, 3, 3, 3]
+    run_valve_schedule(sys.argv[1], sys.argv[2], valves, 100000)
     """
 )
 

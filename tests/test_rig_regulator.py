@@ -34,11 +34,11 @@ class BandCore(RigCore):
     """The band regulator the board had before (inflate below sp - band, exhaust above sp +
     band, hold inside), re-stated here as the control case."""
 
-    def _regulate(self, now: int) -> None:
+    def regulate(self, now: int) -> None:
         band = self.cfg.pressure_band_dapa
         for i in range(6):
             sp, p = self.setpoints[i], self.pressures[i]
-            if not self._has_sensor(i) or sp <= 0:
+            if not self.has_sensor(i) or sp <= 0:
                 self.valves[i] = EXHAUST
             else:
                 self.valves[i] = INFLATE if p < sp - band else EXHAUST if p > sp + band else HOLD

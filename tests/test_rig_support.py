@@ -166,3 +166,19 @@ def wait_for(pred, timeout_s: float, step_s: float = 0.005):
             return v
         time.sleep(step_s)
     return pred()
+
+
+def run_valve_schedule(port: str, run_dir: str | Path, valves, n: int, **plant_options) -> None:
+    """``n`` periods of the valve commands ``valves(k)`` on the rig at ``port``, in the one
+    episode loop inside a rig session: streamed to ``run_dir/timeseries.csv`` as it goes, and
+    ended with all valves exhausted and the log marked whatever happens (the error re-raised)."""
+    from twin.experiments.episode import Commands, run_episode
+    from twin.rig.host.plant import RigPlant
+    from twin.rig.host.session import StreamingCsvLog, rig_session
+
+    plant = RigPlant(port, **plant_options)
+    plant.log = StreamingCsvLog(run_dir, dt_s=plant.control_period_s, chamber=0)
+    with rig_session(plant):
+        run_episode(
+            plant, InitialState(), [Commands(n, 0, lambda k: (Command.valves(valves(k)), 0.0))]
+        )

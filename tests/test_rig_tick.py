@@ -1,20 +1,22 @@
 """The host loop's slot policy on a virtual clock: a late period acts at once, skips only the
-whole periods it missed, and the next deadline is one period after it (no wait, no burst)."""
+whole periods it missed, and the next deadline is one period after it (no wait, no burst); the
+telemetry lock moves the grid toward half a period after a frame by ``PLL_GAIN`` of the error."""
 
 from __future__ import annotations
 
 import pytest
 
-import twin.rig.host.plant as rig_plant
-from twin.rig.host.plant import RigPlant
+from twin.rig.host.clock import PLL_GAIN, DeadlineClock
+
+TS = 0.02
 
 
-class Clock:
+class VirtualTime:
     def __init__(self) -> None:
         self.t = 100.0
         self.slept = 0.0
 
-    def perf_counter(self) -> float:
+    def now(self) -> float:
         self.t += 1e-7  # a busy-wait must see time advance
         return self.t
 
@@ -23,38 +25,52 @@ class Clock:
         self.t += s
 
 
-def _loop(monkeypatch: pytest.MonkeyPatch) -> tuple[RigPlant, Clock]:
-    clock = Clock()
-    monkeypatch.setattr(rig_plant.time, "perf_counter", clock.perf_counter)
-    monkeypatch.setattr(rig_plant.time, "sleep", clock.sleep)
-    plant = RigPlant.__new__(RigPlant)  # the slot logic alone, no port
-    plant.control_period_s = 0.02
-    plant._t0, plant._k, plant._lateness = clock.t, 0, []
-    plant.overruns = plant.skipped_slots = 0
-    return plant, clock
+def _clock() -> tuple[DeadlineClock, VirtualTime]:
+    vt = VirtualTime()
+    clock = DeadlineClock(TS, now=vt.now, sleep=vt.sleep)
+    clock.anchor(vt.t + 0.5 * TS)  # the first deadline one period from now
+    return clock, vt
 
 
-def test_on_time_periods_wait_for_their_slot(monkeypatch: pytest.MonkeyPatch) -> None:
-    plant, clock = _loop(monkeypatch)
-    t0 = clock.t
+def test_on_time_periods_wait_for_their_slot() -> None:
+    clock, vt = _clock()
+    t0 = vt.t
     for k in range(1, 4):
-        plant._tick()
-        assert clock.t == pytest.approx(t0 + 0.02 * k, abs=1e-5)
-    assert plant.overruns == plant.skipped_slots == 0
+        clock.wait()
+        assert vt.t == pytest.approx(t0 + TS * k, abs=1e-5)
+    assert clock.overruns == clock.skipped_slots == 0
+    assert len(clock.lateness) == 3 and max(clock.lateness) < 1e-5
 
 
-def test_a_late_period_acts_at_once_and_reanchors(monkeypatch: pytest.MonkeyPatch) -> None:
-    plant, clock = _loop(monkeypatch)
-    plant._tick()  # slot 1 on time
-    sent = clock.t
-    clock.t += 0.02 + 0.061  # the work of the next period overran its slot by 61 ms
-    slept = clock.slept
-    plant._tick()
-    assert clock.slept == slept  # no wait: the command goes out now
-    gap = clock.t - sent
+def test_a_late_period_acts_at_once_and_reanchors() -> None:
+    clock, vt = _clock()
+    clock.wait()  # slot 1 on time
+    sent = vt.t
+    vt.t += TS + 0.061  # the work of the next period overran its slot by 61 ms
+    slept = vt.slept
+    clock.wait()
+    assert vt.slept == slept  # no wait: the command goes out now
+    gap = vt.t - sent
     assert gap == pytest.approx(0.081, abs=1e-5)  # the hiccup only (was 0.100: the next slot)
-    assert plant.overruns == 1 and plant.skipped_slots == 3  # 61 ms = 3 whole periods
-    assert plant._lateness[-1] == pytest.approx(0.001, abs=1e-5)
-    late = clock.t
-    plant._tick()  # the next deadline is one period after the late one
-    assert clock.t == pytest.approx(late + 0.02, abs=1e-5)
+    assert clock.overruns == 1 and clock.skipped_slots == 3  # 61 ms = 3 whole periods
+    assert clock.lateness[-1] == pytest.approx(0.001, abs=1e-5)
+    late = vt.t
+    clock.wait()  # the next deadline is one period after the late one
+    assert vt.t == pytest.approx(late + TS, abs=1e-5)
+
+
+def test_the_telemetry_lock_removes_a_fraction_of_the_phase_error() -> None:
+    clock, _ = _clock()
+    clock.wait()
+    deadline = clock.t0 + clock.k * TS
+    # a frame 0.3 periods before the deadline (wanted: 0.5): the grid should be 0.2 periods
+    # later; it moves by PLL_GAIN of that
+    t0 = clock.t0
+    clock.lock_to(deadline - 0.3 * TS)
+    assert clock.t0 - t0 == pytest.approx(PLL_GAIN * 0.2 * TS, rel=1e-9)
+    # a frame 0.2 periods after the deadline: the nearest grid half a period after it is
+    # 0.3 periods earlier than now (not 0.7 later); the grid moves by PLL_GAIN of that
+    t0 = clock.t0
+    deadline = clock.t0 + clock.k * TS
+    clock.lock_to(deadline + 0.2 * TS)
+    assert clock.t0 - t0 == pytest.approx(-PLL_GAIN * 0.3 * TS, rel=1e-9)

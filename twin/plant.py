@@ -154,3 +154,51 @@ class Plant(Protocol):
     def close(self) -> None:
         """Leave the plant safe (all valves exhausted) and release resources."""
         ...
+
+
+@runtime_checkable
+class BoardController(Protocol):
+    """A controller that runs on the plant's own board for one release, the host supervising.
+
+    Made by a plant that declares the capability (``OnBoardPlant.controller_on_board``, the rig
+    with protocol v2); played by the episode loop's ``OnBoard`` segment. Each period the loop
+    takes the board's ``command`` at the current sample (and its ``signals``), then sends the
+    next reference with ``send_reference``, which also feeds the board's watchdog; the loop
+    writes no command of its own meanwhile.
+    """
+
+    dt: float  # the board controller's period [s] (the plant's control period)
+
+    def start(self, theta0_rad: float, u0_pa: float, theta_ref_rad: float = 0.0) -> None:
+        """Start the board's controller now (signed angle [rad], held input u0 [Pa])."""
+        ...
+
+    def command(self, m: Measurement) -> float:
+        """The board's signed command [Pa] at sample ``m`` (the last one again if none came)."""
+        ...
+
+    def signals(self) -> dict[str, float]:
+        """The board's own signals of its last step (for the run's CSV)."""
+        ...
+
+    def send_reference(self, theta_ref_next_rad: float) -> None:
+        """The reference [rad] for the board's next step, sent now."""
+        ...
+
+    def stop(self) -> None:
+        """The release is over: the host takes the valves back (its next write), logs flushed."""
+        ...
+
+
+@runtime_checkable
+class OnBoardPlant(Protocol):
+    """The capability of a plant whose board can run the controller (declared by the class)."""
+
+    def controller_on_board(
+        self, controller: Any, chamber: int, *, opposite: bool = True, feed: bool = True
+    ) -> BoardController:
+        """``controller`` packed and uploaded to the board, for a release in ``chamber``'s
+        plane (``opposite``: u < 0 inflates the opposite chamber; ``feed``: the board feeds the
+        measured pressure to a controller that takes it). A one-line ``PlantError`` when the
+        board cannot run it."""
+        ...

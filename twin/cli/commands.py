@@ -152,25 +152,22 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     n_pre = round(spec.pre_release_s / cfg.sim.control_period_s)  # run_deactuation's release row
     plant, session, plant_name = open_plant(args, cfg, folder, spec.chamber, n_pre)
     periods = round((spec.pre_release_s + spec.duration_s) / cfg.sim.control_period_s)
-    plant = track_plant(plant, periods, f"simulate {args.controller}", args)
+    tracked = track_plant(plant, periods, f"simulate {args.controller}", args)
     with session:
-        if getattr(args, "on_board", False):
-            from twin.rig.host.onboard import on_board
-
-            ctrl = on_board(ctrl, plant, spec.chamber, spec.opposite_chamber,
-                            spec.feed_applied_pressure)  # fmt: skip
-        try:
-            run = run_deactuation(
-                plant, ctrl, spec, record_bodies=not args.rig,
-                meta={"plant": plant_name, "controller": args.controller,
-                      "controller_params": controller_params(args),
-                      "on_board": bool(getattr(args, "on_board", False))},
-            )  # fmt: skip
-        finally:
-            if hasattr(ctrl, "close"):
-                ctrl.close()
+        # --on-board needs --rig (checked above): the rig plant declares the capability
+        board = (
+            plant.controller_on_board(ctrl, spec.chamber, opposite=spec.opposite_chamber,
+                                      feed=spec.feed_applied_pressure)
+            if args.on_board
+            else None
+        )  # fmt: skip
+        run = run_deactuation(
+            tracked, ctrl, spec, board=board, record_bodies=not args.rig,
+            meta={"plant": plant_name, "controller": args.controller,
+                  "controller_params": controller_params(args), "on_board": args.on_board},
+        )  # fmt: skip
     if not args.rig:
-        plant.close()
+        tracked.close()
         run.body_names = body_names(cfg)
         run.meta["geometry"] = geometry_meta(cfg)
     _attach_impedance_reference(run, args)
@@ -201,7 +198,7 @@ def write_controller(folder: Path, kind: str, ctrl: Any, design: ControllerDesig
     ARX model as ``smc_model.json`` (``--model`` reads it back)."""
     import dataclasses
 
-    params = getattr(ctrl, "params", None)
+    params = ctrl.params  # every controller's frozen parameter dataclass
     info: dict[str, Any] = {"kind": kind}
     if dataclasses.is_dataclass(params):
         info["params"] = dataclasses.asdict(params)

@@ -65,20 +65,17 @@ def run_jobs_on_rig(
         n_pre = round(spec.pre_release_s / job.cfg.sim.control_period_s)  # the release row
         plant, session, name = open_plant(args, job.cfg, sub, spec.chamber, n_pre)
         with session:
-            if board:
-                from twin.rig.host.onboard import on_board
-
-                ctrl = on_board(ctrl, plant, spec.chamber, spec.opposite_chamber,
-                                spec.feed_applied_pressure)  # fmt: skip
-            try:
-                out[job.label] = run_deactuation(
-                    plant, ctrl, spec,
-                    meta={"plant": name, "controller": job.kind, "controller_params": job.params,
-                          "label": job.label, "on_board": board},
-                )  # fmt: skip
-            finally:
-                if board:
-                    ctrl.close()
+            on_board = (
+                plant.controller_on_board(ctrl, spec.chamber, opposite=spec.opposite_chamber,
+                                          feed=spec.feed_applied_pressure)
+                if board
+                else None
+            )  # fmt: skip
+            out[job.label] = run_deactuation(
+                plant, ctrl, spec, board=on_board,
+                meta={"plant": name, "controller": job.kind, "controller_params": job.params,
+                      "label": job.label, "on_board": board},
+            )  # fmt: skip
         if progress:
             progress(f"  done on the rig: {job.label}")
     return out

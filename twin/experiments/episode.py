@@ -33,7 +33,15 @@ from controllers.base import Controller
 from controllers.chamber_map import ChamberMap
 from twin.experiments.runlog import RunRecord
 from twin.physics.config import ExperimentConfig
-from twin.plant import N_CHAMBERS, Command, InitialState, Measurement, Plant, ValveState
+from twin.plant import (
+    N_CHAMBERS,
+    BoardController,
+    Command,
+    InitialState,
+    Measurement,
+    Plant,
+    ValveState,
+)
 
 
 @dataclass(frozen=True)
@@ -200,7 +208,19 @@ class Controlled:
     record_signals: bool = True
 
 
-Segment = Commands | Controlled
+@dataclass(frozen=True)
+class OnBoard:
+    """``n`` periods of a release under the controller on the plant's own board (``board``,
+    from ``plant.controller_on_board``, the rig's protocol v2): each period the board's command
+    at the sample is recorded and the next reference sent; the loop writes no command."""
+
+    n: int
+    chamber: int
+    board: BoardController
+    u0_pa: float | None = None
+
+
+Segment = Commands | Controlled | OnBoard
 
 
 @dataclass
@@ -223,11 +243,11 @@ def run_episode(
     if not segments:
         raise ValueError("segments = []; allowed: at least one segment")
     for seg in segments:
-        if isinstance(seg, Controlled) and not math.isclose(
-            seg.controller.dt, plant.control_period_s, rel_tol=1e-9
-        ):
+        dt = seg.controller.dt if isinstance(seg, Controlled) else None
+        dt = seg.board.dt if isinstance(seg, OnBoard) else dt
+        if dt is not None and not math.isclose(dt, plant.control_period_s, rel_tol=1e-9):
             raise ValueError(
-                f"controller dt = {seg.controller.dt:g} s differs from the plant's control period"
+                f"controller dt = {dt:g} s differs from the plant's control period"
                 f" {plant.control_period_s:g} s; allowed: equal"
             )
     poses = plant.body_poses if record_bodies and plant.reports_body_poses else None
@@ -244,6 +264,9 @@ def run_episode(
                     plant.write(command)
                     plant.advance()
                     m = plant.read()
+                continue
+            if isinstance(seg, OnBoard):
+                m = _play_on_board(plant, seg, m, rec, ep, poses)
                 continue
             ctrl, c = seg.controller, seg.chamber
             cmap = ChamberMap(c, opposite=seg.opposite)
@@ -267,15 +290,44 @@ def run_episode(
     return ep
 
 
+def _play_on_board(
+    plant: Plant,
+    seg: OnBoard,
+    m: Measurement,
+    rec: RunRecorder,
+    ep: Episode,
+    poses: Callable[[], tuple[np.ndarray, np.ndarray]] | None,
+) -> Measurement:
+    """The ``OnBoard`` segment of ``run_episode``; returns the measurement after it."""
+    board, c = seg.board, seg.chamber
+    theta0 = m.signed_angle_rad(c)
+    board.start(theta0, float(m.pressure_pa[c]) if seg.u0_pa is None else seg.u0_pa, 0.0)
+    ep.events.append((m.t_s, f"release chamber {c} at {math.degrees(theta0):.2f} deg"))
+    try:
+        for _ in range(seg.n):
+            u = board.command(m)
+            rec.add(m, c, 0.0, u, board.signals(), poses() if poses else None)
+            board.send_reference(0.0)
+            plant.advance()
+            m = plant.read()
+    finally:
+        board.stop()
+    return m
+
+
 def run_deactuation(
     plant: Plant,
     controller: Controller,
     spec: DeactuationSpec,
     *,
+    board: BoardController | None = None,
     record_bodies: bool = False,
     meta: dict[str, Any] | None = None,
 ) -> RunRecord:
-    """Run one deactuation and return its record (samples at the control period)."""
+    """Run one deactuation and return its record (samples at the control period).
+
+    ``board``: the release runs under this controller on the plant's board (made from
+    ``controller`` by ``plant.controller_on_board``) instead of ``controller`` on the host."""
     ts = plant.control_period_s
     hold = [int(ValveState.EXHAUST)] * N_CHAMBERS
     hold[spec.chamber] = int(ValveState.HOLD)
@@ -293,6 +345,10 @@ def run_deactuation(
             opposite=spec.opposite_chamber,
             u0_pa=spec.actuation_pressure_pa,
             feed_applied_pressure=spec.feed_applied_pressure,
+        )
+        if board is None
+        else OnBoard(
+            max(1, round(spec.duration_s / ts)), spec.chamber, board, spec.actuation_pressure_pa
         ),
     ]
     wall0 = time.perf_counter()

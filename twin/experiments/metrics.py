@@ -217,7 +217,7 @@ def closed_loop_metrics(run: Any) -> dict[str, Any]:
     lc = limit_cycle_metrics(run.t_s, run.signed_angle_rad, run.valve_state)
     mt["limit_cycle"] = lc
     mt["impedance_tracking_rms_deg"] = None
-    meta = getattr(run, "meta", {}) or {}
+    meta = run.meta
     p = meta.get("controller_params") or {}
     n = round(IMPEDANCE_WINDOW_S / run.dt)
     if meta.get("controller") == "smc" and {"m", "b", "k_bar"} <= set(p):

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from twin.experiments.runlog import PRESSURE_COLUMNS, SCALAR_COLUMNS, VALVE_COLUMNS
+from twin.experiments.runlog import PRESSURE_COLUMNS, SCALAR_COLUMNS, VALVE_COLUMNS, RunRecord
 from twin.ident.data import IdentData, IdentificationError
 from twin.ident.regressors import required_samples
 
@@ -84,24 +84,18 @@ def read_csv_columns(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str,
     return {n: values[:, j] for j, n in enumerate(names)}, header
 
 
-def record_columns(record: Any) -> dict[str, np.ndarray]:
-    """The columns of a ``RunRecord`` (or anything with the same attributes), already in SI,
-    under the CSV column names."""
-    cols: dict[str, np.ndarray] = {}
-    for name, attr, _ in SCALAR_COLUMNS:
-        if hasattr(record, attr):
-            cols[name] = np.asarray(getattr(record, attr), dtype=float)
-    p = getattr(record, "pressure_pa", None)
-    if p is not None:
-        p = np.asarray(p, dtype=float)
-        for i, name in enumerate(PRESSURE_COLUMNS[: p.shape[1]]):
-            cols[name] = p[:, i]
-    v = getattr(record, "valve_state", None)
-    if v is not None:
-        v = np.asarray(v)
-        for i, name in enumerate(VALVE_COLUMNS[: v.shape[1]]):
-            cols[name] = v[:, i].astype(float)
-    for name, sig in (getattr(record, "controller_signals", None) or {}).items():
+def record_columns(record: RunRecord) -> dict[str, np.ndarray]:
+    """The columns of a ``RunRecord``, already in SI, under the CSV column names."""
+    cols: dict[str, np.ndarray] = {
+        name: np.asarray(getattr(record, attr), dtype=float) for name, attr, _ in SCALAR_COLUMNS
+    }
+    p = np.asarray(record.pressure_pa, dtype=float)
+    for i, name in enumerate(PRESSURE_COLUMNS[: p.shape[1]]):
+        cols[name] = p[:, i]
+    v = np.asarray(record.valve_state)
+    for i, name in enumerate(VALVE_COLUMNS[: v.shape[1]]):
+        cols[name] = v[:, i].astype(float)
+    for name, sig in record.controller_signals.items():
         cols[name] = np.asarray(sig, dtype=float)
     return cols
 
@@ -152,21 +146,19 @@ def load_log(
 
 
 def from_record(
-    record: Any,
+    record: RunRecord,
     output_column: str = DEFAULT_OUTPUT_COLUMN,
     input_column: str | None = None,
     resample: bool = False,
     orders: tuple[int, int, int] | None = None,
     jitter_tol: float = DEFAULT_JITTER_TOL,
 ) -> IdentData:
-    """Identification data from a ``RunRecord``-like object (SI attributes), checked as a CSV is."""
-    ch = int(getattr(record, "chamber", 0))
-    dt = getattr(record, "dt", None)
+    """Identification data from a ``RunRecord`` (SI attributes), checked as a CSV is."""
     return _build(
         record_columns(record),
         "run record",
-        None if dt is None else float(dt),
-        ch,
+        float(record.dt),
+        int(record.chamber),
         output_column,
         input_column,
         resample,

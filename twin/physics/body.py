@@ -1,4 +1,4 @@
-"""The robot's MJCF, built in code from the config, and its section properties.
+"""The robot's MJCF, built in code from the config.
 
 Body model (see ``assets/soft_parallel_robot/README.md``): a chain of ``N`` rigid disks jointed at
 the segment MIDPOINTS, z_j = (j + 1/2) l, l = L / N: the first half segment is in the clamp, the
@@ -29,16 +29,13 @@ reference of the accuracy and speed comparison (``scripts/bench.py``, the body t
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from functools import lru_cache
 from typing import TYPE_CHECKING
 
-import numpy as np
-
-from twin.physics.section import BendingSection, Section
+from twin.physics.cross_section import BendingSection, Section
+from twin.physics.modes import chain_mass_stiffness, fastest_mode_hz, mode_frequencies_hz
+from twin.physics.properties import BodyProperties, chamber_xy
 from twin.plant import CHAMBER_SPACING_RAD, N_CHAMBERS
 
-# the config imports this module to check the step against the fastest mode: no import cycle
 if TYPE_CHECKING:
     from twin.physics.config import BodyConfig, SimConfig, TwinConfig
 
@@ -48,68 +45,12 @@ __all__ = [
     "Section",
     "build_mjcf",
     "chain_mass_stiffness",
+    "chamber_xy",
     "fastest_mode_hz",
+    "mode_frequencies_hz",
 ]
 
 ROBOT_NAME = "soft_parallel_robot"
-
-
-@dataclass(frozen=True)
-class BodyProperties:
-    """Properties derived from the config (SI units)."""
-
-    section: Section
-    bending_stiffness_nm2: float  # E I of the nominal section
-    shear_stiffness_n: float  # kappa G A
-    body_mass_kg: float  # silicone above the clamp
-    moving_mass_kg: float  # silicone above the first joint + plate
-    total_mass_kg: float  # silicone above the clamp + plate
-    segment_length_m: float
-    joint_stiffness_nm_rad: float  # E I / l
-    joint_damping_nms_rad: float  # beta E I / l
-    shear_joint_stiffness_n_m: float  # kappa G A / l
-    bend_per_pa_rad: float  # M L / (E I) per pascal in one chamber, no gravity
-    chamber_areas_m2: tuple[float, ...]  # A_i with the manufacturing deviations (the gas model's)
-    bending: BendingSection  # principal axes, EI_1, EI_2, lever arms (with deviations)
-
-    @classmethod
-    def of(cls, body: BodyConfig) -> BodyProperties:
-        s = Section.of(body)
-        ei = body.youngs_modulus_pa * s.second_moment_m4
-        kga = body.shear_coefficient * body.shear_modulus_pa * s.area_m2
-        l = body.length_m / body.n_segments
-        bend = _symmetric_bending(body, ei) if body.symmetric else BendingSection.of(body)
-        area = math.pi * body.outer_diameter_m**2 / 4 - sum(bend.chamber_areas_m2)
-        m_body = body.density_kg_m3 * area * body.length_m
-        k = ei / l
-        return cls(
-            section=s,
-            bending_stiffness_nm2=ei,
-            shear_stiffness_n=kga,
-            body_mass_kg=m_body,
-            moving_mass_kg=m_body * (1 - 0.5 / body.n_segments) + body.plate_mass_kg,
-            total_mass_kg=m_body + body.plate_mass_kg,
-            segment_length_m=l,
-            joint_stiffness_nm_rad=k,
-            joint_damping_nms_rad=body.damping_beta_s * k,
-            shear_joint_stiffness_n_m=kga / l,
-            bend_per_pa_rad=s.chamber_area_m2 * body.chamber_radius_m * body.length_m / ei,
-            chamber_areas_m2=bend.chamber_areas_m2,
-            bending=bend,
-        )
-
-
-def _symmetric_bending(body: BodyConfig, ei: float) -> BendingSection:
-    """The nominal section in the same form as ``BendingSection.of`` (axes x, y; no offsets)."""
-    xy = tuple(chamber_xy(body, i) for i in range(N_CHAMBERS))
-    return BendingSection(
-        neutral_axis_m=(0.0, 0.0),
-        axes=((1.0, 0.0), (0.0, 1.0)),
-        ei_nm2=(ei, ei),
-        chamber_areas_m2=(math.pi * body.chamber_diameter_m**2 / 4,) * N_CHAMBERS,
-        chamber_xy_m=xy,
-        lever_arms_m=tuple((y, -x) for x, y in xy),
-    )
 
 
 def _g(x: float) -> str:
@@ -118,15 +59,6 @@ def _g(x: float) -> str:
 
 def _v(*xs: float) -> str:
     return " ".join(_g(x) for x in xs)
-
-
-def chamber_xy(body: BodyConfig, i: int) -> tuple[float, float]:
-    """Nominal chamber centre (x, y) [m] at azimuth 60 deg * i."""
-    a = i * CHAMBER_SPACING_RAD
-    # rounded so that the generated MJCF shows 0 rather than 1e-18
-    return round(body.chamber_radius_m * math.cos(a), 12), round(
-        body.chamber_radius_m * math.sin(a), 12
-    )
 
 
 def build_mjcf(cfg: TwinConfig, *, legacy: bool = False) -> str:
@@ -302,66 +234,3 @@ def geometry_meta(cfg: TwinConfig) -> dict[str, object]:
         "n_disks": b.n_segments,
         "supply_pressure_pa": cfg.pneumatics.supply_pressure_pa,
     }
-
-
-def chain_mass_stiffness(body: BodyConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Mass [kg, kg m, kg m^2] and stiffness matrices of one bending plane about the straight pose.
-
-    The coordinates are the hinge angles theta_j [rad] (and, with shear, the slides s_j [m]) of
-    the generated MJCF, linearised at qpos0 where the two bending planes decouple. Body k (disk k,
-    or the plate after all joints) moves its centre of mass sideways by (c_k - z_j) per radian of
-    joint j <= k and 1 m per metre of slide j <= k, and turns by 1 rad per radian, so
-    M = sum_k m_k a_k a_k^T + I_k b_k b_k^T. Numpy only, so that the config can check its step
-    without building a MuJoCo model (a test compares it with ``mj_fullM``). The hinges' small
-    offset to an asymmetric section's neutral axis is left out (it adds a vertical velocity of
-    order offset / lever arm of the sideways one).
-    """
-    p = BodyProperties.of(body)
-    n, l = body.n_segments, p.segment_length_m
-    r_out = body.outer_diameter_m / 2
-    area = math.pi * body.outer_diameter_m**2 / 4 - sum(p.bending.chamber_areas_m2)
-    rho_a, rho_i = body.density_kg_m3 * area, body.density_kg_m3 * p.section.second_moment_m4
-    z = (np.arange(n) + 0.5) * l  # joint heights
-    bodies = []  # (last joint before it, mass, centre-of-mass height, diametral inertia)
-    for j in range(n):
-        seg = l if j < n - 1 else 0.5 * l
-        mass = rho_a * seg
-        bodies.append((j, mass, z[j] + seg / 2, rho_i * seg + mass * seg**2 / 12))
-    tp, mp = body.plate_thickness_m, body.plate_mass_kg
-    if mp > 0:
-        bodies.append((n - 1, mp, z[-1] + 0.5 * l + tp / 2, mp * (3 * r_out**2 + tp**2) / 12))
-    nq = 2 * n if body.shear else n
-    mass_m = np.zeros((nq, nq))
-    for last, m_k, c_k, i_k in bodies:
-        a = np.zeros(nq)
-        b = np.zeros(nq)
-        a[: last + 1] = c_k - z[: last + 1]
-        b[: last + 1] = 1.0
-        if body.shear:
-            a[n : n + last + 1] = 1.0
-        mass_m += m_k * np.outer(a, a) + i_k * np.outer(b, b)
-    k = [max(p.bending.ei_nm2) / l] * n
-    if body.shear:
-        k += [p.shear_joint_stiffness_n_m] * n
-    return mass_m, np.diag(k)
-
-
-@lru_cache(maxsize=64)
-def mode_frequencies_hz(body: BodyConfig) -> tuple[float, ...]:
-    """Natural frequencies [Hz] of the undamped chain about the straight pose, ascending.
-
-    The omegas of K v = omega^2 M v (``chain_mass_stiffness``; the stiffer principal plane when
-    the section is asymmetric), through a Cholesky factor of M. Gravity is left out: it softens
-    the upright column by a few percent in its slowest mode and by far less in the fastest, so
-    omitting it errs on the safe side for the stability limit.
-    """
-    mass_m, k = chain_mass_stiffness(body)
-    ci = np.linalg.inv(np.linalg.cholesky(mass_m))
-    w2 = np.linalg.eigvalsh(ci @ k @ ci.T)
-    # a tuple: the result is cached, so it must not be mutable
-    return tuple(float(f) for f in np.sqrt(np.clip(w2, 0.0, None)) / (2 * math.pi))
-
-
-def fastest_mode_hz(body: BodyConfig) -> float:
-    """Highest natural frequency [Hz] of the undamped chain (``mode_frequencies_hz``)."""
-    return max(mode_frequencies_hz(body))

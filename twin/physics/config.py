@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from twin.physics.fields import ConfigError
+from twin.physics.modes import fastest_mode_hz, mode_frequencies_hz
 from twin.physics.sections import (
     ASSUMED,
     ECOFLEX,
@@ -71,8 +72,6 @@ def stable_step_limit_s(body: BodyConfig, integrator: str) -> float:
     makes the modes of K v = w^2 M v decouple): the largest h with h lambda inside RK4's region
     |1 + z + z^2/2 + z^3/6 + z^4/24| <= 1 for all of them, found by bisection.
     """
-    from twin.physics.body import fastest_mode_hz  # the builder imports this module
-
     omega = 2 * math.pi * fastest_mode_hz(body)
     if integrator != "RK4":
         return STABILITY_MARGIN * _STABLE_OMEGA_H[integrator] / omega
@@ -86,8 +85,6 @@ def _limit_rule(integrator: str) -> str:
 
 
 def _rk4_limit_s(body: BodyConfig) -> float:
-    from twin.physics.body import mode_frequencies_hz
-
     beta = body.damping_beta_s
     limit = math.inf
     for f in mode_frequencies_hz(body):
@@ -132,8 +129,6 @@ class TwinConfig:
         sim = self.sim
         limit = stable_step_limit_s(self.body, sim.integrator)
         if sim.physics_dt_s > limit:
-            from twin.physics.body import fastest_mode_hz
-
             raise ConfigError(
                 f"sim.physics_dt_s = {sim.physics_dt_s:g} s; allowed: <= {limit:.3g} s for"
                 f" {self.body.n_segments} segments with {sim.integrator}"

@@ -74,6 +74,7 @@ class TwinPlant:
         fresh = mujoco.MjData(self.model)
         mujoco.mj_forward(self.model, fresh)  # tendon lengths of the straight reference pose
         self._ten0 = fresh.ten_length[self._ten_ids].copy()
+        self._warn0: list[int] | None = None  # MuJoCo's warning counts at the last reset
         areas = getattr(self.props, "chamber_areas_m2", None)
         if areas is None:
             areas = [self.props.section.chamber_area_m2] * N_CHAMBERS
@@ -209,7 +210,7 @@ class TwinPlant:
     def _check(self, t: float, rc: int) -> None:
         """Raise ``PlantError`` on a MuJoCo warning or a non-finite state (Python path)."""
         d = self.data
-        base = getattr(self, "_warn0", None) if rc == 0 else None
+        base = self._warn0 if rc == 0 else None
         counts = [int(w) for w in d.warning.number]
         for w, c in enumerate(counts):
             if c != (base[w] if base else 0):

@@ -1,7 +1,10 @@
 """The firmware's protocol and safety state machine, mirrored in Python for the virtual rig.
 
-Protocol v2's controller on the board (CTRL_* messages, the step at each tick): in
-``twin.rig.board.onboard``, used when the board's CAPS says version 2.
+Protocol v2's controller on the board (CTRL_* messages, the step at each tick) is a ``V2Part``
+injected at construction (``RigCore(..., v2=twin.rig.board.onboard.OnBoard)``), used when the
+board's CAPS says version 2; this module does not import it. The methods without an underscore
+(``ack``, ``error``, ``trip``, ``regulate``, ``fitted``, ``has_sensor``, ``link_ok``,
+``not_armed_code``) are what that part may call.
 
 Line for line the logic of ``firmware/softtwin_rig/rig_core.cpp``; integer arithmetic only, so the
 emulator and the board emit the same bytes for the same inputs (checked by the scenario vectors in
@@ -11,6 +14,7 @@ emulator and the board emit the same bytes for the same inputs (checked by the s
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Protocol
 
 from twin.rig.board.regulator import RegulatorConfig, ValveHistory, note_switch, regulate_chamber
 from twin.rig.protocol import codec
@@ -89,6 +93,22 @@ def format_sensor_line(angle_deg: float, direction_deg: float) -> bytes:
     return f"${body}*{x:02X}\r\n".encode()
 
 
+class V2Part(Protocol):
+    """The board's protocol-v2 part (the controller on the board), held by a ``RigCore``."""
+
+    def handle(self, mtype: int, seq: int, body: bytes, now: int) -> bool:
+        """A CTRL_* message; True when accepted (the core then feeds the watchdog)."""
+        ...
+
+    def step(self, now: int) -> None:
+        """The controller's step at a telemetry tick (mode MODE_CTRL, armed)."""
+        ...
+
+    def status(self) -> codec.CtrlStatus:
+        """CTRL_STATUS of the last step, sent after the telemetry frame."""
+        ...
+
+
 class RigCore:
     """Board state: valves, arming, latched faults, watchdog, limits, sensor link, telemetry."""
 
@@ -98,6 +118,7 @@ class RigCore:
         now_us: int,
         write: Callable[[bytes], None],
         regulator: RegulatorConfig | None = None,
+        v2: Callable[[RigCore], V2Part] | None = None,
     ) -> None:
         self.cfg = cfg
         self.reg = RegulatorConfig() if regulator is None else regulator
@@ -123,11 +144,8 @@ class RigCore:
         self.tx_seq = 0
         self.next_tx_us = (now_us + cfg.telemetry_period_us) & U32
         self._line: list[str] | None = None
-        self.onboard = None
-        if cfg.protocol_version >= 2:
-            from twin.rig.board.onboard import OnBoard
-
-            self.onboard = OnBoard(self)
+        # protocol v2 without its part injected: the CTRL_* messages are unknown types
+        self.onboard = v2(self) if v2 is not None and cfg.protocol_version >= 2 else None
 
     # ---- inputs -------------------------------------------------------------------------------
     def on_host_bytes(self, data: bytes, now_us: int) -> None:
@@ -179,16 +197,16 @@ class RigCore:
         """Run the safety checks and the regulator; send telemetry when due. Call often."""
         now = now_us & U32
         if self.state == RigState.ARMED:
-            if not self._link_ok(now):
-                self._trip(Fault.SENSOR_LINK, now)
+            if not self.link_ok(now):
+                self.trip(Fault.SENSOR_LINK, now)
             elif _elapsed(now, self.last_cmd_us) > self.cfg.watchdog_ms * 1000:
-                self._trip(Fault.WATCHDOG, now)
+                self.trip(Fault.WATCHDOG, now)
             elif self.angle_cdeg > self.cfg.angle_limit_cdeg:
-                self._trip(Fault.ANGLE_LIMIT, now)
+                self.trip(Fault.ANGLE_LIMIT, now)
             elif self._pressure_over():
-                self._trip(Fault.PRESSURE_LIMIT, now)
+                self.trip(Fault.PRESSURE_LIMIT, now)
             elif self.mode != MODE_VALVES:  # pressures, or the on-board controller's
-                self._regulate(now)
+                self.regulate(now)
         if _due(now, self.next_tx_us):
             running = self.onboard is not None and self.mode == MODE_CTRL
             if running and self.state == RigState.ARMED:
@@ -207,20 +225,20 @@ class RigCore:
     def _bad_line(self) -> None:
         self.sensor_bad_lines = (self.sensor_bad_lines + 1) & 0xFFFF
 
-    def _fitted(self, i: int) -> bool:
+    def fitted(self, i: int) -> bool:
         return bool(self.cfg.chambers_fitted >> i & 1)
 
-    def _has_sensor(self, i: int) -> bool:
+    def has_sensor(self, i: int) -> bool:
         return bool(self.cfg.pressure_fitted >> i & 1)
 
-    def _link_ok(self, now: int) -> bool:
+    def link_ok(self, now: int) -> bool:
         return self.have_sample and (
             _elapsed(now, self.last_sample_us) <= self.cfg.link_timeout_ms * 1000
         )
 
     def _pressure_over(self) -> bool:
         return any(
-            self._has_sensor(i) and self.pressures[i] > self.cfg.max_pressure_dapa
+            self.has_sensor(i) and self.pressures[i] > self.cfg.max_pressure_dapa
             for i in range(codec.N_CHAMBERS)
         )
 
@@ -228,17 +246,17 @@ class RigCore:
         self.valves = [EXHAUST] * codec.N_CHAMBERS
         self.mode = MODE_VALVES
 
-    def _trip(self, fault: int, now: int) -> None:
+    def trip(self, fault: int, now: int) -> None:
         self._exhaust_all()
         self.state = RigState.FAULT
         self.faults |= int(fault)
         self._send_telemetry(now)
 
-    def _regulate(self, now: int) -> None:
+    def regulate(self, now: int) -> None:
         band, reg = self.cfg.pressure_band_dapa, self.reg
         for i in range(codec.N_CHAMBERS):
             sp, p, h = self.setpoints[i], self.pressures[i], self.history[i]
-            if not (self._fitted(i) and self._has_sensor(i)) or sp <= 0:
+            if not (self.fitted(i) and self.has_sensor(i)) or sp <= 0:
                 if self.valves[i] != h.seen:
                     note_switch(reg, h, self.valves[i], now)
                 if h.seen != EXHAUST:
@@ -251,20 +269,20 @@ class RigCore:
         self._write(codec.encode_frame(msg, self.tx_seq))
         self.tx_seq = (self.tx_seq + 1) & 0xFFFF
 
-    def _error(self, code: ErrorCode, mtype: int, seq: int) -> None:
+    def error(self, code: ErrorCode, mtype: int, seq: int) -> None:
         self._send(codec.Error(int(code), mtype, seq))
 
-    def _ack(self, mtype: int, seq: int) -> None:
+    def ack(self, mtype: int, seq: int) -> None:
         self._send(codec.Ack(mtype, seq))
 
     def _send_telemetry(self, now: int) -> None:
-        link_ok = self._link_ok(now)
+        link_ok = self.link_ok(now)
         if self.have_sample:
             age = min(_elapsed(now, self.last_sample_us) // 1000, 0xFFFE)
         else:
             age = codec.AGE_NONE
         pressures = tuple(
-            self.pressures[i] if self._has_sensor(i) else codec.PRESSURE_ABSENT
+            self.pressures[i] if self.has_sensor(i) else codec.PRESSURE_ABSENT
             for i in range(codec.N_CHAMBERS)
         )
         self._send(
@@ -291,52 +309,52 @@ class RigCore:
                 self.last_cmd_us = now
             return None
         if mtype not in HOST_BODY_LEN:
-            return self._error(ErrorCode.UNKNOWN_TYPE, mtype, seq)
+            return self.error(ErrorCode.UNKNOWN_TYPE, mtype, seq)
         if len(body) != HOST_BODY_LEN[MsgType(mtype)]:
-            return self._error(ErrorCode.BAD_LENGTH, mtype, seq)
+            return self.error(ErrorCode.BAD_LENGTH, mtype, seq)
         if mtype == MsgType.HELLO:
             self._send(self.cfg)
         elif mtype == MsgType.PING:
             self._send(codec.Pong(int.from_bytes(body, "little")))
         elif mtype == MsgType.ARM:
-            if not self._link_ok(now):
-                return self._error(ErrorCode.SENSOR_LINK_DOWN, mtype, seq)
+            if not self.link_ok(now):
+                return self.error(ErrorCode.SENSOR_LINK_DOWN, mtype, seq)
             if self.angle_cdeg > self.cfg.angle_limit_cdeg or self._pressure_over():
-                return self._error(ErrorCode.LIMIT_ACTIVE, mtype, seq)
+                return self.error(ErrorCode.LIMIT_ACTIVE, mtype, seq)
             self._exhaust_all()
             self.state = RigState.ARMED
             self.faults = 0
-            self._ack(mtype, seq)
+            self.ack(mtype, seq)
         elif mtype == MsgType.DISARM:
             self._exhaust_all()
             self.state = RigState.DISARMED
-            self._ack(mtype, seq)
+            self.ack(mtype, seq)
         elif mtype == MsgType.EXHAUST_ALL:
             self._exhaust_all()
-            self._ack(mtype, seq)
+            self.ack(mtype, seq)
         elif mtype == MsgType.SET_VALVES:
             if any(not INFLATE <= b <= EXHAUST for b in body):
-                return self._error(ErrorCode.BAD_VALUE, mtype, seq)
+                return self.error(ErrorCode.BAD_VALUE, mtype, seq)
             if self.state != RigState.ARMED:
-                return self._error(self._not_armed_code(), mtype, seq)
+                return self.error(self.not_armed_code(), mtype, seq)
             self.mode = MODE_VALVES
             for i in range(codec.N_CHAMBERS):
-                self.valves[i] = body[i] if self._fitted(i) else EXHAUST
+                self.valves[i] = body[i] if self.fitted(i) else EXHAUST
         elif mtype == MsgType.SET_PRESSURES:
             sp = [int.from_bytes(body[2 * i : 2 * i + 2], "little", signed=True) for i in range(6)]
             if any(not 0 <= v <= self.cfg.max_pressure_dapa for v in sp):
-                return self._error(ErrorCode.SETPOINT_OUT_OF_RANGE, mtype, seq)
+                return self.error(ErrorCode.SETPOINT_OUT_OF_RANGE, mtype, seq)
             if self.cfg.pressure_fitted == 0 or any(
-                v != 0 and not self._has_sensor(i) for i, v in enumerate(sp)
+                v != 0 and not self.has_sensor(i) for i, v in enumerate(sp)
             ):
-                return self._error(ErrorCode.NO_PRESSURE_SENSOR, mtype, seq)
+                return self.error(ErrorCode.NO_PRESSURE_SENSOR, mtype, seq)
             if self.state != RigState.ARMED:
-                return self._error(self._not_armed_code(), mtype, seq)
+                return self.error(self.not_armed_code(), mtype, seq)
             self.mode = MODE_PRESSURE
             self.setpoints = sp
-            self._regulate(now)
+            self.regulate(now)
         self.last_cmd_us = now
         return None
 
-    def _not_armed_code(self) -> ErrorCode:
+    def not_armed_code(self) -> ErrorCode:
         return ErrorCode.FAULT_LATCHED if self.state == RigState.FAULT else ErrorCode.NOT_ARMED

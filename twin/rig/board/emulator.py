@@ -32,6 +32,7 @@ from typing import IO, Any
 from twin.plant import Command, InitialState, Plant
 from twin.rig import RigError
 from twin.rig.board.core import MODE_VALVES, U32, RigCore, RigState, format_sensor_line
+from twin.rig.board.onboard import OnBoard
 from twin.rig.board.regulator import RegulatorConfig
 from twin.rig.protocol import codec
 from twin.rig.protocol.framing import Deframer
@@ -117,7 +118,7 @@ class VirtualRig:
         self.master = master
         self.rng = random.Random(cfg.seed)
         self.boot = time.perf_counter()
-        self.core = RigCore(cfg.caps, self._now_us(), self._emit, cfg.valve_model)
+        self.core = RigCore(cfg.caps, self._now_us(), self._emit, cfg.valve_model, v2=OnBoard)
         self._out: deque[tuple[float, bytes]] = deque()  # (not before [perf s], bytes)
         self._link = SensorLink(cfg, self.rng)
         self._watch = Deframer()
@@ -260,14 +261,16 @@ class VirtualRig:
                 except OSError:
                     time.sleep(0.01)
         self.boot = time.perf_counter()
-        self.core = RigCore(self.cfg.caps, self._now_us(), self._emit, self.cfg.valve_model)
+        self.core = RigCore(
+            self.cfg.caps, self._now_us(), self._emit, self.cfg.valve_model, v2=OnBoard
+        )
         self._last_state = (self.core.state, self.core.faults)
 
     def run(self) -> int:
         ts = self.cfg.caps.telemetry_period_us * 1e-6
         # physics at the plant's own period (--regulator firmware with the twin: 5 ms, so the
         # board's regulator sees pressures as they change); orientation samples every ts
-        dt_phys = float(getattr(self.plant, "control_period_s", ts) or ts)
+        dt_phys = float(self.plant.control_period_s)  # declared by every Plant
         if self.cfg.boot_delay_s > 0:
             self._boot()
         self.plant.reset(InitialState(settle_s=0.0))

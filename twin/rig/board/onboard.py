@@ -1,6 +1,8 @@
 """Protocol v2 of the virtual rig: the controller on the board, mirroring ``rig_onboard.cpp``.
 
-``OnBoard`` is held by ``twin.rig.board.core.RigCore`` when the board announces protocol v2; the
+``OnBoard`` is the ``V2Part`` the emulator injects into ``twin.rig.board.core.RigCore`` when the
+board announces protocol v2 (``RigCore(..., v2=OnBoard)``); it reaches the core through the
+core's public methods only (``ack``, ``error``, ``trip``, ``regulate``, ...). The
 order of the checks, the float32 signed angle (``cosf``), the setpoint rounding and the
 CTRL_STATUS fields follow ``firmware/softtwin_rig/rig_onboard.cpp`` statement by statement, and
 the command comes from the firmware's own ``controller.c``
@@ -13,19 +15,16 @@ import ctypes
 import ctypes.util
 import math
 import struct
-from typing import TYPE_CHECKING
 
 from twin.rig import RigError
+from twin.rig.board.c_controller import CController
+from twin.rig.board.core import MODE_CTRL, RigCore
 from twin.rig.protocol import codec
 from twin.rig.protocol.codec import CTRL_FEED_PRESSURE, CTRL_OPPOSITE, KIND_PID, KIND_SMC, ErrorCode
 from twin.rig.protocol.codec import MsgType as T
 
-if TYPE_CHECKING:
-    from twin.rig.board.core import RigCore
-
 IMAGE_MAX = 140
 SMC_LENGTHS = (140, 132)  # the full SMC image, the one of firmware 0.1 (options read as 0)
-MODE_CTRL = 2
 _LIBM = ctypes.CDLL(ctypes.util.find_library("m") or None)
 _LIBM.cosf.argtypes = [ctypes.c_float]
 _LIBM.cosf.restype = ctypes.c_float
@@ -86,7 +85,7 @@ class OnBoard:
             if c.mode == MODE_CTRL:
                 return self._no(ErrorCode.CTRL_ACTIVE, mtype, seq)
             self.image[off : off + len(body) - 1] = body[1:]
-            c._ack(mtype, seq)
+            c.ack(mtype, seq)
             return True
         if mtype == T.CTRL_START:
             if len(body) != 16:
@@ -95,7 +94,7 @@ class OnBoard:
         if len(body) != 4:
             return self._no(ErrorCode.BAD_LENGTH, mtype, seq)
         if c.state != codec.RigState.ARMED:
-            return self._no(c._not_armed_code(), mtype, seq)
+            return self._no(c.not_armed_code(), mtype, seq)
         if c.mode != MODE_CTRL or self.ctrl is None:
             return self._no(ErrorCode.CTRL_NOT_RUNNING, mtype, seq)
         ref = struct.unpack("<f", body)[0]
@@ -105,7 +104,7 @@ class OnBoard:
         return True
 
     def _no(self, code: ErrorCode, mtype: int, seq: int) -> bool:
-        self.core._error(code, mtype, seq)
+        self.core.error(code, mtype, seq)
         return False
 
     def _start(self, seq: int, m: codec.CtrlStart, now: int) -> bool:
@@ -121,8 +120,6 @@ class OnBoard:
         if not ok or codec.crc16(image) != m.image_crc:
             return self._no(ErrorCode.CTRL_PARAMS_INVALID, t, seq)
         try:
-            from twin.rig.board.c_controller import CController
-
             trial = CController(m.kind, image)
         except RigError:  # no compiler here: the virtual board cannot run the controller
             return self._no(ErrorCode.CTRL_PARAMS_INVALID, t, seq)
@@ -135,13 +132,13 @@ class OnBoard:
         if hi > pmax or lo < -pmax or (lo < 0.0 and not m.flags & CTRL_OPPOSITE):
             return self._no(ErrorCode.SETPOINT_OUT_OF_RANGE, t, seq)
         opp = (m.chamber + 3) % 6
-        if not (c._fitted(m.chamber) and c._has_sensor(m.chamber)) or (
-            m.flags & CTRL_OPPOSITE and not (c._fitted(opp) and c._has_sensor(opp))
+        if not (c.fitted(m.chamber) and c.has_sensor(m.chamber)) or (
+            m.flags & CTRL_OPPOSITE and not (c.fitted(opp) and c.has_sensor(opp))
         ):
             return self._no(ErrorCode.NO_PRESSURE_SENSOR, t, seq)
         if c.state != codec.RigState.ARMED:
-            return self._no(c._not_armed_code(), t, seq)
-        if not c._link_ok(now):
+            return self._no(c.not_armed_code(), t, seq)
+        if not c.link_ok(now):
             return self._no(ErrorCode.SENSOR_LINK_DOWN, t, seq)
         self.kind, self.chamber, self.flags, self.limit = m.kind, m.chamber, m.flags, limit
         theta0 = self.signed_angle_rad()
@@ -152,7 +149,7 @@ class OnBoard:
         self.have_p_prev = False
         self.steps = 0
         c.mode = MODE_CTRL  # the setpoints of the last SET_PRESSURES hold until the first step
-        c._ack(t, seq)
+        c.ack(t, seq)
         return True
 
     # ---- each telemetry tick -------------------------------------------------------------------
@@ -173,7 +170,7 @@ class OnBoard:
         self.theta = theta
         self.steps = (self.steps + 1) & 0xFFFFFFFF
         if status != 0:
-            c._trip(codec.Fault.ANGLE_LIMIT, now)
+            c.trip(codec.Fault.ANGLE_LIMIT, now)
             return
         sp = [0] * 6
         if u >= 0.0:
@@ -181,7 +178,7 @@ class OnBoard:
         elif self.flags & CTRL_OPPOSITE:
             sp[(self.chamber + 3) % 6] = int(f32(f32(-u * TENTH) + 0.5))
         c.setpoints = sp
-        c._regulate(now)
+        c.regulate(now)
 
     def status(self) -> codec.CtrlStatus:
         assert self.ctrl is not None

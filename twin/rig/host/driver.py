@@ -172,6 +172,11 @@ class RigDriver:
             self._cond.notify_all()
 
     # ---- helpers -------------------------------------------------------------------------------
+    def reader_thread_ids(self) -> list[int]:
+        """Native ids of the threads that read the port (to run at the host's priority)."""
+        tid = self._link.reader_thread_id
+        return [] if tid is None else [tid]
+
     @property
     def bad_frames(self) -> int:
         """Frames from the board dropped on this host (COBS + CRC/type/length)."""

@@ -1,18 +1,21 @@
 """``--on-board``: the controller runs on the board, the host supervises, logs and keeps the
 watchdog (docs/rig-protocol.md sec. 8, session v2).
 
-``OnBoardController`` stands in for the host's controller inside the ordinary episode loop
-(``twin.experiments.episode.run_episode``), so the run, its CSV and its end sequence are those
-of every rig run:
+:class:`OnBoardRun` is the rig's ``twin.plant.BoardController``, made by
+``RigPlant.controller_on_board`` and played by the episode loop's ``OnBoard`` segment
+(``twin.experiments.episode``), so the run, its CSV and its end sequence are those of every rig
+run:
 
 - at construction the parameter image of the designed controller is uploaded (CTRL_PARAMS,
   each ACKed; allowed before ARM);
-- ``reset`` (the release) sends CTRL_START with the released chamber, the opposite-chamber and
-  feed flags, u0 and the reference, and switches the :class:`~twin.rig.host.plant.RigPlant` to send
-  CTRL_REF every period instead of pressure setpoints (it feeds the watchdog as they did);
-- ``step`` returns the board's own command from the CTRL_STATUS that followed the telemetry
-  frame of the current sample, and ``signals`` its s, d_hat (PID: sigma, integral), u_cmd, the
-  angle it used and its step time; the episode loop logs them into the run's timeseries.csv.
+- ``start`` (the release) sends CTRL_START with the released chamber, the opposite-chamber and
+  feed flags, u0 and the reference; from then on the plant sends CTRL_REF every period instead
+  of pressure setpoints (it feeds the watchdog as they did);
+- ``command`` returns the board's own command from the CTRL_STATUS that followed the telemetry
+  frame of the sample it is given, and ``signals`` its s, d_hat (PID: sigma, integral), u_cmd,
+  the angle it used and its step time; the episode loop logs them into the run's timeseries.csv;
+- ``send_reference`` is the next CTRL_REF; ``stop`` hands the valves back to the host and
+  finishes ``board_status.csv``.
 
 The first sample after the release precedes the board's first step: its row holds u0 (the board
 keeps the last setpoints until its first step) and NaN signals. A status that does not arrive
@@ -26,38 +29,28 @@ from __future__ import annotations
 import csv
 import math
 import time
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
+from twin.plant import Measurement
 from twin.rig import RigError
 from twin.rig.protocol import codec
 from twin.rig.protocol.image import IMAGE_CHUNK, controller_image
 
+if TYPE_CHECKING:
+    from twin.rig.host.plant import RigPlant
+
 NAN = math.nan
 
 
-def rig_plant_of(plant: Any) -> Any:
-    """The RigPlant behind ``plant`` (itself, or the one a live view wraps)."""
-    from twin.rig.host.plant import RigPlant
-
-    inner = plant if isinstance(plant, RigPlant) else getattr(plant, "plant", None)
-    if not isinstance(inner, RigPlant):
-        raise RigError("--on-board: allowed only with --rig PORT (the board runs the controller)")
-    return inner
-
-
-class OnBoardController:
+class OnBoardRun:
     """The designed controller ``inner`` run by the board of ``plant`` (see the module doc)."""
 
-    takes_applied_input = False  # the board feeds the measured pressure itself (CTRL_START flag)
-
     def __init__(
-        self, inner: Any, plant: Any, chamber: int, opposite: bool = True, feed: bool = True
+        self, plant: RigPlant, inner: Any, chamber: int, opposite: bool = True, feed: bool = True
     ) -> None:
-        self.inner = inner
-        self.plant = rig_plant_of(plant)
-        self.dt = inner.dt
-        self.input_delay = getattr(inner, "input_delay", 0)
-        info = self.plant.info
+        self.plant = plant
+        self.dt = float(inner.dt)
+        info = plant.info
         self.kind, self.image = controller_image(inner)
         if not info.runs_on_board(self.kind):
             what = "SMC" if self.kind == codec.KIND_SMC else "PID"
@@ -73,7 +66,7 @@ class OnBoardController:
                            f" {info.ctrl_image_max}")  # fmt: skip
         self.chamber = int(chamber)
         self.flags = codec.CTRL_OPPOSITE if opposite else 0
-        if feed and getattr(inner, "takes_applied_input", False):
+        if feed and inner.takes_applied_input:  # declared by every controller
             self.flags |= codec.CTRL_FEED_PRESSURE
         self.missing_status = 0
         self.steps = 0
@@ -92,17 +85,15 @@ class OnBoardController:
                 "board_step_us")  # fmt: skip
         return dict.fromkeys(keys, NAN)
 
-    def reset(
-        self, theta0_rad: float, u0_pa: float = 0.0, theta_ref_rad: float | None = None
-    ) -> None:
-        """CTRL_START: the board resets the controller at the angle it measures now."""
-        ref = 0.0 if theta_ref_rad is None else float(theta_ref_rad)
+    def start(self, theta0_rad: float, u0_pa: float, theta_ref_rad: float = 0.0) -> None:
+        """CTRL_START: the board resets the controller at the angle it measures now (it uses
+        its own, not ``theta0_rad``)."""
         crc = codec.crc16(self.image)
         start = codec.CtrlStart(self.kind, self.chamber, self.flags, 0, len(self.image), crc,
-                                float(u0_pa), ref)  # fmt: skip
+                                float(u0_pa), float(theta_ref_rad))  # fmt: skip
         self.plant.driver.drain_statuses()
         self.plant.start_on_board(start)
-        log = getattr(self.plant, "log", None)
+        log = self.plant.log
         if log is not None and self._fh is None:
             self._fh = (log.dir / "board_status.csv").open("w", newline="")
             self._csv = csv.writer(self._fh)
@@ -111,13 +102,8 @@ class OnBoardController:
         self._sig = self._nan_signals()
         self.steps = 0
 
-    def step(
-        self, theta_rad: float, theta_ref_next_rad: float, u_applied_prev: float | None = None
-    ) -> float:
-        """The board's command [Pa] at the current sample; ``theta_ref_next_rad`` goes to the
-        board with the next CTRL_REF."""
-        self.plant.onboard_ref = float(theta_ref_next_rad)
-        m = self.plant.read()
+    def command(self, m: Measurement) -> float:
+        """The board's command [Pa] at sample ``m`` (its step after ``m``'s telemetry frame)."""
         self._log_statuses()
         seq = m.extras.get("seq") if m.extras else None
         status = self._status_after(seq)
@@ -155,6 +141,10 @@ class OnBoardController:
     def signals(self) -> dict[str, float]:
         return dict(self._sig)
 
+    def send_reference(self, theta_ref_next_rad: float) -> None:
+        """CTRL_REF now: the board's next reference [rad], and the watchdog fed."""
+        self.plant.send_on_board_reference(theta_ref_next_rad)
+
     def _log_statuses(self) -> None:
         got = self.plant.driver.drain_statuses()
         if self._csv is None or self._fh is None:
@@ -169,8 +159,10 @@ class OnBoardController:
             self._csv.writerow([seq, st.steps, *(f"{v:.9g}" for v in vals), st.step_us])
         self._fh.flush()
 
-    def close(self) -> None:
-        """Finish ``board_status.csv`` (the statuses still queued included)."""
+    def stop(self) -> None:
+        """The host takes the valves back (its next command ends the board's controller);
+        ``board_status.csv`` finished, the statuses still queued included. Safe to call twice."""
+        self.plant.stop_on_board()
         if self._fh is not None:
             self._log_statuses()
             self._fh.close()
@@ -179,8 +171,3 @@ class OnBoardController:
 
 STATUS_COLUMNS = ["seq", "steps", "theta_rad", "theta_ref_rad", "u_cmd_pa", "u_pa", "s", "aux",
                   "p_signed_pa", "step_us"]  # fmt: skip
-
-
-def on_board(ctrl: Any, plant: Any, chamber: int, opposite: bool, feed: bool = True) -> Any:
-    """``ctrl`` wrapped to run on the board of ``plant`` (a one-line RigError when it cannot)."""
-    return OnBoardController(ctrl, plant, chamber, opposite, feed)

@@ -1,11 +1,9 @@
 """``RigPlant``: the serial rig behind the ``twin.plant.Plant`` interface.
 
-``advance()`` sleeps to absolute ``perf_counter`` deadlines t0 + k*Ts (no drift); a call that
-comes after its deadline is an overrun: it acts at once, the whole periods it missed are skipped
-(never burst) and the grid is re-anchored at that moment, so a hiccup costs the watchdog no more
-than the hiccup itself. The deadline grid is phase-locked loosely to the board's telemetry so each
-wake-up falls half a period after a telemetry frame. Every period the current command is sent again,
-which feeds the board's watchdog.
+``advance()`` waits for the next absolute deadline of a ``DeadlineClock`` (``twin.rig.host.clock``:
+no drift; a late period acts at once and skips only the whole periods it missed), phase-locked
+loosely to the board's telemetry. Every period the current command is sent again, which feeds the
+board's watchdog.
 """
 
 from __future__ import annotations
@@ -22,13 +20,13 @@ import numpy as np
 
 from twin.plant import Command, CommandMode, InitialState, Measurement, PlantError, ValveState
 from twin.rig import RigError
+from twin.rig.host.clock import DeadlineClock
 from twin.rig.host.driver import RigDriver, RigInfo, RigSample, connect
+from twin.rig.host.onboard import OnBoardRun
 from twin.rig.host.session import StreamingCsvLog, abort_reason
 from twin.rig.protocol.codec import CtrlRef, CtrlStart, Fault, RigState, describe_faults
 from twin.rig.realtime import RealtimeGrant, enter_realtime
 
-SPIN_S = 0.0008  # final stretch before a deadline is busy-waited: sleep() wakes up late
-PLL_GAIN = 0.02
 LATCHED = int(Fault.WATCHDOG | Fault.PRESSURE_LIMIT | Fault.ANGLE_LIMIT)
 
 
@@ -104,36 +102,32 @@ class RigPlant:
         self._command = Command.exhaust_all()
         self._wrote = False
         self._armed = False
-        self._t0 = time.perf_counter()
-        self._k = 0
+        self.clock = DeadlineClock(control_period_s)
         self._board_t0 = 0.0
         self._last_count: int | None = None
         self._last_seq: int | None = None
         self._frame_tick = 0.0  # host time of the tick that took the newest telemetry frame
         self._missing_run = 0
         self._meas: Measurement | None = None
-        self._lateness: list[float] = []
         self._errors: deque[tuple[float, int, int]] = deque([(time.perf_counter(), 0, 0)])
         self._last_tx: float | None = None
         self._gaps: list[float] = []
         self._worst_gap = (0.0, 0.0)  # (gap s, perf_counter at its end): to find it in a trace
         self._rt: RealtimeGrant | None = None
         self.end_sequence: dict[str, Any] | None = None
-        self.overruns = 0
-        self.skipped_slots = 0
         self.stale_samples = 0
         self.missing_telemetry = 0
         self._closed = False
-        self.onboard_ref: float | None = None  # set: the board's controller runs (CTRL_REF)
+        self._onboard_ref: float | None = None  # set: the board's controller runs (CTRL_REF)
 
     # ---- Plant interface ----------------------------------------------------------------------
     def reset(self, initial: InitialState) -> Measurement:
         """Arm, inflate toward ``initial.held_pressure_pa``, hold ``settle_s``; t = 0 here."""
         held = np.asarray(initial.held_pressure_pa, dtype=float)
         self._armed = False
+        self._onboard_ref = None
         if self._rt is None:  # everything slow happens before ARM: GC, page locking
-            tid = getattr(getattr(self.driver, "_link", None), "_thread", None)
-            tids = [tid.native_id] if tid is not None and tid.native_id else []
+            tids = self.driver.reader_thread_ids()
             self._rt = enter_realtime(f"rig host {self.port}", tids, self.realtime)
             print(self._rt.line, file=sys.stderr, flush=True)
         self.driver.exhaust_all(tries=self.arm_tries)
@@ -157,8 +151,8 @@ class RigPlant:
                 self._run_for(self.inflate_time_s)
             self._command = Command.valves(np.where(targets, 2, 3))
             self._run_for(initial.settle_s)
-        self._lateness.clear()
-        self.overruns = self.skipped_slots = self.stale_samples = self.missing_telemetry = 0
+        self.clock.clear_counts()
+        self.stale_samples = self.missing_telemetry = 0
         s = self.driver.latest()
         self._board_t0 = s.board_time_s if s else 0.0
         self._meas = self._measure(s, fresh=True)
@@ -167,11 +161,9 @@ class RigPlant:
         return self._meas
 
     def write(self, command: Command) -> None:
-        """Send ``command`` now; it is repeated every period until the next ``write``. While
-        the on-board controller runs, a pressure command sends CTRL_REF instead (the board
-        computes the setpoints); a valve command stops it (the host takes over)."""
-        if self.onboard_ref is not None and command.mode is not CommandMode.PRESSURE:
-            self.onboard_ref = None
+        """Send ``command`` now; it is repeated every period until the next ``write``. A
+        command ends the on-board controller, if it runs (the host takes the valves back)."""
+        self._onboard_ref = None
         self._command = command
         self._send()
         self._wrote = True
@@ -181,16 +173,39 @@ class RigPlant:
         if not self._wrote:
             self._send()
         self._wrote = False
-        self._tick()
+        self.clock.wait()
         self._take_sample()
         if self.log is not None:
             self.log.append(self._meas)  # type: ignore[arg-type]
 
+    # ---- the controller on the board (protocol v2): the OnBoardPlant capability -------------
+    def controller_on_board(
+        self, controller: Any, chamber: int, *, opposite: bool = True, feed: bool = True
+    ) -> OnBoardRun:
+        """``controller`` uploaded to this board (``twin.plant.OnBoardPlant``); a one-line
+        ``RigError`` when the board cannot run it (protocol v1, no such port, too large)."""
+        return OnBoardRun(self, controller, chamber, opposite, feed)
+
     def start_on_board(self, start: CtrlStart) -> None:
         """CTRL_START (ACKed) after the image was uploaded; from now on CTRL_REF each period."""
         self.driver.request(start)
-        self.onboard_ref = float(start.theta_ref_rad)
+        self._onboard_ref = float(start.theta_ref_rad)
         self._last_tx = time.perf_counter()
+
+    def send_on_board_reference(self, theta_ref_rad: float) -> None:
+        """CTRL_REF now (the period's transmission, as ``write`` is when the host commands)."""
+        if self._onboard_ref is None:
+            raise PlantError(f"rig at {self.port}: CTRL_REF before start_on_board()")
+        self._onboard_ref = float(theta_ref_rad)
+        self._send()
+        self._wrote = True
+
+    def stop_on_board(self) -> None:
+        """The host takes the valves back: the next period sends ``write``'s command, exhaust
+        all unless one is written (the board's controller ends with that command)."""
+        if self._onboard_ref is not None:
+            self._onboard_ref = None
+            self._command = Command.exhaust_all()
 
     def read(self) -> Measurement:
         if self._meas is None:
@@ -237,11 +252,12 @@ class RigPlant:
     # ---- extras -------------------------------------------------------------------------------
     def summary(self) -> dict[str, Any]:
         """Loop and link statistics since ``reset`` (lateness in seconds)."""
-        lat = np.array(self._lateness) if self._lateness else np.zeros(1)
+        clk = self.clock
+        lat = np.array(clk.lateness) if clk.lateness else np.zeros(1)
         return {
-            "periods": len(self._lateness),
-            "overruns": self.overruns,
-            "skipped_slots": self.skipped_slots,
+            "periods": len(clk.lateness),
+            "overruns": clk.overruns,
+            "skipped_slots": clk.skipped_slots,
             "lost_frames": self.driver.lost_frames,
             "bad_frames": self.driver.bad_frames,
             "stale_samples": self.stale_samples,
@@ -253,7 +269,7 @@ class RigPlant:
             "max_command_gap_end_s": self._worst_gap[1],
             "command_gap_p99_s": float(np.percentile(self._gaps, 99)) if self._gaps else 0.0,
             "error_window_s": self.error_window_s,
-            "log_queue_high_water": getattr(self.log, "queue_high_water", None),
+            "log_queue_high_water": None if self.log is None else self.log.queue_high_water,
             "realtime": self._rt.as_dict() if self._rt else None,
             "end_sequence": self.end_sequence,
         }
@@ -272,14 +288,12 @@ class RigPlant:
 
     def _align(self) -> None:
         s = self.driver.wait_telemetry(self.driver.telemetry_count, 4 * self.control_period_s)
-        ref = s.received_s if s else time.perf_counter()
-        self._t0 = ref - 0.5 * self.control_period_s  # first deadline: half a period after it
-        self._k = 0
+        self.clock.anchor(s.received_s if s else time.perf_counter())
 
     def _run_for(self, seconds: float) -> None:
         for _ in range(max(0, round(seconds / self.control_period_s))):
             self._send()
-            self._tick()
+            self.clock.wait()
             self._take_sample()
 
     def _send(self) -> None:
@@ -292,8 +306,8 @@ class RigPlant:
                 self._worst_gap = (gap, now)
         self._last_tx = now
         try:
-            if self.onboard_ref is not None:
-                self.driver.send(CtrlRef(self.onboard_ref))
+            if self._onboard_ref is not None:
+                self.driver.send(CtrlRef(self._onboard_ref))
             elif c.mode is CommandMode.PRESSURE and self.info.pressure_fitted == 0:
                 self.driver.set_valves(self._valves_without_sensors(c))
             elif c.mode is CommandMode.PRESSURE:
@@ -324,29 +338,6 @@ class RigPlant:
                 f" 0x{s.faults:02X}); the board exhausted all valves"
             ) from None
 
-    def _tick(self) -> None:
-        ts = self.control_period_s
-        self._k += 1
-        deadline = self._t0 + self._k * ts
-        now = time.perf_counter()
-        if now > deadline:
-            # Late: act now instead of waiting for the next free slot (every millisecond waited
-            # is a millisecond less of the board's watchdog); the whole periods missed are
-            # skipped and the grid is re-anchored here (the telemetry lock pulls it back).
-            self.overruns += 1
-            skip = int((now - deadline) / ts)
-            self.skipped_slots += skip
-            self._k += skip
-            self._lateness.append(now - deadline - skip * ts)
-            self._t0 = now - self._k * ts
-            return
-        left = deadline - now - SPIN_S
-        if left > 0:
-            time.sleep(left)
-        while time.perf_counter() < deadline:
-            pass
-        self._lateness.append(time.perf_counter() - deadline)
-
     def _take_sample(self) -> None:
         try:
             self.driver.check_link()
@@ -367,7 +358,7 @@ class RigPlant:
         fresh = new_frame and s.sample_count != self._last_count
         tick = time.perf_counter()
         if new_frame:
-            self._pll(s)
+            self.clock.lock_to(s.received_s)
             self._frame_tick = tick
         if s is not None:
             self._last_seq = s.seq
@@ -403,13 +394,6 @@ class RigPlant:
         if bad > self.max_bad_frames:
             raise PlantError(f"rig at {self.port}: {bad} corrupt frames received within {w:g} s;"
                              f" allowed: {self.max_bad_frames} (max_bad_frames)")  # fmt: skip
-
-    def _pll(self, s: RigSample) -> None:
-        ts = self.control_period_s
-        deadline = self._t0 + self._k * ts
-        err = (deadline - s.received_s) - 0.5 * ts
-        err = (err + 0.5 * ts) % ts - 0.5 * ts
-        self._t0 -= PLL_GAIN * err
 
     def _measure(self, s: RigSample | None, fresh: bool, held_s: float = 0.0) -> Measurement:
         """``held_s`` > 0: no new telemetry this period; the row repeats the last frame's values

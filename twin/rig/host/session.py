@@ -18,12 +18,11 @@ import signal
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from twin.experiments.runlog import PA2KPA, PRESSURE_COLUMNS, SCALAR_COLUMNS, VALVE_COLUMNS, _fmt
-from twin.plant import Command, InitialState, Measurement, Plant
+from twin.plant import Measurement
 
 
 def _utc() -> str:
@@ -199,16 +198,26 @@ def abort_reason(exc: BaseException) -> str:
     return _reason(exc)
 
 
+class SessionPlant(Protocol):
+    """What a rig session needs of its plant (``RigPlant`` offers it)."""
+
+    log: StreamingCsvLog | None  # the run's streamed log
+
+    def close(self) -> None: ...
+
+    def summary(self) -> dict[str, Any]: ...
+
+
 @contextmanager
-def rig_session(plant: Plant, log: StreamingCsvLog | None = None) -> Iterator[StreamingCsvLog]:
+def rig_session(plant: SessionPlant) -> Iterator[StreamingCsvLog]:
     """Run a host loop inside; whatever happens the log is finished and the plant closed.
 
-    ``log`` defaults to ``plant.log`` (a ``RigPlant`` opened with a log). SIGTERM is turned into
+    The log is ``plant.log`` (a ``RigPlant`` opened with a log). SIGTERM is turned into
     :class:`SessionAborted` while inside (main thread only).
     """
-    log = log if log is not None else getattr(plant, "log", None)
+    log = plant.log
     if log is None:
-        raise ValueError("rig_session: log = None and the plant has no log; allowed: a log")
+        raise ValueError("rig_session: the plant has no log; allowed: a plant that streams one")
     old = None
     if threading.current_thread() is threading.main_thread():
 
@@ -222,74 +231,29 @@ def rig_session(plant: Plant, log: StreamingCsvLog | None = None) -> Iterator[St
         try:
             _safe_close(plant)  # the end sequence first: its outcome goes into the summary
         finally:  # even if a signal deferred during the end sequence lands now
-            log.abort(_reason(exc), summary=_try(getattr(plant, "summary", None)))
+            log.abort(_reason(exc), summary=_try(plant.summary))
         raise
     else:
         try:
             plant.close()
         except BaseException as exc:  # the end not confirmed, or a signal: say so, and fail
-            log.abort(_reason(exc), summary=_try(getattr(plant, "summary", None)))
+            log.abort(_reason(exc), summary=_try(plant.summary))
             raise
-        log.complete(summary=_try(getattr(plant, "summary", None)))
+        log.complete(summary=_try(plant.summary))
     finally:
         if old is not None:
             signal.signal(signal.SIGTERM, old)
 
 
-def _try(fn: Callable[[], Any] | None) -> Any:
+def _try(fn: Callable[[], Any]) -> Any:
     try:
-        return fn() if fn else None
+        return fn()
     except Exception:
         return None
 
 
-def _safe_close(plant: Plant) -> None:
+def _safe_close(plant: SessionPlant) -> None:
     try:
         plant.close()
     except Exception:  # the log must still be finished
         pass
-
-
-@dataclass
-class StepOutput:
-    """What a controller returns for one period (reference and command for the log, SI)."""
-
-    command: Command
-    reference_rad: float = math.nan
-    command_pa: float = 0.0
-    signals: dict[str, float] = field(default_factory=dict)
-
-
-def run_rig_session(
-    plant: Plant,
-    run_dir: str | Path,
-    controller: Callable[[int, Measurement], Command | StepOutput],
-    n_steps: int,
-    *,
-    initial: InitialState | None = None,
-    chamber: int = 0,
-    extra_columns: Sequence[str] = (),
-    meta: dict[str, Any] | None = None,
-) -> StreamingCsvLog:
-    """Reset, then ``n_steps`` of: log measurement, controller, write, advance, read.
-
-    The log is written as it goes; on any error or interrupt the run is marked aborted, exhaust
-    all is sent and the port closed, then the exception propagates.
-    """
-    log = StreamingCsvLog(
-        run_dir, dt_s=plant.control_period_s, chamber=chamber, extra_columns=extra_columns,
-        meta=meta,
-    )  # fmt: skip
-    if getattr(plant, "log", None) is not None:
-        raise ValueError("run_rig_session: the plant already streams its own log; allowed: one")
-    with rig_session(plant, log):
-        m = plant.reset(initial or InitialState())
-        for k in range(n_steps):
-            out = controller(k, m)
-            step = out if isinstance(out, StepOutput) else StepOutput(out)
-            log.append(m, reference_rad=step.reference_rad, command_pa=step.command_pa,
-                       signals=step.signals)  # fmt: skip
-            plant.write(step.command)
-            plant.advance()
-            m = plant.read()
-    return log

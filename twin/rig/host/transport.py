@@ -80,6 +80,11 @@ class SerialLink:
         self._thread.start()
         self._thread._connection_made.wait(2.0)
 
+    @property
+    def reader_thread_id(self) -> int | None:
+        """The native id of the reader thread (for a real-time priority), None if unknown."""
+        return self._thread.native_id or None
+
     def write(self, data: bytes) -> None:
         try:
             with self._lock:

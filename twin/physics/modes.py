@@ -1,0 +1,83 @@
+"""The modal analysis of the body: the chain's mass and stiffness matrices about the straight
+pose and its natural frequencies.
+
+Numpy only and below the config: ``twin.physics.config`` checks the physics step against the
+fastest mode with it, without building a MuJoCo model (``tests/test_twin_body.py`` compares the
+matrices with MuJoCo's ``mj_fullM``).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from twin.physics.properties import BodyProperties
+
+if TYPE_CHECKING:
+    from twin.physics.sections import BodyConfig
+
+
+def chain_mass_stiffness(body: BodyConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Mass [kg, kg m, kg m^2] and stiffness matrices of one bending plane about the straight pose.
+
+    The coordinates are the hinge angles theta_j [rad] (and, with shear, the slides s_j [m]) of
+    the generated MJCF, linearised at qpos0 where the two bending planes decouple. Body k (disk k,
+    or the plate after all joints) moves its centre of mass sideways by (c_k - z_j) per radian of
+    joint j <= k and 1 m per metre of slide j <= k, and turns by 1 rad per radian, so
+    M = sum_k m_k a_k a_k^T + I_k b_k b_k^T. Numpy only, so that the config can check its step
+    without building a MuJoCo model (a test compares it with ``mj_fullM``). The hinges' small
+    offset to an asymmetric section's neutral axis is left out (it adds a vertical velocity of
+    order offset / lever arm of the sideways one).
+    """
+    p = BodyProperties.of(body)
+    n, l = body.n_segments, p.segment_length_m
+    r_out = body.outer_diameter_m / 2
+    area = math.pi * body.outer_diameter_m**2 / 4 - sum(p.bending.chamber_areas_m2)
+    rho_a, rho_i = body.density_kg_m3 * area, body.density_kg_m3 * p.section.second_moment_m4
+    z = (np.arange(n) + 0.5) * l  # joint heights
+    bodies = []  # (last joint before it, mass, centre-of-mass height, diametral inertia)
+    for j in range(n):
+        seg = l if j < n - 1 else 0.5 * l
+        mass = rho_a * seg
+        bodies.append((j, mass, z[j] + seg / 2, rho_i * seg + mass * seg**2 / 12))
+    tp, mp = body.plate_thickness_m, body.plate_mass_kg
+    if mp > 0:
+        bodies.append((n - 1, mp, z[-1] + 0.5 * l + tp / 2, mp * (3 * r_out**2 + tp**2) / 12))
+    nq = 2 * n if body.shear else n
+    mass_m = np.zeros((nq, nq))
+    for last, m_k, c_k, i_k in bodies:
+        a = np.zeros(nq)
+        b = np.zeros(nq)
+        a[: last + 1] = c_k - z[: last + 1]
+        b[: last + 1] = 1.0
+        if body.shear:
+            a[n : n + last + 1] = 1.0
+        mass_m += m_k * np.outer(a, a) + i_k * np.outer(b, b)
+    k = [max(p.bending.ei_nm2) / l] * n
+    if body.shear:
+        k += [p.shear_joint_stiffness_n_m] * n
+    return mass_m, np.diag(k)
+
+
+@lru_cache(maxsize=64)
+def mode_frequencies_hz(body: BodyConfig) -> tuple[float, ...]:
+    """Natural frequencies [Hz] of the undamped chain about the straight pose, ascending.
+
+    The omegas of K v = omega^2 M v (``chain_mass_stiffness``; the stiffer principal plane when
+    the section is asymmetric), through a Cholesky factor of M. Gravity is left out: it softens
+    the upright column by a few percent in its slowest mode and by far less in the fastest, so
+    omitting it errs on the safe side for the stability limit.
+    """
+    mass_m, k = chain_mass_stiffness(body)
+    ci = np.linalg.inv(np.linalg.cholesky(mass_m))
+    w2 = np.linalg.eigvalsh(ci @ k @ ci.T)
+    # a tuple: the result is cached, so it must not be mutable
+    return tuple(float(f) for f in np.sqrt(np.clip(w2, 0.0, None)) / (2 * math.pi))
+
+
+def fastest_mode_hz(body: BodyConfig) -> float:
+    """Highest natural frequency [Hz] of the undamped chain (``mode_frequencies_hz``)."""
+    return max(mode_frequencies_hz(body))
