@@ -29,30 +29,14 @@ class OneLineParser(argparse.ArgumentParser):
 def _user_error_types() -> tuple[type[BaseException], ...]:
     from controllers.arx_model import ArxModelError
     from controllers.base import ControllerError
+    from twin.ident import IdentificationError
     from twin.physics.config import ConfigError
     from twin.plant import PlantError
+    from twin.rig.host.session import SessionAborted
 
-    types: list[type[BaseException]] = [
-        UserError,
-        ConfigError,
-        ControllerError,
-        ArxModelError,
-        PlantError,
-    ]
-    try:
-        from twin.ident import IdentificationError
-
-        types.append(IdentificationError)
-    except ImportError:  # pragma: no cover - while the package is being built
-        pass
-    try:
-        from twin.rig import RigError
-        from twin.rig.host.session import SessionAborted
-
-        types += [RigError, SessionAborted]
-    except ImportError:  # pragma: no cover
-        pass
-    return tuple(types)
+    # RigError is a PlantError
+    return (UserError, ConfigError, ControllerError, ArxModelError, PlantError,
+            IdentificationError, SessionAborted)  # fmt: skip
 
 
 def os_error_message(exc: OSError) -> str:

@@ -89,8 +89,3 @@ def tune_on_twin(
 def ultimate_gain_on_twin(cfg: TwinConfig, duration_s: float = P_LOOP_DURATION_S) -> UltimateGain:
     """Ku [Pa/rad] and Tu [s] of the P-loop on the twin (one search; see ``tune_on_twin``)."""
     return tune_on_twin(cfg, duration_s)[0]
-
-
-def ziegler_nichols_on_twin(cfg: TwinConfig, duration_s: float = P_LOOP_DURATION_S) -> ZnGains:
-    """ZN PID gains (Kp [Pa/rad], Ti [s], Td [s]) found by experiment on the twin."""
-    return tune_on_twin(cfg, duration_s)[1]

@@ -16,13 +16,19 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Protocol
 
-from twin.rig.board.regulator import RegulatorConfig, ValveHistory, note_switch, regulate_chamber
+from twin.rig.board.regulator import (
+    EXHAUST,
+    INFLATE,
+    RegulatorConfig,
+    ValveHistory,
+    note_switch,
+    regulate_chamber,
+)
 from twin.rig.protocol import codec
 from twin.rig.protocol.codec import Caps, ErrorCode, Fault, MsgType, RigState
 from twin.rig.protocol.framing import Deframer
 
 U32 = 0xFFFFFFFF
-INFLATE, HOLD, EXHAUST = 1, 2, 3
 MODE_VALVES, MODE_PRESSURE, MODE_CTRL = 0, 1, 2
 SENSOR_LINE_MAX = 40
 HOST_BODY_LEN = {

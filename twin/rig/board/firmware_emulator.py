@@ -34,6 +34,7 @@ from twin.plant import Command, InitialState, Plant
 from twin.rig import RigError
 from twin.rig.board.emulator import EmulatorConfig, SensorLink, serve_on_pty
 from twin.rig.board.firmware_sim import SimulatedBoard
+from twin.rig.board.regulator import EXHAUST, HOLD, INFLATE
 from twin.rig.realtime import enter_realtime
 
 SENSOR_PERIOD_S = 0.02  # one orientation line per 20 ms, as the Python virtual rig sends
@@ -44,7 +45,6 @@ SLEEP_MIN_S = 2e-4  # ahead by less than this: run on (a sleep wakes up ~0.1 ms 
 MEGA_PINS = {22 + i: ("A", i) for i in range(8)} | {30 + i: ("C", 7 - i) for i in range(8)}
 VALVE_PINS = [(MEGA_PINS[22 + 2 * i], MEGA_PINS[23 + 2 * i]) for i in range(6)]  # (A, B)
 PRESSURE_ADC = list(range(6))  # A0..A5
-INFLATE, HOLD, EXHAUST = 1, 2, 3
 
 
 def valve_state(a: int, b: int) -> int:

@@ -14,7 +14,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-INFLATE, HOLD, EXHAUST = 1, 2, 3
+from twin.plant import ValveState
+
+# the valve codes on the wire and in the firmware are twin.plant.ValveState's (1, 2, 3)
+INFLATE, HOLD, EXHAUST = int(ValveState.INFLATE), int(ValveState.HOLD), int(ValveState.EXHAUST)
 DIFF_MAX = 30000  # [10 Pa]: diff * dt stays inside int32 on the board
 U32 = 0xFFFFFFFF
 TAU_MAX_US = 10_000_000  # time constants up to 10 s (int32 arithmetic on the board)
