@@ -30,8 +30,9 @@ from test_rig_support import env
 from twin.plant import Command, InitialState, Measurement
 from twin.rig import RigError
 from twin.rig.board.emulator import EmulatorConfig, open_pty
-from twin.rig.board.firmware_emulator import EXHAUST, HOLD, INFLATE, FirmwareRig
+from twin.rig.board.firmware_emulator import FirmwareRig
 from twin.rig.board.firmware_sim import IMAGE_SENSORS, INCLUDE
+from twin.rig.board.regulator import EXHAUST, HOLD, INFLATE
 from twin.rig.host.driver import connect
 
 ROOT = Path(__file__).resolve().parents[1]

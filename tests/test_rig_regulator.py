@@ -22,8 +22,9 @@ import pytest
 from test_firmware_onboard import ARM, Board, driver_exe  # noqa: F401 (fixture)
 
 from twin.plant import Command, InitialState
-from twin.rig.board.core import EXHAUST, HOLD, INFLATE, RigCore, format_sensor_line
+from twin.rig.board.core import RigCore, format_sensor_line
 from twin.rig.board.emulator import resolve_plant_factory
+from twin.rig.board.regulator import EXHAUST, HOLD, INFLATE
 from twin.rig.protocol import codec
 
 SP_KPA = 20.0
