@@ -15,6 +15,9 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 N_CHAMBERS = 6
+# Longest run a command accepts [control samples]: 5.5 h at 20 ms, far beyond any experiment,
+# checked up front so a typo in a duration fails in one line rather than in the allocator.
+MAX_SAMPLES = 1_000_000
 CHAMBER_SPACING_RAD = 2.0 * math.pi / N_CHAMBERS
 
 

@@ -32,7 +32,12 @@ import math
 from typing import TYPE_CHECKING
 
 from twin.physics.cross_section import BendingSection, Section
-from twin.physics.modes import chain_mass_stiffness, fastest_mode_hz, mode_frequencies_hz
+from twin.physics.modes import (
+    buckling_factor,
+    chain_mass_stiffness,
+    fastest_mode_hz,
+    mode_frequencies_hz,
+)
 from twin.physics.properties import BodyProperties, chamber_xy
 from twin.plant import CHAMBER_SPACING_RAD, N_CHAMBERS
 
@@ -43,6 +48,7 @@ __all__ = [
     "BendingSection",
     "BodyProperties",
     "Section",
+    "buckling_factor",
     "build_mjcf",
     "chain_mass_stiffness",
     "chamber_xy",
