@@ -15,6 +15,7 @@ from pathlib import Path
 import onboard  # tests/vectors/onboard.py: the on-board controller reference
 
 from twin.rig.board.core import RigCore, format_sensor_line, parse_sensor_line
+from twin.rig.board.onboard import OnBoard
 from twin.rig.protocol import codec
 from twin.rig.protocol.framing import cobs_encode, frame
 
@@ -95,7 +96,7 @@ def scenario_lines(seed: int = 7, cfg: codec.Caps = CFG) -> list[str]:
     rng = random.Random(seed)
     emitted = bytearray()
     t0 = 0xFFFF0000
-    core = RigCore(cfg, t0, emitted.extend)
+    core = RigCore(cfg, t0, emitted.extend, v2=OnBoard)  # the firmware has its v2 part
     c = cfg
     lines = [
         "# cfg fw_major fw_minor fw_patch chambers_fitted pressure_fitted period_us watchdog_ms"
