@@ -28,6 +28,7 @@ from twin.cli.control_args import (
 from twin.cli.output import print_json, progress, progress_bar
 from twin.cli.runfolder import new_run_dir
 from twin.experiments import robustness as rb
+from twin.experiments.cluster import check_cluster
 from twin.experiments.jobs import design
 from twin.experiments.perturb import describe_all, perturbed
 from twin.experiments.runlog import write_json
@@ -86,6 +87,7 @@ def write_csv(path: Path, rows: list[dict[str, Any]], draws: list[dict[str, Any]
 def cmd_robustness(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     nominal = config_from_args(args)
+    check_cluster(cluster_from_args(args))  # before the design: a bad address fails at once
     perturbs = perturbations(args)
     base = perturbed(nominal, perturbs)  # the centre of the plant draws
     tuned = pid_tuned(args)  # a bad file fails before the design work
@@ -97,11 +99,12 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         model = ArxModel.load(args.model)
         _, zn = design(nominal, False, not args.no_pid, say, args.workers)
     else:
-        model, zn = design(nominal, True, not args.no_pid, say, args.workers)
+        model, zn = design(nominal, True, not args.no_pid, say, args.workers, args.smc)
     t_design = time.perf_counter() - t0
-    ctrls = rb.study_controllers(
-        nominal.pneumatics.supply_pressure_pa, zn, smc_variant(args), tuned
-    )
+    smc = smc_variant(args)
+    if smc["variant"] == "tracking":
+        smc.update(rb.sensor_knowledge(nominal, args.sensor))
+    ctrls = rb.study_controllers(nominal.pneumatics.supply_pressure_pa, zn, smc, tuned)
     where = cluster_from_args(args) or f"{args.workers} workers"
     say(f"running {args.draws} draws x {len(ctrls)} controllers on {where}")
     bar = progress_bar(range(args.draws), total=args.draws, desc="draws", args=args)
