@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from pathlib import Path
 
@@ -14,8 +15,8 @@ from twin.calibration.log import CalibrationError, CalibrationLog, load_log
 from twin.calibration.parameters import LATENCY_KEY, make_specs, parse_keys, with_latency
 from twin.calibration.replay import replay_inputs
 from twin.calibration.result import CalibrationResult, fit_percent
-from twin.calibration.structure import consider_shifts
-from twin.physics.config import TwinConfig
+from twin.calibration.structure import consider_shifts, residual_whiteness, structure_advice
+from twin.physics.config import ConfigError, TwinConfig
 
 
 def calibrate(
@@ -25,7 +26,7 @@ def calibrate(
     *,
     mode: str = "valves",
     timing: str = "log",
-    n_starts: int = 3,
+    n_starts: int = 0,
     seed: int = 0,
     workers: int = 2,
     fit_fraction: float = 0.7,
@@ -42,7 +43,8 @@ def calibrate(
     board's clock; a twin log's period starts) and refuses a log that cannot say;
     ``period-start`` assumes each command acted at the start of its period.
 
-    ``n_starts`` local solves (the first from ``base``, the others drawn for ``seed``) of at most
+    ``n_starts`` local solves (the first from ``base``, the others drawn for ``seed``; 0: auto,
+    more than one only when the first fits poorly or ends on a bound) of at most
     ``max_nfev`` residual evaluations each; Jacobian columns on ``workers`` processes;
     ``use_pressure`` adds the driven chambers' pressures to the residual (valves mode).
     ``consider``: the intervals include the structure the twin leaves out (``structure``: one
@@ -107,6 +109,10 @@ def calibrate(
                 k: (d * dvdz).tolist() for k, d in shifts.items()
             }  # fmt: skip
             set_intervals(ident, specs, fr.z, ident.covariance_robust_z + cov_s)
+        check = _structure_check(parts[0], fr.residual[: parts[0].channels.size])
+        advice = structure_advice(check)
+        if advice:
+            say(advice)
         for w in ident.warnings:
             say(f"warning: {w}")
         initial = {s.key: s.initial for s in specs}
@@ -164,7 +170,24 @@ def calibrate(
         latency_written_s=lat_written if LATENCY_KEY in fr.values else None,
         starts=fr.starts,
         per_log=per_log,
+        structure_check=check,
     )
+
+
+def _structure_check(o: Objective, r: np.ndarray) -> dict:
+    """Whiteness of the first log's angle residual on its fit part, and its independence of
+    the input (the driven chamber's measured pressure, else its valve state)."""
+    log, n = o.rp.log, o.rows.size
+    c = (log.driven_chambers() or [log.chamber])[0]
+    if log.pressure_pa is not None and np.all(np.isfinite(log.pressure_pa[o.rows, c])):
+        u = log.pressure_pa[o.rows, c]
+    elif log.valves is not None:
+        u = (log.valves[o.rows, c] == 1).astype(float) - (log.valves[o.rows, c] == 3)
+    else:
+        u = np.zeros(n)
+    out = residual_whiteness(r[:n], u)
+    out["advice"] = structure_advice(out)
+    return out
 
 
 def _as_list(x: object) -> list:
@@ -192,3 +215,54 @@ def _traces(log: CalibrationLog, split: int, cal, nom, lat: float, lat0: float) 
         out["perp_nominal"] = np.asarray(nom.perp_at(log.angle_t, lat0)[0])
     out["fit_val_pct"] = fit_percent(out["measured"][val], out["calibrated"][val])
     return out
+
+
+def rank_structures(
+    log: CalibrationLog | str | Path | list[CalibrationLog | str | Path],
+    base: TwinConfig,
+    params: str | list[str] | None,
+    done: CalibrationResult,
+    progress: Progress | None = None,
+    **kwargs: object,
+) -> list[dict]:
+    """``--structure``: the calibration ``done`` beside the candidates the structure check
+    names (twice the segments, shear, the neighbour chambers' area deviations, the least
+    determined parameter left fixed at its start), each refitted from ``base`` (one start, no
+    consider runs), ranked by the held-out free-run fit %."""
+    logs = [x if isinstance(x, CalibrationLog) else load_log(x) for x in _as_list(log)]
+    keys = list(done.values)
+    seg = base.with_overrides(
+        {"body.n_segments": 2 * base.body.n_segments,
+         "sim.physics_dt_s": min(base.sim.physics_dt_s, 0.0005)}
+    )  # fmt: skip
+    near = sorted({(x.chamber + d) % 6 for x in logs for d in (-1, 1)} - {logs[0].chamber})
+    asym = [k for k in (f"body.chamber_area_deviation[{i}]" for i in near) if k not in keys]
+    rel = {
+        k: (p["std_robust"] or math.inf) / max(abs(p["value"]), 1e-300)
+        for k, p in done.parameters().items()
+        if k != LATENCY_KEY
+    }
+    worst = max(rel, key=rel.get) if len(rel) > 1 else None
+    shear = base.with_overrides({"body.shear": not base.body.shear})
+    candidates = [
+        (f"body.n_segments = {seg.body.n_segments}", seg, keys),
+        (f"body.shear = {shear.body.shear}", shear, keys),
+        ("chamber asymmetry: " + ", ".join(asym), base, keys + asym),
+    ]  # fmt: skip
+    if worst is not None:
+        candidates.append((f"{worst} fixed at its start", base, [k for k in keys if k != worst]))
+    say = progress or (lambda _m: None)
+    out = [{"candidate": "as given", "fit_free_run_val_pct": done.fit_free_run_val_pct,
+            "twin_runs": done.counters["twin_runs"], "params": keys}]  # fmt: skip
+    opts = {k: v for k, v in kwargs.items() if k not in ("n_starts", "consider", "progress")}
+    for name, cfg, ks in candidates:
+        say(f"structure candidate: {name}")
+        try:
+            r = calibrate(logs, cfg, ks, n_starts=1, consider=False, **opts)  # type: ignore[arg-type]
+        except (CalibrationError, ConfigError) as exc:
+            out.append({"candidate": name, "error": str(exc).splitlines()[0]})
+            continue
+        out.append({"candidate": name, "fit_free_run_val_pct": r.fit_free_run_val_pct,
+                    "twin_runs": r.counters["twin_runs"], "params": ks,
+                    "values": dict(r.values)})  # fmt: skip
+    return sorted(out, key=lambda d: -d.get("fit_free_run_val_pct", -math.inf))

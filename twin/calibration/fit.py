@@ -334,6 +334,19 @@ def _solve(objective: Objective | MultiObjective, z0, lo, hi, max_nfev: int, sol
             "status": int(res.status), "message": str(res.message)}  # fmt: skip
 
 
+AUTO_STARTS = 3  # most starts ``n_starts = 0`` (auto) makes
+AUTO_FIT_PCT = 90.0  # auto: one start is enough when its fit (all channels) reaches this
+
+
+def _converged_well(res: dict, lo: np.ndarray, hi: np.ndarray, n_res: int) -> bool:
+    """A start whose fit over all (unit-variance) channels reaches ``AUTO_FIT_PCT`` and whose
+    optimum is off every bound (trust-region reflective stalls on a bound it started near)."""
+    fit_pct = 100.0 * (1.0 - np.sqrt(2.0 * res["cost"] / max(n_res, 1)))
+    x = np.asarray(res["x"], dtype=float)
+    margin = 1e-3 * (hi - lo)
+    return bool(fit_pct >= AUTO_FIT_PCT and np.all(x > lo + margin) and np.all(x < hi - margin))
+
+
 def fit(
     objective: Objective | MultiObjective,
     n_starts: int = 3,
@@ -342,7 +355,9 @@ def fit(
     progress: Progress | None = None,
     solver: str = "scipy",
 ) -> FitResult:
-    """Least squares from ``n_starts`` start points; the lowest cost wins. ``solver``: scipy's
+    """Least squares from ``n_starts`` start points; the lowest cost wins (``n_starts = 0``:
+    auto, a second and third start only when the first fits poorly or ends on a bound).
+    ``solver``: scipy's
     ``least_squares`` (trust-region reflective) or ``mujoco.minimize.least_squares`` (for the
     comparison in docs/calibration.md), both with :meth:`Objective.jacobian`."""
     if solver not in SOLVERS:
@@ -354,7 +369,11 @@ def fit(
     best: dict | None = None
     log_starts = []
     t0 = time.perf_counter()
-    for k, z0 in enumerate(starts(specs, n_starts, seed)):
+    auto = n_starts == 0
+    planned = AUTO_STARTS if auto else n_starts
+    for k, z0 in enumerate(starts(specs, planned, seed)):
+        if auto and best is not None and _converged_well(best, lo, hi, objective.channels.size):
+            break
         res = _solve(objective, z0, lo, hi, max_nfev, solver)
         log_starts.append(
             {"start": k, "z0": z0.tolist(), **{a: b for a, b in res.items() if a != "x"}}
@@ -362,7 +381,7 @@ def fit(
         if progress:
             c = objective.rp.counters
             progress(
-                f"start {k + 1}/{n_starts}: cost {res['cost']:.4g} after {res['nfev']} evaluations"
+                f"start {k + 1}/{planned}: cost {res['cost']:.4g} after {res['nfev']} evaluations"
                 f" ({c.twin_runs} twin runs so far, {time.perf_counter() - t0:.1f} s)"
             )
         if best is None or res["cost"] < best["cost"]:

@@ -52,6 +52,8 @@ class CalibrationResult:
     starts: list[dict] = field(default_factory=list)
     config_path: Path | None = None
     per_log: list[dict] = field(default_factory=list)  # each log's traces (engine._traces)
+    structure_check: dict[str, Any] = field(default_factory=dict)  # residual whiteness etc.
+    structure_ranking: list[dict[str, Any]] = field(default_factory=list)  # --structure
 
     @property
     def warnings(self) -> list[str]:
@@ -86,6 +88,9 @@ class CalibrationResult:
             "config": None if self.config_path is None else str(self.config_path),
             "undetermined": [k for k, p in self.parameters().items() if not p["determined"]],
             "warnings": list(self.warnings),
+            "structure_check": dict(self.structure_check),
+            **({"structure": self.structure_ranking} if self.structure_ranking else {}),
+            "twin_runs": int(self.counters.get("twin_runs", 0)),
             "uncertainty": {
                 "std": "local: s^2 (J^T J)^-1, one residual variance per channel (white residuals)",
                 "std_robust": self.identifiability.METHOD,

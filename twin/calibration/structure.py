@@ -92,26 +92,63 @@ def consider_terms(chambers: list[int]) -> list[Consider]:
     return out
 
 
-def residual_whiteness(r: np.ndarray, u: np.ndarray, max_lag: int = 25) -> dict[str, float]:
-    """MATLAB ``resid``-style tests on the angle residual ``r`` and the input ``u`` (same
-    length): the largest |autocorrelation| of r at lags 1..max_lag and the largest
-    |cross-correlation| of r with u at lags -max_lag..max_lag, each against the 99 % band
-    2.58 / sqrt(N) of a white residual independent of the input."""
+# white / independent unless p < P_LIMIT: a magnitude sensor rectifies its noise near 0 deg,
+# which colours even a right twin's residual a little (p = 0.004 on one of three same-model logs)
+P_LIMIT = 0.001
+
+
+def residual_whiteness(r: np.ndarray, u: np.ndarray, max_lag: int = 25) -> dict[str, object]:
+    """MATLAB ``resid``-style checks of the angle residual ``r`` against the input ``u`` (same
+    length): Ljung-Box portmanteau of r's autocorrelation at lags 1..max_lag (chi2, max_lag dof)
+    and of its cross-correlation with u at lags -max_lag..max_lag (chi2, 2 max_lag + 1 dof);
+    white / independent when p >= ``P_LIMIT``. Also the largest |correlation| and the 99 % band
+    2.58 / sqrt(N) of one lag."""
+    from scipy.stats import chi2
+
     n = r.size
     r = r - r.mean()
     u = u - u.mean()
     sr, su = float(np.sqrt(r @ r)), float(np.sqrt(u @ u))
-    band = 2.58 / math.sqrt(n)
-    if sr == 0:
-        return {"autocorr_max": 0.0, "crosscorr_max": 0.0, "band_99": band, "lags": max_lag}
-    acf = np.correlate(r, r, "full")[n : n + max_lag] / (sr * sr)
-    ccf = np.correlate(r, u, "full")[n - 1 - max_lag : n + max_lag] / (sr * su) if su else [0.0]
+    lags = min(max_lag, max(1, n // 4))
+    if sr == 0 or n < 8:
+        acf = np.zeros(lags)
+        ccf = np.zeros(2 * lags + 1)
+    else:
+        acf = np.correlate(r, r, "full")[n : n + lags] / (sr * sr)
+        full = np.correlate(r, u, "full") / (sr * su) if su else np.zeros(2 * n - 1)
+        ccf = full[n - 1 - lags : n + lags]
+    k = np.arange(1, lags + 1)
+    q_auto = float(n * (n + 2) * np.sum(acf**2 / (n - k)))
+    q_cross = float(n * np.sum(ccf**2))
+    p_auto = float(chi2.sf(q_auto, lags))
+    p_cross = float(chi2.sf(q_cross, 2 * lags + 1))
     return {
         "autocorr_max": float(np.max(np.abs(acf))),
         "crosscorr_max": float(np.max(np.abs(ccf))),
-        "band_99": band,
-        "lags": max_lag,
+        "band_99": 2.58 / math.sqrt(max(n, 1)),
+        "lags": lags,
+        "p_white": p_auto,
+        "p_independent": p_cross,
+        "white": p_auto >= P_LIMIT,
+        "independent": p_cross >= P_LIMIT,
     }
+
+
+def structure_advice(check: dict[str, object]) -> str | None:
+    """One line when the residual check fails, naming what to try; None when it passes."""
+    if check["white"] and check["independent"]:
+        return None
+    what = []
+    if not check["white"]:
+        what.append(f"coloured (|autocorrelation| up to {check['autocorr_max']:.2f})")
+    if not check["independent"]:
+        what.append(f"follows the input (|cross-correlation| up to {check['crosscorr_max']:.2f})")
+    return (
+        f"structure check: the angle residual is {' and '.join(what)}, against a 99 % band of"
+        f" {check['band_99']:.2f}: the twin misses something the log shows; try"
+        " `twin calibrate --structure` (twice the segments, shear, chamber asymmetry, a"
+        " parameter left fixed)"
+    )
 
 
 def _aliased(term: Consider, fitted: set[str]) -> bool:

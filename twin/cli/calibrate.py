@@ -133,7 +133,12 @@ def _calibrate(args: argparse.Namespace) -> int:
 
     base = config_from_args(args)
     check_calibrate(args)
-    _positive_int("--starts", args.starts, 1, 20)
+    if args.starts != "auto":
+        try:
+            args.starts = int(args.starts)
+        except ValueError:
+            raise _error(f"--starts = {args.starts!r}; allowed: auto or 1..20") from None
+        _positive_int("--starts", args.starts, 1, 20)
     _positive_int("--cycles", args.cycles, 2, 100)
     if not 0.1 <= args.fit_fraction <= 0.9:
         raise _error(f"--fit-fraction = {args.fit_fraction}; allowed: 0.1 to 0.9")
@@ -153,12 +158,21 @@ def _calibrate(args: argparse.Namespace) -> int:
         quiet = bool(args.json)
         result = calibrate(
             logs if len(logs) > 1 else log, base, args.params, mode=mode,
-            timing=args.command_timing, n_starts=args.starts,
+            timing=args.command_timing, n_starts=0 if args.starts == "auto" else args.starts,
             seed=args.seed, workers=args.workers, fit_fraction=args.fit_fraction,
             max_nfev=args.max_nfev, progress=None if quiet else progress,
         )  # fmt: skip
     except CalibrationError as exc:
         raise _error(str(exc)) from None
+    if args.structure:
+        from twin.calibration.engine import rank_structures
+
+        result.structure_ranking = rank_structures(
+            logs if len(logs) > 1 else log, base, args.params, result,
+            progress=None if args.json else progress, mode=mode,
+            timing=args.command_timing, seed=args.seed, workers=args.workers,
+            fit_fraction=args.fit_fraction, max_nfev=args.max_nfev,
+        )  # fmt: skip
     result.write(folder)
     from twin.figures.calibration import write_calibration_figure
 
@@ -178,6 +192,11 @@ def _calibrate(args: argparse.Namespace) -> int:
         print_json(js)
         return 0
     say(args, _table(js))  # the warnings went out with the progress lines
+    for row in result.structure_ranking:
+        fit = row.get("fit_free_run_val_pct")
+        say(args, f"  structure {row['candidate']}: "
+            + (f"held-out fit {fit:.1f} %, {row['twin_runs']} twin runs" if fit is not None
+               else row.get("error", "")))  # fmt: skip
     lat = result.latency_written_s
     if lat is not None and not math.isclose(lat, result.values["sensor.latency_s"]):
         say(args, f"sensor.latency_s written as {lat:g} s (whole physics steps) in config.toml")
@@ -231,7 +250,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         " v3; a twin log's period starts), refusing a log that lacks them; period-start ="
         " assume the start of each period (default log)",
     )
-    g.add_argument("--starts", type=int, default=3, help="local solves (default 3)")
+    g.add_argument(
+        "--starts",
+        default="auto",
+        help="local solves: N, or auto (default: a second and third start only when the first"
+        " fits poorly or ends on a bound)",
+    )
     g.add_argument("--seed", type=int, default=0, help="seed of the extra start points")
     g.add_argument("--workers", type=workers, default=2, help="processes for the Jacobian (2)")
     g.add_argument("--max-nfev", type=int, default=30, help="evaluations per start (30)")
@@ -242,6 +266,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         metavar="LIST",
         help="with --rig: record the cycles of each of these chambers in turn (all, 0-5, 0,3)",
+    )
+    g.add_argument(
+        "--structure",
+        action="store_true",
+        help="also refit with the structures the residual check suggests (twice the segments,"
+        " shear, chamber asymmetry, the least determined parameter fixed), ranked by held-out fit",
     )
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p.add_argument(
