@@ -86,3 +86,12 @@ def test_the_design_warns_in_one_line_outside_the_reachable_set():
     # a sensor 80 ms late: the feedback's margins fall outside the robust region
     design.controller("smc", {"m": 1.0, "b": 25.0, "k_bar": 500.0, "sensor_latency_s": 0.08})
     assert len(said) == 1 and "margins" in said[0] and "\n" not in said[0]
+
+
+def test_the_figure_is_written(tmp_path):
+    from twin.figures.reachable import write_reachable_figure
+
+    m = model()
+    grid = reachable_grid(m, 0.6, 3.1e4, 4e4, [1.0], [10.0, 30.0], [500.0, 3000.0])
+    path = write_reachable_figure(tmp_path / "r.png", grid, "test")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 5000
