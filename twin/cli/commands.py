@@ -209,7 +209,11 @@ def write_controller(folder: Path, kind: str, ctrl: Any, design: ControllerDesig
         info["params"] = dataclasses.asdict(params)
     if design.tuning is not None:
         info["ziegler_nichols"] = design.zn_summary()
-    if kind == "smc":  # an SmcController always holds its ARX model
+    from controllers.smc_tracking import TrackingSmc
+
+    if isinstance(ctrl, TrackingSmc):  # the tracking SMC: margins and the reachable best
+        info["design_report"] = design.tracking_report(ctrl)
+    if kind == "smc":  # every SMC holds its ARX model
         ctrl.model.save(folder / "smc_model.json")
         info["model_file"] = "smc_model.json"
     return info
