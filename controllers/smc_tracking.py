@@ -10,9 +10,11 @@ during period k; ``meta["command_to_input_delay"] == 0``, identified by
 
     y(k+1) = sum_i A_i y(k-i) + sum_j B_j u(k-j)                                    (2)
 
-The pressure a command sets is reached within the period (the regulator's dynamics are part of
-the model), so B_0 carries the effect of the period's own pressure and the model's zero stays
-inside the unit circle (checked: the feedforward below inverts B(z)).
+On the twin the regulator reaches a setpoint within the period, so B_0 carries the effect of the
+period's own pressure and the model's zero stays inside the unit circle (-0.56); with the board's
+regulator (5 ms dead time, pulses: ``pneumatics.actuation = "board"``) it does not, B_1 > B_0 and
+the zero lies outside (-3.2). The feedforward then cannot invert B(z) step by step (it would grow
+as the zero's modulus to the k-th power) and is PLANNED instead (below).
 
 Control law, u(k) = u_ff(k) + u_sw(k) [Pa]:
 
@@ -22,7 +24,10 @@ Control law, u(k) = u_ff(k) + u_sw(k) [Pa]:
 
   with the held state before the release (y = theta0, u = the hold pressure u0). With an exact
   model, u_ff alone puts the robot on r; it uses no measurement, so it adds no loop gain: the
-  loop's stability rests on the feedback below alone.
+  loop's stability rests on the feedback below alone. When a zero of B(z) has modulus >= 0.9
+  the whole sequence u_ff(0..N-1) (N = 2 s) is planned at the first step instead: the lifted
+  least squares min |y_free + G u - r|^2 + rho |u|^2 on the model (G its impulse responses),
+  bounded for any zero, then clipped; after the plan the command that holds the reference.
 * switching control with a boundary layer (Slotine's sliding mode) on the tracking error
   e(k) = theta(k) - r(k - L) (L = ``sensor_latency_s`` / T: the target delayed by the sensor's
   age, so a late sample is compared with the target of its own time)::
@@ -75,6 +80,10 @@ from controllers.impedance import DiscreteImpedance, ImpedanceSpec
 # bluetooth draw in 25 re-opened 16 times a second at rest (0.4 deg peak to peak); a hysteresis
 # instead slowed the settling on three draws in 25 (docs/control.md)
 NOISE_SIGMAS = 3.5
+# a model zero this close to the unit circle or beyond: the feedforward is planned over the
+# horizon (lifted least squares) instead of inverted step by step
+PREVIEW_ZERO_ABS = 0.9
+PREVIEW_HORIZON_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -92,7 +101,7 @@ class TrackingParams:
     command_deadband_pa: float = 800.0  # |u| below this gives u = 0 (valves rest) [Pa]
     derivative_span: int = 2  # e' from (e(k) - e(k-n)) / (n T): n = 2 halves the noise [-]
     theta_limit_rad: float = DEFAULT_THETA_LIMIT_RAD  # plausible |theta| [rad]
-    require_minimum_phase: bool = True  # refuse B(z) zeros with |z| >= 1 [-]
+    require_minimum_phase: bool = False  # refuse B(z) zeros with |z| >= 1 [-] (else: preview)
 
     def __post_init__(self) -> None:
         if self.variant != "tracking":
@@ -180,6 +189,9 @@ class TrackingSmc:
         self._phi = float(params.boundary_layer_rad_s)
         self._K = self._kd * self._phi
         self._lat = float(params.sensor_latency_s) / self.dt  # [periods]
+        zeros = np.roots(self._B) if len(self._B) > 1 else np.zeros(0)
+        self._preview = bool(zeros.size and np.max(np.abs(zeros)) >= PREVIEW_ZERO_ABS)
+        self._horizon = max(1, round(PREVIEW_HORIZON_S / self.dt))
         kp = self._kd * self._lam
         self._span = int(params.derivative_span)
         sigma_u = float(params.sensor_noise_std_rad) * math.sqrt(
@@ -213,8 +225,43 @@ class TrackingSmc:
         self._dev = self._dev_prev = None  # r(k) - ref, r(k-1) - ref
         self._eh: list[float] = []  # e(k-1), e(k-2), ... (at most derivative_span)
         self._k = 0
+        self._plan: list[float] | None = None
+        self._u_rest = 0.0
         self._ready = True
         self._sig = (0.0, 0.0, th, 0.0, 0.0, u0, u0)
+
+    def _preview_plan(self) -> list[float]:
+        """u_ff(0..N-1) [model units] minimising sum_k (y(k) - r(k))^2 + rho |u|^2 over the
+        preview horizon on the model from the held state (a lifted least-squares inverse: it
+        stays bounded for a model whose zero lies outside the unit circle, where the step-by-step
+        inverse diverges); rho = 1e-6 of the mean squared impulse response times N."""
+        A = np.asarray(self._A)
+        B = np.asarray(self._B)
+        n = self._horizon
+        dev = self.impedance.free_response(self._theta0 - self._ref, n)
+        r = self._ref + dev[1:] - self._yoff
+
+        def run(u: np.ndarray, y0: float, u_hist: float) -> np.ndarray:
+            y = [y0] * A.size
+            uh = [u_hist] * (B.size - 1) + list(u)
+            out = np.zeros(n)
+            for k in range(n):
+                acc = float(np.dot(A, y[::-1][: A.size]))
+                acc += sum(B[j] * uh[B.size - 1 + k - j] for j in range(B.size))
+                y.append(acc)
+                out[k] = acc
+            return out
+
+        y_free = run(np.zeros(n), self._yh[0], self._uh[0] if self._uh else 0.0)
+        impulse = run(np.r_[1.0, np.zeros(n - 1)], 0.0, 0.0)
+        G = np.zeros((n, n))
+        for j in range(n):
+            G[j:, j] = impulse[: n - j]
+        rho = 1e-6 * float(np.sum(impulse**2))
+        u = np.linalg.solve(G.T @ G + rho * np.eye(n), G.T @ (r - y_free))
+        # the command that holds the reference at rest once the plan has run out
+        self._u_rest = (self._ref - self._yoff) * (1.0 - float(A.sum())) / float(B.sum())
+        return [float(x) for x in u]
 
     def _target_at(self, x: float) -> float:
         """r at (fractional) sample x <= k [rad]; r(x < 0) = theta0."""
@@ -237,14 +284,21 @@ class TrackingSmc:
         # the target one step ahead: eq. 7 recurrence of the deviation from the reference
         dev_next = self._a1 * self._dev + self._a2 * self._dev_prev
         r_next = self._ref + dev_next
-        # equivalent control: the model placed on r(k+1) from the target's own history
+        # equivalent control: the model placed on r(k+1) from the target's own history, or
+        # (a model with a zero outside the unit circle) the planned preview inverse
         A, B, yh, uh = self._A, self._B, self._yh, self._uh
-        acc = r_next - self._yoff
-        for i, a in enumerate(A):
-            acc -= a * yh[i]
-        for j in range(1, len(B)):
-            acc -= B[j] * uh[j - 1]
-        u_ff = acc / B[0]
+        if self._plan is None and self._preview:
+            self._plan = self._preview_plan()
+        if self._plan is not None:
+            k0 = self._k
+            u_ff = self._plan[k0] if k0 < len(self._plan) else self._u_rest
+        else:
+            acc = r_next - self._yoff
+            for i, a in enumerate(A):
+                acc -= a * yh[i]
+            for j in range(1, len(B)):
+                acc -= B[j] * uh[j - 1]
+            u_ff = acc / B[0]
         u_ff = self._lo if u_ff < self._lo else self._hi if u_ff > self._hi else u_ff
         # switching control on the error against the target of the sample's own time
         k = self._k

@@ -51,6 +51,27 @@ def test_on_its_exact_model_without_feedback_the_plant_follows_eq7():
     np.testing.assert_allclose(y[3:], target, rtol=0, atol=1e-9)
 
 
+def test_a_model_with_its_zero_outside_the_unit_circle_gets_a_bounded_preview_plan():
+    # B_1 > B_0 (a regulator that does not reach the setpoint within the period: the board's):
+    # the step-by-step inverse diverges as 2^k; the lifted least-squares plan stays bounded and
+    # tracks the exact plant closely (an NMP zero forbids exact tracking from the first sample)
+    Bn = (1e-6, 2e-6)
+    theta0 = 0.5
+    u0 = theta0 * (1 - sum(A)) / sum(Bn)
+    imp = ImpedanceSpec(1.0, 25.0, 500.0)
+    p = TrackingParams(p_max_pa=1e9, damping_gain_pa_per_rad_s=0.0, command_deadband_pa=0.0)
+    ctrl = TrackingSmc(model(B=Bn), imp, p)
+    ctrl.reset(theta0, u0)
+    y, u = [theta0] * 4, [u0, u0]
+    for _ in range(100):
+        u.append(ctrl.step(y[-1], 0.0))
+        y.append(sum(a * y[-1 - i] for i, a in enumerate(A)) + Bn[0] * u[-1] + Bn[1] * u[-2])
+    err = np.asarray(y[3:54]) - imp.discretize(DT).free_response(theta0, 50)
+    assert math.degrees(float(np.sqrt(np.mean(err**2)))) < 0.5
+    assert max(abs(x) for x in u) <= 2 * u0  # bounded: no 2^k growth
+    assert abs(y[-1]) < 1e-3  # at rest at the reference after the plan
+
+
 def test_feedback_is_a_pd_inside_the_layer_and_bounded_outside():
     p = TrackingParams(
         p_max_pa=1e9,
@@ -110,7 +131,7 @@ def test_models_it_cannot_use_are_refused_in_one_line():
     with pytest.raises(ModelError, match="command_to_input_delay = 1; allowed: 0 and 0"):
         TrackingSmc(model(delay=1), imp)
     with pytest.raises(ModelError, match=r"zeros max \|z\| = 2"):
-        TrackingSmc(model(B=(1e-6, 2e-6)), imp)
+        TrackingSmc(model(B=(1e-6, 2e-6)), imp, TrackingParams(require_minimum_phase=True))
     with pytest.raises(ParameterError, match="derivative_span = 5"):
         TrackingParams(derivative_span=5)
     with pytest.raises(ParameterError, match="gain_ratio"):  # a robust-variant key
