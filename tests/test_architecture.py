@@ -141,7 +141,7 @@ def test_the_rules_see_every_package():
     found = {layer(m) for m in modules()}
     assert found == set(ALLOWED)
     assert len(modules()) > 60
-    assert "twin.experiments.episode" in imports("twin.experiments.jobs")
+    assert "twin.experiments.episode" in imports("twin.experiments.deactuation")
     # imports inside functions are seen: cli.commands imports the rig only inside open_plant
     assert "twin.cli.rig" in imports("twin.cli.commands")
 

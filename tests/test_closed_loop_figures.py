@@ -27,7 +27,7 @@ def cfg() -> TwinConfig:
 @pytest.fixture(scope="module")
 def fig8(cfg):
     model, zn = compare.design(cfg, True, True)
-    runs = compare.run_all(compare.compare_jobs(cfg, cfg, model, zn))
+    runs = compare.run_all(compare.compare_jobs(cfg, model, zn))
     return runs, compare.metrics_of(runs), model
 
 
@@ -35,8 +35,8 @@ def fig8(cfg):
 def sweeps(cfg, fig8):
     model = fig8[2]  # designed once, on the nominal twin
     base = {"m": 1.0, "b": 20.0, "k_bar": 500.0}
-    jobs = compare.sweep_jobs(cfg, cfg, "b", [15.0, 20.0, 25.0, 30.0], model, base)
-    jobs += compare.sweep_jobs(cfg, cfg, "m", [1.0, 2.0, 4.0], model, base)
+    jobs = compare.sweep_jobs(cfg, "b", [15.0, 20.0, 25.0, 30.0], model, base)
+    jobs += compare.sweep_jobs(cfg, "m", [1.0, 2.0, 4.0], model, base)
     runs = compare.run_all(jobs)
     return compare.metrics_of(runs)
 
@@ -137,7 +137,7 @@ def test_smc_with_a_low_gain_ratio_stays_robust_on_a_softer_robot(cfg):
     model, _ = compare.design(cfg, True, False, variant="robust")
     jobs = [
         j
-        for j in compare.compare_jobs(cfg, soft, model, dict.fromkeys(
+        for j in compare.compare_jobs(soft, model, dict.fromkeys(
             ("k1", "k2", "gain_pa_per_rad_s", "ku_pa_per_rad", "tu_s"), 1.0),
             smc_extra={"gain_ratio": 0.3, "variant": "robust"})
         if j.label in ("open", "smc_b25")

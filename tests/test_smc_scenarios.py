@@ -71,9 +71,9 @@ def test_default_smc_beats_open_loop_and_comes_to_rest(table, scenario, label):
 @pytest.fixture(scope="module")
 def sweeps(model):
     base = {**SMC, "b": 20.0}
-    js = jobs.sweep_jobs(NOMINAL, NOMINAL, "b", [10, 15, 20, 25, 30], model, base)
-    js += jobs.sweep_jobs(NOMINAL, NOMINAL, "m", [0.5, 1, 2, 3, 4], model, base)
-    js += jobs.sweep_jobs(NOMINAL, NOMINAL, "k", [250, 500, 750, 1000], model, base)
+    js = jobs.sweep_jobs(NOMINAL, "b", [10, 15, 20, 25, 30], model, base)
+    js += jobs.sweep_jobs(NOMINAL, "m", [0.5, 1, 2, 3, 4], model, base)
+    js += jobs.sweep_jobs(NOMINAL, "k", [250, 500, 750, 1000], model, base)
     runs = jobs.run_all(js)
     targets = {
         k: deactuation_metrics(r.t_s, r.impedance_reference_rad, r.release_index)

@@ -32,7 +32,7 @@ def model():
 def _metrics(label: str, model, dt: float) -> dict:
     base = TwinConfig()
     cfg = base.with_overrides({"sim.physics_dt_s": dt})
-    job = next(j for j in compare_jobs(base, cfg, model, ZN_UNUSED) if j.label == label)
+    job = next(j for j in compare_jobs(cfg, model, ZN_UNUSED) if j.label == label)
     return metrics_of({label: run_job(job)})[label]
 
 
@@ -57,7 +57,7 @@ def _designed_on(dt: float, perturb: list[str], label: str) -> dict:
     nominal = TwinConfig().with_overrides({"sim.physics_dt_s": dt})
     plant = perturbed(nominal, parse_all(perturb))
     model = identify_default_model(nominal)
-    job = next(j for j in compare_jobs(nominal, plant, model, ZN_UNUSED) if j.label == label)
+    job = next(j for j in compare_jobs(plant, model, ZN_UNUSED) if j.label == label)
     return metrics_of({label: run_job(job)})[label]
 
 

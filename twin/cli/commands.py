@@ -134,51 +134,51 @@ def _closing_view(session, view):
     return both()
 
 
+def plant_opener(args: argparse.Namespace, folder: Path, per_run_folder: bool = False):
+    """The ``twin.experiments.deactuation.PlantOpener`` of the flags: the twin (closed after
+    the run), or the rig at ``--rig`` inside its session (a live view with ``--serve``), each
+    with a progress bar of its periods on a terminal. ``per_run_folder``: each run streams into
+    ``folder/<label>`` (compare's runs), else into ``folder``."""
+    import contextlib
+
+    @contextlib.contextmanager
+    def opener(req):
+        where = folder / req.label if per_run_folder else folder
+        where.mkdir(parents=True, exist_ok=True)
+        plant, session, name = open_plant(args, req.cfg, where, req.chamber, req.release_index)
+        tracked = track_plant(plant, req.periods, f"{args.command} {req.label}", args)
+        try:
+            with session:
+                yield tracked, name
+        finally:
+            if not getattr(args, "rig", None):
+                tracked.close()
+
+    return opener
+
+
 # ---- simulate ------------------------------------------------------------------------------
 def cmd_simulate(args: argparse.Namespace) -> int:
+    """Parse, run ``twin.experiments.deactuation.Simulation``, write the folder, print."""
     from twin.cli.control_args import perturbations
     from twin.cli.runfolder import new_run_dir, write_run
-    from twin.experiments.episode import DeactuationSpec, run_deactuation
+    from twin.experiments.deactuation import Simulation
     from twin.experiments.metrics import closed_loop_metrics, format_metrics_table
-    from twin.experiments.perturb import perturbed
-    from twin.physics.body import body_names, geometry_meta
 
-    design_cfg = config_from_args(args)
+    nominal = config_from_args(args)
     check_on_board_args(args)
-    design = controller_design(args, design_cfg)
-    ctrl = design.controller(
-        args.controller, controller_params(args), allow_negative=not args.no_opposite
-    )
-    check_on_board_controller(args, ctrl)
-    cfg = perturbed(design_cfg, perturbations(args))  # the plant (--perturb: not the design)
-    spec = DeactuationSpec.from_config(cfg.experiment, opposite_chamber=not args.no_opposite)
+    sim = Simulation.prepare(
+        nominal, args.controller, controller_params(args), perturbations=perturbations(args),
+        model=load_model(args.model) if getattr(args, "model", None) else None,
+        opposite=not args.no_opposite, progress=lambda s: say(args, s),
+    )  # fmt: skip
+    check_on_board_controller(args, sim.controller)
     folder = new_run_dir("simulate", args.out)
-    controller_info = write_controller(folder, args.controller, ctrl, design)
-    n_pre = round(spec.pre_release_s / cfg.sim.control_period_s)  # run_deactuation's release row
-    plant, session, plant_name = open_plant(args, cfg, folder, spec.chamber, n_pre)
-    periods = round((spec.pre_release_s + spec.duration_s) / cfg.sim.control_period_s)
-    tracked = track_plant(plant, periods, f"simulate {args.controller}", args)
-    with session:
-        # --on-board needs --rig (checked above): the rig plant declares the capability
-        board = (
-            plant.controller_on_board(ctrl, spec.chamber, opposite=spec.opposite_chamber,
-                                      feed=spec.feed_applied_pressure)
-            if args.on_board
-            else None
-        )  # fmt: skip
-        run = run_deactuation(
-            tracked, ctrl, spec, board=board, record_bodies=not args.rig,
-            meta={"plant": plant_name, "controller": args.controller,
-                  "controller_params": controller_params(args), "on_board": args.on_board},
-        )  # fmt: skip
-    if not args.rig:
-        tracked.close()
-        run.body_names = body_names(cfg)
-        run.meta["geometry"] = geometry_meta(cfg)
-    _attach_impedance_reference(run, args)
+    controller_info = write_controller(folder, args.controller, sim.controller, sim.design)
+    run = sim.run(plant_opener(args, folder), on_board=args.on_board)
     metrics = closed_loop_metrics(run)
     info = {
-        "plant": plant_name,
+        "plant": run.meta["plant"],
         "controller": args.controller,
         "metrics": metrics,
         "run_folder": str(folder),
@@ -186,7 +186,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         "wall_time_s": run.meta["wall_time_s"],
         "simulated_time_s": float(run.t_s[-1] - run.t_s[0]),
     }
-    write_run(folder, run, info, cfg, rrd=not args.no_rrd, name=args.controller)
+    write_run(folder, run, info, sim.cfg, rrd=not args.no_rrd, name=args.controller)
     if args.json:
         print_json(info)
     else:
@@ -246,13 +246,6 @@ def add_on_board_arguments(p: argparse.ArgumentParser) -> None:
         help="with --rig: the board runs the controller (protocol v2); the host designs it,"
         " uploads it, sends the reference, supervises and logs",
     )
-
-
-def _attach_impedance_reference(run, args: argparse.Namespace) -> None:
-    if args.controller == "smc":
-        from twin.experiments.episode import impedance_reference
-
-        run.impedance_reference_rad = impedance_reference(run, args.m, args.b, args.k)
 
 
 def register_simulate(sub: argparse._SubParsersAction) -> None:

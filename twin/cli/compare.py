@@ -21,11 +21,8 @@ from twin.cli.control_args import (
 from twin.cli.output import job_progress, print_json
 from twin.cli.output import progress as _progress
 from twin.cli.runfolder import new_run_dir
-from twin.experiments.design import ControllerDesign
-from twin.experiments.episode import DeactuationSpec, run_deactuation
 from twin.experiments.jobs import (
     PID_GAIN_PA_PER_RAD_S,
-    RunJob,
     check_finite,
     compare_jobs,
     design,
@@ -40,45 +37,6 @@ from twin.figures.deactuation import write_figure
 from twin.physics.config import ConfigError, TwinConfig
 
 DEG = math.pi / 180.0
-
-
-def run_jobs_on_rig(
-    jobs: list[RunJob], args: argparse.Namespace, folder: Path, progress=None
-) -> dict[str, RunRecord]:
-    """The same deactuations, one after the other, on the serial rig at ``args.rig``.
-
-    Each run streams its samples to ``folder/<label>/rig_stream.csv`` as they arrive; a fault or
-    Ctrl-C ends that run with all valves exhausted and the log marked aborted (and stops here).
-    ``--on-board``: the SMC and PID runs execute on the board (open loop has no controller).
-    """
-    from twin.cli.commands import check_on_board_controller, open_plant
-
-    out: dict[str, RunRecord] = {}
-    for job in jobs:
-        sub = folder / job.label
-        sub.mkdir(parents=True, exist_ok=True)
-        ctrl = ControllerDesign(job.cfg, model=job.model).controller(job.kind, job.params)
-        board = bool(getattr(args, "on_board", False)) and job.kind != "open"
-        if board:
-            check_on_board_controller(args, ctrl)
-        spec = DeactuationSpec.from_config(job.cfg.experiment)
-        n_pre = round(spec.pre_release_s / job.cfg.sim.control_period_s)  # the release row
-        plant, session, name = open_plant(args, job.cfg, sub, spec.chamber, n_pre)
-        with session:
-            on_board = (
-                plant.controller_on_board(ctrl, spec.chamber, opposite=spec.opposite_chamber,
-                                          feed=spec.feed_applied_pressure)
-                if board
-                else None
-            )  # fmt: skip
-            out[job.label] = run_deactuation(
-                plant, ctrl, spec, board=on_board,
-                meta={"plant": name, "controller": job.kind, "controller_params": job.params,
-                      "label": job.label, "on_board": board},
-            )  # fmt: skip
-        if progress:
-            progress(f"  done on the rig: {job.label}")
-    return out
 
 
 def write_folder(
@@ -118,9 +76,8 @@ def format_table(metrics: dict[str, dict[str, Any]]) -> str:
 
 def _finish(args, kind: str, runs, cfg_plant, info, title, folder: Path | None = None) -> int:
     """Metrics, run folder (``folder`` when the rig runs created it already), figure, output."""
-    supply = cfg_plant.pneumatics.supply_pressure_pa
     for label, r in runs.items():
-        check_finite(label, r, supply)
+        check_finite(label, r)
     metrics = metrics_of(runs)
     folder = new_run_dir(kind, args.out) if folder is None else folder
     info = {**info, "run_folder": str(folder), "figure": str(folder / f"{kind}.png")}
@@ -162,11 +119,14 @@ def cmd_compare(args: argparse.Namespace) -> int:
     extra = smc_variant(args)
     if args.gain_ratio is not None:
         extra["gain_ratio"] = args.gain_ratio
-    jobs = compare_jobs(nominal, plant_cfg, model, zn, smc_extra=extra, tuned=tuned)
+    jobs = compare_jobs(plant_cfg, model, zn, smc_extra=extra, tuned=tuned)
     folder = None
     if args.rig:  # the rig runs stream into the run folder: it exists before they start
+        from twin.cli.commands import plant_opener
+
         folder = new_run_dir("compare", args.out)
-        runs = run_jobs_on_rig(jobs, args, folder, _progress)
+        opener = plant_opener(args, folder, per_run_folder=True)
+        runs = run_all(jobs, _progress, opener=opener, on_board=bool(args.on_board))
     else:
         runs = run_all(jobs, job_progress(len(jobs), "compare", args))
     info = {
@@ -205,7 +165,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         model, _ = design(nominal, True, False, _progress, variant=args.smc)
     base = {"m": args.m, "b": args.b, "k_bar": args.k, **smc_variant(args)}
     _progress(f"running {len(values)} deactuations, {args.param} = {args.values}")
-    jobs = sweep_jobs(nominal, plant_cfg, args.param, values, model, base)
+    jobs = sweep_jobs(plant_cfg, args.param, values, model, base)
     runs = run_all(jobs, job_progress(len(jobs), "sweep", args))
     info = {
         "command": "sweep",

@@ -111,7 +111,7 @@ def format_side_by_side(fw: dict[str, dict], tw: dict[str, dict]) -> str:
 
 
 def cmd_rehearse(args: argparse.Namespace) -> int:
-    from twin.cli.compare import run_jobs_on_rig
+    from twin.cli.commands import plant_opener
     from twin.experiments.jobs import compare_jobs, design, metrics_of, perturbed, run_all
 
     load0 = os.getloadavg()
@@ -129,7 +129,7 @@ def cmd_rehearse(args: argparse.Namespace) -> int:
     else:
         model, zn = design(design_cfg, True, True, _progress)
     extra = smc_variant(args)
-    jobs = compare_jobs(design_cfg, board_cfg, model, zn, smc_extra=extra)
+    jobs = compare_jobs(board_cfg, model, zn, smc_extra=extra)
     if args.only:
         names = {j.label for j in jobs}
         want = ["open", *[n for n in args.only.split(",") if n and n != "open"]]
@@ -147,7 +147,8 @@ def cmd_rehearse(args: argparse.Namespace) -> int:
     try:
         rig_args = argparse.Namespace(**{**vars(args), "rig": port, "live": False,
                                          "serve": False})  # fmt: skip
-        fw_metrics = metrics_of(run_jobs_on_rig(jobs, rig_args, folder, _progress))
+        opener = plant_opener(rig_args, folder, per_run_folder=True)
+        fw_metrics = metrics_of(run_all(jobs, _progress, opener=opener, on_board=False))
     finally:
         summary = _stop_emulator(proc, folder)
     load1 = os.getloadavg()

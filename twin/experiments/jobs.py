@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from twin.experiments.deactuation import PlantOpener, run_one
 from twin.experiments.design import DEFAULT_SMC_VARIANT, ControllerDesign
-from twin.experiments.episode import DeactuationSpec, impedance_reference, run_deactuation
 from twin.experiments.metrics import closed_loop_metrics
 from twin.experiments.perturb import ALIASES, Perturbation, parse_perturbation  # noqa: F401
 from twin.experiments.perturb import perturbed as _perturbed
@@ -71,38 +71,20 @@ def _zn(cfg: TwinConfig) -> dict[str, float]:
     return ControllerDesign(cfg).zn_summary()
 
 
-def run_job(job: RunJob) -> RunRecord:
-    """Build the controller and a twin of ``job.cfg`` and run the deactuation (worker side)."""
-    from twin.physics.body import body_names, geometry_meta
-    from twin.physics.twin_plant import TwinPlant
-
-    cfg = job.cfg
-    ctrl = ControllerDesign(cfg, model=job.model).controller(job.kind, job.params)
-    plant = TwinPlant(cfg)
-    try:
-        run = run_deactuation(
-            plant,
-            ctrl,
-            DeactuationSpec.from_config(cfg.experiment),
-            record_bodies=True,
-            meta={
-                "plant": "twin",
-                "controller": job.kind,
-                "controller_params": job.params,
-                "label": job.label,
-            },
-        )
-    finally:
-        plant.close()
-    run.meta["geometry"] = geometry_meta(cfg)
-    run.body_names = body_names(cfg)
-    if job.kind == "smc":
-        p = job.params
-        run.impedance_reference_rad = impedance_reference(run, p["m"], p["b"], p["k_bar"])
-    return run
+def run_job(
+    job: RunJob, opener: PlantOpener | None = None, on_board: bool | None = None
+) -> RunRecord:
+    """Build the controller and run the deactuation on a plant of ``job.cfg`` from ``opener``
+    (default: a twin; a worker process's side). ``on_board``: as ``deactuation.run_one`` (an
+    open-loop job has no controller to put on the board)."""
+    ctrl = ControllerDesign(job.cfg, model=job.model).controller(job.kind, job.params)
+    board = None if on_board is None else on_board and job.kind != "open"
+    return run_one(ctrl, job.cfg, kind=job.kind, params=job.params, opener=opener,
+                   label=job.label, on_board=board)  # fmt: skip
 
 
-def check_finite(label: str, run: RunRecord, supply_pa: float) -> None:
+def check_finite(label: str, run: RunRecord) -> None:
+    """A run with NaN, or a gauge pressure below vacuum: RuntimeError (a twin that diverged)."""
     if not (np.all(np.isfinite(run.signed_angle_rad)) and np.all(np.isfinite(run.pressure_pa))):
         raise RuntimeError(f"run {label!r} produced NaN; allowed: finite angles and pressures")
     # a sealed or slowly venting chamber leaves [0, supply] when its volume changes (physical);
@@ -112,9 +94,24 @@ def check_finite(label: str, run: RunRecord, supply_pa: float) -> None:
         raise RuntimeError(f"run {label!r} gauge pressure {lo:g} Pa; allowed: above vacuum")
 
 
-def run_all(jobs: list[RunJob], progress=None, workers: int = MAX_WORKERS) -> dict[str, RunRecord]:
-    """Run ``jobs`` on up to ``workers`` processes; results keyed by label, in job order."""
+def run_all(
+    jobs: list[RunJob],
+    progress=None,
+    workers: int = MAX_WORKERS,
+    *,
+    opener: PlantOpener | None = None,
+    on_board: bool | None = None,
+) -> dict[str, RunRecord]:
+    """Run ``jobs``; results keyed by label, in job order. On twins (no ``opener``) on up to
+    ``workers`` processes; on the plants of ``opener`` (the rig) one after the other, a fault
+    ending the run that had it (and stopping here)."""
     out: dict[str, RunRecord] = {}
+    if opener is not None:
+        for job in jobs:
+            out[job.label] = run_job(job, opener, on_board)
+            if progress:
+                progress(f"  done on the rig: {job.label}")
+        return out
     if workers <= 1 or len(jobs) <= 1:
         for job in jobs:
             out[job.label] = run_job(job)
@@ -162,7 +159,6 @@ def design(
 
 # ---- the two experiments ------------------------------------------------------------------
 def compare_jobs(
-    cfg_nominal: TwinConfig,
     cfg_plant: TwinConfig,
     model,
     zn: dict[str, float],
@@ -198,7 +194,6 @@ def compare_jobs(
 
 
 def sweep_jobs(
-    cfg_nominal: TwinConfig,
     cfg_plant: TwinConfig,
     param: str,
     values: list[float],
