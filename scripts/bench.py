@@ -6,7 +6,7 @@
 Sections: body (bare mj_step of the body model, old vs new), twin (real-time factor beside bare
 mj_step), gas (the plant alone: plugin, ctypes loop and Python gas, worst case and open loop),
 ident, controllers, rig, compare, robustness (`twin robustness`, 50 draws), viz, calibration,
-firmware, firmware-emulate, and issue 22's plugin, batch, study (scripts/bench_scale.py).
+firmware, firmware-emulate, and issue 22's plugin, batch, study, gpu (scripts/bench_scale.py).
 "Bare mj_step" is always the body model without the gas (plain pressure motors).
 Timings are medians over repeats on this machine, measured in one run; ratios compare numbers
 from the same run. Nothing here is asserted in tests.
@@ -366,6 +366,7 @@ SECTIONS: dict[str, Callable[[], list[dict]] | str] = {
     "plugin": lambda: importlib.import_module("bench_scale").bench_plugin(),
     "batch": lambda: importlib.import_module("bench_scale").bench_batch(),
     "study": lambda: importlib.import_module("bench_scale").bench_study(),
+    "gpu": lambda: importlib.import_module("bench_scale").bench_gpu(),
 }
 
 

@@ -228,5 +228,48 @@ def bench_study() -> list[dict]:
     return rows
 
 
+def bench_gpu(periods: int = 25) -> list[dict]:
+    """The GPU path (MuJoCo Warp body + Warp gas kernels) on the device Warp finds (a GPU, else
+    its cpu device): aggregate x real time of N worlds of regulated periods, beside bare C
+    mj_step on one core in the same run. The kernels compile once (minutes) before timing."""
+    try:
+        import warp as wp
+    except ImportError:
+        return [{"name": "GPU path", "value": float("nan"), "unit": "-",
+                 "note": "not measured: the extra softtwin[gpu] is not installed"}]  # fmt: skip
+    from twin.physics.config import TwinConfig
+    from twin.physics.warp_twin import WarpBatchTwin
+    from twin.plant import InitialState
+
+    wp.config.quiet = True
+    device = "cuda" if wp.is_cuda_available() else "cpu"
+    cfg = TwinConfig()
+    rows = []
+    for n in (16, 256) if device == "cpu" else (1000, 10000):
+        wt = WarpBatchTwin([cfg] * n, device=device)
+        wt.reset(InitialState.chamber_held(0, 30e3, settle_s=0.0))
+        sp = np.zeros((n, 6))
+        wt.write_pressures(sp)
+        wt.advance()  # compile / warm
+        t0 = time.perf_counter()
+        for j in range(periods):
+            sp[:, 0] = 15e3 + 10e3 * np.sin(j / 2.0)
+            wt.write_pressures(sp)
+            wt.advance()
+            wt.sample(0)
+        wall = time.perf_counter() - t0
+        bare = _bare(cfg, periods * cfg.steps_per_control * 10) / 10
+        rows.append(
+            {
+                "name": f"GPU path, {n} worlds, device {device}",
+                "value": n * periods * 0.02 / wall,
+                "unit": "x real time (aggregate)",
+                "note": f"bare C mj_step on one core: {periods * 0.02 / bare:.0f}x; {periods}"
+                f" regulated periods; {_load()}",
+            }
+        )
+    return rows
+
+
 def run_benchmarks() -> list[dict]:
-    return bench_plugin() + bench_batch() + bench_study()
+    return bench_plugin() + bench_batch() + bench_study() + bench_gpu()

@@ -66,9 +66,11 @@ def plugin_mjcf(xml: str, ring: int, accelerometer: bool = True) -> str:
     if len(_MOTOR.findall(xml)) != N_CHAMBERS:
         raise ValueError("the model text has no six pressure motors to replace")
     xml = _MOTOR.sub(r'<plugin name="\1" instance="chambers" tendon="\2" gear="\3"/>', xml)
-    # the arena: this model uses < 1 kB of MuJoCo's default 14 MB (a batch has one per twin)
+    # the arena: the default 5 segments use < 1 kB of MuJoCo's default 14 MB (a batch has one
+    # per twin, zeroed when made): room for a few dense nv x nv matrices, at least 32 kB
+    nv = xml.count('type="hinge"') + xml.count('type="slide"')
     ext = (
-        '  <size memory="256K"/>\n'
+        f'  <size memory="{max(32, 6 * nv * nv * 8 // 1024 + 16)}K"/>\n'
         f'  <extension>\n    <plugin plugin="{PLUGIN}">\n      <instance name="chambers">'
         f'<config key="ring" value="{int(ring)}"/></instance>\n    </plugin>\n  </extension>\n'
         f'  <custom><numeric name="{NUMERIC}" size="{NP_SIZE}"/></custom>\n'
