@@ -56,7 +56,11 @@ def run_job(job: Job) -> dict[str, Any]:
     from twin.experiments.metrics import deactuation_metrics
 
     cfg = job.cfg
-    ctrl = build_controller(job.kind, dt=cfg.sim.control_period_s, model=job.model, **job.params)
+    params = dict(job.params)
+    if params.get("variant") == "tracking":  # the design knows the sensor it will read
+        params.setdefault("sensor_latency_s", cfg.sensor.latency_s)
+        params.setdefault("sensor_noise_std_rad", cfg.sensor.noise_std_rad)
+    ctrl = build_controller(job.kind, dt=cfg.sim.control_period_s, model=job.model, **params)
     run, true = true_angle_run(cfg, ctrl)
     k0, dt = run.release_index, run.dt
     mt = deactuation_metrics(run.t_s, true, k0)
@@ -129,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="SmcParams field for both SMC runs (repeatable), e.g. variant=paper",
+        help="SMC parameter for both SMC runs (repeatable), e.g. variant=paper or variant=robust"
+        " (default: the tracking SMC)",
     )
     ap.add_argument("--model", metavar="ARX.json", help="SMC model (default: identified)")
     ap.add_argument("--only", nargs="+", metavar="SCENARIO", help="subset of the scenarios")
@@ -154,7 +159,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from controllers.arx_model import ArxModel
     from controllers.base import ControllerError
-    from twin.experiments.identification import identify_default_model
+    from twin.experiments.design import DEFAULT_SMC_VARIANT
+    from twin.experiments.identification import identify_command_model, identify_default_model
     from twin.physics.config import TwinConfig
 
     t0 = time.perf_counter()
@@ -178,7 +184,11 @@ def main(argv: list[str] | None = None) -> int:
     model = None
     if any(c.startswith("smc") for c in args.controllers):
         print("identifying the SMC model on the nominal twin", file=sys.stderr)
-        model = ArxModel.load(args.model) if args.model else identify_default_model(nominal)
+        smc_extra.setdefault("variant", DEFAULT_SMC_VARIANT)
+        identify = (
+            identify_command_model if smc_extra["variant"] == "tracking" else identify_default_model
+        )
+        model = ArxModel.load(args.model) if args.model else identify(nominal)
         for b in (20.0, 25.0):
             ctrl[f"smc_b{b:g}"] = (
                 "smc",
