@@ -22,6 +22,8 @@ from pathlib import Path
 from typing import Any
 
 from twin.physics.fields import ConfigError
+from twin.physics.modes import buckling_factor, fastest_mode_hz, mode_frequencies_hz
+from twin.physics.properties import BodyProperties
 from twin.physics.sections import (
     ASSUMED,
     ECOFLEX,
@@ -31,6 +33,7 @@ from twin.physics.sections import (
     SensorConfig,
     SimConfig,
 )
+from twin.plant import MAX_SAMPLES
 
 __all__ = [
     "ASSUMED",
@@ -59,9 +62,6 @@ __all__ = [
 # the step 20% below the limit measured with zero damping (scripts/stability_limit.py).
 _STABLE_OMEGA_H = {"implicitfast": 2.0, "implicit": 2.0, "Euler": 2.0, "RK4": 2.0 * math.sqrt(2)}
 STABILITY_MARGIN = 0.8
-# Longest run a command accepts [control samples]: 5.5 h at 20 ms, far beyond any experiment,
-# checked up front so a typo in a duration fails in one line rather than in the allocator.
-MAX_SAMPLES = 1_000_000
 # the body keys a derived limit (stable step, buckling, held bend) depends on
 STIFFNESS_KEYS = tuple(
     "body." + k
@@ -93,8 +93,6 @@ def stable_step_limit_s(body: BodyConfig, integrator: str) -> float:
     makes the modes of K v = w^2 M v decouple): the largest h with h lambda inside RK4's region
     |1 + z + z^2/2 + z^3/6 + z^4/24| <= 1 for all of them, found by bisection.
     """
-    from twin.physics.body import fastest_mode_hz  # the builder imports this module
-
     omega = 2 * math.pi * fastest_mode_hz(body)
     if integrator != "RK4":
         return STABILITY_MARGIN * _STABLE_OMEGA_H[integrator] / omega
@@ -108,8 +106,6 @@ def _limit_rule(integrator: str) -> str:
 
 
 def _rk4_limit_s(body: BodyConfig) -> float:
-    from twin.physics.body import mode_frequencies_hz
-
     beta = body.damping_beta_s
     limit = math.inf
     for f in mode_frequencies_hz(body):
@@ -154,8 +150,6 @@ class TwinConfig:
         sim = self.sim
         limit = stable_step_limit_s(self.body, sim.integrator)
         if sim.physics_dt_s > limit:
-            from twin.physics.body import fastest_mode_hz
-
             raise ConfigError(
                 f"sim.physics_dt_s = {sim.physics_dt_s:g} s; allowed: <= {limit:.3g} s for"
                 f" {self.body.n_segments} segments with {sim.integrator}"
@@ -216,8 +210,6 @@ class TwinConfig:
 
     def _check_stands(self) -> None:
         """Refuse a body that cannot stand under its own weight or bends past 90 deg held."""
-        from twin.physics.body import BodyProperties, buckling_factor
-
         b = self.body
         if self.sim.gravity:
             margin = buckling_factor(b)
