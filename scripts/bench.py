@@ -27,6 +27,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import mujoco
+from bench_scale import _bare as _bare_wall  # bare mj_step of the body model, no gas plugin
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -47,13 +48,6 @@ class _DampingBrake:
 
     def signals(self) -> dict[str, float]:
         return {}
-
-
-def _bare_wall(cfg, n_steps: int) -> float:
-    """Bare mj_step of the body model (no gas plugin: plain pressure motors), ``n_steps``."""
-    from bench_scale import _bare
-
-    return _bare(cfg, n_steps)
 
 
 def _twin_rtf(controller_factory, repeats: int) -> tuple[float, float, float, int]:
