@@ -173,13 +173,23 @@ def bench_batch(repeats: int = 3) -> list[dict]:
     ]
     bt = BatchTwin(cfgs)
     after = _rss()
+    one = BatchTwin([TwinConfig()] * 1000)
+    after_one = _rss()
     rows.append(
         {
             "name": "memory of 1000 twins (1000 distinct configs)",
             "value": (after - before) / 2**20,
             "unit": "MiB (RSS)",
-            "note": f"allocated: {bt.memory_bytes() / 2**20:.0f} MiB (mjData buffers + 256 kB"
-            " arenas, models, one TwinPlant per config); a study's chunk holds 128 twins",
+            "note": f"allocated by MuJoCo: {bt.memory_bytes() / 2**20:.0f} MiB (mjData buffers and"
+            " arenas, models); the rest: one TwinPlant per config; a study's chunk holds 128 twins",
+        }
+    )
+    rows.append(
+        {
+            "name": "memory of 1000 twins of one config",
+            "value": (after_one - after) / 2**20,
+            "unit": "MiB (RSS)",
+            "note": f"allocated by MuJoCo: {one.memory_bytes() / 2**20:.0f} MiB",
         }
     )
     return rows

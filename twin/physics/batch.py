@@ -11,8 +11,10 @@ drives the lanes. A lane's numbers are those of ``TwinPlant(cfg)`` run alone, bi
 config, its state copied into every lane of that config), and a period is ``mj_step`` x nstep,
 then the position and velocity stages, as ``TwinPlant.advance``.
 
-Memory: one compiled model per distinct config (~0.1 MB) and one mjData per lane (~0.1 MB for
-the default 5 segments); ``scripts/bench.py batch`` states it per 1000 twins.
+Memory (RSS, measured, default 5 segments): ~0.2 MB per lane (its mjData) and ~0.65 MB more per
+distinct config (its compiled model and the ``TwinPlant`` that settles it): 1000 lanes of one
+config 190 MB, 1000 lanes of 1000 configs 840 MB; a robustness chunk (32 draws x 4 controllers)
+~45 MB. ``scripts/bench.py batch`` measures it.
 """
 
 from __future__ import annotations
