@@ -14,6 +14,7 @@ jobs (draws), every controller of every job a lane of one batch.
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from collections.abc import Sequence
@@ -28,6 +29,25 @@ from twin.experiments.runlog import RunRecord
 from twin.physics.batch import BatchTwin
 from twin.physics.config import TwinConfig
 from twin.plant import CHAMBER_SPACING_RAD, N_CHAMBERS, Command, InitialState, ValveState
+
+
+class _Prototypes:
+    """A ``ControllerDesign`` that builds each (kind, params) controller once and hands out
+    copies (a controller's design, e.g. the tracking SMC's margins, costs milliseconds; a fresh
+    copy of the unused prototype is that controller, ``reset`` before use)."""
+
+    def __init__(self, design) -> None:
+        self.design = design
+        self._made: dict[str, Any] = {}
+
+    def controller(self, kind: str, params: dict[str, Any], **kw: Any) -> Controller:
+        key = repr((kind, sorted(params.items()), sorted(kw.items())))
+        if key not in self._made:
+            self._made[key] = self.design.controller(kind, params, **kw)
+        return copy.deepcopy(self._made[key])
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.design, name)
 
 
 class _Sample:
@@ -205,11 +225,11 @@ def run_job_chunk(lanes, result, jobs: Sequence[Any]) -> list[Any]:
 
     cfgs, ctrls, extras, sizes = [], [], [], []
     spec = None
-    designs: dict[tuple[int, int], ControllerDesign] = {}
+    designs: dict[tuple[int, int], _Prototypes] = {}
     for job in jobs:
         key = id(job.design_cfg), id(job.model)
         if key not in designs:
-            designs[key] = ControllerDesign(job.design_cfg, model=job.model)
+            designs[key] = _Prototypes(ControllerDesign(job.design_cfg, model=job.model))
         cfg, extra, lane_ctrls = lanes(job, designs[key])
         lane_spec = DeactuationSpec.from_config(cfg.experiment)
         if spec is not None and lane_spec != spec:
