@@ -35,6 +35,10 @@ from twin.physics.config import TwinConfig
 Progress = Callable[[str], None]
 VERBOSE = 0  # scipy's least_squares verbosity (debugging)
 FD_STEP = 1e-3  # forward-difference step in normalised coordinates (0.1 % of a log parameter)
+# stop when an iteration improves the cost by less than this fraction: a move of one std changes
+# 2 cost by about s^2, a fraction ~1 / N of it (N ~ 1e3 residual rows), so 1e-5 is a move of
+# ~0.1 std; statistically nothing, and the iterations crawling along a flat valley stop there
+FTOL = 1e-5
 
 _WORKER_INPUTS: list[ReplayInputs] = []
 
@@ -324,7 +328,7 @@ def _solve(objective: Objective | MultiObjective, z0, lo, hi, max_nfev: int, sol
         bounds=(lo, hi),
         method="trf",
         x_scale=1.0,
-        ftol=1e-6,
+        ftol=FTOL,
         xtol=1e-5,
         gtol=1e-8,
         max_nfev=max_nfev,
