@@ -6,7 +6,7 @@
 Sections: body (bare mj_step of the body model, old vs new), twin (real-time factor beside bare
 mj_step), gas (the plant alone: plugin, ctypes loop and Python gas, worst case and open loop),
 ident, controllers, rig, compare, robustness (`twin robustness`, 50 draws), viz, calibration,
-firmware, firmware-emulate, and issue 22's plugin, batch, study (scripts/bench_scale.py).
+firmware, firmware-emulate, and issue 22's plugin, batch, study, gpu (scripts/bench_scale.py).
 "Bare mj_step" is always the body model without the gas (plain pressure motors).
 Timings are medians over repeats on this machine, measured in one run; ratios compare numbers
 from the same run. Nothing here is asserted in tests.
@@ -27,6 +27,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import mujoco
+from bench_scale import _bare as _bare_wall  # bare mj_step of the body model, no gas plugin
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -47,13 +48,6 @@ class _DampingBrake:
 
     def signals(self) -> dict[str, float]:
         return {}
-
-
-def _bare_wall(cfg, n_steps: int) -> float:
-    """Bare mj_step of the body model (no gas plugin: plain pressure motors), ``n_steps``."""
-    from bench_scale import _bare
-
-    return _bare(cfg, n_steps)
 
 
 def _twin_rtf(controller_factory, repeats: int) -> tuple[float, float, float, int]:
@@ -366,6 +360,7 @@ SECTIONS: dict[str, Callable[[], list[dict]] | str] = {
     "plugin": lambda: importlib.import_module("bench_scale").bench_plugin(),
     "batch": lambda: importlib.import_module("bench_scale").bench_batch(),
     "study": lambda: importlib.import_module("bench_scale").bench_study(),
+    "gpu": lambda: importlib.import_module("bench_scale").bench_gpu(),
 }
 
 

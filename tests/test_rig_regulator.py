@@ -22,8 +22,9 @@ import pytest
 from test_firmware_onboard import ARM, Board, driver_exe  # noqa: F401 (fixture)
 
 from twin.plant import Command, InitialState
-from twin.rig.board.core import EXHAUST, HOLD, INFLATE, RigCore, format_sensor_line
+from twin.rig.board.core import RigCore, format_sensor_line
 from twin.rig.board.emulator import resolve_plant_factory
+from twin.rig.board.regulator import EXHAUST, HOLD, INFLATE
 from twin.rig.protocol import codec
 
 SP_KPA = 20.0
@@ -34,11 +35,11 @@ class BandCore(RigCore):
     """The band regulator the board had before (inflate below sp - band, exhaust above sp +
     band, hold inside), re-stated here as the control case."""
 
-    def _regulate(self, now: int) -> None:
+    def regulate(self, now: int) -> None:
         band = self.cfg.pressure_band_dapa
         for i in range(6):
             sp, p = self.setpoints[i], self.pressures[i]
-            if not self._has_sensor(i) or sp <= 0:
+            if not self.has_sensor(i) or sp <= 0:
                 self.valves[i] = EXHAUST
             else:
                 self.valves[i] = INFLATE if p < sp - band else EXHAUST if p > sp + band else HOLD
