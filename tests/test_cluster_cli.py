@@ -1,0 +1,42 @@
+"""`--cluster` bad input: one line naming it, exit 2, no run folder (before any design work)."""
+
+from __future__ import annotations
+
+import socket
+import sys
+
+import pytest
+
+from twin.cli import main
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_dead_cluster_address_is_one_line_and_exit_2(tmp_path, capsys):
+    pytest.importorskip("ray")
+    out = tmp_path / "run"
+    addr = f"127.0.0.1:{_free_port()}"  # nothing listens there
+    rc = main(["robustness", "--cluster", addr, "--draws", "2", "--no-rrd", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and not out.exists()
+    assert err[-1].startswith("twin robustness: error: --cluster ") and addr in err[-1]
+    assert "designing" not in " ".join(err)  # refused before the design
+
+
+@pytest.mark.parametrize("bad", ["nohostport", "host:notaport"])
+def test_a_malformed_cluster_address_is_one_line_and_exit_2(bad, tmp_path, capsys):
+    pytest.importorskip("ray")
+    rc = main(["robustness", "--cluster", bad, "--draws", "2", "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and "allowed: auto, host:port or ray://host:port" in err[-1]
+
+
+def test_without_ray_cluster_says_to_install_the_extra(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray fails as if not installed
+    rc = main(["robustness", "--cluster", "auto", "--draws", "2", "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and "pip install softtwin[cluster]" in err[-1] and len(err) == 1
