@@ -71,7 +71,7 @@ static int ch_init(const mjModel* m, mjData* d, int instance) {
   if (!L) return -1;
   int id = mj_name2id(m, mjOBJ_NUMERIC, NUMERIC_NAME);
   int n = 0;
-  for (int a = 0; a < m->nu && n < NCH; a++) {
+  for (int a = 0; a < m->nactuator && n < NCH; a++) {
     if (m->actuator_plugin[a] != instance || m->actuator_trntype[a] != mjTRN_TENDON) continue;
     L->act_id[n] = a;
     L->ten_id[n] = m->actuator_trnid[2 * a];
@@ -124,7 +124,7 @@ static int params(const mjModel* m, const layout* L, gas_params* P) {
   P->h = x[NP_H];
   P->mean_force = 0;
   for (int n = 0; n < NCH; n++) {
-    P->act_id[n] = L->act_id[n];
+    P->act_id[n] = L->act_id[n]; /* its control: ctrl[actuator_ctrladr[a]] */
     P->ten_id[n] = L->ten_id[n];
     P->area[n] = x[NP_AREA + n];
     P->ten0[n] = x[NP_TEN0 + n];
@@ -202,12 +202,13 @@ static void pack(const gas_state* S, mjtNum* s) {
 }
 
 /* the command in ctrl (see gas_apply in _gas.c, applied every step: it is idempotent) */
-static int apply_ctrl(const gas_params* P, gas_state* S, const mjData* d, int mode) {
+static int apply_ctrl(const mjModel* m, const gas_params* P, gas_state* S, const mjData* d,
+                      int mode) {
   if (mode == 1) {
     double t_sw = (double)S->k * P->h + P->delay;
     for (int i = 0; i < NCH; i++) {
       S->sp[i] = NAN;
-      double v = d->ctrl[P->act_id[i]];
+      double v = d->ctrl[m->actuator_ctrladr[P->act_id[i]]];
       if (!(v == INFLATE || v == HOLD || v == EXHAUST)) return GAS_NONFINITE;
       int state = (int)v;
       if (state != S->requested[i]) {
@@ -219,7 +220,7 @@ static int apply_ctrl(const gas_params* P, gas_state* S, const mjData* d, int mo
   } else if (mode == 2) {
     double sup = P->p_sup - P->p_atm;
     for (int i = 0; i < NCH; i++) {
-      double v = d->ctrl[P->act_id[i]];
+      double v = d->ctrl[m->actuator_ctrladr[P->act_id[i]]];
       if (!isfinite(v)) return GAS_NONFINITE;
       v = v < 0.0 ? 0.0 : v;
       v = v > sup ? sup : v;
@@ -253,7 +254,7 @@ static void ch_advance(const mjModel* m, mjData* d, int instance) {
   double ctrl[NCH];
   /* a MuJoCo warning since arm (a divergence resets mjData, and so this state, to idle) */
   int err = warnings(d) != s[ST_WARN0] ? GAS_WARNING : GAS_OK;
-  if (!err) err = apply_ctrl(&P, &S, d, (int)s[ST_MODE]);
+  if (!err) err = apply_ctrl(m, &P, &S, d, (int)s[ST_MODE]);
   if (!err) err = gas_step(&P, &S, ctrl);
   if (err) {
     s[ST_ERROR] = err;
@@ -276,9 +277,9 @@ static void ch_compute(const mjModel* m, mjData* d, int instance, int capability
   gas_params P;
   int ok = params(m, L, &P);
   if (capability == mjPLUGIN_ACTUATOR) {
-    for (int a = 0, i = 0; a < m->nu; a++) {
+    for (int a = 0, i = 0; a < m->nactuator; a++) {
       if (m->actuator_plugin[a] != instance) continue;
-      double f = d->ctrl[a]; /* idle: a plain motor, force = ctrl [Pa] */
+      double f = d->ctrl[m->actuator_ctrladr[a]]; /* idle: a plain motor, force = ctrl [Pa] */
       if (active && ok && i < NCH) f = gauge_now(&P, L, s, d, i);
       d->actuator_force[m->actuator_outadr[a]] = f;
       i++;
