@@ -268,3 +268,31 @@ def test_a_log_longer_than_any_run_is_refused_naming_the_limit(tmp_path, monkeyp
     monkeypatch.setattr(logs, "MAX_LOG_SAMPLES", 30)
     cols, _ = read_csv_columns(log)
     assert cols["x"].tolist() == [float(i) for i in range(30)]
+
+
+def test_a_model_the_smc_refuses_is_refused_before_the_rig_moves() -> None:
+    import numpy as np
+
+    from controllers.arx_model import ArxModel
+    from controllers.base import ControllerError
+    from twin.experiments.jobs import RunJob, run_all
+
+    # B zeros: 1 z + 2.5 -> z = -2.5, outside the unit circle (what `identify --rig` selected)
+    nmp = ArxModel(A=np.array([1.6, -0.7]), B=np.array([1e-6, 2.5e-6]), dt=0.02,
+                   y_unit="rad", u_unit="Pa", noise_std=1e-4, residual_bound=3e-4)  # fmt: skip
+    cfg = preset("paper")
+    jobs = [
+        RunJob("open", "open", {}, cfg),
+        RunJob(
+            "smc_b20", "smc", {"m": 1.0, "b": 20.0, "k_bar": 500.0, "variant": "robust"}, cfg, nmp
+        ),
+    ]  # fmt: skip  (--smc robust: u_eq inverts B(z))
+    opened: list[object] = []
+
+    def opener(request):  # the rig: must not be opened at all
+        opened.append(request)
+        raise AssertionError("the rig was opened")
+
+    with pytest.raises((ControllerError, ValueError), match="zeros"):
+        run_all(jobs, opener=opener)
+    assert opened == []
