@@ -182,16 +182,15 @@ class TwinPlant:
         mujoco.mj_resetData(m, d)
         d.ctrl[self._act_ids] = held
         if initial.settle_s > 0:
-            # Settle with the first mode about critically damped (a run starts from rest). Only
-            # the rest state matters, so the settling always treats that damping implicitly
-            # (RK4 would take it explicitly and diverge in the stiff modes).
+            # Settle, first mode about critically damped, the damping implicit whatever the
+            # integrator (only the rest matters; RK4 would diverge in the stiff modes).
             integrator = m.opt.integrator
             m.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-            m.dof_damping[:] = self._dof_stiffness * (2.0 / self._omega1_estimate())
+            m.dof_damping[:] = critical = self._dof_stiffness * (2.0 / self._omega1_estimate())
             mujoco.mj_step(m, d, nstep=max(1, round(initial.settle_s / self._dt)))
-            settle_until_rest(self.cfg, m, d, self._act_ids, self._quat_adr,
-                              self._dof_stiffness * (2.0 / self._omega1_estimate()),
-                              initial.settle_s)  # fmt: skip
+            settle_until_rest(
+                self.cfg, m, d, self._act_ids, self._quat_adr, critical, initial.settle_s
+            )
             m.dof_damping[:] = self._damp_implicit
             m.opt.integrator = integrator
             self._check(0.0, -1)
