@@ -91,7 +91,7 @@ def test_pins_adc_and_sensor_line_through_the_real_firmware() -> None:
     th.start()
     try:
         drv = connect(path, 115200, 10.0)
-        assert drv.info.pressure_fitted == 0x3F and drv.info.protocol_version == 2
+        assert drv.info.pressure_fitted == 0x3F and drv.info.protocol_version == 3
         want = [INFLATE, HOLD, EXHAUST, INFLATE, HOLD, EXHAUST]
         deadline = time.monotonic() + 30
         armed, s = False, None
@@ -113,6 +113,8 @@ def test_pins_adc_and_sensor_line_through_the_real_firmware() -> None:
             time.sleep(0.02)
         assert plant.valves == want  # the firmware's drive_valve on pins 22..33, decoded
         assert s is not None and tuple(s.valves) == tuple(want)
+        # v3: the firmware says when it applied them, on its own clock (issue 24)
+        assert s.valves_since_s <= s.board_time_s and s.valve_changes >= 1
         # the sensor line the bridge formats, parsed by the firmware: 0.01 deg
         assert math.degrees(s.angle_rad) == pytest.approx(12.34, abs=1e-9)
         assert math.degrees(s.direction_rad) == pytest.approx(-56.78, abs=1e-9)

@@ -103,11 +103,13 @@ Core::Core(const Config& cfg, uint32_t now_us, WriteFn write, void* ctx)
     : cfg_(cfg),
       write_(write),
       ctx_(ctx),
+      valves_since_us_(now_us),
       last_sample_us_(now_us),
       last_cmd_us_(now_us),
       next_tx_us_(now_us + cfg.telemetry_period_us) {
   for (uint8_t i = 0; i < kChambers; ++i) {
     valves_[i] = kExhaust;
+    noted_[i] = kExhaust;
     setpoints_[i] = 0;
     pressures_[i] = 0;
     history_[i].seen = history_[i].before = kExhaust;
@@ -156,6 +158,7 @@ void Core::end_frame(uint32_t now) {
     return;
   }
   handle(payload[0], get16(payload + 1), payload + 3, head - 3, now);
+  note_valves(now);
 }
 
 void Core::on_sensor_byte(uint8_t b, uint32_t now_us) {
@@ -210,6 +213,7 @@ void Core::poll(uint32_t now) {
       regulate(now);
     }
   }
+  note_valves(now);
   const bool sample = cfg_.sync_to_sample && have_sample_ && sample_count_ != synced_count_;
   if (sample || due(now, next_tx_us_)) {
     synced_count_ = sample_count_;
@@ -327,8 +331,24 @@ void Core::send_caps() {
   send(kCaps, b, cfg_.protocol_version >= 2 ? 23 : 19);
 }
 
+void Core::note_valves(uint32_t now) {
+  // v3: stamp a change of the applied valve states with this clock (the tick's interrupt may
+  // change them too: compared and copied together)
+  Critical guard;
+  bool changed = false;
+  for (uint8_t i = 0; i < kChambers; ++i) {
+    if (valves_[i] != noted_[i]) changed = true;
+    noted_[i] = valves_[i];
+  }
+  if (changed) {
+    valves_since_us_ = now;
+    ++valve_changes_;
+  }
+}
+
 void Core::send_telemetry(uint32_t now) {
-  uint8_t b[39];
+  note_valves(now);  // a trip's exhaust, the on-board controller's step
+  uint8_t b[44];
   uint16_t age = kAgeNone;
   if (have_sample_) {
     uint32_t ms = elapsed(now, last_sample_us_) / 1000UL;
@@ -352,7 +372,9 @@ void Core::send_telemetry(uint32_t now) {
   put16(b + 33, last_host_seq_);
   put16(b + 35, rx_bad_frames_);
   put16(b + 37, sensor_bad_lines_);
-  send(kTelemetry, b, sizeof(b));
+  put32(b + 39, valves_since_us_);  // v3: when the valve states above last changed
+  b[43] = valve_changes_;
+  send(kTelemetry, b, cfg_.protocol_version >= 3 ? 44 : 39);
 }
 
 void Core::handle(uint8_t type, uint16_t seq, const uint8_t* body, size_t len, uint32_t now) {

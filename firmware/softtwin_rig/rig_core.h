@@ -11,7 +11,7 @@
 
 namespace rig {
 
-constexpr uint8_t kProtocolVersion = 2;  // newest; Config::protocol_version 1 = v1 exactly
+constexpr uint8_t kProtocolVersion = 3;  // newest; Config::protocol_version 1 = v1 exactly
 constexpr uint8_t kChambers = 6;
 constexpr size_t kMaxPayload = 64;
 constexpr size_t kMaxEncoded = kMaxPayload + kMaxPayload / 254 + 1;
@@ -114,6 +114,7 @@ class Core {
   void ack(uint8_t type, uint16_t seq);
   void send_caps();
   void send_telemetry(uint32_t now);
+  void note_valves(uint32_t now);
   uint8_t not_armed_code() const { return state_ == kFaulted ? kErrFaultLatched : kErrNotArmed; }
   // rig_onboard.cpp (protocol v2)
   bool handle_ctrl(uint8_t type, uint16_t seq, const uint8_t* body, size_t len, uint32_t now);
@@ -131,6 +132,9 @@ class Core {
   uint16_t faults_ = 0;
   uint8_t mode_ = 0;  // 0 valves, 1 pressure, 2 on-board controller
   uint8_t valves_[kChambers];
+  uint8_t noted_[kChambers];     // v3: the valve states last stamped
+  uint32_t valves_since_us_;     // v3: when valves_ last changed (any cause)
+  uint8_t valve_changes_ = 0;    // v3: how often (wraps)
   ValveHistory history_[kChambers];  // the regulator's record of each valve's switches
   int16_t setpoints_[kChambers];
   int16_t pressures_[kChambers];

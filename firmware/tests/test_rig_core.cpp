@@ -138,8 +138,8 @@ bool has_caps(const std::string& hex_frames) {
 // scenario.txt comes from the v1 Python mirror (twin/rig/board/core.py). Replayed with
 // protocol_version 1 every byte must match; with 2 (the default) every byte except the CAPS
 // frames (v2 CAPS is 23 bytes): the v1 messages keep their meaning in v2.
-void test_scenario(const std::string& dir, uint8_t version) {
-  std::vector<std::string> lines = lines_of(dir + "/scenario.txt");
+void test_scenario(const std::string& dir, uint8_t version, const std::string& file = "scenario.txt") {
+  std::vector<std::string> lines = lines_of(dir + "/" + file);
   std::istringstream head(lines.at(0));
   std::string kind;
   unsigned v[11];
@@ -185,7 +185,7 @@ void test_scenario(const std::string& dir, uint8_t version) {
     for (uint8_t i = 0; i < rig::kChambers; ++i) got_valves += static_cast<char>('0' + core.valve(i));
     const std::string where = "scenario v" + std::to_string(version) + " line " +
                               std::to_string(k + 3) + " (" + what + ")";
-    if (version == 1 || !has_caps(want)) {
+    if (version != 2 || !has_caps(want)) {  // v1 and v3 (scenario_v3.txt): every byte
       expect(hex(out) == want, where + ": output " + hex(out) + " want " + want);
     } else {
       expect(has_caps(hex(out)), where + ": CAPS expected, got " + hex(out));
@@ -211,6 +211,7 @@ int main(int argc, char** argv) {
   test_sensor(argv[1]);
   test_scenario(argv[1], 1);
   test_scenario(argv[1], 2);
+  test_scenario(argv[1], 3, "scenario_v3.txt");  // TELEMETRY with the valve states' apply time
   failures += test_regulator();  // test_regulator.cpp
   std::printf("%d checks, %d failures\n", checks, failures);
   return failures == 0 ? 0 : 1;
