@@ -1,8 +1,14 @@
 """Firmware benchmarks on the real chip's instruction timing: the timing image
 (firmware/timing/timing_main.cpp) runs in simavr as an ATmega2560 at 16 MHz and counts CPU
-cycles with Timer1; rows in microseconds at 16 MHz, plus flash and RAM use of the sketch.
+cycles with Timer1; rows in microseconds at 16 MHz, plus flash and RAM use of the sketch; and
+the sketch itself in a closed loop (``--loop``): ``twin emulate --firmware`` with the robust
+SMC on the board (``twin simulate --rig PORT --on-board``), the bridge timing the sketch's
+marker pins cycle by cycle (fw_bridge.c on_markers): the loop's worst pass, the regulator
+tick's worst duration and period, TX frames dropped. Cycle counts are board time: the machine's
+load does not change them (it slips the emulator's clock, reported beside).
 
     python scripts/bench_firmware.py        # prints the rows
+    python scripts/bench_firmware.py --loop # also the closed loop through the sketch
     scripts/bench.py: SECTIONS["firmware"] = "bench_firmware" (module run_benchmarks())
 
 Builds with firmware/build.sh when build/ is missing. Cycle counts are deterministic (simavr is
@@ -76,6 +82,7 @@ def run_benchmarks() -> list[dict]:
         "poll_step": "poll() of a control tick: robust SMC step, regulator, TELEMETRY + STATUS",
         "period": "whole control period: CTRL_REF + sensor line parsed, pressures, tick poll()",
         "poll_idle": "poll() between ticks (safety checks, regulator)",
+        "regulator_tick": "Core::tick, two chambers regulated (the sketch's Timer3 work)",
     }
     for key, label in labels.items():
         lo, hi, mean, n = t[key]
@@ -95,8 +102,63 @@ def run_benchmarks() -> list[dict]:
     return rows
 
 
+def run_loop(timeout_s: float = 600.0) -> dict[str, int | float]:
+    """The sketch in simavr under a closed loop with the robust SMC on the board: the
+    emulator's summary (``FirmwareRig.summary``: *_cycles, tx_frames_dropped, slips, ...)."""
+    import json
+    import os
+    import signal
+    import tempfile
+    import time
+
+    ensure_build()
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    py = [sys.executable, "-m", "twin.cli"]
+    with tempfile.TemporaryDirectory() as tmp:
+        t = Path(tmp)
+        events = t / "events.jsonl"
+        out = (t / "emu.out").open("w")
+        argv = [*py, "emulate", "--firmware", "--event-log", str(events)]
+        proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.DEVNULL, env=env, cwd=tmp)
+        try:
+            deadline = time.monotonic() + timeout_s
+            while not (t / "emu.out").read_text().startswith("/dev/"):
+                if time.monotonic() > deadline or proc.poll() is not None:
+                    raise RuntimeError("twin emulate --firmware did not start")
+                time.sleep(0.05)
+            port = (t / "emu.out").read_text().split()[0]
+            subprocess.run([*py, "simulate", "--rig", port, "--controller", "smc", "--smc",
+                            "robust", "--on-board", "--json", "--no-rrd", "--out", "rig"],
+                           capture_output=True, env=env, cwd=tmp, timeout=timeout_s,
+                           check=True)  # fmt: skip
+        finally:
+            proc.send_signal(signal.SIGTERM)
+            proc.wait(60)
+        return json.loads(events.read_text().splitlines()[-1])["summary"]
+
+
+def loop_rows(s: dict) -> list[dict]:
+    us = lambda c: c / F_CPU * 1e6  # noqa: E731
+    health = (f"board {s['board_s']:.1f} s, {s['slips']} emulator clock slips (board time:"
+              " cycle counts unaffected)")  # fmt: skip
+    return [
+        {"name": "sketch loop() worst pass, closed loop with the SMC on the board",
+         "value": round(us(s["loop_max_cycles"])), "unit": "us @16MHz",
+         "note": f"{s['loop_max_cycles']} cycles over {s['loop_passes']} passes; {health}"},
+        {"name": "regulator tick worst duration (ADC scan + regulation, interrupts on)",
+         "value": round(us(s["tick_max_cycles"])), "unit": "us @16MHz",
+         "note": f"{s['ticks']} ticks; the worst interval between two: "
+                 f"{us(s['tick_gap_max_cycles']):.0f} us (nominal 500)"},
+        {"name": "TX frames dropped by the ring buffer", "value": s["tx_frames_dropped"],
+         "unit": "frames", "note": f"host bytes out {s['host_tx_bytes']}"},
+    ]  # fmt: skip
+
+
 def main() -> int:
-    for r in run_benchmarks():
+    rows = run_benchmarks()
+    if "--loop" in sys.argv[1:]:
+        rows += loop_rows(run_loop())
+    for r in rows:
         print(f"{r['name']}: {r['value']} {r['unit']}  ({r['note']})")
     return 0
 

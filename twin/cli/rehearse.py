@@ -127,7 +127,7 @@ def cmd_rehearse(args: argparse.Namespace) -> int:
         model = ArxModel.load(args.model)
         _, zn = design(design_cfg, False, True, _progress)
     else:
-        model, zn = design(design_cfg, True, True, _progress)
+        model, zn = design(design_cfg, True, True, _progress, variant=args.smc)
     extra = smc_variant(args)
     jobs = compare_jobs(design_cfg, board_cfg, model, zn, smc_extra=extra)
     if args.only:
