@@ -11,8 +11,8 @@ OUT=${1:-runs/firmware-table}
 mkdir -p "$OUT"
 PY=${PYTHON:-python}
 ONLY=smc_b25,smc_b20,pid_k1_1_k2_1.5,pid_zn
-WORN1=(--perturb youngs_modulus=-25% --perturb damping=-35% --perturb plate_mass=+40%)
-WORN2=(--perturb youngs_modulus=-20% --perturb plate_mass=+50% --perturb valve_delay=+60%)
+WORN1=(--perturb youngs_modulus=-15% --perturb damping=-25% --perturb plate_mass=+30%)
+WORN2=(--perturb youngs_modulus=-10% --perturb plate_mass=+40% --perturb valve_delay=+60%)
 run() {  # name, then rehearse arguments
   local name=$1; shift
   echo "== $name: twin rehearse $*" >&2

@@ -97,8 +97,9 @@ def open_plant(
         from twin.viz.live import LivePlantView
 
         plant = open_rig_plant(
-            args.rig, log_dir=folder, chamber=chamber, release_index=release_index
-        )
+            args.rig, log_dir=folder, chamber=chamber, release_index=release_index,
+            tick_phase=getattr(args, "tick_phase", 0.5),
+        )  # fmt: skip
         session = rig_session(plant)
         if getattr(args, "serve", False) or getattr(args, "live", False):
             view = LivePlantView(plant, folder, chamber, serve=getattr(args, "serve", False))
@@ -247,6 +248,14 @@ def add_on_board_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="with --rig: the board runs the controller (protocol v2); the host designs it,"
         " uploads it, sends the reference, supervises and logs",
+    )
+    p.add_argument(
+        "--tick-phase",
+        type=float,
+        default=0.5,
+        metavar="F",
+        help="with --rig: the host acts F of a control period after each telemetry frame"
+        " (0 < F < 1; small: a fresher sample, but a frame later than F T is missed)",
     )
 
 

@@ -277,6 +277,8 @@ def run_draws(
         from twin.physics import gas_native
 
         batched = gas_native.load() is not None
+    if any(j.nominal.pneumatics.actuation == "board" for j in jobs):
+        batched = False  # the board's regulator runs in TwinPlant.advance, not in the batch
     if batched or cluster:
         from twin.experiments.cluster import chunks, map_chunks
 

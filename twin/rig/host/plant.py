@@ -4,8 +4,8 @@
 comes after its deadline is an overrun: it acts at once, the whole periods it missed are skipped
 (never burst) and the grid is re-anchored at that moment, so a hiccup costs the watchdog no more
 than the hiccup itself. The deadline grid is phase-locked loosely to the board's telemetry so each
-wake-up falls half a period after a telemetry frame. Every period the current command is sent again,
-which feeds the board's watchdog.
+wake-up falls ``tick_phase`` of a period (default half) after a telemetry frame. Every period the
+current command is sent again, which feeds the board's watchdog.
 """
 
 from __future__ import annotations
@@ -77,6 +77,7 @@ class RigPlant:
         realtime: bool = True,
         driver: RigDriver | None = None,
         log: StreamingCsvLog | None = None,
+        tick_phase: float = 0.5,
     ) -> None:
         if not 0.005 <= control_period_s <= 1.0:
             raise ValueError(f"control_period_s = {control_period_s}; allowed: 0.005..1.0 s")
@@ -90,6 +91,9 @@ class RigPlant:
                 raise ValueError(f"{name} = {v}; allowed: >= 1")
         self.port = port
         self.control_period_s = control_period_s
+        if not 0.0 < tick_phase < 1.0:
+            raise RigError(f"--tick-phase = {tick_phase!r}; allowed: 0 < phase < 1 (of a period)")
+        self.tick_phase = float(tick_phase)  # the host acts this much of a period after a frame
         self.max_missing = max_missing
         self.max_lost_frames = max_lost_frames
         self.max_bad_frames = max_bad_frames
@@ -273,7 +277,8 @@ class RigPlant:
     def _align(self) -> None:
         s = self.driver.wait_telemetry(self.driver.telemetry_count, 4 * self.control_period_s)
         ref = s.received_s if s else time.perf_counter()
-        self._t0 = ref - 0.5 * self.control_period_s  # first deadline: half a period after it
+        # first deadline: tick_phase of a period after it
+        self._t0 = ref - (1.0 - self.tick_phase) * self.control_period_s
         self._k = 0
 
     def _run_for(self, seconds: float) -> None:
@@ -407,7 +412,7 @@ class RigPlant:
     def _pll(self, s: RigSample) -> None:
         ts = self.control_period_s
         deadline = self._t0 + self._k * ts
-        err = (deadline - s.received_s) - 0.5 * ts
+        err = (deadline - s.received_s) - self.tick_phase * ts
         err = (err + 0.5 * ts) % ts - 0.5 * ts
         self._t0 -= PLL_GAIN * err
 
