@@ -1,6 +1,7 @@
 """The GPU path (MuJoCo Warp body in float32, the gas as Warp kernels in float64) on Warp's
 ``cpu`` device against the C twin (``TwinPlant``, the plugin) on a short regulated trajectory:
-three worlds with different pneumatics, setpoints on two chambers every period. Tolerances
+three worlds with different pneumatics and bodies (E, plate mass, damping), setpoints on two
+chambers every period. Tolerances
 (float32 body): the signed angle within 1e-5 rad (seen: 1.4e-7 rad of 0.5 rad over 25 periods),
 the pressures within 1e-4 relative + 5 Pa (seen: 0.02 Pa of 28 kPa), valve decisions the same.
 Needs the extra ``softtwin[gpu]``; its kernels compile once into Warp's cache (minutes on the
@@ -60,8 +61,8 @@ def test_the_warp_twin_on_the_cpu_device_follows_the_c_twin():
     assert np.ptp(got_p[:, :, 0]) > 5e3 and np.ptp(got_a) > 0.05  # it moved
 
 
-def test_worlds_must_share_the_body():
+def test_worlds_must_share_the_structure():
     a = TwinConfig()
-    b = a.with_overrides({"body.youngs_modulus_pa": 80e3})
-    with pytest.raises(ConfigError, match="shares one body"):
+    b = a.with_overrides({"body.n_segments": 6})
+    with pytest.raises(ConfigError, match="one structure in all its worlds"):
         WarpBatchTwin([a, b], device="cpu")

@@ -173,7 +173,7 @@ def gas_step_kernel(
     prm: wp.array2d(dtype=F),
     area: wp.array2d(dtype=F),
     ten0: wp.array2d(dtype=F),
-    coef: wp.array2d(dtype=F),
+    coef: wp.array3d(dtype=F),
     qpos: wp.array2d(dtype=wp.float32),
     mode: wp.array(dtype=wp.int32),
     cmd: wp.array2d(dtype=F),
@@ -193,8 +193,8 @@ def gas_step_kernel(
     if ist[w, i, 5] != 0:
         return
     ten = F(0.0)
-    for j in range(coef.shape[1]):
-        ten = ten + coef[i, j] * F(qpos[w, j])
+    for j in range(coef.shape[2]):
+        ten = ten + coef[w, i, j] * F(qpos[w, j])
     vol_k = area[w, i] * (prm[w, LENGTH] + ten - ten0[w, i]) + prm[w, DEAD]
     if ist[w, i, 4] == 0:
         st[w, i, 4] = st[w, i, 3]
@@ -324,13 +324,13 @@ def gas_step_kernel(
 
 @wp.kernel
 def damping_kernel(
-    damp: wp.array(dtype=wp.float32),
+    damp: wp.array2d(dtype=wp.float32),
     qvel: wp.array2d(dtype=wp.float32),
     qfrc: wp.array2d(dtype=wp.float32),
 ):
     """The explicit half of the trapezoidal joint damping at the step's start velocity."""
     w, v = wp.tid()
-    qfrc[w, v] = -damp[v] * qvel[w, v]
+    qfrc[w, v] = -damp[w, v] * qvel[w, v]
 
 
 @wp.kernel
@@ -338,7 +338,7 @@ def observe_kernel(
     prm: wp.array2d(dtype=F),
     area: wp.array2d(dtype=F),
     ten0: wp.array2d(dtype=F),
-    coef: wp.array2d(dtype=F),
+    coef: wp.array3d(dtype=F),
     qpos: wp.array2d(dtype=wp.float32),
     st: wp.array3d(dtype=F),
     ist: wp.array3d(dtype=wp.int32),
@@ -350,7 +350,7 @@ def observe_kernel(
         out[w, i] = st[w, i, 0] - prm[w, P_ATM]
         return
     ten = F(0.0)
-    for j in range(coef.shape[1]):
-        ten = ten + coef[i, j] * F(qpos[w, j])
+    for j in range(coef.shape[2]):
+        ten = ten + coef[w, i, j] * F(qpos[w, j])
     vol = area[w, i] * (prm[w, LENGTH] + ten - ten0[w, i]) + prm[w, DEAD]
     out[w, i] = pressure(prm, w, st[w, i, 2], vol) - prm[w, P_ATM]
