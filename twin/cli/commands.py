@@ -135,54 +135,51 @@ def _closing_view(session, view):
     return both()
 
 
+def plant_opener(args: argparse.Namespace, folder: Path, per_run_folder: bool = False):
+    """The ``twin.experiments.deactuation.PlantOpener`` of the flags: the twin (closed after
+    the run), or the rig at ``--rig`` inside its session (a live view with ``--serve``), each
+    with a progress bar of its periods on a terminal. ``per_run_folder``: each run streams into
+    ``folder/<label>`` (compare's runs), else into ``folder``."""
+    import contextlib
+
+    @contextlib.contextmanager
+    def opener(req):
+        where = folder / req.label if per_run_folder else folder
+        where.mkdir(parents=True, exist_ok=True)
+        plant, session, name = open_plant(args, req.cfg, where, req.chamber, req.release_index)
+        tracked = track_plant(plant, req.periods, f"{args.command} {req.label}", args)
+        try:
+            with session:
+                yield tracked, name
+        finally:
+            if not getattr(args, "rig", None):
+                tracked.close()
+
+    return opener
+
+
 # ---- simulate ------------------------------------------------------------------------------
 def cmd_simulate(args: argparse.Namespace) -> int:
+    """Parse, run ``twin.experiments.deactuation.Simulation``, write the folder, print."""
     from twin.cli.control_args import perturbations
     from twin.cli.runfolder import new_run_dir, write_run
-    from twin.experiments.episode import DeactuationSpec, run_deactuation
+    from twin.experiments.deactuation import Simulation
     from twin.experiments.metrics import closed_loop_metrics, format_metrics_table
-    from twin.experiments.perturb import perturbed
-    from twin.physics.body import body_names, geometry_meta
 
-    design_cfg = config_from_args(args)
+    nominal = config_from_args(args)
     check_on_board_args(args)
-    design = controller_design(args, design_cfg)
-    ctrl = design.controller(
-        args.controller, controller_params(args), allow_negative=not args.no_opposite
-    )
-    check_on_board_controller(args, ctrl)
-    cfg = perturbed(design_cfg, perturbations(args))  # the plant (--perturb: not the design)
-    spec = DeactuationSpec.from_config(cfg.experiment, opposite_chamber=not args.no_opposite)
+    sim = Simulation.prepare(
+        nominal, args.controller, controller_params(args), perturbations=perturbations(args),
+        model=load_model(args.model) if getattr(args, "model", None) else None,
+        opposite=not args.no_opposite, progress=lambda s: say(args, s),
+    )  # fmt: skip
+    check_on_board_controller(args, sim.controller)
     folder = new_run_dir("simulate", args.out)
-    controller_info = write_controller(folder, args.controller, ctrl, design)
-    n_pre = round(spec.pre_release_s / cfg.sim.control_period_s)  # run_deactuation's release row
-    plant, session, plant_name = open_plant(args, cfg, folder, spec.chamber, n_pre)
-    periods = round((spec.pre_release_s + spec.duration_s) / cfg.sim.control_period_s)
-    plant = track_plant(plant, periods, f"simulate {args.controller}", args)
-    with session:
-        if getattr(args, "on_board", False):
-            from twin.rig.host.onboard import on_board
-
-            ctrl = on_board(ctrl, plant, spec.chamber, spec.opposite_chamber,
-                            spec.feed_applied_pressure)  # fmt: skip
-        try:
-            run = run_deactuation(
-                plant, ctrl, spec, record_bodies=not args.rig,
-                meta={"plant": plant_name, "controller": args.controller,
-                      "controller_params": controller_params(args),
-                      "on_board": bool(getattr(args, "on_board", False))},
-            )  # fmt: skip
-        finally:
-            if hasattr(ctrl, "close"):
-                ctrl.close()
-    if not args.rig:
-        plant.close()
-        run.body_names = body_names(cfg)
-        run.meta["geometry"] = geometry_meta(cfg)
-    _attach_impedance_reference(run, args)
+    controller_info = write_controller(folder, args.controller, sim.controller, sim.design)
+    run = sim.run(plant_opener(args, folder), on_board=args.on_board)
     metrics = closed_loop_metrics(run)
     info = {
-        "plant": plant_name,
+        "plant": run.meta["plant"],
         "controller": args.controller,
         "metrics": metrics,
         "run_folder": str(folder),
@@ -190,7 +187,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         "wall_time_s": run.meta["wall_time_s"],
         "simulated_time_s": float(run.t_s[-1] - run.t_s[0]),
     }
-    write_run(folder, run, info, cfg, rrd=not args.no_rrd, name=args.controller)
+    write_run(folder, run, info, sim.cfg, rrd=not args.no_rrd, name=args.controller)
     if args.json:
         print_json(info)
     else:
@@ -207,17 +204,18 @@ def write_controller(folder: Path, kind: str, ctrl: Any, design: ControllerDesig
     ARX model as ``smc_model.json`` (``--model`` reads it back)."""
     import dataclasses
 
-    params = getattr(ctrl, "params", None)
+    params = ctrl.params  # every controller's frozen parameter dataclass
     info: dict[str, Any] = {"kind": kind}
     if dataclasses.is_dataclass(params):
         info["params"] = dataclasses.asdict(params)
     if design.tuning is not None:
         info["ziegler_nichols"] = design.zn_summary()
-    if hasattr(ctrl, "margins"):  # the tracking SMC: margins and the reachable best
+    from controllers.smc_tracking import TrackingSmc
+
+    if isinstance(ctrl, TrackingSmc):  # the tracking SMC: margins and the reachable best
         info["design_report"] = design.tracking_report(ctrl)
-    model = getattr(ctrl, "model", None)
-    if kind == "smc" and model is not None:
-        model.save(folder / "smc_model.json")
+    if kind == "smc":  # every SMC holds its ARX model
+        ctrl.model.save(folder / "smc_model.json")
         info["model_file"] = "smc_model.json"
     return info
 
@@ -257,13 +255,6 @@ def add_on_board_arguments(p: argparse.ArgumentParser) -> None:
         help="with --rig: the host acts F of a control period after each telemetry frame"
         " (0 < F < 1; small: a fresher sample, but a frame later than F T is missed)",
     )
-
-
-def _attach_impedance_reference(run, args: argparse.Namespace) -> None:
-    if args.controller == "smc":
-        from twin.experiments.episode import impedance_reference
-
-        run.impedance_reference_rad = impedance_reference(run, args.m, args.b, args.k)
 
 
 def register_simulate(sub: argparse._SubParsersAction) -> None:

@@ -232,7 +232,7 @@ def closed_loop_metrics(run: Any) -> dict[str, Any]:
             run.t_s[k0:], run.signed_angle_rad[k0:], run.valve_state[k0:]
         )
     mt["impedance_tracking_rms_deg"] = None
-    meta = getattr(run, "meta", {}) or {}
+    meta = run.meta
     p = meta.get("controller_params") or {}
     n = round(IMPEDANCE_WINDOW_S / run.dt)
     if meta.get("controller") == "smc" and {"m", "b", "k_bar"} <= set(p):
