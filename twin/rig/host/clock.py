@@ -4,8 +4,8 @@ A wait that comes after its deadline is an overrun: it returns at once, the whol
 missed are skipped (never burst) and the grid is re-anchored at that moment, so a hiccup costs
 the board's watchdog no more than the hiccup itself. ``lock_to`` pulls the grid loosely toward
 the board's telemetry so each deadline falls ``phase`` (default half) of a period after a
-frame. The time source is injected (``now``, ``sleep``): the rig plant uses ``time.perf_counter`` and
-``time.sleep``; a test a virtual clock.
+frame. The time source is injected (``now``, ``sleep``): the rig plant uses
+``time.perf_counter`` and ``time.sleep``; a test a virtual clock.
 """
 
 from __future__ import annotations
