@@ -3,9 +3,9 @@
 A wait that comes after its deadline is an overrun: it returns at once, the whole periods it
 missed are skipped (never burst) and the grid is re-anchored at that moment, so a hiccup costs
 the board's watchdog no more than the hiccup itself. ``lock_to`` pulls the grid loosely toward
-the board's telemetry so each deadline falls half a period after a frame arrives. The time
-source is injected (``now``, ``sleep``): the rig plant uses ``time.perf_counter`` and
-``time.sleep``; a test a virtual clock.
+the board's telemetry so each deadline falls ``phase`` (default half) of a period after a
+frame. The time source is injected (``now``, ``sleep``): the rig plant uses
+``time.perf_counter`` and ``time.sleep``; a test a virtual clock.
 """
 
 from __future__ import annotations
@@ -25,8 +25,10 @@ class DeadlineClock:
         period_s: float,
         now: Callable[[], float] = time.perf_counter,
         sleep: Callable[[float], None] = time.sleep,
+        phase: float = 0.5,
     ) -> None:
         self.period_s = float(period_s)
+        self.phase = float(phase)  # deadlines fall this fraction of a period after a frame
         self._now = now
         self._sleep = sleep
         self.t0 = now()
@@ -36,8 +38,9 @@ class DeadlineClock:
         self.skipped_slots = 0
 
     def anchor(self, ref_s: float) -> None:
-        """Restart the grid: the first deadline half a period after ``ref_s`` (a frame came)."""
-        self.t0 = ref_s - 0.5 * self.period_s
+        """Restart the grid: the first deadline ``phase`` of a period after ``ref_s`` (a frame
+        came)."""
+        self.t0 = ref_s - (1.0 - self.phase) * self.period_s
         self.k = 0
 
     def clear_counts(self) -> None:
@@ -69,9 +72,10 @@ class DeadlineClock:
         self.lateness.append(self._now() - deadline)
 
     def lock_to(self, received_s: float) -> None:
-        """Nudge the grid toward half a period after a frame received at ``received_s``."""
+        """Nudge the grid toward ``phase`` of a period after a frame received at
+        ``received_s``."""
         ts = self.period_s
         deadline = self.t0 + self.k * ts
-        err = (deadline - received_s) - 0.5 * ts
+        err = (deadline - received_s) - self.phase * ts
         err = (err + 0.5 * ts) % ts - 0.5 * ts
         self.t0 -= PLL_GAIN * err
