@@ -96,6 +96,7 @@ def firmware_series() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 @pytest.mark.slow
+@pytest.mark.slow  # the firmware in simavr, run through its emulator (minutes)
 @pytest.mark.skipif(
     not IMAGE.exists() or shutil.which("cc") is None, reason="firmware not built (build.sh)"
 )

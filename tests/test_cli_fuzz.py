@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import multiprocessing
 import pkgutil
 import signal
 import tempfile
@@ -30,10 +31,15 @@ from hypothesis import strategies as st
 import twin
 from twin.cli.main import build_parser, main
 
+pytestmark = pytest.mark.slow  # up to 25 commands run per subcommand, each up to BUDGET_S
+
 BUDGET_S = 2.0
 SKIP = {"-h", "--help", "--help-config", "--version"}
 # options that would open a window, a port or run forever whatever their value
 FIXED = {"emulate": ["--duration-s", "0.3"]}
+# commands that start processes (a firmware emulator, workers) and stop them on the way out:
+# fewer cases (measured: rehearse took 454 s for 25 cases beside load 13)
+EXAMPLES = {"rehearse": 6, "emulate": 12}
 # options that name a file or folder to write: their values are names inside tmp_path
 WRITES = {"--out", "--write-asset", "--export", "--write", "--event-log"}
 POSTPONE_S = 0.05  # an alarm inside an import is re-armed this much later
@@ -146,7 +152,7 @@ def test_fuzz_every_option(command, tmp_path, capsys, monkeypatch):
     checked, expired = [], []
 
     @settings(
-        max_examples=25,
+        max_examples=EXAMPLES.get(command, 25),
         deadline=None,
         derandomize=True,
         suppress_health_check=[
@@ -183,6 +189,9 @@ def test_fuzz_every_option(command, tmp_path, capsys, monkeypatch):
             signal.setitimer(signal.ITIMER_REAL, 0)
         err = capsys.readouterr().err
         if rc is None:  # accepted and still working: not checked, not a pass
+            for child in multiprocessing.active_children():  # its design workers, still busy
+                child.terminate()
+                child.join(5)
             expired.append(argv)
             reject()
         checked.append(argv)

@@ -38,6 +38,7 @@ from twin.rig.host.driver import connect
 ROOT = Path(__file__).resolve().parents[1]
 
 pytestmark = [
+    pytest.mark.slow,  # the firmware in simavr beside the twin, in lockstep, paced to the wall
     pytest.mark.skipif(
         not IMAGE_SENSORS.exists(), reason=f"{IMAGE_SENSORS} not built: run firmware/build.sh"
     ),

@@ -9,6 +9,8 @@ from twin.plant import Command, InitialState
 from twin.rig.bench import run_benchmarks
 from twin.rig.host.plant import RigPlant
 
+pytestmark = pytest.mark.slow  # the rig benchmark over a pty, the emulator in another process
+
 
 def test_emulator_with_mujoco_twin() -> None:
     with Emulator("--pressure-sensors", "all", "--angle-limit-deg", "120", plant="twin") as emu:

@@ -9,6 +9,8 @@ import sys
 import pytest
 from test_rig_support import Emulator
 
+pytestmark = pytest.mark.slow  # twin commands against a virtual rig in another process
+
 
 @pytest.fixture
 def emulator():

@@ -21,6 +21,10 @@ from test_rig_support import ROOT, TESTS, Emulator, env, wait_for
 
 from twin.rig.protocol.framing import Deframer
 
+pytestmark = (
+    pytest.mark.slow
+)  # a fault-injecting proxy and a virtual rig in other processes, 15 s runs
+
 HOST = textwrap.dedent(
     """
     import sys

@@ -31,6 +31,8 @@ from twin.plant import PlantError
 from twin.rig import RigError
 from twin.rig.host.plant import RigPlant
 
+pytestmark = pytest.mark.slow  # a virtual rig in another process per test, runs over a real pty
+
 RTOL = 1e-5  # of the command range u_hi - u_lo
 DEG = math.pi / 180
 

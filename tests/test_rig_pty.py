@@ -27,6 +27,8 @@ from twin.rig.host.session import StreamingCsvLog
 from twin.rig.host.transport import describe_open_error
 from twin.rig.protocol import codec
 
+pytestmark = pytest.mark.slow  # a virtual rig in another process per test, runs over a real pty
+
 
 def _until_refused(drv: RigDriver, timeout_s: float = 5.0) -> None:
     """Poll ``check_link`` until the board's refusal arrives (raises), however loaded the machine
@@ -58,13 +60,16 @@ def test_handshake_and_ping() -> None:
             drv.close()
 
 
-def test_handshake_retries_through_board_boot() -> None:
-    """A Mega resets when the port opens; its bootloader ignores the host for ~1-2 s."""
-    with Emulator("--boot-delay-s", "1.5", "--protocol-version", "1") as emu:
-        t0 = time.perf_counter()
+def test_handshake_retries_through_board_boot(tmp_path: Path) -> None:
+    """A Mega resets when the port opens; its bootloader ignores the host for ~1-2 s: the
+    HELLOs sent meanwhile are lost, the host keeps sending, and the board answers the first one
+    it hears after booting (boot junk on the line does not matter)."""
+    events = tmp_path / "events.jsonl"
+    with Emulator("--boot-delay-s", "1.5", "--protocol-version", "1", event_log=events) as emu:
         drv = connect(emu.path, handshake_timeout_s=4.0)
         try:
-            assert 1.0 < time.perf_counter() - t0 < 3.0
+            hellos = [e for e in emu.events() if e.get("rx") == "HELLO"]
+            assert len(hellos) == 1 and hellos[0]["seq"] >= 1  # the bootloader ate the others
             # a v1 board (19-byte CAPS) is accepted, without the controller on board
             assert drv.info.protocol_version == 1 and drv.info.capabilities == 0
             assert not drv.info.runs_on_board(codec.KIND_SMC)
@@ -315,7 +320,6 @@ def test_signal_to_host_flushes_log_marks_aborted_and_exhausts(tmp_path: Path, s
         try:
             assert host.stdout.readline().strip() == "running"
             time.sleep(0.6)
-            t_sig = time.time()
             host.send_signal(sig)
             host.wait(5)
         finally:
@@ -336,7 +340,6 @@ def test_signal_to_host_flushes_log_marks_aborted_and_exhausts(tmp_path: Path, s
             f"no EXHAUST_ALL then DISARM after the last command: {rx[-5:]}"
         )
         assert status["summary"]["end_sequence"]["disarm"] == "confirmed"
-        assert time.time() - t_sig < 5
 
 
 def test_streaming_log_matches_runlog_write_csv(tmp_path: Path) -> None:

@@ -16,6 +16,8 @@ import psutil  # comes with rerun-sdk
 import pytest
 from test_rig_support import ROOT, env
 
+pytestmark = pytest.mark.slow  # a live viewer and a virtual rig in other processes
+
 
 def _port_open(port: int) -> bool:
     with socket.socket() as s:

@@ -31,8 +31,12 @@ class OneLineParser(argparse.ArgumentParser):
 
 
 def _user_error_types() -> tuple[type[BaseException], ...]:
+    """The project's own error types: what bad input raises. Anything else (a ValueError
+    nobody foresaw included) is a bug and keeps its traceback."""
     from controllers.arx_model import ArxModelError
     from controllers.base import ControllerError
+    from twin.calibration.log import CalibrationError
+    from twin.cli.runfolder import RunFolderError
     from twin.ident import IdentificationError
     from twin.physics.config import ConfigError
     from twin.plant import PlantError
@@ -40,7 +44,7 @@ def _user_error_types() -> tuple[type[BaseException], ...]:
 
     # RigError is a PlantError
     return (UserError, ConfigError, ControllerError, ArxModelError, PlantError,
-            IdentificationError, SessionAborted)  # fmt: skip
+            IdentificationError, CalibrationError, RunFolderError, SessionAborted)  # fmt: skip
 
 
 def os_error_message(exc: OSError) -> str:
@@ -241,8 +245,6 @@ def _run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         msg = f"not a text file ({exc.reason} at byte {exc.start})"
     except MemoryError:
         msg = "out of memory; allowed: a shorter run (fewer samples)"
-    except ValueError as exc:  # an input nobody foresaw: still one line, never a traceback
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     finally:
         if not msg:
             runfolder.finish(rc in (0, 1), f"exit code {rc}")

@@ -32,7 +32,7 @@ import numpy as np
 from controllers.base import Controller
 from controllers.chamber_map import ChamberMap
 from twin.experiments.runlog import TIMING_COLUMNS, RunRecord
-from twin.physics.config import ExperimentConfig
+from twin.physics.config import ConfigError, ExperimentConfig
 from twin.plant import (
     N_CHAMBERS,
     BoardController,
@@ -254,9 +254,9 @@ def run_episode(
         dt = seg.controller.dt if isinstance(seg, Controlled) else None
         dt = seg.board.dt if isinstance(seg, OnBoard) else dt
         if dt is not None and not math.isclose(dt, plant.control_period_s, rel_tol=1e-9):
-            raise ValueError(
+            raise ConfigError(  # the controller's dt is the config's sim.control_period_s
                 f"controller dt = {dt:g} s differs from the plant's control period"
-                f" {plant.control_period_s:g} s; allowed: equal"
+                f" {plant.control_period_s:g} s; allowed: equal (sim.control_period_s)"
             )
     poses = plant.body_poses if record_bodies and plant.reports_body_poses else None
     rec = RunRecorder(sum(s.n for s in segments) + 1, poses()[0].shape[0] if poses else 0)

@@ -21,6 +21,8 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from twin.physics.fields import ConfigError
 from twin.physics.modes import buckling_factor, fastest_mode_hz, mode_frequencies_hz
 from twin.physics.properties import BodyProperties
@@ -148,7 +150,15 @@ class TwinConfig:
 
     def __post_init__(self) -> None:
         sim = self.sim
-        limit = stable_step_limit_s(self.body, sim.integrator)
+        try:
+            limit = stable_step_limit_s(self.body, sim.integrator)
+        except np.linalg.LinAlgError:  # the chain's mass matrix is singular to the last bit
+            raise ConfigError(
+                f"body: the chain's mass matrix is singular (body.length_m ="
+                f" {self.body.length_m:g} m, body.outer_diameter_m ="
+                f" {self.body.outer_diameter_m:g} m); allowed: a body whose segments have mass",
+                STIFFNESS_KEYS,
+            ) from None
         if sim.physics_dt_s > limit:
             raise ConfigError(
                 f"sim.physics_dt_s = {sim.physics_dt_s:g} s; allowed: <= {limit:.3g} s for"
