@@ -95,7 +95,6 @@ def firmware_series() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.array(ts), np.array(ps), np.array(angs)
 
 
-@pytest.mark.slow
 @pytest.mark.slow  # the firmware in simavr, run through its emulator (minutes)
 @pytest.mark.skipif(
     not IMAGE.exists() or shutil.which("cc") is None, reason="firmware not built (build.sh)"
