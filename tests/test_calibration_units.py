@@ -132,3 +132,20 @@ def test_latency_is_written_where_the_config_accepts_it(tmp_path):
     path = tmp_path / "c.toml"
     path.write_text(cfg.to_toml())
     assert load_config(path).sensor.latency_s == pytest.approx(lat, rel=1e-12)
+
+
+def test_per_chamber_keys_parse_and_refuse_in_one_line():
+    from twin.calibration.parameters import make_specs, parse_keys, with_values
+    from twin.physics.config import TwinConfig
+
+    keys = parse_keys("youngs_modulus_pa,chamber_area_deviation[2]", "valves")
+    assert keys == ["body.youngs_modulus_pa", "body.chamber_area_deviation[2]"]
+    spec = make_specs(TwinConfig(), keys, 0.02)[1]
+    assert (spec.initial, spec.lower, spec.upper, spec.log) == (0.0, -0.2, 0.2, False)
+    cfg = with_values(TwinConfig(), {"body.chamber_area_deviation[2]": 0.03,
+                                     "body.chamber_area_deviation[4]": -0.01})  # fmt: skip
+    assert cfg.body.chamber_area_deviation == (0.0, 0.0, 0.03, 0.0, -0.01, 0.0)
+    for bad, msg in (("body.chamber_area_deviation[6]", r"index 6; allowed: 0\.\.5"),
+                     ("body.youngs_modulus_pa[1]", r"is a single number")):  # fmt: skip
+        with pytest.raises(CalibrationError, match=msg):
+            parse_keys(bad, "valves")

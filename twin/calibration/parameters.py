@@ -89,11 +89,14 @@ def parse_keys(keys: str | list[str] | tuple[str, ...] | None, mode: str) -> lis
         full = f"{section}.{name}"
         if m:
             default = _field(section, name).default
-            if not isinstance(default, tuple) or not 0 <= int(m["i"]) < len(default):
-                n = len(default) if isinstance(default, tuple) else 0
+            if not isinstance(default, tuple):
                 raise CalibrationError(
-                    f"parameter {k!r}: {full} is not a per-chamber tuple with index"
-                    f" {m['i']}; allowed: an index 0..{max(n - 1, 0)} of a tuple field"
+                    f"parameter {k!r}: {full} is a single number; allowed: an index only on a"
+                    " per-chamber tuple (e.g. body.chamber_area_deviation[0..5])"
+                )
+            if not 0 <= int(m["i"]) < len(default):
+                raise CalibrationError(
+                    f"parameter {k!r}: index {m['i']}; allowed: 0..{len(default) - 1}"
                 )
             full = f"{full}[{int(m['i'])}]"
         if full in out:
