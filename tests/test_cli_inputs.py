@@ -210,6 +210,44 @@ def test_property_hostile_cli_inputs_one_line_exit_2_no_folder(tmp_path_factory,
     assert not any(where.iterdir()), "a refused run left something behind"
 
 
+@pytest.mark.slow
+@settings(max_examples=15, deadline=None)
+@given(st.sampled_from(FIELDS), _values, st.booleans())
+def test_property_any_flag_value_runs_or_is_one_line(tmp_path_factory, field, value, as_set):
+    """End to end: ``twin simulate`` with one config input typed as a flag or a ``--set``: either
+    the run completes with that value in its config.toml, or one line, exit 2, no folder."""
+    import contextlib
+    import io
+    import os
+    import tomllib
+
+    section, f = field
+    text = value if isinstance(value, str) else repr(value)
+    typed = (
+        ["--set", f"{section}.{f.name}={text}"]
+        if as_set
+        else ["--" + f.name.replace("_", "-"), text]
+    )
+    where = tmp_path_factory.mktemp("cli")
+    err = io.StringIO()
+    old = os.getcwd()
+    os.chdir(where)
+    try:
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            rc = main(["simulate", *typed, "--no-rrd", "--duration-s", "0.6", "--out", "run"])
+    finally:
+        os.chdir(old)
+    if rc == 0:
+        cfg = tomllib.loads((where / "run" / "config.toml").read_text())
+        got = cfg[section][f.name]
+        assert got == _cfg(*typed).to_dict()[section][f.name] or isinstance(got, list), got
+        return
+    msg = err.getvalue().strip()
+    assert rc == 2 and len(msg.splitlines()) == 1 and "Traceback" not in msg, (typed, msg)
+    assert typed[0] in msg, (typed, msg)
+    assert not (where / "run").exists()
+
+
 @pytest.mark.parametrize(
     ("argv", "named"),
     [
