@@ -160,20 +160,28 @@ class Walk:
                     seen.set()
 
         threading.Thread(target=read, daemon=True).start()
-        ok = seen.wait(TIMEOUT_S)
-        url = next((m.group(0) for ln in lines for m in [re.search(r"http://\S+", ln)] if m), "")
-        if ok and url:  # the viewer answers (its server may start a moment after the URL)
-            for attempt in range(60):
-                try:
-                    with urllib.request.urlopen(url, timeout=30) as r:
-                        assert r.status == 200
-                    break
-                except OSError:
-                    if attempt == 59:
-                        raise
-                    time.sleep(0.5)
-        p.send_signal(signal.SIGINT)
-        p.wait(timeout=60)
+        try:
+            ok = seen.wait(TIMEOUT_S)
+            url = next(
+                (m.group(0) for ln in lines for m in [re.search(r"http://\S+", ln)] if m), ""
+            )
+            if ok and url:  # the viewer answers (its server may start a moment after the URL)
+                for attempt in range(60):
+                    try:
+                        with urllib.request.urlopen(url, timeout=30) as r:
+                            assert r.status == 200
+                        break
+                    except OSError:
+                        if attempt == 59:
+                            raise
+                        time.sleep(0.5)
+        finally:  # whatever happened, Ctrl-C it: nothing left serving after the test
+            p.send_signal(signal.SIGINT)
+            try:
+                p.wait(timeout=60)
+            except subprocess.TimeoutExpired:  # pragma: no cover
+                p.kill()
+                p.wait()
         out = ""
         self.log.append(f"{time.monotonic() - t0:6.1f} s  rc {p.returncode}  {shlex.join(argv)}")
         text = "".join(lines)
