@@ -124,7 +124,7 @@ def test_caps_v2_announces_the_controller(driver_exe: Path) -> None:
     b = Board(driver_exe)
     (mtype, _, body), *_ = b.send(T0, HELLO, b"\x02")
     assert mtype == CAPS and len(body) == 23
-    assert body[0] == 2 and body[19:23] == bytes([0x07, 140, 8, 5])
+    assert body[0] == 2 and body[19:23] == bytes([0x0F, 140, 8, 5])  # SMC, PID, options, track
     b.close()
 
 

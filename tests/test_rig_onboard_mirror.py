@@ -167,3 +167,43 @@ def test_virtual_rig_pid_matches_the_firmware_core(driver_exe: Path) -> None:
     assert b.py.state == codec.RigState.FAULT and b.py.faults & codec.Fault.ANGLE_LIMIT
     assert struct.calcsize(codec.CtrlStatus.FMT) == 30
     b.close()
+
+
+def test_virtual_rig_tracking_smc_matches_the_firmware_core_and_the_python_law(driver_exe) -> None:
+    """The tracking SMC's feedback on the board (KIND_TRACK, 12-byte CTRL_REF with the host
+    shadow's u_ff and target): both cores byte for byte, and each CTRL_STATUS command equal to
+    the Python TrackingSmc stepped with the board's own angle (float32 tolerance)."""
+    b = Pair(driver_exe)
+    b.sensor(T0 + 100, 30.0, 180.0)
+    b.host(T0 + 200, codec.Arm())
+    ctrl, _, _ = onboard._track(False, 0.012, 1e-4, 2)
+    ref_law, _, _ = onboard._track(False, 0.012, 1e-4, 2)
+    shadow, _, _ = onboard._track(False, 0.012, 1e-4, 2)
+    kind, image = controller_image(ctrl)
+    assert kind == codec.KIND_TRACK and len(image) == 36
+    upload_and_start(b, T0 + 300, ctrl, 15000.0, codec.CTRL_OPPOSITE)
+    theta0 = onboard.f32(math.radians(30.0))
+    ref_law.reset(theta0, 15000.0, theta_ref_rad=0.0)
+    shadow.reset(theta0, 15000.0, theta_ref_rad=0.0)
+    b.host(T0 + 400, codec.CtrlRef(0.0))  # 4 bytes for the tracking kind: BAD_LENGTH
+    theta, w, diffs, us = math.radians(30.0), 0.0, [], []
+    for k in range(1, 121):
+        tk = T0 + k * PERIOD
+        b.sensor(tk - 3000, abs(math.degrees(theta)), 180.0 if theta >= 0 else 0.0)
+        shadow.step(0.0, 0.0)
+        sig = shadow.signals()
+        b.host(tk - 2000, codec.CtrlRef(0.0, sig["u_ff"], -sig["e"]))
+        for f in b.poll(tk):
+            if isinstance(f, codec.CtrlStatus):
+                u_ref = ref_law.step(f.theta_rad, 0.0)
+                diffs.append(abs(f.u_pa - u_ref))
+                assert f.aux == pytest.approx(ref_law.signals()["e"], abs=1e-6)
+                u = f.u_pa
+                us.append(u)
+        acc = -60.0 * theta - 3.0 * w + 2.5e-5 * u
+        w += 0.02 * acc
+        theta += 0.02 * w
+    assert len(diffs) == 120 and b.py.state == codec.RigState.ARMED
+    assert max(diffs) <= 1e-5 * 80e3, max(diffs)
+    assert sum(abs(x) > 1000.0 for x in us) > 50 and len(set(us)) > 50  # the law at work
+    b.close()

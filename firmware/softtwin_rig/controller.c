@@ -24,18 +24,23 @@
  * (r, r(k) - r(k-1)), and places the deviation from it on the double pole q:
  *   (q_sum + E_t) + k1 e_d1 + k2 e_d,  k1 = q^2, k2 = -2 q,  kq = 1 + k2 + k1 = (1 - q)^2,
  * with the r terms of the delayed form collected as differences of r plus kq r (controller.c
- * st_smc_step), so each is of the size of the motion over a period as above. */
+ * st_smc_step), so each is of the size of the motion over a period as above.
+ * The tracking SMC's feedback (ST_KIND_TRACK) follows TrackingSmc.step statement by statement;
+ * its feedforward and target come from the host (controller.h). */
 #include "controller.h"
 
 #include <string.h>
 
 typedef char st_smc_size_check[sizeof(st_smc_params) == 140 ? 1 : -1];
 typedef char st_pid_size_check[sizeof(st_pid_params) == 36 ? 1 : -1];
+typedef char st_track_size_check[sizeof(st_track_params) == 36 ? 1 : -1];
 
 unsigned st_smc_params_size(void) { return (unsigned)sizeof(st_smc_params); }
 unsigned st_pid_params_size(void) { return (unsigned)sizeof(st_pid_params); }
 unsigned st_smc_state_size(void) { return (unsigned)sizeof(st_smc); }
 unsigned st_pid_state_size(void) { return (unsigned)sizeof(st_pid); }
+unsigned st_track_params_size(void) { return (unsigned)sizeof(st_track_params); }
+unsigned st_track_state_size(void) { return (unsigned)sizeof(st_track); }
 
 static int st_finite(float x) { return x == x && x - x == 0.0f; }
 
@@ -376,4 +381,68 @@ int st_pid_step(st_pid* c, float theta_rad, float theta_ref_next_rad, float* u_p
   c->u = u;
   *u_pa = u;
   return ST_OK;
+}
+
+/* ---- Tracking SMC feedback (controllers/smc_tracking.py) ----------------------------------- */
+int st_track_init(st_track* c, const st_track_params* p) {
+  if (!all_finite(&p->dt, 8)) return 1;
+  if (check_header(p->dt, p->u_lo, p->u_hi, p->theta_limit)) return 2;
+  if (!(p->lambda >= 0.0f) || !(p->phi > 0.0f) || !(p->K >= 0.0f) || !(p->deadband_pa >= 0.0f)) {
+    return 3;
+  }
+  if (p->span < 1 || p->span > 3 || p->reserved[0] || p->reserved[1] || p->reserved[2]) return 4;
+  memset(c, 0, sizeof(*c));
+  c->p = *p;
+  return 0;
+}
+
+void st_track_reset(st_track* c, float theta0_rad, float u0_pa) {
+  c->count = 0;
+  c->u_ff_next = u0_pa;
+  c->target_next = theta0_rad;
+  c->e = c->s = c->u_ff = c->u_sw = 0.0f;
+  c->u_cmd = c->u = u0_pa;
+}
+
+int st_track_set_next(st_track* c, float u_ff_pa, float target_rad) {
+  if (!angle_ok(target_rad, c->p.theta_limit)) return ST_BAD_REF;
+  if (!st_finite(u_ff_pa)) return ST_BAD_APPLIED;
+  c->u_ff_next = u_ff_pa;
+  c->target_next = target_rad;
+  return ST_OK;
+}
+
+int st_track_step(st_track* c, float theta_rad, float* u_pa) {
+  const st_track_params* p = &c->p;
+  const float e = theta_rad - c->target_next;
+  float de = 0.0f, s, x, sat, u_sw, u_cmd, u;
+  if (!angle_ok(theta_rad, p->theta_limit)) return ST_BAD_THETA;
+  if (c->count) de = (e - c->eh[c->count - 1]) / ((float)c->count * p->dt);
+  s = de + p->lambda * e;
+  x = s / p->phi;
+  sat = x > 1.0f ? 1.0f : x < -1.0f ? -1.0f : x;
+  u_sw = -p->K * sat;
+  u_cmd = c->u_ff_next + u_sw;
+  u = clipf(u_cmd, p->u_lo, p->u_hi);
+  if (u > -p->deadband_pa && u < p->deadband_pa) u = 0.0f; /* the valves rest */
+  memmove(c->eh + 1, c->eh, (sizeof(c->eh) / sizeof(c->eh[0]) - 1) * sizeof(float));
+  c->eh[0] = e;
+  if (c->count < p->span) ++c->count;
+  c->e = e;
+  c->s = s;
+  c->u_ff = c->u_ff_next;
+  c->u_sw = u_sw;
+  c->u_cmd = u_cmd;
+  c->u = u;
+  *u_pa = u;
+  return ST_OK;
+}
+
+void st_track_signals(const st_track* c, float* out) {
+  out[0] = c->e;
+  out[1] = c->s;
+  out[2] = c->u_ff;
+  out[3] = c->u_sw;
+  out[4] = c->u_cmd;
+  out[5] = c->u;
 }

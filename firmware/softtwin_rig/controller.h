@@ -1,7 +1,7 @@
 /* softtwin on-board controllers in plain C, float32 (AVR: float == double == IEEE single).
  *
- * Ports of controllers/smc.py (SmcController.reset/step) and controllers/pid.py
- * (PidController.reset/step); the SMC is written in increments for float32 (controller.c).
+ * Ports of controllers/smc.py (SmcController.reset/step), controllers/pid.py
+ * (PidController.reset/step) and the feedback of controllers/smc_tracking.py (TrackingSmc); the SMC is written in increments for float32 (controller.c).
  * The host build (gcc, SSE float, -ffp-contract=off) and the AVR build round alike. The parameter
  * structs are the byte image the host uploads with CTRL_PARAMS (docs/rig-protocol.md, sec. 8):
  * little-endian IEEE-754 float32 first, then the u8 fields; no padding on either target.
@@ -19,7 +19,7 @@ extern "C" {
 #define ST_MAX_ORDER 8 /* max ARX orders n (A) and m (B) */
 #define ST_MAX_DELAY 5 /* max input delay D [periods], as SmcParams.input_delay */
 
-enum { ST_KIND_SMC = 1, ST_KIND_PID = 2 };
+enum { ST_KIND_SMC = 1, ST_KIND_PID = 2, ST_KIND_TRACK = 3 };
 enum { ST_SMC_PAPER = 0, ST_SMC_ROBUST = 1 };
 /* st_smc_params.options bits (image bytes 136..): independent of the variant, as in SmcParams */
 enum { ST_SMC_REFERENCE_MODEL = 0x01, ST_SMC_SWITCHING_AVERAGE = 0x02 };
@@ -63,6 +63,31 @@ typedef struct {
   uint8_t brake_only, anti_windup, reserved[2];
 } st_pid_params;
 
+/* Tracking SMC feedback (36 bytes), controllers/smc_tracking.py TrackingSmc: the board runs
+ * only the measured part of the law; the host computes the feedforward u_ff(k) [Pa, with the
+ * model's u_offset] and the delayed target r(k - L) [rad] (no measurement in them) and sends
+ * them one step ahead in the 12-byte CTRL_REF (st_track_set_next). Per step:
+ *   e = theta - target; de = (e - e(k-n)) / (n dt), n = min(k, span) (de = 0 at k = 0);
+ *   s = de + lambda e; u = clip(u_ff - K sat(s / phi), u_lo, u_hi); |u| < deadband_pa: 0. */
+typedef struct {
+  float dt;          /* control period [s] */
+  float u_lo, u_hi;  /* command limits [Pa] */
+  float theta_limit; /* plausible |theta|, |target| [rad] */
+  float lambda;      /* surface slope [1/s] */
+  float phi;         /* boundary layer [rad/s], > 0 */
+  float K;           /* switching gain k_d phi [Pa] */
+  float deadband_pa; /* [Pa] */
+  uint8_t span, reserved[3]; /* span: derivative span 1..3 [periods]; reserved: 0 */
+} st_track_params;
+
+typedef struct {
+  st_track_params p;
+  float eh[3];                /* e(k-1), e(k-2), e(k-3) [rad] */
+  float u_ff_next, target_next; /* the next step's feedforward [Pa] and target [rad] */
+  uint8_t count;              /* past errors held (<= span) */
+  float e, s, u_ff, u_sw, u_cmd, u; /* signals of the last step: rad, rad/s, Pa */
+} st_track;
+
 typedef struct {
   st_smc_params p;
   float inv_b0, inv_c3b0, inv_delta, g_c3b0, k_bar, one_minus_sum_a;
@@ -103,14 +128,27 @@ int st_pid_init(st_pid* c, const st_pid_params* p);
 void st_pid_reset(st_pid* c, float theta0_rad, int has_ref, float theta_ref_rad);
 int st_pid_step(st_pid* c, float theta_rad, float theta_ref_next_rad, float* u_pa);
 
+int st_track_init(st_track* c, const st_track_params* p);
+/* At rest at theta0 under u0: until the first st_track_set_next the step uses u_ff = u0 and
+ * target = theta0. */
+void st_track_reset(st_track* c, float theta0_rad, float u0_pa);
+/* The next step's feedforward [Pa] and target [rad] (the 12-byte CTRL_REF); ST_BAD_REF when
+ * the target is outside theta_limit or u_ff is not finite (nothing taken). */
+int st_track_set_next(st_track* c, float u_ff_pa, float target_rad);
+int st_track_step(st_track* c, float theta_rad, float* u_pa);
+/* Signals of the last tracking step into out[6]: e [rad], s [rad/s], u_ff, u_sw, u_cmd, u [Pa]. */
+void st_track_signals(const st_track* c, float* out);
+
 /* Signals of the last SMC step into out[6] (model units, as SmcController._sig): s, d_hat,
  * v_eq, v_sw, u_cmd [Pa], u [Pa]. */
 void st_smc_signals(const st_smc* c, float* out);
 
 unsigned st_smc_params_size(void);
 unsigned st_pid_params_size(void);
+unsigned st_track_params_size(void);
 unsigned st_smc_state_size(void); /* for hosts that allocate the state (ctypes tests) */
 unsigned st_pid_state_size(void);
+unsigned st_track_state_size(void);
 
 #ifdef __cplusplus
 }

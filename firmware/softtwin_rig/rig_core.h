@@ -34,7 +34,10 @@ enum ErrorCode : uint8_t {
 };
 // kCapSmcOptions (firmware 0.2): the 140-byte SMC image with the reference model and the
 // switching average (controller.h options); boards without it take the 132-byte image only
-enum Capability : uint8_t { kCapSmc = 0x01, kCapPid = 0x02, kCapSmcOptions = 0x04 };
+// kCapTrack: the tracking SMC's feedback (ST_KIND_TRACK, 36-byte image, 12-byte CTRL_REF).
+enum Capability : uint8_t {
+  kCapSmc = 0x01, kCapPid = 0x02, kCapSmcOptions = 0x04, kCapTrack = 0x08
+};
 enum CtrlFlag : uint8_t { kCtrlOpposite = 0x01, kCtrlFeedPressure = 0x02 };
 constexpr uint8_t kCtrlImageMax = 140;  // bytes: the larger of st_smc_params, st_pid_params
 enum Fault : uint16_t {
@@ -159,6 +162,7 @@ class Core {
   union {
     st_smc smc;
     st_pid pid;
+    st_track track;
   } ctrl_;
   float ref_next_ = 0.0f;
   float theta_ = 0.0f;

@@ -81,8 +81,8 @@ bool Core::handle_ctrl(uint8_t type, uint16_t seq, const uint8_t* body, size_t l
     }
     return start_ctrl(seq, body, now);
   }
-  // kCtrlRef
-  if (len != 4) {
+  // kCtrlRef: theta_ref(k+1); the tracking SMC adds its u_ff(k+1) and target(k+1) (12 bytes)
+  if (len != 4 && len != 12) {
     error(kErrBadLength, type, seq);
     return false;
   }
@@ -94,11 +94,24 @@ bool Core::handle_ctrl(uint8_t type, uint16_t seq, const uint8_t* body, size_t l
     error(kErrCtrlNotRunning, type, seq);
     return false;
   }
+  const bool track = ctrl_kind_ == ST_KIND_TRACK;
+  if ((len == 12) != track) {
+    error(kErrBadLength, type, seq);
+    return false;
+  }
   const float ref = getf(body);
-  const float limit = ctrl_kind_ == ST_KIND_PID ? ctrl_.pid.p.theta_limit : ctrl_.smc.p.theta_limit;
+  const float limit = ctrl_kind_ == ST_KIND_PID     ? ctrl_.pid.p.theta_limit
+                      : track ? ctrl_.track.p.theta_limit
+                              : ctrl_.smc.p.theta_limit;
   if (!(ref >= -limit && ref <= limit)) {
     error(kErrBadValue, type, seq);
     return false;
+  }
+  if (track) {  // handled in the loop, as the step: no half-taken pair
+    if (st_track_set_next(&ctrl_.track, getf(body + 4), getf(body + 8)) != ST_OK) {
+      error(kErrBadValue, type, seq);
+      return false;
+    }
   }
   ref_next_ = ref;
   return true;
@@ -114,7 +127,8 @@ bool Core::start_ctrl(uint16_t seq, const uint8_t* b, uint32_t now) {
   const uint16_t image_len = get16(b + 4), image_crc = get16(b + 6);
   const float u0 = getf(b + 8), ref0 = getf(b + 12);
   const uint8_t type = kCtrlStart;
-  if ((kind != ST_KIND_SMC && kind != ST_KIND_PID) || chamber >= kChambers ||
+  if ((kind != ST_KIND_SMC && kind != ST_KIND_PID && kind != ST_KIND_TRACK) ||
+      chamber >= kChambers ||
       (flags & ~(kCtrlOpposite | kCtrlFeedPressure)) || b[3] != 0 || !is_finite(u0) ||
       !is_finite(ref0)) {
     error(kErrBadValue, type, seq);
@@ -123,7 +137,8 @@ bool Core::start_ctrl(uint16_t seq, const uint8_t* b, uint32_t now) {
   // SMC: the full image or the 132-byte one of firmware 0.1 (the options then read as 0)
   const bool len_ok = kind == ST_KIND_SMC
                           ? (image_len == st_smc_params_size() || image_len == ST_SMC_IMAGE_LEGACY)
-                          : image_len == st_pid_params_size();
+                      : kind == ST_KIND_TRACK ? image_len == st_track_params_size()
+                                              : image_len == st_pid_params_size();
   if (!len_ok || crc16_ccitt_false(image_, image_len) != image_crc) {
     error(kErrCtrlParams, type, seq);
     return false;
@@ -136,6 +151,16 @@ bool Core::start_ctrl(uint16_t seq, const uint8_t* b, uint32_t now) {
     smc_params_from_image(&p, image_len);
     st_smc trial;
     bad = st_smc_init(&trial, &p);
+    lo = p.u_lo, hi = p.u_hi, limit = p.theta_limit;
+    if (!bad && (p.dt * 1e6f < cfg_.telemetry_period_us - 0.5f ||
+                 p.dt * 1e6f > cfg_.telemetry_period_us + 0.5f)) {
+      bad = 8;
+    }
+  } else if (kind == ST_KIND_TRACK) {
+    st_track_params p;
+    memcpy(&p, image_, sizeof(p));
+    st_track trial;
+    bad = st_track_init(&trial, &p);
     lo = p.u_lo, hi = p.u_hi, limit = p.theta_limit;
     if (!bad && (p.dt * 1e6f < cfg_.telemetry_period_us - 0.5f ||
                  p.dt * 1e6f > cfg_.telemetry_period_us + 0.5f)) {
@@ -184,6 +209,11 @@ bool Core::start_ctrl(uint16_t seq, const uint8_t* b, uint32_t now) {
     smc_params_from_image(&p, image_len);
     st_smc_init(&ctrl_.smc, &p);
     st_smc_reset(&ctrl_.smc, theta0, u0, 1, ref0);
+  } else if (kind == ST_KIND_TRACK) {
+    st_track_params p;
+    memcpy(&p, image_, sizeof(p));
+    st_track_init(&ctrl_.track, &p);
+    st_track_reset(&ctrl_.track, theta0, u0);
   } else {
     st_pid_params p;
     memcpy(&p, image_, sizeof(p));
@@ -213,6 +243,8 @@ void Core::control_step(uint32_t now) {
     const bool delayed = ctrl_.smc.p.input_delay != 0;
     const bool has = feed && (delayed || have_p_prev_);
     status = st_smc_step(&ctrl_.smc, theta, ref_next_, has, delayed ? p_now : p_prev_, &u);
+  } else if (ctrl_kind_ == ST_KIND_TRACK) {
+    status = st_track_step(&ctrl_.track, theta, &u);
   } else {
     status = st_pid_step(&ctrl_.pid, theta, ref_next_, &u);
   }
@@ -252,6 +284,12 @@ void Core::send_ctrl_status() {
     aux = sig[1] / c.p.y_scale;     // d_hat [rad]
     u_cmd = sig[4];
     u = sig[5];
+  } else if (ctrl_kind_ == ST_KIND_TRACK) {
+    const st_track& c = ctrl_.track;
+    s = c.s;                        // [rad/s], as TrackingSmc.signals()["s"]
+    aux = c.e;                      // tracking error [rad]
+    u_cmd = c.u_cmd;
+    u = c.u;
   } else {
     const st_pid& c = ctrl_.pid;
     s = c.sigma;                    // [rad/s]

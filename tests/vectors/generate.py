@@ -49,6 +49,7 @@ def codec_lines() -> list[str]:
                         (1500, -32768, 0, 0, 0, 0), 99, 2, 1, 0xFFFFFF00, 255),  # v3
         codec.caps_v2(), codec.CtrlParams(56, bytes(range(56))),
         codec.CtrlStart(1, 3, 3, 0, 120, 0xBEEF, 2000.0, -0.125), codec.CtrlRef(0.25),
+        codec.CtrlRef(0.25, -1500.5, 0.125),
         codec.CtrlStatus(7, 0.5, -0.25, 12345.5, 40000.0, 1e-3, -2e-4, 752),
     ]  # fmt: skip
     for i, m in enumerate(msgs):
@@ -236,6 +237,7 @@ def render_all() -> dict[str, str]:
         "scenario.txt": "\n".join(scenario_lines()) + "\n",
         "scenario_v3.txt": "\n".join(scenario_lines(cfg=CFG_V3)) + "\n",
         "controller.txt": onboard.render(),
+        "track.txt": onboard.render_track(),
     }
 
 

@@ -26,7 +26,8 @@ from controllers.base import U_UNITS, Y_UNITS
 from controllers.impedance import ImpedanceSpec
 from controllers.pid import PidController, PidParams
 from controllers.smc import SmcController, SmcParams
-from twin.rig.protocol.image import pid_image, smc_image
+from controllers.smc_tracking import TrackingParams, TrackingSmc
+from twin.rig.protocol.image import pid_image, smc_image, track_image
 
 DT = 0.02
 N_STEPS = 1000
@@ -137,6 +138,78 @@ def cases() -> list[tuple[str, str, bytes, tuple, list, list]]:
         u = [c.step(t, r) for t, r, _ in steps]
         out.append((name, "pid", pid_image(c), reset, steps, u))
     return out
+
+
+def _track(preview: bool, latency_s: float, noise: float, span: int) -> tuple[TrackingSmc, list]:
+    """A TrackingSmc on a command ARX (B(z) zero inside, or with ``preview`` outside, the unit
+    circle: the planned feedforward); returns it and the plant's A, B (SI)."""
+    den = np.polymul([1.0, -2 * 0.93 * math.cos(0.3), 0.93**2], [1.0, -0.5])
+    A = list(-den[1:])
+    B = [3e-7, 1e-6] if preview else [2e-6, 1e-6, 0.4e-6]  # zeros -3.3 / -0.25 +- 0.37j
+    model = ArxModel(A=A, B=B, dt=DT, meta={"command_to_input_delay": 0})
+    params = TrackingParams(p_max_pa=40e3, sensor_latency_s=latency_s, sensor_noise_std_rad=noise,
+                            derivative_span=span)  # fmt: skip
+    return TrackingSmc(model, ImpedanceSpec(1.0, 12.0, 40.0), params), A, B
+
+
+def record_track(c: TrackingSmc, A: list, B: list, seed: int) -> tuple[tuple, list, list]:
+    """Closed loop of the Python TrackingSmc on a 25 % weaker plant with a first-order pressure
+    lag, a disturbance and quantised noisy sensing; returns the reset arguments, the measured
+    angles and, from a SHADOW TrackingSmc stepped with theta = 0 (as the host does,
+    twin.rig.host.onboard), the feedforward and target the board gets: all float32."""
+    rng = random.Random(seed)
+    theta0, u0 = f32(0.6), f32(20e3)
+    c.reset(theta0, u0, theta_ref_rad=0.0)
+    y, v, p = [theta0] * len(A), [u0] * len(B), u0
+    thetas = []
+    for k in range(N_STEPS):
+        theta = f32(round((y[0] + rng.gauss(0.0, 3e-4)) / (math.pi / 18000)) * math.pi / 18000)
+        thetas.append(theta)
+        u = c.step(theta, 0.0)
+        p += 0.7 * (u - p)
+        v = [p, *v[:-1]]
+        d = 3e-3 * math.sin(2 * math.pi * 0.8 * k * DT)
+        y_next = sum(a * yy for a, yy in zip(A, y, strict=True))
+        y_next += 0.75 * sum(b * vv for b, vv in zip(B, v, strict=True)) + d
+        y = [y_next, *y[:-1]]
+    shadow = TrackingSmc(c.model, c.impedance, c.params)
+    shadow.reset(theta0, u0, theta_ref_rad=0.0)
+    ff = []
+    for _ in thetas:
+        shadow.step(0.0, 0.0)
+        sig = shadow.signals()
+        ff.append((f32(sig["u_ff"]), f32(-sig["e"])))
+    return (theta0, u0, 0.0), thetas, ff
+
+
+def track_cases() -> list[tuple[str, bytes, tuple, list, list, list]]:
+    """(name, image, reset args, angles, (u_ff, target) pairs, Python commands)."""
+    out = []
+    for name, preview, lat, noise, span, seed in (
+        ("track_inverse_span2", False, 0.0, 0.0, 2, 11),
+        ("track_preview_latency_span3", True, 0.03, 2e-4, 3, 12),
+        ("track_inverse_latency_span1", False, 0.012, 1e-4, 1, 13),
+    ):
+        c, A, B = _track(preview, lat, noise, span)
+        reset, thetas, ff = record_track(c, A, B, seed)
+        c.reset(reset[0], reset[1], theta_ref_rad=reset[2])  # replay: the reference commands
+        u = [c.step(t, 0.0) for t in thetas]
+        out.append((name, track_image(c), reset, thetas, ff, u))
+    return out
+
+
+def render_track() -> str:
+    """track.txt: the tracking SMC's feedback on the board (controller.c st_track_*) against
+    the Python TrackingSmc (float64, the reference) on recorded closed loops."""
+    lines = [
+        "# case <name> <image hex> <theta0 rad> <u0 Pa> <theta_ref0 rad>",
+        "# step <theta rad> <u_ff Pa (host shadow)> <target rad (host shadow)> <u Python Pa>",
+    ]
+    for name, image, reset, thetas, ff, u in track_cases():
+        lines.append(f"case {name} {image.hex()} {reset[0]:.9g} {reset[1]:.9g} {reset[2]:.9g}")
+        for t, (uf, tg), uk in zip(thetas, ff, u, strict=True):
+            lines.append(f"step {t:.9g} {uf:.9g} {tg:.9g} {uk:.10g}")
+    return "\n".join(lines) + "\n"
 
 
 def render() -> str:

@@ -19,7 +19,7 @@ import tempfile
 from pathlib import Path
 
 from twin.rig import RigError
-from twin.rig.protocol.codec import KIND_SMC
+from twin.rig.protocol.codec import KIND_SMC, KIND_TRACK
 from twin.rig.protocol.image import SMC_SIZE, SMC_SIZE_LEGACY
 
 SOURCE = Path(__file__).resolve().parents[3] / "firmware" / "softtwin_rig" / "controller.c"
@@ -62,6 +62,13 @@ def declare_controller_api(so: ctypes.CDLL) -> ctypes.CDLL:
     so.st_pid_step.argtypes = [p, f, f, ctypes.POINTER(f)]
     so.st_smc_signals.argtypes = [p, ctypes.POINTER(f)]
     so.st_smc_signals.restype = None
+    so.st_track_init.argtypes = [p, p]
+    so.st_track_reset.argtypes = [p, f, f]
+    so.st_track_reset.restype = None
+    so.st_track_set_next.argtypes = [p, f, f]
+    so.st_track_step.argtypes = [p, f, ctypes.POINTER(f)]
+    so.st_track_signals.argtypes = [p, ctypes.POINTER(f)]
+    so.st_track_signals.restype = None
     return so
 
 
@@ -75,25 +82,34 @@ class CController:
     def __init__(self, kind: int, image: bytes) -> None:
         lib = self.lib = load_library()
         self.kind = kind
-        smc = kind == KIND_SMC
-        size = lib.st_smc_state_size() if smc else lib.st_pid_state_size()
+        smc, track = kind == KIND_SMC, kind == KIND_TRACK
+        size = (lib.st_smc_state_size() if smc else lib.st_track_state_size() if track
+                else lib.st_pid_state_size())  # fmt: skip
         self.state = ctypes.create_string_buffer(size)
         if smc and len(image) == SMC_SIZE_LEGACY:  # firmware 0.1 image: the options read as 0
             image = bytes(image) + bytes(SMC_SIZE - SMC_SIZE_LEGACY)
         self.image = ctypes.create_string_buffer(bytes(image), len(image))
         self._u = ctypes.c_float()
-        init = lib.st_smc_init if smc else lib.st_pid_init
+        init = lib.st_smc_init if smc else lib.st_track_init if track else lib.st_pid_init
         self.init_code = int(init(self.state, self.image))
 
     def reset(self, theta0: float, u0: float, ref0: float) -> None:
         if self.kind == KIND_SMC:
             self.lib.st_smc_reset(self.state, theta0, u0, 1, ref0)
+        elif self.kind == KIND_TRACK:
+            self.lib.st_track_reset(self.state, theta0, u0)
         else:
             self.lib.st_pid_reset(self.state, theta0, 1, ref0)
 
+    def set_next(self, u_ff_pa: float, target_rad: float) -> int:
+        """The tracking kind's next feedforward [Pa] and target [rad]; status 0 = ST_OK."""
+        return int(self.lib.st_track_set_next(self.state, u_ff_pa, target_rad))
+
     def step(self, theta: float, ref: float, applied: float | None = None) -> tuple[int, float]:
-        """(status, u [Pa]); status 0 = ST_OK."""
-        if self.kind == KIND_SMC:
+        """(status, u [Pa]); status 0 = ST_OK (the tracking kind ignores ``ref``)."""
+        if self.kind == KIND_TRACK:
+            rc = self.lib.st_track_step(self.state, theta, ctypes.byref(self._u))
+        elif self.kind == KIND_SMC:
             has = applied is not None
             rc = self.lib.st_smc_step(self.state, theta, ref, int(has),
                                       applied if has else 0.0, ctypes.byref(self._u))  # fmt: skip
@@ -102,8 +118,14 @@ class CController:
         return int(rc), float(self._u.value)
 
     def signals(self) -> tuple[float, float, float, float]:
-        """(u_cmd [Pa], u [Pa], s, aux) as CTRL_STATUS carries them (rig_onboard.cpp)."""
+        """(u_cmd [Pa], u [Pa], s, aux) as CTRL_STATUS carries them (rig_onboard.cpp; the
+        tracking kind: s [rad/s], aux = e [rad])."""
         raw = self.state.raw
+        if self.kind == KIND_TRACK:
+            sig = (ctypes.c_float * 6)()
+            self.lib.st_track_signals(self.state, sig)
+            e, s, _u_ff, _u_sw, u_cmd, u = sig
+            return u_cmd, u, s, e
         if self.kind == KIND_SMC:
             sig = (ctypes.c_float * 6)()
             self.lib.st_smc_signals(self.state, sig)

@@ -20,11 +20,19 @@ from twin.rig import RigError
 from twin.rig.board.c_controller import CController
 from twin.rig.board.core import MODE_CTRL, RigCore
 from twin.rig.protocol import codec
-from twin.rig.protocol.codec import CTRL_FEED_PRESSURE, CTRL_OPPOSITE, KIND_PID, KIND_SMC, ErrorCode
+from twin.rig.protocol.codec import (
+    CTRL_FEED_PRESSURE,
+    CTRL_OPPOSITE,
+    KIND_PID,
+    KIND_SMC,
+    KIND_TRACK,
+    ErrorCode,
+)
 from twin.rig.protocol.codec import MsgType as T
 
 IMAGE_MAX = 140
 SMC_LENGTHS = (140, 132)  # the full SMC image, the one of firmware 0.1 (options read as 0)
+IMAGE_LENGTHS = {KIND_PID: (36,), KIND_TRACK: (36,), KIND_SMC: SMC_LENGTHS}
 _LIBM = ctypes.CDLL(ctypes.util.find_library("m") or None)
 _LIBM.cosf.argtypes = [ctypes.c_float]
 _LIBM.cosf.restype = ctypes.c_float
@@ -91,14 +99,19 @@ class OnBoard:
             if len(body) != 16:
                 return self._no(ErrorCode.BAD_LENGTH, mtype, seq)
             return self._start(seq, codec.CtrlStart.from_body(body), now)  # type: ignore[arg-type]
-        if len(body) != 4:
+        if len(body) not in (4, 12):
             return self._no(ErrorCode.BAD_LENGTH, mtype, seq)
         if c.state != codec.RigState.ARMED:
             return self._no(c.not_armed_code(), mtype, seq)
         if c.mode != MODE_CTRL or self.ctrl is None:
             return self._no(ErrorCode.CTRL_NOT_RUNNING, mtype, seq)
-        ref = struct.unpack("<f", body)[0]
+        track = self.kind == KIND_TRACK
+        if (len(body) == 12) != track:
+            return self._no(ErrorCode.BAD_LENGTH, mtype, seq)
+        ref = struct.unpack_from("<f", body)[0]
         if not -self.limit <= ref <= self.limit:
+            return self._no(ErrorCode.BAD_VALUE, mtype, seq)
+        if track and self.ctrl.set_next(*struct.unpack_from("<2f", body, 4)) != 0:
             return self._no(ErrorCode.BAD_VALUE, mtype, seq)
         self.ref_next = ref
         return True
@@ -110,12 +123,12 @@ class OnBoard:
     def _start(self, seq: int, m: codec.CtrlStart, now: int) -> bool:
         c, t = self.core, T.CTRL_START
         if (
-            m.kind not in (KIND_SMC, KIND_PID) or m.chamber >= 6
+            m.kind not in (KIND_SMC, KIND_PID, KIND_TRACK) or m.chamber >= 6
             or m.flags & ~(CTRL_OPPOSITE | CTRL_FEED_PRESSURE) or m.reserved != 0
             or not math.isfinite(m.u0_pa) or not math.isfinite(m.theta_ref_rad)
         ):  # fmt: skip
             return self._no(ErrorCode.BAD_VALUE, t, seq)
-        ok = m.image_len in SMC_LENGTHS if m.kind == KIND_SMC else m.image_len == 36
+        ok = m.image_len in IMAGE_LENGTHS[m.kind]
         image = bytes(self.image[: m.image_len])
         if not ok or codec.crc16(image) != m.image_crc:
             return self._no(ErrorCode.CTRL_PARAMS_INVALID, t, seq)

@@ -45,8 +45,9 @@ class RigInfo:
         return self.pressure_fitted != 0
 
     def runs_on_board(self, kind: int) -> bool:
-        """True when the board can run controller ``kind`` (codec.KIND_SMC / KIND_PID)."""
-        bit = codec.CAP_SMC if kind == codec.KIND_SMC else codec.CAP_PID
+        """True when the board can run controller ``kind`` (codec.KIND_SMC / PID / TRACK)."""
+        bits = {codec.KIND_SMC: codec.CAP_SMC, codec.KIND_TRACK: codec.CAP_TRACK}
+        bit = bits.get(kind, codec.CAP_PID)
         return self.protocol_version >= 2 and bool(self.capabilities & bit)
 
 

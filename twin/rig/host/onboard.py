@@ -14,8 +14,10 @@ run:
 - ``command`` returns the board's own command from the CTRL_STATUS that followed the telemetry
   frame of the sample it is given, and ``signals`` its s, d_hat (PID: sigma, integral), u_cmd,
   the angle it used and its step time; the episode loop logs them into the run's timeseries.csv;
-- ``send_reference`` is the next CTRL_REF; ``stop`` hands the valves back to the host and
-  finishes ``board_status.csv``.
+- ``send_reference`` is the next CTRL_REF (the tracking SMC, ``KIND_TRACK``: with the
+  feedforward and the target of the board's next step from a shadow TrackingSmc on the host,
+  which uses no measurement; the board runs the feedback on its own angle); ``stop`` hands
+  the valves back to the host and finishes ``board_status.csv``.
 
 The first sample after the release precedes the board's first step: its row holds u0 (the board
 keeps the last setpoints until its first step) and NaN signals. A status that does not arrive
@@ -53,13 +55,17 @@ class OnBoardRun:
         info = plant.info
         self.kind, self.image = controller_image(inner)
         if not info.runs_on_board(self.kind):
-            what = "SMC" if self.kind == codec.KIND_SMC else "PID"
+            what = {codec.KIND_SMC: "SMC", codec.KIND_TRACK: "tracking SMC"}.get(self.kind, "PID")
             raise RigError(
                 f"--on-board: rig at {info.port} (protocol v{info.protocol_version}, capabilities"
                 f" 0x{info.capabilities:02X}) cannot run the {what} on board; allowed: a v2"
                 " board announcing it in CAPS (flash the current firmware)"
             )
-        if not info.capabilities & codec.CAP_SMC_OPTIONS:  # firmware 0.1: the 132-byte image
+        # the tracking SMC: a shadow of it (stepped with no measurement) gives the feedforward
+        # and the target the board's feedback needs, one step ahead in each CTRL_REF
+        self._shadow = _shadow_of(inner) if self.kind == codec.KIND_TRACK else None
+        smc = self.kind == codec.KIND_SMC
+        if smc and not info.capabilities & codec.CAP_SMC_OPTIONS:  # firmware 0.1: 132 bytes
             self.kind, self.image = controller_image(inner, legacy=True)
         if len(self.image) > info.ctrl_image_max:
             raise RigError(f"--on-board: image of {len(self.image)} bytes; the board holds"
@@ -92,7 +98,11 @@ class OnBoardRun:
         start = codec.CtrlStart(self.kind, self.chamber, self.flags, 0, len(self.image), crc,
                                 float(u0_pa), float(theta_ref_rad))  # fmt: skip
         self.plant.driver.drain_statuses()
-        self.plant.start_on_board(start)
+        track = None
+        if self._shadow is not None:  # the board's own start values, until the first CTRL_REF
+            self._shadow.reset(float(theta0_rad), float(u0_pa), float(theta_ref_rad))
+            track = (float(u0_pa), float(theta0_rad))
+        self.plant.start_on_board(start, track)
         log = self.plant.log
         if log is not None and self._fh is None:
             self._fh = (log.dir / "board_status.csv").open("w", newline="")
@@ -142,8 +152,15 @@ class OnBoardRun:
         return dict(self._sig)
 
     def send_reference(self, theta_ref_next_rad: float) -> None:
-        """CTRL_REF now: the board's next reference [rad], and the watchdog fed."""
-        self.plant.send_on_board_reference(theta_ref_next_rad)
+        """CTRL_REF now: the board's next reference [rad], and the watchdog fed; the tracking
+        SMC's with the shadow's next feedforward [Pa] and target [rad] (its next step at
+        theta = 0: u_ff and the target use no measurement, e = 0 - target)."""
+        track = None
+        if self._shadow is not None:
+            self._shadow.step(0.0, float(theta_ref_next_rad))
+            sig = self._shadow.signals()
+            track = (sig["u_ff"], -sig["e"])
+        self.plant.send_on_board_reference(theta_ref_next_rad, track)
 
     def _log_statuses(self) -> None:
         got = self.plant.driver.drain_statuses()
@@ -167,6 +184,11 @@ class OnBoardRun:
             self._log_statuses()
             self._fh.close()
             self._fh = self._csv = None
+
+
+def _shadow_of(inner: Any) -> Any:
+    """A fresh TrackingSmc with ``inner``'s model, target and parameters."""
+    return type(inner)(inner.model, inner.impedance, inner.params)
 
 
 STATUS_COLUMNS = ["seq", "steps", "theta_rad", "theta_ref_rad", "u_cmd_pa", "u_pa", "s", "aux",

@@ -119,6 +119,7 @@ class RigPlant:
         self.missing_telemetry = 0
         self._closed = False
         self._onboard_ref: float | None = None  # set: the board's controller runs (CTRL_REF)
+        self._onboard_track: tuple[float, float] | None = None  # KIND_TRACK: u_ff, target
 
     # ---- Plant interface ----------------------------------------------------------------------
     def reset(self, initial: InitialState) -> Measurement:
@@ -186,17 +187,24 @@ class RigPlant:
         ``RigError`` when the board cannot run it (protocol v1, no such port, too large)."""
         return OnBoardRun(self, controller, chamber, opposite, feed)
 
-    def start_on_board(self, start: CtrlStart) -> None:
-        """CTRL_START (ACKed) after the image was uploaded; from now on CTRL_REF each period."""
+    def start_on_board(self, start: CtrlStart, track: tuple[float, float] | None = None) -> None:
+        """CTRL_START (ACKed) after the image was uploaded; from now on CTRL_REF each period
+        (``track``: the tracking SMC's (u_ff [Pa], target [rad]), the 12-byte CTRL_REF)."""
         self.driver.request(start)
         self._onboard_ref = float(start.theta_ref_rad)
+        self._onboard_track = track
         self._last_tx = time.perf_counter()
 
-    def send_on_board_reference(self, theta_ref_rad: float) -> None:
-        """CTRL_REF now (the period's transmission, as ``write`` is when the host commands)."""
+    def send_on_board_reference(
+        self, theta_ref_rad: float, track: tuple[float, float] | None = None
+    ) -> None:
+        """CTRL_REF now (the period's transmission, as ``write`` is when the host commands);
+        ``track``: the tracking SMC's next (u_ff [Pa], target [rad])."""
         if self._onboard_ref is None:
             raise PlantError(f"rig at {self.port}: CTRL_REF before start_on_board()")
         self._onboard_ref = float(theta_ref_rad)
+        if track is not None:
+            self._onboard_track = (float(track[0]), float(track[1]))
         self._send()
         self._wrote = True
 
@@ -307,7 +315,7 @@ class RigPlant:
         self._last_tx = now
         try:
             if self._onboard_ref is not None:
-                self.driver.send(CtrlRef(self._onboard_ref))
+                self.driver.send(CtrlRef(self._onboard_ref, *(self._onboard_track or (None, None))))
             elif c.mode is CommandMode.PRESSURE and self.info.pressure_fitted == 0:
                 self.driver.set_valves(self._valves_without_sensors(c))
             elif c.mode is CommandMode.PRESSURE:

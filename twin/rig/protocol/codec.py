@@ -19,8 +19,9 @@ PROTOCOL_VERSION = 3  # the newest this host speaks; it also talks to v1 and v2 
 PROTOCOL_VERSIONS = (1, 2, 3)
 CAP_SMC, CAP_PID = 0x01, 0x02  # CAPS v2 capability bits: controller on board
 CAP_SMC_OPTIONS = 0x04  # CAPS v2 (firmware 0.2): the 140-byte SMC image with the reference model
+CAP_TRACK = 0x08  # CAPS v2: the tracking SMC's feedback (KIND_TRACK, the 12-byte CTRL_REF)
 CTRL_OPPOSITE, CTRL_FEED_PRESSURE = 0x01, 0x02  # CTRL_START flags
-KIND_SMC, KIND_PID = 1, 2
+KIND_SMC, KIND_PID, KIND_TRACK = 1, 2, 3
 N_CHAMBERS = 6
 PRESSURE_ABSENT = -32768  # int16 marker: chamber has no pressure sensor
 AGE_NONE = 0xFFFF  # sample_age_ms when no sensor sample was ever received
@@ -216,7 +217,7 @@ class Caps(Message):
     angle_limit_cdeg: int = 7000  # the paper's bends reach ~40 deg, inflation overshoots to ~55
     max_pressure_dapa: int = 6000
     pressure_band_dapa: int = 200  # the firmware's default (firmware/README.md, regulator)
-    capabilities: int = 0  # v2: CAP_SMC | CAP_PID | CAP_SMC_OPTIONS
+    capabilities: int = 0  # v2: CAP_SMC | CAP_PID | CAP_SMC_OPTIONS | CAP_TRACK
     ctrl_image_max: int = 0  # v2: bytes of parameter image the board holds
     ctrl_max_order: int = 0  # v2: largest ARX order n, m
     ctrl_max_delay: int = 0  # v2: largest input delay [periods]
@@ -241,7 +242,7 @@ def caps_v2(**kw: int) -> Caps:
     """CAPS of a v2 board with the controller on board (``protocol_version=3``: a v3 board,
     as firmware rig_core.h sends it; ``caps_v3``)."""
     base = {"protocol_version": 2, "fw_minor": 2, "capabilities": CAP_SMC | CAP_PID
-            | CAP_SMC_OPTIONS, "ctrl_image_max": 140, "ctrl_max_order": 8,
+            | CAP_SMC_OPTIONS | CAP_TRACK, "ctrl_image_max": 140, "ctrl_max_order": 8,
             "ctrl_max_delay": 5}  # fmt: skip
     return Caps(**{**base, **kw})
 
@@ -368,9 +369,27 @@ class CtrlStart(Message):
 
 @dataclass(frozen=True)
 class CtrlRef(Message):
+    """theta_ref(k+1) (4 bytes: SMC, PID); the tracking SMC (KIND_TRACK) adds its
+    feedforward u_ff(k+1) [Pa] and target(k+1) [rad] (12 bytes), computed by the host."""
+
     TYPE = MsgType.CTRL_REF
     FMT = "<f"
     theta_ref_rad: float = 0.0  # theta_ref(k+1) [rad]
+    u_ff_pa: float | None = None  # KIND_TRACK: feedforward of the next step [Pa]
+    target_rad: float | None = None  # KIND_TRACK: target of the next step [rad]
+
+    def body(self) -> bytes:
+        if self.u_ff_pa is None or self.target_rad is None:
+            return struct.pack("<f", self.theta_ref_rad)
+        return struct.pack("<3f", self.theta_ref_rad, self.u_ff_pa, self.target_rad)
+
+    @classmethod
+    def from_body(cls, body: bytes) -> Message:
+        if len(body) == 4:
+            return cls(*struct.unpack("<f", body))
+        if len(body) == 12:
+            return cls(*struct.unpack("<3f", body))
+        raise CodecError(f"CTRL_REF body length = {len(body)}; allowed: 4 or 12")
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,8 @@
 """The controller on the board (protocol v2): the parameter image a controller is packed into.
 
 ``controller_image(ctrl)`` packs a Python controller (``SmcController`` of the paper or the
-robust variant, ``PidController``) into the byte image the board takes with CTRL_PARAMS: the C
+robust variant, ``PidController``, the feedback of ``TrackingSmc``: ``st_track_params``, 36 B)
+into the byte image the board takes with CTRL_PARAMS: the C
 structs ``st_smc_params`` (140 B) / ``st_pid_params`` (36 B) of
 ``firmware/softtwin_rig/controller.h``, little-endian float32 fields first, then u8 fields
 (docs/rig-protocol.md sec. 8). The image's ``variant`` byte selects the robust variant's steps
@@ -18,12 +19,13 @@ import struct
 from controllers.base import U_UNITS, Y_UNITS, command_limits
 from controllers.pid import PidController
 from controllers.smc import SmcController
+from controllers.smc_tracking import TrackingSmc
 from twin.rig import RigError
-from twin.rig.protocol.codec import KIND_PID, KIND_SMC
+from twin.rig.protocol.codec import KIND_PID, KIND_SMC, KIND_TRACK
 
 MAX_ORDER = 8
 MAX_DELAY = 5
-SMC_SIZE, SMC_SIZE_LEGACY, PID_SIZE = 140, 132, 36
+SMC_SIZE, SMC_SIZE_LEGACY, PID_SIZE, TRACK_SIZE = 140, 132, 36, 36
 SMC_PAPER, SMC_ROBUST = 0, 1  # st_smc_params.variant
 OPT_REFERENCE_MODEL, OPT_SWITCHING_AVERAGE = 0x01, 0x02  # st_smc_params.options
 IMAGE_CHUNK = 56  # image bytes per CTRL_PARAMS frame
@@ -32,7 +34,7 @@ IMAGE_CHUNK = 56  # image bytes per CTRL_PARAMS frame
 def not_on_board_reason(ctrl: object, legacy: bool = False) -> str | None:
     """Why ``ctrl`` cannot run on the board (one phrase), or None when it can; ``legacy``: a
     board of firmware 0.1 (no ``codec.CAP_SMC_OPTIONS``)."""
-    if isinstance(ctrl, PidController):
+    if isinstance(ctrl, (PidController, TrackingSmc)):
         return None
     if not isinstance(ctrl, SmcController):
         return f"controller {type(ctrl).__name__} has no on-board port (allowed: smc, pid)"
@@ -96,6 +98,17 @@ def pid_image(c: PidController) -> bytes:
     return struct.pack("<8f4B", *vals, int(p.brake_only), int(p.anti_windup), 0, 0)
 
 
+def track_image(c: TrackingSmc) -> bytes:
+    """The 36-byte ``st_track_params`` image of a TrackingSmc's feedback (its feedforward and
+    target are sent by the host in CTRL_REF, ``twin.rig.host.onboard``)."""
+    p = c.params
+    lo, hi = command_limits(float(p.p_max_pa), bool(p.allow_negative))
+    k = p.damping_gain_pa_per_rad_s * p.boundary_layer_rad_s  # K = k_d Phi, as TrackingSmc
+    vals = [c.dt, lo, hi, p.theta_limit_rad, p.surface_lambda_per_s, p.boundary_layer_rad_s, k,
+            c.deadband_pa]  # fmt: skip
+    return struct.pack("<8f4B", *vals, int(p.derivative_span), 0, 0, 0)
+
+
 def controller_image(ctrl: object, legacy: bool = False) -> tuple[int, bytes]:
     """(kind, image) for CTRL_START / CTRL_PARAMS; raises :class:`RigError` when impossible.
     ``legacy``: for a board without ``codec.CAP_SMC_OPTIONS`` (the 132-byte SMC image)."""
@@ -104,5 +117,7 @@ def controller_image(ctrl: object, legacy: bool = False) -> tuple[int, bytes]:
         raise RigError(f"--on-board: {why}")
     if isinstance(ctrl, PidController):
         return KIND_PID, pid_image(ctrl)
+    if isinstance(ctrl, TrackingSmc):
+        return KIND_TRACK, track_image(ctrl)
     assert isinstance(ctrl, SmcController)
     return KIND_SMC, smc_image(ctrl, legacy)
