@@ -102,7 +102,7 @@ def test_on_board_smc_and_pid_commands_match_python(tmp_path: Path, model_file: 
                    "--out", "pid", cwd=tmp_path)  # fmt: skip
         assert pid.returncode == 0, pid.stderr
         # the robust SMC (reference model, d_hat mean and low-pass, gain decay, deadband) runs
-        # on the board too (the tracking default has no port yet: --on-board refuses it)
+        # on the board too (the tracking default: test_on_board_default_tracking_smc_...)
         robust = twin("simulate", "--rig", emu.path, "--on-board", "--controller", "smc",
                       "--smc", "robust", "--model", str(model_file), "--no-rrd", "--json",
                       "--out", "robust", cwd=tmp_path)  # fmt: skip
@@ -126,6 +126,29 @@ def test_on_board_smc_and_pid_commands_match_python(tmp_path: Path, model_file: 
     assert worst_smc <= RTOL and worst_rob <= RTOL and worst_pid <= RTOL
     status = (tmp_path / "smc" / "rig_status.json").read_text()
     assert '"exhaust_all": "confirmed"' in status and '"disarm": "confirmed"' in status
+
+
+def test_on_board_default_tracking_smc_matches_python(tmp_path: Path) -> None:
+    """The default SMC (tracking) on the board: the host sends its shadow's feedforward and
+    target in the 12-byte CTRL_REF, the board's controller.c runs the feedback; every board
+    step equals the Python TrackingSmc (designed the same way, stepped on the board's angles)."""
+    a = math.exp(-0.02 / 0.15)  # test_rig_support.FirstOrderPlant, as an ARX from the command
+    model = ArxModel(A=[a], B=[(1 - a) * math.radians(0.5) / 1e3], dt=0.02,
+                     meta={"command_to_input_delay": 0})  # fmt: skip
+    path = model.save(tmp_path / "cmd_arx.json")
+    with Emulator("--pressure-sensors", "all") as emu:
+        r = twin("simulate", "--rig", emu.path, "--on-board", "--controller", "smc", "--model",
+                 str(path), "--no-rrd", "--json", "--out", "track", cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    ctrl = ControllerDesign(TwinConfig(), model=ArxModel.load(path)).controller(
+        "smc", {"m": 1.0, "b": 20.0, "k_bar": 500.0}
+    )
+    assert type(ctrl).__name__ == "TrackingSmc"
+    u = np.array([st["u_pa"] for st in board_steps(tmp_path / "track")])
+    assert np.ptp(u) > 5e3 and np.sum(u != 0.0) >= 5
+    worst = replay(ctrl, tmp_path / "track", feed=False)
+    print(f"on-board tracking SMC vs Python: {worst:.3g} of the range")
+    assert worst <= RTOL
 
 
 def test_on_board_with_a_terminal_as_stderr(tmp_path: Path) -> None:
