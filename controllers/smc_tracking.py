@@ -93,8 +93,11 @@ class TrackingParams:
     p_max_pa: float = DEFAULT_P_MAX_PA  # supply limit; command clipped to [-p_max, p_max] [Pa]
     allow_negative: bool = True  # negative commands (opposite chamber) possible [-]
     variant: str = "tracking"  # the registry's name of this law [-]
-    damping_gain_pa_per_rad_s: float = 3000.0  # k_d = K / Phi [Pa / (rad/s)]
-    surface_lambda_per_s: float = 16.7  # lambda of s = e' + lambda e; k_p = k_d lambda [1/s]
+    # k_d = K / Phi and lambda of s = e' + lambda e (k_p = k_d lambda = 28 kPa/rad): phase margin
+    # 61 deg with the bluetooth link's delay; k_d 3000 and lambda 16.7 left 48 deg and the loop
+    # rang at ~3.5 Hz on a valve delay x1.4-1.9, missing open loop's settling (docs/control.md)
+    damping_gain_pa_per_rad_s: float = 3500.0  # [Pa / (rad/s)]
+    surface_lambda_per_s: float = 8.0  # [1/s]
     boundary_layer_rad_s: float = 3.0  # Phi: u_sw saturates at K = k_d Phi [rad/s]
     sensor_latency_s: float = 0.0  # age of a sample when it is read [s]
     sensor_noise_std_rad: float = 0.0  # sensor noise the deadband must contain [rad]

@@ -96,7 +96,11 @@ def test_feedback_is_a_pd_inside_the_layer_and_bounded_outside():
 
 def test_deadband_and_clipping():
     p = TrackingParams(
-        p_max_pa=5000.0, command_deadband_pa=800.0, derivative_span=1, surface_lambda_per_s=10.0
+        p_max_pa=5000.0,
+        command_deadband_pa=800.0,
+        derivative_span=1,
+        surface_lambda_per_s=10.0,
+        damping_gain_pa_per_rad_s=3000.0,
     )
     ctrl = TrackingSmc(model(), ImpedanceSpec(1.0, 25.0, 500.0), p)
     ctrl.reset(0.0, 0.0)
@@ -106,7 +110,9 @@ def test_deadband_and_clipping():
     ctrl.reset(0.0, 0.0)
     assert ctrl.step(0.5, 0.0) == -5000.0  # clipped at -p_max (the opposite chamber)
     # noise-aware band: 3.5 sigma_u, sigma_u = sigma sqrt(k_p^2 + 2 (k_d / (n T))^2)
-    q = TrackingParams(sensor_noise_std_rad=0.0035)
+    q = TrackingParams(
+        sensor_noise_std_rad=0.0035, surface_lambda_per_s=16.7, damping_gain_pa_per_rad_s=3000.0
+    )
     c = TrackingSmc(model(), ImpedanceSpec(1.0, 25.0, 500.0), q)
     kp, kd = 3000.0 * 16.7, 3000.0
     assert c.deadband_pa == pytest.approx(
@@ -142,9 +148,12 @@ def test_models_it_cannot_use_are_refused_in_one_line():
 
 
 def test_margins_against_root_found_crossovers():
-    # the twin-like model, the default feedback (k_p = 3000 x 16.7 Pa/rad, k_d = 3000 Pa/(rad/s),
-    # derivative over two periods) and the bluetooth sensor's 15 ms, rounded up to one period
-    p = TrackingParams(sensor_latency_s=0.015)
+    # the twin-like model, a feedback of k_p = 3000 x 16.7 Pa/rad, k_d = 3000 Pa/(rad/s) (the
+    # default until issue 20's second round), derivative over two periods, and the bluetooth
+    # sensor's 15 ms, rounded up to one period
+    p = TrackingParams(
+        sensor_latency_s=0.015, surface_lambda_per_s=16.7, damping_gain_pa_per_rad_s=3000.0
+    )
     mg = TrackingSmc(model(), ImpedanceSpec(1.0, 25.0, 500.0), p).margins()
     assert mg["delay_periods"] == 1
 
@@ -161,3 +170,25 @@ def test_margins_against_root_found_crossovers():
     pm = 180.0 + math.degrees(math.atan2(loop(w1).imag, loop(w1).real))
     assert mg["phase_margin_deg"] == pytest.approx(pm, abs=0.2)
     assert 1.5 < mg["gain_margin"] < 5 and 30 < mg["phase_margin_deg"] < 90  # a sane design
+
+
+def test_default_feedback_keeps_its_margins_with_the_bluetooth_delay():
+    # the default k_p, k_d (issue 20, second round) on the twin-like model with the HC-05 link's
+    # 15 ms, one period: the phase margin against root-found crossovers of the same loop
+    p = TrackingParams(sensor_latency_s=0.015)
+    kd, kp = p.damping_gain_pa_per_rad_s, p.kp_pa_per_rad
+    mg = TrackingSmc(model(), ImpedanceSpec(1.0, 25.0, 500.0), p).margins()
+
+    def loop(w: float) -> complex:
+        z = complex(math.cos(w), math.sin(w))
+        c = kp + kd * (1 - z**-2) / (2 * DT)
+        plant = (B[0] / z + B[1] / z**2) / (1 - sum(a * z ** -(i + 1) for i, a in enumerate(A)))
+        return c * plant / z
+
+    grid = np.linspace(1e-3, math.pi, 20001)
+    mags = np.array([abs(loop(w)) for w in grid])
+    i = int(np.flatnonzero((mags[:-1] > 1.0) & (mags[1:] <= 1.0))[-1])  # the falling crossover
+    w1 = brentq(lambda w: abs(loop(w)) - 1.0, grid[i], grid[i + 1])
+    pm = 180.0 + math.degrees(math.atan2(loop(w1).imag, loop(w1).real))
+    assert mg["phase_margin_deg"] == pytest.approx(pm, abs=0.2)
+    assert pm >= 55.0  # the old default (k_d 3000, lambda 16.7): 50 deg on this model
