@@ -107,6 +107,10 @@ def run_all(
     ending the run that had it (and stopping here)."""
     out: dict[str, RunRecord] = {}
     if opener is not None:
+        # every controller designed before the rig moves: a model the SMC refuses is refused
+        # before the first run, not after the open loop has run on the rig
+        for job in jobs:
+            ControllerDesign(job.cfg, model=job.model).controller(job.kind, job.params)
         for job in jobs:
             out[job.label] = run_job(job, opener, on_board)
             if progress:
@@ -138,8 +142,12 @@ def design(
     """SMC model (the one ``variant`` uses) and ZN gains on the nominal twin (both at once on
     two processes)."""
     if progress and (need_model or need_zn):
+        from twin.physics.config import PRESETS
+
+        nominal = cfg_nominal == PRESETS.get(cfg_nominal.name)
+        where = "the nominal twin" if nominal else f"the given twin ({cfg_nominal.name!r} changed)"
         progress(
-            "designing on the nominal twin: "
+            f"designing on {where}: "
             + " and ".join(
                 x
                 for x, n in (("ARX identification", need_model), ("Ziegler-Nichols", need_zn))
