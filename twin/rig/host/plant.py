@@ -2,8 +2,8 @@
 
 ``advance()`` waits for the next absolute deadline of a ``DeadlineClock`` (``twin.rig.host.clock``:
 no drift; a late period acts at once and skips only the whole periods it missed), phase-locked
-loosely to the board's telemetry. Every period the current command is sent again, which feeds the
-board's watchdog.
+loosely to the board's telemetry (``tick_phase`` of a period after a frame, default half).
+Every period the current command is sent again, which feeds the board's watchdog.
 """
 
 from __future__ import annotations
@@ -75,6 +75,7 @@ class RigPlant:
         realtime: bool = True,
         driver: RigDriver | None = None,
         log: StreamingCsvLog | None = None,
+        tick_phase: float = 0.5,
     ) -> None:
         if not 0.005 <= control_period_s <= 1.0:
             raise ValueError(f"control_period_s = {control_period_s}; allowed: 0.005..1.0 s")
@@ -102,7 +103,10 @@ class RigPlant:
         self._command = Command.exhaust_all()
         self._wrote = False
         self._armed = False
-        self.clock = DeadlineClock(control_period_s)
+        if not 0.0 < tick_phase < 1.0:
+            raise RigError(f"--tick-phase = {tick_phase!r}; allowed: 0 < phase < 1 (of a period)")
+        # the host acts tick_phase of a period after each telemetry frame
+        self.clock = DeadlineClock(control_period_s, phase=tick_phase)
         self._board_t0 = 0.0
         self._last_count: int | None = None
         self._last_seq: int | None = None
