@@ -42,6 +42,7 @@ FIXED = {"emulate": ["--duration-s", "0.3"]}
 EXAMPLES = {"rehearse": 6, "emulate": 12}
 # options that name a file or folder to write: their values are names inside tmp_path
 WRITES = {"--out", "--write-asset", "--export", "--write", "--event-log"}
+OPTIONAL_EXTRAS = ("warp", "mujoco_warp", "ray")  # top-level modules of optional extras
 POSTPONE_S = 0.05  # an alarm inside an import is re-armed this much later
 
 
@@ -136,8 +137,15 @@ def _everything_imported() -> None:
 
     matplotlib.use("Agg")
     for info in pkgutil.walk_packages(twin.__path__, "twin."):
-        if not info.name.endswith("__main__"):  # that one would run the command line
+        if info.name.endswith("__main__"):  # that one would run the command line
+            continue
+        try:
             importlib.import_module(info.name)
+        except ModuleNotFoundError as exc:
+            # a backend of an optional extra (softtwin[gpu], [cluster]) that is not installed:
+            # no command imports it then, so no alarm can land in its import either
+            if exc.name not in OPTIONAL_EXTRAS:
+                raise
 
 
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
