@@ -47,8 +47,12 @@ ss -ltn > "{tmp_path}/listen.txt" 2>/dev/null || true
 """
     cmd = ["unshare", "--net", "--pid", "--fork", "--mount-proc", "bash", "-c", script]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=400, check=False)
-    err = (tmp_path / "ray.err").read_text() if (tmp_path / "ray.err").exists() else ""
-    assert res.returncode == 0, res.stderr + err
+    err = "".join(
+        f"\n--- {name}:\n" + (tmp_path / name).read_text()[-3000:]
+        for name in ("start.log", "ray.err")
+        if (tmp_path / name).exists()
+    )
+    assert res.returncode == 0, res.stderr + err  # a failed `ray start` shows its own log
     listen = (tmp_path / "listen.txt").read_text()
     for line in listen.splitlines()[1:]:  # every listening socket is on loopback
         local = line.split()[3]
