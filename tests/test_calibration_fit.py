@@ -142,6 +142,7 @@ def test_default_parameters_with_the_honest_warning(tmp_path):
     assert res.fit_free_run_val_pct >= 90.0
 
 
+@pytest.mark.slow  # two fits on worker processes (22 s beside load 13)
 def test_parallel_jacobian_and_seeded_starts_are_deterministic(log_path):
     """Two starts for one seed, Jacobian columns on 2 processes or in this one: the same numbers
     (each replay is deterministic, so the pool may not change them)."""

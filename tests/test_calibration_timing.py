@@ -77,6 +77,7 @@ def late_log(tmp_path_factory):
     return write_cycle_log(TRUE, 4, path, late_s=_late(400))
 
 
+@pytest.mark.slow  # a calibration fit (22 s beside load 13)
 def test_late_commands_calibrate_to_the_truth_with_the_board_times(late_log):
     log = load_log(late_log)
     t_ev, _ = valve_events(log)

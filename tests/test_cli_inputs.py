@@ -142,6 +142,7 @@ _values = st.one_of(
 )
 
 
+@pytest.mark.slow  # 300 configs built and checked (63 s beside load 13)
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.sampled_from(FIELDS), _values)
 def test_property_any_value_lands_unchanged_or_is_refused_naming_it(field, value) -> None:

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # twin commands in other processes, signalled at start-up
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -16,6 +16,8 @@ from twin.rig.host.driver import connect
 from twin.rig.host.plant import RigPlant
 from twin.rig.protocol import codec
 
+pytestmark = pytest.mark.slow  # a virtual rig in another process per test
+
 
 def test_held_rows_say_so_and_their_age_grows(tmp_path: Path) -> None:
     """30 % of the telemetry frames are dropped: a period without a new frame repeats the last
