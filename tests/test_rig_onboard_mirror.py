@@ -52,7 +52,8 @@ class Pair:
                                     text=True)  # fmt: skip
         assert self._cpp(f"cfg {fitted} 7000 6000 {T0}") == "ok"
         self.out = bytearray()
-        self.py = RigCore(codec.caps_v2(pressure_fitted=fitted), T0, self.out.extend, v2=OnBoard)
+        # the firmware core announces protocol v3 (TELEMETRY with the valves' apply time)
+        self.py = RigCore(codec.caps_v3(pressure_fitted=fitted), T0, self.out.extend, v2=OnBoard)
         self.seq = 0
         self.events = 0
 
