@@ -202,6 +202,16 @@ class Walk:
             self.serve(["twin", "view", "--serve", *argv[2:]], "http://")
 
 
+def check_records(folder: Path) -> None:
+    """Every CSV the walk wrote has one line ending, every status.json says completed."""
+    import json
+
+    for f in folder.rglob("*.csv"):
+        assert b"\r" not in f.read_bytes(), f"{f} mixes line endings"
+    for f in folder.rglob("status.json"):
+        assert json.loads(f.read_text())["status"] == "completed", f
+
+
 @pytest.fixture
 def walk(tmp_path: Path):
     shutil.copytree(ROOT / "examples", tmp_path / "examples")  # what a fresh clone holds
@@ -218,6 +228,7 @@ def test_quick_start_and_rig_mode_run_as_written(walk: Walk) -> None:
     for block in blocks:
         for argv in commands(block):
             walk.run(argv)
+    check_records(walk.folder)
 
 
 @pytest.mark.slow
@@ -227,6 +238,7 @@ def test_sim_to_real_runs_as_written(walk: Walk) -> None:
     for block in blocks:
         for argv in commands(block):
             walk.run(argv)
+    check_records(walk.folder)
 
 
 def test_the_walk_reads_the_readme_commands() -> None:
