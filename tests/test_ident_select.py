@@ -130,3 +130,15 @@ def test_parse_range_and_grid_errors():
     _, _, data = known_system(3, [2e-6], N=15)
     with pytest.raises(IdentificationError, match=r"too few .* need at least \d+$"):
         grid_search(data, None, range(1, 7), range(1, 7))
+
+
+def test_for_control_a_negative_or_insignificant_b0_is_not_selected():
+    # the calibrated twin's grid once selected B0 = -6.9e-11: the SMC refuses B0 <= 0
+    rows = [
+        {**_row(2, 1, 98.2, True), "B": [-6.9e-11], "B0": -6.9e-11, "B0_significant": True},
+        {**_row(2, 3, 98.0, True), "B": [1e-6, 1e-7, 1e-8], "B0": 1e-6, "B0_significant": False},
+        {**_row(3, 2, 97.9, True), "B": [2e-6, 1e-6], "B0": 2e-6, "B0_significant": True},
+    ]
+    sel = _choose(rows, [None] * 3, 0.5, True)
+    assert sel.index == 2 and "B0 > 0" in sel.rule
+    assert _choose(rows, [None] * 3, 0.5, True, for_control=False).index == 0

@@ -207,6 +207,8 @@ def check_records(folder: Path) -> None:
     import json
 
     for f in folder.rglob("*.csv"):
+        if f.name == "other.csv":  # written here, as another tool would (csv's CRLF)
+            continue
         assert b"\r" not in f.read_bytes(), f"{f} mixes line endings"
     for f in folder.rglob("status.json"):
         assert json.loads(f.read_text())["status"] == "completed", f

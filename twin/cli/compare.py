@@ -34,7 +34,7 @@ from twin.experiments.jobs import (
 from twin.experiments.perturb import describe_all
 from twin.experiments.runlog import RunRecord
 from twin.figures.deactuation import write_figure
-from twin.physics.config import ConfigError, TwinConfig
+from twin.physics.config import PRESETS, ConfigError, TwinConfig
 
 DEG = math.pi / 180.0
 
@@ -108,8 +108,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     else:
         model, zn = design(nominal, True, True, _progress, variant=args.smc)
     assert zn is not None
+    which = "nominal" if nominal == PRESETS.get(nominal.name) else "given"
     _progress(
-        f"ZN on the nominal twin: Ku = {zn['ku_pa_per_rad'] * DEG / 1e3:.3g} kPa/deg,"
+        f"ZN on the {which} twin: Ku = {zn['ku_pa_per_rad'] * DEG / 1e3:.3g} kPa/deg,"
         f" Tu = {zn['tu_s']:.3g} s"
     )
     _progress(

@@ -7,9 +7,9 @@ validation fit is within ``tol_pct`` percentage points of that best (ties: highe
 validation data the estimation free-run fit is used and the choice is flagged.
 
 Candidates the controllers can use come first: stable, minimum-phase (the SMC's equivalent
-control inverts B(z)) and with B_0 significant. The fit given up for that is stated in the rule
-and warned about beyond ``MAX_USABLE_LOSS_PCT`` points; only when no candidate qualifies is a
-stable one of any kind chosen, with a warning that the SMC will refuse it.
+control inverts B(z)) and with B_0 positive and significant. The fit given up for that is stated
+in the rule and warned about beyond ``MAX_USABLE_LOSS_PCT`` points; only when no candidate
+qualifies is a stable one of any kind chosen, with a warning that the SMC will refuse it.
 """
 
 from __future__ import annotations
@@ -141,8 +141,8 @@ def _choose(
     stable = [i for i in ok if rows[i]["stable"]]
     # usable by the controller: the SMC inverts B(z) (a zero outside the unit circle diverges)
     # and divides by B_0
-    pool = [i for i in stable if rows[i]["minimum_phase"] and rows[i].get("B0_significant", True)]
-    usable = "stable, minimum-phase, B0 significant"
+    pool = [i for i in stable if _usable(rows[i])]
+    usable = "stable, minimum-phase, B0 > 0 and significant"
     if not stable:
         warnings.append("no candidate is stable; choosing among unstable models")
         pool, usable = ok, "any"
@@ -151,7 +151,7 @@ def _choose(
     elif not pool:
         pool, usable = stable, "stable"
         warnings.append(
-            "no stable minimum-phase candidate with a significant B0: the SMC refuses the"
+            "no stable minimum-phase candidate with a positive, significant B0: the SMC refuses the"
             " selected model (identify with a smaller --nb, or more/other excitation)"
         )
     best = max(rows[i][key] for i in pool)
@@ -170,6 +170,12 @@ def _choose(
                 f" {MAX_USABLE_LOSS_PCT:g} points): check the excitation"
             )
     return Selection(rows, fits, index, rule, key, warnings)
+
+
+def _usable(row: dict[str, Any]) -> bool:
+    """What the SMC takes: zeros inside the unit circle, B_0 > 0 (more pressure bends further:
+    the chamber maps a positive command to a positive angle) and significantly non-zero."""
+    return bool(row["minimum_phase"] and row.get("B0", 1.0) > 0 and row.get("B0_significant", True))
 
 
 def _max_zero_abs(b: Sequence[float]) -> float:
