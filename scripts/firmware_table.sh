@@ -19,12 +19,14 @@ run() {  # name, then rehearse arguments
   "$PY" -m twin.cli rehearse --json --no-rrd --overwrite --out "$OUT/$name" --only "$ONLY" "$@" \
     > "$OUT/$name.json"
 }
-# the host runs the default SMC (tracking); the board runs the robust SMC (the tracking SMC has
-# no firmware port yet) and the PIDs
+# the default SMC (tracking) on the host and on the board, and the robust SMC on the board
 run paper-host
-run paper-board --on-board --smc robust
+run paper-board --on-board
+run paper-board-robust --on-board --smc robust
 run worn1-host "${WORN1[@]}"
-run worn1-board --on-board --smc robust "${WORN1[@]}"
+run worn1-board --on-board "${WORN1[@]}"
+run worn1-board-robust --on-board --smc robust "${WORN1[@]}"
 run worn2-host "${WORN2[@]}"
-run worn2-board --on-board --smc robust "${WORN2[@]}"
+run worn2-board --on-board "${WORN2[@]}"
+run worn2-board-robust --on-board --smc robust "${WORN2[@]}"
 "$PY" scripts/firmware_table.py "$OUT"
