@@ -17,6 +17,7 @@ from twin.calibration.replay import replay_inputs
 from twin.calibration.result import CalibrationResult, fit_percent
 from twin.calibration.structure import consider_shifts, residual_whiteness, structure_advice
 from twin.physics.config import ConfigError, TwinConfig
+from twin.physics.consider import ConsiderPriors
 
 
 def calibrate(
@@ -34,6 +35,7 @@ def calibrate(
     max_nfev: int = 30,
     solver: str = "scipy",
     consider: bool = True,
+    consider_priors: ConsiderPriors | None = None,
     progress: Progress | None = None,
 ) -> CalibrationResult:
     """Fit ``params`` (``"section.key,..."``; default ``parameters.DEFAULT_KEYS``) of ``base``
@@ -48,7 +50,8 @@ def calibrate(
     ``max_nfev`` residual evaluations each; Jacobian columns on ``workers`` processes;
     ``use_pressure`` adds the driven chambers' pressures to the residual (valves mode).
     ``consider``: the intervals include the structure the twin leaves out (``structure``: one
-    twin run per considered quantity). ``progress`` receives one-line messages. Raises
+    twin run per considered quantity), with the prior sizes ``consider_priors`` (default
+    ``ConsiderPriors()``). ``progress`` receives one-line messages. Raises
     :class:`CalibrationError`.
     """
     logs = [x if isinstance(x, CalibrationLog) else load_log(x) for x in _as_list(log)]
@@ -99,8 +102,11 @@ def calibrate(
         twin_fit = {k: v for k, v in fr.values.items() if k != LATENCY_KEY}
         if consider and ident.covariance_robust_z is not None:
             # what the twin's structure leaves out, as a consider covariance (structure.py)
-            shifts = consider_shifts(objective, fr, twin_fit)
-            cov_s = sum(np.outer(d, d) for d in shifts.values())
+            priors = consider_priors or ConsiderPriors()
+            shifts = consider_shifts(objective, fr, twin_fit, priors)
+            ident.consider_priors = priors.to_dict()
+            p0 = np.zeros((len(specs), len(specs)))  # every prior 0: no consider term
+            cov_s = sum((np.outer(d, d) for d in shifts.values()), p0)
             dvdz = np.array(
                 [abs(sp.dvalue_dz(float(zi))) for sp, zi in zip(specs, fr.z, strict=True)]
             )
@@ -254,7 +260,8 @@ def rank_structures(
     say = progress or (lambda _m: None)
     out = [{"candidate": "as given", "fit_free_run_val_pct": done.fit_free_run_val_pct,
             "twin_runs": done.counters["twin_runs"], "params": keys}]  # fmt: skip
-    opts = {k: v for k, v in kwargs.items() if k not in ("n_starts", "consider", "progress")}
+    skip = ("n_starts", "consider", "consider_priors", "progress")
+    opts = {k: v for k, v in kwargs.items() if k not in skip}
     for name, cfg, ks in candidates:
         say(f"structure candidate: {name}")
         try:

@@ -58,6 +58,7 @@ class Identifiability:
     std_structure: np.ndarray | None = None  # SI, consider covariance of the structure
     structure_terms: dict[str, list[float]] = field(default_factory=dict)  # shift per +1 sigma
     covariance_interval_z: np.ndarray | None = None  # what the intervals use (normalised)
+    consider_priors: dict[str, float | bool] | None = None  # SI, the ConsiderPriors used
 
     METHOD = (
         "cluster-robust sandwich over the log's phase blocks (between valve changes of the driven"

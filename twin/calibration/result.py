@@ -100,6 +100,11 @@ class CalibrationResult:
                 " segments, shear, sensor bias; twin.calibration.structure)"
                 if self.identifiability.std_structure is not None
                 else "value +- t(0.975, G-1) robust std",
+                **(
+                    {"consider_priors": self.identifiability.consider_priors}
+                    if self.identifiability.consider_priors is not None
+                    else {}
+                ),
             },
         }
 

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from twin.physics.config import TwinConfig
+from twin.physics.consider import ConsiderPriors
 from twin.plant import N_CHAMBERS
 
 # (name, sigma in the quantity's unit, how a +1 sigma twin is built from the fitted one)
@@ -61,12 +62,6 @@ def _shear(cfg: TwinConfig) -> TwinConfig:
     return _body(cfg, shear=not cfg.body.shear)
 
 
-AREA_SIGMA = 0.03  # relative; config source: "a few % plausible for cast silicone"
-RADIUS_SIGMA = 0.02  # relative; a core pin offset of ~0.2 mm at 11 mm
-WALL_SIGMA = 0.05  # relative; uneven mixing or curing
-BIAS_SIGMA_RAD = math.radians(0.2)  # an orientation sensor's mounting / zero offset
-
-
 @dataclass(frozen=True)
 class Consider:
     name: str
@@ -74,21 +69,29 @@ class Consider:
     build: Builder | None  # None: analytic (the bias: a constant on the angle)
 
 
-def consider_terms(chambers: list[int]) -> list[Consider]:
+def consider_terms(chambers: list[int], priors: ConsiderPriors | None = None) -> list[Consider]:
     """The quantities considered for an experiment driving ``chambers`` (each chamber's
-    deviations for the driven ones and their neighbours; the others are passive walls)."""
+    deviations for the driven ones and their neighbours; the others are passive walls), with
+    the prior sizes of ``priors`` (default ``ConsiderPriors()``); a zero prior leaves its
+    terms out."""
+    pr = priors or ConsiderPriors()
     near = sorted({(c + d) % N_CHAMBERS for c in chambers for d in (-1, 0, 1)})
+    per_chamber = [
+        ("chamber_area_deviation", pr.area_sigma),
+        ("chamber_radius_deviation", pr.radius_sigma),
+        ("wall_stiffness_deviation", pr.wall_sigma),
+    ]
     out = []
     for i in near:
-        out.append(Consider(f"body.chamber_area_deviation[{i}]", f"{AREA_SIGMA:g}",
-                            _chamber("chamber_area_deviation", i, AREA_SIGMA)))  # fmt: skip
-        out.append(Consider(f"body.chamber_radius_deviation[{i}]", f"{RADIUS_SIGMA:g}",
-                            _chamber("chamber_radius_deviation", i, RADIUS_SIGMA)))  # fmt: skip
-        out.append(Consider(f"body.wall_stiffness_deviation[{i}]", f"{WALL_SIGMA:g}",
-                            _chamber("wall_stiffness_deviation", i, WALL_SIGMA)))  # fmt: skip
-    out.append(Consider("body.n_segments x2", "the whole change", _segments))
-    out.append(Consider("body.shear toggled", "the whole change", _shear))
-    out.append(Consider("sensor.bias_rad", f"{BIAS_SIGMA_RAD:.4g} rad", None))
+        for field, sigma in per_chamber:
+            if sigma > 0:
+                out.append(Consider(f"body.{field}[{i}]", f"{sigma:g}", _chamber(field, i, sigma)))
+    if pr.segments:
+        out.append(Consider("body.n_segments x2", "the whole change", _segments))
+    if pr.shear:
+        out.append(Consider("body.shear toggled", "the whole change", _shear))
+    if pr.bias_sigma_rad > 0:
+        out.append(Consider("sensor.bias_rad", f"{pr.bias_sigma_rad:.4g} rad", None))
     return out
 
 
@@ -165,17 +168,22 @@ def _aliased(term: Consider, fitted: set[str]) -> bool:
     )  # fmt: skip
 
 
-def consider_shifts(objective, fr, twin_values: dict[str, float]) -> dict[str, np.ndarray]:
+def consider_shifts(
+    objective, fr, twin_values: dict[str, float], priors: ConsiderPriors | None = None
+) -> dict[str, np.ndarray]:
     """dz per +1 sigma of each ``consider_terms`` quantity at the fit ``fr`` (normalised
     coordinates), one twin run per quantity and log (``Objective`` or ``MultiObjective``,
-    ``FitResult`` of ``fit``). Quantities that are fitted (an indexed key) are left out."""
+    ``FitResult`` of ``fit``), sigma from ``priors``. Quantities that are fitted (an indexed
+    key) are left out."""
+    pr = priors or ConsiderPriors()
     from twin.calibration.fit import run_configs
     from twin.calibration.identifiability import _pinv_sym
 
     parts = getattr(objective, "parts", [objective])
     fitted = {s.key for s in objective.specs}
     driven = sorted({c for o in parts for c in (o.rp.log.driven_chambers() or [o.rp.log.chamber])})
-    terms = [t for t in consider_terms(driven) if t.name not in fitted and not _aliased(t, fitted)]
+    terms = consider_terms(driven, pr)
+    terms = [t for t in terms if t.name not in fitted and not _aliased(t, fitted)]
     h_inv = _pinv_sym(fr.jacobian.T @ fr.jacobian)[0]
     jt = fr.jacobian.T
     lat = parts[0]._latency(fr.z)
@@ -190,7 +198,7 @@ def consider_shifts(objective, fr, twin_values: dict[str, float]) -> dict[str, n
         for t, out in zip(built, outs, strict=True):
             drs[t.name].append(o._residual(out, lat)[0] - r0)
         bias = np.zeros_like(r0)
-        bias[: o.rows.size] = BIAS_SIGMA_RAD / o.y_scale  # a constant on the angle channel
+        bias[: o.rows.size] = pr.bias_sigma_rad / o.y_scale  # a constant on the angle channel
         if "sensor.bias_rad" in drs:
             drs["sensor.bias_rad"].append(bias)
     return {k: -h_inv @ (jt @ np.concatenate(v)) for k, v in drs.items()}

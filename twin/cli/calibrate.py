@@ -15,6 +15,7 @@ the paper's inflate-hold-deflate experiment on the rig (the code path of ``twin 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 from pathlib import Path
@@ -142,6 +143,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     _positive_int("--cycles", args.cycles, 2, 100)
     if not 0.1 <= args.fit_fraction <= 0.9:
         raise _error(f"--fit-fraction = {args.fit_fraction}; allowed: 0.1 to 0.9")
+    priors = _consider_priors(args)
     try:
         if args.data:
             logs = [load_log(d) for d in args.data]  # check the logs before any folder is made
@@ -160,7 +162,8 @@ def _calibrate(args: argparse.Namespace) -> int:
             logs if len(logs) > 1 else log, base, args.params, mode=mode,
             timing=args.command_timing, n_starts=0 if args.starts == "auto" else args.starts,
             seed=args.seed, workers=args.workers, fit_fraction=args.fit_fraction,
-            max_nfev=args.max_nfev, progress=None if quiet else progress,
+            max_nfev=args.max_nfev, consider_priors=priors,
+            progress=None if quiet else progress,
         )  # fmt: skip
     except CalibrationError as exc:
         raise _error(str(exc)) from None
@@ -204,6 +207,25 @@ def _calibrate(args: argparse.Namespace) -> int:
     say(args, "wrote " + ", ".join(str(p) for p in files.values()))
     say(args, f"next: twin simulate --config {files['config']}")
     return 0
+
+
+def _consider_priors(args: argparse.Namespace):
+    """``--consider-*``: the robust interval's consider priors, checked (one line naming the
+    flag, its value and the allowed range)."""
+    from twin.physics.consider import FLAGS, ConsiderPriors, flag_error
+
+    kw: dict[str, object] = {}
+    for flag, name, to_si, _unit in FLAGS:
+        value = getattr(args, flag[2:].replace("-", "_"))
+        if value is None:
+            continue
+        msg = flag_error(flag, value)
+        if msg:
+            raise _error(msg)
+        kw[name] = value * to_si
+    kw["segments"] = not args.no_consider_segments
+    kw["shear"] = not args.no_consider_shear
+    return ConsiderPriors(**kw)  # type: ignore[arg-type]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -273,9 +295,37 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="also refit with the structures the residual check suggests (twice the segments,"
         " shear, chamber asymmetry, the least determined parameter fixed), ranked by held-out fit",
     )
+    _register_consider(p)
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p.add_argument(
         "--out", type=out_dir, metavar="DIR", help="run folder (default: runs/calibrate-<UTC time>)"
     )
     p.add_argument("--no-rrd", action="store_true", help="do not write calibration.rrd")
     p.set_defaults(handler=cmd_calibrate)
+
+
+def _register_consider(p: argparse.ArgumentParser) -> None:
+    from twin.physics.consider import FLAGS, ConsiderPriors
+
+    g = p.add_argument_group(
+        "consider priors of the robust interval (docs/calibration.md; 0 leaves a term out)"
+    )
+    default = ConsiderPriors()
+    md = {f.name: f.metadata for f in dataclasses.fields(ConsiderPriors)}
+    for flag, name, to_si, unit in FLAGS:
+        g.add_argument(
+            flag,
+            type=float,
+            default=None,
+            metavar="X",
+            help=f"{md[name]['help']}, {unit} (default {getattr(default, name) / to_si:g};"
+            f" {md[name]['source']})",
+        )
+    g.add_argument(
+        "--no-consider-segments",
+        action="store_true",
+        help="leave out the twice-the-segments term (its twin run)",
+    )
+    g.add_argument(
+        "--no-consider-shear", action="store_true", help="leave out the shear term (its twin run)"
+    )
