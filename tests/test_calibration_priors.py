@@ -53,9 +53,7 @@ def test_a_prior_is_the_deviation_its_twin_is_built_with_and_zero_drops_it():
 
 
 def test_bias_term_alone_scales_the_structure_std_linearly(tmp_path):
-    cfg = TwinConfig().with_overrides(
-        {"sensor.noise_std_rad": math.radians(0.2), "sensor.seed": 5}
-    )
+    cfg = TwinConfig().with_overrides({"sensor.noise_std_rad": math.radians(0.2), "sensor.seed": 5})
     log = write_cycle_log(cfg, 3, tmp_path / "log.csv")
     keys = ["body.youngs_modulus_pa", "body.damping_beta_s"]
     only_bias = {"area_sigma": 0.0, "radius_sigma": 0.0, "wall_sigma": 0.0,
