@@ -218,3 +218,39 @@ def test_calibrate_on_the_virtual_rig(emulator, tmp_path):
         assert p["determined"] and abs(p["value"] - true) < 3 * p["std"], (key, p, true)
     assert js["fit_free_run_val_pct"] >= 95.0
     assert (folder / "config.toml").exists() and (folder / "calibration.png").exists()
+
+
+@pytest.mark.slow
+def test_calibrate_each_chamber_on_the_virtual_rig(emulator, tmp_path):
+    """The six-chamber experiment through the command line, small: ``--rig PTY --chambers 0,3``
+    records two paper cycles of chamber 0, then of chamber 3, on the virtual rig (the default,
+    symmetric twin behind a pty) and calibrates on both logs with chamber 3's area deviation
+    (relative to chamber 0, the reference) among the parameters. Each log holds its own
+    chamber's cycles and only that chamber is driven; the per-chamber key is in the JSON with
+    its determined flag and the undetermined list agrees with the flags."""
+    area = "body.chamber_area_deviation[3]"
+    argv = ["calibrate", "--rig", emulator, "--chambers", "0,3", "--cycles", "2",
+            "--params", f"body.youngs_modulus_pa,body.damping_beta_s,{area}", "--starts", "1",
+            "--json", "--no-rrd", "--out", "cal", "--preset", "paper"]  # fmt: skip
+    proc = subprocess.run([sys.executable, "-m", "twin.cli", *argv], capture_output=True,
+                          text=True, cwd=tmp_path, timeout=600)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    js = json.loads(proc.stdout)
+    print(json.dumps(js["parameters"]), js["fit_free_run_val_pct"])  # shown with pytest -rP
+    folder = tmp_path / "cal"
+    for c in (0, 3):
+        log = load_log(folder / f"timeseries_chamber{c}.csv")
+        assert log.chamber == c and log.cycle_starts.size == 2, (c, log.cycle_starts)
+        assert log.driven_chambers() == [c]
+        assert log.valves_since is not None and np.isfinite(log.valves_since).all()
+    assert sorted(Path(p).name for p in js["log"]) == [
+        "timeseries_chamber0.csv", "timeseries_chamber3.csv"
+    ]  # fmt: skip
+    params = js["parameters"]
+    assert set(params) == {"body.youngs_modulus_pa", "body.damping_beta_s", area}
+    for key, p in params.items():
+        assert isinstance(p["determined"], bool) and p["interval_95"] is not None, (key, p)
+    assert js["undetermined"] == [k for k, p in params.items() if not p["determined"]]
+    lo, hi = params[area]["interval_95"]
+    assert lo <= 0.0 <= hi, params[area]  # the virtual rig's chambers are identical
+    assert (folder / "calibration.png").exists() and (folder / "config.toml").exists()
