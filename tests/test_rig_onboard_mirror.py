@@ -182,18 +182,21 @@ def test_virtual_rig_tracking_smc_matches_the_firmware_core_and_the_python_law(d
     shadow, _, _ = onboard._track(False, 0.012, 1e-4, 2)
     kind, image = controller_image(ctrl)
     assert kind == codec.KIND_TRACK and len(image) == 36
-    upload_and_start(b, T0 + 300, ctrl, 15000.0, codec.CTRL_OPPOSITE)
     theta0 = onboard.f32(math.radians(30.0))
     ref_law.reset(theta0, 15000.0, theta_ref_rad=0.0)
     shadow.reset(theta0, 15000.0, theta_ref_rad=0.0)
+    shadow.step(0.0, 0.0)  # the first step's u_ff goes in CTRL_START's u0 (as the host does)
+    first = shadow.signals()
+    upload_and_start(b, T0 + 300, ctrl, first["u_ff"], codec.CTRL_OPPOSITE)
     b.host(T0 + 400, codec.CtrlRef(0.0))  # 4 bytes for the tracking kind: BAD_LENGTH
     theta, w, diffs, us = math.radians(30.0), 0.0, [], []
     for k in range(1, 121):
         tk = T0 + k * PERIOD
         b.sensor(tk - 3000, abs(math.degrees(theta)), 180.0 if theta >= 0 else 0.0)
-        shadow.step(0.0, 0.0)
-        sig = shadow.signals()
-        b.host(tk - 2000, codec.CtrlRef(0.0, sig["u_ff"], -sig["e"]))
+        if k > 1:  # no CTRL_REF before the first step: it runs on CTRL_START's values
+            shadow.step(0.0, 0.0)
+            sig = shadow.signals()
+            b.host(tk - 2000, codec.CtrlRef(0.0, sig["u_ff"], -sig["e"]))
         for f in b.poll(tk):
             if isinstance(f, codec.CtrlStatus):
                 u_ref = ref_law.step(f.theta_rad, 0.0)

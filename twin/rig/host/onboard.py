@@ -64,6 +64,7 @@ class OnBoardRun:
         # the tracking SMC: a shadow of it (stepped with no measurement) gives the feedforward
         # and the target the board's feedback needs, one step ahead in each CTRL_REF
         self._shadow = _shadow_of(inner) if self.kind == codec.KIND_TRACK else None
+        self._first: tuple[float, float] | None = None
         smc = self.kind == codec.KIND_SMC
         if smc and not info.capabilities & codec.CAP_SMC_OPTIONS:  # firmware 0.1: 132 bytes
             self.kind, self.image = controller_image(inner, legacy=True)
@@ -95,13 +96,16 @@ class OnBoardRun:
         """CTRL_START: the board resets the controller at the angle it measures now (it uses
         its own, not ``theta0_rad``)."""
         crc = codec.crc16(self.image)
-        start = codec.CtrlStart(self.kind, self.chamber, self.flags, 0, len(self.image), crc,
-                                float(u0_pa), float(theta_ref_rad))  # fmt: skip
-        self.plant.driver.drain_statuses()
-        track = None
-        if self._shadow is not None:  # the board's own start values, until the first CTRL_REF
+        u_start, track, self._first = float(u0_pa), None, None
+        if self._shadow is not None:
+            # the first step's feedforward goes in CTRL_START's u0: the board's first step can
+            # come before the first CTRL_REF arrives (it steps on the next fresh sample)
             self._shadow.reset(float(theta0_rad), float(u0_pa), float(theta_ref_rad))
-            track = (float(u0_pa), float(theta0_rad))
+            track = self._first = self._shadow_step(float(theta_ref_rad))
+            u_start = track[0]
+        start = codec.CtrlStart(self.kind, self.chamber, self.flags, 0, len(self.image), crc,
+                                u_start, float(theta_ref_rad))  # fmt: skip
+        self.plant.driver.drain_statuses()
         self.plant.start_on_board(start, track)
         log = self.plant.log
         if log is not None and self._fh is None:
@@ -156,11 +160,18 @@ class OnBoardRun:
         SMC's with the shadow's next feedforward [Pa] and target [rad] (its next step at
         theta = 0: u_ff and the target use no measurement, e = 0 - target)."""
         track = None
-        if self._shadow is not None:
-            self._shadow.step(0.0, float(theta_ref_next_rad))
-            sig = self._shadow.signals()
-            track = (sig["u_ff"], -sig["e"])
+        if self._first is not None:  # the board's first step: the values CTRL_START began
+            track, self._first = self._first, None
+        elif self._shadow is not None:
+            track = self._shadow_step(float(theta_ref_next_rad))
         self.plant.send_on_board_reference(theta_ref_next_rad, track)
+
+    def _shadow_step(self, theta_ref_next_rad: float) -> tuple[float, float]:
+        """The shadow's next (u_ff [Pa], target [rad]): stepped at theta = 0, e = -target."""
+        assert self._shadow is not None
+        self._shadow.step(0.0, theta_ref_next_rad)
+        sig = self._shadow.signals()
+        return sig["u_ff"], -sig["e"]
 
     def _log_statuses(self) -> None:
         got = self.plant.driver.drain_statuses()
