@@ -88,3 +88,30 @@ def test_six_logs_through_the_command_line(six_logs, tmp_path):
     ents = read(tmp_path / "cal" / "calibration.rrd")
     for c in range(6):
         assert f"/plots/deg_off-plane/chamber_{c}_off-plane_measured" in ents, sorted(ents)
+
+
+def test_a_symmetric_robots_deviation_fitted_near_zero_is_determined(tmp_path):
+    """A symmetric robot (the default twin, every deviation 0) plays two cycles on chamber 0,
+    then on chamber 3; chamber 3's area deviation relative to chamber 0 is fitted with E and
+    the damping from a start 13 % and 18 % off. Its estimate is noise only, inside one std of
+    the truth 0 for this seed (the old rule, std > |value|, called it undetermined), but its
+    std is far inside its prior (area sigma 0.03): the logs say "no deviation", determined."""
+    logs = [
+        write_cycle_log(
+            TwinConfig().with_overrides({"experiment.chamber": c, "sensor.seed": 20 + c,
+                                         "sensor.noise_std_rad": math.radians(0.2)}),
+            2, tmp_path / f"chamber{c}.csv",
+        )
+        for c in (0, 3)
+    ]  # fmt: skip
+    start = TwinConfig().with_overrides(
+        {"body.youngs_modulus_pa": 60e3, "body.damping_beta_s": 0.026}
+    )
+    key = "body.chamber_area_deviation[3]"
+    res = calibrate(logs, start, ["body.youngs_modulus_pa", "body.damping_beta_s", key],
+                    n_starts=1, consider=False)  # fmt: skip
+    p = res.parameters()[key]
+    assert abs(p["value"]) < 0.005 and 0.0 < p["std"] < 0.03, p
+    assert abs(p["value"]) < p["std"], p  # this seed: what the old rule flagged
+    assert p["determined"] and key not in res.to_json()["undetermined"], p
+    assert not any(key in w for w in res.warnings), res.warnings

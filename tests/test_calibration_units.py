@@ -89,7 +89,7 @@ def test_std_larger_than_value_is_not_determined():
     spec = [ParamSpec("body.a", "body", "a", "-", 0.01, False, 0.01, -1.0, 1.0)]
     out = analyse(spec, np.zeros(1), r, jac, np.zeros(n, int), ["angle"])
     assert out.determined == [False]
-    assert "exceeds |value|" in out.warnings[0]
+    assert "exceeds its scale 0.01" in out.warnings[0]
 
 
 def test_bounds_come_from_the_config_ranges():
@@ -149,3 +149,40 @@ def test_per_chamber_keys_parse_and_refuse_in_one_line():
                      ("body.youngs_modulus_pa[1]", r"is a single number")):  # fmt: skip
         with pytest.raises(CalibrationError, match=msg):
             parse_keys(bad, "valves")
+
+
+def _zero_deviation_fit(noise: float, seed: int = 0):
+    """Linear least squares for chamber 3's area deviation whose truth is 0 (a symmetric robot):
+    the estimate is noise only, so |value| is about one std."""
+    spec = make_specs(TwinConfig(), ["body.chamber_area_deviation[3]"], 0.01)
+    rng = np.random.default_rng(seed)
+    n = 200
+    jac = np.linspace(0.5, 1.5, n)[:, None]
+    y = noise * rng.standard_normal(n)  # J z_true + noise, z_true = 0
+    z, *_ = np.linalg.lstsq(jac, y, rcond=None)
+    return spec, z, jac @ z - y, jac
+
+
+def test_a_deviation_near_zero_is_judged_on_its_prior_not_its_value():
+    from twin.calibration.parameters import std_scale
+    from twin.physics.consider import ConsiderPriors
+
+    spec, z, r, jac = _zero_deviation_fit(noise=5.0)
+    n = r.size
+    out = analyse(spec, z, r, jac, np.zeros(n, int), ["angle"])
+    # closed form: std = s / sqrt(J^T J) in z, times the spec's 0.01 per unit z
+    s = math.sqrt(r @ r / (n - 1))
+    std = 0.01 * s / math.sqrt(float(jac[:, 0] @ jac[:, 0]))
+    assert out.std[0] == pytest.approx(std, rel=1e-10)
+    assert abs(out.values[0]) < out.std[0] < 0.03  # the old rule (std > |value|) flagged this
+    assert out.determined == [True] and out.warnings == []
+    # a std beyond the prior sigma (area 0.03): the logs say less than the prior knew
+    spec, z, r, jac = _zero_deviation_fit(noise=60.0)
+    out = analyse(spec, z, r, jac, np.zeros(n, int), ["angle"])
+    assert 0.03 < out.std[0] < 0.1
+    assert out.determined == [False] and "exceeds its scale 0.03" in out.warnings[0]
+    # the scale follows the prior the user gives (--consider-area-sigma 0.1)
+    wide = [std_scale(spec[0], ConsiderPriors(area_sigma=0.1))]
+    assert wide == [pytest.approx(0.1, rel=1e-12)]
+    out = analyse(spec, z, r, jac, np.zeros(n, int), ["angle"], scales=wide)
+    assert out.determined == [True]

@@ -12,7 +12,13 @@ import numpy as np
 from twin.calibration.fit import MultiObjective, Objective, Progress, Replayer, fit, make_pool
 from twin.calibration.identifiability import analyse, set_intervals
 from twin.calibration.log import CalibrationError, CalibrationLog, load_log
-from twin.calibration.parameters import LATENCY_KEY, make_specs, parse_keys, with_latency
+from twin.calibration.parameters import (
+    LATENCY_KEY,
+    make_specs,
+    parse_keys,
+    std_scale,
+    with_latency,
+)
 from twin.calibration.replay import replay_inputs
 from twin.calibration.result import CalibrationResult, fit_percent
 from twin.calibration.structure import consider_shifts, residual_whiteness, structure_advice
@@ -96,9 +102,11 @@ def calibrate(
             parts[0] if len(parts) == 1 else MultiObjective(parts)
         )
         fr = fit(objective, n_starts, seed, max_nfev, progress, solver)
+        scales = [std_scale(sp, consider_priors) for sp in specs]
         ident = analyse(
-            specs, fr.z, fr.residual, fr.jacobian, fr.channels, fr.channel_names, fr.blocks
-        )
+            specs, fr.z, fr.residual, fr.jacobian, fr.channels, fr.channel_names, fr.blocks,
+            scales,
+        )  # fmt: skip
         twin_fit = {k: v for k, v in fr.values.items() if k != LATENCY_KEY}
         if consider and ident.covariance_robust_z is not None:
             # what the twin's structure leaves out, as a consider covariance (structure.py)
@@ -243,8 +251,10 @@ def rank_structures(
     )  # fmt: skip
     near = sorted({(x.chamber + d) % 6 for x in logs for d in (-1, 1)} - {logs[0].chamber})
     asym = [k for k in (f"body.chamber_area_deviation[{i}]" for i in near) if k not in keys]
+    scale = {sp.key: std_scale(sp) for sp in make_specs(base, keys, logs[0].dt)}
     rel = {
-        k: (p["std_robust"] or math.inf) / max(abs(p["value"]), 1e-300)
+        k: (p["std_robust"] or math.inf)
+        / max(abs(p["value"]) if scale[k] is None else scale[k], 1e-300)
         for k, p in done.parameters().items()
         if k != LATENCY_KEY
     }

@@ -23,9 +23,13 @@ the free vibration with another, and their disagreement is what its error is mad
 interval is value +- t(0.975, G - 1) std_r, in the fitted coordinate (log parameters: a
 multiplicative interval).
 
-A parameter is *not determined* when its std exceeds |value|, when it is in a pair with
+A parameter is *not determined* when its std exceeds its scale, when it is in a pair with
 |corr| > ``CORR_LIMIT``, or when J^T J is singular in its direction; such parameters are reported
-with ``determined = False`` and a warning, never as if known.
+with ``determined = False`` and a warning, never as if known. The scale of a positive magnitude
+(a log parameter) is its value (std_z > 1); that of a linear parameter, whose true value may be
+0 (a symmetric robot's chamber deviations, a zero latency), does not depend on the estimate:
+``parameters.std_scale`` (a deviation's prior sigma, a time's start or a quarter period). An
+estimate near 0 with a std well inside its scale is determined: it says "no deviation".
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.stats import t as student_t
 
-from twin.calibration.parameters import ParamSpec
+from twin.calibration.parameters import ParamSpec, std_scale
 
 CORR_LIMIT = 0.95
 RCOND = 1e-12  # eigenvalues of J^T J below RCOND * largest count as zero
@@ -110,10 +114,12 @@ def analyse(
     channels: np.ndarray,
     channel_names: list[str],
     blocks: np.ndarray | None = None,
+    scales: list[float | None] | None = None,
 ) -> Identifiability:
     """Stds, correlations and warnings at the optimum ``z`` (normalised coordinates);
     ``blocks`` (the block id of each residual row) adds the cluster-robust covariance and the
-    intervals."""
+    intervals. ``scales`` [SI]: each parameter's ``parameters.std_scale`` (default: with the
+    default priors); None judges that std on |value|."""
     n, p = jacobian.shape
     h = jacobian.T @ jacobian
     h_inv, null, null_dirs = _pinv_sym(h)
@@ -139,6 +145,7 @@ def analyse(
     dvdz = np.array([abs(s.dvalue_dz(float(zi))) for s, zi in zip(specs, z, strict=True)])
     std = std_z * dvdz
     keys = [s.key for s in specs]
+    scale = list(scales) if scales is not None else [std_scale(s) for s in specs]
     determined = [True] * p
     warnings = []
     for d in null_dirs:
@@ -150,11 +157,12 @@ def analyse(
     for i in range(p):
         if null[i]:
             determined[i] = False
-        elif std[i] > abs(values[i]):
+        elif std[i] > (abs(values[i]) if scale[i] is None else scale[i]):
             determined[i] = False
-            warnings.append(
-                f"{keys[i]}: std {std[i]:.3g} exceeds |value| {abs(values[i]):.3g}; not determined"
+            what = (
+                f"|value| {abs(values[i]):.3g}" if scale[i] is None else f"its scale {scale[i]:.3g}"
             )
+            warnings.append(f"{keys[i]}: std {std[i]:.3g} exceeds {what}; not determined")
     for i in range(p):
         for j in range(i + 1, p):
             if np.isfinite(corr[i, j]) and abs(corr[i, j]) > CORR_LIMIT:

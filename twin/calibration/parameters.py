@@ -21,6 +21,7 @@ import numpy as np
 
 from twin.calibration.log import CalibrationError
 from twin.physics.config import SECTIONS, ConfigError, TwinConfig, resolve_key
+from twin.physics.consider import ConsiderPriors
 
 DEFAULT_KEYS = (
     "body.youngs_modulus_pa",
@@ -71,6 +72,30 @@ class ParamSpec:
     @property
     def z_bounds(self) -> tuple[float, float]:
         return self.to_z(self.lower), self.to_z(self.upper)
+
+
+# a per-chamber deviation's prior (ConsiderPriors field) sets the scale its std is judged on
+_PRIOR_FIELD = {
+    "chamber_area_deviation": "area_sigma",
+    "chamber_radius_deviation": "radius_sigma",
+    "wall_stiffness_deviation": "wall_sigma",
+}
+
+
+def std_scale(spec: ParamSpec, priors: ConsiderPriors | None = None) -> float | None:
+    """The scale [SI] a linear parameter's std is judged on (``identifiability``: not
+    determined when std exceeds it), independent of the estimate, whose true value may be 0:
+    a per-chamber deviation's prior sigma (``priors``; the default ``ConsiderPriors`` where it
+    is 0 or None), a time or offset's start |v0| (a quarter control period for a zero time,
+    0.01 rad for a zero angle). None for a log parameter: a positive magnitude's scale is its
+    value (std_z > 1)."""
+    if spec.log:
+        return None
+    prior_field = _PRIOR_FIELD.get(spec.name) if _INDEXED.match(spec.key) else None
+    if prior_field is not None:
+        sigma = getattr(priors, prior_field) if priors is not None else 0.0
+        return float(sigma or getattr(ConsiderPriors(), prior_field))
+    return spec.scale
 
 
 def parse_keys(keys: str | list[str] | tuple[str, ...] | None, mode: str) -> list[str]:

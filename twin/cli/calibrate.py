@@ -81,7 +81,7 @@ def _table(js: dict[str, Any]) -> str:
         rob = "-" if p.get("std_robust") is None else f"{p['std_robust']:.3g}"
         iv = p.get("interval_95")
         ivs = "-" if not iv else f"{iv[0]:.4g} .. {iv[1]:.4g}"
-        flag = "yes" if p["determined"] else "NO (only a combination / std > value)"
+        flag = "yes" if p["determined"] else "NO (only a combination / std > scale)"
         lines.append(
             f"{key:<42} {p['initial']:>11.4g} {p['value']:>11.4g} {std:>10} {rob:>10}"
             f"  {ivs:<26} {flag}"
