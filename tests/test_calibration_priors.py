@@ -33,6 +33,18 @@ def test_bad_prior_is_one_line_and_exit_2(tmp_path, capsys, flag, value, allowed
     assert not (tmp_path / "run").exists()
 
 
+def test_help_shows_each_prior_with_its_unit_and_default(capsys):
+    try:
+        rc = main(["calibrate", "--help"])  # twin.cli.main turns argparse's exit into a code
+    except SystemExit as exc:
+        rc = exc.code
+    out = " ".join(capsys.readouterr().out.split())
+    assert rc == 0
+    for text in ("--consider-area-sigma", "(relative) (default 0.03;", "a few % plausible",
+                 "--consider-bias-deg", "deg (default 0.2;", "--no-consider-shear"):  # fmt: skip
+        assert text in out, text
+
+
 def test_priors_validate_in_si():
     with pytest.raises(ConfigError, match=r"consider.bias_sigma_rad"):
         ConsiderPriors(bias_sigma_rad=1.0)  # 57 deg

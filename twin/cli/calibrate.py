@@ -318,8 +318,10 @@ def _register_consider(p: argparse.ArgumentParser) -> None:
             type=float,
             default=None,
             metavar="X",
-            help=f"{md[name]['help']}, {unit} (default {getattr(default, name) / to_si:g};"
-            f" {md[name]['source']})",
+            help=(  # argparse %-formats help: the sources' "a few %" must be escaped
+                f"{md[name]['help']}, {unit} (default {getattr(default, name) / to_si:g};"
+                f" {md[name]['source']})"
+            ).replace("%", "%%"),
         )
     g.add_argument(
         "--no-consider-segments",
