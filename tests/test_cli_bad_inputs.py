@@ -33,6 +33,11 @@ CASES = [
     (["simulate", "--duration-s", "1e12"], "samples"),
     (["simulate", "--duration-s", "nan"], "duration_s"),
     (["simulate", "--physics-dt-s", "0"], "physics_dt_s"),
+    # the board's 0.5 ms regulator tick on a 0.2 ms physics step: refused, not rounded
+    (
+        ["simulate", "--set", "pneumatics.actuation=board", "--physics-dt-s", "0.0002"],
+        "whole multiple of sim.physics_dt_s",
+    ),
     (["simulate", "--config", "{dir}"], "{dir}"),
     (["simulate", "--config", "{binary}"], "binary.csv"),
     (["simulate", "--model", "{dir}"], "{dir}"),

@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from twin.physics.fields import ConfigError
 from twin.plant import ValveState
 
 if TYPE_CHECKING:
@@ -217,14 +218,20 @@ class BoardActuation:
 def board_run_config(cfg: TwinConfig) -> TwinConfig:
     """The config a board-actuated twin runs: its control period is one board tick, its physics
     step at most that (a whole number of them per tick), the sensor line's UART time added to
-    the sensor latency. Raises ValueError (one line) when the periods do not divide."""
+    the sensor latency. Raises ConfigError (one line, naming both keys) when the periods do not
+    divide: refused, not rounded."""
     pc, sim = cfg.pneumatics, cfg.sim
     tick = pc.board_tick_s
     dt = min(sim.physics_dt_s, tick)
-    for name, value, unit in (("pneumatics.board_tick_s", tick, dt),
-                              ("sim.control_period_s", sim.control_period_s, tick)):  # fmt: skip
+    for name, value, unit, other in (
+        ("pneumatics.board_tick_s", tick, dt, "sim.physics_dt_s"),
+        ("sim.control_period_s", sim.control_period_s, tick, "pneumatics.board_tick_s"),
+    ):
         if abs(value / unit - round(value / unit)) > 1e-6:
-            raise ValueError(f"{name} = {value:g} s; allowed: a whole multiple of {unit:g} s")
+            raise ConfigError(
+                f"{name} = {value:g} s; allowed: a whole multiple of {other} = {unit:g} s",
+                keys=(name, other),
+            )
     return cfg.with_overrides({
         "sim.physics_dt_s": dt,
         "sim.control_period_s": tick,
