@@ -133,6 +133,9 @@ def test_twins_of_different_structure_cannot_share_a_batch():
         BatchTwin([a, b])
     with pytest.raises(ConfigError, match="nthread = 0"):
         BatchTwin([a], nthread=0)
+    board = a.with_overrides({"pneumatics.actuation": "board"})  # its regulator is not in C
+    with pytest.raises(ConfigError, match=r"pneumatics\.actuation = 'board'"):
+        BatchTwin([a, board])
 
 
 def test_the_study_is_the_same_batched_on_two_workers_and_one_run_at_a_time():

@@ -75,6 +75,14 @@ class BatchTwin:
                     )
             if cfg.body.shear != first.body.shear:
                 raise ConfigError("body.shear differs between twins; allowed: the same in all")
+        if any(c.pneumatics.actuation != "ideal" for c in cfgs):
+            # the board's regulator runs in Python at its own tick (board_regulator.py), not in
+            # the chambers plugin: a batch would silently run the ideal regulator instead
+            raise ConfigError(
+                "pneumatics.actuation = 'board'; allowed in a batch: 'ideal' (run board-actuated"
+                " twins one at a time)",
+                keys=("pneumatics.actuation",),
+            )
         if first.sim.integrator == "RK4":
             raise ConfigError("sim.integrator = 'RK4'; allowed in a batch: Euler, implicit(fast)")
         dt = first.sim.physics_dt_s
