@@ -110,7 +110,8 @@ def test_host_loop_survives_cpu_and_fsync_load(tmp_path: Path) -> None:
             pytest.skip(f"no real-time priority granted on this machine: {proc.stderr.strip()}")
         s = status["summary"]
         assert status["status"] == "completed", (status["reason"], s)
-        assert status["rows"] == periods  # one row per step, logged before the step
+        # the one episode loop logs sample 0 and then one sample after each of the periods
+        assert status["rows"] == periods + 1
         # the board's watchdog deadline, measured by the host itself
         seen = canary_log.read_text() if canary_log.exists() else ""
         assert 0 < s["max_command_gap_s"] < 0.1, (s, {"canary gaps (end, s)": seen})
