@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.base import ParameterError, check_dt, check_range
+from controllers.base import ParameterError, check_dt, check_range, check_same_dt
 
 
 @dataclass(frozen=True)
@@ -112,3 +112,16 @@ class DiscreteImpedance:
         toward the constant reference ``theta_ref_rad``; times are k * dt [s]."""
         ref = check_range("theta_ref_rad", theta_ref_rad, unit="rad")
         return ref + self.free_response(theta0_rad - ref, n_steps)
+
+
+def discrete_on(impedance: ImpedanceSpec | DiscreteImpedance, dt: float) -> DiscreteImpedance:
+    """``impedance`` on the control period ``dt`` [s]: a spec is discretised there, a discrete
+    one must already carry that ``dt`` (refused in one line otherwise, never resampled)."""
+    if isinstance(impedance, ImpedanceSpec):
+        return impedance.discretize(dt)
+    if isinstance(impedance, DiscreteImpedance):
+        check_same_dt("impedance.dt", impedance.dt, "model.dt", float(dt))
+        return impedance
+    raise ParameterError(
+        f"impedance = {type(impedance).__name__}; allowed: ImpedanceSpec or DiscreteImpedance"
+    )

@@ -94,7 +94,6 @@ from controllers.base import (
     Y_UNITS,
     ModelError,
     NotResetError,
-    ParameterError,
     bad_pressure,
     check_angle,
     check_dt,
@@ -103,7 +102,7 @@ from controllers.base import (
     check_step_inputs,
     command_limits,
 )
-from controllers.impedance import DiscreteImpedance, ImpedanceSpec
+from controllers.impedance import DiscreteImpedance, ImpedanceSpec, discrete_on
 from controllers.smc_params import VARIANTS, SmcParams  # noqa: F401 (re-exported)
 
 
@@ -157,15 +156,7 @@ class SmcController:
         _check_model(model, params.require_minimum_phase)
         if dt is not None:
             check_same_dt("dt", check_dt(dt), "model.dt", float(model.dt))
-        if isinstance(impedance, ImpedanceSpec):
-            impedance = impedance.discretize(model.dt)
-        elif isinstance(impedance, DiscreteImpedance):
-            check_same_dt("impedance.dt", impedance.dt, "model.dt", float(model.dt))
-        else:
-            raise ParameterError(
-                f"impedance = {type(impedance).__name__}; allowed: ImpedanceSpec or"
-                " DiscreteImpedance"
-            )
+        impedance = discrete_on(impedance, model.dt)
         self.model = model
         self.impedance = impedance
         self.params = params

@@ -74,7 +74,7 @@ from controllers.base import (
     check_step_inputs,
     command_limits,
 )
-from controllers.impedance import DiscreteImpedance, ImpedanceSpec
+from controllers.impedance import DiscreteImpedance, ImpedanceSpec, discrete_on
 
 # the deadband holds this many standard deviations of the command noise: at 3 the valves of one
 # bluetooth draw in 25 re-opened 16 times a second at rest (0.4 deg peak to peak); a hysteresis
@@ -171,15 +171,7 @@ class TrackingSmc:
         check_command_model(model, params.require_minimum_phase)
         if dt is not None:
             check_same_dt("dt", check_dt(dt), "model.dt", float(model.dt))
-        if isinstance(impedance, ImpedanceSpec):
-            impedance = impedance.discretize(model.dt)
-        elif isinstance(impedance, DiscreteImpedance):
-            check_same_dt("impedance.dt", impedance.dt, "model.dt", float(model.dt))
-        else:
-            raise ParameterError(
-                f"impedance = {type(impedance).__name__}; allowed: ImpedanceSpec or"
-                " DiscreteImpedance"
-            )
+        impedance = discrete_on(impedance, model.dt)
         self.model, self.impedance, self.params = model, impedance, params
         self.dt = float(model.dt)
         self._A = tuple(float(a) for a in model.A)
