@@ -372,7 +372,7 @@ class SimConfig:
         0.001,
         "s",
         "MuJoCo time step",
-        gt=0,
+        ge=1e-5,  # 100x finer than the default: the 5x-finer convergence checks fit well inside
         le=0.01,
         source="notes: stable and energy-consistent at 1 ms; refused above 0.8 of the stability"
         " limit of the fastest mode (2.6 ms at 5 segments, 1.06 ms at 10, 0.51 ms at 20)",
@@ -411,10 +411,14 @@ class ExperimentConfig:
         source="calibrated to the paper's figure 1 (swing 50 deg; 35 kPa before the chamber"
         " moment acted at its true arm)",
     )
+    # upper bounds: the heavily damped settling reaches rest in well under a second (the reset
+    # then settles on until rest anyway); a minute is ample and keeps a run's cost bounded
     settle_s: float = quantity(
-        1.0, "s", "settling time before release (heavily damped)", gt=0, source="-"
+        1.0, "s", "settling time before release (heavily damped)", gt=0, le=60.0, source="-"
     )
-    pre_release_s: float = quantity(0.1, "s", "samples logged before the release", ge=0, source="-")
+    pre_release_s: float = quantity(
+        0.1, "s", "samples logged before the release", ge=0, le=60.0, source="-"
+    )
     duration_s: float = quantity(2.0, "s", "samples logged after the release", gt=0, source="-")
 
     def __post_init__(self) -> None:
