@@ -30,7 +30,7 @@ import numpy as np
 from twin.plant import CHAMBER_SPACING_RAD, N_CHAMBERS
 
 if TYPE_CHECKING:
-    from twin.physics.config import BodyConfig
+    from twin.physics.sections import BodyConfig
 
 
 @dataclass(frozen=True)
