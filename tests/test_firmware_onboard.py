@@ -125,7 +125,7 @@ def test_caps_v2_announces_the_controller(driver_exe: Path) -> None:
     (mtype, _, body), *_ = b.send(T0, HELLO, b"\x02")
     assert mtype == CAPS and len(body) == 23
     # v3 (issue 24: the telemetry's valve apply time) keeps v2's CAPS layout
-    assert body[0] == 3 and body[19:23] == bytes([0x0F, 140, 8, 5])  # SMC, PID, options, track
+    assert body[0] == 3 and body[19:23] == bytes([0x1F, 140, 8, 5])  # SMC PID opt. track ref_step
     b.close()
 
 
@@ -284,4 +284,73 @@ def test_pid_runs_on_board(driver_exe: Path) -> None:
         us.append(u)
     assert np.count_nonzero(us) > 5
     assert max(rel) <= 1e-5
+    b.close()
+
+
+def track_image_k0(limit: float = 1.0) -> bytes:
+    """A tracking image with K = 0 and no deadband: u = clip(u_ff), so each CTRL_STATUS command
+    names the CTRL_REF (its u_ff) that the step used; span 2."""
+    return struct.pack("<8f4B", 0.02, -40e3, 40e3, limit, 8.0, 3.0, 0.0, 0.0, 2, 0, 0, 0)
+
+
+def test_indexed_references_are_applied_at_their_own_step(driver_exe: Path) -> None:
+    """CTRL_START flag CTRL_REF_STEP (0x04): CTRL_REF = u32 step + values, held in a ring of 4;
+    each step uses the values sent for it, a missing one leaves the older in force (and the
+    34-byte CTRL_STATUS says which step's values it used), a late one is taken without effect,
+    one beyond the ring is refused."""
+    image = track_image_k0()
+    t = T0 + 1000
+    b = armed_board(driver_exe, t)
+    upload(b, t, image)
+    assert b.send(t, CTRL_START, start_body(3, image, 500.0, OPPOSITE | 0x04))[0][0] == ACK
+
+    def ref(step: int, u_ff: float) -> list:
+        return b.send(t, CTRL_REF, struct.pack("<I3f", step, 0.0, u_ff, 0.3))
+
+    assert err(b.send(t, CTRL_REF, struct.pack("<3f", 0.0, 1.0, 0.3))) == 2  # 12 B: BAD_LENGTH
+    for j in (1, 2, 3, 4):
+        assert ref(j, 1000.0 * j + 0.5) == []  # taken silently (it is a command: watchdog fed)
+    assert err(ref(5, 1.0)) == 3  # step 5 is beyond the ring (4 ahead of step 0 run)
+    assert err(b.send(t, CTRL_REF, struct.pack("<I3f", 2, 0.0, math.inf, 0.3))) == 3
+    got = []
+    for k in range(1, 9):
+        t = T0 + k * PERIOD
+        b.sensor(t - 500, 0.3)
+        if k == 5:
+            assert ref(5, 99.0) == []  # in time for step 5 (now within the ring)
+        if k == 6:
+            assert ref(5, 77.0) == []  # for a step already run: taken, no effect
+            assert ref(7, 7000.5) == []
+            assert err(ref(11, 1.0)) == 3  # beyond step 5 + 4
+        frames = [f for f in b.poll(t) if f[0] == CTRL_STATUS]
+        assert len(frames) == 1 and len(frames[0][2]) == 34
+        steps, _th, _ref, u_cmd, u, _s, _e, _us, ref_step = struct.unpack("<I6fHI", frames[0][2])
+        assert u == u_cmd  # within the range, no deadband
+        got.append((steps, u_cmd, ref_step))
+    want = [(1, 1000.5, 1), (2, 2000.5, 2), (3, 3000.5, 3), (4, 4000.5, 4), (5, 99.0, 5),
+            (6, 99.0, 5), (7, 7000.5, 7), (8, 7000.5, 7)]  # fmt: skip
+    assert [(s, pytest.approx(u, abs=1e-3), r) for s, u, r in want] == got
+    assert b.state == 1 and b.faults == 0
+    b.close()
+
+
+def test_unindexed_session_keeps_the_30_byte_status(driver_exe: Path) -> None:
+    """Without the flag (an older host) CTRL_REF is 12 bytes for the next step and CTRL_STATUS
+    30 bytes, as before CAP_REF_STEP; the 16-byte form is then refused."""
+    image = track_image_k0()
+    t = T0 + 1000
+    b = armed_board(driver_exe, t)
+    upload(b, t, image)
+    assert b.send(t, CTRL_START, start_body(3, image, 500.0, OPPOSITE))[0][0] == ACK
+    assert err(b.send(t, CTRL_REF, struct.pack("<I3f", 1, 0.0, 1.0, 0.3))) == 2
+    us = []
+    for k in range(1, 4):
+        t = T0 + k * PERIOD
+        b.sensor(t - 500, 0.3)
+        if k > 1:
+            assert b.send(t - 400, CTRL_REF, struct.pack("<3f", 0.0, 100.0 * k, 0.3)) == []
+        (status,) = [f for f in b.poll(t) if f[0] == CTRL_STATUS]
+        assert len(status[2]) == 30
+        us.append(struct.unpack_from("<f", status[2], 12)[0])
+    assert us == [500.0, 200.0, 300.0]  # CTRL_START's u0, then each CTRL_REF at the next step
     b.close()

@@ -63,7 +63,7 @@ def model_file(tmp_path: Path) -> Path:
 
 def board_steps(folder: Path) -> list[dict[str, float]]:
     with (folder / "board_status.csv").open() as fh:
-        return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+        return [{k: float(v or "nan") for k, v in r.items()} for r in csv.DictReader(fh)]
 
 
 def replay(ctrl, folder: Path, feed: bool) -> float:
@@ -151,6 +151,8 @@ def test_on_board_default_tracking_smc_matches_python(tmp_path: Path) -> None:
     worst = replay(ctrl, tmp_path / "track", feed=False)
     print(f"on-board tracking SMC vs Python: {worst:.3g} of the range")
     assert worst <= RTOL
+    # the board held the host's values by step (CAP_REF_STEP): each step ran on its own
+    assert all(st["ref_step"] == st["steps"] for st in board_steps(tmp_path / "track"))
 
 
 def test_on_board_with_a_terminal_as_stderr(tmp_path: Path) -> None:

@@ -211,3 +211,40 @@ def test_virtual_rig_tracking_smc_matches_the_firmware_core_and_the_python_law(d
     assert max(diffs) <= 1e-5 * 80e3, max(diffs)
     assert sum(abs(x) > 1000.0 for x in us) > 50 and len(set(us)) > 50  # the law at work
     b.close()
+
+
+def test_virtual_rig_indexed_references_match_the_firmware_core(driver_exe) -> None:
+    """CTRL_REF_STEP (the ring of 4 by step): both cores byte for byte while the host sends
+    0-3 references a period for steps behind, at, ahead of and beyond the ring, and each
+    34-byte CTRL_STATUS names the step whose values it used: its own when one came in time."""
+    import random
+
+    rng = random.Random(5)
+    b = Pair(driver_exe)
+    b.sensor(T0 + 100, 30.0, 180.0)
+    b.host(T0 + 200, codec.Arm())
+    ctrl, _, _ = onboard._track(False, 0.012, 1e-4, 2)
+    flags = codec.CTRL_OPPOSITE | codec.CTRL_REF_STEP
+    upload_and_start(b, T0 + 300, ctrl, 12000.0, flags)
+    b.host(T0 + 400, codec.CtrlRef(0.0, 100.0, 0.4))  # 12 bytes in an indexed session
+    sent: dict[int, float] = {}
+    own = late = 0
+    for k in range(1, 151):
+        tk = T0 + k * PERIOD
+        b.sensor(tk - 3000, 30.0 - 0.1 * k, 180.0)
+        for i in range(rng.choice((1, 1, 2, 3))):
+            # steps run, due, ahead and beyond the ring; the first always taken (watchdog)
+            j = k + (rng.randint(-2, 2) if i == 0 else rng.randint(-2, 5))
+            if j >= 1:
+                u_ff = round(rng.uniform(-20e3, 30e3), 1)
+                b.host(tk - 2000, codec.CtrlRef(0.0, u_ff, 0.4, step=j))
+                if k - 1 < j <= k - 1 + codec.REF_SLOTS:
+                    sent[j] = u_ff
+        for f in b.poll(tk):
+            if isinstance(f, codec.CtrlStatus):
+                assert f.steps == k and f.ref_step is not None and f.ref_step <= k
+                own += f.ref_step == k
+                late += f.ref_step != k
+                assert (f.ref_step == k) == (k in sent)
+    assert own > 60 and late > 20 and b.py.state == codec.RigState.ARMED
+    b.close()

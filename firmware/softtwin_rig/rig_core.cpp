@@ -324,7 +324,7 @@ void Core::send_caps() {
   put16(b + 13, static_cast<uint16_t>(cfg_.angle_limit_cdeg));
   put16(b + 15, static_cast<uint16_t>(cfg_.max_pressure_dapa));
   put16(b + 17, static_cast<uint16_t>(cfg_.pressure_band_dapa));
-  b[19] = kCapSmc | kCapPid | kCapSmcOptions | kCapTrack;
+  b[19] = kCapSmc | kCapPid | kCapSmcOptions | kCapTrack | kCapRefStep;
   b[20] = kCtrlImageMax;
   b[21] = ST_MAX_ORDER;
   b[22] = ST_MAX_DELAY;

@@ -35,10 +35,13 @@ enum ErrorCode : uint8_t {
 // kCapSmcOptions (firmware 0.2): the 140-byte SMC image with the reference model and the
 // switching average (controller.h options); boards without it take the 132-byte image only
 // kCapTrack: the tracking SMC's feedback (ST_KIND_TRACK, 36-byte image, 12-byte CTRL_REF).
+// kCapRefStep: CTRL_START flag kCtrlRefStep: CTRL_REF carries the step it is for (8 / 16
+// bytes) and waits in a ring of kRefSlots; CTRL_STATUS adds the step of the values used (34).
 enum Capability : uint8_t {
-  kCapSmc = 0x01, kCapPid = 0x02, kCapSmcOptions = 0x04, kCapTrack = 0x08
+  kCapSmc = 0x01, kCapPid = 0x02, kCapSmcOptions = 0x04, kCapTrack = 0x08, kCapRefStep = 0x10
 };
-enum CtrlFlag : uint8_t { kCtrlOpposite = 0x01, kCtrlFeedPressure = 0x02 };
+enum CtrlFlag : uint8_t { kCtrlOpposite = 0x01, kCtrlFeedPressure = 0x02, kCtrlRefStep = 0x04 };
+constexpr uint8_t kRefSlots = 4;  // CTRL_REFs the board holds ahead of its step
 constexpr uint8_t kCtrlImageMax = 140;  // bytes: the larger of st_smc_params, st_pid_params
 enum Fault : uint16_t {
   kFaultWatchdog = 0x01, kFaultPressureLimit = 0x02, kFaultAngleLimit = 0x04,
@@ -169,6 +172,13 @@ class Core {
     st_track track;
   } ctrl_;
   float ref_next_ = 0.0f;
+  // CTRL_REF values by the step that uses them (slot step % kRefSlots; step 0: empty)
+  struct RefSlot {
+    uint32_t step;
+    float ref, u_ff, target;
+  };
+  RefSlot refs_[kRefSlots];
+  uint32_t ref_step_ = 0;  // the step whose CTRL_REF values are in force (0: CTRL_START's)
   float theta_ = 0.0f;
   float p_prev_ = 0.0f;
   bool have_p_prev_ = false;

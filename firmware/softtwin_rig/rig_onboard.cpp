@@ -20,6 +20,9 @@ const float kPi = 3.14159265358979f;
 uint16_t get16(const uint8_t* p) {
   return static_cast<uint16_t>(p[0] | (static_cast<uint16_t>(p[1]) << 8));
 }
+uint32_t get32(const uint8_t* p) {
+  return get16(p) | (static_cast<uint32_t>(get16(p + 2)) << 16);
+}
 float getf(const uint8_t* p) {
   float v;
   memcpy(&v, p, 4);  // little-endian IEEE-754 on the AVR and on x86 alike
@@ -81,8 +84,9 @@ bool Core::handle_ctrl(uint8_t type, uint16_t seq, const uint8_t* body, size_t l
     }
     return start_ctrl(seq, body, now);
   }
-  // kCtrlRef: theta_ref(k+1); the tracking SMC adds its u_ff(k+1) and target(k+1) (12 bytes)
-  if (len != 4 && len != 12) {
+  // kCtrlRef: the reference a step uses; the tracking SMC adds its u_ff and target. With the
+  // CTRL_START flag kCtrlRefStep a u32 step index comes first, else it is for the next step.
+  if (len != 4 && len != 8 && len != 12 && len != 16) {
     error(kErrBadLength, type, seq);
     return false;
   }
@@ -95,25 +99,30 @@ bool Core::handle_ctrl(uint8_t type, uint16_t seq, const uint8_t* body, size_t l
     return false;
   }
   const bool track = ctrl_kind_ == ST_KIND_TRACK;
-  if ((len == 12) != track) {
+  const bool indexed = (ctrl_flags_ & kCtrlRefStep) != 0;
+  if (len != (track ? 12u : 4u) + (indexed ? 4u : 0u)) {
     error(kErrBadLength, type, seq);
     return false;
   }
-  const float ref = getf(body);
+  const uint32_t step = indexed ? get32(body) : ctrl_steps_ + 1;
+  const uint8_t* v = indexed ? body + 4 : body;
+  const float ref = getf(v);
   const float limit = ctrl_kind_ == ST_KIND_PID     ? ctrl_.pid.p.theta_limit
                       : track ? ctrl_.track.p.theta_limit
                               : ctrl_.smc.p.theta_limit;
-  if (!(ref >= -limit && ref <= limit)) {
+  const float u_ff = track ? getf(v + 4) : 0.0f, target = track ? getf(v + 8) : 0.0f;
+  if (!(ref >= -limit && ref <= limit) ||
+      (track && !(is_finite(u_ff) && target >= -limit && target <= limit)) || step == 0 ||
+      step > ctrl_steps_ + kRefSlots) {  // nothing taken; a step beyond the ring neither
     error(kErrBadValue, type, seq);
     return false;
   }
-  if (track) {  // handled in the loop, as the step: no half-taken pair
-    if (st_track_set_next(&ctrl_.track, getf(body + 4), getf(body + 8)) != ST_OK) {
-      error(kErrBadValue, type, seq);
-      return false;
-    }
-  }
-  ref_next_ = ref;
+  if (step <= ctrl_steps_) return true;  // its step has run: too late, but the watchdog is fed
+  RefSlot& r = refs_[step % kRefSlots];  // applied in the loop, at its step: no half-taken set
+  r.step = step;
+  r.ref = ref;
+  r.u_ff = u_ff;
+  r.target = target;
   return true;
 }
 
@@ -129,7 +138,7 @@ bool Core::start_ctrl(uint16_t seq, const uint8_t* b, uint32_t now) {
   const uint8_t type = kCtrlStart;
   if ((kind != ST_KIND_SMC && kind != ST_KIND_PID && kind != ST_KIND_TRACK) ||
       chamber >= kChambers ||
-      (flags & ~(kCtrlOpposite | kCtrlFeedPressure)) || b[3] != 0 || !is_finite(u0) ||
+      (flags & ~(kCtrlOpposite | kCtrlFeedPressure | kCtrlRefStep)) || b[3] != 0 || !is_finite(u0) ||
       !is_finite(ref0)) {
     error(kErrBadValue, type, seq);
     return false;
@@ -221,6 +230,8 @@ bool Core::start_ctrl(uint16_t seq, const uint8_t* b, uint32_t now) {
     st_pid_reset(&ctrl_.pid, theta0, 1, ref0);
   }
   ref_next_ = ref0;
+  memset(refs_, 0, sizeof(refs_));
+  ref_step_ = 0;
   theta_ = theta0;
   have_p_prev_ = false;
   ctrl_steps_ = 0;
@@ -235,6 +246,13 @@ void Core::control_step(uint32_t now) {
   const float theta = signed_angle_rad();
   const bool feed = (ctrl_flags_ & kCtrlFeedPressure) != 0;
   const float p_now = feed ? signed_pressure_pa() : 0.0f;
+  const uint32_t k = ctrl_steps_ + 1;
+  const RefSlot& r = refs_[k % kRefSlots];
+  if (r.step == k) {  // else the values in force stay (a CTRL_REF that came late or not at all)
+    ref_next_ = r.ref;
+    if (ctrl_kind_ == ST_KIND_TRACK) st_track_set_next(&ctrl_.track, r.u_ff, r.target);
+    ref_step_ = k;
+  }
   float u = 0.0f;
   int status;
   if (ctrl_kind_ == ST_KIND_SMC) {
@@ -274,7 +292,7 @@ void Core::control_step(uint32_t now) {
 }
 
 void Core::send_ctrl_status() {
-  uint8_t b[30];
+  uint8_t b[34];
   float s, aux, u_cmd, u;
   if (ctrl_kind_ == ST_KIND_SMC) {
     const st_smc& c = ctrl_.smc;
@@ -305,7 +323,8 @@ void Core::send_ctrl_status() {
   putf(b + 20, s);
   putf(b + 24, aux);
   put16(b + 28, step_us_);
-  send(kCtrlStatus, b, sizeof(b));
+  put32(b + 30, ref_step_);
+  send(kCtrlStatus, b, (ctrl_flags_ & kCtrlRefStep) ? 34 : 30);
 }
 
 }  // namespace rig

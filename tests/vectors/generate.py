@@ -51,6 +51,8 @@ def codec_lines() -> list[str]:
         codec.CtrlStart(1, 3, 3, 0, 120, 0xBEEF, 2000.0, -0.125), codec.CtrlRef(0.25),
         codec.CtrlRef(0.25, -1500.5, 0.125),
         codec.CtrlStatus(7, 0.5, -0.25, 12345.5, 40000.0, 1e-3, -2e-4, 752),
+        codec.CtrlRef(0.25, step=0x01020304), codec.CtrlRef(0.25, -1500.5, 0.125, step=9),
+        codec.CtrlStatus(7, 0.5, -0.25, 12345.5, 40000.0, 1e-3, -2e-4, 752, 6),  # CTRL_REF_STEP
     ]  # fmt: skip
     for i, m in enumerate(msgs):
         seq = (i * 4099) & 0xFFFF

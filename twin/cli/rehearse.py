@@ -148,7 +148,9 @@ def cmd_rehearse(args: argparse.Namespace) -> int:
         rig_args = argparse.Namespace(**{**vars(args), "rig": port, "live": False,
                                          "serve": False})  # fmt: skip
         opener = plant_opener(rig_args, folder, per_run_folder=True)
-        fw_metrics = metrics_of(run_all(jobs, _progress, opener=opener, on_board=False))
+        # the board runs each controller (open loop: the host) with --on-board
+        records = run_all(jobs, _progress, opener=opener, on_board=bool(args.on_board))
+        fw_metrics = metrics_of(records)
     finally:
         summary = _stop_emulator(proc, folder)
     load1 = os.getloadavg()
@@ -164,9 +166,11 @@ def cmd_rehearse(args: argparse.Namespace) -> int:
         "load_average_1min": [round(load0[0], 2), round(load1[0], 2)],
         "cpus": os.cpu_count(),
     }
+    # per run: the board's steps and those on an older step's CTRL_REF (None: the host ran it)
+    board = {label: _board_counts(folder / label / "rig_status.json") for label in records}
     info = {"command": "rehearse", "on_board": bool(args.on_board), "design": args.design,
             "perturb": [str(p) for p in (args.perturb or [])], "emulator": health,
-            "firmware": fw_metrics, "twin_board_actuation": twin_metrics,
+            "firmware": fw_metrics, "twin_board_actuation": twin_metrics, "board": board,
             "run_folder": str(folder)}  # fmt: skip
     (folder / "rehearse.json").write_text(json.dumps(info, indent=2, default=str))
     if args.json:
@@ -186,6 +190,14 @@ def cmd_rehearse(args: argparse.Namespace) -> int:
         )
         print(f"run folder: {folder}")
     return 0
+
+
+def _board_counts(path: Path) -> dict | None:
+    """The on-board counts of one rig run's status file (RigPlant.summary), if any."""
+    try:
+        return json.loads(path.read_text()).get("summary", {}).get("on_board")
+    except (OSError, ValueError):
+        return None
 
 
 def register(sub: argparse._SubParsersAction) -> None:

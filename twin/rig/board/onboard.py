@@ -23,9 +23,11 @@ from twin.rig.protocol import codec
 from twin.rig.protocol.codec import (
     CTRL_FEED_PRESSURE,
     CTRL_OPPOSITE,
+    CTRL_REF_STEP,
     KIND_PID,
     KIND_SMC,
     KIND_TRACK,
+    REF_SLOTS,
     ErrorCode,
 )
 from twin.rig.protocol.codec import MsgType as T
@@ -60,6 +62,8 @@ class OnBoard:
         self.chamber = 0
         self.flags = 0
         self.ref_next = 0.0
+        self.refs: list[tuple[int, float, float, float]] = [(0, 0.0, 0.0, 0.0)] * REF_SLOTS
+        self.ref_step = 0  # the step whose CTRL_REF values are in force (0: CTRL_START's)
         self.theta = 0.0
         self.p_prev = 0.0
         self.have_p_prev = False
@@ -99,21 +103,29 @@ class OnBoard:
             if len(body) != 16:
                 return self._no(ErrorCode.BAD_LENGTH, mtype, seq)
             return self._start(seq, codec.CtrlStart.from_body(body), now)  # type: ignore[arg-type]
-        if len(body) not in (4, 12):
+        if len(body) not in (4, 8, 12, 16):
             return self._no(ErrorCode.BAD_LENGTH, mtype, seq)
         if c.state != codec.RigState.ARMED:
             return self._no(c.not_armed_code(), mtype, seq)
         if c.mode != MODE_CTRL or self.ctrl is None:
             return self._no(ErrorCode.CTRL_NOT_RUNNING, mtype, seq)
         track = self.kind == KIND_TRACK
-        if (len(body) == 12) != track:
+        indexed = bool(self.flags & CTRL_REF_STEP)
+        if len(body) != (12 if track else 4) + (4 if indexed else 0):
             return self._no(ErrorCode.BAD_LENGTH, mtype, seq)
-        ref = struct.unpack_from("<f", body)[0]
-        if not -self.limit <= ref <= self.limit:
+        step = struct.unpack_from("<I", body)[0] if indexed else self.steps + 1
+        v = body[4:] if indexed else body
+        ref = struct.unpack_from("<f", v)[0]
+        u_ff, target = struct.unpack_from("<2f", v, 4) if track else (0.0, 0.0)
+        lim = self.limit
+        if (
+            not -lim <= ref <= lim
+            or (track and not (math.isfinite(u_ff) and -lim <= target <= lim))
+            or step == 0 or step > self.steps + REF_SLOTS
+        ):  # fmt: skip
             return self._no(ErrorCode.BAD_VALUE, mtype, seq)
-        if track and self.ctrl.set_next(*struct.unpack_from("<2f", body, 4)) != 0:
-            return self._no(ErrorCode.BAD_VALUE, mtype, seq)
-        self.ref_next = ref
+        if step > self.steps:  # else its step has run: too late, but the watchdog is fed
+            self.refs[step % REF_SLOTS] = (step, ref, u_ff, target)
         return True
 
     def _no(self, code: ErrorCode, mtype: int, seq: int) -> bool:
@@ -124,7 +136,7 @@ class OnBoard:
         c, t = self.core, T.CTRL_START
         if (
             m.kind not in (KIND_SMC, KIND_PID, KIND_TRACK) or m.chamber >= 6
-            or m.flags & ~(CTRL_OPPOSITE | CTRL_FEED_PRESSURE) or m.reserved != 0
+            or m.flags & ~(CTRL_OPPOSITE | CTRL_FEED_PRESSURE | CTRL_REF_STEP) or m.reserved != 0
             or not math.isfinite(m.u0_pa) or not math.isfinite(m.theta_ref_rad)
         ):  # fmt: skip
             return self._no(ErrorCode.BAD_VALUE, t, seq)
@@ -158,6 +170,8 @@ class OnBoard:
         trial.reset(theta0, m.u0_pa, m.theta_ref_rad)
         self.ctrl = trial
         self.ref_next = m.theta_ref_rad
+        self.refs = [(0, 0.0, 0.0, 0.0)] * REF_SLOTS
+        self.ref_step = 0
         self.theta = theta0
         self.have_p_prev = False
         self.steps = 0
@@ -172,6 +186,13 @@ class OnBoard:
         theta = self.signed_angle_rad()
         feed = bool(self.flags & CTRL_FEED_PRESSURE)
         p_now = self.signed_pressure_pa() if feed else 0.0
+        k = (self.steps + 1) & 0xFFFFFFFF
+        slot = self.refs[k % REF_SLOTS]
+        if slot[0] == k:  # else the values in force stay (a CTRL_REF late or lost)
+            self.ref_next = slot[1]
+            if self.kind == KIND_TRACK:
+                ctrl.set_next(slot[2], slot[3])
+            self.ref_step = k
         if self.kind == KIND_SMC:
             delayed = ctrl.image.raw[130] != 0  # input_delay
             has = feed and (delayed or self.have_p_prev)
@@ -196,4 +217,5 @@ class OnBoard:
     def status(self) -> codec.CtrlStatus:
         assert self.ctrl is not None
         u_cmd, u, s, aux = self.ctrl.signals()
-        return codec.CtrlStatus(self.steps, self.theta, self.ref_next, u_cmd, u, s, aux, 0)
+        rs = self.ref_step if self.flags & CTRL_REF_STEP else None
+        return codec.CtrlStatus(self.steps, self.theta, self.ref_next, u_cmd, u, s, aux, 0, rs)

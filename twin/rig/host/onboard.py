@@ -75,6 +75,14 @@ class OnBoardRun:
         self.flags = codec.CTRL_OPPOSITE if opposite else 0
         if feed and inner.takes_applied_input:  # declared by every controller
             self.flags |= codec.CTRL_FEED_PRESSURE
+        # a board that holds CTRL_REFs by step (CAP_REF_STEP) gets each step's values ahead,
+        # so every step uses its own; an older board the next step's, in time or not
+        self.indexed = bool(info.capabilities & codec.CAP_REF_STEP)
+        if self.indexed:
+            self.flags |= codec.CTRL_REF_STEP
+        self.late_refs = 0  # board steps that ran on an older step's CTRL_REF (indexed only)
+        self._seen = self._sent = 0  # newest board step reported; newest step sent
+        self._last_ref: codec.CtrlRef | None = None
         self.missing_status = 0
         self.steps = 0
         self._u = 0.0
@@ -106,7 +114,11 @@ class OnBoardRun:
         start = codec.CtrlStart(self.kind, self.chamber, self.flags, 0, len(self.image), crc,
                                 u_start, float(theta_ref_rad))  # fmt: skip
         self.plant.driver.drain_statuses()
-        self.plant.start_on_board(start, track)
+        self._seen = self._sent = self.late_refs = 0
+        self._last_ref = None
+        self.plant.start_on_board(start, None if self.indexed else track)
+        if self.indexed:  # the first steps' values at once: the first step may come first
+            self._send_indexed(float(theta_ref_rad))
         log = self.plant.log
         if log is not None and self._fh is None:
             self._fh = (log.dir / "board_status.csv").open("w", newline="")
@@ -155,16 +167,44 @@ class OnBoardRun:
     def signals(self) -> dict[str, float]:
         return dict(self._sig)
 
+    def counts(self) -> dict[str, int | bool]:
+        """The release's board steps reported, those that ran on an older step's CTRL_REF
+        (``late_refs``, CAP_REF_STEP boards only), statuses missing, indexed or not."""
+        return {"steps": self._seen, "late_refs": self.late_refs,
+                "missing_status": self.missing_status, "ref_step": self.indexed}  # fmt: skip
+
     def send_reference(self, theta_ref_next_rad: float) -> None:
         """CTRL_REF now: the board's next reference [rad], and the watchdog fed; the tracking
         SMC's with the shadow's next feedforward [Pa] and target [rad] (its next step at
-        theta = 0: u_ff and the target use no measurement, e = 0 - target)."""
-        track = None
-        if self._first is not None:  # the board's first step: the values CTRL_START began
-            track, self._first = self._first, None
-        elif self._shadow is not None:
-            track = self._shadow_step(float(theta_ref_next_rad))
-        self.plant.send_on_board_reference(theta_ref_next_rad, track)
+        theta = 0: u_ff and the target use no measurement, e = 0 - target). A CAP_REF_STEP
+        board gets every step up to ``REF_SLOTS - 1`` beyond the newest it reported, each with
+        its step index (``theta_ref_next_rad`` for all of them), the last one again if none is
+        due."""
+        if not self.indexed:
+            track = None
+            if self._first is not None:  # the board's first step: the values CTRL_START began
+                track, self._first = self._first, None
+            elif self._shadow is not None:
+                track = self._shadow_step(float(theta_ref_next_rad))
+            self.plant.send_on_board_reference(theta_ref_next_rad, track)
+        else:
+            self._send_indexed(float(theta_ref_next_rad))
+
+    def _send_indexed(self, theta_ref_next_rad: float) -> None:
+        refs = []
+        while self._sent < self._seen + codec.REF_SLOTS - 1:  # within the board's ring
+            self._sent += 1
+            track = None
+            if self._first is not None:
+                track, self._first = self._first, None
+            elif self._shadow is not None:
+                track = self._shadow_step(float(theta_ref_next_rad))
+            refs.append(codec.CtrlRef(float(theta_ref_next_rad), *(track or (None, None)),
+                                      step=self._sent))  # fmt: skip
+        if not refs and self._last_ref is not None:
+            refs = [self._last_ref]  # nothing new due: the watchdog still wants a command
+        self._last_ref = refs[-1]
+        self.plant.send_on_board_refs(refs)
 
     def _shadow_step(self, theta_ref_next_rad: float) -> tuple[float, float]:
         """The shadow's next (u_ff [Pa], target [rad]): stepped at theta = 0, e = -target."""
@@ -175,17 +215,22 @@ class OnBoardRun:
 
     def _log_statuses(self) -> None:
         got = self.plant.driver.drain_statuses()
-        if self._csv is None or self._fh is None:
-            return
         c = self.chamber
         for seq, st, p in got:
+            self._seen = max(self._seen, int(st.steps))
+            if st.ref_step is not None and st.ref_step != st.steps:
+                self.late_refs += 1
             if p is None:
                 ps = NAN
             else:
                 ps = float(p[c]) - (float(p[(c + 3) % 6]) if self.opposite else 0.0)
+            if self._csv is None:
+                continue
             vals = (st.theta_rad, st.theta_ref_rad, st.u_cmd_pa, st.u_pa, st.s, st.aux, ps)
-            self._csv.writerow([seq, st.steps, *(f"{v:.9g}" for v in vals), st.step_us])
-        self._fh.flush()
+            rs = "" if st.ref_step is None else st.ref_step
+            self._csv.writerow([seq, st.steps, *(f"{v:.9g}" for v in vals), st.step_us, rs])
+        if self._fh is not None:
+            self._fh.flush()
 
     def stop(self) -> None:
         """The host takes the valves back (its next command ends the board's controller);
@@ -202,5 +247,7 @@ def _shadow_of(inner: Any) -> Any:
     return type(inner)(inner.model, inner.impedance, inner.params)
 
 
+# ref_step: the step of the CTRL_REF values the board used (= steps when in time; empty: a
+# board without CAP_REF_STEP)
 STATUS_COLUMNS = ["seq", "steps", "theta_rad", "theta_ref_rad", "u_cmd_pa", "u_pa", "s", "aux",
-                  "p_signed_pa", "step_us"]  # fmt: skip
+                  "p_signed_pa", "step_us", "ref_step"]  # fmt: skip

@@ -122,15 +122,15 @@ class RigPlant:
         self.stale_samples = 0
         self.missing_telemetry = 0
         self._closed = False
-        self._onboard_ref: float | None = None  # set: the board's controller runs (CTRL_REF)
-        self._onboard_track: tuple[float, float] | None = None  # KIND_TRACK: u_ff, target
+        self._onboard_msg: CtrlRef | None = None  # set: the board's controller runs (CTRL_REF)
+        self._board_run: OnBoardRun | None = None  # the last one made (its counts in summary)
 
     # ---- Plant interface ----------------------------------------------------------------------
     def reset(self, initial: InitialState) -> Measurement:
         """Arm, inflate toward ``initial.held_pressure_pa``, hold ``settle_s``; t = 0 here."""
         held = np.asarray(initial.held_pressure_pa, dtype=float)
         self._armed = False
-        self._onboard_ref = None
+        self._onboard_msg = None
         if self._rt is None:  # everything slow happens before ARM: GC, page locking
             tids = self.driver.reader_thread_ids()
             self._rt = enter_realtime(f"rig host {self.port}", tids, self.realtime)
@@ -168,7 +168,7 @@ class RigPlant:
     def write(self, command: Command) -> None:
         """Send ``command`` now; it is repeated every period until the next ``write``. A
         command ends the on-board controller, if it runs (the host takes the valves back)."""
-        self._onboard_ref = None
+        self._onboard_msg = None
         self._command = command
         self._send()
         self._wrote = True
@@ -189,14 +189,14 @@ class RigPlant:
     ) -> OnBoardRun:
         """``controller`` uploaded to this board (``twin.plant.OnBoardPlant``); a one-line
         ``RigError`` when the board cannot run it (protocol v1, no such port, too large)."""
-        return OnBoardRun(self, controller, chamber, opposite, feed)
+        self._board_run = OnBoardRun(self, controller, chamber, opposite, feed)
+        return self._board_run
 
     def start_on_board(self, start: CtrlStart, track: tuple[float, float] | None = None) -> None:
         """CTRL_START (ACKed) after the image was uploaded; from now on CTRL_REF each period
         (``track``: the tracking SMC's (u_ff [Pa], target [rad]), the 12-byte CTRL_REF)."""
         self.driver.request(start)
-        self._onboard_ref = float(start.theta_ref_rad)
-        self._onboard_track = track
+        self._onboard_msg = CtrlRef(float(start.theta_ref_rad), *(track or (None, None)))
         self._last_tx = time.perf_counter()
 
     def send_on_board_reference(
@@ -204,19 +204,29 @@ class RigPlant:
     ) -> None:
         """CTRL_REF now (the period's transmission, as ``write`` is when the host commands);
         ``track``: the tracking SMC's next (u_ff [Pa], target [rad])."""
-        if self._onboard_ref is None:
+        old = self._onboard_msg
+        if old is None:
             raise PlantError(f"rig at {self.port}: CTRL_REF before start_on_board()")
-        self._onboard_ref = float(theta_ref_rad)
-        if track is not None:
-            self._onboard_track = (float(track[0]), float(track[1]))
+        tr = (float(track[0]), float(track[1])) if track else (old.u_ff_pa, old.target_rad)
+        self._onboard_msg = CtrlRef(float(theta_ref_rad), *tr)
+        self._send()
+        self._wrote = True
+
+    def send_on_board_refs(self, refs: list[CtrlRef]) -> None:
+        """Indexed CTRL_REFs now, in order; ``advance`` repeats the last if nothing is sent."""
+        if self._onboard_msg is None:
+            raise PlantError(f"rig at {self.port}: CTRL_REF before start_on_board()")
+        for ref in refs[:-1]:
+            self.driver.send(ref)
+        self._onboard_msg = refs[-1]
         self._send()
         self._wrote = True
 
     def stop_on_board(self) -> None:
         """The host takes the valves back: the next period sends ``write``'s command, exhaust
         all unless one is written (the board's controller ends with that command)."""
-        if self._onboard_ref is not None:
-            self._onboard_ref = None
+        if self._onboard_msg is not None:
+            self._onboard_msg = None
             self._command = Command.exhaust_all()
 
     def read(self) -> Measurement:
@@ -284,6 +294,7 @@ class RigPlant:
             "log_queue_high_water": None if self.log is None else self.log.queue_high_water,
             "realtime": self._rt.as_dict() if self._rt else None,
             "end_sequence": self.end_sequence,
+            "on_board": self._board_run.counts() if self._board_run else None,
         }
 
     # ---- internals ----------------------------------------------------------------------------
@@ -318,8 +329,8 @@ class RigPlant:
                 self._worst_gap = (gap, now)
         self._last_tx = now
         try:
-            if self._onboard_ref is not None:
-                self.driver.send(CtrlRef(self._onboard_ref, *(self._onboard_track or (None, None))))
+            if self._onboard_msg is not None:
+                self.driver.send(self._onboard_msg)
             elif c.mode is CommandMode.PRESSURE and self.info.pressure_fitted == 0:
                 self.driver.set_valves(self._valves_without_sensors(c))
             elif c.mode is CommandMode.PRESSURE:

@@ -8,104 +8,42 @@ carry the wire integers unchanged, ``driver`` converts them to SI.
 from __future__ import annotations
 
 import binascii
-import enum
 import struct
 from dataclasses import dataclass, fields
 from typing import ClassVar
 
 from twin.rig.protocol.framing import frame
-
-PROTOCOL_VERSION = 3  # the newest this host speaks; it also talks to v1 and v2 boards
-PROTOCOL_VERSIONS = (1, 2, 3)
-CAP_SMC, CAP_PID = 0x01, 0x02  # CAPS v2 capability bits: controller on board
-CAP_SMC_OPTIONS = 0x04  # CAPS v2 (firmware 0.2): the 140-byte SMC image with the reference model
-CAP_TRACK = 0x08  # CAPS v2: the tracking SMC's feedback (KIND_TRACK, the 12-byte CTRL_REF)
-CTRL_OPPOSITE, CTRL_FEED_PRESSURE = 0x01, 0x02  # CTRL_START flags
-KIND_SMC, KIND_PID, KIND_TRACK = 1, 2, 3
-N_CHAMBERS = 6
-PRESSURE_ABSENT = -32768  # int16 marker: chamber has no pressure sensor
-AGE_NONE = 0xFFFF  # sample_age_ms when no sensor sample was ever received
+from twin.rig.protocol.wire import (  # noqa: F401  (re-exported: codec.MsgType, ...)
+    AGE_NONE,
+    CAP_PID,
+    CAP_REF_STEP,
+    CAP_SMC,
+    CAP_SMC_OPTIONS,
+    CAP_TRACK,
+    CTRL_FEED_PRESSURE,
+    CTRL_OPPOSITE,
+    CTRL_REF_STEP,
+    ERROR_TEXT,
+    FAULT_TEXT,
+    KIND_PID,
+    KIND_SMC,
+    KIND_TRACK,
+    N_CHAMBERS,
+    PRESSURE_ABSENT,
+    PROTOCOL_VERSION,
+    PROTOCOL_VERSIONS,
+    REF_SLOTS,
+    ErrorCode,
+    Fault,
+    MsgType,
+    RigState,
+    describe_faults,
+)
 
 
 def crc16(data: bytes) -> int:
     """CRC-16/CCITT-FALSE; crc16(b"123456789") == 0x29B1."""
     return binascii.crc_hqx(data, 0xFFFF)
-
-
-class MsgType(enum.IntEnum):
-    HELLO = 0x01
-    PING = 0x02
-    ARM = 0x03
-    DISARM = 0x04
-    SET_VALVES = 0x05
-    SET_PRESSURES = 0x06
-    EXHAUST_ALL = 0x07
-    CTRL_PARAMS = 0x08
-    CTRL_START = 0x09
-    CTRL_REF = 0x0A
-    CAPS = 0x81
-    PONG = 0x82
-    ACK = 0x83
-    TELEMETRY = 0x84
-    CTRL_STATUS = 0x85
-    ERROR = 0x8F
-
-
-class ErrorCode(enum.IntEnum):
-    UNKNOWN_TYPE = 1
-    BAD_LENGTH = 2
-    BAD_VALUE = 3
-    NOT_ARMED = 4
-    FAULT_LATCHED = 5
-    NO_PRESSURE_SENSOR = 6
-    SETPOINT_OUT_OF_RANGE = 7
-    SENSOR_LINK_DOWN = 8
-    LIMIT_ACTIVE = 9
-    CTRL_ACTIVE = 10
-    CTRL_PARAMS_INVALID = 11
-    CTRL_NOT_RUNNING = 12
-
-
-ERROR_TEXT = {
-    ErrorCode.UNKNOWN_TYPE: "unknown message type",
-    ErrorCode.BAD_LENGTH: "wrong body length",
-    ErrorCode.BAD_VALUE: "valve state outside 1..3",
-    ErrorCode.NOT_ARMED: "not armed",
-    ErrorCode.FAULT_LATCHED: "fault latched; re-arm first",
-    ErrorCode.NO_PRESSURE_SENSOR: "pressure setpoint for a chamber without a pressure sensor",
-    ErrorCode.SETPOINT_OUT_OF_RANGE: "pressure setpoint outside 0..max_pressure",
-    ErrorCode.SENSOR_LINK_DOWN: "orientation sensor link down; arming refused",
-    ErrorCode.LIMIT_ACTIVE: "angle or pressure above its limit; arming refused",
-    ErrorCode.CTRL_ACTIVE: "parameter upload while the on-board controller runs",
-    ErrorCode.CTRL_PARAMS_INVALID: "controller parameter image refused (length, CRC or value)",
-    ErrorCode.CTRL_NOT_RUNNING: "reference sent while the on-board controller does not run",
-}
-
-
-class Fault(enum.IntFlag):
-    WATCHDOG = 0x01
-    PRESSURE_LIMIT = 0x02
-    ANGLE_LIMIT = 0x04
-    SENSOR_LINK = 0x08
-
-
-FAULT_TEXT = {
-    Fault.WATCHDOG: "watchdog (no valid host command in time)",
-    Fault.PRESSURE_LIMIT: "pressure limit exceeded",
-    Fault.ANGLE_LIMIT: "angle limit exceeded",
-    Fault.SENSOR_LINK: "orientation sensor link lost",
-}
-
-
-def describe_faults(bits: int) -> str:
-    names = [txt for f, txt in FAULT_TEXT.items() if bits & f]
-    return ", ".join(names) if names else "none"
-
-
-class RigState(enum.IntEnum):
-    DISARMED = 0
-    ARMED = 1
-    FAULT = 2
 
 
 class CodecError(ValueError):
@@ -217,7 +155,7 @@ class Caps(Message):
     angle_limit_cdeg: int = 7000  # the paper's bends reach ~40 deg, inflation overshoots to ~55
     max_pressure_dapa: int = 6000
     pressure_band_dapa: int = 200  # the firmware's default (firmware/README.md, regulator)
-    capabilities: int = 0  # v2: CAP_SMC | CAP_PID | CAP_SMC_OPTIONS | CAP_TRACK
+    capabilities: int = 0  # v2: CAP_SMC | CAP_PID | CAP_SMC_OPTIONS | CAP_TRACK | CAP_REF_STEP
     ctrl_image_max: int = 0  # v2: bytes of parameter image the board holds
     ctrl_max_order: int = 0  # v2: largest ARX order n, m
     ctrl_max_delay: int = 0  # v2: largest input delay [periods]
@@ -241,9 +179,9 @@ class Caps(Message):
 def caps_v2(**kw: int) -> Caps:
     """CAPS of a v2 board with the controller on board (``protocol_version=3``: a v3 board,
     as firmware rig_core.h sends it; ``caps_v3``)."""
-    base = {"protocol_version": 2, "fw_minor": 2, "capabilities": CAP_SMC | CAP_PID
-            | CAP_SMC_OPTIONS | CAP_TRACK, "ctrl_image_max": 140, "ctrl_max_order": 8,
-            "ctrl_max_delay": 5}  # fmt: skip
+    caps = CAP_SMC | CAP_PID | CAP_SMC_OPTIONS | CAP_TRACK | CAP_REF_STEP
+    base = {"protocol_version": 2, "fw_minor": 2, "capabilities": caps, "ctrl_image_max": 140,
+            "ctrl_max_order": 8, "ctrl_max_delay": 5}  # fmt: skip
     return Caps(**{**base, **kw})
 
 
@@ -369,32 +307,39 @@ class CtrlStart(Message):
 
 @dataclass(frozen=True)
 class CtrlRef(Message):
-    """theta_ref(k+1) (4 bytes: SMC, PID); the tracking SMC (KIND_TRACK) adds its
-    feedforward u_ff(k+1) [Pa] and target(k+1) [rad] (12 bytes), computed by the host."""
+    """The reference of a board step (4 bytes: SMC, PID); the tracking SMC (KIND_TRACK) adds
+    its feedforward [Pa] and target [rad] (12 bytes), computed by the host. ``step`` (a session
+    started with CTRL_REF_STEP): the board step that uses them (1 = the first), sent first as a
+    u32 (8 / 16 bytes); without it the values are for the board's next step."""
 
     TYPE = MsgType.CTRL_REF
     FMT = "<f"
     theta_ref_rad: float = 0.0  # theta_ref(k+1) [rad]
-    u_ff_pa: float | None = None  # KIND_TRACK: feedforward of the next step [Pa]
-    target_rad: float | None = None  # KIND_TRACK: target of the next step [rad]
+    u_ff_pa: float | None = None  # KIND_TRACK: feedforward of the step [Pa]
+    target_rad: float | None = None  # KIND_TRACK: target of the step [rad]
+    step: int | None = None  # CTRL_REF_STEP: the board step these are for
 
     def body(self) -> bytes:
+        head = b"" if self.step is None else struct.pack("<I", self.step)
         if self.u_ff_pa is None or self.target_rad is None:
-            return struct.pack("<f", self.theta_ref_rad)
-        return struct.pack("<3f", self.theta_ref_rad, self.u_ff_pa, self.target_rad)
+            return head + struct.pack("<f", self.theta_ref_rad)
+        return head + struct.pack("<3f", self.theta_ref_rad, self.u_ff_pa, self.target_rad)
 
     @classmethod
     def from_body(cls, body: bytes) -> Message:
-        if len(body) == 4:
-            return cls(*struct.unpack("<f", body))
-        if len(body) == 12:
-            return cls(*struct.unpack("<3f", body))
-        raise CodecError(f"CTRL_REF body length = {len(body)}; allowed: 4 or 12")
+        n = len(body)
+        if n in (4, 12):
+            return cls(*struct.unpack(f"<{n // 4}f", body))
+        if n in (8, 16):
+            v = struct.unpack(f"<{n // 4 - 1}f", body[4:])
+            return cls(*v, step=struct.unpack_from("<I", body)[0])  # type: ignore[misc]
+        raise CodecError(f"CTRL_REF body length = {n}; allowed: 4, 8, 12 or 16")
 
 
 @dataclass(frozen=True)
 class CtrlStatus(Message):
-    """The on-board controller's step, sent after each TELEMETRY while it runs (SI floats)."""
+    """The on-board controller's step, sent after each TELEMETRY while it runs (SI floats);
+    with CTRL_REF_STEP 34 bytes: ``ref_step``, the step of the CTRL_REF values it used."""
 
     TYPE = MsgType.CTRL_STATUS
     FMT = "<I6fH"
@@ -406,6 +351,20 @@ class CtrlStatus(Message):
     s: float = 0.0  # SMC: s(k-1) [rad-based]; PID: sigma [rad/s]
     aux: float = 0.0  # SMC: d_hat [rad]; PID: integral [rad s]
     step_us: int = 0  # duration of the step on the board [us]
+    ref_step: int | None = None  # CTRL_REF_STEP: step of the CTRL_REF used (0: CTRL_START's)
+
+    def body(self) -> bytes:
+        v = struct.pack(self.FMT, *self._fields()[:8])
+        return v if self.ref_step is None else v + struct.pack("<I", self.ref_step)
+
+    @classmethod
+    def from_body(cls, body: bytes) -> Message:
+        n = struct.calcsize(cls.FMT)
+        if len(body) == n:
+            return cls(*struct.unpack(cls.FMT, body))
+        if len(body) == n + 4:
+            return cls(*struct.unpack(cls.FMT + "I", body))
+        raise CodecError(f"CTRL_STATUS body length = {len(body)}; allowed: {n} or {n + 4}")
 
 
 MESSAGES: dict[int, type[Message]] = {
