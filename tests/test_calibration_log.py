@@ -11,6 +11,8 @@ import pytest
 from twin.calibration import CalibrationError, from_record, load_log
 from twin.calibration.replay import replay_inputs
 from twin.calibration.synthetic import cycle_record
+from twin.ident.data import IdentificationError
+from twin.ident.logs import load_log as ident_load_log
 from twin.physics.config import TwinConfig
 
 SHORT = {"inflate_s": 0.1, "hold_s": 0.1, "exhaust_s": 0.2}  # 20 periods per cycle
@@ -83,6 +85,10 @@ def test_sample_times_are_kept_and_bad_times_name_the_line(good_csv, tmp_path):
     lines[7] = ",".join(cells)
     log = load_log(_write(tmp_path, lines))
     assert log.t[5] == pytest.approx(0.105, abs=1e-9)
+    # one jitter rule with identification: 5 ms off a 20 ms grid is more than its 1 % of Ts
+    assert log.jittered and log.max_jitter_s == pytest.approx(0.005, abs=1e-9)
+    with pytest.raises(IdentificationError, match=r"non-uniform sampling.*--resample"):
+        ident_load_log(_write(tmp_path, lines))
     assert replay_inputs(log, "pressures").times[5] == pytest.approx(0.105, abs=1e-9)
     # a board's clock without the board's apply times: the valve timing is unknown
     with pytest.raises(CalibrationError, match=r"bad\.csv: its clock is a board's .* 5 ms"):

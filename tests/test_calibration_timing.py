@@ -151,3 +151,19 @@ def test_the_boards_sample_age_places_each_angle(tmp_path):
     rec.sample_age_s = np.where(odd, 0.016, 0.004)
     log = load_log(rec.write_csv(tmp_path / "age.csv"))
     np.testing.assert_allclose(log.angle_t - log.t, np.where(odd, -0.012, 0.0), atol=1e-12)
+
+
+def test_the_latency_is_split_at_the_boards_sample_age(tmp_path):
+    """A rig's board knows how long it held the sample (its age); the sensor's own delay and
+    the link's came before it. A robot whose sensor lags 15 ms, read by a board that held each
+    sample 8 ms, shows 23 ms in all: the fit finds the 23 ms, the report splits off the 8."""
+    lagging = TRUE.with_overrides({"sensor.latency_s": 0.023})
+    rec = cycle_record(lagging, 2)
+    rec.sample_age_s = np.full(len(rec), 0.008)  # what the board reported, not the twin's 23 ms
+    log = load_log(rec.write_csv(tmp_path / "held.csv"))
+    assert log.age_median_s == pytest.approx(0.008, abs=1e-12)
+    res = calibrate(log, TRUE, "sensor.latency_s", n_starts=1)
+    parts = res.to_json()["latency"]
+    assert parts["latency_s"] == pytest.approx(0.023, abs=5e-4)
+    assert parts["before_age_s"] == pytest.approx(0.015, abs=5e-4)
+    assert parts["sample_age_median_s"] == pytest.approx(0.008, abs=1e-12)

@@ -182,6 +182,7 @@ def calibrate(
         mode=mode,
         log_name=log.name,
         latency_written_s=lat_written if LATENCY_KEY in fr.values else None,
+        sample_age_median_s=log.age_median_s,
         starts=fr.starts,
         per_log=per_log,
         structure_check=check,

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from twin.ident.data import IdentificationError
-from twin.ident.logs import read_csv_columns
+from twin.ident.logs import DEFAULT_JITTER_TOL, read_csv_columns
 from twin.plant import CHAMBER_SPACING_RAD, N_CHAMBERS
 
 VALVE_COLUMNS = tuple(f"valve{i}" for i in range(N_CHAMBERS))
@@ -37,7 +37,7 @@ SINCE_COLUMN = "valves_since_s"
 CHANGES_COLUMN = "valve_changes"
 AGE_COLUMN = "sample_age_s"
 # the header's control period and the median time step must agree to this fraction
-JITTER_TOL = 0.01
+JITTER_TOL = DEFAULT_JITTER_TOL  # one rule with identify: |diff(t) - Ts| <= 1 % of Ts is uniform
 MAX_GAP_S = 1.0  # longest time without a fresh sample [s]
 MIN_CYCLES = 2  # at least one to fit on and one to validate on
 MIN_SAMPLES = 20
@@ -66,6 +66,11 @@ class CalibrationLog:
     valve_changes: np.ndarray | None = None  # (N,) the board's count of valve changes (mod 256)
     angle_t: np.ndarray | None = None  # (N,) when each angle was measured, up to a constant [s]
     perp_rad: np.ndarray | None = None  # (N,) off-plane bend: perpendicular to the chamber's plane
+    # median over fresh rows of the recorded sample age [s] (None: the log has none). The fitted
+    # sensor latency includes it; latency - age_median_s is what came before the age began (on a
+    # rig: the sensor's own delay and the Bluetooth transit, before the board had the sample)
+    age_median_s: float | None = None
+    max_jitter_s: float = 0.0  # max |diff(t) - Ts| between fresh rows, per period [s]
 
     def __post_init__(self) -> None:
         if self.valid is None:
@@ -77,6 +82,13 @@ class CalibrationLog:
     def clock_is_exact(self) -> bool:
         """Sample k at exactly k * dt: a twin's log (a board's clock jitters by microseconds)."""
         return bool(np.allclose(self.t, np.arange(self.t.size) * self.dt, rtol=0, atol=1e-9))
+
+    @property
+    def jittered(self) -> bool:
+        """Sampling off the uniform grid by more than identification accepts without
+        ``--resample`` (``twin.ident.logs.DEFAULT_JITTER_TOL`` of Ts); the replay runs on the
+        log's own clock, so calibration takes it as it is."""
+        return self.max_jitter_s > JITTER_TOL * self.dt
 
     @property
     def n_stale(self) -> int:
@@ -243,10 +255,12 @@ def from_columns(
         changes = cols.get(CHANGES_COLUMN)
     angle_t = t - t[0]
     age = cols.get(AGE_COLUMN)
+    age_median = None
     if age is not None and np.all(np.isfinite(age[rows])):
         # each fresh row's angle was measured age before the row's time: its varying part is
-        # placed on the clock, its mean stays in the fitted sensor latency
-        angle_t = angle_t - (age - float(np.median(age[rows])))
+        # placed on the clock, its median stays in the fitted sensor latency (and is reported)
+        age_median = float(np.median(age[rows]))
+        angle_t = angle_t - (age - age_median)
     valves = None
     if has_valves:
         valves = np.column_stack([cols[c] for c in VALVE_COLUMNS])
@@ -280,7 +294,7 @@ def from_columns(
     return CalibrationLog(
         name, ts, int(chamber), t - t[0], angle, valves, pressure, starts,
         line0 if line0 is not None else 2, valid, dict(meta or {}), since, changes, angle_t,
-        perp,
+        perp, age_median, float(np.max(np.abs(dts - ts))),
     )  # fmt: skip
 
 

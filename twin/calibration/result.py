@@ -49,6 +49,7 @@ class CalibrationResult:
     mode: str
     log_name: str
     latency_written_s: float | None = None
+    sample_age_median_s: float | None = None  # the log's median recorded sample age [s]
     starts: list[dict] = field(default_factory=list)
     config_path: Path | None = None
     per_log: list[dict] = field(default_factory=list)  # each log's traces (engine._traces)
@@ -80,9 +81,24 @@ class CalibrationResult:
                 out[key]["interval_95"] = list(ident.interval_95[i])
         return out
 
+    def latency_parts(self) -> dict[str, float] | None:
+        """The fitted sensor latency split at the recorded sample age [s]: ``before_age_s`` (on a
+        rig: the sensor's own delay and the Bluetooth transit, before the board had the sample;
+        on a twin's log 0, its age being the whole delay) and ``sample_age_median_s`` (on a rig:
+        how long the board held the sample before its telemetry, set by the sensor's phase
+        against the board's period, so it differs from run to run). None when the latency was
+        not fitted or the log records no sample age."""
+        lat = self.values.get("sensor.latency_s")
+        if lat is None or self.sample_age_median_s is None:
+            return None
+        age = self.sample_age_median_s
+        return {"latency_s": lat, "before_age_s": lat - age, "sample_age_median_s": age}
+
     def to_json(self) -> dict[str, Any]:
+        parts = self.latency_parts()
         return {
             "parameters": self.parameters(),
+            **({"latency": parts} if parts is not None else {}),
             "fit_free_run_val_pct": self.fit_free_run_val_pct,
             "fit_nominal_val_pct": self.fit_nominal_val_pct,
             "config": None if self.config_path is None else str(self.config_path),

@@ -158,6 +158,11 @@ def _calibrate(args: argparse.Namespace) -> int:
         log = logs[0]
         mode = args.replay or ("valves" if log.valves is not None else "pressures")
         quiet = bool(args.json)
+        for x in logs:
+            if x.jittered and not quiet:  # the rule identify applies; here a note, not a refusal
+                say(args, f"{x.meta.get('file', x.name)}: sampling off the {x.dt:g} s grid by up"
+                    f" to {x.max_jitter_s * 1e3:.2f} ms (identify needs --resample for it);"
+                    " replayed at its logged times")  # fmt: skip
         result = calibrate(
             logs if len(logs) > 1 else log, base, args.params, mode=mode,
             timing=args.command_timing, n_starts=0 if args.starts == "auto" else args.starts,
@@ -200,6 +205,12 @@ def _calibrate(args: argparse.Namespace) -> int:
         say(args, f"  structure {row['candidate']}: "
             + (f"held-out fit {fit:.1f} %, {row['twin_runs']} twin runs" if fit is not None
                else row.get("error", "")))  # fmt: skip
+    parts = result.latency_parts()
+    if parts is not None and not logs[0].clock_is_exact:  # a board's clock: a rig's log
+        say(args, f"sensor.latency_s {parts['latency_s']:.4f} s = {parts['before_age_s']:.4f} s"
+            " before the sample reached the board (the sensor's delay and its link) +"
+            f" {parts['sample_age_median_s']:.4f} s median sample age on the board (the"
+            " sensor's phase against the board's period: it differs from run to run)")  # fmt: skip
     lat = result.latency_written_s
     if lat is not None and not math.isclose(lat, result.values["sensor.latency_s"]):
         say(args, f"sensor.latency_s written as {lat:g} s (whole physics steps) in config.toml")

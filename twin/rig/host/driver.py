@@ -73,6 +73,12 @@ class RigSample:
     valve_changes: float = math.nan  # v3: the board's count of valve changes (mod 256)
 
 
+def age_s(sample_age_ms: int) -> float:
+    """The sample age [s] from the board's whole milliseconds: the board floors its count
+    (``rig_core.cpp``), so the true age lies in [ms, ms + 1) and its centre is unbiased."""
+    return (sample_age_ms + 0.5) * 1e-3
+
+
 def sample_from_telemetry(
     t: codec.Telemetry, seq: int, received_s: float, board_s: float
 ) -> RigSample:
@@ -85,7 +91,7 @@ def sample_from_telemetry(
         faults=t.faults,
         angle_rad=t.angle_cdeg * CDEG2RAD,
         direction_rad=t.direction_cdeg * CDEG2RAD,
-        sample_age_s=math.nan if t.sample_age_ms == codec.AGE_NONE else t.sample_age_ms * 1e-3,
+        sample_age_s=math.nan if t.sample_age_ms == codec.AGE_NONE else age_s(t.sample_age_ms),
         sample_count=t.sample_count,
         valves=tuple(t.valves),
         pressure_pa=p,
