@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import subprocess
 import sys
 import tomllib
@@ -44,9 +45,33 @@ def test_simulate_json_and_run_folder(tmp_path):
     ]
     assert "p0_kpa" in header and "valve5" in header
     assert len(rows) == 5 + 100 + 1
+    ref = [float(r[header.index("reference_deg")]) for r in rows]
+    assert all(math.isnan(x) for x in ref)  # open loop: no controller, no setpoint
+    assert "impedance_reference_deg" not in header
     metrics = json.loads((folder / "metrics.json").read_text())
     assert metrics["metrics"]["swing_deg"] == pytest.approx(info["metrics"]["swing_deg"], rel=1e-12)
     assert load_config(folder / "config.toml") == preset("paper")
+
+
+def test_a_closed_loops_csv_holds_its_setpoint_and_the_eq7_target(tmp_path):
+    """reference_deg: the setpoint from the release on (NaN before: nothing regulates);
+    impedance_reference_deg: the eq. 7 target, which must obey the discrete impedance recurrence
+    c1 e(k-1) + c2 e(k) + c3 e(k+1) = 0 (Khan and Li eq. 7) from the release on."""
+    m, b, k_bar, T = 1.0, 35.0, 500.0, 0.02
+    proc = _twin("simulate", "--controller", "smc", "--m", str(m), "--b", str(b), "--k",
+                 str(k_bar), "--json", "--no-rrd", "--out", "r", cwd=tmp_path)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    with (tmp_path / "r" / "timeseries.csv").open() as fh:
+        k0 = int(fh.readline().rsplit("release sample", 1)[1])
+        header = next(csv.reader(fh))
+        rows = [[float(x) for x in r] for r in csv.reader(fh)]
+    ref = [r[header.index("reference_deg")] for r in rows]
+    assert all(math.isnan(x) for x in ref[:k0]) and all(x == 0.0 for x in ref[k0:])
+    e = [r[header.index("impedance_reference_deg")] for r in rows]
+    assert e[k0] == pytest.approx(rows[k0][header.index("signed_angle_deg")], abs=1e-6)
+    c1, c2, c3 = m / T**2, -2 * m / T**2 - b / T, m / T**2 + b / T + k_bar
+    for k in range(k0 + 1, len(e) - 1):
+        assert c1 * e[k - 1] + c2 * e[k] + c3 * e[k + 1] == pytest.approx(0.0, abs=1e-5 * c3)
 
 
 def test_simulate_table_mentions_every_metric(tmp_path):

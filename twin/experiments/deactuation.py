@@ -20,6 +20,8 @@ from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from controllers.base import Controller
 from twin.experiments.design import ControllerDesign
 from twin.experiments.episode import DeactuationSpec, impedance_reference, run_deactuation
@@ -114,13 +116,19 @@ def run_one(
 def decorate(
     run: RunRecord, cfg: TwinConfig, kind: str, params: dict[str, Any], *, bodies: bool
 ) -> None:
-    """The eq. 7 free response an impedance controller should follow (SMC: m, b, k_bar of
-    ``params``) and, for a plant that reports its bodies, their names and the geometry."""
+    """The setpoint each sample's controller regulates to (``reference_rad``: 0 from the
+    release on, NaN where no controller acts), the eq. 7 free response an impedance controller
+    should follow (SMC: m, b, k_bar of ``params``) and, for a plant that reports its bodies,
+    their names and the geometry."""
     if bodies:
         from twin.physics.body import body_names, geometry_meta
 
         run.meta["geometry"] = geometry_meta(cfg)
         run.body_names = body_names(cfg)
+    ref = np.full(len(run), np.nan)  # before the release and in open loop no controller acts
+    if kind != "open":
+        ref[run.release_index :] = 0.0  # every closed loop here regulates the body to upright
+    run.reference_rad = ref
     if kind == "smc":
         p = params
         run.impedance_reference_rad = impedance_reference(run, p["m"], p["b"], p["k_bar"])

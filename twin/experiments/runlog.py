@@ -34,6 +34,7 @@ SCALAR_COLUMNS: list[tuple[str, str, float]] = [
 PRESSURE_COLUMNS = [f"p{i}_kpa" for i in range(N_CHAMBERS)]
 VALVE_COLUMNS = [f"valve{i}" for i in range(N_CHAMBERS)]  # 1 inflate, 2 hold, 3 exhaust
 TIMING_COLUMNS = ("valves_since_s", "valve_changes")  # RunRecord attributes = column names
+IMPEDANCE_COLUMN = "impedance_reference_deg"  # written when the run has an eq. 7 target
 
 
 @dataclass
@@ -51,7 +52,7 @@ class RunRecord:
     angle_rad: np.ndarray  # (T,)
     direction_rad: np.ndarray  # (T,)
     signed_angle_rad: np.ndarray  # (T,)
-    reference_rad: np.ndarray  # (T,)
+    reference_rad: np.ndarray  # (T,) the setpoint the controller regulates to; NaN: none acts
     command_pa: np.ndarray  # (T,) the controller's signed pressure command [Pa] (0 open loop)
     pressure_pa: np.ndarray  # (T, 6) applied chamber gauge pressures [Pa]
     valve_state: np.ndarray  # (T, 6) ValveState ints
@@ -78,6 +79,8 @@ class RunRecord:
         extra = sorted(self.controller_signals)
         timing = [(c, getattr(self, c)) for c in TIMING_COLUMNS if getattr(self, c) is not None]
         header = [c[0] for c in SCALAR_COLUMNS] + PRESSURE_COLUMNS + VALVE_COLUMNS
+        if self.impedance_reference_rad is not None:  # the eq. 7 target, in its own column
+            timing.append((IMPEDANCE_COLUMN, self.impedance_reference_rad * RAD2DEG))
         header += [c for c, _ in timing] + extra
         with path.open("w", newline="") as fh:
             fh.write(f"# softtwin run; control period {self.dt} s; chamber {self.chamber};")
