@@ -42,6 +42,7 @@ if TYPE_CHECKING:
     from twin.rig.host.plant import RigPlant
 
 NAN = math.nan
+PACE_TIMEOUT = 3.0  # periods the host waits for the board's next frame before going on
 
 
 class OnBoardRun:
@@ -82,6 +83,7 @@ class OnBoardRun:
             self.flags |= codec.CTRL_REF_STEP
         self.late_refs = 0  # board steps that ran on an older step's CTRL_REF (indexed only)
         self._seen = self._sent = 0  # newest board step reported; newest step sent
+        self._frame_seq: int | None = None  # the telemetry frame of the sample last commanded
         self._last_ref: codec.CtrlRef | None = None
         self.missing_status = 0
         self.steps = 0
@@ -132,6 +134,7 @@ class OnBoardRun:
         """The board's command [Pa] at sample ``m`` (its step after ``m``'s telemetry frame)."""
         self._log_statuses()
         seq = m.extras.get("seq") if m.extras else None
+        self._frame_seq = seq
         status = self._status_after(seq)
         if status is None:
             if self.steps:
@@ -150,7 +153,24 @@ class OnBoardRun:
         }
         return self._u
 
-    def _status_after(self, seq: int | None, wait_s: float = 0.004) -> codec.CtrlStatus | None:
+    def wait_step(self) -> None:
+        """The plant's ``advance`` while the board runs: until the board's next TELEMETRY (of
+        its next step), at most ``PACE_TIMEOUT`` periods. The board's clock paces the host, so a
+        board (an emulator) slower or faster than the host's clock loses no step; the host's
+        deadline grid resumes a period after that frame."""
+        drv, clock = self.plant.driver, self.plant.clock
+        deadline = time.perf_counter() + PACE_TIMEOUT * self.dt
+        while True:
+            n = drv.telemetry_count
+            s = drv.latest()
+            if s is not None and s.seq != self._frame_seq:
+                clock.anchor(s.received_s + self.dt)
+                return
+            left = deadline - time.perf_counter()
+            if left <= 0.0 or drv.wait_telemetry(n, left) is None:
+                return  # none came: the sample is stale, the reference is sent again
+
+    def _status_after(self, seq: int | None, wait_s: float = 0.015) -> codec.CtrlStatus | None:
         """The CTRL_STATUS the board sent right after telemetry frame ``seq`` (seq + 1)."""
         if seq is None:
             return None

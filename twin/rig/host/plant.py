@@ -2,7 +2,8 @@
 
 ``advance()`` waits for the next absolute deadline of a ``DeadlineClock`` (``twin.rig.host.clock``:
 no drift; a late period acts at once and skips only the whole periods it missed), phase-locked
-loosely to the board's telemetry (``tick_phase`` of a period after a frame, default half).
+loosely to the board's telemetry (``tick_phase`` of a period after a frame, default half); while
+the board runs the controller, for the board's next frame instead (``OnBoardRun.wait_step``).
 Every period the current command is sent again, which feeds the board's watchdog.
 """
 
@@ -87,15 +88,11 @@ class RigPlant:
                         ("arm_tries", arm_tries), ("end_tries", end_tries)):  # fmt: skip
             if v < 1:
                 raise ValueError(f"{name} = {v}; allowed: >= 1")
-        self.port = port
-        self.control_period_s = control_period_s
+        self.port, self.control_period_s = port, control_period_s
         self.max_missing = max_missing
-        self.max_lost_frames = max_lost_frames
-        self.max_bad_frames = max_bad_frames
-        self.error_window_s = error_window_s
-        self.inflate_time_s = inflate_time_s
-        self.arm_tries = arm_tries
-        self.end_tries = end_tries
+        self.max_lost_frames, self.max_bad_frames = max_lost_frames, max_bad_frames
+        self.error_window_s, self.inflate_time_s = error_window_s, inflate_time_s
+        self.arm_tries, self.end_tries = arm_tries, end_tries
         self.realtime = realtime
         self.log = log
         self.driver = driver or connect(port, baudrate, handshake_timeout_s)
@@ -178,7 +175,10 @@ class RigPlant:
         if not self._wrote:
             self._send()
         self._wrote = False
-        self.clock.wait()
+        if self._onboard_msg is not None and self._board_run is not None:
+            self._board_run.wait_step()  # the board's controller runs: its frames pace the host
+        else:
+            self.clock.wait()
         self._take_sample()
         if self.log is not None:
             self.log.append(self._meas)  # type: ignore[arg-type]
