@@ -24,7 +24,13 @@ Control law, u(k) = u_ff(k) + u_sw(k) [Pa]:
 
   with the held state before the release (y = theta0, u = the hold pressure u0). With an exact
   model, u_ff alone puts the robot on r; it uses no measurement, so it adds no loop gain: the
-  loop's stability rests on the feedback below alone. When a zero of B(z) has modulus >= 0.9
+  loop's stability rests on the feedback below alone. The hold correction: the robot's own
+  hold before the release (theta0 under u0) against the design twin's (``hold_gain_rad_per_pa``
+  = theta0 / u0 there) gives kappa = (theta0 / u0) / hold_gain, how many times as compliant
+  this robot is, projected on [``hold_ratio_min``, ``hold_ratio_max``]; u_ff(k) gets the
+  stiffness the model misses, + (1/kappa - 1) r(k+1) / hold_gain, and the model's input
+  history starts at u0 less that (so the model rests at theta0). Fixed at the reset, from a
+  measurement at rest: it adds no loop gain either. When a zero of B(z) has modulus >= 0.9
   the whole sequence u_ff(0..N-1) (N = 2 s) is planned at the first step instead: the lifted
   least squares min |y_free + G u - r|^2 + rho |u|^2 on the model (G its impulse responses),
   bounded for any zero, then clipped; after the plan the command that holds the reference.
@@ -84,6 +90,8 @@ NOISE_SIGMAS = 3.5
 # horizon (lifted least squares) instead of inverted step by step
 PREVIEW_ZERO_ABS = 0.9
 PREVIEW_HORIZON_S = 2.0
+# below this hold command the hold gain theta0 / u0 says nothing (no correction) [Pa]
+HOLD_MIN_PA = 1000.0
 
 
 @dataclass(frozen=True)
@@ -105,6 +113,11 @@ class TrackingParams:
     derivative_span: int = 2  # e' from (e(k) - e(k-n)) / (n T): n = 2 halves the noise [-]
     theta_limit_rad: float = DEFAULT_THETA_LIMIT_RAD  # plausible |theta| [rad]
     require_minimum_phase: bool = False  # refuse B(z) zeros with |z| >= 1 [-] (else: preview)
+    # theta0 / u0 at the hold of the twin the model was identified on (0: no hold correction):
+    # the robot's own hold tells its static gain, so u_ff gets the stiffness the model misses
+    hold_gain_rad_per_pa: float = 0.0  # [rad/Pa]
+    hold_ratio_min: float = 0.5  # projection of kappa = (theta0 / u0) / hold_gain [-]
+    hold_ratio_max: float = 2.0  # [-]
 
     def __post_init__(self) -> None:
         if self.variant != "tracking":
@@ -121,6 +134,9 @@ class TrackingParams:
         check_range("sensor_noise_std_rad", self.sensor_noise_std_rad, 0.0, 0.5, "rad")
         check_range("command_deadband_pa", self.command_deadband_pa, 0.0, math.inf, "Pa")
         check_range("theta_limit_rad", self.theta_limit_rad, 0.0, math.pi, "rad", lo_open=True)
+        check_range("hold_gain_rad_per_pa", self.hold_gain_rad_per_pa, 0.0, 1.0, "rad/Pa")
+        check_range("hold_ratio_min", self.hold_ratio_min, 0.0, 1.0, "-", lo_open=True)
+        check_range("hold_ratio_max", self.hold_ratio_max, 1.0, 100.0, "-")
         if self.derivative_span not in (1, 2, 3):
             raise ParameterError(f"derivative_span = {self.derivative_span!r}; allowed: 1, 2, 3")
 
@@ -214,8 +230,11 @@ class TrackingSmc:
             else check_angle("theta_ref_rad", theta_ref_rad, self._lim)
         )
         y0 = th - self._yoff
+        self.hold_ratio, self._dk = self._hold_correction(th, u0)
         self._yh = [y0] * len(self._A)  # model-unit target history r(k), r(k-1), ...
-        self._uh = [u0 - self._uoff] * max(len(self._B) - 1, 0)  # u_ff(k-1), ...
+        # the model's input history: the hold less the stiffness it misses (at rest there)
+        u_model0 = u0 - self._uoff - self._dk * th
+        self._uh = [u_model0] * max(len(self._B) - 1, 0)  # u_ff(k-1), ...
         self._r_list = [th]  # r(0), r(1), ... [rad] (for the latency-delayed target)
         self._dev = self._dev_prev = None  # r(k) - ref, r(k-1) - ref
         self._eh: list[float] = []  # e(k-1), e(k-2), ... (at most derivative_span)
@@ -224,6 +243,18 @@ class TrackingSmc:
         self._u_rest = 0.0
         self._ready = True
         self._sig = (0.0, 0.0, th, 0.0, 0.0, u0, u0)
+
+    def _hold_correction(self, theta0: float, u0: float) -> tuple[float, float]:
+        """(kappa [-], the stiffness u_ff adds per rad of target [Pa/rad]) from the hold:
+        kappa = (theta0 / u0) / hold_gain, projected on [hold_ratio_min, hold_ratio_max]; a
+        robot kappa times as compliant as the design's needs 1/kappa of its static command, so
+        u_ff(k) += (1/kappa - 1) r(k+1) / hold_gain. (1, 0) without a hold gain or a hold."""
+        p = self.params
+        g = float(p.hold_gain_rad_per_pa)
+        if g <= 0.0 or abs(u0) < HOLD_MIN_PA or theta0 * u0 <= 0.0:
+            return 1.0, 0.0
+        kappa = min(max(theta0 / u0 / g, p.hold_ratio_min), p.hold_ratio_max)
+        return kappa, (1.0 / kappa - 1.0) / g
 
     def _preview_plan(self) -> list[float]:
         """u_ff(0..N-1) [model units] minimising sum_k (y(k) - r(k))^2 + rho |u|^2 over the
@@ -295,6 +326,10 @@ class TrackingSmc:
                 acc -= B[j] * uh[j - 1]
             u_ff = acc / B[0]
         u_ff = self._lo if u_ff < self._lo else self._hi if u_ff > self._hi else u_ff
+        u_model = u_ff  # the model's own input history stays the model's
+        if self._dk:
+            u_ff += self._dk * r_next
+            u_ff = self._lo if u_ff < self._lo else self._hi if u_ff > self._hi else u_ff
         # switching control on the error against the target of the sample's own time
         k = self._k
         e = theta_rad - self._target_at(k - self._lat)
@@ -312,7 +347,7 @@ class TrackingSmc:
         yh.insert(0, r_next - self._yoff)
         if uh:
             uh.pop()
-            uh.insert(0, u_ff)
+            uh.insert(0, u_model)
         self._dev_prev, self._dev = self._dev, dev_next
         self._r_list.append(r_next)
         eh.insert(0, e)

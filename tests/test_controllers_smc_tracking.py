@@ -192,3 +192,58 @@ def test_default_feedback_keeps_its_margins_with_the_bluetooth_delay():
     pm = 180.0 + math.degrees(math.atan2(loop(w1).imag, loop(w1).real))
     assert mg["phase_margin_deg"] == pytest.approx(pm, abs=0.2)
     assert pm >= 55.0  # the old default (k_d 3000, lambda 16.7): 50 deg on this model
+
+
+def _stiffer_plant_run(kappa: float, hold_gain: float, steps: int = 60) -> tuple[list, float]:
+    """Eq. 7 tracked without feedback on a plant kappa times as compliant as the model: the
+    model's recurrence with the actuator's input reduced by a spring dk y, dk = (1/kappa - 1)
+    / G (G the model's static gain), whose hold theta0 / u0 is kappa G (closed form)."""
+    G = sum(B) / (1 - sum(A))
+    dk = (1.0 / kappa - 1.0) / G
+    theta0 = math.radians(30.0)
+    u0 = theta0 / (kappa * G)  # the true plant's hold
+    p = TrackingParams(
+        p_max_pa=1e9,
+        damping_gain_pa_per_rad_s=0.0,
+        command_deadband_pa=0.0,
+        hold_gain_rad_per_pa=hold_gain,
+    )
+    ctrl = TrackingSmc(model(), ImpedanceSpec(1.0, 20.0, 500.0), p)
+    ctrl.reset(theta0, u0)
+    y, v = [theta0] * 4, [u0 - dk * theta0] * 2  # v = u - dk y, the input the body feels
+    for _ in range(steps):
+        cmd = ctrl.step(y[-1], 0.0)
+        y_next = sum(a * y[-1 - i] for i, a in enumerate(A)) + B[0] * v[-1] + B[1] * v[-2]
+        # y_next depends on v(k) = u(k) - dk y(k+1): solve the implicit step in closed form
+        y_next = (y_next - B[0] * v[-1] + B[0] * cmd) / (1.0 + B[0] * dk)
+        v[-1] = cmd - dk * y_next
+        y.append(y_next)
+        v.append(0.0)
+    return y[3:], ctrl.hold_ratio
+
+
+def test_the_hold_gain_corrects_the_stiffness_the_model_misses():
+    G = sum(B) / (1 - sum(A))
+    target = ImpedanceSpec(1.0, 20.0, 500.0).discretize(DT).free_response(math.radians(30.0), 60)
+    for kappa in (0.75, 1.3):
+        y, ratio = _stiffer_plant_run(kappa, G)
+        assert ratio == pytest.approx(kappa, rel=1e-12)
+        np.testing.assert_allclose(y, target, rtol=0, atol=1e-9)
+        # without the hold gain the same plant misses eq. 7 (the test can fail)
+        y_off, ratio_off = _stiffer_plant_run(kappa, 0.0)
+        assert ratio_off == 1.0
+        assert np.max(np.abs(np.asarray(y_off) - target)) > math.radians(1.0)
+
+
+def test_the_hold_ratio_is_projected_on_its_bounds():
+    G = sum(B) / (1 - sum(A))
+    p = TrackingParams(hold_gain_rad_per_pa=G, hold_ratio_min=0.8, hold_ratio_max=1.25)
+    ctrl = TrackingSmc(model(), ImpedanceSpec(1.0, 20.0, 500.0), p)
+    ctrl.reset(0.5, 0.5 / (3.0 * G))  # a hold three times as compliant
+    assert ctrl.hold_ratio == 1.25
+    ctrl.reset(0.5, 0.5 / (0.5 * G))
+    assert ctrl.hold_ratio == 0.8
+    ctrl.reset(0.5, 0.0)  # no hold command: nothing to learn from
+    assert ctrl.hold_ratio == 1.0
+    with pytest.raises(ParameterError, match="hold_ratio_max"):
+        TrackingParams(hold_ratio_max=0.9)

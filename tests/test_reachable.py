@@ -88,6 +88,21 @@ def test_the_design_warns_in_one_line_outside_the_reachable_set():
     assert len(said) == 1 and "margins" in said[0] and "\n" not in said[0]
 
 
+def test_the_design_takes_the_hold_gain_from_the_models_identification():
+    held = model()
+    held = ArxModel(A=held.A, B=held.B, dt=DT, residual_bound=1e-4,
+                    meta={"command_to_input_delay": 0,
+                          "hold": {"theta0_rad": 0.66, "u0_pa": 33000.0}})  # fmt: skip
+    spec = {"m": 1.0, "b": 25.0, "k_bar": 500.0}
+    ctrl = ControllerDesign(TwinConfig(), command_model=held).controller("smc", spec)
+    assert ctrl.params.hold_gain_rad_per_pa == pytest.approx(0.66 / 33000.0, rel=1e-12)
+    # a model without its hold (an older file): no correction
+    plain = ControllerDesign(TwinConfig(), command_model=model()).controller("smc", spec)
+    assert plain.params.hold_gain_rad_per_pa == 0.0
+    plain.reset(0.7, 33000.0)
+    assert plain.hold_ratio == 1.0
+
+
 def test_the_figure_is_written(tmp_path):
     from twin.figures.reachable import write_reachable_figure
 

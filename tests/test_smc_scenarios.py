@@ -123,3 +123,21 @@ def test_overshoot_follows_the_target_within_1_deg(sweeps):
         target = sweeps[1][name]["overshoot_deg"]
         assert math.isclose(mt["overshoot_deg"], target, abs_tol=1.0), (name, mt, target)
         assert np.isfinite(mt["swing_deg"])
+
+
+@pytest.mark.slow
+def test_the_hold_corrects_a_softer_robots_tracking(model):
+    # E -20 %: the hold reads a robot ~1.3 times as compliant; without the correction (hold gain
+    # 0) the SMC b = 25 missed eq. 7 by 1.8 deg RMS (issue 20's third round: 0.8)
+    cfg = scenario_config(NOMINAL, [("body.youngs_modulus_pa", -0.2)])
+    imp = (1.0, 25.0, 500.0)
+    rms = {}
+    for gain in (None, 0.0):
+        params = {**SMC, "b": 25.0}
+        if gain is not None:
+            params["hold_gain_rad_per_pa"] = gain
+        ctrl = ControllerDesign(NOMINAL, model=model).controller("smc", params)
+        rms[gain] = true_metrics(*true_angle_run(cfg, ctrl), impedance=imp)["tracking_rms_deg"]
+        if gain is None:
+            assert 1.15 < ctrl.hold_ratio < 1.6
+    assert rms[None] < 1.0 and rms[None] < 0.6 * rms[0.0], rms

@@ -34,6 +34,14 @@ def is_command_model(model: ArxModel | None) -> bool:
     return model is not None and (model.meta or {}).get("command_to_input_delay", None) == 0
 
 
+def hold_gain(model: ArxModel) -> float:
+    """theta0 / u0 [rad/Pa] of the hold the command model was identified from (its meta
+    "hold"; 0 when it has none: a model from an older file gets no hold correction)."""
+    hold = (model.meta or {}).get("hold") or {}
+    theta0, u0 = float(hold.get("theta0_rad", 0.0)), float(hold.get("u0_pa", 0.0))
+    return theta0 / u0 if u0 > 0.0 and theta0 > 0.0 else 0.0
+
+
 @dataclass
 class ControllerDesign:
     """Design data for controllers of the twin ``cfg`` (SI units throughout).
@@ -168,6 +176,7 @@ class ControllerDesign:
                 sensor = cfg.sensor  # what the design knows of its sensor: its age and noise
                 p.setdefault("sensor_latency_s", sensor.latency_s)
                 p.setdefault("sensor_noise_std_rad", sensor.noise_std_rad)
+                p.setdefault("hold_gain_rad_per_pa", hold_gain(model))
             else:
                 model = self.pressure_model()
         if name == "smc" and p["variant"] == "tracking":

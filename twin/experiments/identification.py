@@ -159,4 +159,9 @@ def identify_command_model(
     est, val = split(data, 0.3)
     sel = grid_search(est, val, [n], [m], 0, "ls", "none")
     model = selected_model(sel, est, val, {**source, "preset": cfg.name})
-    return replace(model, meta={**model.meta, "command_to_input_delay": 0})
+    # the hold it started from: its static gain theta0 / u0 is the tracking SMC's hold reference
+    hold = {
+        "theta0_rad": float(run.signed_angle_rad[run.release_index]),
+        "u0_pa": float(e.actuation_pressure_pa),
+    }
+    return replace(model, meta={**model.meta, "command_to_input_delay": 0, "hold": hold})
