@@ -43,7 +43,10 @@ Control law, u(k) = u_ff(k) + u_sw(k) [Pa]:
 
   Inside the layer |s| <= Phi this is a PD on the error (k_p = k_d lambda, k_d); outside it
   the correction is bounded by K, so a plant far from the model gets at most K of feedback (no
-  large-amplitude limit cycle from it) while u_ff still acts.
+  large-amplitude limit cycle from it) while u_ff still acts. A robot the hold finds kappa > 1
+  times as compliant as the design's gets K / kappa (``hold_softens_feedback``): its loop gain,
+  and so the margins below, stay those designed on the model (``switching_gain_pa``; the
+  board's image carries it).
 * deadband: |u| below max(``command_deadband_pa``, 3.5 sigma_u) gives u = 0 (every chamber
   vents; the robot's own spring holds 0), sigma_u = sigma_theta sqrt(k_p^2 + 2 k_d^2 / T^2)
   the command noise from ``sensor_noise_std_rad``: the valves rest once the target has.
@@ -118,6 +121,9 @@ class TrackingParams:
     hold_gain_rad_per_pa: float = 0.0  # [rad/Pa]
     hold_ratio_min: float = 0.5  # projection of kappa = (theta0 / u0) / hold_gain [-]
     hold_ratio_max: float = 2.0  # [-]
+    # a robot more compliant than the design's (kappa > 1) gets u_sw / kappa: the loop gain
+    # the margins were designed for (soft, lightly damped draws limit-cycled without it)
+    hold_softens_feedback: bool = True  # [-]
 
     def __post_init__(self) -> None:
         if self.variant != "tracking":
@@ -199,6 +205,8 @@ class TrackingSmc:
         self._lam = float(params.surface_lambda_per_s)
         self._phi = float(params.boundary_layer_rad_s)
         self._K = self._kd * self._phi
+        self._Keff = self._K  # K after the hold (reset)
+        self.hold_ratio = 1.0
         self._lat = float(params.sensor_latency_s) / self.dt  # [periods]
         zeros = np.roots(self._B) if len(self._B) > 1 else np.zeros(0)
         self._preview = bool(zeros.size and np.max(np.abs(zeros)) >= PREVIEW_ZERO_ABS)
@@ -231,6 +239,8 @@ class TrackingSmc:
         )
         y0 = th - self._yoff
         self.hold_ratio, self._dk = self._hold_correction(th, u0)
+        soften = self.params.hold_softens_feedback and self.hold_ratio > 1.0
+        self._Keff = self._K / self.hold_ratio if soften else self._K
         self._yh = [y0] * len(self._A)  # model-unit target history r(k), r(k-1), ...
         # the model's input history: the hold less the stiffness it misses (at rest there)
         u_model0 = u0 - self._uoff - self._dk * th
@@ -337,7 +347,7 @@ class TrackingSmc:
         de = (e - eh[-1]) / (len(eh) * self.dt) if eh else 0.0
         s = de + self._lam * e
         x = s / self._phi
-        u_sw = -self._K * (1.0 if x > 1.0 else -1.0 if x < -1.0 else x)
+        u_sw = -self._Keff * (1.0 if x > 1.0 else -1.0 if x < -1.0 else x)
         u_cmd = u_ff + self._uoff + u_sw
         u = self._lo if u_cmd < self._lo else self._hi if u_cmd > self._hi else u_cmd
         if -self.deadband_pa < u < self.deadband_pa:
@@ -356,6 +366,12 @@ class TrackingSmc:
         self._k = k + 1
         self._sig = (s, e, self._r_list[k], u_ff + self._uoff, u_sw, u_cmd, u)
         return u
+
+    @property
+    def switching_gain_pa(self) -> float:
+        """K of u_sw = -K sat(s / Phi) [Pa] as the last reset set it: k_d Phi, divided by the
+        hold ratio kappa when the robot is softer than the design's (the board's image K)."""
+        return self._Keff
 
     def signals(self) -> dict[str, float]:
         """s [rad/s], e [rad], r (the target at this sample) [rad], u_ff, u_sw, u_cmd (before

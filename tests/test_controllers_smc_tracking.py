@@ -247,3 +247,24 @@ def test_the_hold_ratio_is_projected_on_its_bounds():
     assert ctrl.hold_ratio == 1.0
     with pytest.raises(ParameterError, match="hold_ratio_max"):
         TrackingParams(hold_ratio_max=0.9)
+
+
+def test_a_softer_robots_hold_softens_the_feedback_and_the_boards_image_follows():
+    import struct
+
+    from twin.rig.protocol.image import track_image
+
+    G = sum(B) / (1 - sum(A))
+    base = dict(p_max_pa=1e9, command_deadband_pa=0.0, derivative_span=1,
+                damping_gain_pa_per_rad_s=3000.0, surface_lambda_per_s=10.0,
+                boundary_layer_rad_s=2.0, hold_gain_rad_per_pa=G)  # fmt: skip
+    for kappa, soften, k_expected in ((1.5, True, 4000.0), (0.8, True, 6000.0),
+                                      (1.5, False, 6000.0)):  # fmt: skip
+        ctrl = TrackingSmc(model(), ImpedanceSpec(1.0, 25.0, 500.0),
+                           TrackingParams(hold_softens_feedback=soften, **base))  # fmt: skip
+        ctrl.reset(0.5, 0.5 / (kappa * G))
+        ctrl.step(0.51, 0.0)  # e = 0.01 rad against r(0) = 0.5, e' = 0: s = 0.1 rad/s
+        assert ctrl.switching_gain_pa == pytest.approx(k_expected, rel=1e-12)
+        assert ctrl.signals()["u_sw"] == pytest.approx(-k_expected * 0.1 / 2.0, rel=1e-12)
+        k_image = struct.unpack_from("<f", track_image(ctrl), 24)[0]  # st_track_params.K
+        assert k_image == pytest.approx(k_expected, rel=1e-6)

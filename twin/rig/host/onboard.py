@@ -90,9 +90,16 @@ class OnBoardRun:
         self._fh: IO[str] | None = None
         self._csv: Any = None
         self.opposite = bool(opposite)
+        self._upload(self.image, force=True)
+
+    def _upload(self, image: bytes, force: bool = False) -> None:
+        """CTRL_PARAMS (each ACKed) for ``image`` unless the board holds it already."""
+        if image == self.image and not force:
+            return
+        self.image = image
         drv = self.plant.driver
-        for off in range(0, len(self.image), IMAGE_CHUNK):
-            drv.request(codec.CtrlParams(off, self.image[off : off + IMAGE_CHUNK]))
+        for off in range(0, len(image), IMAGE_CHUNK):
+            drv.request(codec.CtrlParams(off, image[off : off + IMAGE_CHUNK]))
 
     @staticmethod
     def _nan_signals() -> dict[str, float]:
@@ -111,6 +118,9 @@ class OnBoardRun:
             self._shadow.reset(float(theta0_rad), float(u0_pa), float(theta_ref_rad))
             track = self._first = self._shadow_step(float(theta_ref_rad))
             u_start = track[0]
+            # the hold set the feedback's K (a softer robot: K / kappa): upload it again
+            self._upload(controller_image(self._shadow)[1])
+            crc = codec.crc16(self.image)
         start = codec.CtrlStart(self.kind, self.chamber, self.flags, 0, len(self.image), crc,
                                 u_start, float(theta_ref_rad))  # fmt: skip
         self.plant.driver.drain_statuses()

@@ -103,7 +103,7 @@ def track_image(c: TrackingSmc) -> bytes:
     target are sent by the host in CTRL_REF, ``twin.rig.host.onboard``)."""
     p = c.params
     lo, hi = command_limits(float(p.p_max_pa), bool(p.allow_negative))
-    k = p.damping_gain_pa_per_rad_s * p.boundary_layer_rad_s  # K = k_d Phi, as TrackingSmc
+    k = c.switching_gain_pa  # K = k_d Phi, / kappa after a soft robot's hold (reset)
     vals = [c.dt, lo, hi, p.theta_limit_rad, p.surface_lambda_per_s, p.boundary_layer_rad_s, k,
             c.deadband_pa]  # fmt: skip
     return struct.pack("<8f4B", *vals, int(p.derivative_span), 0, 0, 0)
