@@ -52,6 +52,7 @@ class Job:
 
 def run_job(job: Job) -> dict[str, Any]:
     from controllers.registry import build_controller
+    from twin.experiments.design import hold_gain
     from twin.experiments.episode import impedance_reference
     from twin.experiments.metrics import deactuation_metrics
 
@@ -60,6 +61,7 @@ def run_job(job: Job) -> dict[str, Any]:
     if params.get("variant") == "tracking":  # the design knows the sensor it will read
         params.setdefault("sensor_latency_s", cfg.sensor.latency_s)
         params.setdefault("sensor_noise_std_rad", cfg.sensor.noise_std_rad)
+        params.setdefault("hold_gain_rad_per_pa", hold_gain(job.model))  # as the design does
     ctrl = build_controller(job.kind, dt=cfg.sim.control_period_s, model=job.model, **params)
     run, true = true_angle_run(cfg, ctrl)
     k0, dt = run.release_index, run.dt
