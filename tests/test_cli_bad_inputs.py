@@ -47,6 +47,13 @@ CASES = [
     (["simulate", "--out", "{file}"], "is a file"),
     (["simulate", "--out", "/proc/twin-cannot-write-here"], "cannot be written"),
     (["simulate", "--chamber", "9"], "chamber"),
+    (["simulate", "--controller", "smc", "--b", "-5"], "--b -5: impedance b = -5"),
+    (
+        ["simulate", "--controller", "smc", "--m", "0"],
+        "--m 0: impedance m = 0; allowed: finite, > 0",
+    ),
+    (["sweep", "--param", "b", "--values", "10", "20", "--k", "nan"], "--k nan"),
+    (["trajectory", "--b", "inf"], "--b inf"),
     (["identify", "--data", "{dir}"], "is a directory"),
     (["identify", "--data", "{binary}"], "binary.csv"),
     (["identify", "--data", "{dir}/none.csv"], "does not exist"),

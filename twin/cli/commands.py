@@ -19,6 +19,7 @@ from twin.cli.control_args import (
     add_perturb_argument,
     add_pid_tuned_argument,
     add_smc_argument,
+    impedance_flags,
     pid_tuned,
     smc_variant,
 )
@@ -35,7 +36,7 @@ DEG = math.pi / 180.0
 def controller_params(args: argparse.Namespace) -> dict[str, Any]:
     """Flat controller parameters (SI) from the CLI flags of ``--controller``."""
     if args.controller == "smc":
-        p_smc: dict[str, Any] = {"m": args.m, "b": args.b, "k_bar": args.k}
+        p_smc: dict[str, Any] = impedance_flags(args)
         if getattr(args, "gain_ratio", None) is not None:
             p_smc["gain_ratio"] = args.gain_ratio
         p_smc.update(smc_variant(args))

@@ -14,6 +14,7 @@ from twin.cli.control_args import (
     add_perturb_argument,
     add_pid_tuned_argument,
     add_smc_argument,
+    impedance_flags,
     perturbations,
     pid_tuned,
     smc_variant,
@@ -152,6 +153,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     nominal = config_from_args(args)
     plant_cfg = perturbed(nominal, perturbations(args))
     values = [float(v) for v in args.values]
+    impedance = impedance_flags(args)  # refused before the design's identification runs
     if not values or not all(math.isfinite(v) and v >= 0 for v in values):
         raise ConfigError(f"--values {args.values}; allowed: one or more finite numbers >= 0")
     if args.param == "initial":
@@ -164,7 +166,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         model = None
     else:
         model, _ = design(nominal, True, False, _progress, variant=args.smc)
-    base = {"m": args.m, "b": args.b, "k_bar": args.k, **smc_variant(args)}
+    base = {**impedance, **smc_variant(args)}
     _progress(f"running {len(values)} deactuations, {args.param} = {args.values}")
     jobs = sweep_jobs(plant_cfg, args.param, values, model, base)
     runs = run_all(jobs, job_progress(len(jobs), "sweep", args))

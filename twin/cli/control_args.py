@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import math
+from typing import Any
 
 from twin.experiments.design import DEFAULT_SMC_VARIANT, SMC_VARIANTS
 from twin.experiments.perturb import ALIASES, Perturbation, parse_all
+from twin.physics.config import ConfigError
 
 PERTURB_HELP = (
     "run on a perturbed plant, the controllers designed on the nominal twin:"
@@ -56,3 +59,16 @@ def pid_tuned(args: argparse.Namespace) -> dict[str, float] | None:
     from twin.experiments.tune import load_tuned
 
     return load_tuned(path)
+
+
+def impedance_flags(args: argparse.Namespace) -> dict[str, Any]:
+    """``{"m", "b", "k_bar"}`` from ``--m``, ``--b``, ``--k`` (eq. 16's target impedance), each
+    checked here so that an error names the flag the user typed (ConfigError: one line)."""
+    out = {}
+    for flag, key, lo_open in (("--m", "m", True), ("--b", "b", False), ("--k", "k_bar", False)):
+        v = float(getattr(args, flag[2:]))
+        if not math.isfinite(v) or v < 0 or (lo_open and v == 0):
+            allowed = "> 0" if lo_open else ">= 0"
+            raise ConfigError(f"{flag} {v:g}: impedance {key} = {v:g}; allowed: finite, {allowed}")
+        out[key] = v
+    return out

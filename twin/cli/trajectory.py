@@ -8,6 +8,7 @@ from typing import Any
 from twin.cli.args import add_config_arguments, add_output_arguments, port
 from twin.cli.commands import controller_design, open_plant
 from twin.cli.config import chamber_index, config_from_args
+from twin.cli.control_args import impedance_flags
 from twin.cli.output import print_json, say, track_plant
 from twin.cli.runfolder import new_run_dir
 from twin.experiments.metrics import METRIC_NAMES
@@ -26,7 +27,7 @@ def cmd_trajectory(args: argparse.Namespace) -> int:
     controllers: dict[str, Any] = {"open loop": ("open", {})}
     controllers[f"SMC m={args.m:g}, b={args.b:g}, k={args.k:g}"] = (
         "smc",
-        {"m": args.m, "b": args.b, "k_bar": args.k},
+        impedance_flags(args),
     )
     design = controller_design(args, cfg)
     design.arx_model()
