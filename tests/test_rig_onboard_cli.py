@@ -82,7 +82,9 @@ def replay(ctrl, folder: Path, feed: bool) -> float:
         u = ctrl.step(th, 0.0, u_applied_prev=p_prev) if feed else ctrl.step(th, 0.0)
         worst = max(worst, abs(u - st["u_pa"]) / (hi - lo))
         p_prev = st["p_signed_pa"]
-    assert len(steps) >= 100
+    # 2 s of release is 100 board steps; the host ends the run on its own clock, so a loaded
+    # host may stop it a step or two before the board's 100th (none is lost: see above)
+    assert len(steps) >= 95
     by_step = {int(st["steps"]): st for st in steps}
     logged = [r for r in rs[release + 1 :] if not math.isnan(r["board_steps"])]
     assert len(logged) >= 90  # rows whose sample is the one the board's step used

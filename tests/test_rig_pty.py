@@ -203,7 +203,9 @@ def test_reset_regulates_pressure_with_sensors() -> None:
     with Emulator("--pressure-sensors", "all") as emu:
         plant = RigPlant(emu.path)
         try:
-            m = plant.reset(InitialState.chamber_held(1, 30e3, settle_s=0.6))
+            # the emulator drops the physics of its stalls beyond 0.2 s (counted overruns): on
+            # a loaded host 0.6 s of wall time filled the chamber to 26 kPa only
+            m = plant.reset(InitialState.chamber_held(1, 30e3, settle_s=1.5))
             assert m.t_s == 0.0 and m.fresh
             assert m.pressure_pa[1] == pytest.approx(30e3, abs=1.5e3)
             assert m.angle_rad > 0.1
