@@ -132,13 +132,19 @@ def test_on_board_smc_and_pid_commands_match_python(tmp_path: Path, model_file: 
     assert '"exhaust_all": "confirmed"' in status and '"disarm": "confirmed"' in status
 
 
-def test_on_board_default_tracking_smc_matches_python(tmp_path: Path) -> None:
+@pytest.mark.parametrize("kappa", [None, 1.4])
+def test_on_board_default_tracking_smc_matches_python(tmp_path: Path, kappa) -> None:
     """The default SMC (tracking) on the board: the host sends its shadow's feedforward and
     target in the 12-byte CTRL_REF, the board's controller.c runs the feedback; every board
-    step equals the Python TrackingSmc (designed the same way, stepped on the board's angles)."""
+    step equals the Python TrackingSmc (designed the same way, stepped on the board's angles).
+    ``kappa``: the model's hold says the robot is kappa times as compliant as its design twin,
+    so the feedback's K is K / kappa after the hold: the host uploads that image again."""
     a = math.exp(-0.02 / 0.15)  # test_rig_support.FirstOrderPlant, as an ARX from the command
-    model = ArxModel(A=[a], B=[(1 - a) * math.radians(0.5) / 1e3], dt=0.02,
-                     meta={"command_to_input_delay": 0})  # fmt: skip
+    meta: dict = {"command_to_input_delay": 0}
+    if kappa is not None:  # the design twin's hold: 0.5 deg/kPa / kappa (the plant's: 0.5)
+        u0 = TwinConfig().experiment.actuation_pressure_pa
+        meta["hold"] = {"theta0_rad": math.radians(0.5) / 1e3 * u0 / kappa, "u0_pa": u0}
+    model = ArxModel(A=[a], B=[(1 - a) * math.radians(0.5) / 1e3], dt=0.02, meta=meta)
     path = model.save(tmp_path / "cmd_arx.json")
     with Emulator("--pressure-sensors", "all") as emu:
         r = twin("simulate", "--rig", emu.path, "--on-board", "--controller", "smc", "--model",
@@ -153,6 +159,10 @@ def test_on_board_default_tracking_smc_matches_python(tmp_path: Path) -> None:
     worst = replay(ctrl, tmp_path / "track", feed=False)
     print(f"on-board tracking SMC vs Python: {worst:.3g} of the range")
     assert worst <= RTOL
+    k_full = ctrl.params.damping_gain_pa_per_rad_s * ctrl.params.boundary_layer_rad_s
+    if kappa is not None:  # the replay's reset saw the same hold: the softened K ran on board
+        assert ctrl.hold_ratio == pytest.approx(kappa, rel=0.02)
+        assert ctrl.switching_gain_pa == pytest.approx(k_full / ctrl.hold_ratio, rel=1e-12)
     # the board held the host's values by step (CAP_REF_STEP): each step ran on its own
     assert all(st["ref_step"] == st["steps"] for st in board_steps(tmp_path / "track"))
 
