@@ -24,7 +24,13 @@ Control law, u(k) = u_ff(k) + u_sw(k) [Pa]:
 
   with the held state before the release (y = theta0, u = the hold pressure u0). With an exact
   model, u_ff alone puts the robot on r; it uses no measurement, so it adds no loop gain: the
-  loop's stability rests on the feedback below alone. When a zero of B(z) has modulus >= 0.9
+  loop's stability rests on the feedback below alone. The hold correction: the robot's own
+  hold before the release (theta0 under u0) against the design twin's (``hold_gain_rad_per_pa``
+  = theta0 / u0 there) gives kappa = (theta0 / u0) / hold_gain, how many times as compliant
+  this robot is, projected on [``hold_ratio_min``, ``hold_ratio_max``]; u_ff(k) gets the
+  stiffness the model misses, + (1/kappa - 1) r(k+1) / hold_gain, and the model's input
+  history starts at u0 less that (so the model rests at theta0). Fixed at the reset, from a
+  measurement at rest: it adds no loop gain either. When a zero of B(z) has modulus >= 0.9
   the whole sequence u_ff(0..N-1) (N = 2 s) is planned at the first step instead: the lifted
   least squares min |y_free + G u - r|^2 + rho |u|^2 on the model (G its impulse responses),
   bounded for any zero, then clipped; after the plan the command that holds the reference.
@@ -37,7 +43,10 @@ Control law, u(k) = u_ff(k) + u_sw(k) [Pa]:
 
   Inside the layer |s| <= Phi this is a PD on the error (k_p = k_d lambda, k_d); outside it
   the correction is bounded by K, so a plant far from the model gets at most K of feedback (no
-  large-amplitude limit cycle from it) while u_ff still acts.
+  large-amplitude limit cycle from it) while u_ff still acts. A robot the hold finds kappa > 1
+  times as compliant as the design's gets K / kappa (``hold_softens_feedback``): its loop gain,
+  and so the margins below, stay those designed on the model (``switching_gain_pa``; the
+  board's image carries it).
 * deadband: |u| below max(``command_deadband_pa``, 3.5 sigma_u) gives u = 0 (every chamber
   vents; the robot's own spring holds 0), sigma_u = sigma_theta sqrt(k_p^2 + 2 k_d^2 / T^2)
   the command noise from ``sensor_noise_std_rad``: the valves rest once the target has.
@@ -84,6 +93,8 @@ NOISE_SIGMAS = 3.5
 # horizon (lifted least squares) instead of inverted step by step
 PREVIEW_ZERO_ABS = 0.9
 PREVIEW_HORIZON_S = 2.0
+# below this hold command the hold gain theta0 / u0 says nothing (no correction) [Pa]
+HOLD_MIN_PA = 1000.0
 
 
 @dataclass(frozen=True)
@@ -105,6 +116,14 @@ class TrackingParams:
     derivative_span: int = 2  # e' from (e(k) - e(k-n)) / (n T): n = 2 halves the noise [-]
     theta_limit_rad: float = DEFAULT_THETA_LIMIT_RAD  # plausible |theta| [rad]
     require_minimum_phase: bool = False  # refuse B(z) zeros with |z| >= 1 [-] (else: preview)
+    # theta0 / u0 at the hold of the twin the model was identified on (0: no hold correction):
+    # the robot's own hold tells its static gain, so u_ff gets the stiffness the model misses
+    hold_gain_rad_per_pa: float = 0.0  # [rad/Pa]
+    hold_ratio_min: float = 0.5  # projection of kappa = (theta0 / u0) / hold_gain [-]
+    hold_ratio_max: float = 2.0  # [-]
+    # a robot more compliant than the design's (kappa > 1) gets u_sw / kappa: the loop gain
+    # the margins were designed for (soft, lightly damped draws limit-cycled without it)
+    hold_softens_feedback: bool = True  # [-]
 
     def __post_init__(self) -> None:
         if self.variant != "tracking":
@@ -121,6 +140,9 @@ class TrackingParams:
         check_range("sensor_noise_std_rad", self.sensor_noise_std_rad, 0.0, 0.5, "rad")
         check_range("command_deadband_pa", self.command_deadband_pa, 0.0, math.inf, "Pa")
         check_range("theta_limit_rad", self.theta_limit_rad, 0.0, math.pi, "rad", lo_open=True)
+        check_range("hold_gain_rad_per_pa", self.hold_gain_rad_per_pa, 0.0, 1.0, "rad/Pa")
+        check_range("hold_ratio_min", self.hold_ratio_min, 0.0, 1.0, "-", lo_open=True)
+        check_range("hold_ratio_max", self.hold_ratio_max, 1.0, 100.0, "-")
         if self.derivative_span not in (1, 2, 3):
             raise ParameterError(f"derivative_span = {self.derivative_span!r}; allowed: 1, 2, 3")
 
@@ -183,6 +205,8 @@ class TrackingSmc:
         self._lam = float(params.surface_lambda_per_s)
         self._phi = float(params.boundary_layer_rad_s)
         self._K = self._kd * self._phi
+        self._Keff = self._K  # K after the hold (reset)
+        self.hold_ratio = 1.0
         self._lat = float(params.sensor_latency_s) / self.dt  # [periods]
         zeros = np.roots(self._B) if len(self._B) > 1 else np.zeros(0)
         self._preview = bool(zeros.size and np.max(np.abs(zeros)) >= PREVIEW_ZERO_ABS)
@@ -214,8 +238,13 @@ class TrackingSmc:
             else check_angle("theta_ref_rad", theta_ref_rad, self._lim)
         )
         y0 = th - self._yoff
+        self.hold_ratio, self._dk = self._hold_correction(th, u0)
+        soften = self.params.hold_softens_feedback and self.hold_ratio > 1.0
+        self._Keff = self._K / self.hold_ratio if soften else self._K
         self._yh = [y0] * len(self._A)  # model-unit target history r(k), r(k-1), ...
-        self._uh = [u0 - self._uoff] * max(len(self._B) - 1, 0)  # u_ff(k-1), ...
+        # the model's input history: the hold less the stiffness it misses (at rest there)
+        u_model0 = u0 - self._uoff - self._dk * th
+        self._uh = [u_model0] * max(len(self._B) - 1, 0)  # u_ff(k-1), ...
         self._r_list = [th]  # r(0), r(1), ... [rad] (for the latency-delayed target)
         self._dev = self._dev_prev = None  # r(k) - ref, r(k-1) - ref
         self._eh: list[float] = []  # e(k-1), e(k-2), ... (at most derivative_span)
@@ -224,6 +253,18 @@ class TrackingSmc:
         self._u_rest = 0.0
         self._ready = True
         self._sig = (0.0, 0.0, th, 0.0, 0.0, u0, u0)
+
+    def _hold_correction(self, theta0: float, u0: float) -> tuple[float, float]:
+        """(kappa [-], the stiffness u_ff adds per rad of target [Pa/rad]) from the hold:
+        kappa = (theta0 / u0) / hold_gain, projected on [hold_ratio_min, hold_ratio_max]; a
+        robot kappa times as compliant as the design's needs 1/kappa of its static command, so
+        u_ff(k) += (1/kappa - 1) r(k+1) / hold_gain. (1, 0) without a hold gain or a hold."""
+        p = self.params
+        g = float(p.hold_gain_rad_per_pa)
+        if g <= 0.0 or abs(u0) < HOLD_MIN_PA or theta0 * u0 <= 0.0:
+            return 1.0, 0.0
+        kappa = min(max(theta0 / u0 / g, p.hold_ratio_min), p.hold_ratio_max)
+        return kappa, (1.0 / kappa - 1.0) / g
 
     def _preview_plan(self) -> list[float]:
         """u_ff(0..N-1) [model units] minimising sum_k (y(k) - r(k))^2 + rho |u|^2 over the
@@ -295,6 +336,10 @@ class TrackingSmc:
                 acc -= B[j] * uh[j - 1]
             u_ff = acc / B[0]
         u_ff = self._lo if u_ff < self._lo else self._hi if u_ff > self._hi else u_ff
+        u_model = u_ff  # the model's own input history stays the model's
+        if self._dk:
+            u_ff += self._dk * r_next
+            u_ff = self._lo if u_ff < self._lo else self._hi if u_ff > self._hi else u_ff
         # switching control on the error against the target of the sample's own time
         k = self._k
         e = theta_rad - self._target_at(k - self._lat)
@@ -302,7 +347,7 @@ class TrackingSmc:
         de = (e - eh[-1]) / (len(eh) * self.dt) if eh else 0.0
         s = de + self._lam * e
         x = s / self._phi
-        u_sw = -self._K * (1.0 if x > 1.0 else -1.0 if x < -1.0 else x)
+        u_sw = -self._Keff * (1.0 if x > 1.0 else -1.0 if x < -1.0 else x)
         u_cmd = u_ff + self._uoff + u_sw
         u = self._lo if u_cmd < self._lo else self._hi if u_cmd > self._hi else u_cmd
         if -self.deadband_pa < u < self.deadband_pa:
@@ -312,7 +357,7 @@ class TrackingSmc:
         yh.insert(0, r_next - self._yoff)
         if uh:
             uh.pop()
-            uh.insert(0, u_ff)
+            uh.insert(0, u_model)
         self._dev_prev, self._dev = self._dev, dev_next
         self._r_list.append(r_next)
         eh.insert(0, e)
@@ -321,6 +366,12 @@ class TrackingSmc:
         self._k = k + 1
         self._sig = (s, e, self._r_list[k], u_ff + self._uoff, u_sw, u_cmd, u)
         return u
+
+    @property
+    def switching_gain_pa(self) -> float:
+        """K of u_sw = -K sat(s / Phi) [Pa] as the last reset set it: k_d Phi, divided by the
+        hold ratio kappa when the robot is softer than the design's (the board's image K)."""
+        return self._Keff
 
     def signals(self) -> dict[str, float]:
         """s [rad/s], e [rad], r (the target at this sample) [rad], u_ff, u_sw, u_cmd (before
