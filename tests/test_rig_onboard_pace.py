@@ -1,4 +1,5 @@
-"""``OnBoardRun.wait_step``: while the board runs the controller its own frames pace the host.
+"""The host paced by the board's frames: ``OnBoardRun.wait_step`` (while the board runs the
+controller) and ``FrameClock`` (``--pace board``, twin rehearse's default).
 
 A fake driver delivers telemetry frames as a board slower or faster than the host's clock
 would (the emulator on a loaded machine; a board whose crystal runs fast): each wait returns at
@@ -10,10 +11,14 @@ then stale and the reference is sent again).
 from __future__ import annotations
 
 import threading
+import time
 from dataclasses import dataclass
 
+import pytest
+
+from twin.rig import RigError
 from twin.rig.host import onboard
-from twin.rig.host.clock import DeadlineClock
+from twin.rig.host.clock import DeadlineClock, FrameClock, make_clock
 from twin.rig.host.onboard import OnBoardRun
 
 
@@ -96,3 +101,46 @@ def test_a_wait_without_frames_gives_up_after_the_timeout() -> None:
     assert frame is not None and frame.seq == 1
     assert plant.clock.t0 == t0  # no frame: the grid is left alone
     assert onboard.PACE_TIMEOUT >= 2.0  # longer than a period's jitter, shorter than the watchdog
+
+
+@dataclass
+class BoardFrame:
+    seq: int
+    received_s: float
+    board_time_s: float
+
+
+class FramesDriver(FakeDriver):
+    """Frames every 20 ms of board time, received every 35 ms of wall time, in the past (so the
+    clock never sleeps here: the test measures which frame each wait took, not time)."""
+
+    def deliver(self) -> None:
+        with self.cond:
+            self.telemetry_count += 1
+            k = self.telemetry_count
+            now = time.perf_counter()
+            self.frame = BoardFrame(k, now - 10.0 + 0.035 * k, 0.02 * k)  # type: ignore[assignment]
+            self.cond.notify_all()
+
+
+def test_frame_clock_takes_each_frame_once_and_learns_the_board_rate() -> None:
+    drv = FramesDriver()
+    clock = make_clock(0.02, drv, tick_phase=0.5, pace="board")
+    assert isinstance(clock, FrameClock)
+    taken = []
+    for _ in range(40):
+        drv.deliver()
+        clock.wait()
+        taken.append(drv.latest().seq)  # type: ignore[union-attr]
+    assert taken == list(range(1, 41)) and clock.overruns == 0
+    assert clock.wall_per_board == pytest.approx(1.75, rel=0.02)  # 35 ms wall per 20 ms board
+    clock.wait()  # no new frame: gives up after the timeout (3 periods), counted
+    assert clock.overruns == 1 and clock.k == 41
+
+
+def test_pace_and_tick_phase_are_checked_in_one_line() -> None:
+    with pytest.raises(RigError, match=r"--pace = 'fast'; allowed: wall, board"):
+        make_clock(0.02, FakeDriver(), 0.5, "fast")
+    with pytest.raises(RigError, match=r"--tick-phase = 1.0; allowed"):
+        make_clock(0.02, FakeDriver(), 1.0, "board")
+    assert isinstance(make_clock(0.02, FakeDriver()), DeadlineClock)

@@ -99,7 +99,7 @@ def open_plant(
 
         plant = open_rig_plant(
             args.rig, log_dir=folder, chamber=chamber, release_index=release_index,
-            tick_phase=getattr(args, "tick_phase", 0.5),
+            tick_phase=getattr(args, "tick_phase", 0.5), pace=getattr(args, "pace", "wall"),
         )  # fmt: skip
         session = rig_session(plant)
         if getattr(args, "serve", False) or getattr(args, "live", False):
@@ -255,6 +255,14 @@ def add_on_board_arguments(p: argparse.ArgumentParser) -> None:
         metavar="F",
         help="with --rig: the host acts F of a control period after each telemetry frame"
         " (0 < F < 1; small: a fresher sample, but a frame later than F T is missed)",
+    )
+    p.add_argument(
+        "--pace",
+        choices=("wall", "board"),
+        default="wall",
+        help="with --rig: the host's periods on its own clock (wall: a real rig) or each at"
+        " the board's next frame with the tick in the board's time (board: an emulator that"
+        " runs behind real time; twin rehearse's default)",
     )
 
 

@@ -169,6 +169,7 @@ def cmd_rehearse(args: argparse.Namespace) -> int:
     # per run: the board's steps and those on an older step's CTRL_REF (None: the host ran it)
     board = {label: _board_counts(folder / label / "rig_status.json") for label in records}
     info = {"command": "rehearse", "on_board": bool(args.on_board), "design": args.design,
+            "pace": args.pace, "tick_phase": args.tick_phase,
             "perturb": [str(p) for p in (args.perturb or [])], "emulator": health,
             "firmware": fw_metrics, "twin_board_actuation": twin_metrics, "board": board,
             "run_folder": str(folder)}  # fmt: skip
@@ -214,6 +215,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     from twin.cli.commands import add_on_board_arguments
 
     add_on_board_arguments(p)
+    p.set_defaults(pace="board")  # the emulator may run behind real time (a loaded machine)
     p.add_argument("--firmware", metavar="ELF", default=None,
                    help="the image (default firmware/build/softtwin_rig_sensors.elf)")  # fmt: skip
     p.add_argument(

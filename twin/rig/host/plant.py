@@ -21,7 +21,7 @@ import numpy as np
 
 from twin.plant import Command, CommandMode, InitialState, Measurement, PlantError, ValveState
 from twin.rig import RigError
-from twin.rig.host.clock import DeadlineClock
+from twin.rig.host.clock import make_clock
 from twin.rig.host.driver import RigDriver, RigInfo, RigSample, connect
 from twin.rig.host.onboard import OnBoardRun
 from twin.rig.host.session import StreamingCsvLog, abort_reason
@@ -77,6 +77,7 @@ class RigPlant:
         driver: RigDriver | None = None,
         log: StreamingCsvLog | None = None,
         tick_phase: float = 0.5,
+        pace: str = "wall",
     ) -> None:
         if not 0.005 <= control_period_s <= 1.0:
             raise ValueError(f"control_period_s = {control_period_s}; allowed: 0.005..1.0 s")
@@ -100,10 +101,8 @@ class RigPlant:
         self._command = Command.exhaust_all()
         self._wrote = False
         self._armed = False
-        if not 0.0 < tick_phase < 1.0:
-            raise RigError(f"--tick-phase = {tick_phase!r}; allowed: 0 < phase < 1 (of a period)")
-        # the host acts tick_phase of a period after each telemetry frame
-        self.clock = DeadlineClock(control_period_s, phase=tick_phase)
+        # the host acts tick_phase of a period after each telemetry frame (clock.make_clock)
+        self.clock = make_clock(control_period_s, self.driver, tick_phase, pace)
         self._board_t0 = 0.0
         self._last_count: int | None = None
         self._last_seq: int | None = None
