@@ -1,5 +1,6 @@
-"""The README's workflows, run as written: every command of its Quick start (rig mode included)
-and Sim-to-real blocks, in a fresh tmp folder, against the virtual rig where it says so.
+"""A new user's walk through the README's command blocks, run as written, in a fresh tmp folder,
+against the virtual rig where a block says so (tests/test_readme_*.py, one file per part so that
+the parts run side by side under pytest-xdist).
 
 Only placeholders are substituted, each as the README explains it: ``runs/<command>-<time>`` is
 the newest such folder the walk made, ``/dev/pts/N`` the pty ``twin emulate`` printed,
@@ -223,31 +224,12 @@ def walk(tmp_path: Path):
     print("\n".join(w.log))
 
 
-@pytest.mark.slow
-def test_quick_start_and_rig_mode_run_as_written(walk: Walk) -> None:
-    blocks = bash_blocks(section("Quick start"))
-    assert len(blocks) >= 3  # the commands, rig mode, on the board
+def run_blocks(walk: Walk, title: str, first: int = 0, last: int | None = None) -> int:
+    """Run every command of the bash blocks ``first:last`` of the README section ``title``;
+    returns how many blocks ran."""
+    blocks = bash_blocks(section(title))[first:last]
     for block in blocks:
         for argv in commands(block):
             walk.run(argv)
     check_records(walk.folder)
-
-
-@pytest.mark.slow
-def test_sim_to_real_runs_as_written(walk: Walk) -> None:
-    blocks = bash_blocks(section("Sim-to-real: calibrate the twin to your robot"))
-    assert len(blocks) == 2
-    for block in blocks:
-        for argv in commands(block):
-            walk.run(argv)
-    check_records(walk.folder)
-
-
-def test_the_walk_reads_the_readme_commands() -> None:
-    """The parser itself: continuation lines, comments, every command a `twin` command."""
-    cmds = commands("twin a \\\n    --b 1   # note\n# only a comment\ntwin c 'd e'\n")
-    assert cmds == [["twin", "a", "--b", "1"], ["twin", "c", "d e"]]
-    for title in ("Quick start", "Sim-to-real: calibrate the twin to your robot"):
-        for block in bash_blocks(section(title)):
-            for argv in commands(block):
-                assert argv[0] == "twin", argv
+    return len(blocks)
