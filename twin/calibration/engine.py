@@ -22,6 +22,7 @@ from twin.calibration.parameters import (
 from twin.calibration.replay import replay_inputs
 from twin.calibration.result import CalibrationResult, fit_percent
 from twin.calibration.structure import consider_shifts, residual_whiteness, structure_advice
+from twin.experiments.cluster import ray_session
 from twin.physics.config import ConfigError, TwinConfig
 from twin.physics.consider import ConsiderPriors
 
@@ -43,6 +44,7 @@ def calibrate(
     consider: bool = True,
     consider_priors: ConsiderPriors | None = None,
     progress: Progress | None = None,
+    cluster: str | None = None,
 ) -> CalibrationResult:
     """Fit ``params`` (``"section.key,..."``; default ``parameters.DEFAULT_KEYS``) of ``base``
     so that the twin's angle, replaying the log's inputs (``mode`` ``valves`` or ``pressures``),
@@ -74,7 +76,6 @@ def calibrate(
     per_chamber = any("[" in k for k in keys)  # the off-plane bend tells the chambers apart
     inputs = [replay_inputs(x, mode, timing) for x in logs]
     splits = [x.split_index(fit_fraction) for x in logs]
-    split = splits[0]
     say = progress or (lambda _msg: None)
     for x, sp in zip(logs, splits, strict=True):
         say(
@@ -83,11 +84,23 @@ def calibrate(
             f" {sp}..{len(x) - 1}"
             + (f"; {x.n_stale} stale sample(s) left out" if x.n_stale else "")
         )
-    say(f"{len(specs)} parameters, {n_starts} start(s), {workers} worker(s)")
+    where = f"the Ray cluster {cluster}" if cluster else f"{workers} worker(s)"
+    say(f"{len(specs)} parameters, {n_starts} start(s), {where}")
+    with ray_session(cluster):
+        return _calibrate(logs, inputs, splits, base, specs, n_starts, seed, workers,
+                          use_pressure, per_chamber, max_nfev, solver, consider,
+                          consider_priors, progress, mode, cluster)  # fmt: skip
+
+
+def _calibrate(logs, inputs, splits, base, specs, n_starts, seed, workers, use_pressure,
+               per_chamber, max_nfev, solver, consider, consider_priors, progress, mode,
+               cluster) -> CalibrationResult:  # fmt: skip
+    say = progress or (lambda _msg: None)
+    log, split = logs[0], splits[0]
     t0 = time.perf_counter()
-    pool = make_pool(inputs, max(1, int(workers)))
+    pool = None if cluster else make_pool(inputs, max(1, int(workers)))
     rps = [
-        Replayer(x, inp, base, workers, pool=pool, index=i)
+        Replayer(x, inp, base, workers, pool=pool, index=i, cluster=cluster)
         for i, (x, inp) in enumerate(zip(logs, inputs, strict=True))
     ]
     for r in rps[1:]:

@@ -52,6 +52,25 @@ def _worker_replay(cfg: TwinConfig, n_periods: int, index: int = 0) -> ReplayOut
     return replay(cfg, _WORKER_INPUTS[index], n_periods)
 
 
+def _replay_part(part: list[tuple[TwinConfig, ReplayInputs, int]]) -> list[ReplayOutput]:
+    """A Ray task: the replays of ``part`` (its inputs travel with it)."""
+    return [replay(cfg, inputs, n) for cfg, inputs, n in part]
+
+
+def _replays(rp: Replayer, cfgs: list[TwinConfig], n_periods: int) -> list[ReplayOutput]:
+    """``cfgs`` replayed here (one, or no pool), on the pool, or one per task on the Ray
+    cluster of ``rp`` (``twin.experiments.cluster``): the same outputs wherever they ran."""
+    if len(cfgs) == 1 or (rp._pool is None and not rp.cluster):
+        return [replay(c, rp.inputs, n_periods) for c in cfgs]
+    if rp.cluster:
+        from twin.experiments.cluster import map_chunks
+
+        parts = [[(c, rp.inputs, n_periods)] for c in cfgs]
+        return [out for part in map_chunks(_replay_part, parts, 1, rp.cluster) for out in part]
+    futs = [rp._pool.submit(_worker_replay, c, n_periods, rp.index) for c in cfgs]
+    return [f.result() for f in futs]
+
+
 def make_pool(inputs: list[ReplayInputs], workers: int) -> Executor | None:
     """A process pool whose workers hold every log's inputs (None for one worker)."""
     if workers <= 1:
@@ -86,15 +105,18 @@ class Replayer:
         pool: Executor | None = None,
         index: int = 0,
         counters: Counters | None = None,
+        cluster: str | None = None,
     ) -> None:
         self.log, self.inputs = log, inputs
         self.base = replay_config(base, log.dt)
         self.workers = max(1, int(workers))
         self.counters = counters or Counters()
         self.index = index  # this log's place in the pool workers' inputs
+        self.cluster = cluster  # a Ray address: replays there, no local pool
         self._cache: dict[tuple, ReplayOutput] = {}
         self._own_pool = pool is None
-        self._pool = make_pool([inputs], self.workers) if pool is None else pool
+        workers_here = 1 if cluster else self.workers
+        self._pool = make_pool([inputs], workers_here) if pool is None else pool
 
     def close(self) -> None:
         if self._pool is not None and self._own_pool:
@@ -116,14 +138,7 @@ class Replayer:
         todo = {k: p for k, p in zip(keys, points, strict=True) if k not in self._cache}
         if todo:
             cfgs = {k: self.config(p) for k, p in todo.items()}
-            if self._pool is None or len(cfgs) == 1:
-                outs = [replay(c, self.inputs, n_periods) for c in cfgs.values()]
-            else:
-                futs = [
-                    self._pool.submit(_worker_replay, c, n_periods, self.index)
-                    for c in cfgs.values()
-                ]
-                outs = [f.result() for f in futs]
+            outs = _replays(self, list(cfgs.values()), n_periods)
             for k, out in zip(cfgs, outs, strict=True):
                 self._cache[k] = out
             self.counters.twin_runs += len(cfgs)
@@ -146,11 +161,7 @@ def phase_blocks(log: CalibrationLog) -> np.ndarray:
 
 def run_configs(rp: Replayer, cfgs: list[TwinConfig], n_periods: int) -> list[ReplayOutput]:
     """Replays of whole replay configs (``Replayer.config`` edited), in parallel, uncached."""
-    if rp._pool is None or len(cfgs) == 1:
-        outs = [replay(c, rp.inputs, n_periods) for c in cfgs]
-    else:
-        futs = [rp._pool.submit(_worker_replay, c, n_periods, rp.index) for c in cfgs]
-        outs = [f.result() for f in futs]
+    outs = _replays(rp, cfgs, n_periods)
     rp.counters.twin_runs += len(cfgs)
     rp.counters.periods += len(cfgs) * n_periods
     return outs

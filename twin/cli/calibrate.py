@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from twin.cli.args import out_dir, port, workers
+from twin.cli.cluster_args import add_cluster_arguments, checked_cluster
 from twin.cli.config import add_config_arguments, config_from_args
 from twin.cli.inputs import check_calibrate
 from twin.cli.output import print_json, progress, say
@@ -134,6 +135,7 @@ def _calibrate(args: argparse.Namespace) -> int:
 
     base = config_from_args(args)
     check_calibrate(args)
+    cluster = checked_cluster(args)  # a bad address fails before any log is read or recorded
     if args.starts != "auto":
         try:
             args.starts = int(args.starts)
@@ -168,7 +170,7 @@ def _calibrate(args: argparse.Namespace) -> int:
             timing=args.command_timing, n_starts=0 if args.starts == "auto" else args.starts,
             seed=args.seed, workers=args.workers, fit_fraction=args.fit_fraction,
             max_nfev=args.max_nfev, consider_priors=priors,
-            progress=None if quiet else progress,
+            progress=None if quiet else progress, cluster=cluster,
         )  # fmt: skip
     except CalibrationError as exc:
         raise _error(str(exc)) from None
@@ -179,7 +181,7 @@ def _calibrate(args: argparse.Namespace) -> int:
             logs if len(logs) > 1 else log, base, args.params, result,
             progress=None if args.json else progress, mode=mode,
             timing=args.command_timing, seed=args.seed, workers=args.workers,
-            fit_fraction=args.fit_fraction, max_nfev=args.max_nfev,
+            fit_fraction=args.fit_fraction, max_nfev=args.max_nfev, cluster=cluster,
         )  # fmt: skip
     result.write(folder)
     from twin.figures.calibration import write_calibration_figure
@@ -291,6 +293,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     g.add_argument("--seed", type=int, default=0, help="seed of the extra start points")
     g.add_argument("--workers", type=workers, default=2, help="processes for the Jacobian (2)")
+    add_cluster_arguments(g, batch=False)
     g.add_argument("--max-nfev", type=int, default=30, help="evaluations per start (30)")
     g.add_argument("--fit-fraction", type=float, default=0.7, help="cycles fitted (0.7)")
     g.add_argument("--cycles", type=int, default=10, help="cycles recorded with --rig (10)")

@@ -6,7 +6,8 @@ import argparse
 import os
 
 
-def add_cluster_arguments(p: argparse.ArgumentParser) -> None:
+def add_cluster_arguments(p: argparse.ArgumentParser, batch: bool = True) -> None:
+    """``--cluster`` (and ``--no-batch`` where the study has a batched path: ``batch``)."""
     p.add_argument(
         "--cluster",
         metavar="auto|ADDRESS",
@@ -15,6 +16,8 @@ def add_cluster_arguments(p: argparse.ArgumentParser) -> None:
         " its address host:port / ray://host:port (default: RAY_ADDRESS if set, else local"
         " processes); needs `pip install softtwin[cluster]`; docs/cluster.md",
     )
+    if not batch:
+        return
     p.add_argument(
         "--no-batch",
         action="store_true",
@@ -30,3 +33,13 @@ def cluster_from_args(args: argparse.Namespace) -> str | None:
 def batched_from_args(args: argparse.Namespace) -> bool | None:
     """False with ``--no-batch``; None: batched where the chambers plugin builds."""
     return False if getattr(args, "no_batch", False) else None
+
+
+def checked_cluster(args: argparse.Namespace) -> str | None:
+    """``cluster_from_args``, refused in one line (ConfigError) where it cannot work: Ray
+    missing, a malformed address or one nobody listens on (before any design work)."""
+    from twin.experiments.cluster import check_cluster
+
+    cluster = cluster_from_args(args)
+    check_cluster(cluster)
+    return cluster

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from twin.cli.args import add_config_arguments, add_output_arguments, port
+from twin.cli.cluster_args import add_cluster_arguments, checked_cluster
 from twin.cli.config import config_from_args
 from twin.cli.control_args import (
     add_perturb_argument,
@@ -151,6 +152,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_sweep(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     nominal = config_from_args(args)
+    cluster = checked_cluster(args)  # a bad address fails before the design
     plant_cfg = perturbed(nominal, perturbations(args))
     values = [float(v) for v in args.values]
     impedance = impedance_flags(args)  # refused before the design's identification runs
@@ -167,9 +169,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     else:
         model, _ = design(nominal, True, False, _progress, variant=args.smc)
     base = {**impedance, **smc_variant(args)}
-    _progress(f"running {len(values)} deactuations, {args.param} = {args.values}")
+    where = f" on the Ray cluster {cluster}" if cluster else ""
+    _progress(f"running {len(values)} deactuations{where}, {args.param} = {args.values}")
     jobs = sweep_jobs(plant_cfg, args.param, values, model, base)
-    runs = run_all(jobs, job_progress(len(jobs), "sweep", args))
+    runs = run_all(jobs, job_progress(len(jobs), "sweep", args), cluster=cluster)
     info = {
         "command": "sweep",
         "param": args.param,
@@ -238,4 +241,5 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--k", type=float, default=500.0, help="impedance k_bar [1/s^2] (500)")
     add_perturb_argument(s)
     add_smc_argument(s)
+    add_cluster_arguments(s, batch=False)
     s.set_defaults(handler=cmd_sweep)

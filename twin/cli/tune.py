@@ -12,6 +12,7 @@ import sys
 import time
 
 from twin.cli.args import add_config_arguments, add_output_arguments
+from twin.cli.cluster_args import add_cluster_arguments, checked_cluster
 from twin.cli.config import config_from_args
 from twin.cli.output import print_json, progress
 from twin.cli.runfolder import new_run_dir
@@ -31,10 +32,12 @@ def cmd_tune(args: argparse.Namespace) -> int:
     if args.iterations < 1:
         raise ConfigError(f"--iterations {args.iterations}; allowed: an integer >= 1")
     nominal = config_from_args(args)
+    cluster = checked_cluster(args)
     say = (lambda s: None) if args.json else progress
     say(
         f"tuning the PID on {args.twins} twins (sensor {args.sensor}, ranges {args.ranges},"
         f" seed {args.seed}), at most {args.iterations} evaluations"
+        + (f", the twin runs on the Ray cluster {cluster}" if cluster else "")
     )
     res = tn.tune_pid(
         nominal,
@@ -45,6 +48,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
         args.ranges,
         grid=not args.no_grid,
         progress=say,
+        cluster=cluster,
     )
     folder = new_run_dir("tune", args.out)
     path = tn.write_tuned(folder / "tuned_pid.json", res)
@@ -97,4 +101,5 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--no-grid", action="store_true", help="skip the coarse grid before the search")
     p.add_argument("--write", metavar="FILE", help="also write the result to FILE")
+    add_cluster_arguments(p, batch=False)
     p.set_defaults(handler=cmd_tune)

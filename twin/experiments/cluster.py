@@ -12,6 +12,7 @@ one-line error. The workers of a Ray cluster need softtwin installed (the same v
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import socket
@@ -92,28 +93,45 @@ def map_chunks(
             yield f.result()
 
 
-def _map_ray(fn, parts, address: str) -> Iterator[list[Any]]:
+@contextlib.contextmanager
+def ray_session(address: str | None) -> Iterator[None]:
+    """One connection to the Ray cluster at ``address`` for everything inside (a study that
+    calls ``map_chunks`` many times, e.g. once per objective evaluation, connects once); a
+    no-op for None (local) or when Ray is connected already."""
+    if not address:
+        yield
+        return
     ray = _ray()
     started = not ray.is_initialized()
     if started:
-        try:
-            ray.init(
-                address=address,
-                log_to_driver=False,
-                include_dashboard=False,
-                logging_level=logging.WARNING,
-            )
-        except Exception as exc:  # Ray raises many kinds for a bad address
-            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-            raise ConfigError(
-                f"--cluster {address}: no Ray cluster reached ({first}); allowed: auto, a Ray"
-                " address host:port or ray://host:port of a running cluster"
-            ) from None
+        _init_ray(ray, address)
     try:
+        yield
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def _init_ray(ray, address: str) -> None:
+    try:
+        ray.init(
+            address=address,
+            log_to_driver=False,
+            include_dashboard=False,
+            logging_level=logging.WARNING,
+        )
+    except Exception as exc:  # Ray raises many kinds for a bad address
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise ConfigError(
+            f"--cluster {address}: no Ray cluster reached ({first}); allowed: auto, a Ray"
+            " address host:port or ray://host:port of a running cluster"
+        ) from None
+
+
+def _map_ray(fn, parts, address: str) -> Iterator[list[Any]]:
+    ray = _ray()
+    with ray_session(address):
         remote = ray.remote(num_cpus=1)(fn)
         refs = [remote.remote(part) for part in parts]
         for ref in refs:
             yield ray.get(ref)
-    finally:
-        if started:
-            ray.shutdown()

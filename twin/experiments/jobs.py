@@ -101,11 +101,25 @@ def run_all(
     *,
     opener: PlantOpener | None = None,
     on_board: bool | None = None,
+    cluster: str | None = None,
 ) -> dict[str, RunRecord]:
     """Run ``jobs``; results keyed by label, in job order. On twins (no ``opener``) on up to
-    ``workers`` processes; on the plants of ``opener`` (the rig) one after the other, a fault
-    ending the run that had it (and stopping here)."""
+    ``workers`` processes, or one job per task on the Ray ``cluster`` (``auto`` or an address:
+    ``twin.experiments.cluster``; the same records, each job depending on itself alone); on
+    the plants of ``opener`` (the rig) one after the other, a fault ending the run that had it
+    (and stopping here)."""
     out: dict[str, RunRecord] = {}
+    if cluster and opener is None:
+        from twin.experiments.cluster import map_chunks
+
+        parts = [[job] for job in jobs]  # a run is seconds: one per task spreads them widest
+        for (job,), (run,) in zip(
+            parts, map_chunks(_run_jobs, parts, workers, cluster), strict=True
+        ):
+            out[job.label] = run
+            if progress:
+                progress(f"  done: {job.label}")
+        return out
     if opener is not None:
         # every controller designed before the rig moves: a model the SMC refuses is refused
         # before the first run, not after the open loop has run on the rig
@@ -129,6 +143,10 @@ def run_all(
             if progress:
                 progress(f"  done: {job.label}")
     return out
+
+
+def _run_jobs(jobs: list[RunJob]) -> list[RunRecord]:
+    return [run_job(job) for job in jobs]
 
 
 def design(

@@ -99,43 +99,89 @@ def tune_pid(
     ranges: str = "default",
     grid: bool = True,
     progress: Callable[[str], None] | None = None,
+    cluster: str | None = None,
 ) -> dict[str, Any]:
     """Tune the PID's k1, k2, gain and deadband (see the module docstring).
+
+    ``cluster`` (``auto`` or a Ray address; ``twin.experiments.cluster``): every twin run is a
+    task on that Ray cluster (the grid's 9 x ``twins`` runs at once, then each evaluation's
+    ``twins``); the search itself stays here. Each run depends on its twin and gains alone, so
+    the result is the local one.
 
     Returns {"params": the tuned gains (SI), "objective": J, "start": the grid's best,
     "evaluations": n, "twins", "seed", "sensor", "ranges", "per_twin": rows of the tuned PID}.
     """
-    from scipy.optimize import minimize
+    from twin.experiments.cluster import ray_session
 
     if int(iterations) != iterations or iterations < 1:
         raise ConfigError(f"iterations = {iterations!r}; allowed: an integer >= 1")
     plants = tuning_twins(design_cfg, twins, seed, sensor, ranges)
+    with ray_session(cluster):
+        return _tune(design_cfg, plants, int(iterations), grid, progress, cluster) | {
+            "twins": int(twins),
+            "seed": int(seed),
+            "sensor": sensor,
+            "ranges": ranges,
+        }
+
+
+def _true_rows(part: list[tuple[TwinConfig, TwinConfig, str, dict[str, float]]]) -> list[dict]:
+    """Worker: the true-angle metrics of each (design twin, plant, controller kind, params)."""
+    return [
+        true_metrics(*true_angle_run(c, ControllerDesign(d).controller(kind, p)))
+        for d, c, kind, p in part
+    ]
+
+
+def _tune(design_cfg, plants, iterations, grid, progress, cluster) -> dict[str, Any]:
+    from scipy.optimize import minimize
+
+    from twin.experiments.cluster import map_chunks
+
     design = ControllerDesign(design_cfg)
     p_max = design_cfg.pneumatics.supply_pressure_pa
-    opens = [true_metrics(*true_angle_run(c, design.controller("open", {}))) for c in plants]
     evals: list[tuple[float, dict[str, float]]] = []
 
-    def rows_of(p: dict[str, float]) -> list[dict[str, Any]]:
-        ctrl_p = {**p, "p_max_pa": p_max}
-        return [true_metrics(*true_angle_run(c, design.controller("pid", ctrl_p))) for c in plants]
+    def rows_many(kind: str, ps: list[dict[str, float]]) -> list[list[dict[str, Any]]]:
+        """Rows per twin of each parameter set ``ps`` (here, or every run a cluster task)."""
+        ctrl_ps = [p if kind == "open" else {**p, "p_max_pa": p_max} for p in ps]
+        if not cluster:
+            return [
+                [true_metrics(*true_angle_run(c, design.controller(kind, cp))) for c in plants]
+                for cp in ctrl_ps
+            ]
+        parts = [[(design_cfg, c, kind, cp)] for cp in ctrl_ps for c in plants]
+        flat = [row for part in map_chunks(_true_rows, parts, 1, cluster) for row in part]
+        n = len(plants)
+        return [flat[i * n : (i + 1) * n] for i in range(len(ps))]
 
-    def objective(p: dict[str, float]) -> float:
-        cs = [_cost(r, o) for r, o in zip(rows_of(p), opens, strict=True)]
+    def rows_of(p: dict[str, float]) -> list[dict[str, Any]]:
+        return rows_many("pid", [p])[0]
+
+    opens = rows_many("open", [{}])[0]
+
+    def objective(p: dict[str, float], rows: list[dict[str, Any]] | None = None) -> float:
+        rows = rows_of(p) if rows is None else rows
+        cs = [_cost(r, o) for r, o in zip(rows, opens, strict=True)]
         j = float(np.mean(cs) + 0.5 * np.max(cs))
         evals.append((j, p))
         return j
 
     if grid:
-        for k1 in GRID_K1:
-            for gain in GRID_GAIN:
-                objective({"k1": k1, "gain_pa_per_rad_s": gain, **GRID_MID})
+        points = [
+            {"k1": k1, "gain_pa_per_rad_s": gain, **GRID_MID}
+            for k1 in GRID_K1
+            for gain in GRID_GAIN
+        ]
+        for p, rows in zip(points, rows_many("pid", points), strict=True):
+            objective(p, rows)
         if progress:
             progress(f"grid: best J = {min(evals, key=lambda e: e[0])[0]:.3f}")
         start = min(evals, key=lambda e: e[0])[1]
     else:
         start = {"k1": 4.0, "gain_pa_per_rad_s": 4000.0, **GRID_MID}
         objective(start)
-    budget = max(int(iterations) - len(evals), 1)
+    budget = max(iterations - len(evals), 1)
     x0 = _to_x(start)
     simplex = np.vstack([x0] + [x0 + 0.5 * np.eye(len(x0))[i] for i in range(len(x0))])
     minimize(
@@ -154,10 +200,6 @@ def tune_pid(
         "objective": j_best,
         "start": start,
         "evaluations": len(evals),
-        "twins": int(twins),
-        "seed": int(seed),
-        "sensor": sensor,
-        "ranges": ranges,
         "per_twin": rows_of(best),
         "open_loop_per_twin": opens,
     }
