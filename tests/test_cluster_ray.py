@@ -1,11 +1,14 @@
-"""`twin robustness --cluster` on a real Ray head: started on loopback inside a network namespace
+"""The ``--cluster`` studies on a real Ray head: started on loopback inside a network namespace
 of its own (only ``lo``, so nothing outside this machine, nor outside the namespace, can reach
-it) and a PID namespace (its processes end with the test), then the same study run locally:
-the JSON of both runs is the same but for the run folder. Needs the extra ``softtwin[cluster]``
-and ``unshare`` with the right to make namespaces (root in CI); skipped otherwise."""
+it) and a PID namespace (its processes end with the module's fixture), once for the module:
+``twin robustness``, ``sweep``, ``tune`` and ``calibrate`` run through it, then each the same
+study locally; the JSON of both runs is the same but for the run folder and the wall time.
+Needs the extra ``softtwin[cluster]`` and ``unshare`` with the right to make namespaces (root
+in CI); skipped otherwise."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import shutil
 import subprocess
@@ -18,6 +21,17 @@ ray = pytest.importorskip("ray")
 pytestmark = pytest.mark.slow
 
 STUDY = ["--draws", "4", "--json", "--no-rrd", "--set", "experiment.duration_s=1.2"]
+SHORT = ["--set", "experiment.duration_s=0.6", "--set", "experiment.settle_s=0.3"]
+# the smallest studies that still show it: 2 sweep values, a 2-twin tune of 10 evaluations, a
+# 2-start calibration of 2 parameters on a 3-cycle log (its Jacobian columns run as tasks)
+STUDIES = {
+    "sweep": ["sweep", "--param", "initial", "--values", "25", "35", "--no-rrd", *SHORT],
+    "tune": ["tune", "--twins", "2", "--iterations", "10", *SHORT],
+    "calibrate": ["calibrate", "--data", "{log}", "--params",
+                  "body.youngs_modulus_pa,body.damping_beta_s", "--starts", "2",
+                  "--max-nfev", "3", "--no-rrd"],
+}  # fmt: skip
+VOLATILE = ("run_folder", "figure", "file", "config", "calibration", "wall_time_s", "seconds")
 
 
 def _can_unshare() -> bool:
@@ -27,36 +41,59 @@ def _can_unshare() -> bool:
     return subprocess.run(cmd, capture_output=True, check=False).returncode == 0
 
 
-def test_a_study_through_a_loopback_ray_head_is_the_local_study(tmp_path: Path):
+def _argv(name: str, log: Path) -> list[str]:
+    return [a.replace("{log}", str(log)) for a in STUDIES[name]]
+
+
+@pytest.fixture(scope="module")
+def through_ray(tmp_path_factory) -> Path:
+    """A folder with each study's JSON run through a loopback Ray head (one head for all)."""
     if not _can_unshare():
         pytest.skip("no unshare --net --pid here (needs root or user namespaces)")
-    ray_bin = Path(sys.executable).with_name("ray")
+    tmp = tmp_path_factory.mktemp("ray")
     py = sys.executable
+    subprocess.run([py, "-m", "twin.cli", "identify", "--cycles", "3", "--orders", "2",
+                    "--no-rrd", "--json", "--out", str(tmp / "log")],
+                   capture_output=True, timeout=400, check=True)  # fmt: skip
+    ray_bin = Path(sys.executable).with_name("ray")
     port = 6391
+    addr = f"127.0.0.1:{port}"
     study = " ".join(STUDY)
+    runs = "\n".join(
+        f'"{py}" -m twin.cli {" ".join(_argv(n, tmp / "log" / "timeseries.csv"))} --json'
+        f' --cluster {addr} --out "{tmp}/{n}" > "{tmp}/{n}.json" 2> "{tmp}/{n}.err"'
+        for n in STUDIES
+    )
     script = f"""
 set -e
 ip link set lo up
 export RAY_USAGE_STATS_ENABLED=0
 "{ray_bin}" start --head --node-ip-address=127.0.0.1 --port={port} --num-cpus=2 \\
-    --include-dashboard=false --disable-usage-stats > "{tmp_path}/start.log" 2>&1
-ss -ltn > "{tmp_path}/listen.txt" 2>/dev/null || true
-"{py}" -m twin.cli robustness --cluster 127.0.0.1:{port} {study} --out "{tmp_path}/ray" \\
-    > "{tmp_path}/ray.json" 2> "{tmp_path}/ray.err"
+    --include-dashboard=false --disable-usage-stats > "{tmp}/start.log" 2>&1
+ss -ltn > "{tmp}/listen.txt" 2>/dev/null || true
+"{py}" -m twin.cli robustness --cluster {addr} {study} --out "{tmp}/ray" \\
+    > "{tmp}/ray.json" 2> "{tmp}/ray.err"
+{runs}
 "{ray_bin}" stop --force > /dev/null 2>&1 || true
 """
     cmd = ["unshare", "--net", "--pid", "--fork", "--mount-proc", "bash", "-c", script]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=400, check=False)
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600, check=False)
     err = "".join(
-        f"\n--- {name}:\n" + (tmp_path / name).read_text()[-3000:]
-        for name in ("start.log", "ray.err")
-        if (tmp_path / name).exists()
+        f"\n--- {name}:\n" + (tmp / name).read_text()[-3000:]
+        for name in ("start.log", "ray.err", *(f"{n}.err" for n in STUDIES))
+        if (tmp / name).exists()
     )
     assert res.returncode == 0, res.stderr + err  # a failed `ray start` shows its own log
+    return tmp
+
+
+def test_a_study_through_a_loopback_ray_head_is_the_local_study(through_ray: Path):
+    tmp_path = through_ray
     listen = (tmp_path / "listen.txt").read_text()
     for line in listen.splitlines()[1:]:  # every listening socket is on loopback
         local = line.split()[3]
         assert "127.0.0.1" in local or local.startswith("[::1]"), line
+    py = sys.executable
     local = subprocess.run(
         [py, "-m", "twin.cli", "robustness", *STUDY, "--out", str(tmp_path / "local")],
         capture_output=True,
@@ -68,3 +105,31 @@ ss -ltn > "{tmp_path}/listen.txt" 2>/dev/null || true
     assert a.pop("run_folder") != b.pop("run_folder")
     assert a == b
     assert len(a["rows"]) == 4 * 4  # 4 draws x 4 controllers, all through the cluster
+
+
+def _strip(d: dict) -> dict:
+    for key in VOLATILE:
+        d.pop(key, None)
+    d.get("counters", {}).pop("seconds", None)
+    return d
+
+
+def test_sweep_tune_and_calibrate_through_the_ray_head_are_the_local_runs(through_ray: Path):
+    from twin.cli.main import main
+
+    log = through_ray / "log" / "timeseries.csv"
+    assert "on the Ray cluster 127.0.0.1:6391" in (through_ray / "sweep.err").read_text()
+    for name in STUDIES:
+        out = through_ray / f"{name}_local"
+        with open(through_ray / f"{name}_local.json", "w") as f:
+            with contextlib.redirect_stdout(f):
+                assert main([*_argv(name, log), "--json", "--out", str(out)]) == 0, name
+        ray_res = _strip(json.loads((through_ray / f"{name}.json").read_text()))
+        local = _strip(json.loads((through_ray / f"{name}_local.json").read_text()))
+        assert ray_res == local, name
+    # per start (z0, cost, evaluations) and the twin runs counted: calibration.json
+    full = [
+        _strip(json.loads((through_ray / w / "calibration.json").read_text()))
+        for w in ("calibrate", "calibrate_local")
+    ]
+    assert len(full[0]["starts"]) == 2 and full[0] == full[1]
