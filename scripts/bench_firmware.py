@@ -1,9 +1,9 @@
 """Firmware benchmarks on the real chip's instruction timing: the timing image
 (firmware/timing/timing_main.cpp) runs in simavr as an ATmega2560 at 16 MHz and counts CPU
 cycles with Timer1; rows in microseconds at 16 MHz, plus flash and RAM use of the sketch; and
-the sketch itself in a closed loop (``--loop``): ``twin emulate --firmware`` with the robust
-SMC on the board (``twin simulate --rig PORT --on-board``), the bridge timing the sketch's
-marker pins cycle by cycle (fw_bridge.c on_markers): the loop's worst pass, the regulator
+the sketch itself in a closed loop (``--loop``): ``twin emulate --firmware`` with the default
+(tracking) SMC on the board (``twin simulate --rig PORT --on-board``), the bridge timing the
+sketch's marker pins cycle by cycle (fw_bridge.c on_markers): the loop's worst pass, the regulator
 tick's worst duration and period, TX frames dropped. Cycle counts are board time: the machine's
 load does not change them (it slips the emulator's clock, reported beside).
 
@@ -79,6 +79,7 @@ def run_benchmarks() -> list[dict]:
         "smc_steps_step": "SMC step on board, robust steps without reference model, float32",
         "smc_robust_step": "SMC step on board, default robust (reference model), float32",
         "pid_step": "PID-with-deadband step on board, float32",
+        "track_step": "tracking SMC feedback step on board (the default), float32",
         "poll_step": "poll() of a control tick: robust SMC step, regulator, TELEMETRY + STATUS",
         "period": "whole control period: CTRL_REF + sensor line parsed, pressures, tick poll()",
         "poll_idle": "poll() between ticks (safety checks, regulator)",
@@ -103,7 +104,7 @@ def run_benchmarks() -> list[dict]:
 
 
 def run_loop(timeout_s: float = 600.0) -> dict[str, int | float]:
-    """The sketch in simavr under a closed loop with the robust SMC on the board: the
+    """The sketch in simavr under a closed loop with the default (tracking) SMC on the board: the
     emulator's summary (``FirmwareRig.summary``: *_cycles, tx_frames_dropped, slips, ...)."""
     import json
     import os
@@ -127,8 +128,8 @@ def run_loop(timeout_s: float = 600.0) -> dict[str, int | float]:
                     raise RuntimeError("twin emulate --firmware did not start")
                 time.sleep(0.05)
             port = (t / "emu.out").read_text().split()[0]
-            subprocess.run([*py, "simulate", "--rig", port, "--controller", "smc", "--smc",
-                            "robust", "--on-board", "--json", "--no-rrd", "--out", "rig"],
+            subprocess.run([*py, "simulate", "--rig", port, "--controller", "smc",
+                            "--on-board", "--json", "--no-rrd", "--out", "rig"],
                            capture_output=True, env=env, cwd=tmp, timeout=timeout_s,
                            check=True)  # fmt: skip
         finally:

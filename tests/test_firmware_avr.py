@@ -37,6 +37,8 @@ def test_timing_image_runs_the_controller_on_the_simulated_chip() -> None:
     assert n == 200 and 0 < smc_lo <= smc_mean <= smc_hi
     assert smc_hi < 16_000  # < 1 ms at 16 MHz: the goal (5 % of the 20 ms period)
     assert t["pid_step"][1] < smc_hi
+    tr_lo, tr_hi, tr_mean, tr_n = t["track_step"]  # the default on-board SMC (kind 3)
+    assert tr_n == 200 and 0 < tr_lo <= tr_mean <= tr_hi < 16_000
     assert t["poll_step"][0] > smc_lo  # the tick's poll contains the step
     assert t["period"][1] < 0.5 * 16e6 * 0.02  # the whole period uses under half of 20 ms
 

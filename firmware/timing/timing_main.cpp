@@ -17,6 +17,7 @@
 #include <Arduino.h>
 #include <avr/interrupt.h>
 #include <avr/sleep.h>
+#include <math.h>
 #include <string.h>
 
 #include "cobs.h"
@@ -222,6 +223,34 @@ void setup() {
     th += 0.02f * w;
   }
 
+  // the tracking SMC's feedback (kind 3, the default --smc tracking on the board): the values a
+  // CTRL_REF brings, then the step (as rig_onboard.cpp's control_step does per step)
+  st_track_params tp;
+  memset(&tp, 0, sizeof(tp));
+  tp.dt = 0.02f;
+  tp.u_lo = -40000.0f;
+  tp.u_hi = 40000.0f;
+  tp.theta_limit = 1.2217305f;
+  tp.lambda = 8.0f;
+  tp.phi = 3.0f;
+  tp.K = 10500.0f;
+  tp.deadband_pa = 1554.0f;
+  tp.span = 2;
+  static st_track track;
+  Stat s_track;
+  st_track_init(&track, &tp);
+  st_track_reset(&track, 0.5f, 20000.0f);
+  th = 0.5f, w = 0.0f;
+  for (uint16_t k = 0; k < 200; ++k) {
+    const float target = 0.5f * expf(-0.1f * k);
+    const uint16_t t0 = cycles();
+    st_track_set_next(&track, 20000.0f * expf(-0.05f * k), target);
+    st_track_step(&track, th, &u);
+    s_track.add(since(t0));
+    w += -0.02f * (30.0f * th + 2.0f * w);
+    th += 0.02f * w;
+  }
+
   // the whole control period in the core with the controller on board
   rig::Config cfg;
   cfg.pressure_fitted = 0x09;  // chambers 0 and 3 (released and opposite)
@@ -337,6 +366,7 @@ void setup() {
   report("smc_steps_step", s_steps);
   report("smc_robust_step", s_robust);
   report("pid_step", s_pid);
+  report("track_step", s_track);
   report("period", s_period);
   report("poll_step", s_poll);
   report("poll_idle", s_idle);
