@@ -142,3 +142,31 @@ def test_a_held_chamber_is_trimmed_without_a_limit_cycle() -> None:
     switches = sum(a != b for a, b in itertools.pairwise(v))
     print(f"held at {late.min():.2f}..{late.max():.2f} kPa, {switches} switches in 0.4 s")
     assert switches <= 4  # a limit cycle switches every few dead times (> 40 in 0.4 s)
+
+
+def test_a_host_command_reaches_the_board_regulator_after_its_delay() -> None:
+    """``pneumatics.board_command_delay_s`` (the host's frames and tick, ``twin rehearse``'s
+    host rows): a pressure step commanded at 0 opens the inflate valve at the first regulator
+    tick from the delay on, not before; valve commands and no delay act at once."""
+    from twin.physics.board_regulator import BoardActuation
+
+    def first_inflate(delay_s: float) -> float | None:
+        pc = TwinConfig().with_overrides({"pneumatics.board_command_delay_s": delay_s}).pneumatics
+        board = BoardActuation.of(pc, [3] * 6, [0.0] * 6)
+        board.command(True, [20e3, 0, 0, 0, 0, 0], 0.0)
+        for k in range(100):
+            t = k * 5e-4
+            board.tick_pa([0.0] * 6, t)
+            if board.valves[0] == 1:
+                return t
+        return None
+
+    assert first_inflate(0.0) == 0.0
+    assert first_inflate(0.0161) == pytest.approx(0.0165, abs=1e-12)  # ticks of 0.5 ms
+    pc = TwinConfig().with_overrides({"pneumatics.board_command_delay_s": 0.02}).pneumatics
+    board = BoardActuation.of(pc, [3] * 6, [0.0] * 6)
+    board.command(True, [20e3, 0, 0, 0, 0, 0], 0.0)
+    board.command(False, [2] * 6)  # a valve command: at once, and the pending setpoint dropped
+    for k in range(80):
+        board.tick_pa([0.0] * 6, k * 5e-4)
+    assert board.valves == [2] * 6 and not board.active

@@ -119,6 +119,9 @@ def cmd_rehearse(args: argparse.Namespace) -> int:
     perturbs = perturbations(args)
     plant_cfg = perturbed(nominal, perturbs)
     board_cfg = plant_cfg.with_overrides({"pneumatics.actuation": "board"})
+    if not args.on_board:  # a host controller's command reaches the board this much later
+        host_s = HOST_FRAMES_S + args.tick_phase * nominal.sim.control_period_s
+        board_cfg = board_cfg.with_overrides({"pneumatics.board_command_delay_s": host_s})
     design_cfg = (nominal.with_overrides({"pneumatics.actuation": "board"})
                   if args.design == "board" else nominal)  # fmt: skip
     if args.model:
@@ -191,6 +194,11 @@ def cmd_rehearse(args: argparse.Namespace) -> int:
         )
         print(f"run folder: {folder}")
     return 0
+
+
+# the host's command path beside its tick: the TELEMETRY frame it acts on (52 bytes) and its
+# SET_PRESSURES frame (20 bytes, delimiters included) at 115200 baud, 10 bits a byte [s]
+HOST_FRAMES_S = (52 + 20) * 10 / 115200
 
 
 def _board_counts(path: Path) -> dict | None:

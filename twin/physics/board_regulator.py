@@ -165,6 +165,9 @@ class BoardActuation:
         self.hist = [ValveHistory(v, v, (now_us - c.dead_time_us) & U32) for v in self.valves]
         self.setpoints = [0] * len(self.valves)
         self.active = True  # False after a valve command (the board's mode 0): no regulation
+        self.delay_s = 0.0  # pneumatics.board_command_delay_s: pressure commands arrive late
+        self._due: list[tuple[float, list[float]]] = []  # (arrival [s], setpoints [Pa])
+        self._next_s = 0.0  # the next tick's time [s] (after tick_pa at t: t + one tick)
 
     @classmethod
     def of(cls, pc: PneumaticsConfig, valves: list[int], held_pa: list[float]) -> BoardActuation:
@@ -178,12 +181,20 @@ class BoardActuation:
             trim_dapa=round(pc.board_trim_pa / 10.0),
         )
         board = cls(c, round(pc.board_band_pa / 10.0), valves, 0)
+        board.delay_s = float(pc.board_command_delay_s)
         board.setpoints = [round(p / 10.0) for p in held_pa]
         return board
 
-    def command(self, pressures: bool, values: list[float]) -> None:
+    def command(self, pressures: bool, values: list[float], t_s: float | None = None) -> None:
         """A host command: pressure setpoints [Pa gauge] (regulate), or valve states (the
-        board's SET_VALVES: it stops regulating and keeps them)."""
+        board's SET_VALVES: it stops regulating and keeps them). With a ``delay_s``, setpoints
+        take effect at the first tick from ``t_s + delay_s`` on (``tick_pa``), in order;
+        ``t_s`` [s] defaults to the next tick's time (a command between two ticks)."""
+        if pressures and self.delay_s > 0.0:
+            at = self._next_s if t_s is None else t_s
+            self._due.append((at + self.delay_s, [float(v) for v in values]))
+            return
+        self._due.clear()  # valves, or no delay: at once, and nothing older lands after it
         self.active = pressures
         if pressures:
             self.setpoints = [max(0, min(32767, round(float(v) / 10.0))) for v in values]
@@ -193,6 +204,10 @@ class BoardActuation:
     def tick_pa(self, pressures_pa: list[float], t_s: float) -> bool:
         """:meth:`tick` on gauge pressures [Pa] as the sketch's ADC reads them, at ``t_s`` [s];
         whether a valve changed."""
+        self._next_s = t_s + self.c.tick_us * 1e-6
+        while self._due and self._due[0][0] <= t_s + 1e-9:  # the host's command has arrived
+            self.active = True
+            self.setpoints = [max(0, min(32767, round(v / 10.0))) for v in self._due.pop(0)[1]]
         before = list(self.valves)
         dapa = [counts_to_dapa(adc_counts(float(p))) for p in pressures_pa]
         return self.tick(dapa, round(t_s * 1e6) & U32) != before

@@ -330,6 +330,11 @@ class PneumaticsConfig:
         0.0057, "s", "board: the orientation line's UART time, added to the sensor latency",
         ge=0, le=0.1, source="docs/rig-protocol.md sec. 4: 22 characters at 38400 baud",
     )  # fmt: skip
+    board_command_delay_s: float = quantity(
+        0.0, "s", "board: a host's pressure command's way to the board's regulator (its"
+        " telemetry frame, the host's tick, the command frame); 0: the controller on the board",
+        ge=0, le=0.1, source="twin rehearse, host rows: 115200-baud frames and --tick-phase",
+    )  # fmt: skip
 
     def __post_init__(self) -> None:
         validate_fields("pneumatics", self)
