@@ -214,10 +214,12 @@ def test_reset_regulates_pressure_with_sensors() -> None:
 
 
 def test_sensor_link_loss_trips_and_refuses_arming() -> None:
-    with Emulator("--sensor-stop-after-s", "1.0") as emu:
+    # the sensor stops 4 s after the emulator boots: after the host's handshake and arming even
+    # on a loaded machine (1 s was not: arming itself was refused), and the run outlasts it
+    with Emulator("--sensor-stop-after-s", "4.0") as emu:
         plant = RigPlant(emu.path, max_missing=100)
         try:
-            err = _inflate_until_error(plant, periods=150)
+            err = _inflate_until_error(plant, periods=400)
             assert "orientation sensor link lost" in str(err)
             with pytest.raises(RigError, match="SENSOR_LINK_DOWN"):
                 plant.driver.arm()

@@ -71,7 +71,11 @@ def run_benchmarks(periods: int = 1000, plant: str | None = None) -> list[dict]:
             rig.close()
     finally:
         proc.terminate()
-        proc.wait(5)
+        try:
+            proc.wait(60)  # a loaded host may take seconds to end the emulator
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
     lat = np.array(cmd_lat) if cmd_lat else np.full(1, np.nan)
     note = f"{periods} periods at 50 Hz, plant {spec}"
     rows += [
