@@ -1,4 +1,5 @@
-"""`--cluster` bad input: one line naming it, exit 2, no run folder (before any design work)."""
+"""`--cluster` bad input on every study that takes it: one line naming it, exit 2, no run folder
+(before any design work or log read)."""
 
 from __future__ import annotations
 
@@ -16,15 +17,24 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_a_dead_cluster_address_is_one_line_and_exit_2(tmp_path, capsys):
+STUDIES = {
+    "robustness": ["--draws", "2", "--no-rrd"],
+    "sweep": ["--param", "b", "--values", "10", "20"],
+    "tune": ["--twins", "2"],
+    "calibrate": ["--data", "no_such_log.csv"],  # the address is checked before the log
+}
+
+
+@pytest.mark.parametrize("study", STUDIES)
+def test_a_dead_cluster_address_is_one_line_and_exit_2(study, tmp_path, capsys):
     pytest.importorskip("ray")
     out = tmp_path / "run"
     addr = f"127.0.0.1:{_free_port()}"  # nothing listens there
-    rc = main(["robustness", "--cluster", addr, "--draws", "2", "--no-rrd", "--out", str(out)])
+    rc = main([study, *STUDIES[study], "--cluster", addr, "--out", str(out)])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and not out.exists()
-    assert err[-1].startswith("twin robustness: error: --cluster ") and addr in err[-1]
-    assert "designing" not in " ".join(err)  # refused before the design
+    assert err[-1].startswith(f"twin {study}: error: --cluster ") and addr in err[-1]
+    assert "designing" not in " ".join(err) and len(err) == 1  # refused before the design
 
 
 @pytest.mark.parametrize("bad", ["nohostport", "host:notaport"])

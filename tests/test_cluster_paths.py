@@ -51,15 +51,20 @@ def _json(argv: list[str], out: Path) -> dict:
     return res
 
 
-def _local_and_cluster(argv: list[str], tmp_path: Path, fake_ray) -> tuple[dict, dict]:
+def _local_and_cluster(argv: list[str], tmp_path: Path, fake_ray, env=None) -> tuple[dict, dict]:
+    """The local run's JSON, then the cluster run's (``--cluster auto``, or with ``env`` a
+    monkeypatch: the Ray convention RAY_ADDRESS=auto instead of the flag)."""
     local = _json(argv, tmp_path / "local")
     assert fake_ray == []  # the local run never reaches the cluster path
+    if env is not None:
+        env.setenv("RAY_ADDRESS", "auto")
+        return local, _json(argv, tmp_path / "cluster")
     return local, _json([*argv, "--cluster", "auto"], tmp_path / "cluster")
 
 
-def test_sweep_on_the_cluster_path_is_the_local_sweep(tmp_path, fake_ray):
+def test_sweep_on_the_cluster_path_is_the_local_sweep(tmp_path, fake_ray, monkeypatch):
     argv = ["sweep", "--param", "initial", "--values", "25", "35", "--no-rrd", *SHORT]
-    local, remote = _local_and_cluster(argv, tmp_path, fake_ray)
+    local, remote = _local_and_cluster(argv, tmp_path, fake_ray, env=monkeypatch)
     assert fake_ray == ["_run_jobs"] * 2  # one task per deactuation
     assert remote == local and len(local["metrics"]) == 2
 
