@@ -24,7 +24,7 @@ def cell(m: dict | None) -> str:
 
 def main(folder: str) -> int:
     rows = sorted(Path(folder).glob("*.json"))
-    print("| run | " + " | ".join(ORDER) + " | emulator (late steps, slips, load 1 min) |")
+    print("| run | " + " | ".join(ORDER) + " | emulator (late steps, slips, load 1 min; board) |")
     print("|---|" + "---|" * (len(ORDER) + 1))
     for path in rows:
         try:
@@ -35,6 +35,12 @@ def main(folder: str) -> int:
         health = (f"{h['late_steps']} late, {h['slips']} slips ({h['slipped_s']} s),"
                   f" load {h['load_average_1min'][0]}-{h['load_average_1min'][1]}"
                   f" on {h['cpus']} CPUs")  # fmt: skip
+        # on the board: its steps and those on an older step's CTRL_REF (host rows: none)
+        board = [b for b in (info.get("board") or {}).values() if b]
+        if board:
+            health += (f"; board steps {min(b['steps'] for b in board)}-"
+                       f"{max(b['steps'] for b in board)}, late refs"
+                       f" {sum(b['late_refs'] for b in board)}")  # fmt: skip
         print(f"| {path.stem} firmware | " + " | ".join(cell(fw.get(k)) for k in ORDER)
               + f" | {health} |")  # fmt: skip
         print(f"| {path.stem} twin, board actuation | "
