@@ -86,14 +86,19 @@ def test_calibrate_on_the_cluster_path_is_the_local_calibration(tmp_path, fake_r
             "body.youngs_modulus_pa,body.damping_beta_s", "--starts", "2", "--max-nfev", "3",
             "--no-rrd"]  # fmt: skip
     local, remote = _local_and_cluster(argv, tmp_path, fake_ray)
-    assert fake_ray and set(fake_ray) == {"_replay_part"}  # Jacobian columns, consider runs
+    # each start a task, its Jacobians' columns and the consider runs tasks of their own
+    assert fake_ray.count("_solve_part") == 2 and set(fake_ray) == {"_solve_part", "_replay_part"}
+    # each start has its own cache of replays there: at least as many run, the same results
+    assert remote.pop("twin_runs") >= local.pop("twin_runs") > 0
     assert remote == local
     full = [
         json.loads((tmp_path / w / "calibration.json").read_text()) for w in ("local", "cluster")
     ]
     for f in full:
-        f["counters"].pop("seconds")
+        for key in ("seconds", "twin_runs", "periods"):
+            f["counters"].pop(key)
+        f.pop("twin_runs", None)
         for key in VOLATILE:
             f.pop(key, None)
-    assert len(full[0]["starts"]) == 2 and full[0]["counters"]["twin_runs"] > len(fake_ray)
-    assert full[1] == full[0]  # per start: z0, cost, evaluations; twin runs counted alike
+    assert len(full[0]["starts"]) == 2
+    assert full[1] == full[0]  # per start: z0, cost, evaluations; residual/Jacobian calls

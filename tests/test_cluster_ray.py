@@ -23,7 +23,8 @@ pytestmark = pytest.mark.slow
 STUDY = ["--draws", "4", "--json", "--no-rrd", "--set", "experiment.duration_s=1.2"]
 SHORT = ["--set", "experiment.duration_s=0.6", "--set", "experiment.settle_s=0.3"]
 # the smallest studies that still show it: 2 sweep values, a 2-twin tune of 10 evaluations, a
-# 2-start calibration of 2 parameters on a 3-cycle log (its Jacobian columns run as tasks)
+# 2-start calibration of 2 parameters on a 3-cycle log (the starts tasks, their Jacobians'
+# columns tasks of those)
 STUDIES = {
     "sweep": ["sweep", "--param", "initial", "--values", "25", "35", "--no-rrd", *SHORT],
     "tune": ["tune", "--twins", "2", "--iterations", "10", *SHORT],
@@ -108,9 +109,12 @@ def test_a_study_through_a_loopback_ray_head_is_the_local_study(through_ray: Pat
 
 
 def _strip(d: dict) -> dict:
-    for key in VOLATILE:
+    """Without what differs by design: folders, times, and calibrate's twin runs (on the
+    cluster each start is a task with its own cache of replays: at least as many run)."""
+    for key in (*VOLATILE, "twin_runs"):
         d.pop(key, None)
-    d.get("counters", {}).pop("seconds", None)
+    for key in ("seconds", "twin_runs", "periods"):
+        d.get("counters", {}).pop(key, None)
     return d
 
 
@@ -127,7 +131,7 @@ def test_sweep_tune_and_calibrate_through_the_ray_head_are_the_local_runs(throug
         ray_res = _strip(json.loads((through_ray / f"{name}.json").read_text()))
         local = _strip(json.loads((through_ray / f"{name}_local.json").read_text()))
         assert ray_res == local, name
-    # per start (z0, cost, evaluations) and the twin runs counted: calibration.json
+    # per start (z0, cost, evaluations) and the residual / Jacobian calls: calibration.json
     full = [
         _strip(json.loads((through_ray / w / "calibration.json").read_text()))
         for w in ("calibrate", "calibrate_local")

@@ -18,11 +18,12 @@ for a seed.
 
 from __future__ import annotations
 
+import copy
 import multiprocessing
 import time
 from collections.abc import Callable
 from concurrent.futures import Executor, ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -58,8 +59,7 @@ def _replay_part(part: list[tuple[TwinConfig, ReplayInputs, int]]) -> list[Repla
 
 
 def _replays(rp: Replayer, cfgs: list[TwinConfig], n_periods: int) -> list[ReplayOutput]:
-    """``cfgs`` replayed here (one, or no pool), on the pool, or one per task on the Ray
-    cluster of ``rp`` (``twin.experiments.cluster``): the same outputs wherever they ran."""
+    """``cfgs`` replayed here, on the pool, or one per task on ``rp``'s Ray cluster (alike)."""
     if len(cfgs) == 1 or (rp._pool is None and not rp.cluster):
         return [replay(c, rp.inputs, n_periods) for c in cfgs]
     if rp.cluster:
@@ -349,6 +349,29 @@ def _solve(objective: Objective | MultiObjective, z0, lo, hi, max_nfev: int, sol
             "status": int(res.status), "message": str(res.message)}  # fmt: skip
 
 
+def _solve_part(part: list) -> list[tuple[dict, dict]]:
+    """A Ray task: local solves (their Jacobians' replays tasks too), with what they counted."""
+    out = []
+    for objective, z0, lo, hi, max_nfev, solver in part:
+        before = asdict(objective.rp.counters)
+        res = _solve(objective, z0, lo, hi, max_nfev, solver)
+        out.append((res, {k: v - before[k] for k, v in asdict(objective.rp.counters).items()}))
+    return out
+
+
+def _solve_on_cluster(objective, zs, lo, hi, max_nfev: int, solver: str):
+    """Each start of ``zs`` a task on ``objective``'s Ray cluster, all at once (a start's points
+    depend on its own alone; each has its own cache of replays); None without a cluster."""
+    if not objective.rp.cluster or len(zs) < 2:
+        return None
+    from twin.experiments.cluster import map_chunks
+
+    quiet = copy.copy(objective)
+    quiet.progress = None  # a task's Jacobian lines would stay on its worker
+    parts = [[(quiet, z0, lo, hi, max_nfev, solver)] for z0 in zs]
+    return map_chunks(_solve_part, parts, 1, objective.rp.cluster)
+
+
 AUTO_STARTS = 3  # most starts ``n_starts = 0`` (auto) makes
 AUTO_FIT_PCT = 90.0  # auto: one start is enough when its fit (all channels) reaches this
 
@@ -386,10 +409,17 @@ def fit(
     t0 = time.perf_counter()
     auto = n_starts == 0
     planned = AUTO_STARTS if auto else n_starts
-    for k, z0 in enumerate(starts(specs, planned, seed)):
+    zs = list(starts(specs, planned, seed))
+    solved = _solve_on_cluster(objective, zs, lo, hi, max_nfev, solver) if not auto else None
+    for k, z0 in enumerate(zs):
         if auto and best is not None and _converged_well(best, lo, hi, objective.channels.size):
             break
-        res = _solve(objective, z0, lo, hi, max_nfev, solver)
+        if solved is None:
+            res = _solve(objective, z0, lo, hi, max_nfev, solver)
+        else:  # that start's task on the cluster: its result; its replays counted here
+            ((res, used),) = next(solved)
+            for key, v in used.items():
+                setattr(objective.rp.counters, key, getattr(objective.rp.counters, key) + v)
         log_starts.append(
             {"start": k, "z0": z0.tolist(), **{a: b for a, b in res.items() if a != "x"}}
         )
