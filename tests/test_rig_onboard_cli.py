@@ -73,15 +73,24 @@ def replay(ctrl, folder: Path, feed: bool) -> float:
     release, rs = rows(folder)
     steps = board_steps(folder)
     u0 = rs[release]["command_kpa"] * 1e3
-    ctrl.reset(f32(rs[release]["signed_angle_deg"] * DEG), u0, theta_ref_rad=0.0)
     lo, hi = -ctrl.params.p_max_pa, ctrl.params.p_max_pa
-    worst, p_prev = 0.0, None
     for k, st in enumerate(steps, start=1):
         assert st["steps"] == k  # every step reported, none lost on the pty
-        th = st["theta_rad"]
-        u = ctrl.step(th, 0.0, u_applied_prev=p_prev) if feed else ctrl.step(th, 0.0)
-        worst = max(worst, abs(u - st["u_pa"]) / (hi - lo))
-        p_prev = st["p_signed_pa"]
+
+    def worst_from(theta0: float) -> float:
+        ctrl.reset(f32(theta0), u0, theta_ref_rad=0.0)
+        worst, p_prev = 0.0, None
+        for st in steps:
+            th = st["theta_rad"]
+            u = ctrl.step(th, 0.0, u_applied_prev=p_prev) if feed else ctrl.step(th, 0.0)
+            worst = max(worst, abs(u - st["u_pa"]) / (hi - lo))
+            p_prev = st["p_signed_pa"]
+        return worst
+
+    # The board resets at the angle it measures at CTRL_START, which it does not report: the
+    # release row's sample, or, when the next sample arrived before CTRL_START, that one (the
+    # next row's). One of the two must reproduce every step.
+    worst = min(worst_from(rs[j]["signed_angle_deg"] * DEG) for j in (release, release + 1))
     # 2 s of release is 100 board steps; the host ends the run on its own clock, so a loaded
     # host may stop it a step or two before the board's 100th (none is lost: see above)
     assert len(steps) >= 95
