@@ -20,6 +20,7 @@ def _free_port() -> int:
 STUDIES = {
     "robustness": ["--draws", "2", "--no-rrd"],
     "sweep": ["--param", "b", "--values", "10", "20"],
+    "compare": [],
     "tune": ["--twins", "2"],
     "calibrate": ["--data", "no_such_log.csv"],  # the address is checked before the log
 }
@@ -50,3 +51,12 @@ def test_without_ray_cluster_says_to_install_the_extra(tmp_path, capsys, monkeyp
     rc = main(["robustness", "--cluster", "auto", "--draws", "2", "--out", str(tmp_path / "r")])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and "pip install softtwin[cluster]" in err[-1] and len(err) == 1
+
+
+def test_cluster_with_the_rig_is_one_line_and_exit_2(tmp_path, capsys, monkeypatch):
+    from twin.experiments import cluster
+
+    monkeypatch.setattr(cluster, "check_cluster", lambda address: None)  # as if it answered
+    rc = main(["compare", "--cluster", "auto", "--rig", "/dev/null", "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and "--cluster auto with --rig" in err[-1] and len(err) == 1

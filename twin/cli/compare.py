@@ -99,6 +99,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     nominal = config_from_args(args)
     check_on_board_args(args)
+    cluster = checked_cluster(args)  # a bad address fails before the design
+    if cluster and args.rig:
+        raise ConfigError(f"--cluster {cluster} with --rig; allowed: one of them (the rig is here)")
     perturbs = perturbations(args)
     plant_cfg = perturbed(nominal, perturbs)
     tuned = pid_tuned(args)  # a bad file fails before the design work
@@ -131,7 +134,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         opener = plant_opener(args, folder, per_run_folder=True)
         runs = run_all(jobs, _progress, opener=opener, on_board=bool(args.on_board))
     else:
-        runs = run_all(jobs, job_progress(len(jobs), "compare", args))
+        runs = run_all(jobs, job_progress(len(jobs), "compare", args), cluster=cluster)
     info = {
         "command": "compare",
         "plant": f"rig {args.rig}" if args.rig else "twin",
@@ -213,6 +216,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="ARX.json",
         help="ARX model for the SMC (default: identified on the nominal twin)",
     )
+    add_cluster_arguments(p, batch=False)
     p.set_defaults(handler=cmd_compare)
 
     s = sub.add_parser(
