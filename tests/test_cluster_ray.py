@@ -1,8 +1,8 @@
 """The ``--cluster`` studies on a real Ray head: started on loopback inside a network namespace
 of its own (only ``lo``, so nothing outside this machine, nor outside the namespace, can reach
 it) and a PID namespace (its processes end with the module's fixture), once for the module:
-``twin robustness``, ``sweep``, ``tune`` and ``calibrate`` run through it, then each the same
-study locally; the JSON of both runs is the same but for the run folder and the wall time.
+``twin robustness`` and ``sweep`` run through it, then each the same study locally; the JSON
+of both runs is the same but for the run folder and the wall time.
 Needs the extra ``softtwin[cluster]`` and ``unshare`` with the right to make namespaces (root
 in CI); skipped otherwise."""
 
@@ -22,15 +22,12 @@ pytestmark = pytest.mark.slow
 
 STUDY = ["--draws", "4", "--json", "--no-rrd", "--set", "experiment.duration_s=1.2"]
 SHORT = ["--set", "experiment.duration_s=0.6", "--set", "experiment.settle_s=0.3"]
-# the smallest studies that still show it: 2 sweep values, a 2-twin tune of 10 evaluations, a
-# 2-start calibration of 2 parameters on a 3-cycle log (the starts tasks, their Jacobians'
-# columns tasks of those)
+# the smallest study that still shows the job runner's path (robustness above shows the
+# batched chunks'): 2 sweep values. `tune` and `calibrate` send the same tasks through the same
+# map_chunks; their equality with the local run is tests/test_cluster_paths.py's (each task
+# pickled and run as Ray would, without a head): a real head for them too cost CI minutes.
 STUDIES = {
     "sweep": ["sweep", "--param", "initial", "--values", "25", "35", "--no-rrd", *SHORT],
-    "tune": ["tune", "--twins", "2", "--iterations", "10", *SHORT],
-    "calibrate": ["calibrate", "--data", "{log}", "--params",
-                  "body.youngs_modulus_pa,body.damping_beta_s", "--starts", "2",
-                  "--max-nfev", "3", "--no-rrd"],
 }  # fmt: skip
 VOLATILE = ("run_folder", "figure", "file", "config", "calibration", "wall_time_s", "seconds")
 
@@ -42,8 +39,8 @@ def _can_unshare() -> bool:
     return subprocess.run(cmd, capture_output=True, check=False).returncode == 0
 
 
-def _argv(name: str, log: Path) -> list[str]:
-    return [a.replace("{log}", str(log)) for a in STUDIES[name]]
+def _argv(name: str) -> list[str]:
+    return list(STUDIES[name])
 
 
 @pytest.fixture(scope="module")
@@ -53,15 +50,12 @@ def through_ray(tmp_path_factory) -> Path:
         pytest.skip("no unshare --net --pid here (needs root or user namespaces)")
     tmp = tmp_path_factory.mktemp("ray")
     py = sys.executable
-    subprocess.run([py, "-m", "twin.cli", "identify", "--cycles", "3", "--orders", "2",
-                    "--no-rrd", "--json", "--out", str(tmp / "log")],
-                   capture_output=True, timeout=400, check=True)  # fmt: skip
     ray_bin = Path(sys.executable).with_name("ray")
     port = 6391
     addr = f"127.0.0.1:{port}"
     study = " ".join(STUDY)
     runs = "\n".join(
-        f'"{py}" -m twin.cli {" ".join(_argv(n, tmp / "log" / "timeseries.csv"))} --json'
+        f'"{py}" -m twin.cli {" ".join(_argv(n))} --json'
         f' --cluster {addr} --out "{tmp}/{n}" > "{tmp}/{n}.json" 2> "{tmp}/{n}.err"'
         for n in STUDIES
     )
@@ -118,22 +112,15 @@ def _strip(d: dict) -> dict:
     return d
 
 
-def test_sweep_tune_and_calibrate_through_the_ray_head_are_the_local_runs(through_ray: Path):
+def test_a_sweep_through_the_ray_head_is_the_local_sweep(through_ray: Path):
     from twin.cli.main import main
 
-    log = through_ray / "log" / "timeseries.csv"
     assert "on the Ray cluster 127.0.0.1:6391" in (through_ray / "sweep.err").read_text()
     for name in STUDIES:
         out = through_ray / f"{name}_local"
         with open(through_ray / f"{name}_local.json", "w") as f:
             with contextlib.redirect_stdout(f):
-                assert main([*_argv(name, log), "--json", "--out", str(out)]) == 0, name
+                assert main([*_argv(name), "--json", "--out", str(out)]) == 0, name
         ray_res = _strip(json.loads((through_ray / f"{name}.json").read_text()))
         local = _strip(json.loads((through_ray / f"{name}_local.json").read_text()))
         assert ray_res == local, name
-    # per start (z0, cost, evaluations) and the residual / Jacobian calls: calibration.json
-    full = [
-        _strip(json.loads((through_ray / w / "calibration.json").read_text()))
-        for w in ("calibrate", "calibrate_local")
-    ]
-    assert len(full[0]["starts"]) == 2 and full[0] == full[1]

@@ -199,7 +199,10 @@ def firmware_rig(tmp_path: Path):
 
 def test_simulate_on_the_firmware_swings_like_the_twin(firmware_rig, tmp_path: Path) -> None:
     port, proc, err, events = firmware_rig
-    rig = _twin("simulate", "--rig", port, "--json", "--no-rrd", "--out", "rig", cwd=tmp_path)
+    # --pace board: simavr falls behind real time on a loaded host, and a host on its own clock
+    # then reads the same frame twice (68 fresh rows of 106 seen beside load 10)
+    rig = _twin("simulate", "--rig", port, "--pace", "board", "--json", "--no-rrd", "--out", "rig",
+                cwd=tmp_path)  # fmt: skip
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(60) == 0  # SIGTERM: the loop ends its step, reports, releases the board
     stderr = err.read_text()

@@ -293,7 +293,9 @@ def run_on_board(emu: Emulator, stall: tuple[int, float] | None = None, ctrl=Non
 @pytest.mark.parametrize("which", ["pid", "robust smc"])
 def test_sensor_link_loss_ends_an_on_board_run(which: str) -> None:
     ctrl = robust_smc() if which == "robust smc" else None
-    with Emulator("--sensor-stop-after-s", "2.5", "--pressure-sensors", "all") as emu:
+    # 5 s after the emulator boots: after a loaded host's handshake and reset (2.5 s was not:
+    # the link was gone before the board's first step), inside the 6 s on-board run
+    with Emulator("--sensor-stop-after-s", "5.0", "--pressure-sensors", "all") as emu:
         err = run_on_board(emu, ctrl=ctrl)
     assert "orientation sensor link lost" in err and "\n" not in err
 

@@ -80,7 +80,13 @@ class BodyConfig:
         source="assumption: 3D-printed plate + IMU board",
     )
     plate_thickness_m: float = quantity(
-        0.004, "m", "thickness of the top plate", gt=0, le=0.1, source=ASSUMED
+        0.004,
+        "m",
+        "thickness of the top plate (at least 0.1 mm: a thinner disk's inertia is degenerate,"
+        " A + B = C, which MuJoCo refuses once rounding tips it)",
+        ge=1e-4,
+        le=0.1,
+        source=ASSUMED,
     )
     n_segments: int = quantity(
         5,
