@@ -38,18 +38,3 @@ def _no_realtime_left_behind() -> Iterator[None]:
     yield
     left = {t: p for t, p in _realtime_threads().items() if t not in before}
     assert not left, f"threads of the test process left real-time (tid: policy): {left}"
-
-
-def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config, items) -> None:
-    """The README walks first (each a user's whole session: the suite's longest tests), then
-    the other files that hold slow tests, then the rest, each group in its order (a stable
-    sort): under pytest-xdist's ``--dist loadfile`` (``.ci/run``) the long files start while
-    the short ones fill the other workers, instead of one long file running alone at the end."""
-    slow_files = {item.path for item in items if item.get_closest_marker("slow")}
-
-    def rank(item: pytest.Item) -> int:
-        if item.path.name.startswith("test_readme_") and item.path in slow_files:
-            return 0
-        return 1 if item.path in slow_files else 2
-
-    items.sort(key=rank)
