@@ -77,11 +77,12 @@ class RunRecord:
     def write_csv(self, path: str | Path) -> Path:
         path = Path(path)
         extra = sorted(self.controller_signals)
-        timing = [(c, getattr(self, c)) for c in TIMING_COLUMNS if getattr(self, c) is not None]
+        # the columns a run has only sometimes: a v3 board's timing, an eq. 7 target
+        optional = [(c, getattr(self, c)) for c in TIMING_COLUMNS if getattr(self, c) is not None]
+        if self.impedance_reference_rad is not None:
+            optional.append((IMPEDANCE_COLUMN, self.impedance_reference_rad * RAD2DEG))
         header = [c[0] for c in SCALAR_COLUMNS] + PRESSURE_COLUMNS + VALVE_COLUMNS
-        if self.impedance_reference_rad is not None:  # the eq. 7 target, in its own column
-            timing.append((IMPEDANCE_COLUMN, self.impedance_reference_rad * RAD2DEG))
-        header += [c for c, _ in timing] + extra
+        header += [c for c, _ in optional] + extra
         with path.open("w", newline="") as fh:
             fh.write(f"# softtwin run; control period {self.dt} s; chamber {self.chamber};")
             fh.write(f" release sample {self.release_index}\n")
@@ -93,7 +94,7 @@ class RunRecord:
                 ]
                 row += [_fmt(float(p) * PA2KPA) for p in self.pressure_pa[k]]
                 row += [int(v) for v in self.valve_state[k]]
-                row += [_fmt(float(a[k])) for _, a in timing]
+                row += [_fmt(float(a[k])) for _, a in optional]
                 row += [_fmt(float(self.controller_signals[e][k])) for e in extra]
                 w.writerow(row)
         return path
