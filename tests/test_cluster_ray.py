@@ -59,12 +59,24 @@ def through_ray(tmp_path_factory) -> Path:
         f' --cluster {addr} --out "{tmp}/{n}" > "{tmp}/{n}.json" 2> "{tmp}/{n}.err"'
         for n in STUDIES
     )
+    # Ray's session folder (/tmp/ray) is this test's folder inside the namespace: its logs stay
+    # with the test and nothing of it is left in the host's /tmp. `ray start` waits a fixed 30 s
+    # for its raylet to register; on a loaded CI machine that can pass, so it is tried 3 times.
     script = f"""
 set -e
 ip link set lo up
+mkdir -p /tmp/ray "{tmp}/session"
+mount --bind "{tmp}/session" /tmp/ray
 export RAY_USAGE_STATS_ENABLED=0
-"{ray_bin}" start --head --node-ip-address=127.0.0.1 --port={port} --num-cpus=2 \\
-    --include-dashboard=false --disable-usage-stats > "{tmp}/start.log" 2>&1
+started=0
+for attempt in 1 2 3; do
+    if "{ray_bin}" start --head --node-ip-address=127.0.0.1 --port={port} --num-cpus=2 \\
+        --object-store-memory=200000000 --include-dashboard=false --disable-usage-stats \\
+        >> "{tmp}/start.log" 2>&1; then started=1; break; fi
+    "{ray_bin}" stop --force > /dev/null 2>&1 || true
+    sleep 5
+done
+[ "$started" = 1 ]
 ss -ltn > "{tmp}/listen.txt" 2>/dev/null || true
 "{py}" -m twin.cli robustness --cluster {addr} {study} --out "{tmp}/ray" \\
     > "{tmp}/ray.json" 2> "{tmp}/ray.err"
@@ -72,11 +84,15 @@ ss -ltn > "{tmp}/listen.txt" 2>/dev/null || true
 "{ray_bin}" stop --force > /dev/null 2>&1 || true
 """
     cmd = ["unshare", "--net", "--pid", "--fork", "--mount-proc", "bash", "-c", script]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600, check=False)
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=900, check=False)
     err = "".join(
         f"\n--- {name}:\n" + (tmp / name).read_text()[-3000:]
         for name in ("start.log", "ray.err", *(f"{n}.err" for n in STUDIES))
         if (tmp / name).exists()
+    ) + "".join(
+        f"\n--- {log.name}:\n" + log.read_text(errors="replace")[-2000:]
+        for log in sorted((tmp / "session").glob("session_*/logs/*"))
+        if log.name in ("gcs_server.out", "raylet.out", "raylet.err") and log.is_file()
     )
     assert res.returncode == 0, res.stderr + err  # a failed `ray start` shows its own log
     return tmp
