@@ -17,15 +17,16 @@ sketch's ADC conversion is here too (:func:`adc_counts`, :func:`counts_to_dapa`)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 from twin.physics.fields import ConfigError
-from twin.plant import ValveState
+from twin.plant import N_CHAMBERS, Command, InitialState, ValveState
 
 if TYPE_CHECKING:
     from twin.physics.config import TwinConfig
     from twin.physics.sections import PneumaticsConfig
+    from twin.physics.twin_plant import TwinPlant
 
 # the valve codes on the wire and in the firmware are twin.plant.ValveState's (1, 2, 3)
 INFLATE, HOLD, EXHAUST = int(ValveState.INFLATE), int(ValveState.HOLD), int(ValveState.EXHAUST)
@@ -253,3 +254,25 @@ def board_run_config(cfg: TwinConfig) -> TwinConfig:
         # on the physics step's grid, as the twin's latency ring is
         "sensor.latency_s": round((cfg.sensor.latency_s + pc.board_sensor_line_s) / dt) * dt,
     })  # fmt: skip
+
+
+def held_by_board(plant: TwinPlant, initial: InitialState) -> bool:
+    """A board-actuated twin's reset as the rig's (``RigPlant.reset``): from exhaust, the held
+    setpoints ramped over ``pneumatics.board_hold_ramp_s`` one control period at a time, then
+    held ``initial.settle_s`` [s], all through the board's regulator, so that a chamber the
+    board holds in a limit cycle (a valve slower than its dead time) is released as it is on
+    the rig, not at rest at its setpoint. The plant's clock reads 0 after it. False (nothing
+    done) without board actuation, without a held chamber or with a ramp of 0."""
+    pc = plant.cfg.pneumatics
+    held = [float(p) for p in initial.held_pressure_pa]
+    if pc.actuation != "board" or pc.board_hold_ramp_s <= 0.0 or max(held) <= 0.0:
+        return False
+    plant.reset(InitialState((0.0,) * N_CHAMBERS, initial.settle_s))
+    n_ramp = max(1, round(pc.board_hold_ramp_s / plant.control_period_s))
+    n_hold = round(initial.settle_s / plant.control_period_s)
+    for k in range(1, n_ramp + n_hold + 1):
+        plant.write(Command.pressures([p * min(k, n_ramp) / n_ramp for p in held]))
+        plant.advance()
+    plant.t0_s = plant.read().t_s  # measurements from here on are stamped since this instant
+    plant._last = replace(plant.read(), t_s=0.0)
+    return True

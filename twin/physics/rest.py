@@ -10,7 +10,7 @@ import numpy as np
 from twin.physics.body import buckling_factor
 from twin.physics.config import TwinConfig
 from twin.physics.sensor import tilt_from_quat
-from twin.plant import PlantError
+from twin.plant import N_CHAMBERS, InitialState, PlantError
 
 REST_QACC = 1e-2  # max |qacc| [rad/s^2, m/s^2] with qvel = 0: at rest (moves < 0.01 deg more)
 
@@ -61,3 +61,18 @@ def settle_until_rest(
             f" (buckling margin {margin:.3g}); allowed: below 90 deg (a lower"
             " experiment.actuation_pressure_pa or a stiffer body)"
         )
+
+
+def held_pressures(initial: InitialState, supply_pa: float) -> list[float]:
+    """``initial.held_pressure_pa`` as floats [Pa gauge]; ValueError (one line) for a wrong
+    count or a pressure outside 0 .. ``supply_pa``."""
+    held = [float(p) for p in initial.held_pressure_pa]
+    if len(held) != N_CHAMBERS:
+        raise ValueError(f"held_pressure_pa has {len(held)} values; allowed: {N_CHAMBERS}")
+    for i, p in enumerate(held):
+        if not (math.isfinite(p) and 0.0 <= p <= supply_pa):
+            raise ValueError(
+                f"held pressure of chamber {i} = {p / 1e3:g} kPa; allowed: 0 to the supply"
+                f" pressure {supply_pa / 1e3:g} kPa"
+            )
+    return held

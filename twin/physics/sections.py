@@ -341,6 +341,11 @@ class PneumaticsConfig:
         " telemetry frame, the host's tick, the command frame); 0: the controller on the board",
         ge=0, le=0.1, source="twin rehearse, host rows: 115200-baud frames and --tick-phase",
     )  # fmt: skip
+    board_hold_ramp_s: float = quantity(
+        0.5, "s", "board: a held chamber is reached as the rig host does (setpoints ramped from"
+        " exhaust over this, then held settle_s by the board's regulator); 0: held and at rest",
+        ge=0, le=10.0, source="twin.rig.host.plant.RigPlant.reset (inflate_time_s = 0.5 s)",
+    )  # fmt: skip
 
     def __post_init__(self) -> None:
         validate_fields("pneumatics", self)

@@ -26,16 +26,17 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from dataclasses import replace
 
 import mujoco
 import numpy as np
 
 from twin.physics import chambers, gas_native
-from twin.physics.board_regulator import BoardActuation, board_run_config
+from twin.physics.board_regulator import BoardActuation, board_run_config, held_by_board
 from twin.physics.body import BodyProperties, body_names, build_mjcf
 from twin.physics.config import TwinConfig
 from twin.physics.pneumatics import Gas, Pneumatics
-from twin.physics.rest import settle_until_rest
+from twin.physics.rest import held_pressures, settle_until_rest
 from twin.physics.sensor import SensorLink
 from twin.plant import (
     N_CHAMBERS,
@@ -163,21 +164,16 @@ class TwinPlant:
             self._out, self._valve_out, self._queue = pn.out, pn.valve_out, pn.queue
         self._k = 0  # control periods since reset
         self._last: Measurement | None = None
+        self.t0_s = 0.0
 
     # ---- Plant interface ----------------------------------------------------------------
     def reset(self, initial: InitialState | None = None) -> Measurement:
         """Hold the chambers at ``initial.held_pressure_pa``, settle, and start the clock at 0."""
         initial = initial or InitialState()
-        held = [float(p) for p in initial.held_pressure_pa]
-        if len(held) != N_CHAMBERS:
-            raise ValueError(f"held_pressure_pa has {len(held)} values; allowed: {N_CHAMBERS}")
-        sup = self.cfg.pneumatics.supply_pressure_pa
-        for i, p in enumerate(held):
-            if not (math.isfinite(p) and 0.0 <= p <= sup):
-                raise ValueError(
-                    f"held pressure of chamber {i} = {p / 1e3:g} kPa; allowed: 0 to the supply"
-                    f" pressure {sup / 1e3:g} kPa"
-                )
+        held = held_pressures(initial, self.cfg.pneumatics.supply_pressure_pa)
+        if held_by_board(self, initial):  # board actuation: the rig's ramp and hold first
+            return self._last  # type: ignore[return-value]
+        self.t0_s = 0.0  # the clock's origin after held_by_board [s, on the periods' clock]
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         d.ctrl[self._act_ids] = held
@@ -273,6 +269,8 @@ class TwinPlant:
         for _ in range(self._ticks):
             self._board_tick()
             self._advance_period()
+        if self.t0_s:
+            self._last = replace(self._last, t_s=self._last.t_s - self.t0_s)  # type: ignore[arg-type]
 
     def _board_tick(self) -> None:
         """The board's regulator on the chamber pressures as its ADC reads them now."""

@@ -88,6 +88,7 @@ class FirmwareRig:
         self._pins = {"A": 0, "C": 0}  # as of the last logged change
         self._logged = [EXHAUST] * 6
         self.k = 0
+        self._rx = self._tx = 0  # host bytes in / out so far (event log)
         self.late_steps = 0
         self.slips = 0
         self.slipped_s = 0.0
@@ -132,6 +133,7 @@ class FirmwareRig:
             self.board.adc_mv(ch, pressure_mv(float(m.pressure_pa[i])))
         if self.k % max(1, round(SENSOR_PERIOD_S / self.dt)) == 0:
             self._link.send(t, t, m.angle_rad, m.direction_rad)
+            self._event(sample=round(math.degrees(m.angle_rad), 4), us=round(t * 1e6))
         for line in self._link.arrived(t + 1e-12):
             self.board.sensor(line)
         valves = self._read_valves()
@@ -142,6 +144,14 @@ class FirmwareRig:
         if rc:
             raise RigError(f"--firmware: the simulated board stopped (simavr state {rc})")
         self._log_changes()
+        if self._events is not None:
+            st = self.board.stats()
+            rx, tx = st["host_rx_bytes"] - self._rx, st["host_tx_bytes"] - self._tx
+            self._rx, self._tx = st["host_rx_bytes"], st["host_tx_bytes"]
+            if rx:  # entered the board's receiver from t on
+                self._event(host_rx=rx, us=round(t * 1e6))
+            if tx:  # sent by the board during [t, t + dt)
+                self._event(host_tx=tx, us=round(self.k * self.dt * 1e6))
 
     # ---- the loop ------------------------------------------------------------------------------
     def _event(self, **kv: object) -> None:
