@@ -118,12 +118,17 @@ def cmd_rehearse(args: argparse.Namespace) -> int:
     nominal = config_from_args(args)
     perturbs = perturbations(args)
     plant_cfg = perturbed(nominal, perturbs)
-    board_cfg = plant_cfg.with_overrides({"pneumatics.actuation": "board"})
-    if not args.on_board:  # a host controller's command reaches the board this much later
-        host_s = HOST_FRAMES_S + args.tick_phase * nominal.sim.control_period_s
-        board_cfg = board_cfg.with_overrides({"pneumatics.board_command_delay_s": host_s})
-    design_cfg = (nominal.with_overrides({"pneumatics.actuation": "board"})
-                  if args.design == "board" else nominal)  # fmt: skip
+    # a controller's command reaches the board's regulator this much after the twin's sample
+    delay_s = command_path_s(bool(args.on_board), args.tick_phase, nominal.sim.control_period_s)
+    board_cfg = plant_cfg.with_overrides({"pneumatics.actuation": "board",
+                                          "pneumatics.board_command_delay_s": delay_s})  # fmt: skip
+    design_cfg = nominal
+    if args.design in ("board", "rig"):  # rig: what an identification through the rig sees
+        over = {
+            "pneumatics.actuation": "board",
+            "pneumatics.board_command_delay_s": delay_s if args.design == "rig" else 0.0,
+        }
+        design_cfg = nominal.with_overrides(over)
     if args.model:
         from controllers.arx_model import ArxModel
 
@@ -166,12 +171,15 @@ def cmd_rehearse(args: argparse.Namespace) -> int:
         "board_loop_worst_us": round(summary.get("loop_max_cycles", 0) * us),
         "regulator_tick_worst_us": round(summary.get("tick_max_cycles", 0) * us),
         "tx_frames_dropped": summary.get("tx_frames_dropped"),
+        # the host's commands: from the sample to their first byte at the board [ms]
+        "host_path_ms": None if args.on_board else host_path_ms(folder / "emulator.jsonl"),
         "load_average_1min": [round(load0[0], 2), round(load1[0], 2)],
         "cpus": os.cpu_count(),
     }
     # per run: the board's steps and those on an older step's CTRL_REF (None: the host ran it)
     board = {label: _board_counts(folder / label / "rig_status.json") for label in records}
     info = {"command": "rehearse", "on_board": bool(args.on_board), "design": args.design,
+            "board_command_delay_s": delay_s,
             "pace": args.pace, "tick_phase": args.tick_phase,
             "perturb": [str(p) for p in (args.perturb or [])], "emulator": health,
             "firmware": fw_metrics, "twin_board_actuation": twin_metrics, "board": board,
@@ -192,13 +200,65 @@ def cmd_rehearse(args: argparse.Namespace) -> int:
                 else ""
             )
         )
+        hp = health["host_path_ms"]
+        if hp:
+            print(f"host commands at the board {hp['median']:.1f} ms (p10 {hp['p10']:.1f}, p90"
+                  f" {hp['p90']:.1f}) after their sample; the twin's host rows: the sample"
+                  f" {nominal.sensor.latency_s * 1e3 + 5.7:.1f} ms + the command"
+                  f" {delay_s * 1e3:.2f} ms to the setpoint")  # fmt: skip
         print(f"run folder: {folder}")
     return 0
 
 
-# the host's command path beside its tick: the TELEMETRY frame it acts on (52 bytes) and its
-# SET_PRESSURES frame (20 bytes, delimiters included) at 115200 baud, 10 bits a byte [s]
+# The way of a command to the board's regulator after the board-actuated twin's sample (which
+# already has the orientation line's 5.7 ms), measured in simavr while the regulator runs (its
+# tick interrupts take most of the CPU, so the loop is slow): the loop acts on the line 2.5 ms
+# after its last byte (the on-board step, then the TELEMETRY frame's first byte 2.0 ms after);
+# a host adds that frame (52 bytes) and its SET_PRESSURES frame (20 bytes) at 115200 baud, 10
+# bits a byte, its tick (F T), the frame's parse until the setpoint (1.4 ms after its last
+# byte) and the emulator's 0.5 ms step once each way (0.25 ms each on average) [s].
+BOARD_STEP_AFTER_LINE_S = 0.0025
 HOST_FRAMES_S = (52 + 20) * 10 / 115200
+HOST_BOARD_S = 0.0020 + 0.0014 + 2 * 0.00025
+
+
+def command_path_s(on_board: bool, tick_phase: float, period_s: float) -> float:
+    """``pneumatics.board_command_delay_s`` for a rehearsal [s]: the board's own step after the
+    line (on the board), or the host's whole way (frames, its tick, the board's loop)."""
+    if on_board:
+        return BOARD_STEP_AFTER_LINE_S
+    return HOST_FRAMES_S + HOST_BOARD_S + tick_phase * period_s
+
+
+def host_path_ms(event_log: Path) -> dict[str, float] | None:
+    """From the emulator's event log: the board time from each sample to the first byte of the
+    host's SET_PRESSURES (20 bytes) that answers it (the first after the sample's TELEMETRY
+    has gone out) [ms]: median, p10, p90; None without such commands."""
+    import numpy as np
+
+    try:
+        ev = [json.loads(line) for line in event_log.read_text().splitlines()]
+    except (OSError, ValueError):
+        return None
+    samples = np.array([e["us"] for e in ev if "sample" in e], dtype=float)
+    tx = np.array([e["us"] for e in ev if "host_tx" in e], dtype=float)
+    out = []
+    for u in (e["us"] for e in ev if e.get("host_rx") == 20):
+        sent = tx[tx < u]  # the board's bytes out before the command came in
+        if sent.size == 0 or samples.size == 0:
+            continue
+        # the burst it answers: back over steps with bytes out (0.5 ms apart) to its start
+        i = sent.size - 1
+        while i > 0 and sent[i] - sent[i - 1] <= 500.0:
+            i -= 1
+        before = samples[samples < sent[i]]
+        if before.size:
+            out.append((u - before[-1]) / 1e3)
+    if not out:
+        return None
+    p10, med, p90 = np.percentile(out, [10, 50, 90])
+    return {"median": round(float(med), 2), "p10": round(float(p10), 2),
+            "p90": round(float(p90), 2), "n": len(out)}  # fmt: skip
 
 
 def _board_counts(path: Path) -> dict | None:
@@ -228,10 +288,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the image (default firmware/build/softtwin_rig_sensors.elf)")  # fmt: skip
     p.add_argument(
         "--design",
-        choices=("nominal", "board"),
+        choices=("nominal", "board", "rig"),
         default="nominal",
-        help="design the controllers (ARX model, ZN) on the nominal twin, or on the nominal"
-        " twin with board actuation (the board's regulator and timing)",
+        help="design the controllers (ARX model, ZN) on the nominal twin, on the nominal twin"
+        " with board actuation (the board's regulator and timing), or (rig) with board"
+        " actuation and the rehearsal's command path as well (the host's frames and tick, or"
+        " the board's step): what an identification through the rig would see",
     )
     p.add_argument(
         "--model", metavar="ARX.json", help="ARX model for the SMC (default: on the design twin)"
