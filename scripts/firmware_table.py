@@ -35,6 +35,10 @@ def main(folder: str) -> int:
         health = (f"{h['late_steps']} late, {h['slips']} slips ({h['slipped_s']} s),"
                   f" load {h['load_average_1min'][0]}-{h['load_average_1min'][1]}"
                   f" on {h['cpus']} CPUs")  # fmt: skip
+        hp = h.get("host_path_ms")
+        if hp:  # the host's commands at the board after their sample, measured in the run
+            health += f"; host path {hp['median']:.1f} ms ({hp['p10']:.1f}-{hp['p90']:.1f})"
+        health += f"; design {info.get('design', 'nominal')}"
         # on the board: its steps and those on an older step's CTRL_REF (host rows: none)
         board = [b for b in (info.get("board") or {}).values() if b]
         if board:
