@@ -23,11 +23,18 @@ declare -A WORN=(
   [worn3]="--perturb youngs_modulus=-20% --perturb damping=-30%"
   [worn4]="--perturb plate_mass=+60% --perturb valve_delay=+40%"
 )
+TRIES=${TRIES:-3}  # a loaded machine can lose the host's frames (the run then fails): retry
 run() {  # name, then rehearse arguments
   local name=$1; shift
-  echo "== $name: twin rehearse --design $DESIGN --only $ONLY $* ($(uptime))" >&2
-  "$PY" -m twin.cli rehearse --json --no-rrd --overwrite --out "$OUT/$name" --only "$ONLY" \
-    --design "$DESIGN" "$@" > "$OUT/$name.json"
+  for try in $(seq "$TRIES"); do
+    echo "== $name (try $try): twin rehearse --design $DESIGN --only $ONLY $* ($(uptime))" >&2
+    if "$PY" -m twin.cli rehearse --json --no-rrd --overwrite --out "$OUT/$name" \
+      --only "$ONLY" --design "$DESIGN" "$@" > "$OUT/$name.json"; then
+      return 0
+    fi
+  done
+  rm -f "$OUT/$name.json"
+  echo "== $name: failed $TRIES times" >&2
 }
 for robot in $ROBOTS; do
   # shellcheck disable=SC2086  # the perturbations are words

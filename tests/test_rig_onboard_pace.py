@@ -134,8 +134,30 @@ def test_frame_clock_takes_each_frame_once_and_learns_the_board_rate() -> None:
         taken.append(drv.latest().seq)  # type: ignore[union-attr]
     assert taken == list(range(1, 41)) and clock.overruns == 0
     assert clock.wall_per_board == pytest.approx(1.75, rel=0.02)  # 35 ms wall per 20 ms board
-    clock.wait()  # no new frame: gives up after the timeout (3 periods), counted
+    clock.wait()  # no new frame: gives up after the timeout (FRAME_TIMEOUT_S), counted
     assert clock.overruns == 1 and clock.k == 41
+
+
+def test_frame_clock_waits_out_an_emulator_stall() -> None:
+    """An emulator that stalls (its board time frozen: a loaded machine; worn 3's host SMC ran
+    two steps on a stale sample after a 116 ms stall) is waited for: the next wait returns with
+    the next frame, no step on the held sample. 3 periods of 20 ms were the old timeout."""
+    drv = FramesDriver()
+    clock = FrameClock(0.02, drv, phase=0.01, timeout_s=1.0)
+    drv.deliver()
+    clock.wait()
+    stall = threading.Timer(0.15, drv.deliver)  # 7.5 periods of wall time without a frame
+    stall.start()
+    clock.wait()
+    stall.join()
+    assert drv.latest().seq == 2 and clock.overruns == 0  # type: ignore[union-attr]
+    short = FrameClock(0.02, drv, phase=0.01, timeout_s=0.06)  # the old 3 periods
+    short.wait()
+    late = threading.Timer(0.15, drv.deliver)
+    late.start()
+    short.wait()  # gave up before the frame: a step on the held sample
+    late.join()
+    assert short.overruns == 1
 
 
 def test_pace_and_tick_phase_are_checked_in_one_line() -> None:

@@ -18,6 +18,13 @@ from twin.rig import RigError
 
 SPIN_S = 0.0008  # final stretch before a deadline is busy-waited: sleep() wakes up late
 PLL_GAIN = 0.02  # fraction of the phase error to the telemetry removed per frame [-]
+# FrameClock: the wall time it waits for the board's next frame before acting on the held
+# sample. An emulator on a loaded machine stalls for 100-300 ms (a slip) with its board time
+# frozen, watchdog included: a host that went on after 3 periods (60 ms, until 2026-12-22) ran
+# steps on a stale sample, out of step with the board (worn 3, a 116 ms stall 0.1 s after the
+# release: SMC b=25 16.6 / 23.8 deg against the twin's 9.5 / 16.3). A board that runs on and
+# loses frames sends the next one a period later; five lost in a row trip its watchdog.
+FRAME_TIMEOUT_S = 1.0
 
 
 class DeadlineClock:
@@ -91,13 +98,14 @@ class FrameClock:
     board_time_s and received_s). On a real rig (board time = wall time) the host acts as with
     ``DeadlineClock`` locked to the frames; behind an emulator slower than real time (a loaded
     machine) each host period is one board period and the host's tick costs what it costs on
-    the rig, where a wall-clock grid would see stale and skipped frames. ``frames``: the
+    the rig, where a wall-clock grid would see stale and skipped frames; an emulator that
+    stalls is waited for (``timeout_s``, ``FRAME_TIMEOUT_S``). ``frames``: the
     driver (``telemetry_count``, ``latest()``, ``wait_telemetry``). Same interface as
     ``DeadlineClock`` (``lock_to`` and ``anchor`` do nothing: the frames are the grid).
     """
 
     def __init__(self, period_s: float, frames: Any, phase: float = 0.5,
-                 timeout_periods: float = 3.0) -> None:  # fmt: skip
+                 timeout_s: float = FRAME_TIMEOUT_S) -> None:  # fmt: skip
         self.period_s = float(period_s)
         self.phase = float(phase)
         self.t0, self.k = time.perf_counter(), 0
@@ -105,7 +113,7 @@ class FrameClock:
         self.overruns = self.skipped_slots = 0
         self.wall_per_board = 1.0  # [s/s], smoothed over the frames
         self._frames = frames
-        self._timeout = timeout_periods * self.period_s
+        self._timeout = float(timeout_s)
         self._seq: int | None = None
         self._prev: tuple[float, float] | None = None  # (received_s, board_time_s)
 
