@@ -6,7 +6,8 @@
 # printed summary: a run with slips was taken on a machine slower than real time. Usage (from
 # the repository root, firmware built):
 #   bash scripts/firmware_table.sh [OUT_DIR]
-#   ONLY=smc_b25,smc_b20 DESIGN=rig ROBOTS="paper worn3" bash scripts/firmware_table.sh OUT_DIR
+#   ONLY=smc_b25,smc_b20 DESIGN=rig ROBOTS="paper worn3" RUNS=host ROBUST=0 \
+#     bash scripts/firmware_table.sh OUT_DIR
 # then: python scripts/firmware_table.py OUT_DIR   (the markdown table)
 set -euo pipefail
 OUT=${1:-runs/firmware-table}
@@ -16,6 +17,7 @@ ONLY=${ONLY:-smc_b25,smc_b20,pid_k1_1_k2_1.5,pid_zn}
 DESIGN=${DESIGN:-nominal}  # nominal, board, rig (twin rehearse --design)
 ROBOTS=${ROBOTS:-paper worn1 worn2}
 ROBUST=${ROBUST:-1}  # 1: also the robust SMC on the board
+RUNS=${RUNS:-host board}  # the default SMC on the host, on the board
 declare -A WORN=(
   [paper]=""
   [worn1]="--perturb youngs_modulus=-15% --perturb damping=-25% --perturb plate_mass=+30%"
@@ -40,8 +42,8 @@ for robot in $ROBOTS; do
   # shellcheck disable=SC2086  # the perturbations are words
   read -r -a P <<< "${WORN[$robot]}"
   # the default SMC (tracking) on the host and on the board, and the robust SMC on the board
-  run "$robot-host" "${P[@]}"
-  run "$robot-board" --on-board "${P[@]}"
+  case " $RUNS " in *" host "*) run "$robot-host" "${P[@]}" ;; esac
+  case " $RUNS " in *" board "*) run "$robot-board" --on-board "${P[@]}" ;; esac
   if [ "$ROBUST" = 1 ]; then run "$robot-board-robust" --on-board --smc robust "${P[@]}"; fi
 done
 "$PY" scripts/firmware_table.py "$OUT"
