@@ -2,6 +2,7 @@
 
     python scripts/smc_feedback_study.py --seed 100 --draws 50 --sensor bluetooth \
         [--ranges wide] [--perturb KEY=+-X%] [--physics-dt-s 0.0002] \
+        [--design-perturb KEY=+-X%] \
         --variants '{"old": {"damping_gain_pa_per_rad_s": 3000, "surface_lambda_per_s": 16.7},
                      "new": {}}'
 
@@ -12,6 +13,11 @@ and run on the same draws (``twin.experiments.robustness.run_study``). Prints pe
 that beat open loop (``metrics.beats_open_loop``), limit-cycle flags, draws within 2 deg RMS of
 eq. 7, the median tracking RMS, and one line per failing draw with its factors. The tuning
 seeds are >= 100; the judged seeds 0-4 belong to ``twin robustness`` (docs/control.md).
+
+``--design-perturb`` identifies the command model on a perturbed twin instead of the nominal
+one (its hold is then the hold correction's reference; the draws stay around the nominal twin):
+a model bank's member, as if an oracle chose it, for the draws near that corner
+(docs/control.md, "Fourth round").
 """
 
 from __future__ import annotations
@@ -35,13 +41,16 @@ def main() -> None:
     ap.add_argument("--ranges", choices=tuple(rb.RANGE_SETS), default="default")
     ap.add_argument("--perturb", action="append", default=[], help="centre of the draws")
     ap.add_argument("--physics-dt-s", type=float, default=None)
+    ap.add_argument(
+        "--design-perturb", action="append", default=[], help="the model's twin (repeatable)"
+    )
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--variants", default='{"default": {}}', help="JSON: label -> params")
     a = ap.parse_args()
     nominal = TwinConfig()
     if a.physics_dt_s:
         nominal = nominal.with_overrides({"sim.physics_dt_s": a.physics_dt_s})
-    model = identify_command_model(nominal)
+    model = identify_command_model(perturbed(nominal, parse_all(a.design_perturb)))
     smc = {
         "m": 1.0,
         "k_bar": 500.0,
