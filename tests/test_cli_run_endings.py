@@ -130,7 +130,8 @@ def test_sigterm_ends_the_workers_and_marks_the_run_interrupted(tmp_path: Path, 
         )  # fmt: skip
         argv = ("calibrate", "--data", "log/timeseries.csv", "--starts", "2", "--workers", "2")
     else:
-        argv = ("robustness", "--draws", "200", "--workers", "2", "--no-pid")
+        # far more draws than fit in the 60 s below: the study must stop, not finish its queue
+        argv = ("robustness", "--draws", "5000", "--workers", "2", "--no-pid")
     p = subprocess.Popen(
         _twin(*argv, "--out", "run", "--no-rrd"),
         cwd=tmp_path, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -152,10 +153,11 @@ def _calibrate(logs, inputs, splits, base, specs, n_starts, seed, workers, use_p
             per_log.append(_traces(x, sp, cal, nom, lat_fit, base.sensor.latency_s))
         counters = dataclasses.asdict(rp.counters)
     finally:
+        done = sys.exc_info()[0] is None  # else a raise unwinds: drop the replays not started
         for r in rps:
-            r.close()
+            r.close(wait=done)
         if pool is not None:
-            pool.shutdown()
+            pool.shutdown(wait=done, cancel_futures=True)
     counters["seconds"] = time.perf_counter() - t0
     first = per_log[0]
     y, y_cal, y_nom = first["measured"], first["calibrated"], first["nominal"]

@@ -118,16 +118,17 @@ class Replayer:
         workers_here = 1 if cluster else self.workers
         self._pool = make_pool([inputs], workers_here) if pool is None else pool
 
-    def close(self) -> None:
+    def close(self, wait: bool = True) -> None:
+        """End the pool this replayer made; ``wait=False`` drops the replays not started."""
         if self._pool is not None and self._own_pool:
-            self._pool.shutdown()
+            self._pool.shutdown(wait=wait, cancel_futures=True)
         self._pool = None
 
     def __enter__(self) -> Replayer:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        self.close(wait=exc_type is None)
 
     def config(self, values: dict[str, float]) -> TwinConfig:
         return with_values(self.base, values)

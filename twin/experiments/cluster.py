@@ -23,6 +23,22 @@ from typing import Any
 from twin.physics.config import ConfigError
 
 
+@contextlib.contextmanager
+def process_pool(workers: int, **kwargs: Any) -> Iterator[ProcessPoolExecutor]:
+    """A ``ProcessPoolExecutor`` of ``workers`` for the ``with`` block (``kwargs`` go to it).
+    The executor's own ``with`` waits for every queued task when the block raises: a study
+    stopped by SIGTERM ran all its draws to the end before the command could stop. Here a raise
+    (Ctrl-C, SIGTERM, an error) drops the tasks that have not started; the command's exit then
+    ends the running workers (``twin.cli.main``)."""
+    pool = ProcessPoolExecutor(max_workers=workers, **kwargs)
+    try:
+        yield pool
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+
+
 def chunks(items: Sequence[Any], workers: int, most: int = 32) -> list[list[Any]]:
     """``items`` in consecutive chunks: about 4 per worker (a progress bar that moves), at
     most ``most`` items each (a batch of that many draws' lanes)."""
@@ -87,7 +103,7 @@ def map_chunks(
         for part in parts:
             yield fn(part)
         return
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with process_pool(workers) as pool:
         futures = [pool.submit(fn, part) for part in parts]
         for f in futures:
             yield f.result()

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
 
+from twin.experiments.cluster import process_pool
 from twin.experiments.deactuation import PlantOpener, run_one
 from twin.experiments.design import DEFAULT_SMC_VARIANT, ControllerDesign
 from twin.experiments.metrics import closed_loop_metrics
@@ -136,7 +136,7 @@ def run_all(
             if progress:
                 progress(f"  done: {job.label}")
         return out
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with process_pool(workers) as pool:
         futures = [(job, pool.submit(run_job, job)) for job in jobs]
         for job, fut in futures:
             out[job.label] = fut.result()
@@ -173,7 +173,7 @@ def design(
             )
         )
     if need_model and need_zn and workers > 1:
-        with ProcessPoolExecutor(max_workers=2) as pool:
+        with process_pool(2) as pool:
             fm = pool.submit(_identify, cfg_nominal, variant)
             fz = pool.submit(_zn, cfg_nominal)
             return fm.result(), fz.result()

@@ -36,11 +36,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
 
+from twin.experiments.cluster import chunks, map_chunks, process_pool
 from twin.experiments.design import ControllerDesign
 from twin.experiments.episode import DeactuationSpec, run_deactuation
 from twin.experiments.metrics import (
@@ -280,8 +280,6 @@ def run_draws(
     if any(j.nominal.pneumatics.actuation == "board" for j in jobs):
         batched = False  # the board's regulator runs in TwinPlant.advance, not in the batch
     if batched or cluster:
-        from twin.experiments.cluster import chunks, map_chunks
-
         fn = run_draw_chunk if batched else _run_draw_list
         out = []
         for part in map_chunks(fn, chunks(jobs, workers), workers, cluster):
@@ -297,7 +295,7 @@ def run_draws(
             if on_done:
                 on_done()
         return out
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with process_pool(workers) as pool:
         futures = [pool.submit(run_draw, j) for j in jobs]
         out = []
         for f in futures:
