@@ -22,6 +22,7 @@ LONGEST_FIRST = (
     "test_readme_rig_mode.py",
     "test_readme_sim_to_real.py",
     "test_cluster_ray.py",
+    "test_twin_warp.py",
     "test_calibration_chambers.py",
     "test_calibration_structure.py",
     "test_calibration_cli.py",

@@ -4,15 +4,16 @@ three worlds with different pneumatics and bodies (E, plate mass, damping), setp
 chambers every period. Tolerances
 (float32 body): the signed angle within 1e-5 rad (seen: 1.4e-7 rad of 0.5 rad over 25 periods),
 the pressures within 1e-4 relative + 5 Pa (seen: 0.02 Pa of 28 kPa), valve decisions the same.
-Needs the extra ``softtwin[gpu]``; its kernels compile once into Warp's cache (minutes on the
-cpu device the first time); skipped without it."""
+Needs the extra ``softtwin[gpu]`` (`.ci/run` installs it); skipped without it. Its kernels compile
+into a Warp cache in the test's tmp folder (about 50 s of CPU, every run: the suite writes nothing
+outside its tmp folders)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-pytest.importorskip("warp")
+warp = pytest.importorskip("warp")
 pytest.importorskip("mujoco_warp")
 pytestmark = pytest.mark.slow
 
@@ -21,6 +22,12 @@ from twin.physics.config import ConfigError, TwinConfig  # noqa: E402
 from twin.physics.twin_plant import TwinPlant  # noqa: E402
 from twin.physics.warp_twin import WarpBatchTwin  # noqa: E402
 from twin.plant import Command, InitialState  # noqa: E402
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _kernel_cache_in_tmp(tmp_path_factory):
+    """Warp's kernel cache under the test's tmp folder (read by ``wp.init``, not yet run)."""
+    warp.config.kernel_cache_dir = str(tmp_path_factory.mktemp("warp_cache"))
 
 
 @pytest.mark.skipif(gas_native.load() is None, reason="no C compiler for the reference")
