@@ -18,11 +18,13 @@ import pytest
 # is by test count, which sends these one- or two-test files last), so they start early while
 # the short files fill the gaps, and no worker is left alone with one long file at the end.
 LONGEST_FIRST = (
-    "test_readme_quick_start.py",
+    "test_readme_quick_start_identify.py",
+    "test_readme_quick_start_compare.py",
     "test_readme_rig_mode.py",
     "test_readme_sim_to_real.py",
     "test_cluster_ray.py",
     "test_twin_warp.py",
+    "test_readme_quick_start.py",
     "test_calibration_chambers.py",
     "test_calibration_structure.py",
     "test_calibration_cli.py",

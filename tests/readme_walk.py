@@ -224,6 +224,34 @@ def walk(tmp_path: Path):
     print("\n".join(w.log))
 
 
+# The Quick start's first block in three groups, each run in a fresh folder by its own test file
+# (so the groups run side by side under xdist), each holding what its placeholders need before
+# them (an identify before runs/identify-<time>, a compare before runs/compare-<time>, tune
+# before pid.json), in the README's order. Together: every command once (checked).
+QUICK_START_GROUPS: dict[str, tuple[str, ...]] = {
+    "twin": ("twin simulate", "twin model", "twin sweep", "twin trajectory"),
+    "identify": ("twin identify", "twin calibrate"),
+    "compare": ("twin compare", "twin tune", "twin view"),
+}
+
+
+def quick_start_group(argv: list[str]) -> str:
+    """The group of a Quick start command (by its subcommand)."""
+    head = " ".join(argv[:2])
+    return next(g for g, heads in QUICK_START_GROUPS.items() if head in heads)
+
+
+def run_group(walk: Walk, group: str) -> int:
+    """Run, in README order, the Quick start's first block's commands of ``group``; returns
+    how many ran."""
+    block = bash_blocks(section("Quick start"))[0]
+    argvs = [a for a in commands(block) if quick_start_group(a) == group]
+    for argv in argvs:
+        walk.run(argv)
+    check_records(walk.folder)
+    return len(argvs)
+
+
 def run_blocks(walk: Walk, title: str, first: int = 0, last: int | None = None) -> int:
     """Run every command of the bash blocks ``first:last`` of the README section ``title``;
     returns how many blocks ran."""
