@@ -66,7 +66,8 @@ def through_ray(tmp_path_factory) -> Path:
 set -e
 ip link set lo up
 mkdir -p /tmp/ray "{tmp}/session"
-mount --bind "{tmp}/session" /tmp/ray
+mount --bind "{tmp}/session" /tmp/ray 2>> "{tmp}/start.log" \\
+    || echo "no bind mount here: Ray's session folder is the host's /tmp/ray" >> "{tmp}/start.log"
 export RAY_USAGE_STATS_ENABLED=0
 started=0
 for attempt in 1 2 3; do
