@@ -42,14 +42,7 @@ def one_draw(args: tuple) -> dict:
             section, field = key.split(".")
             own[key] = getattr(getattr(nominal, section), field) * f[name]
     oracle_model = identify_command_model(nominal.with_overrides(own))
-    smc = {
-        "m": IMPEDANCE[0],
-        "b": IMPEDANCE[1],
-        "k_bar": IMPEDANCE[2],
-        "p_max_pa": nominal.pneumatics.supply_pressure_pa,
-        "variant": "tracking",
-        **rb.sensor_knowledge(nominal, sensor),
-    }
+    smc = rb.tracking_smc_params(nominal, sensor, *IMPEDANCE)
     out = {"draw": index, "factors": f}
     run, true = rb.true_angle_run(cfg, ControllerDesign(nominal).controller("open", {}))
     out["open"] = rb.true_metrics(run, true)

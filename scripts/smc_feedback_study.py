@@ -51,14 +51,7 @@ def main() -> None:
     if a.physics_dt_s:
         nominal = nominal.with_overrides({"sim.physics_dt_s": a.physics_dt_s})
     model = identify_command_model(perturbed(nominal, parse_all(a.design_perturb)))
-    smc = {
-        "m": 1.0,
-        "k_bar": 500.0,
-        "b": 25.0,
-        "p_max_pa": nominal.pneumatics.supply_pressure_pa,
-        "variant": "tracking",
-        **rb.sensor_knowledge(nominal, a.sensor),
-    }
+    smc = rb.tracking_smc_params(nominal, a.sensor)
     ctrls = {"open": ("open", {})}
     for label, extra in json.loads(a.variants).items():
         ctrls[label] = ("smc", {**smc, **extra})

@@ -23,32 +23,12 @@ from scipy.optimize import minimize
 
 from twin.experiments import robustness as rb
 from twin.experiments.design import ControllerDesign
-from twin.experiments.identification import identify_command_model
+from twin.experiments.identification import SignedSteps, identify_command_model
 from twin.experiments.metrics import impedance_tracking_rms_deg
 from twin.physics.config import TwinConfig
 
 IMPEDANCE = (1.0, 25.0, 500.0)  # eq. 7's m, b, k_bar: the study's SMC b = 25
 SCALE_PA = 1e4  # the optimiser's unit of command [Pa]
-
-
-class Replay:
-    """Plays a fixed signed command sequence [Pa] behind the controller API."""
-
-    takes_applied_input = False
-
-    def __init__(self, commands_pa: list[float], dt: float) -> None:
-        self.u, self.dt, self.k = list(commands_pa), float(dt), 0
-
-    def reset(self, theta0_rad: float, u0_pa: float = 0.0, theta_ref_rad=None) -> None:
-        self.k = 0
-
-    def step(self, theta_rad: float, theta_ref_next_rad: float) -> float:
-        u = self.u[self.k] if self.k < len(self.u) else 0.0
-        self.k += 1
-        return float(u)
-
-    def signals(self) -> dict[str, float]:
-        return {}
 
 
 def best_on_twin(cfg: TwinConfig, smc_run, iterations: int) -> tuple[float, float, np.ndarray]:
@@ -60,7 +40,7 @@ def best_on_twin(cfg: TwinConfig, smc_run, iterations: int) -> tuple[float, floa
 
     def rms(x: np.ndarray) -> float:
         u = np.clip(x * SCALE_PA, -supply, supply)
-        run, true = rb.true_angle_run(cfg, Replay([*u, *applied[n:]], dt))
+        run, true = rb.true_angle_run(cfg, SignedSteps([*u, *applied[n:]], dt))
         return impedance_tracking_rms_deg(dt, true, run.release_index, *IMPEDANCE)
 
     x0 = applied[:n] / SCALE_PA
@@ -86,14 +66,7 @@ def main() -> None:
     nominal = TwinConfig()
     if a.physics_dt_s:
         nominal = nominal.with_overrides({"sim.physics_dt_s": a.physics_dt_s})
-    smc = {
-        "m": IMPEDANCE[0],
-        "b": IMPEDANCE[1],
-        "k_bar": IMPEDANCE[2],
-        "p_max_pa": nominal.pneumatics.supply_pressure_pa,
-        "variant": "tracking",
-        **rb.sensor_knowledge(nominal, "ideal"),
-    }
+    smc = rb.tracking_smc_params(nominal, "ideal", *IMPEDANCE)
     design = ControllerDesign(nominal, model=identify_command_model(nominal))
     for i in (int(x) for x in a.draws.split(",")):
         t0 = time.perf_counter()

@@ -87,8 +87,9 @@ def identify_default_model(
     return model
 
 
-class _SignedSteps:
-    """Plays a fixed signed command sequence [Pa] behind the controller API (identification)."""
+class SignedSteps:
+    """Plays a fixed signed command sequence [Pa] behind the controller API (identification;
+    any open-loop replay of commands)."""
 
     takes_applied_input = False
 
@@ -146,7 +147,7 @@ def identify_command_model(
                            periods * dt)  # fmt: skip
     plant = TwinPlant(cfg)
     try:
-        run = run_deactuation(plant, _SignedSteps(commands, dt), spec)
+        run = run_deactuation(plant, SignedSteps(commands, dt), spec)
     finally:
         plant.close()
     source = {

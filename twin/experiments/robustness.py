@@ -362,6 +362,17 @@ def sensor_knowledge(nominal: TwinConfig, sensor: str) -> dict[str, float]:
     return {"sensor_latency_s": s.latency_s, "sensor_noise_std_rad": s.noise_std_rad}
 
 
+def tracking_smc_params(
+    nominal: TwinConfig, sensor: str, m: float = 1.0, b: float = 25.0, k_bar: float = 500.0
+) -> dict[str, Any]:
+    """The default tracking SMC's parameters for a study on ``sensor``: impedance (m, b, k_bar)
+    of eq. 7, the supply as its pressure limit [Pa] and what it knows of the sensor."""
+    return {
+        "m": m, "b": b, "k_bar": k_bar, "p_max_pa": nominal.pneumatics.supply_pressure_pa,
+        "variant": "tracking", **sensor_knowledge(nominal, sensor),
+    }  # fmt: skip
+
+
 def study_controllers(
     p_max_pa: float,
     zn: dict[str, float] | None,
