@@ -241,7 +241,9 @@ def test_property_any_flag_value_runs_or_is_one_line(tmp_path_factory, field, va
     if rc == 0:
         cfg = tomllib.loads((where / "run" / "config.toml").read_text())
         got = cfg[section][f.name]
-        assert got == _cfg(*typed).to_dict()[section][f.name] or isinstance(got, list), got
+        # the oracle parses what the run was given (a typed --duration-s is then overridden)
+        want = _cfg(*typed, "--duration-s", "0.6").to_dict()[section][f.name]
+        assert got == want or isinstance(got, list), got
         return
     msg = err.getvalue().strip()
     assert rc == 2 and len(msg.splitlines()) == 1 and "Traceback" not in msg, (typed, msg)
