@@ -17,16 +17,15 @@ sketch's ADC conversion is here too (:func:`adc_counts`, :func:`counts_to_dapa`)
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from twin.physics.fields import ConfigError
-from twin.plant import N_CHAMBERS, Command, InitialState, ValveState
+from twin.plant import N_CHAMBERS, Command, InitialState, Plant, ValveState
 
 if TYPE_CHECKING:
     from twin.physics.config import TwinConfig
     from twin.physics.sections import PneumaticsConfig
-    from twin.physics.twin_plant import TwinPlant
 
 # the valve codes on the wire and in the firmware are twin.plant.ValveState's (1, 2, 3)
 INFLATE, HOLD, EXHAUST = int(ValveState.INFLATE), int(ValveState.HOLD), int(ValveState.EXHAUST)
@@ -256,14 +255,14 @@ def board_run_config(cfg: TwinConfig) -> TwinConfig:
     })  # fmt: skip
 
 
-def held_by_board(plant: TwinPlant, initial: InitialState) -> bool:
-    """A board-actuated twin's reset as the rig's (``RigPlant.reset``): from exhaust, the held
-    setpoints ramped over ``pneumatics.board_hold_ramp_s`` one control period at a time, then
-    held ``initial.settle_s`` [s], all through the board's regulator, so that a chamber the
-    board holds in a limit cycle (a valve slower than its dead time) is released as it is on
-    the rig, not at rest at its setpoint. The plant's clock reads 0 after it. False (nothing
-    done) without board actuation, without a held chamber or with a ramp of 0."""
-    pc = plant.cfg.pneumatics
+def held_by_board(plant: Plant, pc: PneumaticsConfig, initial: InitialState) -> bool:
+    """A board-actuated twin's reset as the rig's (``RigPlant.reset``), through the plant
+    interface only: from exhaust, the held setpoints ramped over ``pc.board_hold_ramp_s`` one
+    control period at a time, then held ``initial.settle_s`` [s], all through the board's
+    regulator, so that a chamber the board holds in a limit cycle (a valve slower than its dead
+    time) is released as it is on the rig, not at rest at its setpoint. The caller restarts its
+    clock after it. False (nothing done) without board actuation, without a held chamber or
+    with a ramp of 0."""
     held = [float(p) for p in initial.held_pressure_pa]
     if pc.actuation != "board" or pc.board_hold_ramp_s <= 0.0 or max(held) <= 0.0:
         return False
@@ -273,6 +272,4 @@ def held_by_board(plant: TwinPlant, initial: InitialState) -> bool:
     for k in range(1, n_ramp + n_hold + 1):
         plant.write(Command.pressures([p * min(k, n_ramp) / n_ramp for p in held]))
         plant.advance()
-    plant.t0_s = plant.read().t_s  # measurements from here on are stamped since this instant
-    plant._last = replace(plant.read(), t_s=0.0)
     return True

@@ -171,8 +171,10 @@ class TwinPlant:
         """Hold the chambers at ``initial.held_pressure_pa``, settle, and start the clock at 0."""
         initial = initial or InitialState()
         held = held_pressures(initial, self.cfg.pneumatics.supply_pressure_pa)
-        if held_by_board(self, initial):  # board actuation: the rig's ramp and hold first
-            return self._last  # type: ignore[return-value]
+        if held_by_board(self, self.cfg.pneumatics, initial):  # the rig's ramp and hold first
+            self.t0_s = self.read().t_s  # measurements are stamped since this instant [s]
+            self._last = replace(self.read(), t_s=0.0)
+            return self._last
         self.t0_s = 0.0  # the clock's origin after held_by_board [s, on the periods' clock]
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
