@@ -255,20 +255,19 @@ def board_run_config(cfg: TwinConfig) -> TwinConfig:
     })  # fmt: skip
 
 
-def held_by_board(plant: Plant, pc: PneumaticsConfig, initial: InitialState) -> bool:
-    """A board-actuated twin's reset as the rig's (``RigPlant.reset``), through the plant
-    interface only: from exhaust, the held setpoints ramped over ``pc.board_hold_ramp_s`` one
-    control period at a time, then held ``initial.settle_s`` [s], all through the board's
-    regulator, so that a chamber the board holds in a limit cycle (a valve slower than its dead
-    time) is released as it is on the rig, not at rest at its setpoint. The caller restarts its
-    clock after it. False (nothing done) without board actuation, without a held chamber or
-    with a ramp of 0."""
-    held = [float(p) for p in initial.held_pressure_pa]
+def held_by_board(plant: Plant, pc: PneumaticsConfig, held: list[float], settle_s: float) -> bool:
+    """A board-actuated twin's reset as the rig's (``RigPlant.reset``) to the pressures ``held``
+    [Pa], through the plant interface only: from exhaust, the setpoints ramped over
+    ``pc.board_hold_ramp_s`` one control period at a time, then held ``settle_s`` [s], all
+    through the board's regulator, so that a chamber the board holds in a limit cycle (a valve
+    slower than its dead time) is released as it is on the rig, not at rest at its setpoint.
+    The caller restarts its clock after it. False (nothing done) without board actuation,
+    without a held chamber or with a ramp of 0."""
     if pc.actuation != "board" or pc.board_hold_ramp_s <= 0.0 or max(held) <= 0.0:
         return False
-    plant.reset(InitialState((0.0,) * N_CHAMBERS, initial.settle_s))
+    plant.reset(InitialState((0.0,) * N_CHAMBERS, settle_s))
     n_ramp = max(1, round(pc.board_hold_ramp_s / plant.control_period_s))
-    n_hold = round(initial.settle_s / plant.control_period_s)
+    n_hold = round(settle_s / plant.control_period_s)
     for k in range(1, n_ramp + n_hold + 1):
         plant.write(Command.pressures([p * min(k, n_ramp) / n_ramp for p in held]))
         plant.advance()

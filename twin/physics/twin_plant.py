@@ -171,7 +171,7 @@ class TwinPlant:
         """Hold the chambers at ``initial.held_pressure_pa``, settle, and start the clock at 0."""
         initial = initial or InitialState()
         held = held_pressures(initial, self.cfg.pneumatics.supply_pressure_pa)
-        if held_by_board(self, self.cfg.pneumatics, initial):  # the rig's ramp and hold first
+        if held_by_board(self, self.cfg.pneumatics, held, initial.settle_s):  # the rig's way
             self.t0_s = self.read().t_s  # measurements are stamped since this instant [s]
             self._last = replace(self.read(), t_s=0.0)
             return self._last
