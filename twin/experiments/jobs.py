@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from twin.experiments.cluster import process_pool
+from twin.experiments.cluster import map_chunks, process_pool
 from twin.experiments.deactuation import PlantOpener, run_one
 from twin.experiments.design import DEFAULT_SMC_VARIANT, ControllerDesign
 from twin.experiments.metrics import closed_loop_metrics
@@ -109,17 +109,6 @@ def run_all(
     the plants of ``opener`` (the rig) one after the other, a fault ending the run that had it
     (and stopping here)."""
     out: dict[str, RunRecord] = {}
-    if cluster and opener is None:
-        from twin.experiments.cluster import map_chunks
-
-        parts = [[job] for job in jobs]  # a run is seconds: one per task spreads them widest
-        for (job,), (run,) in zip(
-            parts, map_chunks(_run_jobs, parts, workers, cluster), strict=True
-        ):
-            out[job.label] = run
-            if progress:
-                progress(f"  done: {job.label}")
-        return out
     if opener is not None:
         # every controller designed before the rig moves: a model the SMC refuses is refused
         # before the first run, not after the open loop has run on the rig
@@ -130,18 +119,11 @@ def run_all(
             if progress:
                 progress(f"  done on the rig: {job.label}")
         return out
-    if workers <= 1 or len(jobs) <= 1:
-        for job in jobs:
-            out[job.label] = run_job(job)
-            if progress:
-                progress(f"  done: {job.label}")
-        return out
-    with process_pool(workers) as pool:
-        futures = [(job, pool.submit(run_job, job)) for job in jobs]
-        for job, fut in futures:
-            out[job.label] = fut.result()
-            if progress:
-                progress(f"  done: {job.label}")
+    parts = [[job] for job in jobs]  # a run is seconds: one per task spreads them widest
+    for (job,), (run,) in zip(parts, map_chunks(_run_jobs, parts, workers, cluster), strict=True):
+        out[job.label] = run
+        if progress:
+            progress(f"  done: {job.label}")
     return out
 
 

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from twin.experiments.cluster import chunks, map_chunks, process_pool
+from twin.experiments.cluster import chunks, map_chunks
 from twin.experiments.design import ControllerDesign
 from twin.experiments.episode import DeactuationSpec, run_deactuation
 from twin.experiments.metrics import (
@@ -279,30 +279,16 @@ def run_draws(
         batched = gas_native.load() is not None
     if any(j.nominal.pneumatics.actuation == "board" for j in jobs):
         batched = False  # the board's regulator runs in TwinPlant.advance, not in the batch
-    if batched or cluster:
-        fn = run_draw_chunk if batched else _run_draw_list
-        out = []
-        for part in map_chunks(fn, chunks(jobs, workers), workers, cluster):
-            out += part
-            for _ in part:
-                if on_done:
-                    on_done()
-        return out
-    if workers <= 1 or len(jobs) <= 1:
-        out = []
-        for j in jobs:
-            out.append(run_draw(j))
+    fn = run_draw_chunk if batched else _run_draw_list
+    # chunks of draws where they are batched or go to a cluster; else one draw per task
+    parts = chunks(jobs, workers) if batched or cluster else [[j] for j in jobs]
+    out = []
+    for part in map_chunks(fn, parts, workers, cluster):
+        out += part
+        for _ in part:
             if on_done:
                 on_done()
-        return out
-    with process_pool(workers) as pool:
-        futures = [pool.submit(run_draw, j) for j in jobs]
-        out = []
-        for f in futures:
-            out.append(f.result())
-            if on_done:
-                on_done()
-        return out
+    return out
 
 
 def _run_draw_list(jobs: list[DrawJob]) -> list[dict[str, Any]]:
