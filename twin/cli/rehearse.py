@@ -202,9 +202,10 @@ def cmd_rehearse(args: argparse.Namespace) -> int:
         )
         hp = health["host_path_ms"]
         if hp:
+            sample_s = nominal.sensor.latency_s + nominal.pneumatics.board_sensor_line_s
             print(f"host commands at the board {hp['median']:.1f} ms (p10 {hp['p10']:.1f}, p90"
                   f" {hp['p90']:.1f}) after their sample; the twin's host rows: the sample"
-                  f" {nominal.sensor.latency_s * 1e3 + 5.7:.1f} ms + the command"
+                  f" {sample_s * 1e3:.1f} ms + the command"
                   f" {delay_s * 1e3:.2f} ms to the setpoint")  # fmt: skip
         print(f"run folder: {folder}")
     return 0

@@ -175,7 +175,7 @@ class TwinPlant:
             self.t0_s = self.read().t_s  # measurements are stamped since this instant [s]
             self._last = replace(self.read(), t_s=0.0)
             return self._last
-        self.t0_s = 0.0  # the clock's origin after held_by_board [s, on the periods' clock]
+        self.t0_s = 0.0  # the clock's origin [s, on the periods' clock]; held_by_board moves it
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         d.ctrl[self._act_ids] = held
